@@ -1,0 +1,74 @@
+#pragma once
+// The batched-environment contract every environment implements (in the spirit of
+// Gymnasium's vector API and EnvPool): one object steps all agents; nothing is per-agent
+// virtual.
+//
+// - Actions arrive normalised to [-1, 1] per dimension, feature-major (act_dim x ld); each
+//   environment maps them to its native ranges (spec().action_low/high) and clips.
+// - reset(seed, out) starts every agent's first episode; step(actions, out) advances every
+//   agent once. Auto-reset happens in the same step: where an episode ended, out.final_obs
+//   holds the observation it ended in and out.obs already holds the first one of the next.
+// - terminated: a terminal state (learners do not bootstrap); truncated: the time limit or
+//   a numerical fault (learners bootstrap from final_obs).
+// - A numerical fault in one agent (a NaN action or state) ends only that agent's episode:
+//   its reward is 0, final_obs is the observation it stepped from, and fault_count() grows.
+// - Every random draw uses simd::Rng keyed by the reset seed with counter
+//   (agent, purpose, step, sub), so a run is bitwise the same on any number of threads.
+
+#include "simd/layout.hpp"
+
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace mas::env {
+
+struct EnvSpec {
+  std::string name;
+  std::size_t obs_dim = 0;
+  std::size_t act_dim = 0;
+  std::size_t max_episode_steps = 0;
+  std::vector<float> action_low;   // (act_dim) native value that action -1 maps to
+  std::vector<float> action_high;  // (act_dim) native value that action +1 maps to
+};
+
+// What reset and step write, one column per agent, ld = simd::padded(num_agents).
+struct StepOutput {
+  StepOutput(const EnvSpec& spec, std::size_t num_agents);
+
+  std::size_t num_agents = 0;
+  simd::MatView obs;             // (obs_dim x ld) observation to act on next
+  simd::MatView final_obs;       // (obs_dim x ld) observation this step reached, before reset
+  simd::MatView reward;          // (1 x ld)
+  simd::MatView terminated;      // (1 x ld) 1 where the episode reached a terminal state
+  simd::MatView truncated;       // (1 x ld) 1 where it hit the time limit or a fault
+  simd::MatView episode_return;  // (1 x ld) sum of the episode's rewards through this step
+  simd::MatView episode_length;  // (1 x ld) steps of the episode through this step
+
+ private:
+  simd::Arena arena_;
+};
+
+class BatchEnv {
+ public:
+  virtual ~BatchEnv() = default;
+  virtual const EnvSpec& spec() const = 0;
+  virtual std::size_t num_agents() const = 0;
+  // Starts a first episode for every agent: writes out.obs and zeroes everything else.
+  virtual void reset(uint64_t seed, StepOutput& out) = 0;
+  // actions: (act_dim x ld) in [-1, 1], ld = simd::padded(num_agents()).
+  virtual void step(simd::ConstMatView actions, StepOutput& out) = 0;
+  // Agents whose episode a numerical fault ended since reset.
+  virtual uint64_t fault_count() const = 0;
+};
+
+// The environments make_env knows, by name.
+std::vector<std::string> env_names();
+// Throws std::invalid_argument naming the unknown environment and the known ones, or an
+// out-of-range agent count.
+std::unique_ptr<BatchEnv> make_env(std::string_view name, std::size_t num_agents);
+
+}  // namespace mas::env

@@ -1,0 +1,7 @@
+# One Google Benchmark binary per folder; each measures its peer or roofline in the same run.
+function(mas_add_bench name)
+  add_executable(bench_${name} ${ARGN})
+  target_link_libraries(bench_${name} PRIVATE ${name} benchmark::benchmark)
+  target_include_directories(bench_${name} PRIVATE ${PROJECT_SOURCE_DIR})
+  mas_target_defaults(bench_${name})
+endfunction()

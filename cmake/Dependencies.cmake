@@ -1,0 +1,24 @@
+# Every dependency is a Debian 12 package (scripts/install-deps installs them).
+
+find_package(Threads REQUIRED)
+find_package(TBB 2021 REQUIRED)
+find_package(fmt 9 REQUIRED)
+
+# xsimd 8.1's exported target links a target named `xtl` that its config never finds.
+find_package(xtl QUIET)
+if(NOT TARGET xtl)
+  add_library(xtl INTERFACE IMPORTED)
+endif()
+find_package(xsimd 8 REQUIRED)
+
+find_package(CLI11 2 REQUIRED)
+
+if(MAS_BUILD_TESTS)
+  find_package(doctest REQUIRED)
+  find_path(RANDOM123_INCLUDE_DIR Random123/philox.h REQUIRED)
+  add_library(random123 INTERFACE IMPORTED)
+  set_target_properties(random123 PROPERTIES INTERFACE_INCLUDE_DIRECTORIES ${RANDOM123_INCLUDE_DIR})
+endif()
+if(MAS_BUILD_BENCH)
+  find_package(benchmark REQUIRED)
+endif()

@@ -1,0 +1,16 @@
+# mas_target_defaults(<target>): the project's own compile settings. Dependencies stay
+# untouched: their imported include directories are SYSTEM, so -Werror never sees them.
+function(mas_target_defaults target)
+  target_compile_features(${target} PUBLIC cxx_std_20)
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Wshadow -Wconversion
+                                           -Wno-sign-conversion)
+
+  if(MAS_WERROR)
+    target_compile_options(${target} PRIVATE -Werror)
+  endif()
+  if(MAS_PORTABLE)
+    target_compile_options(${target} PUBLIC -march=x86-64-v2)
+  else()
+    target_compile_options(${target} PUBLIC -march=native)
+  endif()
+endfunction()

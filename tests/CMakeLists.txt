@@ -1,0 +1,20 @@
+# One doctest executable per folder; ctest runs each on 1 and on 2 TBB threads.
+add_library(test_main OBJECT support/test_main.cpp)
+target_link_libraries(test_main PUBLIC doctest::doctest TBB::tbb)
+mas_target_defaults(test_main)
+
+function(mas_add_test_suite name)
+  add_executable(${name}_tests ${ARGN})
+  target_link_libraries(${name}_tests PRIVATE test_main ${name})
+  target_include_directories(${name}_tests PRIVATE ${PROJECT_SOURCE_DIR})
+  mas_target_defaults(${name}_tests)
+  foreach(threads 1 2)
+    add_test(NAME ${name}_${threads}t COMMAND ${name}_tests)
+    set_tests_properties(${name}_${threads}t PROPERTIES ENVIRONMENT "MAS_THREADS=${threads}")
+  endforeach()
+endfunction()
+
+mas_add_test_suite(simd simd/layout_test.cpp simd/vmath_test.cpp simd/philox_test.cpp
+                   simd/random_test.cpp simd/parallel_test.cpp)
+target_link_libraries(simd_tests PRIVATE random123)
+mas_add_test_suite(batch_env batch_env/batch_env_test.cpp batch_env/toyhop_test.cpp)
