@@ -5,3 +5,6 @@ function(mas_add_bench name)
   target_include_directories(bench_${name} PRIVATE ${PROJECT_SOURCE_DIR})
   mas_target_defaults(bench_${name})
 endfunction()
+
+mas_add_bench(simd simd.cpp)
+mas_add_bench(batch_env batch_env.cpp)

@@ -1,0 +1,65 @@
+#pragma once
+// Helpers for measuring a peer or a limit inside the benchmark binary that reports against
+// it, so that every ratio compares two figures taken on the same machine in the same run.
+
+#include <tbb/task_arena.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstddef>
+#include <map>
+#include <string>
+#include <utility>
+
+namespace mas::bench {
+
+// Best seconds per call of f over `rounds` rounds of at least `min_seconds` each: the
+// best round is the one least disturbed by the rest of the machine.
+template <class F>
+double seconds_per_call(F&& f, double min_seconds = 0.1, int rounds = 5) {
+  using Clock = std::chrono::steady_clock;
+  f();  // warm caches and page tables
+  double best = 1e300;
+  for (int r = 0; r < rounds; ++r) {
+    std::size_t calls = 0;
+    const auto start = Clock::now();
+    double elapsed = 0.0;
+    do {
+      f();
+      ++calls;
+      elapsed = std::chrono::duration<double>(Clock::now() - start).count();
+    } while (elapsed < min_seconds);
+    best = std::min(best, elapsed / static_cast<double>(calls));
+  }
+  return best;
+}
+
+// Measures once per key and process, then returns the cached figure.
+template <class F>
+double cached(const std::string& key, F&& measure) {
+  static std::map<std::string, double> cache;
+  auto it = cache.find(key);
+  if (it == cache.end()) it = cache.emplace(key, measure()).first;
+  return it->second;
+}
+
+// Wall seconds of a benchmark's timing loop, for counters that are ratios of rates:
+//   Stopwatch watch;  for (auto _ : state) {...}  const double s = watch.seconds();
+class Stopwatch {
+ public:
+  double seconds() const {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  }
+
+ private:
+  std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
+};
+
+// Runs f inside a TBB arena of exactly `threads` threads.
+template <class F>
+auto in_arena(int threads, F&& f) {
+  tbb::task_arena arena(threads);
+  return arena.execute(std::forward<F>(f));
+}
+
+}  // namespace mas::bench
