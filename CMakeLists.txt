@@ -22,6 +22,7 @@ include(Dependencies)
 include(ProjectTarget)
 
 add_subdirectory(simd)
+add_subdirectory(nn)
 add_subdirectory(batch_env)
 add_subdirectory(mas)
 

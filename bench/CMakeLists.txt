@@ -8,3 +8,4 @@ endfunction()
 
 mas_add_bench(simd simd.cpp)
 mas_add_bench(batch_env batch_env.cpp)
+mas_add_bench(nn nn.cpp)

@@ -13,6 +13,9 @@ find_package(xsimd 8 REQUIRED)
 
 find_package(CLI11 2 REQUIRED)
 
+if(MAS_BUILD_TESTS OR MAS_BUILD_BENCH)
+  find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+endif()
 if(MAS_BUILD_TESTS)
   find_package(doctest REQUIRED)
   find_path(RANDOM123_INCLUDE_DIR Random123/philox.h REQUIRED)

@@ -2,8 +2,10 @@
 # untouched: their imported include directories are SYSTEM, so -Werror never sees them.
 function(mas_target_defaults target)
   target_compile_features(${target} PUBLIC cxx_std_20)
-  target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Wshadow -Wconversion
-                                           -Wno-sign-conversion)
+  target_compile_options(${target} PRIVATE -Wall -Wextra -Wpedantic -Wshadow -Wfloat-conversion)
+  # a * b + c is rounded twice unless a kernel asks for xsimd::fma: the scalar references
+  # and the kernels then compute the same IEEE operations, whatever the optimiser fuses.
+  target_compile_options(${target} PUBLIC -ffp-contract=off)
 
   if(MAS_WERROR)
     target_compile_options(${target} PRIVATE -Werror)

@@ -1,0 +1,9 @@
+# nn: alpha-conditioned MLPs with fused kernels, Adam, the squashed-Gaussian head, twin Q.
+# Knows nothing of environments.
+add_library(nn kernels.cpp mlp.cpp)
+target_link_libraries(nn PUBLIC simd)
+mas_target_defaults(nn)
+
+# The Eigen reference (nn/reference.hpp): for tests and benchmarks only.
+add_library(nn_reference INTERFACE)
+target_link_libraries(nn_reference INTERFACE nn Eigen3::Eigen)

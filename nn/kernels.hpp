@@ -1,0 +1,69 @@
+#pragma once
+// The fused dense-layer kernels. Activations are feature-major, (features x ld) with the
+// batch contiguous: lanes = samples. Every kernel is written once against xsimd.
+//
+// Determinism: each output element is computed by one task with a fixed summation order,
+// so results are bitwise the same on any number of threads.
+
+#include "simd/layout.hpp"
+
+#include <cstddef>
+
+namespace mas::nn {
+
+enum class Act { kIdentity, kRelu, kTanh };
+
+// A (m x k) matrix read through strides: element (i, p) = data[i * row_stride + p * col_stride].
+// W is {w, ldw, 1}; its transpose W^T is {w, 1, ldw}.
+struct StridedMatrix {
+  const float* data;
+  std::size_t row_stride;
+  std::size_t col_stride;
+};
+
+// Y = act(A X + b)          (accumulate = false)
+// Y = Y + A X               (accumulate = true; bias must be null and act kIdentity)
+//   A (m x k) strided, X (k x n) with leading dimension ldx, b (m) or null, Y (m x n) with ldy.
+//   Lanes = columns: columns [n, round_up(n, kLanes)) are computed too, so ldx and ldy must
+//   cover them (every Arena view does). Parallel over (row, column) tiles.
+void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, const float* x,
+                   std::size_t ldx, const float* bias, Act act, float* y, std::size_t ldy,
+                   bool accumulate = false);
+
+// dZ = dY * act'(Y) where the derivative is taken from the layer's output Y (relu: Y > 0,
+// tanh: 1 - Y^2), columns >= n set to 0; db = rowsum(dZ) over columns [0, n) when db is not
+// null. All (m x n) with leading dimension ld; dz may alias dy.
+void activation_backward(std::size_t m, std::size_t n, Act act, const float* y, const float* dy,
+                         float* dz, std::size_t ld, float* db);
+
+// XT (n x m) = X^T for X (m x n): XT[j * ldxt + i] = X[i * ldx + j]; columns [m, ldxt) of XT
+// are set to 0.
+void transpose(std::size_t m, std::size_t n, const float* x, std::size_t ldx, float* xt,
+               std::size_t ldxt);
+
+struct AdamConfig {
+  float lr = 3e-4f;
+  float beta1 = 0.9f;
+  float beta2 = 0.999f;
+  float eps = 1e-8f;
+};
+
+// One Adam step with bias correction at step t >= 1 (1-based), over n elements:
+//   m = b1 m + (1 - b1) g;  v = b2 v + (1 - b2) g^2
+//   p -= lr * (m / (1 - b1^t)) / (sqrt(v / (1 - b2^t)) + eps)
+void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, const float* g,
+               float* m, float* v);
+
+// Polyak averaging: target = tau * source + (1 - tau) * target, over n elements.
+void polyak_update(float tau, std::size_t n, const float* source, float* target);
+
+namespace ref {
+// The plain loops the kernels are held against.
+void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, const float* x,
+                   std::size_t ldx, const float* bias, Act act, float* y, std::size_t ldy,
+                   bool accumulate = false);
+void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, const float* g,
+               float* m, float* v);
+}  // namespace ref
+
+}  // namespace mas::nn

@@ -1,0 +1,113 @@
+#pragma once
+// Multi-layer perceptrons in the feature-major layout: activations are (features x ld),
+// lanes = samples, so a batch from an environment or the replay buffer feeds a network
+// without a transpose.
+//
+// Parameters live in one flat, aligned buffer (and gradients in one of the same shape), in
+// layer order: W_l (out_l x ldw_l, row-major, ldw_l = padded(in_l), padding columns 0),
+// then b_l (padded(out_l)). Every block starts on a 64-byte boundary, so Adam and Polyak
+// averaging are single passes over the whole buffer.
+//
+// forward() keeps each layer's output in an MlpContext; backward() consumes it. The input
+// of forward() is not copied: it must stay unchanged until backward() has run.
+
+#include "nn/kernels.hpp"
+#include "simd/layout.hpp"
+
+#include <cstddef>
+#include <cstdint>
+#include <span>
+#include <vector>
+
+namespace mas::nn {
+
+struct MlpSpec {
+  std::size_t in = 0;                // input features (alpha conditioning included)
+  std::vector<std::size_t> hidden;   // hidden widths, e.g. {256, 256}
+  std::size_t out = 0;
+  Act hidden_act = Act::kRelu;
+  Act out_act = Act::kIdentity;
+
+  // Throws std::invalid_argument naming the offending width.
+  void validate() const;
+};
+
+struct DenseLayer {
+  std::size_t in, out, ldw;
+  std::size_t w_offset, b_offset;  // into the flat parameter buffer
+  Act act;
+};
+
+class Mlp {
+ public:
+  explicit Mlp(MlpSpec spec);
+
+  const MlpSpec& spec() const { return spec_; }
+  const std::vector<DenseLayer>& layers() const { return layers_; }
+  std::size_t in_dim() const { return spec_.in; }
+  std::size_t out_dim() const { return spec_.out; }
+
+  // The flat buffers: size() floats each, a multiple of simd::kLanes.
+  std::span<float> params() { return {params_, size_}; }
+  std::span<const float> params() const { return {params_, size_}; }
+  std::span<float> grads() { return {grads_, size_}; }
+  std::span<const float> grads() const { return {grads_, size_}; }
+  std::size_t size() const { return size_; }
+
+  float* weights(std::size_t l) { return params_ + layers_[l].w_offset; }
+  const float* weights(std::size_t l) const { return params_ + layers_[l].w_offset; }
+  float* bias(std::size_t l) { return params_ + layers_[l].b_offset; }
+  const float* bias(std::size_t l) const { return params_ + layers_[l].b_offset; }
+  float* weight_grads(std::size_t l) { return grads_ + layers_[l].w_offset; }
+  float* bias_grads(std::size_t l) { return grads_ + layers_[l].b_offset; }
+
+  // PyTorch's nn.Linear default: W and b ~ U(-1/sqrt(in), 1/sqrt(in)), from simd::Rng(seed).
+  void init(uint64_t seed);
+
+ private:
+  MlpSpec spec_;
+  std::vector<DenseLayer> layers_;
+  simd::Arena arena_;
+  float* params_ = nullptr;
+  float* grads_ = nullptr;
+  std::size_t size_ = 0;
+};
+
+// What forward() keeps for backward(), and backward()'s scratch, for batches of up to
+// max_batch samples.
+class MlpContext {
+ public:
+  MlpContext(const Mlp& mlp, std::size_t max_batch);
+
+  std::size_t max_batch() const { return max_batch_; }
+  std::size_t batch() const { return batch_; }
+  // (out x ld) the network's output after forward().
+  simd::ConstMatView output() const { return outputs_.back(); }
+  // (in x ld) d loss / d input after backward() with input_grad = true.
+  simd::ConstMatView input_grad() const { return input_grad_; }
+
+ private:
+  friend void forward(const Mlp&, simd::ConstMatView, std::size_t, MlpContext&);
+  friend void backward(Mlp&, MlpContext&, simd::ConstMatView, bool, bool);
+
+  std::size_t max_batch_;
+  std::size_t batch_ = 0;
+  simd::ConstMatView input_;             // (in x ld) as given to forward()
+  simd::Arena arena_;
+  std::vector<simd::MatView> outputs_;   // per layer (out_l x ld)
+  std::vector<simd::MatView> deltas_;    // per layer (out_l x ld): dL/dY, then dZ in place
+  std::vector<simd::MatView> inputs_t_;  // per layer (max_batch x padded(in_l)): X_l^T
+  simd::MatView input_grad_;             // (in x ld)
+};
+
+// Y = f(X) for the first `batch` columns of x (in x ld, ld >= padded(batch)).
+void forward(const Mlp& mlp, simd::ConstMatView x, std::size_t batch, MlpContext& ctx);
+
+// Back-propagates d_out = dL/dY (out x ld) through the last forward():
+//   param_grads: overwrite mlp.grads() with dL/dparams of this batch;
+//   input_grad:  write dL/dX into ctx.input_grad().
+// Columns >= batch of d_out are ignored.
+void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, bool param_grads = true,
+              bool input_grad = false);
+
+}  // namespace mas::nn

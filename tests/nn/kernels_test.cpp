@@ -1,0 +1,174 @@
+#include "nn/kernels.hpp"
+
+#include "simd/random.hpp"
+
+#include <doctest/doctest.h>
+
+#include <cmath>
+#include <vector>
+
+using namespace mas;
+using namespace mas::nn;
+
+namespace {
+
+// Uniform values in [-1, 1) into every element of v, padding included.
+void fill_signed(simd::MatView v, uint32_t purpose) {
+  simd::fill_uniform(simd::Rng{2024}, {purpose, 0}, {v.data, v.rows, v.ld, v.ld});
+  for (std::size_t i = 0; i < v.rows * v.ld; ++i) v.data[i] = 2.0f * v.data[i] - 1.0f;
+}
+
+// max |a - b| over the (rows x cols) block, divided by max(1, max |b|).
+double scaled_error(const float* a, const float* b, std::size_t rows, std::size_t cols,
+                    std::size_t ld) {
+  double err = 0, scale = 1;
+  for (std::size_t r = 0; r < rows; ++r)
+    for (std::size_t c = 0; c < cols; ++c) {
+      err = std::max(err, double(std::fabs(a[r * ld + c] - b[r * ld + c])));
+      scale = std::max(scale, double(std::fabs(b[r * ld + c])));
+    }
+  return err / scale;
+}
+
+}  // namespace
+
+TEST_CASE("the fused product Y = act(A X + b) equals the plain loops across tails") {
+  for (std::size_t m : {1u, 5u, 6u, 7u, 17u, 64u}) {
+    for (std::size_t n : {1u, 15u, 16u, 17u, 256u, 1000u}) {
+      for (std::size_t k : {1u, 3u, 23u, 256u}) {
+        for (Act act : {Act::kIdentity, Act::kRelu, Act::kTanh}) {
+          CAPTURE(m);
+          CAPTURE(n);
+          CAPTURE(k);
+          CAPTURE(static_cast<int>(act));
+          simd::Arena arena;
+          simd::MatView a = arena.alloc<float>(m, k), x = arena.alloc<float>(k, n),
+                        b = arena.alloc<float>(1, m), y = arena.alloc<float>(m, n),
+                        y_ref = arena.alloc<float>(m, n);
+          fill_signed(a, 1);
+          fill_signed(x, 2);
+          fill_signed(b, 3);
+          gemm_bias_act(m, n, k, {a.data, a.ld, 1}, x.data, x.ld, b.data, act, y.data, y.ld);
+          ref::gemm_bias_act(m, n, k, {a.data, a.ld, 1}, x.data, x.ld, b.data, act, y_ref.data,
+                             y_ref.ld);
+          REQUIRE(scaled_error(y.data, y_ref.data, m, n, y.ld) < 1e-5);
+        }
+      }
+    }
+  }
+}
+
+TEST_CASE("the fused product reads a transposed A and accumulates into Y") {
+  for (std::size_t m : {1u, 7u, 23u}) {
+    for (std::size_t n : {1u, 17u, 256u}) {
+      const std::size_t k = 37;
+      simd::Arena arena;
+      simd::MatView at = arena.alloc<float>(k, m);  // A = at^T: A(i, p) = at[p * ld + i]
+      simd::MatView x = arena.alloc<float>(k, n), y = arena.alloc<float>(m, n),
+                    y_ref = arena.alloc<float>(m, n);
+      fill_signed(at, 4);
+      fill_signed(x, 5);
+      fill_signed(y, 6);
+      std::copy(y.data, y.data + m * y.ld, y_ref.data);
+      gemm_bias_act(m, n, k, {at.data, 1, at.ld}, x.data, x.ld, nullptr, Act::kIdentity, y.data,
+                    y.ld, true);
+      ref::gemm_bias_act(m, n, k, {at.data, 1, at.ld}, x.data, x.ld, nullptr, Act::kIdentity,
+                         y_ref.data, y_ref.ld, true);
+      CHECK(scaled_error(y.data, y_ref.data, m, n, y.ld) < 1e-5);
+    }
+  }
+}
+
+TEST_CASE("activation backward multiplies by the derivative, zeroes padding and sums rows") {
+  for (std::size_t n : {1u, 15u, 16u, 17u, 1000u}) {
+    for (Act act : {Act::kIdentity, Act::kRelu, Act::kTanh}) {
+      CAPTURE(n);
+      const std::size_t m = 9;
+      simd::Arena arena;
+      simd::MatView y = arena.alloc<float>(m, n), dy = arena.alloc<float>(m, n),
+                    dz = arena.alloc<float>(m, n), db = arena.alloc<float>(1, m);
+      fill_signed(y, 7);
+      fill_signed(dy, 8);
+      activation_backward(m, n, act, y.data, dy.data, dz.data, dz.ld, db.data);
+      for (std::size_t r = 0; r < m; ++r) {
+        double sum = 0;
+        for (std::size_t c = 0; c < n; ++c) {
+          const float d = act == Act::kRelu   ? (y(r, c) > 0 ? 1.0f : 0.0f)
+                          : act == Act::kTanh ? 1.0f - y(r, c) * y(r, c)
+                                              : 1.0f;
+          REQUIRE(dz(r, c) == doctest::Approx(dy(r, c) * d).epsilon(1e-6));
+          sum += dz(r, c);
+        }
+        for (std::size_t c = n; c < dz.ld; ++c) REQUIRE(dz(r, c) == 0.0f);
+        CHECK(db(0, r) == doctest::Approx(sum).epsilon(1e-5).scale(1.0));
+      }
+      // In place: dz may alias dy.
+      activation_backward(m, n, act, y.data, dy.data, dy.data, dy.ld, nullptr);
+      CHECK(std::equal(dz.data, dz.data + m * dz.ld, dy.data));
+    }
+  }
+}
+
+TEST_CASE("transpose writes X^T and zeroes the padding columns") {
+  for (std::size_t m : {1u, 3u, 17u, 40u}) {
+    for (std::size_t n : {1u, 16u, 33u, 300u}) {
+      simd::Arena arena;
+      simd::MatView x = arena.alloc<float>(m, n), xt = arena.alloc<float>(n, m);
+      fill_signed(x, 9);
+      std::fill(xt.data, xt.data + n * xt.ld, 7.0f);
+      transpose(m, n, x.data, x.ld, xt.data, xt.ld);
+      for (std::size_t j = 0; j < n; ++j) {
+        for (std::size_t i = 0; i < m; ++i) REQUIRE(xt(j, i) == x(i, j));
+        for (std::size_t i = m; i < xt.ld; ++i) REQUIRE(xt(j, i) == 0.0f);
+      }
+    }
+  }
+}
+
+TEST_CASE("fused Adam equals the scalar reference bitwise over many steps") {
+  for (std::size_t n : {16u, 32u, 4096u, 20000u}) {
+    CAPTURE(n);
+    simd::Arena arena;
+    simd::MatView p = arena.alloc<float>(1, n), g = arena.alloc<float>(1, n),
+                  m = arena.alloc<float>(1, n), v = arena.alloc<float>(1, n);
+    fill_signed(p, 10);
+    std::vector<float> p_ref(p.data, p.data + n), m_ref(n, 0.0f), v_ref(n, 0.0f);
+    AdamConfig cfg;
+    cfg.lr = 1e-3f;
+    for (std::size_t t = 1; t <= 20; ++t) {
+      simd::fill_uniform(simd::Rng{5}, {11, static_cast<uint32_t>(t)}, g);
+      adam_step(cfg, t, n, p.data, g.data, m.data, v.data);
+      ref::adam_step(cfg, t, n, p_ref.data(), g.data, m_ref.data(), v_ref.data());
+    }
+    for (std::size_t i = 0; i < n; ++i) {
+      REQUIRE(p.data[i] == p_ref[i]);
+      REQUIRE(m.data[i] == m_ref[i]);
+      REQUIRE(v.data[i] == v_ref[i]);
+    }
+  }
+}
+
+TEST_CASE("the first Adam step moves every parameter by lr against its gradient's sign") {
+  simd::Arena arena;
+  simd::MatView p = arena.alloc<float>(1, 16), g = arena.alloc<float>(1, 16),
+                m = arena.alloc<float>(1, 16), v = arena.alloc<float>(1, 16);
+  for (std::size_t i = 0; i < 16; ++i) g.data[i] = (i % 2 ? 1.0f : -1.0f) * float(i + 1);
+  AdamConfig cfg;
+  adam_step(cfg, 1, 16, p.data, g.data, m.data, v.data);
+  for (std::size_t i = 0; i < 16; ++i)
+    CHECK(p.data[i] == doctest::Approx(i % 2 ? -cfg.lr : cfg.lr).epsilon(1e-4));
+}
+
+TEST_CASE("Polyak averaging moves the target a fraction tau toward the source") {
+  simd::Arena arena;
+  simd::MatView s = arena.alloc<float>(1, 48), t = arena.alloc<float>(1, 48);
+  for (std::size_t i = 0; i < 48; ++i) {
+    s.data[i] = float(i);
+    t.data[i] = 1.0f;
+  }
+  polyak_update(0.005f, 48, s.data, t.data);
+  for (std::size_t i = 0; i < 48; ++i)
+    CHECK(t.data[i] == doctest::Approx(0.005 * double(i) + 0.995).epsilon(1e-6));
+  polyak_update(1.0f, 48, s.data, t.data);
+  CHECK(std::equal(s.data, s.data + 48, t.data));
+}

@@ -1,0 +1,200 @@
+#include "nn/mlp.hpp"
+
+#include "nn/reference.hpp"
+#include "simd/random.hpp"
+#include "tests/support/thread_counts.hpp"
+
+#include <doctest/doctest.h>
+
+#include <cmath>
+#include <stdexcept>
+#include <vector>
+
+using namespace mas;
+using namespace mas::nn;
+
+namespace {
+
+void fill_signed(simd::MatView v, uint32_t purpose, float scale = 1.0f) {
+  simd::fill_uniform(simd::Rng{77}, {purpose, 0}, {v.data, v.rows, v.ld, v.ld});
+  for (std::size_t i = 0; i < v.rows * v.ld; ++i) v.data[i] = scale * (2.0f * v.data[i] - 1.0f);
+}
+
+// max |a - b| / max(1e-3, max |b|): error relative to the matrix's scale.
+template <class A, class B>
+double scaled_error(const A& a, const B& b) {
+  REQUIRE(a.rows() == b.rows());
+  REQUIRE(a.cols() == b.cols());
+  const double scale = std::max(1e-3, b.cwiseAbs().maxCoeff());
+  return (a - b).cwiseAbs().maxCoeff() / scale;
+}
+
+ref::Matrix<double> weight_grad(Mlp& mlp, std::size_t l) {
+  const DenseLayer& layer = mlp.layers()[l];
+  ref::Matrix<double> g(layer.out, layer.in);
+  for (std::size_t r = 0; r < layer.out; ++r)
+    for (std::size_t c = 0; c < layer.in; ++c) g(r, c) = mlp.weight_grads(l)[r * layer.ldw + c];
+  return g;
+}
+
+ref::Vector<double> bias_grad(Mlp& mlp, std::size_t l) {
+  ref::Vector<double> g(mlp.layers()[l].out);
+  for (Eigen::Index r = 0; r < g.size(); ++r) g(r) = mlp.bias_grads(l)[r];
+  return g;
+}
+
+}  // namespace
+
+TEST_CASE("fused forward and backward equal the Eigen reference across batch sizes and widths") {
+  struct Case {
+    MlpSpec spec;
+    std::vector<std::size_t> batches;
+  };
+  std::vector<Case> cases(3);
+  cases[0].spec = {23, {37, 19}, 3, Act::kRelu, Act::kIdentity};
+  cases[0].batches = {1, 15, 16, 17, 256, 1000};
+  cases[1].spec = {5, {33}, 12, Act::kTanh, Act::kTanh};
+  cases[1].batches = {1, 17, 256};
+  cases[2].spec = {23, {256, 256}, 1, Act::kRelu, Act::kIdentity};
+  cases[2].batches = {256};
+  for (const Case& c : cases) {
+    for (std::size_t batch : c.batches) {
+      CAPTURE(c.spec.in);
+      CAPTURE(batch);
+      Mlp mlp(c.spec);
+      mlp.init(3);
+      MlpContext ctx(mlp, batch);
+      simd::Arena arena;
+      simd::MatView x = arena.alloc<float>(c.spec.in, batch);
+      simd::MatView d_out = arena.alloc<float>(c.spec.out, batch);
+      fill_signed(x, 1);
+      fill_signed(d_out, 2);
+
+      forward(mlp, x, batch, ctx);
+      backward(mlp, ctx, d_out, true, true);
+
+      ref::EigenMlp<double> eig(mlp);
+      const auto y_ref = eig.forward(ref::to_matrix<double>(x, batch));
+      const auto dx_ref = eig.backward(ref::to_matrix<double>(d_out, batch));
+      CHECK(scaled_error(ref::to_matrix<double>(ctx.output(), batch), y_ref) < 1e-5);
+      CHECK(scaled_error(ref::to_matrix<double>(ctx.input_grad(), batch), dx_ref) < 1e-5);
+      for (std::size_t l = 0; l < mlp.layers().size(); ++l) {
+        CAPTURE(l);
+        CHECK(scaled_error(weight_grad(mlp, l), eig.dw[l]) < 1e-5);
+        CHECK(scaled_error(bias_grad(mlp, l), eig.db[l]) < 1e-5);
+      }
+    }
+  }
+}
+
+TEST_CASE("gradients match central finite differences of a double-precision reference") {
+  for (Act act : {Act::kTanh, Act::kRelu}) {
+    CAPTURE(static_cast<int>(act));
+    const std::size_t batch = 17;
+    Mlp mlp({5, {7, 6}, 2, act, Act::kIdentity});
+    mlp.init(11);
+    MlpContext ctx(mlp, batch);
+    simd::Arena arena;
+    simd::MatView x = arena.alloc<float>(5, batch), c = arena.alloc<float>(2, batch);
+    fill_signed(x, 3);
+    fill_signed(c, 4);
+    // L = sum_ij C_ij Y_ij, so dL/dY = C.
+    forward(mlp, x, batch, ctx);
+    backward(mlp, ctx, c, true, false);
+
+    const ref::Matrix<double> xd = ref::to_matrix<double>(x, batch);
+    const ref::Matrix<double> cd = ref::to_matrix<double>(c, batch);
+    ref::EigenMlp<double> eig(mlp);
+    auto loss = [&] { return eig.forward(xd).cwiseProduct(cd).sum(); };
+    eig.forward(xd);
+    eig.backward(cd);
+    const double h = 1e-6;
+    double worst_fused = 0, worst_ref = 0;
+    for (std::size_t l = 0; l < eig.w.size(); ++l) {
+      const ref::Matrix<double> dw_fused = weight_grad(mlp, l);
+      for (Eigen::Index i = 0; i < eig.w[l].size(); ++i) {
+        const double keep = eig.w[l](i);
+        eig.w[l](i) = keep + h;
+        const double up = loss();
+        eig.w[l](i) = keep - h;
+        const double down = loss();
+        eig.w[l](i) = keep;
+        const double fd = (up - down) / (2 * h);
+        worst_fused = std::max(worst_fused, std::fabs(dw_fused(i) - fd) / std::max(1.0, std::fabs(fd)));
+        worst_ref = std::max(worst_ref, std::fabs(eig.dw[l](i) - fd) / std::max(1.0, std::fabs(fd)));
+      }
+      const ref::Vector<double> db_fused = bias_grad(mlp, l);
+      for (Eigen::Index i = 0; i < eig.b[l].size(); ++i) {
+        const double keep = eig.b[l](i);
+        eig.b[l](i) = keep + h;
+        const double up = loss();
+        eig.b[l](i) = keep - h;
+        const double down = loss();
+        eig.b[l](i) = keep;
+        const double fd = (up - down) / (2 * h);
+        worst_fused = std::max(worst_fused, std::fabs(db_fused(i) - fd) / std::max(1.0, std::fabs(fd)));
+      }
+    }
+    CHECK(worst_ref < 1e-7);
+    CHECK(worst_fused < 1e-5);
+  }
+}
+
+TEST_CASE("forward and backward are bitwise the same on 1 and 2 threads") {
+  const std::size_t batch = 256;
+  auto run = [&] {
+    Mlp mlp({23, {256, 256}, 1, Act::kRelu, Act::kIdentity});
+    mlp.init(5);
+    MlpContext ctx(mlp, batch);
+    simd::Arena arena;
+    simd::MatView x = arena.alloc<float>(23, batch), d = arena.alloc<float>(1, batch);
+    fill_signed(x, 5);
+    fill_signed(d, 6);
+    forward(mlp, x, batch, ctx);
+    backward(mlp, ctx, d, true, true);
+    std::vector<float> out(mlp.grads().begin(), mlp.grads().end());
+    out.insert(out.end(), ctx.output().data, ctx.output().data + ctx.output().ld);
+    out.insert(out.end(), ctx.input_grad().data, ctx.input_grad().data + 23 * ctx.input_grad().ld);
+    return out;
+  };
+  CHECK(test::with_threads(1, run) == test::with_threads(2, run));
+}
+
+TEST_CASE("init draws weights and biases within 1/sqrt(fan_in), reproducibly") {
+  Mlp a({10, {20}, 3}), b({10, {20}, 3}), c({10, {20}, 3});
+  a.init(9);
+  b.init(9);
+  c.init(10);
+  CHECK(std::equal(a.params().begin(), a.params().end(), b.params().begin()));
+  CHECK(!std::equal(a.params().begin(), a.params().end(), c.params().begin()));
+  const float bound = 1.0f / std::sqrt(10.0f);
+  float largest = 0;
+  for (std::size_t r = 0; r < 20; ++r)
+    for (std::size_t col = 0; col < 10; ++col) {
+      const float w = a.weights(0)[r * a.layers()[0].ldw + col];
+      CHECK(std::fabs(w) <= bound);
+      largest = std::max(largest, std::fabs(w));
+    }
+  CHECK(largest > 0.8f * bound);
+  for (std::size_t col = 10; col < a.layers()[0].ldw; ++col) CHECK(a.weights(0)[col] == 0.0f);
+}
+
+TEST_CASE("the parameter buffer is one aligned block per tensor, padded to whole registers") {
+  Mlp mlp({23, {256, 256}, 1});
+  CHECK(mlp.layers().size() == 3);
+  CHECK(mlp.layers()[0].ldw == 32);
+  CHECK(mlp.size() == 256 * 32 + 256 + 256 * 256 + 256 + 1 * 256 + 16);
+  for (const DenseLayer& layer : mlp.layers()) {
+    CHECK(layer.w_offset % simd::kPadElems<float> == 0);
+    CHECK(layer.b_offset % simd::kPadElems<float> == 0);
+  }
+}
+
+TEST_CASE("an MLP with a zero width or a context for no samples throws, naming the value") {
+  CHECK_THROWS_WITH_AS(Mlp(MlpSpec{0, {256}, 1}), doctest::Contains("input width"),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(Mlp(MlpSpec{3, {256, 0}, 1}), doctest::Contains("got 0"),
+                       std::invalid_argument);
+  Mlp mlp({3, {4}, 1});
+  CHECK_THROWS_AS(MlpContext(mlp, 0), std::invalid_argument);
+}
