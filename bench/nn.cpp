@@ -4,6 +4,8 @@
 
 #include "bench/support/measure.hpp"
 #include "nn/kernels.hpp"
+#include "nn/mlp.hpp"
+#include "nn/reference.hpp"
 #include "simd/random.hpp"
 
 #include <tbb/parallel_for.h>
@@ -68,6 +70,178 @@ BENCHMARK(BM_dense_forward)
     ->ArgsProduct({{256}, {256}, {256, 1024}, {1, 2}})
     ->ArgNames({"out", "in", "batch", "threads"})
     ->UseRealTime();
+
+
+// Eigen's own float GEMM at the same shape, single-threaded (Eigen without OpenMP), for
+// the record: its speed is what vs_eigen's peer is made of.
+void BM_eigen_gemm(benchmark::State& state) {
+  const auto n = static_cast<Eigen::Index>(state.range(0));
+  using Mat = nn::ref::Matrix<float>;
+  const Mat a = Mat::Random(n, n), b = Mat::Random(n, n);
+  Mat c(n, n);
+  bench::Stopwatch watch;
+  for (auto _ : state) {
+    c.noalias() = a * b;
+    benchmark::DoNotOptimize(c.data());
+  }
+  const double flops = 2.0 * double(n) * double(n) * double(n) * double(state.iterations());
+  state.counters["GFLOPs"] = flops / watch.seconds() / 1e9;
+  state.counters["peak_frac"] = flops / watch.seconds() / fma_peak_flops(1);
+}
+BENCHMARK(BM_eigen_gemm)->Arg(256)->UseRealTime();
+
+// One layer's backward: dZ = dY * relu'(Y) with db, X^T, dW = dZ X^T, dX = W^T dZ.
+void BM_dense_backward(benchmark::State& state) {
+  const auto out = static_cast<std::size_t>(state.range(0));
+  const auto in = static_cast<std::size_t>(state.range(1));
+  const auto batch = static_cast<std::size_t>(state.range(2));
+  const int threads = static_cast<int>(state.range(3));
+  nn::Mlp mlp({in, {}, out, nn::Act::kRelu, nn::Act::kRelu});
+  mlp.init(1);
+  nn::MlpContext ctx(mlp, batch);
+  simd::Arena arena;
+  simd::MatView x = arena.alloc<float>(in, batch), dy = arena.alloc<float>(out, batch);
+  simd::fill_uniform(simd::Rng{1}, {1, 0}, x);
+  simd::fill_uniform(simd::Rng{1}, {2, 0}, dy);
+  nn::forward(mlp, x, batch, ctx);
+  const double seconds = bench::in_arena(threads, [&] {
+    bench::Stopwatch watch;
+    for (auto _ : state) {
+      nn::backward(mlp, ctx, dy, true, true);
+      benchmark::ClobberMemory();
+    }
+    return watch.seconds();
+  });
+  const double flops = 4.0 * out * in * batch * static_cast<double>(state.iterations());
+  state.counters["GFLOPs"] = flops / seconds / 1e9;
+  state.counters["peak_frac"] = flops / seconds / fma_peak_flops(threads);
+}
+BENCHMARK(BM_dense_backward)
+    ->ArgsProduct({{256}, {256}, {256, 1024}, {1, 2}})
+    ->ArgNames({"out", "in", "batch", "threads"})
+    ->UseRealTime();
+
+// Adam over one 256 x 256 layer's parameters: memory-bound, 4 streams in, 3 out.
+void BM_adam(benchmark::State& state) {
+  const auto n = static_cast<std::size_t>(state.range(0));
+  const int threads = static_cast<int>(state.range(1));
+  simd::Arena arena;
+  simd::MatView p = arena.alloc<float>(1, n), g = arena.alloc<float>(1, n),
+                m = arena.alloc<float>(1, n), v = arena.alloc<float>(1, n);
+  simd::fill_uniform(simd::Rng{1}, {1, 0}, g);
+  std::size_t t = 0;
+  const double seconds = bench::in_arena(threads, [&] {
+    bench::Stopwatch watch;
+    for (auto _ : state) {
+      nn::adam_step({}, ++t, p.ld, p.data, g.data, m.data, v.data);
+      benchmark::ClobberMemory();
+    }
+    return watch.seconds();
+  });
+  using Vec = nn::ref::Vector<float>;
+  Vec ep = Vec::Zero(static_cast<Eigen::Index>(n)), eg = Vec::Ones(static_cast<Eigen::Index>(n)),
+      em = ep, ev = ep;
+  std::size_t te = 0;
+  const double eigen_s = bench::seconds_per_call([&] {
+    nn::ref::adam_step<float>({}, ++te, ep, eg, em, ev);
+    benchmark::DoNotOptimize(ep.data());
+  }, 0.05, 3);
+  const double iters = static_cast<double>(state.iterations());
+  state.counters["GBps"] = 7.0 * sizeof(float) * n * iters / seconds / 1e9;
+  state.counters["vs_eigen"] = eigen_s * iters / seconds;
+}
+BENCHMARK(BM_adam)->ArgsProduct({{256 * 256}, {1, 2}})->ArgNames({"n", "threads"})->UseRealTime();
+
+// FLOPs of one training step: forward, dW of every layer, dX of every layer but the first.
+double step_flops(const nn::Mlp& mlp, std::size_t batch) {
+  double macs = 0;
+  for (std::size_t l = 0; l < mlp.layers().size(); ++l) {
+    const double layer = double(mlp.layers()[l].in) * double(mlp.layers()[l].out) * double(batch);
+    macs += (l == 0 ? 2.0 : 3.0) * layer;
+  }
+  return 2.0 * macs;
+}
+
+// The Eigen peer: the same step (forward, backward, Adam over every tensor) in float.
+double eigen_step_seconds(const nn::MlpSpec& spec, std::size_t batch) {
+  const std::string key = "eigen_step" + std::to_string(spec.in) + "_" + std::to_string(spec.out) +
+                          "_" + std::to_string(spec.hidden.front()) + "_" + std::to_string(batch);
+  return bench::cached(key, [&] {
+    nn::Mlp mlp(spec);
+    mlp.init(1);
+    nn::ref::EigenMlp<float> eig(mlp);
+    using Mat = nn::ref::Matrix<float>;
+    using Vec = nn::ref::Vector<float>;
+    const Mat x = Mat::Random(static_cast<Eigen::Index>(spec.in), static_cast<Eigen::Index>(batch));
+    const Mat d = Mat::Random(static_cast<Eigen::Index>(spec.out), static_cast<Eigen::Index>(batch));
+    std::vector<Vec> pw, pb, mw, vw, mb, vb;
+    for (std::size_t l = 0; l < eig.w.size(); ++l) {
+      pw.push_back(Eigen::Map<Vec>(eig.w[l].data(), eig.w[l].size()));
+      pb.push_back(eig.b[l]);
+      mw.push_back(Vec::Zero(eig.w[l].size()));
+      vw.push_back(Vec::Zero(eig.w[l].size()));
+      mb.push_back(Vec::Zero(eig.b[l].size()));
+      vb.push_back(Vec::Zero(eig.b[l].size()));
+    }
+    std::size_t t = 0;
+    return bench::seconds_per_call([&] {
+      eig.forward(x);
+      eig.backward(d);
+      ++t;
+      for (std::size_t l = 0; l < eig.w.size(); ++l) {
+        Eigen::Map<Vec> w(eig.w[l].data(), eig.w[l].size());
+        Eigen::Map<Vec> dw(eig.dw[l].data(), eig.dw[l].size());
+        Vec wv = w, dwv = dw;
+        nn::ref::adam_step<float>({}, t, wv, dwv, mw[l], vw[l]);
+        w = wv;
+        nn::ref::adam_step<float>({}, t, eig.b[l], eig.db[l], mb[l], vb[l]);
+      }
+      benchmark::DoNotOptimize(eig.w.back().data());
+    }, 0.2, 3);
+  });
+}
+
+// One training step of a network: forward, backward with parameter gradients, Adam.
+void run_train_step(benchmark::State& state, const nn::MlpSpec& spec) {
+  const auto batch = static_cast<std::size_t>(state.range(0));
+  const int threads = static_cast<int>(state.range(1));
+  nn::Mlp mlp(spec);
+  mlp.init(1);
+  nn::MlpContext ctx(mlp, batch);
+  simd::Arena arena;
+  simd::MatView x = arena.alloc<float>(spec.in, batch), d = arena.alloc<float>(spec.out, batch);
+  simd::MatView m = arena.alloc<float>(1, mlp.size()), v = arena.alloc<float>(1, mlp.size());
+  simd::fill_uniform(simd::Rng{1}, {1, 0}, x);
+  simd::fill_uniform(simd::Rng{1}, {2, 0}, d);
+  std::size_t t = 0;
+  const double seconds = bench::in_arena(threads, [&] {
+    bench::Stopwatch watch;
+    for (auto _ : state) {
+      nn::forward(mlp, x, batch, ctx);
+      nn::backward(mlp, ctx, d, true, false);
+      nn::adam_step({}, ++t, mlp.size(), mlp.params().data(), mlp.grads().data(), m.data, v.data);
+    }
+    return watch.seconds();
+  });
+  const double iters = static_cast<double>(state.iterations());
+  state.counters["us_per_step"] = seconds / iters * 1e6;
+  state.counters["GFLOPs"] = step_flops(mlp, batch) * iters / seconds / 1e9;
+  state.counters["peak_frac"] = step_flops(mlp, batch) * iters / seconds / fma_peak_flops(threads);
+  state.counters["vs_eigen"] = eigen_step_seconds(spec, batch) * iters / seconds;
+}
+
+void BM_critic_step_halfcheetah(benchmark::State& state) {
+  run_train_step(state, {17 + 6, {256, 256}, 1});
+}
+void BM_actor_step_halfcheetah(benchmark::State& state) {
+  run_train_step(state, {17, {256, 256}, 12});
+}
+void BM_critic_step_toyhop(benchmark::State& state) { run_train_step(state, {2 + 2 + 1, {64, 64}, 1}); }
+void BM_actor_step_toyhop(benchmark::State& state) { run_train_step(state, {2 + 1, {64, 64}, 4}); }
+BENCHMARK(BM_critic_step_halfcheetah)->ArgsProduct({{256}, {1, 2}})->ArgNames({"batch", "threads"})->UseRealTime();
+BENCHMARK(BM_actor_step_halfcheetah)->ArgsProduct({{256}, {1, 2}})->ArgNames({"batch", "threads"})->UseRealTime();
+BENCHMARK(BM_critic_step_toyhop)->ArgsProduct({{256}, {1, 2}})->ArgNames({"batch", "threads"})->UseRealTime();
+BENCHMARK(BM_actor_step_toyhop)->ArgsProduct({{256}, {1, 2}})->ArgNames({"batch", "threads"})->UseRealTime();
 
 }  // namespace
 

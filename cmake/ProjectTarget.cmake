@@ -6,6 +6,11 @@ function(mas_target_defaults target)
   # a * b + c is rounded twice unless a kernel asks for xsimd::fma: the scalar references
   # and the kernels then compute the same IEEE operations, whatever the optimiser fuses.
   target_compile_options(${target} PUBLIC -ffp-contract=off)
+  # GCC 12's -Wmaybe-uninitialized fires on its own AVX-512 intrinsics once Eigen or xsimd
+  # inline them, and on std::vector initializer lists; none of it is about this project.
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+    target_compile_options(${target} PRIVATE -Wno-maybe-uninitialized)
+  endif()
 
   if(MAS_WERROR)
     target_compile_options(${target} PRIVATE -Werror)

@@ -2,10 +2,6 @@
 
 #include "simd/parallel.hpp"
 
-#include <tbb/blocked_range.h>
-#include <tbb/parallel_for.h>
-#include <tbb/partitioner.h>
-
 #include <cmath>
 
 namespace mas::nn {
@@ -21,11 +17,6 @@ using simd::store;
 // 6 x 4 = 24 accumulators + 4 column loads + 1 broadcast fit AVX-512's 32 registers.
 constexpr int kRows = kLanes >= 16 ? 6 : 4;
 constexpr int kRegs = kLanes >= 16 ? 4 : 3;
-// A task: kTileRowBlocks micro-rows x kTileRegBlocks micro-columns of the output.
-constexpr std::size_t kTileRowBlocks = 8;
-constexpr std::size_t kTileRegBlocks = 1;
-// Below this many multiply-adds a product runs on the calling thread.
-constexpr std::size_t kSerialMacs = std::size_t{1} << 17;
 
 template <Act A>
 inline Batch activate(Batch z) {
@@ -45,14 +36,17 @@ inline void micro_kernel(std::size_t k, StridedMatrix a, const float* x, std::si
   const float* ap = a.data;
   for (std::size_t p = 0; p < k; ++p, ap += a.col_stride, x += ldx) {
     Batch xv[C];
-    for (int c = 0; c < C; ++c) xv[c] = load(x + c * kLanes);
+    for (int c = 0; c < C; ++c)
+      xv[c] = load(x + c * kLanes);
     for (int r = 0; r < R; ++r) {
       const Batch w(ap[r * a.row_stride]);
-      for (int c = 0; c < C; ++c) acc[r][c] = xsimd::fma(w, xv[c], acc[r][c]);
+      for (int c = 0; c < C; ++c)
+        acc[r][c] = xsimd::fma(w, xv[c], acc[r][c]);
     }
   }
   for (int r = 0; r < R; ++r)
-    for (int c = 0; c < C; ++c) store(y + r * ldy + c * kLanes, activate<A>(acc[r][c]));
+    for (int c = 0; c < C; ++c)
+      store(y + r * ldy + c * kLanes, activate<A>(acc[r][c]));
 }
 
 template <int R, Act A>
@@ -61,10 +55,18 @@ inline void micro_dispatch_regs(int regs, std::size_t k, StridedMatrix a, const 
                                 bool accumulate) {
   static_assert(kRegs <= 4);
   switch (regs) {
-    case 4: if constexpr (kRegs >= 4) micro_kernel<R, 4, A>(k, a, x, ldx, bias, y, ldy, accumulate); break;
-    case 3: micro_kernel<R, 3, A>(k, a, x, ldx, bias, y, ldy, accumulate); break;
-    case 2: micro_kernel<R, 2, A>(k, a, x, ldx, bias, y, ldy, accumulate); break;
-    default: micro_kernel<R, 1, A>(k, a, x, ldx, bias, y, ldy, accumulate); break;
+    case 4:
+      if constexpr (kRegs >= 4) micro_kernel<R, 4, A>(k, a, x, ldx, bias, y, ldy, accumulate);
+      break;
+    case 3:
+      micro_kernel<R, 3, A>(k, a, x, ldx, bias, y, ldy, accumulate);
+      break;
+    case 2:
+      micro_kernel<R, 2, A>(k, a, x, ldx, bias, y, ldy, accumulate);
+      break;
+    default:
+      micro_kernel<R, 1, A>(k, a, x, ldx, bias, y, ldy, accumulate);
+      break;
   }
 }
 
@@ -74,57 +76,50 @@ inline void micro_dispatch(int rows, int regs, std::size_t k, StridedMatrix a, c
                            bool accumulate) {
   static_assert(kRows <= 6);
   switch (rows) {
-    case 6: if constexpr (kRows >= 6) micro_dispatch_regs<6, A>(regs, k, a, x, ldx, bias, y, ldy, accumulate); break;
-    case 5: if constexpr (kRows >= 5) micro_dispatch_regs<5, A>(regs, k, a, x, ldx, bias, y, ldy, accumulate); break;
-    case 4: micro_dispatch_regs<4, A>(regs, k, a, x, ldx, bias, y, ldy, accumulate); break;
-    case 3: micro_dispatch_regs<3, A>(regs, k, a, x, ldx, bias, y, ldy, accumulate); break;
-    case 2: micro_dispatch_regs<2, A>(regs, k, a, x, ldx, bias, y, ldy, accumulate); break;
-    default: micro_dispatch_regs<1, A>(regs, k, a, x, ldx, bias, y, ldy, accumulate); break;
+    case 6:
+      if constexpr (kRows >= 6)
+        micro_dispatch_regs<6, A>(regs, k, a, x, ldx, bias, y, ldy, accumulate);
+      break;
+    case 5:
+      if constexpr (kRows >= 5)
+        micro_dispatch_regs<5, A>(regs, k, a, x, ldx, bias, y, ldy, accumulate);
+      break;
+    case 4:
+      micro_dispatch_regs<4, A>(regs, k, a, x, ldx, bias, y, ldy, accumulate);
+      break;
+    case 3:
+      micro_dispatch_regs<3, A>(regs, k, a, x, ldx, bias, y, ldy, accumulate);
+      break;
+    case 2:
+      micro_dispatch_regs<2, A>(regs, k, a, x, ldx, bias, y, ldy, accumulate);
+      break;
+    default:
+      micro_dispatch_regs<1, A>(regs, k, a, x, ldx, bias, y, ldy, accumulate);
+      break;
   }
 }
 
 template <Act A>
-void gemm_tiles(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, const float* x,
-                std::size_t ldx, const float* bias, float* y, std::size_t ldy, bool accumulate) {
+void gemm_blocks(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, const float* x,
+                 std::size_t ldx, const float* bias, float* y, std::size_t ldy, bool accumulate) {
   const std::size_t regs = (n + kLanes - 1) / kLanes;
-  const std::size_t row_blocks = (m + kRows - 1) / kRows;
-  const std::size_t reg_blocks = (regs + kRegs - 1) / kRegs;
-  const std::size_t tile_rows = (row_blocks + kTileRowBlocks - 1) / kTileRowBlocks;
-  const std::size_t tile_cols = (reg_blocks + kTileRegBlocks - 1) / kTileRegBlocks;
-
-  auto run_tile = [&](std::size_t tile) {
-    const std::size_t tr = tile / tile_cols, tc = tile % tile_cols;
-    const std::size_t cb_end = std::min(reg_blocks, (tc + 1) * kTileRegBlocks);
-    const std::size_t rb_end = std::min(row_blocks, (tr + 1) * kTileRowBlocks);
-    for (std::size_t cb = tc * kTileRegBlocks; cb < cb_end; ++cb) {
-      const std::size_t r0 = cb * kRegs;
-      const int nregs = static_cast<int>(std::min<std::size_t>(kRegs, regs - r0));
-      for (std::size_t rb = tr * kTileRowBlocks; rb < rb_end; ++rb) {
-        const std::size_t i0 = rb * kRows;
-        const int nrows = static_cast<int>(std::min<std::size_t>(kRows, m - i0));
-        const StridedMatrix a_block{a.data + i0 * a.row_stride, a.row_stride, a.col_stride};
-        micro_dispatch<A>(nrows, nregs, k, a_block, x + r0 * kLanes, ldx,
-                          bias ? bias + i0 : nullptr, y + i0 * ldy + r0 * kLanes, ldy, accumulate);
-      }
+  // Column blocks outside, row blocks inside: one kRegs-wide panel of X stays in cache while
+  // every row block of A streams past it.
+  for (std::size_t r0 = 0; r0 < regs; r0 += kRegs) {
+    const int nregs = static_cast<int>(std::min<std::size_t>(kRegs, regs - r0));
+    for (std::size_t i0 = 0; i0 < m; i0 += kRows) {
+      const int nrows = static_cast<int>(std::min<std::size_t>(kRows, m - i0));
+      const StridedMatrix a_block{a.data + i0 * a.row_stride, a.row_stride, a.col_stride};
+      micro_dispatch<A>(nrows, nregs, k, a_block, x + r0 * kLanes, ldx, bias ? bias + i0 : nullptr,
+                        y + i0 * ldy + r0 * kLanes, ldy, accumulate);
     }
-  };
-
-  const std::size_t tiles = tile_rows * tile_cols;
-  if (m * n * k <= kSerialMacs || tiles == 1) {
-    for (std::size_t t = 0; t < tiles; ++t) run_tile(t);
-    return;
   }
-  tbb::parallel_for(
-      tbb::blocked_range<std::size_t>(0, tiles, 1),
-      [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t t = r.begin(); t != r.end(); ++t) run_tile(t);
-      },
-      tbb::simple_partitioner());
 }
 
 Batch lane_index() {
   alignas(simd::kAlignBytes) float lanes[kLanes];
-  for (std::size_t i = 0; i < kLanes; ++i) lanes[i] = static_cast<float>(i);
+  for (std::size_t i = 0; i < kLanes; ++i)
+    lanes[i] = static_cast<float>(i);
   return load(lanes);
 }
 
@@ -136,9 +131,15 @@ void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a,
   assert(!accumulate || (bias == nullptr && act == Act::kIdentity));
   if (m == 0 || n == 0) return;
   switch (act) {
-    case Act::kIdentity: gemm_tiles<Act::kIdentity>(m, n, k, a, x, ldx, bias, y, ldy, accumulate); break;
-    case Act::kRelu: gemm_tiles<Act::kRelu>(m, n, k, a, x, ldx, bias, y, ldy, accumulate); break;
-    case Act::kTanh: gemm_tiles<Act::kTanh>(m, n, k, a, x, ldx, bias, y, ldy, accumulate); break;
+    case Act::kIdentity:
+      gemm_blocks<Act::kIdentity>(m, n, k, a, x, ldx, bias, y, ldy, accumulate);
+      break;
+    case Act::kRelu:
+      gemm_blocks<Act::kRelu>(m, n, k, a, x, ldx, bias, y, ldy, accumulate);
+      break;
+    case Act::kTanh:
+      gemm_blocks<Act::kTanh>(m, n, k, a, x, ldx, bias, y, ldy, accumulate);
+      break;
   }
 }
 
@@ -146,51 +147,36 @@ void activation_backward(std::size_t m, std::size_t n, Act act, const float* y, 
                          float* dz, std::size_t ld, float* db) {
   const Batch iota = lane_index();
   const Batch limit(static_cast<float>(n));
-  auto rows = [&](std::size_t i0, std::size_t i1) {
-    for (std::size_t i = i0; i < i1; ++i) {
-      Batch sum(0.0f);
-      for (std::size_t j = 0; j < n; j += kLanes) {
-        const Batch yv = load(y + i * ld + j), dyv = load(dy + i * ld + j);
-        Batch d = dyv;
-        if (act == Act::kRelu) d = xsimd::select(yv > Batch(0.0f), dyv, Batch(0.0f));
-        if (act == Act::kTanh) d = dyv * (Batch(1.0f) - yv * yv);
-        d = xsimd::select(iota + Batch(static_cast<float>(j)) < limit, d, Batch(0.0f));
-        store(dz + i * ld + j, d);
-        sum += d;
-      }
-      if (db) db[i] = xsimd::hadd(sum);
+  for (std::size_t i = 0; i < m; ++i) {
+    Batch sum(0.0f);
+    for (std::size_t j = 0; j < n; j += kLanes) {
+      const Batch yv = load(y + i * ld + j), dyv = load(dy + i * ld + j);
+      Batch d = dyv;
+      if (act == Act::kRelu) d = xsimd::select(yv > Batch(0.0f), dyv, Batch(0.0f));
+      if (act == Act::kTanh) d = dyv * (Batch(1.0f) - yv * yv);
+      d = xsimd::select(iota + Batch(static_cast<float>(j)) < limit, d, Batch(0.0f));
+      store(dz + i * ld + j, d);
+      sum += d;
     }
-  };
-  if (m * n <= kSerialMacs / 8) {
-    rows(0, m);
-    return;
+    if (db) db[i] = xsimd::hadd(sum);
   }
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, m, 16),
-                    [&](const tbb::blocked_range<std::size_t>& r) { rows(r.begin(), r.end()); });
 }
 
 void transpose(std::size_t m, std::size_t n, const float* x, std::size_t ldx, float* xt,
                std::size_t ldxt) {
   constexpr std::size_t kBlock = 16;
-  auto block_rows = [&](std::size_t j0, std::size_t j1) {
-    for (std::size_t jb = j0; jb < j1; jb += kBlock) {
-      const std::size_t je = std::min(j1, jb + kBlock);
-      for (std::size_t ib = 0; ib < m; ib += kBlock) {
-        const std::size_t ie = std::min(m, ib + kBlock);
-        for (std::size_t j = jb; j < je; ++j)
-          for (std::size_t i = ib; i < ie; ++i) xt[j * ldxt + i] = x[i * ldx + j];
-      }
+  for (std::size_t jb = 0; jb < n; jb += kBlock) {
+    const std::size_t je = std::min(n, jb + kBlock);
+    for (std::size_t ib = 0; ib < m; ib += kBlock) {
+      const std::size_t ie = std::min(m, ib + kBlock);
       for (std::size_t j = jb; j < je; ++j)
-        for (std::size_t i = m; i < ldxt; ++i) xt[j * ldxt + i] = 0.0f;
+        for (std::size_t i = ib; i < ie; ++i)
+          xt[j * ldxt + i] = x[i * ldx + j];
     }
-  };
-  if (m * n <= kSerialMacs / 4) {
-    block_rows(0, n);
-    return;
+    for (std::size_t j = jb; j < je; ++j)
+      for (std::size_t i = m; i < ldxt; ++i)
+        xt[j * ldxt + i] = 0.0f;
   }
-  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, n, 64),
-                    [&](const tbb::blocked_range<std::size_t>& r) { block_rows(r.begin(), r.end()); },
-                    tbb::simple_partitioner());
 }
 
 void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, const float* g,

@@ -2,8 +2,9 @@
 // The fused dense-layer kernels. Activations are feature-major, (features x ld) with the
 // batch contiguous: lanes = samples. Every kernel is written once against xsimd.
 //
-// Determinism: each output element is computed by one task with a fixed summation order,
-// so results are bitwise the same on any number of threads.
+// The layer kernels are serial: callers split work into fixed sample chunks (nn::Mlp does),
+// so every output has one fixed summation order and results are bitwise the same on any
+// number of threads. Adam and Polyak averaging split the parameter buffer themselves.
 
 #include "simd/layout.hpp"
 
@@ -25,7 +26,7 @@ struct StridedMatrix {
 // Y = Y + A X               (accumulate = true; bias must be null and act kIdentity)
 //   A (m x k) strided, X (k x n) with leading dimension ldx, b (m) or null, Y (m x n) with ldy.
 //   Lanes = columns: columns [n, round_up(n, kLanes)) are computed too, so ldx and ldy must
-//   cover them (every Arena view does). Parallel over (row, column) tiles.
+//   cover them (every Arena view does).
 void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, const float* x,
                    std::size_t ldx, const float* bias, Act act, float* y, std::size_t ldy,
                    bool accumulate = false);

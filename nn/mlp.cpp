@@ -1,5 +1,6 @@
 #include "nn/mlp.hpp"
 
+#include "simd/parallel.hpp"
 #include "simd/random.hpp"
 
 #include <cmath>
@@ -60,62 +61,87 @@ void Mlp::init(uint64_t seed) {
   }
 }
 
-MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch) : max_batch_(max_batch) {
+MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch, bool training)
+    : max_batch_(max_batch), training_(training) {
   if (max_batch == 0) throw std::invalid_argument("MlpContext: max_batch must be >= 1, got 0");
   for (const DenseLayer& layer : mlp.layers()) {
     outputs_.push_back(arena_.alloc<float>(layer.out, max_batch));
-    deltas_.push_back(arena_.alloc<float>(layer.out, max_batch));
-    inputs_t_.push_back(arena_.alloc<float>(max_batch, layer.in));
+    if (training) {
+      deltas_.push_back(arena_.alloc<float>(layer.out, max_batch));
+      inputs_t_.push_back(arena_.alloc<float>(max_batch, layer.in));
+    }
   }
-  input_grad_ = arena_.alloc<float>(mlp.in_dim(), max_batch);
+  if (training) {
+    input_grad_ = arena_.alloc<float>(mlp.in_dim(), max_batch);
+    chunk_grads_ = arena_.alloc<float>(simd::chunk_count(max_batch, kBatchChunk) - 1, mlp.size());
+  }
 }
 
 void forward(const Mlp& mlp, simd::ConstMatView x, std::size_t batch, MlpContext& ctx) {
   assert(x.rows == mlp.in_dim() && batch <= ctx.max_batch_ && x.ld >= simd::padded(batch));
   ctx.batch_ = batch;
   ctx.input_ = x;
-  const float* in = x.data;
-  std::size_t ld_in = x.ld;
-  for (std::size_t l = 0; l < mlp.layers().size(); ++l) {
-    const DenseLayer& layer = mlp.layers()[l];
-    simd::MatView y = ctx.outputs_[l];
-    // Y = act(W X + b); lanes = samples
-    gemm_bias_act(layer.out, batch, layer.in, {mlp.weights(l), layer.ldw, 1}, in, ld_in,
-                  mlp.bias(l), layer.act, y.data, y.ld);
-    in = y.data;
-    ld_in = y.ld;
-  }
+  simd::parallel_chunks(batch, kBatchChunk, [&](std::size_t, std::size_t b, std::size_t e) {
+    const float* in = x.data + b;
+    std::size_t ld_in = x.ld;
+    for (std::size_t l = 0; l < mlp.layers().size(); ++l) {
+      const DenseLayer& layer = mlp.layers()[l];
+      simd::MatView y = ctx.outputs_[l];
+      // Y = act(W X + b); lanes = samples
+      gemm_bias_act(layer.out, e - b, layer.in, {mlp.weights(l), layer.ldw, 1}, in, ld_in,
+                    mlp.bias(l), layer.act, y.data + b, y.ld);
+      in = y.data + b;
+      ld_in = y.ld;
+    }
+  });
 }
 
 void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, bool param_grads,
               bool input_grad) {
+  assert(ctx.training_ && d_out.rows == mlp.out_dim() && d_out.ld == ctx.deltas_.back().ld);
   const std::size_t batch = ctx.batch_;
   const std::size_t layers = mlp.layers().size();
-  assert(d_out.rows == mlp.out_dim() && d_out.ld == ctx.deltas_.back().ld);
-  const float* dy = d_out.data;
-  for (std::size_t l = layers; l-- > 0;) {
-    const DenseLayer& layer = mlp.layers()[l];
-    simd::MatView dz = ctx.deltas_[l];
-    // dZ = dY * act'(Y); db = rowsum(dZ)
-    activation_backward(layer.out, batch, layer.act, ctx.outputs_[l].data, dy, dz.data, dz.ld,
-                        param_grads ? mlp.bias_grads(l) : nullptr);
-    const float* x = l == 0 ? ctx.input_.data : ctx.outputs_[l - 1].data;
-    const std::size_t ldx = l == 0 ? ctx.input_.ld : ctx.outputs_[l - 1].ld;
-    if (param_grads) {
-      // dW = dZ X^T, as dZ (out x batch) times X^T (batch x in); lanes = input features
-      simd::MatView xt = ctx.inputs_t_[l];
-      transpose(layer.in, batch, x, ldx, xt.data, xt.ld);
-      gemm_bias_act(layer.out, layer.in, batch, {dz.data, dz.ld, 1}, xt.data, xt.ld, nullptr,
-                    Act::kIdentity, mlp.weight_grads(l), layer.ldw);
+  simd::parallel_chunks(batch, kBatchChunk, [&](std::size_t chunk, std::size_t b, std::size_t e) {
+    const std::size_t n = e - b;
+    float* grads = chunk == 0 ? mlp.grads().data() : ctx.chunk_grads_.row(chunk - 1);
+    const float* dy = d_out.data + b;
+    for (std::size_t l = layers; l-- > 0;) {
+      const DenseLayer& layer = mlp.layers()[l];
+      float* dz = ctx.deltas_[l].data + b;
+      const std::size_t ld = ctx.deltas_[l].ld;
+      // dZ = dY * act'(Y); db = rowsum(dZ)
+      activation_backward(layer.out, n, layer.act, ctx.outputs_[l].data + b, dy, dz, ld,
+                          param_grads ? grads + layer.b_offset : nullptr);
+      if (param_grads) {
+        const float* x = l == 0 ? ctx.input_.data + b : ctx.outputs_[l - 1].data + b;
+        const std::size_t ldx = l == 0 ? ctx.input_.ld : ctx.outputs_[l - 1].ld;
+        // dW = dZ X^T, as dZ (out x n) times X^T (n x in); lanes = input features
+        simd::MatView xt = ctx.inputs_t_[l];
+        float* xt_chunk = xt.data + b * xt.ld;
+        transpose(layer.in, n, x, ldx, xt_chunk, xt.ld);
+        gemm_bias_act(layer.out, layer.in, n, {dz, ld, 1}, xt_chunk, xt.ld, nullptr,
+                      Act::kIdentity, grads + layer.w_offset, layer.ldw);
+      }
+      if (l > 0 || input_grad) {
+        // dX = W^T dZ; lanes = samples
+        simd::MatView dx = l == 0 ? ctx.input_grad_ : ctx.deltas_[l - 1];
+        gemm_bias_act(layer.in, n, layer.out, {mlp.weights(l), 1, layer.ldw}, dz, ld, nullptr,
+                      Act::kIdentity, dx.data + b, dx.ld);
+        dy = dx.data + b;
+      }
     }
-    if (l > 0 || input_grad) {
-      // dX = W^T dZ; lanes = samples
-      simd::MatView dx = l == 0 ? ctx.input_grad_ : ctx.deltas_[l - 1];
-      gemm_bias_act(layer.in, batch, layer.out, {mlp.weights(l), 1, layer.ldw}, dz.data, dz.ld,
-                    nullptr, Act::kIdentity, dx.data, dx.ld);
-      dy = dx.data;
+  });
+  const std::size_t chunks = simd::chunk_count(batch, kBatchChunk);
+  if (!param_grads || chunks <= 1) return;
+  // grads = chunk 0 + chunk 1 + ... in chunk order, element by element.
+  float* grads = mlp.grads().data();
+  simd::parallel_chunks(mlp.size(), 4096, [&](std::size_t, std::size_t i0, std::size_t i1) {
+    for (std::size_t c = 1; c < chunks; ++c) {
+      const float* part = ctx.chunk_grads_.row(c - 1);
+      for (std::size_t i = i0; i < i1; i += simd::kLanes)
+        simd::store(grads + i, simd::load(grads + i) + simd::load(part + i));
     }
-  }
+  });
 }
 
 }  // namespace mas::nn

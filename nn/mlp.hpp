@@ -10,6 +10,11 @@
 //
 // forward() keeps each layer's output in an MlpContext; backward() consumes it. The input
 // of forward() is not copied: it must stay unchanged until backward() has run.
+//
+// Parallelism is over fixed chunks of kBatchChunk samples: each chunk runs every layer for
+// its own columns without waiting for the others, and backward() gives each chunk its own
+// gradient buffer, summed in chunk order afterwards. Chunks depend on the batch size alone,
+// so results are bitwise the same on any number of threads.
 
 #include "nn/kernels.hpp"
 #include "simd/layout.hpp"
@@ -20,6 +25,9 @@
 #include <vector>
 
 namespace mas::nn {
+
+// Samples per parallel task: 8 AVX-512 registers, two column panels of the micro-kernel.
+inline constexpr std::size_t kBatchChunk = 128;
 
 struct MlpSpec {
   std::size_t in = 0;                // input features (alpha conditioning included)
@@ -77,7 +85,8 @@ class Mlp {
 // max_batch samples.
 class MlpContext {
  public:
-  MlpContext(const Mlp& mlp, std::size_t max_batch);
+  // training = false leaves out backward()'s buffers (for acting and evaluation).
+  MlpContext(const Mlp& mlp, std::size_t max_batch, bool training = true);
 
   std::size_t max_batch() const { return max_batch_; }
   std::size_t batch() const { return batch_; }
@@ -98,6 +107,8 @@ class MlpContext {
   std::vector<simd::MatView> deltas_;    // per layer (out_l x ld): dL/dY, then dZ in place
   std::vector<simd::MatView> inputs_t_;  // per layer (max_batch x padded(in_l)): X_l^T
   simd::MatView input_grad_;             // (in x ld)
+  simd::MatView chunk_grads_;            // (chunks - 1) x mlp.size(): chunks 1.. accumulate here
+  bool training_;
 };
 
 // Y = f(X) for the first `batch` columns of x (in x ld, ld >= padded(batch)).
