@@ -3,10 +3,14 @@
 // lanes = samples, so a batch from an environment or the replay buffer feeds a network
 // without a transpose.
 //
-// Parameters live in one flat, aligned buffer (and gradients in one of the same shape), in
-// layer order: W_l (out_l x ldw_l, row-major, ldw_l = padded(in_l), padding columns 0),
-// then b_l (padded(out_l)). Every block starts on a 64-byte boundary, so Adam and Polyak
-// averaging are single passes over the whole buffer.
+// An Mlp holds `members` networks of one spec that share their input: a twin critic is an
+// Mlp with two members, evaluated in one pass. Output rows are stacked by member: member k's
+// output is rows [k out, (k + 1) out).
+//
+// Parameters live in one flat, aligned buffer (and gradients in one of the same shape),
+// member after member, each in layer order: W_l (out_l x ldw_l, row-major,
+// ldw_l = padded(in_l), padding columns 0), then b_l (padded(out_l)). Every block starts on
+// a 64-byte boundary, so Adam and Polyak averaging are single passes over the whole buffer.
 //
 // forward() keeps each layer's output in an MlpContext; backward() consumes it. The input
 // of forward() is not copied: it must stay unchanged until backward() has run.
@@ -42,39 +46,50 @@ struct MlpSpec {
 
 struct DenseLayer {
   std::size_t in, out, ldw;
-  std::size_t w_offset, b_offset;  // into the flat parameter buffer
+  std::size_t w_offset, b_offset;  // into member 0's parameters
   Act act;
 };
 
 class Mlp {
  public:
-  explicit Mlp(MlpSpec spec);
+  explicit Mlp(MlpSpec spec, std::size_t members = 1);
 
   const MlpSpec& spec() const { return spec_; }
   const std::vector<DenseLayer>& layers() const { return layers_; }
+  std::size_t members() const { return members_; }
   std::size_t in_dim() const { return spec_.in; }
-  std::size_t out_dim() const { return spec_.out; }
+  std::size_t out_dim() const { return spec_.out; }             // per member
+  std::size_t member_size() const { return member_size_; }      // floats per member
 
-  // The flat buffers: size() floats each, a multiple of simd::kLanes.
+  // The flat buffers of all members: size() floats each, a multiple of simd::kLanes.
   std::span<float> params() { return {params_, size_}; }
   std::span<const float> params() const { return {params_, size_}; }
   std::span<float> grads() { return {grads_, size_}; }
   std::span<const float> grads() const { return {grads_, size_}; }
   std::size_t size() const { return size_; }
 
-  float* weights(std::size_t l) { return params_ + layers_[l].w_offset; }
-  const float* weights(std::size_t l) const { return params_ + layers_[l].w_offset; }
-  float* bias(std::size_t l) { return params_ + layers_[l].b_offset; }
-  const float* bias(std::size_t l) const { return params_ + layers_[l].b_offset; }
-  float* weight_grads(std::size_t l) { return grads_ + layers_[l].w_offset; }
-  float* bias_grads(std::size_t l) { return grads_ + layers_[l].b_offset; }
+  float* weights(std::size_t l, std::size_t k = 0) { return params_ + w_offset(l, k); }
+  const float* weights(std::size_t l, std::size_t k = 0) const { return params_ + w_offset(l, k); }
+  float* bias(std::size_t l, std::size_t k = 0) { return params_ + b_offset(l, k); }
+  const float* bias(std::size_t l, std::size_t k = 0) const { return params_ + b_offset(l, k); }
+  float* weight_grads(std::size_t l, std::size_t k = 0) { return grads_ + w_offset(l, k); }
+  float* bias_grads(std::size_t l, std::size_t k = 0) { return grads_ + b_offset(l, k); }
+  std::size_t w_offset(std::size_t l, std::size_t k) const {
+    return k * member_size_ + layers_[l].w_offset;
+  }
+  std::size_t b_offset(std::size_t l, std::size_t k) const {
+    return k * member_size_ + layers_[l].b_offset;
+  }
 
-  // PyTorch's nn.Linear default: W and b ~ U(-1/sqrt(in), 1/sqrt(in)), from simd::Rng(seed).
+  // PyTorch's nn.Linear default: W and b ~ U(-1/sqrt(in), 1/sqrt(in)), from simd::Rng(seed);
+  // members draw independently.
   void init(uint64_t seed);
 
  private:
   MlpSpec spec_;
+  std::size_t members_;
   std::vector<DenseLayer> layers_;
+  std::size_t member_size_ = 0;
   simd::Arena arena_;
   float* params_ = nullptr;
   float* grads_ = nullptr;
@@ -90,9 +105,9 @@ class MlpContext {
 
   std::size_t max_batch() const { return max_batch_; }
   std::size_t batch() const { return batch_; }
-  // (out x ld) the network's output after forward().
+  // (members out x ld) the network's output after forward().
   simd::ConstMatView output() const { return outputs_.back(); }
-  // (in x ld) d loss / d input after backward() with input_grad = true.
+  // (in x ld) d loss / d input after backward() with input_grad = true, summed over members.
   simd::ConstMatView input_grad() const { return input_grad_; }
 
  private:
@@ -103,18 +118,19 @@ class MlpContext {
   std::size_t batch_ = 0;
   simd::ConstMatView input_;             // (in x ld) as given to forward()
   simd::Arena arena_;
-  std::vector<simd::MatView> outputs_;   // per layer (out_l x ld)
-  std::vector<simd::MatView> deltas_;    // per layer (out_l x ld): dL/dY, then dZ in place
-  std::vector<simd::MatView> inputs_t_;  // per layer (max_batch x padded(in_l)): X_l^T
+  std::vector<simd::MatView> outputs_;   // per layer (members out_l x ld)
+  std::vector<simd::MatView> deltas_;    // per layer (members out_l x ld): dL/dY, then dZ
+  std::vector<simd::MatView> inputs_t_;  // per layer (members max_batch x padded(in_l)): X^T
   simd::MatView input_grad_;             // (in x ld)
+  simd::MatView member_input_grads_;     // (members in x ld) when members > 1
   simd::MatView chunk_grads_;            // (chunks - 1) x mlp.size(): chunks 1.. accumulate here
   bool training_;
 };
 
-// Y = f(X) for the first `batch` columns of x (in x ld, ld >= padded(batch)).
+// Y = f(X) for the first `batch` columns of x (in x ld, ld >= padded(batch)), every member.
 void forward(const Mlp& mlp, simd::ConstMatView x, std::size_t batch, MlpContext& ctx);
 
-// Back-propagates d_out = dL/dY (out x ld) through the last forward():
+// Back-propagates d_out = dL/dY (members out x ld) through the last forward():
 //   param_grads: overwrite mlp.grads() with dL/dparams of this batch;
 //   input_grad:  write dL/dX into ctx.input_grad().
 // Columns >= batch of d_out are ignored.

@@ -51,15 +51,16 @@ struct EigenMlp {
   Matrix<S> x;               // the last forward's input
   std::vector<Matrix<S>> y;  // the last forward's layer outputs
 
-  explicit EigenMlp(const Mlp& mlp) {
+  // Member k of mlp.
+  explicit EigenMlp(const Mlp& mlp, std::size_t k = 0) {
     for (std::size_t l = 0; l < mlp.layers().size(); ++l) {
       const DenseLayer& layer = mlp.layers()[l];
       Matrix<S> wl(layer.out, layer.in);
       Vector<S> bl(layer.out);
       for (std::size_t r = 0; r < layer.out; ++r) {
         for (std::size_t c = 0; c < layer.in; ++c)
-          wl(r, c) = static_cast<S>(mlp.weights(l)[r * layer.ldw + c]);
-        bl(r) = static_cast<S>(mlp.bias(l)[r]);
+          wl(r, c) = static_cast<S>(mlp.weights(l, k)[r * layer.ldw + c]);
+        bl(r) = static_cast<S>(mlp.bias(l, k)[r]);
       }
       w.push_back(wl);
       b.push_back(bl);

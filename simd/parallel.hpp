@@ -37,4 +37,16 @@ void parallel_chunks(std::size_t n, std::size_t chunk, Body&& body) {
       tbb::simple_partitioner());
 }
 
+// body(task) for task in [0, tasks), in parallel, one task at a time per thread. For work
+// whose split is fixed by the caller (network members x sample chunks, say).
+template <class Body>
+void parallel_tasks(std::size_t tasks, Body&& body) {
+  tbb::parallel_for(
+      tbb::blocked_range<std::size_t>(0, tasks, 1),
+      [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t t = r.begin(); t != r.end(); ++t) body(t);
+      },
+      tbb::simple_partitioner());
+}
+
 }  // namespace mas::simd

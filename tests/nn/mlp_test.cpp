@@ -198,3 +198,59 @@ TEST_CASE("an MLP with a zero width or a context for no samples throws, naming t
   Mlp mlp({3, {4}, 1});
   CHECK_THROWS_AS(MlpContext(mlp, 0), std::invalid_argument);
 }
+
+TEST_CASE("a twin network evaluates both members in one pass, each equal to its reference") {
+  for (std::size_t batch : {1u, 17u, 256u, 300u}) {
+    CAPTURE(batch);
+    Mlp twin({23, {37, 19}, 1, Act::kRelu, Act::kIdentity}, 2);
+    twin.init(21);
+    CHECK(twin.size() == 2 * twin.member_size());
+    CHECK(twin.weights(0, 0)[0] != twin.weights(0, 1)[0]);
+    MlpContext ctx(twin, batch);
+    simd::Arena arena;
+    simd::MatView x = arena.alloc<float>(23, batch), d_out = arena.alloc<float>(2, batch);
+    fill_signed(x, 7);
+    fill_signed(d_out, 8);
+    forward(twin, x, batch, ctx);
+    backward(twin, ctx, d_out, true, true);
+
+    ref::Matrix<double> dx_sum = ref::Matrix<double>::Zero(23, batch);
+    const ref::Matrix<double> xd = ref::to_matrix<double>(x, batch);
+    const ref::Matrix<double> dd = ref::to_matrix<double>(d_out, batch);
+    const ref::Matrix<double> q = ref::to_matrix<double>(ctx.output(), batch);
+    for (std::size_t k = 0; k < 2; ++k) {
+      CAPTURE(k);
+      ref::EigenMlp<double> eig(twin, k);
+      const ref::Matrix<double> y = eig.forward(xd);
+      CHECK(scaled_error(q.row(k), y) < 1e-5);
+      dx_sum += eig.backward(dd.row(k));
+      for (std::size_t l = 0; l < twin.layers().size(); ++l) {
+        const DenseLayer& layer = twin.layers()[l];
+        ref::Matrix<double> g(layer.out, layer.in);
+        for (std::size_t r = 0; r < layer.out; ++r)
+          for (std::size_t c = 0; c < layer.in; ++c) g(r, c) = twin.weight_grads(l, k)[r * layer.ldw + c];
+        CHECK(scaled_error(g, eig.dw[l]) < 1e-5);
+      }
+    }
+    CHECK(scaled_error(ref::to_matrix<double>(ctx.input_grad(), batch), dx_sum) < 1e-5);
+  }
+}
+
+TEST_CASE("a twin network's gradients are bitwise the same on 1 and 2 threads") {
+  const std::size_t batch = 384;
+  auto run = [&] {
+    Mlp twin({23, {64, 64}, 1, Act::kRelu, Act::kIdentity}, 2);
+    twin.init(5);
+    MlpContext ctx(twin, batch);
+    simd::Arena arena;
+    simd::MatView x = arena.alloc<float>(23, batch), d = arena.alloc<float>(2, batch);
+    fill_signed(x, 9);
+    fill_signed(d, 10);
+    forward(twin, x, batch, ctx);
+    backward(twin, ctx, d, true, true);
+    std::vector<float> out(twin.grads().begin(), twin.grads().end());
+    out.insert(out.end(), ctx.input_grad().data, ctx.input_grad().data + 23 * ctx.input_grad().ld);
+    return out;
+  };
+  CHECK(test::with_threads(1, run) == test::with_threads(2, run));
+}

@@ -1,0 +1,24 @@
+#include "nn/adam.hpp"
+
+#include <stdexcept>
+#include <string>
+
+namespace mas::nn {
+
+Adam::Adam(const Mlp& mlp, AdamConfig config) : config_(config), size_(mlp.size()) {
+  if (!(config.lr > 0.0f) || !(config.beta1 >= 0.0f && config.beta1 < 1.0f) ||
+      !(config.beta2 >= 0.0f && config.beta2 < 1.0f) || !(config.eps > 0.0f))
+    throw std::invalid_argument("Adam: need lr > 0, 0 <= beta1, beta2 < 1 and eps > 0; got lr " +
+                                std::to_string(config.lr) + ", betas " +
+                                std::to_string(config.beta1) + ", " + std::to_string(config.beta2) +
+                                ", eps " + std::to_string(config.eps));
+  m_ = arena_.alloc<float>(1, size_).data;
+  v_ = arena_.alloc<float>(1, size_).data;
+}
+
+void Adam::step(Mlp& mlp) {
+  assert(mlp.size() == size_);
+  adam_step(config_, ++steps_, size_, mlp.params().data(), mlp.grads().data(), m_, v_);
+}
+
+}  // namespace mas::nn

@@ -1,0 +1,190 @@
+#include "nn/serialize.hpp"
+
+#define XXH_INLINE_ALL
+#include <xxhash.h>
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <fstream>
+#include <iterator>
+#include <map>
+#include <stdexcept>
+
+namespace mas::nn {
+
+namespace {
+
+constexpr char kMagic[8] = {'M', 'A', 'S', 'C', 'K', 'P', 'T', '\0'};
+constexpr uint8_t kFloat32 = 1, kUint64 = 2;
+
+[[noreturn]] void fail(const std::filesystem::path& path, const std::string& what) {
+  throw std::runtime_error("checkpoint " + path.string() + ": " + what);
+}
+
+template <class T>
+void put(std::vector<char>& out, const T& value) {
+  const char* p = reinterpret_cast<const char*>(&value);
+  out.insert(out.end(), p, p + sizeof(T));
+}
+
+struct Payload {
+  uint8_t kind;
+  uint64_t count;
+  const char* data;
+};
+
+uint8_t kind_of(const Record& r) {
+  return std::holds_alternative<std::span<float>>(r.data) ? kFloat32 : kUint64;
+}
+
+// The bytes of a record's array, whichever its kind.
+std::span<char> bytes_of(const Record& r) {
+  return std::visit(
+      [](const auto& s) { return std::span<char>(reinterpret_cast<char*>(s.data()), s.size_bytes()); },
+      r.data);
+}
+
+uint64_t count_of(const Record& r) {
+  return std::visit([](const auto& s) { return static_cast<uint64_t>(s.size()); }, r.data);
+}
+
+void write_all(int fd, const std::vector<char>& bytes, const std::filesystem::path& path) {
+  std::size_t done = 0;
+  while (done < bytes.size()) {
+    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) fail(path, std::string("write failed: ") + std::strerror(errno));
+    done += static_cast<std::size_t>(n);
+  }
+}
+
+}  // namespace
+
+void save_records(const std::filesystem::path& path, const std::vector<Record>& records) {
+  std::vector<char> out(kMagic, kMagic + sizeof(kMagic));
+  put(out, kCheckpointVersion);
+  put(out, static_cast<uint32_t>(records.size()));
+  for (const Record& r : records) {
+    put(out, static_cast<uint32_t>(r.name.size()));
+    out.insert(out.end(), r.name.begin(), r.name.end());
+    const std::span<char> bytes = bytes_of(r);
+    put(out, kind_of(r));
+    put(out, count_of(r));
+    out.insert(out.end(), bytes.begin(), bytes.end());
+  }
+  put(out, static_cast<uint64_t>(XXH64(out.data(), out.size(), 0)));
+
+  const std::filesystem::path tmp = path.string() + ".tmp." + std::to_string(::getpid());
+  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd < 0) fail(path, "cannot create " + tmp.string() + ": " + std::strerror(errno));
+  try {
+    write_all(fd, out, tmp);
+    if (::fsync(fd) != 0) fail(tmp, std::string("fsync failed: ") + std::strerror(errno));
+  } catch (...) {
+    ::close(fd);
+    ::unlink(tmp.c_str());
+    throw;
+  }
+  ::close(fd);
+  if (::rename(tmp.c_str(), path.c_str()) != 0) {
+    const std::string err = std::strerror(errno);
+    ::unlink(tmp.c_str());
+    fail(path, "cannot rename " + tmp.string() + " over it: " + err);
+  }
+  const std::filesystem::path dir = path.has_parent_path() ? path.parent_path() : ".";
+  const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (dfd >= 0) {
+    ::fsync(dfd);
+    ::close(dfd);
+  }
+}
+
+void load_records(const std::filesystem::path& path, const std::vector<Record>& records) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) fail(path, "cannot open it (does the run directory hold a checkpoint?)");
+  const std::vector<char> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  const std::size_t header = sizeof(kMagic) + 2 * sizeof(uint32_t);
+  if (bytes.size() < header + sizeof(uint64_t))
+    fail(path, "truncated: " + std::to_string(bytes.size()) + " bytes is smaller than any checkpoint");
+  if (std::memcmp(bytes.data(), kMagic, sizeof(kMagic)) != 0) fail(path, "not a checkpoint file");
+
+  std::size_t pos = sizeof(kMagic);
+  auto take = [&](void* dst, std::size_t n) {
+    if (pos + n > bytes.size() - sizeof(uint64_t)) fail(path, "truncated or corrupted record table");
+    std::memcpy(dst, bytes.data() + pos, n);
+    pos += n;
+  };
+  uint32_t version = 0, count = 0;
+  take(&version, sizeof(version));
+  if (version != kCheckpointVersion)
+    fail(path, "format version " + std::to_string(version) + ", this build reads version " +
+                   std::to_string(kCheckpointVersion));
+  uint64_t stored = 0;
+  std::memcpy(&stored, bytes.data() + bytes.size() - sizeof(uint64_t), sizeof(stored));
+  if (stored != XXH64(bytes.data(), bytes.size() - sizeof(uint64_t), 0))
+    fail(path, "checksum mismatch: the file is truncated or corrupted");
+  take(&count, sizeof(count));
+
+  std::map<std::string, Payload> found;
+  for (uint32_t i = 0; i < count; ++i) {
+    uint32_t len = 0;
+    take(&len, sizeof(len));
+    std::string name(len, '\0');
+    take(name.data(), len);
+    Payload p{};
+    take(&p.kind, sizeof(p.kind));
+    take(&p.count, sizeof(p.count));
+    const uint64_t elem = p.kind == kFloat32 ? sizeof(float) : p.kind == kUint64 ? sizeof(uint64_t) : 0;
+    if (elem == 0) fail(path, "record '" + name + "' has unknown kind " + std::to_string(p.kind));
+    if (p.count > bytes.size() / elem) fail(path, "record '" + name + "' is larger than the file");
+    p.data = bytes.data() + pos;
+    pos += p.count * elem;
+    if (pos > bytes.size() - sizeof(uint64_t)) fail(path, "record '" + name + "' is truncated");
+    found[name] = p;
+  }
+
+  for (const Record& r : records) {
+    const auto it = found.find(r.name);
+    if (it == found.end()) fail(path, "has no record '" + r.name + "'");
+    const uint8_t kind = kind_of(r);
+    const std::span<char> dst = bytes_of(r);
+    if (it->second.kind != kind || it->second.count != count_of(r))
+      fail(path, "record '" + r.name + "' holds " + std::to_string(it->second.count) +
+                     " values of kind " + std::to_string(it->second.kind) + ", expected " +
+                     std::to_string(count_of(r)) + " of kind " + std::to_string(kind) +
+                     " (a checkpoint of another configuration?)");
+    if (r.must_match && std::memcmp(it->second.data, dst.data(), dst.size()) != 0)
+      fail(path, "record '" + r.name + "' differs from this configuration's");
+  }
+  if (found.size() != records.size())
+    fail(path, "holds " + std::to_string(found.size()) + " records, expected " +
+                   std::to_string(records.size()));
+
+  for (const Record& r : records) {
+    if (r.must_match) continue;
+    const std::span<char> dst = bytes_of(r);
+    std::memcpy(dst.data(), found.at(r.name).data, dst.size());
+  }
+}
+
+void append_records(std::vector<Record>& records, const std::string& prefix, Mlp& mlp,
+                    std::vector<uint64_t>& shape, Adam* adam) {
+  shape.assign({mlp.spec().in});
+  for (std::size_t h : mlp.spec().hidden) shape.push_back(h);
+  shape.push_back(mlp.spec().out);
+  shape.push_back(mlp.members());
+  shape.push_back(static_cast<uint64_t>(mlp.spec().hidden_act));
+  shape.push_back(static_cast<uint64_t>(mlp.spec().out_act));
+  records.push_back({prefix + ".shape", std::span<uint64_t>(shape), true});
+  records.push_back({prefix + ".params", mlp.params()});
+  if (adam) {
+    records.push_back({prefix + ".adam.m", adam->m()});
+    records.push_back({prefix + ".adam.v", adam->v()});
+    records.push_back({prefix + ".adam.steps", adam->steps()});
+  }
+}
+
+}  // namespace mas::nn

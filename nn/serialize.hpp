@@ -1,0 +1,48 @@
+#pragma once
+// Checkpoint files: named arrays of float32 or uint64 in one versioned, checksummed file.
+//
+//   "MASCKPT\0" | u32 format version | u32 record count
+//   per record:  u32 name length | name | u8 kind (1 float32, 2 uint64) | u64 count | data
+//   u64 XXH64 (seed 0) of every byte before it
+// Little-endian, as written by the machine that saved it.
+//
+// save() writes a temporary file next to the target, fsyncs it, renames it over the target
+// and fsyncs the directory: a crash at any moment leaves the old file or the new one, never
+// a mix. load() validates the whole file (magic, version, checksum, every record's name,
+// kind and size) before it copies anything, so a bad file changes nothing.
+
+#include "nn/adam.hpp"
+#include "nn/mlp.hpp"
+
+#include <cstdint>
+#include <filesystem>
+#include <span>
+#include <string>
+#include <variant>
+#include <vector>
+
+namespace mas::nn {
+
+inline constexpr uint32_t kCheckpointVersion = 1;
+
+// A named array: read from by save(), written into by load(). A record that must_match is
+// not loaded but checked: load() fails unless the file holds exactly these values.
+struct Record {
+  std::string name;
+  std::variant<std::span<float>, std::span<uint64_t>> data;
+  bool must_match = false;
+};
+
+// Throws std::runtime_error naming the path and what went wrong.
+void save_records(const std::filesystem::path& path, const std::vector<Record>& records);
+// Throws std::runtime_error naming the path and the first problem found; copies nothing then.
+// The file must hold exactly the given records (any order).
+void load_records(const std::filesystem::path& path, const std::vector<Record>& records);
+
+// The records of a network and, if given, its optimiser: <prefix>.shape (in, hidden...,
+// out, members; must_match, kept in `shape`, which must outlive the records),
+// <prefix>.params and <prefix>.adam.{m,v,steps}.
+void append_records(std::vector<Record>& records, const std::string& prefix, Mlp& mlp,
+                    std::vector<uint64_t>& shape, Adam* adam = nullptr);
+
+}  // namespace mas::nn

@@ -1,0 +1,134 @@
+#include "nn/serialize.hpp"
+
+#include "simd/random.hpp"
+
+#include <doctest/doctest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <stdexcept>
+#include <vector>
+
+using namespace mas;
+using namespace mas::nn;
+namespace fs = std::filesystem;
+
+namespace {
+
+struct TempDir {
+  fs::path path;
+  TempDir() {
+    path = fs::temp_directory_path() / ("mas_serialize_test_" + std::to_string(::getpid()));
+    fs::create_directories(path);
+  }
+  ~TempDir() { fs::remove_all(path); }
+};
+
+// A network after a few Adam steps, so that parameters, moments and the count are non-trivial.
+struct Trained {
+  Mlp mlp;
+  Adam adam;
+  std::vector<uint64_t> shape;
+  explicit Trained(MlpSpec spec, uint64_t seed) : mlp(spec, 2), adam(mlp) {
+    mlp.init(seed);
+    for (uint32_t t = 0; t < 3; ++t) {
+      simd::MatView g{mlp.grads().data(), 1, mlp.size(), mlp.size()};
+      simd::fill_uniform(simd::Rng{seed}, {99, t}, g);
+      adam.step(mlp);
+    }
+  }
+  std::vector<Record> records() {
+    std::vector<Record> r;
+    append_records(r, "critic", mlp, shape, &adam);
+    return r;
+  }
+};
+
+std::vector<char> read_file(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+void write_file(const fs::path& p, const std::vector<char>& bytes) {
+  std::ofstream(p, std::ios::binary).write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+}
+
+const MlpSpec kSpec{7, {33, 17}, 1};
+
+}  // namespace
+
+TEST_CASE("a checkpoint round-trips parameters, Adam moments and the step count bitwise") {
+  TempDir dir;
+  Trained a(kSpec, 1), b(kSpec, 2);
+  save_records(dir.path / "ckpt.bin", a.records());
+  load_records(dir.path / "ckpt.bin", b.records());
+  CHECK(std::equal(a.mlp.params().begin(), a.mlp.params().end(), b.mlp.params().begin()));
+  CHECK(std::equal(a.adam.m().begin(), a.adam.m().end(), b.adam.m().begin()));
+  CHECK(std::equal(a.adam.v().begin(), a.adam.v().end(), b.adam.v().begin()));
+  CHECK(b.adam.step_count() == 3);
+  CHECK(fs::directory_iterator(dir.path) != fs::directory_iterator());
+  for (const auto& e : fs::directory_iterator(dir.path)) CHECK(e.path().filename() == "ckpt.bin");
+}
+
+TEST_CASE("a truncated or corrupted checkpoint is refused and loads nothing") {
+  TempDir dir;
+  Trained a(kSpec, 1);
+  const fs::path good = dir.path / "good.bin", bad = dir.path / "bad.bin";
+  save_records(good, a.records());
+  const std::vector<char> bytes = read_file(good);
+  std::vector<std::vector<char>> broken;
+  for (std::size_t keep : {std::size_t{0}, std::size_t{10}, bytes.size() / 2, bytes.size() - 1})
+    broken.emplace_back(bytes.begin(), bytes.begin() + static_cast<std::ptrdiff_t>(keep));
+  for (std::size_t at : {std::size_t{9}, std::size_t{40}, bytes.size() / 2, bytes.size() - 3}) {
+    broken.push_back(bytes);
+    broken.back()[at] ^= 0x10;
+  }
+  for (const auto& b : broken) {
+    CAPTURE(b.size());
+    write_file(bad, b);
+    Trained target(kSpec, 7);
+    const std::vector<float> before(target.mlp.params().begin(), target.mlp.params().end());
+    CHECK_THROWS_WITH_AS(load_records(bad, target.records()), doctest::Contains(bad.c_str()),
+                         std::runtime_error);
+    CHECK(std::equal(before.begin(), before.end(), target.mlp.params().begin()));
+    CHECK(target.adam.step_count() == 3);
+  }
+}
+
+TEST_CASE("a checkpoint of another network shape is refused, naming the record") {
+  TempDir dir;
+  Trained a(kSpec, 1);
+  save_records(dir.path / "c.bin", a.records());
+  Trained wider({7, {33, 18}, 1}, 2);
+  CHECK_THROWS_WITH_AS(load_records(dir.path / "c.bin", wider.records()),
+                       doctest::Contains("critic.shape"), std::runtime_error);
+  // Same sizes everywhere, another activation: only the shape record tells them apart.
+  Trained tanh({7, {33, 17}, 1, Act::kTanh}, 3);
+  CHECK_THROWS_WITH_AS(load_records(dir.path / "c.bin", tanh.records()),
+                       doctest::Contains("differs from this configuration"), std::runtime_error);
+}
+
+TEST_CASE("a missing checkpoint names its path") {
+  Trained a(kSpec, 1);
+  CHECK_THROWS_WITH_AS(load_records("/nonexistent/ckpt.bin", a.records()),
+                       doctest::Contains("/nonexistent/ckpt.bin"), std::runtime_error);
+}
+
+TEST_CASE("saving over a checkpoint replaces it whole") {
+  TempDir dir;
+  Trained a(kSpec, 1), b(kSpec, 2), c(kSpec, 3);
+  save_records(dir.path / "c.bin", a.records());
+  save_records(dir.path / "c.bin", b.records());
+  load_records(dir.path / "c.bin", c.records());
+  CHECK(std::equal(b.mlp.params().begin(), b.mlp.params().end(), c.mlp.params().begin()));
+}
+
+TEST_CASE("Adam counts its steps and rejects a non-positive learning rate") {
+  Mlp mlp({3, {4}, 1});
+  Adam adam(mlp);
+  CHECK(adam.step_count() == 0);
+  adam.step(mlp);
+  CHECK(adam.step_count() == 1);
+  AdamConfig bad;
+  bad.lr = 0.0f;
+  CHECK_THROWS_WITH_AS(Adam(mlp, bad), doctest::Contains("lr 0.0"), std::invalid_argument);
+}
