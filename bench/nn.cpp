@@ -3,6 +3,7 @@
 // Eigen implementation of the same computation (counter vs_eigen).
 
 #include "bench/support/measure.hpp"
+#include "nn/adam.hpp"
 #include "nn/kernels.hpp"
 #include "nn/mlp.hpp"
 #include "nn/reference.hpp"
@@ -201,37 +202,43 @@ double eigen_step_seconds(const nn::MlpSpec& spec, std::size_t batch) {
   });
 }
 
-// One training step of a network: forward, backward with parameter gradients, Adam.
-void run_train_step(benchmark::State& state, const nn::MlpSpec& spec) {
+// One training step of a network: forward, backward with parameter gradients, Adam. With
+// two members (a twin critic) both are trained in the same pass; the Eigen peer trains each
+// member in turn.
+void run_train_step(benchmark::State& state, const nn::MlpSpec& spec, std::size_t members = 1) {
   const auto batch = static_cast<std::size_t>(state.range(0));
   const int threads = static_cast<int>(state.range(1));
-  nn::Mlp mlp(spec);
+  nn::Mlp mlp(spec, members);
   mlp.init(1);
+  nn::Adam adam(mlp);
   nn::MlpContext ctx(mlp, batch);
   simd::Arena arena;
-  simd::MatView x = arena.alloc<float>(spec.in, batch), d = arena.alloc<float>(spec.out, batch);
-  simd::MatView m = arena.alloc<float>(1, mlp.size()), v = arena.alloc<float>(1, mlp.size());
+  simd::MatView x = arena.alloc<float>(spec.in, batch);
+  simd::MatView d = arena.alloc<float>(members * spec.out, batch);
   simd::fill_uniform(simd::Rng{1}, {1, 0}, x);
   simd::fill_uniform(simd::Rng{1}, {2, 0}, d);
-  std::size_t t = 0;
   const double seconds = bench::in_arena(threads, [&] {
     bench::Stopwatch watch;
     for (auto _ : state) {
       nn::forward(mlp, x, batch, ctx);
       nn::backward(mlp, ctx, d, true, false);
-      nn::adam_step({}, ++t, mlp.size(), mlp.params().data(), mlp.grads().data(), m.data, v.data);
+      adam.step(mlp);
     }
     return watch.seconds();
   });
   const double iters = static_cast<double>(state.iterations());
+  const double flops = double(members) * step_flops(mlp, batch) * iters;
   state.counters["us_per_step"] = seconds / iters * 1e6;
-  state.counters["GFLOPs"] = step_flops(mlp, batch) * iters / seconds / 1e9;
-  state.counters["peak_frac"] = step_flops(mlp, batch) * iters / seconds / fma_peak_flops(threads);
-  state.counters["vs_eigen"] = eigen_step_seconds(spec, batch) * iters / seconds;
+  state.counters["GFLOPs"] = flops / seconds / 1e9;
+  state.counters["peak_frac"] = flops / seconds / fma_peak_flops(threads);
+  state.counters["vs_eigen"] = double(members) * eigen_step_seconds(spec, batch) * iters / seconds;
 }
 
 void BM_critic_step_halfcheetah(benchmark::State& state) {
   run_train_step(state, {17 + 6, {256, 256}, 1});
+}
+void BM_twin_critic_step_halfcheetah(benchmark::State& state) {
+  run_train_step(state, {17 + 6, {256, 256}, 1}, 2);
 }
 void BM_actor_step_halfcheetah(benchmark::State& state) {
   run_train_step(state, {17, {256, 256}, 12});
@@ -239,6 +246,7 @@ void BM_actor_step_halfcheetah(benchmark::State& state) {
 void BM_critic_step_toyhop(benchmark::State& state) { run_train_step(state, {2 + 2 + 1, {64, 64}, 1}); }
 void BM_actor_step_toyhop(benchmark::State& state) { run_train_step(state, {2 + 1, {64, 64}, 4}); }
 BENCHMARK(BM_critic_step_halfcheetah)->ArgsProduct({{256}, {1, 2}})->ArgNames({"batch", "threads"})->UseRealTime();
+BENCHMARK(BM_twin_critic_step_halfcheetah)->ArgsProduct({{256}, {1, 2}})->ArgNames({"batch", "threads"})->UseRealTime();
 BENCHMARK(BM_actor_step_halfcheetah)->ArgsProduct({{256}, {1, 2}})->ArgNames({"batch", "threads"})->UseRealTime();
 BENCHMARK(BM_critic_step_toyhop)->ArgsProduct({{256}, {1, 2}})->ArgNames({"batch", "threads"})->UseRealTime();
 BENCHMARK(BM_actor_step_toyhop)->ArgsProduct({{256}, {1, 2}})->ArgNames({"batch", "threads"})->UseRealTime();

@@ -87,6 +87,15 @@ MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch, bool training)
 }
 
 namespace {
+// Below this many multiply-adds per pass (about 10 us of one core) the chunks of a forward
+// or backward pass run on the calling thread: waking a second thread costs more than it
+// brings (measured on the ToyHop-sized 5 -> 64 -> 64 -> 1 critic at batch 256).
+constexpr double kParallelMacs = 2e6;
+
+bool worth_parallel(const Mlp& mlp, std::size_t batch) {
+  return double(mlp.size()) * double(batch) >= kParallelMacs;
+}
+
 // Rows [k rows, (k + 1) rows) of v: member k's block.
 template <class T>
 T* member_rows(const simd::View2D<T>& v, std::size_t k, std::size_t rows) {
@@ -114,7 +123,7 @@ void forward(const Mlp& mlp, simd::ConstMatView x, std::size_t batch, MlpContext
       in = y_chunk;
       ld_in = y.ld;
     }
-  });
+  }, worth_parallel(mlp, batch));
 }
 
 void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, bool param_grads,
@@ -168,7 +177,7 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, bool param_gr
         dy = dx;
       }
     }
-  });
+  }, worth_parallel(mlp, batch));
   if (input_grad && members > 1) {
     // dL/dX = sum over members, in member order.
     const std::size_t in = mlp.in_dim();

@@ -38,9 +38,15 @@ void parallel_chunks(std::size_t n, std::size_t chunk, Body&& body) {
 }
 
 // body(task) for task in [0, tasks), in parallel, one task at a time per thread. For work
-// whose split is fixed by the caller (network members x sample chunks, say).
+// whose split is fixed by the caller (network members x sample chunks, say). With
+// parallel = false the tasks run in order on the calling thread: the same results, without
+// waking another thread for work smaller than the wake-up.
 template <class Body>
-void parallel_tasks(std::size_t tasks, Body&& body) {
+void parallel_tasks(std::size_t tasks, Body&& body, bool parallel = true) {
+  if (!parallel || tasks <= 1) {
+    for (std::size_t t = 0; t < tasks; ++t) body(t);
+    return;
+  }
   tbb::parallel_for(
       tbb::blocked_range<std::size_t>(0, tasks, 1),
       [&](const tbb::blocked_range<std::size_t>& r) {
