@@ -44,21 +44,22 @@ double fma_peak_flops(int threads) {
   });
 }
 
+// One 256 -> 256 ReLU layer's forward pass through nn::forward (chunked over samples).
 void BM_dense_forward(benchmark::State& state) {
   const auto out = static_cast<std::size_t>(state.range(0));
   const auto in = static_cast<std::size_t>(state.range(1));
   const auto batch = static_cast<std::size_t>(state.range(2));
   const int threads = static_cast<int>(state.range(3));
+  nn::Mlp mlp({in, {}, out, nn::Act::kRelu, nn::Act::kRelu});
+  mlp.init(1);
+  nn::MlpContext ctx(mlp, batch, false);
   simd::Arena arena;
-  simd::MatView w = arena.alloc<float>(out, in), x = arena.alloc<float>(in, batch),
-                y = arena.alloc<float>(out, batch), b = arena.alloc<float>(1, out);
-  simd::fill_uniform(simd::Rng{1}, {0, 0}, w);
+  simd::MatView x = arena.alloc<float>(in, batch);
   simd::fill_uniform(simd::Rng{1}, {1, 0}, x);
   const double seconds = bench::in_arena(threads, [&] {
     bench::Stopwatch watch;
     for (auto _ : state) {
-      nn::gemm_bias_act(out, batch, in, {w.data, w.ld, 1}, x.data, x.ld, b.data, nn::Act::kRelu,
-                        y.data, y.ld);
+      nn::forward(mlp, x, batch, ctx);
       benchmark::ClobberMemory();
     }
     return watch.seconds();
@@ -153,6 +154,8 @@ void BM_adam(benchmark::State& state) {
 }
 BENCHMARK(BM_adam)->ArgsProduct({{256 * 256}, {1, 2}})->ArgNames({"n", "threads"})->UseRealTime();
 
+double eigen_step_instance_seconds(const nn::MlpSpec& spec, std::size_t batch);
+
 // FLOPs of one training step: forward, dW of every layer, dX of every layer but the first.
 double step_flops(const nn::Mlp& mlp, std::size_t batch) {
   double macs = 0;
@@ -163,43 +166,53 @@ double step_flops(const nn::Mlp& mlp, std::size_t batch) {
   return 2.0 * macs;
 }
 
-// The Eigen peer: the same step (forward, backward, Adam over every tensor) in float.
+// The Eigen peer: the same step (forward, backward, Adam over every tensor) in float, at
+// its best of three instances. Eigen's GEMM at 256 x 256 runs 3-4x slower when its operands
+// happen to sit at addresses that alias in the cache (seen here: 34 against 116 GFLOP/s in
+// BM_eigen_gemm between runs), so each instance is allocated after a differently sized
+// spacer and the fastest counts.
 double eigen_step_seconds(const nn::MlpSpec& spec, std::size_t batch) {
   const std::string key = "eigen_step" + std::to_string(spec.in) + "_" + std::to_string(spec.out) +
                           "_" + std::to_string(spec.hidden.front()) + "_" + std::to_string(batch);
   return bench::cached(key, [&] {
-    nn::Mlp mlp(spec);
-    mlp.init(1);
-    nn::ref::EigenMlp<float> eig(mlp);
-    using Mat = nn::ref::Matrix<float>;
-    using Vec = nn::ref::Vector<float>;
-    const Mat x = Mat::Random(static_cast<Eigen::Index>(spec.in), static_cast<Eigen::Index>(batch));
-    const Mat d = Mat::Random(static_cast<Eigen::Index>(spec.out), static_cast<Eigen::Index>(batch));
-    std::vector<Vec> pw, pb, mw, vw, mb, vb;
-    for (std::size_t l = 0; l < eig.w.size(); ++l) {
-      pw.push_back(Eigen::Map<Vec>(eig.w[l].data(), eig.w[l].size()));
-      pb.push_back(eig.b[l]);
-      mw.push_back(Vec::Zero(eig.w[l].size()));
-      vw.push_back(Vec::Zero(eig.w[l].size()));
-      mb.push_back(Vec::Zero(eig.b[l].size()));
-      vb.push_back(Vec::Zero(eig.b[l].size()));
+    double best = 1e300;
+    std::vector<std::vector<float>> spacers;
+    for (int instance = 0; instance < 3; ++instance) {
+      spacers.emplace_back(std::size_t(1000 + 4099 * instance));
+      best = std::min(best, eigen_step_instance_seconds(spec, batch));
     }
-    std::size_t t = 0;
-    return bench::seconds_per_call([&] {
-      eig.forward(x);
-      eig.backward(d);
-      ++t;
-      for (std::size_t l = 0; l < eig.w.size(); ++l) {
-        Eigen::Map<Vec> w(eig.w[l].data(), eig.w[l].size());
-        Eigen::Map<Vec> dw(eig.dw[l].data(), eig.dw[l].size());
-        Vec wv = w, dwv = dw;
-        nn::ref::adam_step<float>({}, t, wv, dwv, mw[l], vw[l]);
-        w = wv;
-        nn::ref::adam_step<float>({}, t, eig.b[l], eig.db[l], mb[l], vb[l]);
-      }
-      benchmark::DoNotOptimize(eig.w.back().data());
-    }, 0.2, 3);
+    return best;
   });
+}
+
+double eigen_step_instance_seconds(const nn::MlpSpec& spec, std::size_t batch) {
+  nn::Mlp mlp(spec);
+  mlp.init(1);
+  nn::ref::EigenMlp<float> eig(mlp);
+  using Mat = nn::ref::Matrix<float>;
+  using Vec = nn::ref::Vector<float>;
+  using Map = Eigen::Map<Vec>;
+  const Mat x = Mat::Random(static_cast<Eigen::Index>(spec.in), static_cast<Eigen::Index>(batch));
+  const Mat d = Mat::Random(static_cast<Eigen::Index>(spec.out), static_cast<Eigen::Index>(batch));
+  std::vector<Vec> mw, vw, mb, vb;
+  for (std::size_t l = 0; l < eig.w.size(); ++l) {
+    mw.push_back(Vec::Zero(eig.w[l].size()));
+    vw.push_back(Vec::Zero(eig.w[l].size()));
+    mb.push_back(Vec::Zero(eig.b[l].size()));
+    vb.push_back(Vec::Zero(eig.b[l].size()));
+  }
+  std::size_t t = 0;
+  return bench::seconds_per_call([&] {
+    eig.forward(x);
+    eig.backward(d);
+    ++t;
+    for (std::size_t l = 0; l < eig.w.size(); ++l) {
+      nn::ref::adam_step<float>({}, t, Map(eig.w[l].data(), eig.w[l].size()),
+                                Map(eig.dw[l].data(), eig.dw[l].size()), mw[l], vw[l]);
+      nn::ref::adam_step<float>({}, t, eig.b[l], eig.db[l], mb[l], vb[l]);
+    }
+    benchmark::DoNotOptimize(eig.w.back().data());
+  }, 0.2, 3);
 }
 
 // One training step of a network: forward, backward with parameter gradients, Adam. With

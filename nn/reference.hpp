@@ -97,8 +97,9 @@ struct EigenMlp {
 
 // Adam with bias correction over Eigen arrays, the same formula as nn::adam_step.
 template <class S>
-void adam_step(const AdamConfig& cfg, std::size_t t, Vector<S>& p, const Vector<S>& g,
-               Vector<S>& m, Vector<S>& v) {
+void adam_step(const AdamConfig& cfg, std::size_t t, Eigen::Ref<Vector<S>> p,
+               const Eigen::Ref<const Vector<S>>& g, Eigen::Ref<Vector<S>> m,
+               Eigen::Ref<Vector<S>> v) {
   const S step = S(cfg.lr) / (S(1) - std::pow(S(cfg.beta1), S(t)));
   const S inv_sqrt_bc2 = S(1) / std::sqrt(S(1) - std::pow(S(cfg.beta2), S(t)));
   m = S(cfg.beta1) * m + S(1 - cfg.beta1) * g;
