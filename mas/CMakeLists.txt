@@ -1,4 +1,9 @@
-# mas: the learners and the `mas` command. For now the command has only `demo`.
+# mas: alpha distributions, replay buffer, the SACV0 / SACV1 / MAS learner, and the `mas`
+# command. The only folder that knows both the networks and the environments.
+add_library(mas_core alpha_dist.cpp replay.cpp sac.cpp)
+target_link_libraries(mas_core PUBLIC nn batch_env fmt::fmt)
+mas_target_defaults(mas_core)
+
 add_executable(mas main.cpp)
-target_link_libraries(mas PRIVATE batch_env CLI11::CLI11 fmt::fmt)
+target_link_libraries(mas PRIVATE mas_core CLI11::CLI11)
 mas_target_defaults(mas)

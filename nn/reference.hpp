@@ -3,6 +3,7 @@
 // kernels are tested against (in double precision for gradient checks) and the peer they
 // are benchmarked against (in float). Column j of every matrix is sample j.
 
+#include "nn/gaussian.hpp"
 #include "nn/mlp.hpp"
 
 #include <Eigen/Dense>
@@ -105,6 +106,32 @@ void adam_step(const AdamConfig& cfg, std::size_t t, Eigen::Ref<Vector<S>> p,
   m = S(cfg.beta1) * m + S(1 - cfg.beta1) * g;
   v = S(cfg.beta2) * v + S(1 - cfg.beta2) * g.cwiseProduct(g);
   p.array() -= step * m.array() / (v.array().sqrt() * inv_sqrt_bc2 + S(cfg.eps));
+}
+
+// The squashed-Gaussian head for one sample, written from its definition: log N(u; mu,
+// sigma) minus the log-determinant of tanh, with no stabilising rewrite (exact in double
+// for |u| < 350). head: (2A) = (mu, raw log-std); eps: (A).
+template <class S>
+struct HeadSample {
+  Vector<S> action;
+  S log_prob = 0;
+};
+template <class S>
+HeadSample<S> squashed_gaussian(const Vector<S>& head, const Vector<S>& eps, LogStdBounds b) {
+  const Eigen::Index a = eps.size();
+  HeadSample<S> h;
+  h.action.resize(a);
+  for (Eigen::Index j = 0; j < a; ++j) {
+    const S log_std = S(b.lo) + S(b.hi - b.lo) * (std::tanh(head(a + j)) + S(1)) / S(2);
+    const S sigma = std::exp(log_std);
+    const S u = head(j) + sigma * eps(j);
+    const S z = (u - head(j)) / sigma;
+    const S log_normal = -S(0.5) * z * z - std::log(sigma) - S(0.5) * std::log(S(2) * S(M_PI));
+    // log(1 - tanh(u)^2) = -2 log cosh(u)
+    h.log_prob += log_normal + S(2) * std::log(std::cosh(u));
+    h.action(j) = std::tanh(u);
+  }
+  return h;
 }
 
 }  // namespace mas::nn::ref

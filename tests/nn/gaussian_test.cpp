@@ -1,5 +1,7 @@
 #include "nn/gaussian.hpp"
 
+#include "nn/reference.hpp"
+
 #include "simd/random.hpp"
 #include "tests/support/thread_counts.hpp"
 
@@ -14,26 +16,22 @@ using namespace mas::nn;
 
 namespace {
 
-// The head for one sample in double, written from the definitions: log N(u; mu, sigma)
-// minus the log-determinant of tanh, with no stabilising rewrite.
+// The double-precision definition (nn/reference.hpp) for sample i.
 struct HeadRef {
   std::vector<double> action;
   double log_prob = 0;
 };
 HeadRef head_ref(const std::vector<double>& mu, const std::vector<double>& raw,
                  const std::vector<double>& eps, LogStdBounds b) {
-  HeadRef h;
-  for (std::size_t j = 0; j < mu.size(); ++j) {
-    const double log_std = b.lo + (b.hi - b.lo) * (std::tanh(raw[j]) + 1.0) / 2.0;
-    const double sigma = std::exp(log_std);
-    const double u = mu[j] + sigma * eps[j];
-    const double z = (u - mu[j]) / sigma;
-    const double log_normal = -0.5 * z * z - std::log(sigma) - 0.5 * std::log(2.0 * M_PI);
-    // log(1 - tanh(u)^2) = log(sech(u)^2) = -2 log(cosh(u)), exact in double for |u| < 700
-    h.log_prob += log_normal + 2.0 * std::log(std::cosh(u));
-    h.action.push_back(std::tanh(u));
+  const auto a = static_cast<Eigen::Index>(mu.size());
+  ref::Vector<double> head(2 * a), e(a);
+  for (Eigen::Index j = 0; j < a; ++j) {
+    head(j) = mu[j];
+    head(a + j) = raw[j];
+    e(j) = eps[j];
   }
-  return h;
+  const auto s = ref::squashed_gaussian<double>(head, e, b);
+  return {std::vector<double>(s.action.data(), s.action.data() + a), s.log_prob};
 }
 
 struct Inputs {

@@ -1,0 +1,68 @@
+#pragma once
+// Distributions over the entropy coefficient alpha (paper, Table I and Section IV):
+//   Fixed(a)        alpha = a                        (SACV0; SACV1 before its alpha moves)
+//   Unif([lo, hi])  MAS1 [0, 2], MAS2 [0, 1], MAS5 [0, 0.5]
+//   Gamma(k, theta) shape-scale, mean k theta:       MAS6 (1, 0.17), MAS7 (1, 0.67)
+//   Proj([0, c])    the projection method:           MAS3 [0, 1], MAS4 [0, 2]
+//
+// Proj: alpha takes the grid values alpha_i = i c / M, i = 0..M, with probability
+// proportional to f_i = |dV/dalpha| at alpha_i, V(alpha) being the expected regular return
+// of pi(.|.; alpha). f is estimated by finite differences of V on the grid (one-sided at
+// the ends, central inside) and floored at kProjFloor times its mean, so that no alpha ever
+// loses all its mass while V is still being learned. Until set_projection() is first
+// called the weights are uniform over the grid.
+
+#include "simd/layout.hpp"
+#include "simd/random.hpp"
+
+#include <cstddef>
+#include <functional>
+#include <string>
+#include <vector>
+
+namespace mas {
+
+enum class AlphaKind { kFixed, kUniform, kGamma, kProjection };
+
+inline constexpr double kProjFloor = 0.01;
+
+struct AlphaDistSpec {
+  AlphaKind kind = AlphaKind::kFixed;
+  float a = 0.2f;  // Fixed: the value; Uniform: lo; Gamma: shape k; Proj: unused (lo = 0)
+  float b = 0.0f;  // Uniform: hi; Gamma: scale theta; Proj: c
+  std::size_t grid = 100;  // Proj: M
+
+  // Throws std::invalid_argument naming the parameter and its value.
+  void validate() const;
+  std::string describe() const;  // "Unif([0, 2])", "Gamma(1, 0.17)", ...
+};
+
+class AlphaDistribution {
+ public:
+  explicit AlphaDistribution(AlphaDistSpec spec);
+
+  const AlphaDistSpec& spec() const { return spec_; }
+  float mean() const;
+
+  // out[i] ~ P for i in [0, n), stream first_stream + i: one alpha per agent or sample.
+  void sample(const simd::Rng& rng, simd::DrawSite site, float* out, std::size_t n,
+              uint32_t first_stream = 0) const;
+  // One alpha (stream 0): one per minibatch.
+  float sample_one(const simd::Rng& rng, simd::DrawSite site) const;
+
+  // Proj only: the grid and its current probabilities.
+  const std::vector<float>& grid() const { return grid_; }
+  const std::vector<double>& probabilities() const { return probs_; }
+  // Proj only: value[i] = V(grid()[i]); recomputes the probabilities.
+  void set_projection(const std::vector<double>& value);
+
+ private:
+  float from_uniform(float u) const;  // Proj: inverse CDF of the discrete distribution
+
+  AlphaDistSpec spec_;
+  std::vector<float> grid_;
+  std::vector<double> probs_;
+  std::vector<double> cdf_;
+};
+
+}  // namespace mas

@@ -1,0 +1,91 @@
+#include "mas/replay.hpp"
+
+#include "mas/rng_purpose.hpp"
+
+#include <fmt/core.h>
+
+#include <algorithm>
+#include <cstring>
+#include <stdexcept>
+
+namespace mas {
+
+Minibatch::Minibatch(std::size_t obs_dim, std::size_t act_dim, std::size_t n) : batch(n) {
+  obs = arena_.alloc<float>(obs_dim, n);
+  action = arena_.alloc<float>(act_dim, n);
+  reward = arena_.alloc<float>(1, n);
+  next_obs = arena_.alloc<float>(obs_dim, n);
+  terminated = arena_.alloc<float>(1, n);
+}
+
+ReplayBuffer::ReplayBuffer(std::size_t obs_dim, std::size_t act_dim, std::size_t capacity)
+    : capacity_(capacity) {
+  if (obs_dim == 0 || act_dim == 0 || capacity == 0)
+    throw std::invalid_argument(fmt::format(
+        "replay buffer needs positive sizes, got obs_dim {}, act_dim {}, capacity {}", obs_dim,
+        act_dim, capacity));
+  obs_ = arena_.alloc<float>(obs_dim, capacity);
+  action_ = arena_.alloc<float>(act_dim, capacity);
+  reward_ = arena_.alloc<float>(1, capacity);
+  next_obs_ = arena_.alloc<float>(obs_dim, capacity);
+  terminated_ = arena_.alloc<float>(1, capacity);
+}
+
+void ReplayBuffer::add(simd::ConstMatView obs, simd::ConstMatView action,
+                       simd::ConstMatView reward, simd::ConstMatView next_obs,
+                       simd::ConstMatView terminated, std::size_t n) {
+  if (n > capacity_)
+    throw std::invalid_argument(
+        fmt::format("replay buffer of capacity {} cannot take {} transitions at once", capacity_, n));
+  assert(obs.rows == obs_.rows && action.rows == action_.rows && next_obs.rows == obs_.rows);
+  const std::size_t head = counters_[1];
+  const std::size_t first = std::min(n, capacity_ - head);  // columns before the wrap
+  auto copy = [&](simd::ConstMatView src, simd::MatView dst) {
+    for (std::size_t r = 0; r < dst.rows; ++r) {
+      std::memcpy(dst.row(r) + head, src.row(r), first * sizeof(float));
+      std::memcpy(dst.row(r), src.row(r) + first, (n - first) * sizeof(float));
+    }
+  };
+  copy(obs, obs_);
+  copy(action, action_);
+  copy(reward, reward_);
+  copy(next_obs, next_obs_);
+  copy(terminated, terminated_);
+  counters_[1] = (head + n) % capacity_;
+  counters_[0] = std::min<uint64_t>(capacity_, counters_[0] + n);
+}
+
+void ReplayBuffer::sample(const simd::Rng& rng, uint32_t update, Minibatch& out) const {
+  assert(size() > 0);
+  const std::size_t batch = out.batch;
+  const uint64_t size = counters_[0];
+  alignas(simd::kAlignBytes) uint32_t words[simd::kLanes];
+  for (std::size_t j0 = 0; j0 < batch; j0 += simd::kLanes) {
+    simd::draw_block(rng, static_cast<uint32_t>(j0), {purpose(Purpose::kReplaySlot), update}, 0)
+        .w[0]
+        .store_aligned(words);
+    for (std::size_t l = 0; l < simd::kLanes && j0 + l < batch; ++l) {
+      const std::size_t src = static_cast<std::size_t>((uint64_t{words[l]} * size) >> 32);
+      const std::size_t j = j0 + l;
+      for (std::size_t r = 0; r < obs_.rows; ++r) {
+        out.obs(r, j) = obs_(r, src);
+        out.next_obs(r, j) = next_obs_(r, src);
+      }
+      for (std::size_t r = 0; r < action_.rows; ++r) out.action(r, j) = action_(r, src);
+      out.reward(0, j) = reward_(0, src);
+      out.terminated(0, j) = terminated_(0, src);
+    }
+  }
+}
+
+void ReplayBuffer::append_records(std::vector<nn::Record>& records, const std::string& prefix) {
+  auto span = [](simd::MatView v) { return std::span<float>(v.data, v.rows * v.ld); };
+  records.push_back({prefix + ".obs", span(obs_)});
+  records.push_back({prefix + ".action", span(action_)});
+  records.push_back({prefix + ".reward", span(reward_)});
+  records.push_back({prefix + ".next_obs", span(next_obs_)});
+  records.push_back({prefix + ".terminated", span(terminated_)});
+  records.push_back({prefix + ".counters", std::span<uint64_t>(counters_)});
+}
+
+}  // namespace mas

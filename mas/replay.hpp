@@ -1,0 +1,66 @@
+#pragma once
+// The replay buffer: a feature-major ring of transitions (s, a, r, s', terminated), one
+// column per transition, so a minibatch gathers straight into the networks' layout.
+//
+// s' is the observation the step reached (StepOutput::final_obs), so truncated episodes
+// bootstrap from their real last state; terminated marks the transitions that do not.
+
+#include "nn/serialize.hpp"
+#include "simd/layout.hpp"
+#include "simd/random.hpp"
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace mas {
+
+// A sampled minibatch: (rows x ld), ld = padded(batch).
+struct Minibatch {
+  Minibatch(std::size_t obs_dim, std::size_t act_dim, std::size_t batch);
+  std::size_t batch;
+  simd::MatView obs;         // (obs_dim x ld)
+  simd::MatView action;      // (act_dim x ld)
+  simd::MatView reward;      // (1 x ld)
+  simd::MatView next_obs;    // (obs_dim x ld)
+  simd::MatView terminated;  // (1 x ld) 1 or 0
+
+ private:
+  simd::Arena arena_;
+};
+
+class ReplayBuffer {
+ public:
+  // Throws std::invalid_argument for a zero dimension or capacity.
+  ReplayBuffer(std::size_t obs_dim, std::size_t act_dim, std::size_t capacity);
+
+  std::size_t size() const { return counters_[0]; }
+  std::size_t capacity() const { return capacity_; }
+  std::size_t obs_dim() const { return obs_.rows; }
+  std::size_t act_dim() const { return action_.rows; }
+
+  // Appends the first n columns as n transitions (n <= capacity), overwriting the oldest.
+  void add(simd::ConstMatView obs, simd::ConstMatView action, simd::ConstMatView reward,
+           simd::ConstMatView next_obs, simd::ConstMatView terminated, std::size_t n);
+
+  // Slot j of the minibatch holds transition (w_j size) >> 32, where w_j is the first Philox
+  // word of (stream j, Purpose::kReplaySlot, update): uniform, with replacement.
+  void sample(const simd::Rng& rng, uint32_t update, Minibatch& out) const;
+
+  // Checkpoint records <prefix>.{obs,action,reward,next_obs,terminated,counters}.
+  void append_records(std::vector<nn::Record>& records, const std::string& prefix);
+
+ private:
+  std::size_t capacity_;
+  simd::Arena arena_;
+  simd::MatView obs_;         // (obs_dim x capacity)
+  simd::MatView action_;      // (act_dim x capacity)
+  simd::MatView reward_;      // (1 x capacity)
+  simd::MatView next_obs_;    // (obs_dim x capacity)
+  simd::MatView terminated_;  // (1 x capacity)
+  std::array<uint64_t, 2> counters_ = {0, 0};  // size, head (next column written)
+};
+
+}  // namespace mas

@@ -1,0 +1,113 @@
+#include "mas/alpha_dist.hpp"
+
+#include <doctest/doctest.h>
+
+#include <cmath>
+#include <stdexcept>
+#include <vector>
+
+using namespace mas;
+
+namespace {
+
+struct Stats {
+  double mean, var, min, max;
+};
+Stats sample_stats(const AlphaDistribution& d, std::size_t n) {
+  simd::Arena arena;
+  simd::MatView v = arena.alloc<float>(1, n);
+  d.sample(simd::Rng{3}, {1, 0}, v.data, n);
+  double s = 0, s2 = 0, lo = 1e30, hi = -1e30;
+  for (std::size_t i = 0; i < n; ++i) {
+    s += v(0, i);
+    s2 += double(v(0, i)) * v(0, i);
+    lo = std::min(lo, double(v(0, i)));
+    hi = std::max(hi, double(v(0, i)));
+  }
+  const double mean = s / double(n);
+  return {mean, s2 / double(n) - mean * mean, lo, hi};
+}
+
+}  // namespace
+
+TEST_CASE("the paper's uniform and gamma alphas have the right range, mean and variance") {
+  const std::size_t n = 400000;
+  struct Case {
+    AlphaDistSpec spec;
+    double mean, var;
+  };
+  for (const Case& c : {Case{{AlphaKind::kUniform, 0.0f, 2.0f}, 1.0, 4.0 / 12},
+                        Case{{AlphaKind::kUniform, 0.0f, 0.5f}, 0.25, 0.25 / 12},
+                        Case{{AlphaKind::kGamma, 1.0f, 0.17f}, 0.17, 0.17 * 0.17},
+                        Case{{AlphaKind::kGamma, 1.0f, 0.67f}, 0.67, 0.67 * 0.67}}) {
+    CAPTURE(c.spec.describe());
+    AlphaDistribution d(c.spec);
+    const Stats s = sample_stats(d, n);
+    CHECK(std::fabs(s.mean - c.mean) < 5 * std::sqrt(c.var / n));
+    CHECK(s.var == doctest::Approx(c.var).epsilon(0.02));
+    CHECK(d.mean() == doctest::Approx(c.mean).epsilon(1e-6));
+    CHECK(s.min >= 0.0);
+    if (c.spec.kind == AlphaKind::kUniform) CHECK(s.max < c.spec.b);
+  }
+  AlphaDistribution fixed({AlphaKind::kFixed, 0.3f});
+  const Stats f = sample_stats(fixed, 100);
+  CHECK(f.min == doctest::Approx(0.3));
+  CHECK(f.max == doctest::Approx(0.3));
+}
+
+TEST_CASE("Proj concentrates alpha where the value changes fastest, floored everywhere") {
+  AlphaDistribution proj({AlphaKind::kProjection, 0.0f, 1.0f, 100});
+  REQUIRE(proj.grid().size() == 101);
+  CHECK(proj.grid().front() == 0.0f);
+  CHECK(proj.grid().back() == 1.0f);
+  // Before any value is known: uniform over the grid.
+  for (double p : proj.probabilities()) CHECK(p == doctest::Approx(1.0 / 101));
+
+  // V(alpha) = -alpha^2: |dV/dalpha| = 2 alpha, so P(alpha_i) is proportional to alpha_i
+  // (alpha_0 gets the floor instead of 0), and P(alpha > 0.5) is close to 3/4.
+  std::vector<double> v;
+  for (float a : proj.grid()) v.push_back(-double(a) * a);
+  proj.set_projection(v);
+  const auto& p = proj.probabilities();
+  double total = 0, upper = 0;
+  for (std::size_t i = 0; i < p.size(); ++i) {
+    total += p[i];
+    if (proj.grid()[i] > 0.5f) upper += p[i];
+    CHECK(p[i] > 0.0);
+  }
+  CHECK(total == doctest::Approx(1.0));
+  CHECK(p[80] / p[40] == doctest::Approx(2.0).epsilon(1e-3));
+  CHECK(upper == doctest::Approx(0.75).epsilon(0.02));
+
+  // Sampled frequencies follow the probabilities.
+  const std::size_t n = 200000;
+  simd::Arena arena;
+  simd::MatView s = arena.alloc<float>(1, n);
+  proj.sample(simd::Rng{5}, {2, 0}, s.data, n);
+  std::size_t above = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    above += s(0, i) > 0.5f;
+    REQUIRE(std::fabs(s(0, i) * 100.0f - std::round(s(0, i) * 100.0f)) < 1e-3f);  // on the grid
+  }
+  CHECK(double(above) / n == doctest::Approx(upper).epsilon(0.01));
+  CHECK(proj.mean() == doctest::Approx(2.0 / 3.0).epsilon(0.02));
+}
+
+TEST_CASE("a flat value leaves Proj uniform rather than undefined") {
+  AlphaDistribution proj({AlphaKind::kProjection, 0.0f, 2.0f, 10});
+  proj.set_projection(std::vector<double>(11, 5.0));
+  for (double p : proj.probabilities()) CHECK(p == doctest::Approx(1.0 / 11));
+  CHECK_THROWS_AS(proj.set_projection(std::vector<double>(3, 0.0)), std::invalid_argument);
+}
+
+TEST_CASE("invalid alpha distributions throw, naming the parameter") {
+  CHECK_THROWS_WITH_AS(AlphaDistribution({AlphaKind::kUniform, 1.0f, 0.5f}),
+                       doctest::Contains("[1, 0.5]"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(AlphaDistribution({AlphaKind::kGamma, 0.0f, 0.17f}),
+                       doctest::Contains("shape > 0"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(AlphaDistribution({AlphaKind::kFixed, -1.0f}), doctest::Contains("-1"),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(AlphaDistribution({AlphaKind::kProjection, 0.0f, 1.0f, 1}),
+                       doctest::Contains("grid M"), std::invalid_argument);
+  CHECK(AlphaDistSpec{AlphaKind::kGamma, 1.0f, 0.17f}.describe() == "Gamma(1, 0.17)");
+}

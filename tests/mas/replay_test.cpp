@@ -1,0 +1,77 @@
+#include "mas/replay.hpp"
+
+#include <doctest/doctest.h>
+
+#include <set>
+#include <stdexcept>
+
+using namespace mas;
+
+namespace {
+// n transitions whose every field encodes its id: obs = (id, -id), action = id / 10, ...
+struct Transitions {
+  simd::Arena arena;
+  simd::MatView obs, action, reward, next_obs, terminated;
+  Transitions(std::size_t n, float first_id) {
+    obs = arena.alloc<float>(2, n);
+    action = arena.alloc<float>(1, n);
+    reward = arena.alloc<float>(1, n);
+    next_obs = arena.alloc<float>(2, n);
+    terminated = arena.alloc<float>(1, n);
+    for (std::size_t i = 0; i < n; ++i) {
+      const float id = first_id + float(i);
+      obs(0, i) = id;
+      obs(1, i) = -id;
+      action(0, i) = id / 10;
+      reward(0, i) = 2 * id;
+      next_obs(0, i) = id + 0.5f;
+      next_obs(1, i) = -id - 0.5f;
+      terminated(0, i) = float(int(id) % 3 == 0);
+    }
+  }
+};
+}  // namespace
+
+TEST_CASE("the replay ring keeps the newest transitions and samples them whole") {
+  ReplayBuffer buffer(2, 1, 50);
+  for (int step = 0; step < 4; ++step) {
+    Transitions t(17, float(17 * step));
+    buffer.add(t.obs, t.action, t.reward, t.next_obs, t.terminated, 17);
+  }
+  CHECK(buffer.size() == 50);  // 68 added, the oldest 18 overwritten
+  Minibatch mb(2, 1, 1000);
+  buffer.sample(simd::Rng{1}, 0, mb);
+  std::set<int> seen;
+  for (std::size_t j = 0; j < mb.batch; ++j) {
+    const float id = mb.obs(0, j);
+    REQUIRE(id >= 18.0f);
+    REQUIRE(id < 68.0f);
+    REQUIRE(mb.obs(1, j) == -id);
+    REQUIRE(mb.action(0, j) == id / 10);
+    REQUIRE(mb.reward(0, j) == 2 * id);
+    REQUIRE(mb.next_obs(0, j) == id + 0.5f);
+    REQUIRE(mb.terminated(0, j) == float(int(id) % 3 == 0));
+    seen.insert(int(id));
+  }
+  CHECK(seen.size() == 50);  // 1000 uniform draws over 50 slots reach all of them
+}
+
+TEST_CASE("the same update index samples the same minibatch, another index another") {
+  ReplayBuffer buffer(2, 1, 100);
+  Transitions t(100, 0.0f);
+  buffer.add(t.obs, t.action, t.reward, t.next_obs, t.terminated, 100);
+  Minibatch a(2, 1, 33), b(2, 1, 33), c(2, 1, 33);
+  buffer.sample(simd::Rng{7}, 5, a);
+  buffer.sample(simd::Rng{7}, 5, b);
+  buffer.sample(simd::Rng{7}, 6, c);
+  CHECK(std::equal(a.obs.data, a.obs.data + 33, b.obs.data));
+  CHECK(!std::equal(a.obs.data, a.obs.data + 33, c.obs.data));
+}
+
+TEST_CASE("a replay buffer refuses zero sizes and batches larger than itself") {
+  CHECK_THROWS_WITH_AS(ReplayBuffer(0, 1, 10), doctest::Contains("obs_dim 0"), std::invalid_argument);
+  ReplayBuffer small(2, 1, 10);
+  Transitions t(17, 0.0f);
+  CHECK_THROWS_WITH_AS(small.add(t.obs, t.action, t.reward, t.next_obs, t.terminated, 17),
+                       doctest::Contains("17"), std::invalid_argument);
+}
