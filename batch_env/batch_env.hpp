@@ -20,11 +20,20 @@
 #include <cstddef>
 #include <cstdint>
 #include <memory>
+#include <span>
 #include <string>
+#include <utility>
+#include <variant>
 #include <string_view>
 #include <vector>
 
 namespace mas::env {
+
+// One named array of an environment's state (see BatchEnv::state()).
+struct StateArray {
+  std::string name;
+  std::variant<std::span<float>, std::span<uint64_t>> data;
+};
 
 struct EnvSpec {
   std::string name;
@@ -63,6 +72,9 @@ class BatchEnv {
   virtual void step(simd::ConstMatView actions, StepOutput& out) = 0;
   // Agents whose episode a numerical fault ended since reset.
   virtual uint64_t fault_count() const = 0;
+  // Every array that makes up the environment's state between steps, by name: what a
+  // checkpoint saves so that a resumed run steps on bitwise as if never stopped.
+  virtual std::vector<StateArray> state() = 0;
 };
 
 // The environments make_env knows, by name.

@@ -116,6 +116,15 @@ void ToyHop::step(simd::ConstMatView actions, StepOutput& out) {
   for (uint64_t f : chunk_faults_) faults_ += f;
 }
 
+std::vector<StateArray> ToyHop::state() {
+  auto whole = [](simd::MatView v) { return std::span<float>(v.data, v.rows * v.ld); };
+  return {{"x", whole(agent_x_)},
+          {"y", whole(agent_y_)},
+          {"step", whole(agent_step_)},
+          {"return", whole(agent_return_)},
+          {"faults", std::span<uint64_t>(&faults_, 1)}};
+}
+
 ToyHopReference::ToyHopReference(const ToyHopConfig& config) : config_(config) {
   config_.validate();
   agents_.resize(config_.num_agents);

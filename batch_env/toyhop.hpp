@@ -48,6 +48,7 @@ class ToyHop final : public BatchEnv {
   void reset(uint64_t seed, StepOutput& out) override;
   void step(simd::ConstMatView actions, StepOutput& out) override;
   uint64_t fault_count() const override { return faults_; }
+  std::vector<StateArray> state() override;
 
   // Agents per parallel task.
   static constexpr std::size_t kChunk = 8192;

@@ -12,6 +12,8 @@ endif()
 find_package(xsimd 8 REQUIRED)
 
 find_package(CLI11 2 REQUIRED)
+find_package(tomlplusplus 3 REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
 
 if(MAS_BUILD_TESTS OR MAS_BUILD_BENCH)
   find_package(Eigen3 3.4 REQUIRED NO_MODULE)

@@ -7,9 +7,10 @@ function(mas_target_defaults target)
   # and the kernels then compute the same IEEE operations, whatever the optimiser fuses.
   target_compile_options(${target} PUBLIC -ffp-contract=off)
   # GCC 12's -Wmaybe-uninitialized fires on its own AVX-512 intrinsics once Eigen or xsimd
-  # inline them, and on std::vector initializer lists; none of it is about this project.
+  # inline them, and on std::vector initializer lists; its -Wrestrict on std::string's
+  # operator+ (GCC PR 105329). None of it is about this project's code.
   if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
-    target_compile_options(${target} PRIVATE -Wno-maybe-uninitialized)
+    target_compile_options(${target} PRIVATE -Wno-maybe-uninitialized -Wno-restrict)
   endif()
 
   if(MAS_WERROR)

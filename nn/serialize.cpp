@@ -18,7 +18,7 @@ namespace mas::nn {
 namespace {
 
 constexpr char kMagic[8] = {'M', 'A', 'S', 'C', 'K', 'P', 'T', '\0'};
-constexpr uint8_t kFloat32 = 1, kUint64 = 2;
+constexpr uint8_t kFloat32 = 1, kUint64 = 2, kFloat64 = 3;
 
 [[noreturn]] void fail(const std::filesystem::path& path, const std::string& what) {
   throw std::runtime_error("checkpoint " + path.string() + ": " + what);
@@ -37,7 +37,12 @@ struct Payload {
 };
 
 uint8_t kind_of(const Record& r) {
-  return std::holds_alternative<std::span<float>>(r.data) ? kFloat32 : kUint64;
+  if (std::holds_alternative<std::span<float>>(r.data)) return kFloat32;
+  return std::holds_alternative<std::span<uint64_t>>(r.data) ? kUint64 : kFloat64;
+}
+
+uint64_t element_size(uint8_t kind) {
+  return kind == kFloat32 ? sizeof(float) : (kind == kUint64 || kind == kFloat64) ? 8 : 0;
 }
 
 // The bytes of a record's array, whichever its kind.
@@ -137,7 +142,7 @@ void load_records(const std::filesystem::path& path, const std::vector<Record>& 
     Payload p{};
     take(&p.kind, sizeof(p.kind));
     take(&p.count, sizeof(p.count));
-    const uint64_t elem = p.kind == kFloat32 ? sizeof(float) : p.kind == kUint64 ? sizeof(uint64_t) : 0;
+    const uint64_t elem = element_size(p.kind);
     if (elem == 0) fail(path, "record '" + name + "' has unknown kind " + std::to_string(p.kind));
     if (p.count > bytes.size() / elem) fail(path, "record '" + name + "' is larger than the file");
     p.data = bytes.data() + pos;

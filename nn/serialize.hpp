@@ -1,8 +1,9 @@
 #pragma once
-// Checkpoint files: named arrays of float32 or uint64 in one versioned, checksummed file.
+// Checkpoint files: named arrays of float32, uint64 or float64 in one versioned,
+// checksummed file.
 //
 //   "MASCKPT\0" | u32 format version | u32 record count
-//   per record:  u32 name length | name | u8 kind (1 float32, 2 uint64) | u64 count | data
+//   per record:  u32 name length | name | u8 kind (1 float32, 2 uint64, 3 float64) | u64 count | data
 //   u64 XXH64 (seed 0) of every byte before it
 // Little-endian, as written by the machine that saved it.
 //
@@ -29,7 +30,7 @@ inline constexpr uint32_t kCheckpointVersion = 1;
 // not loaded but checked: load() fails unless the file holds exactly these values.
 struct Record {
   std::string name;
-  std::variant<std::span<float>, std::span<uint64_t>> data;
+  std::variant<std::span<float>, std::span<uint64_t>, std::span<double>> data;
   bool must_match = false;
 };
 

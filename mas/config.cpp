@@ -1,0 +1,324 @@
+#include "mas/config.hpp"
+
+#include <fmt/core.h>
+#include <fmt/ranges.h>
+#include <toml++/toml.h>
+
+#include <fstream>
+#include <functional>
+#include <limits>
+#include <map>
+#include <regex>
+#include <sstream>
+#include <stdexcept>
+
+namespace mas {
+
+namespace {
+
+// The alpha distribution and the algorithm depend on each other: parse_config resolves
+// them after every key is read, from these raw values.
+struct Pending {
+  std::string alpha_dist = "unif(0, 2)";
+  float alpha = 0.2f;
+};
+
+using Setter =
+    std::function<void(TrainConfig&, Pending&, const toml::node&, const std::string& where)>;
+using Getter = std::function<std::string(const TrainConfig&)>;
+
+struct Key {
+  std::string name;  // section.key
+  std::string type;  // for messages and docs
+  std::string doc;
+  Setter set;
+  Getter get;
+};
+
+[[noreturn]] void bad(const std::string& where, const std::string& what) {
+  throw std::invalid_argument(where + ": " + what);
+}
+
+template <class T>
+std::string num(T v) {
+  if constexpr (std::is_floating_point_v<T>) {
+    std::string s = fmt::format("{}", v);
+    return s.find_first_of(".e") == std::string::npos && s.find("inf") == std::string::npos ? s + ".0" : s;
+  } else {
+    return fmt::format("{}", v);
+  }
+}
+
+double as_number(const toml::node& n, const std::string& where, bool integer) {
+  if (const auto* i = n.as_integer()) return static_cast<double>(i->get());
+  if (const auto* f = n.as_floating_point()) {
+    if (integer) bad(where, fmt::format("expected an integer, got {}", f->get()));
+    return f->get();
+  }
+  bad(where, std::string("expected ") + (integer ? "an integer" : "a number") + ", got a " +
+                 std::string(toml::impl::node_type_friendly_names[static_cast<int>(n.type())]));
+}
+
+template <class T, class Access>
+Key number_key_at(std::string name, std::string doc, Access access, double lo, double hi) {
+  constexpr bool integer = std::is_integral_v<T>;
+  const std::string type = integer ? "integer" : "float";
+  return {name, type, doc,
+          [=](TrainConfig& c, Pending&, const toml::node& n, const std::string& where) {
+            const double v = as_number(n, where, integer);
+            if (!(v >= lo && v <= hi)) bad(where, fmt::format("must be in [{}, {}], got {}", lo, hi, v));
+            access(c) = static_cast<T>(v);
+          },
+          [=](const TrainConfig& c) { return num(access(const_cast<TrainConfig&>(c))); }};
+}
+
+template <class T>
+Key number_key(std::string name, std::string doc, T TrainConfig::*field, double lo, double hi) {
+  return number_key_at<T>(std::move(name), std::move(doc), [field](TrainConfig& c) -> T& { return c.*field; }, lo, hi);
+}
+
+Key string_key(std::string name, std::string doc, std::vector<std::string> allowed,
+               std::function<void(TrainConfig&, const std::string&)> set,
+               std::function<std::string(const TrainConfig&)> get) {
+  return {name, "string", doc,
+          [=](TrainConfig& c, Pending&, const toml::node& n, const std::string& where) {
+            const auto* s = n.as_string();
+            if (!s) bad(where, "expected a string");
+            if (!allowed.empty() && std::find(allowed.begin(), allowed.end(), s->get()) == allowed.end())
+              bad(where, fmt::format("got \"{}\", allowed: {}", s->get(), fmt::join(allowed, ", ")));
+            set(c, s->get());
+          },
+          [=](const TrainConfig& c) { return "\"" + get(c) + "\""; }};
+}
+
+template <class T>
+Key list_key(std::string name, std::string doc, std::function<std::vector<T>&(TrainConfig&)> access,
+             double lo, double hi, std::size_t min_len) {
+  constexpr bool integer = std::is_integral_v<T>;
+  return {name, integer ? "integer list" : "float list", doc,
+          [=](TrainConfig& c, Pending&, const toml::node& n, const std::string& where) {
+            const auto* arr = n.as_array();
+            if (!arr) bad(where, "expected a list, e.g. [1, 2]");
+            if (arr->size() < min_len) bad(where, fmt::format("needs at least {} values", min_len));
+            std::vector<T> values;
+            for (std::size_t i = 0; i < arr->size(); ++i) {
+              const double v = as_number(*arr->get(i), where + "[" + std::to_string(i) + "]", integer);
+              if (!(v >= lo && v <= hi))
+                bad(where, fmt::format("values must be in [{}, {}], got {}", lo, hi, v));
+              values.push_back(static_cast<T>(v));
+            }
+            access(c) = values;
+          },
+          [=](const TrainConfig& c) {
+            std::vector<std::string> parts;
+            for (T v : access(const_cast<TrainConfig&>(c))) parts.push_back(num(v));
+            return fmt::format("[{}]", fmt::join(parts, ", "));
+          }};
+}
+
+std::string algo_name(AlphaMode m) {
+  return m == AlphaMode::kFixed ? "sacv0" : m == AlphaMode::kLearned ? "sacv1" : "mas";
+}
+
+const std::vector<Key>& keys() {
+  static const std::vector<Key> all = [] {
+    constexpr double kMaxU = 9.0e15;
+    std::vector<Key> k;
+    k.push_back(string_key("run.env", "environment", {"toyhop"},
+                           [](TrainConfig& c, const std::string& v) { c.env = v; },
+                           [](const TrainConfig& c) { return c.env; }));
+    k.push_back(number_key("run.seed", "random seed of everything", &TrainConfig::seed, 0, kMaxU));
+    k.push_back(number_key("run.num_agents", "agents stepped together", &TrainConfig::num_agents, 1, 1 << 20));
+    k.push_back(number_key("run.total_steps", "transitions (agent-steps) to collect", &TrainConfig::total_steps, 1, kMaxU));
+    k.push_back(number_key("run.warmup_steps", "transitions of uniform random actions first", &TrainConfig::warmup_steps, 0, kMaxU));
+    k.push_back(number_key("run.replay_ratio", "gradient updates per transition", &TrainConfig::replay_ratio, 1e-6, 1024));
+    k.push_back(number_key("run.replay_capacity", "transitions the replay buffer holds", &TrainConfig::replay_capacity, 1, 1e8));
+    k.push_back(number_key("run.eval_every", "transitions between evaluations", &TrainConfig::eval_every, 1, kMaxU));
+    k.push_back(number_key("run.eval_episodes", "episodes per evaluated alpha", &TrainConfig::eval_episodes, 1, 65536));
+    k.push_back(list_key<float>("run.eval_alphas", "alphas MAS is evaluated at ([] = 0 and the mean)",
+                                [](TrainConfig& c) -> std::vector<float>& { return c.eval_alphas; }, 0, 1e6, 0));
+    k.push_back(number_key("toyhop.episode_steps", "ToyHop episode length", &TrainConfig::toyhop_episode_steps, 1, 1 << 24));
+    k.push_back(number_key("toyhop.delta_max", "ToyHop longest hop", &TrainConfig::toyhop_delta_max, 1e-6, 1e6));
+    k.push_back(string_key("sac.algo", "sacv0 (fixed alpha), sacv1 (learned alpha) or mas", {"sacv0", "sacv1", "mas"},
+                           [](TrainConfig& c, const std::string& v) {
+                             c.sac.mode = v == "sacv0" ? AlphaMode::kFixed : v == "sacv1" ? AlphaMode::kLearned : AlphaMode::kSampled;
+                           },
+                           [](const TrainConfig& c) { return algo_name(c.sac.mode); }));
+    k.push_back(list_key<std::size_t>("sac.hidden", "hidden layer widths of every network",
+                                      [](TrainConfig& c) -> std::vector<std::size_t>& { return c.sac.hidden; }, 1, 65536, 1));
+    auto sac = [](auto field) { return [field](TrainConfig& c) -> auto& { return c.sac.*field; }; };
+    k.push_back(number_key_at<std::size_t>("sac.batch", "minibatch size", sac(&SacConfig::batch), 1, 1 << 20));
+    k.push_back(number_key_at<float>("sac.gamma", "discount", sac(&SacConfig::gamma), 0, 1));
+    k.push_back(number_key_at<float>("sac.tau", "Polyak rate of the target critics", sac(&SacConfig::tau), 1e-9, 1));
+    k.push_back(number_key_at<float>("sac.actor_lr", "Adam learning rate of the actor", sac(&SacConfig::actor_lr), 1e-12, 10));
+    k.push_back(number_key_at<float>("sac.critic_lr", "Adam learning rate of the critics", sac(&SacConfig::critic_lr), 1e-12, 10));
+    k.push_back(number_key_at<float>("sac.alpha_lr", "Adam learning rate of SACV1's log alpha", sac(&SacConfig::alpha_lr), 1e-12, 10));
+    k.push_back(number_key_at<float>("sac.reward_scale", "rewards are multiplied by this", sac(&SacConfig::reward_scale), 1e-9, 1e9));
+    k.push_back(number_key_at<float>("sac.target_entropy_offset", "SACV1 target entropy = -dim(A) + this",
+                                     sac(&SacConfig::target_entropy_offset), -1e6, 1e6));
+    k.push_back({"sac.alpha", "float", "SACV0's fixed alpha, SACV1's initial alpha",
+                 [](TrainConfig&, Pending& pending, const toml::node& n, const std::string& where) {
+                   const double v = as_number(n, where, false);
+                   if (!(v >= 0 && v <= 1e6)) bad(where, fmt::format("must be in [0, 1e6], got {}", v));
+                   pending.alpha = static_cast<float>(v);
+                 },
+                 [](const TrainConfig& c) { return num(c.sac.mode == AlphaMode::kSampled ? 0.2f : c.sac.alpha.a); }});
+    k.push_back({"sac.alpha_dist", "string", "MAS's P: unif(lo, hi), gamma(k, theta), proj(c) or fixed(a)",
+                 [](TrainConfig&, Pending& pending, const toml::node& n, const std::string& where) {
+                   const auto* s = n.as_string();
+                   if (!s) bad(where, "expected a string such as \"unif(0, 2)\"");
+                   pending.alpha_dist = s->get();
+                 },
+                 [](const TrainConfig& c) {
+                   return "\"" + (c.sac.mode == AlphaMode::kSampled ? format_alpha_dist(c.sac.alpha) : std::string("unif(0, 2)")) + "\"";
+                 }});
+    k.push_back(number_key_at<std::size_t>("sac.proj_grid", "grid points M of Proj([0, c])",
+                                           [](TrainConfig& c) -> std::size_t& { return c.sac.alpha.grid; }, 2, 100000));
+    k.push_back({"sac.alpha_per_sample", "bool", "MAS: one alpha per sample instead of per minibatch",
+                 [](TrainConfig& c, Pending&, const toml::node& n, const std::string& where) {
+                   const auto* b = n.as_boolean();
+                   if (!b) bad(where, "expected true or false");
+                   c.sac.alpha_per_sample = b->get();
+                 },
+                 [](const TrainConfig& c) { return std::string(c.sac.alpha_per_sample ? "true" : "false"); }});
+    k.push_back(string_key("sac.alpha_input", "MAS's alpha feature: log (log(alpha + 0.01)) or linear", {"log", "linear"},
+                           [](TrainConfig& c, const std::string& v) {
+                             c.sac.conditioning.input = v == "log" ? nn::AlphaInput::kLog : nn::AlphaInput::kLinear;
+                           },
+                           [](const TrainConfig& c) {
+                             return std::string(c.sac.conditioning.input == nn::AlphaInput::kLinear ? "linear" : "log");
+                           }));
+    k.push_back(number_key_at<float>("sac.log_std_min", "lower bound of the policy's log-std",
+                                     [](TrainConfig& c) -> float& { return c.sac.log_std.lo; }, -100, 100));
+    k.push_back(number_key_at<float>("sac.log_std_max", "upper bound of the policy's log-std",
+                                     [](TrainConfig& c) -> float& { return c.sac.log_std.hi; }, -100, 100));
+    return k;
+  }();
+  return all;
+}
+
+void apply(TrainConfig& c, Pending& pending, const std::string& name, const toml::node& value,
+           const std::string& where) {
+  for (const Key& k : keys())
+    if (k.name == name) return k.set(c, pending, value, where);
+  std::vector<std::string> names;
+  for (const Key& k : keys()) names.push_back(k.name);
+  bad(where, fmt::format("unknown key '{}'; known keys: {}", name, fmt::join(names, ", ")));
+}
+
+void walk(TrainConfig& c, Pending& pending, const toml::table& t, const std::string& prefix,
+          const std::string& source) {
+  for (const auto& [k, v] : t) {
+    const std::string name = prefix.empty() ? std::string(k.str()) : prefix + "." + std::string(k.str());
+    if (const auto* sub = v.as_table()) {
+      if (!prefix.empty()) bad(source, fmt::format("'{}': tables nest one level ([section] key = value)", name));
+      walk(c, pending, *sub, name, source);
+    } else {
+      if (prefix.empty()) bad(source, fmt::format("'{}' must sit in a section such as [run] or [sac]", name));
+      apply(c, pending, name, v, source + ": " + name);
+    }
+  }
+}
+
+}  // namespace
+
+AlphaDistSpec parse_alpha_dist(const std::string& text, std::size_t proj_grid) {
+  static const std::regex pattern(R"(\s*(unif|gamma|proj|fixed)\s*\(\s*([-+0-9.eE]+)\s*(?:,\s*([-+0-9.eE]+)\s*)?\)\s*)");
+  std::smatch m;
+  if (!std::regex_match(text, m, pattern))
+    throw std::invalid_argument(fmt::format(
+        "sac.alpha_dist: cannot read \"{}\"; write unif(lo, hi), gamma(k, theta), proj(c) or fixed(a)", text));
+  const std::string kind = m[1];
+  const bool two = m[3].matched;
+  const float x = std::stof(m[2]), y = two ? std::stof(m[3]) : 0.0f;
+  if ((kind == "unif" || kind == "gamma") != two)
+    throw std::invalid_argument(fmt::format("sac.alpha_dist: \"{}\" has the wrong number of parameters", text));
+  AlphaDistSpec s;
+  s.grid = proj_grid;
+  if (kind == "unif") s = {AlphaKind::kUniform, x, y, proj_grid};
+  if (kind == "gamma") s = {AlphaKind::kGamma, x, y, proj_grid};
+  if (kind == "proj") s = {AlphaKind::kProjection, 0.0f, x, proj_grid};
+  if (kind == "fixed") s = {AlphaKind::kFixed, x, 0.0f, proj_grid};
+  s.validate();
+  return s;
+}
+
+std::string format_alpha_dist(const AlphaDistSpec& s) {
+  switch (s.kind) {
+    case AlphaKind::kFixed: return fmt::format("fixed({})", s.a);
+    case AlphaKind::kUniform: return fmt::format("unif({}, {})", s.a, s.b);
+    case AlphaKind::kGamma: return fmt::format("gamma({}, {})", s.a, s.b);
+    case AlphaKind::kProjection: return fmt::format("proj({})", s.b);
+  }
+  return "";
+}
+
+TrainConfig parse_config(std::string_view text, const std::vector<std::string>& overrides,
+                         const std::string& source) {
+  TrainConfig c;
+  Pending pending;
+  toml::table table;
+  try {
+    table = toml::parse(text, source);
+  } catch (const toml::parse_error& e) {
+    bad(source, fmt::format("line {}: {}", e.source().begin.line, e.description()));
+  }
+  walk(c, pending, table, "", source);
+  for (const std::string& o : overrides) {
+    const auto eq = o.find('=');
+    if (eq == std::string::npos || eq == 0)
+      bad("--set " + o, "expected section.key=value, e.g. run.seed=3");
+    const std::string name = o.substr(0, eq);
+    toml::table one;
+    try {
+      one = toml::parse("v = " + o.substr(eq + 1));
+    } catch (const toml::parse_error&) {
+      // A bare word is a string: --set sac.algo=mas
+      one = toml::parse("v = \"" + o.substr(eq + 1) + "\"");
+    }
+    apply(c, pending, name, *one.get("v"), "--set " + name);
+  }
+  if (c.sac.mode == AlphaMode::kSampled) {
+    c.sac.alpha = parse_alpha_dist(pending.alpha_dist, c.sac.alpha.grid);
+  } else {
+    c.sac.alpha = {AlphaKind::kFixed, pending.alpha, 0.0f, c.sac.alpha.grid};
+  }
+  if (!(c.sac.log_std.lo < c.sac.log_std.hi))
+    bad(source, fmt::format("sac.log_std_min ({}) must be below sac.log_std_max ({})", c.sac.log_std.lo, c.sac.log_std.hi));
+  c.validate();
+  SacConfig probe = c.sac;
+  probe.obs_dim = probe.act_dim = 1;
+  probe.validate();
+  return c;
+}
+
+TrainConfig load_config(const std::filesystem::path& file, const std::vector<std::string>& overrides) {
+  std::ifstream in(file);
+  if (!in) throw std::invalid_argument(fmt::format("cannot read config file {}", file.string()));
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return parse_config(ss.str(), overrides, file.string());
+}
+
+std::string to_toml(const TrainConfig& c) {
+  std::string out, section;
+  for (const Key& k : keys()) {
+    const std::string s = k.name.substr(0, k.name.find('.'));
+    if (s != section) {
+      out += (section.empty() ? "" : "\n") + fmt::format("[{}]\n", s);
+      section = s;
+    }
+    out += fmt::format("{} = {}\n", k.name.substr(k.name.find('.') + 1), k.get(c));
+  }
+  return out;
+}
+
+std::vector<std::string> config_key_docs() {
+  const TrainConfig defaults;
+  std::vector<std::string> lines;
+  for (const Key& k : keys())
+    lines.push_back(fmt::format("{:<28} {:<13} {:<14} {}", k.name, k.type, k.get(defaults), k.doc));
+  return lines;
+}
+
+}  // namespace mas

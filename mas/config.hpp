@@ -1,0 +1,32 @@
+#pragma once
+// Experiment configs: TOML files (configs/) plus `--set section.key=value` overrides, parsed
+// into a TrainConfig. Every key is checked before any work starts: an unknown key, a value of
+// the wrong type or out of range fails with the key, what it got and what it allows.
+//
+// The keys, their types, defaults and meaning are listed by `mas keys` (config_key_docs()).
+
+#include "mas/trainer.hpp"
+
+#include <filesystem>
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace mas {
+
+// Throws std::invalid_argument naming the source, the key and the problem.
+TrainConfig parse_config(std::string_view toml_text, const std::vector<std::string>& overrides,
+                         const std::string& source = "config");
+TrainConfig load_config(const std::filesystem::path& file, const std::vector<std::string>& overrides);
+
+// The resolved config with every key, as TOML that parse_config() reads back to the same.
+std::string to_toml(const TrainConfig& config);
+
+// One line per key: "section.key  type  default  meaning".
+std::vector<std::string> config_key_docs();
+
+// "unif(0, 2)", "gamma(1, 0.17)", "proj(1)" or "fixed(0.2)", as the sac.alpha_dist key takes.
+AlphaDistSpec parse_alpha_dist(const std::string& text, std::size_t proj_grid);
+std::string format_alpha_dist(const AlphaDistSpec& spec);
+
+}  // namespace mas

@@ -1,0 +1,46 @@
+#pragma once
+// A run directory:
+//   config.toml     the resolved config, every key (what `mas train --resume` reads)
+//   metrics.csv     one row per evaluation and evaluated alpha
+//   summary.json    the final evaluation, totals and throughput
+//   checkpoint.bin  the whole training state, rewritten atomically after every evaluation
+//   *.png           plots, made by `mas plot` (scripts/plot.py)
+
+#include "mas/trainer.hpp"
+
+#include <filesystem>
+#include <string>
+#include <vector>
+
+namespace mas {
+
+class RunDirectory {
+ public:
+  // A new run: creates dir (refusing one that already holds a run) and writes config.toml.
+  static RunDirectory create(const std::filesystem::path& dir, const TrainConfig& config);
+  // An existing run, for --resume and eval: reads its config.toml.
+  static RunDirectory open(const std::filesystem::path& dir);
+
+  const std::filesystem::path& path() const { return dir_; }
+  const TrainConfig& config() const { return config_; }
+  std::filesystem::path checkpoint() const { return dir_ / "checkpoint.bin"; }
+  bool has_checkpoint() const;
+
+  void append_metrics(const std::vector<EvalRow>& rows);
+  void write_summary(const Trainer& trainer, const std::vector<EvalRow>& last) const;
+
+  // Checkpoints the trainer together with the length of metrics.csv it matches.
+  void save(Trainer& trainer);
+  // Restores the trainer and cuts metrics.csv back to the rows the checkpoint had seen.
+  void restore(Trainer& trainer);
+
+  static std::string csv_header();
+
+ private:
+  RunDirectory(std::filesystem::path dir, TrainConfig config);
+  std::filesystem::path dir_;
+  TrainConfig config_;
+  uint64_t metrics_bytes_ = 0;
+};
+
+}  // namespace mas

@@ -1,0 +1,210 @@
+#include "mas/trainer.hpp"
+
+#include "batch_env/toyhop.hpp"
+#include "mas/rng_purpose.hpp"
+
+#include <fmt/core.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <stdexcept>
+
+namespace mas {
+
+namespace {
+
+void copy_view(simd::ConstMatView src, simd::MatView dst) {
+  for (std::size_t r = 0; r < src.rows; ++r) std::memcpy(dst.row(r), src.row(r), src.ld * sizeof(float));
+}
+
+std::unique_ptr<env::BatchEnv> build_env(const TrainConfig& c, std::size_t agents) {
+  if (c.env == "toyhop") {
+    env::ToyHopConfig t;
+    t.num_agents = agents;
+    t.episode_steps = c.toyhop_episode_steps;
+    t.delta_max = c.toyhop_delta_max;
+    return std::make_unique<env::ToyHop>(t);
+  }
+  return env::make_env(c.env, agents);
+}
+
+}  // namespace
+
+void TrainConfig::validate() const {
+  auto bad = [](const std::string& what) { throw std::invalid_argument("train: " + what); };
+  if (num_agents == 0 || num_agents > (1u << 20)) bad(fmt::format("num_agents must be in [1, 2^20], got {}", num_agents));
+  if (total_steps == 0) bad("total_steps must be >= 1, got 0");
+  if (!(replay_ratio > 0.0) || replay_ratio > 1024.0) bad(fmt::format("replay_ratio must be in (0, 1024], got {}", replay_ratio));
+  if (replay_capacity < num_agents) bad(fmt::format("replay_capacity ({}) must hold one step of all {} agents", replay_capacity, num_agents));
+  if (eval_every == 0) bad("eval_every must be >= 1, got 0");
+  if (eval_episodes == 0 || eval_episodes > (1u << 16)) bad(fmt::format("eval_episodes must be in [1, 65536], got {}", eval_episodes));
+  for (float a : eval_alphas)
+    if (!(a >= 0.0f) || !std::isfinite(a)) bad(fmt::format("eval_alphas must be >= 0, got {}", a));
+}
+
+Trainer::Trainer(TrainConfig config) : config_(std::move(config)) {
+  config_.validate();
+  env_ = build_env(config_, config_.num_agents);
+  eval_env_ = build_env(config_, config_.eval_episodes);
+  const env::EnvSpec& spec = env_->spec();
+  config_.sac.obs_dim = spec.obs_dim;
+  config_.sac.act_dim = spec.act_dim;
+  const std::size_t act_batch = std::max(config_.num_agents, config_.eval_episodes);
+  learner_ = std::make_unique<SacLearner>(config_.sac, config_.seed, act_batch);
+  buffer_ = std::make_unique<ReplayBuffer>(spec.obs_dim, spec.act_dim, config_.replay_capacity);
+  out_ = std::make_unique<env::StepOutput>(spec, config_.num_agents);
+  eval_out_ = std::make_unique<env::StepOutput>(spec, config_.eval_episodes);
+  obs_ = arena_.alloc<float>(spec.obs_dim, config_.num_agents);
+  actions_ = arena_.alloc<float>(spec.act_dim, config_.num_agents);
+  agent_alpha_ = arena_.alloc<float>(1, config_.num_agents);
+  eval_actions_ = arena_.alloc<float>(spec.act_dim, config_.eval_episodes);
+  eval_alpha_ = arena_.alloc<float>(1, config_.eval_episodes);
+  env_->reset(config_.seed, *out_);
+}
+
+std::vector<float> Trainer::eval_alphas() const {
+  if (config_.sac.mode != AlphaMode::kSampled) return {learner_->current_alpha()};
+  if (!config_.eval_alphas.empty()) return config_.eval_alphas;
+  return {0.0f, learner_->alpha_distribution().mean()};
+}
+
+// One batched step of every agent, and the gradient updates it pays for.
+void Trainer::collect_step() {
+  const std::size_t n = config_.num_agents;
+  const simd::Rng rng{config_.seed};
+  const auto step = static_cast<uint32_t>(counters_[2]);
+  copy_view(out_->obs, obs_);
+  if (env_steps() < config_.warmup_steps) {
+    simd::fill_uniform(rng, {purpose(Purpose::kWarmupAction), step}, actions_);
+    for (std::size_t r = 0; r < actions_.rows; ++r)
+      for (std::size_t i = 0; i < actions_.ld; ++i) actions_(r, i) = 2.0f * actions_(r, i) - 1.0f;
+  } else {
+    learner_->alpha_distribution().sample(rng, {purpose(Purpose::kExploreAlpha), step},
+                                          agent_alpha_.data, n);
+    learner_->act(obs_, agent_alpha_.data, n, false, rng, step, actions_);
+  }
+  env_->step(actions_, *out_);
+  buffer_->add(obs_, actions_, out_->reward, out_->final_obs, out_->terminated, n);
+  counters_[0] += n;
+  counters_[2] += 1;
+  if (env_steps() < config_.warmup_steps || buffer_->size() < config_.sac.batch) return;
+  sums_[kCredit] += config_.replay_ratio * static_cast<double>(n);
+  while (sums_[kCredit] >= 1.0) {
+    const UpdateStats s = learner_->update(*buffer_, static_cast<uint32_t>(counters_[1]));
+    sums_[kCritic] += s.critic_loss;
+    sums_[kActor] += s.actor_loss;
+    sums_[kAlphaLoss] += s.alpha_loss;
+    sums_[kAlpha] += s.alpha;
+    sums_[kEntropy] += s.entropy;
+    sums_[kQ] += s.q;
+    sums_[kCount] += 1;
+    sums_[kCredit] -= 1.0;
+    counters_[1] += 1;
+  }
+}
+
+void Trainer::run(const Callbacks& callbacks) {
+  using Clock = std::chrono::steady_clock;
+  auto start = Clock::now();
+  uint64_t steps_at_eval = env_steps(), updates_at_eval = updates();
+  double wall_at_eval = sums_[kWall];
+  auto wall = [&] { return sums_[kWall] + std::chrono::duration<double>(Clock::now() - start).count(); };
+  while (!done()) {
+    collect_step();
+    if (callbacks.on_progress) callbacks.on_progress(env_steps(), config_.total_steps);
+    const bool eval_due = env_steps() / config_.eval_every > (env_steps() - config_.num_agents) / config_.eval_every;
+    if (!eval_due && !done()) continue;
+    const double train_s = wall() - wall_at_eval;
+    std::vector<EvalRow> rows = evaluate();
+    const double count = std::max(1.0, sums_[kCount]);
+    for (EvalRow& row : rows) {
+      row.wall_s = wall();
+      row.train = {sums_[kCritic] / count, sums_[kActor] / count, sums_[kAlphaLoss] / count,
+                   sums_[kAlpha] / count, sums_[kEntropy] / count, sums_[kQ] / count};
+      row.env_steps_per_s = double(env_steps() - steps_at_eval) / std::max(1e-9, train_s);
+      row.updates_per_s = double(updates() - updates_at_eval) / std::max(1e-9, train_s);
+    }
+    for (int k = kCritic; k <= kCount; ++k) sums_[k] = 0;
+    counters_[3] += 1;
+    sums_[kWall] = wall();
+    start = Clock::now();
+    steps_at_eval = env_steps();
+    updates_at_eval = updates();
+    wall_at_eval = sums_[kWall];
+    if (callbacks.on_eval) callbacks.on_eval(rows);
+    start = Clock::now();  // checkpoint time does not count as training time
+  }
+}
+
+std::vector<EvalRow> Trainer::evaluate() { return evaluate(eval_alphas()); }
+
+std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas) {
+  const std::size_t n = config_.eval_episodes;
+  const std::size_t horizon = eval_env_->spec().max_episode_steps;
+  const float gamma = config_.sac.gamma;
+  std::vector<EvalRow> rows;
+  for (float alpha : alphas) {
+    EvalRow row;
+    row.env_steps = env_steps();
+    row.alpha_eval = alpha;
+    row.train_alpha = learner_->current_alpha();
+    row.updates = updates();
+    std::fill(eval_alpha_.data, eval_alpha_.data + eval_alpha_.ld, alpha);
+    for (bool deterministic : {true, false}) {
+      const simd::Rng rng{config_.seed ^ (0xE7A1ull << 32) ^ counters_[3]};
+      eval_env_->reset(config_.seed + counters_[3], *eval_out_);
+      std::vector<char> finished(n, 0);
+      std::vector<double> entropic(n, 0.0);
+      double returns = 0, discount = 1;
+      for (std::size_t t = 0; t < horizon; ++t) {
+        learner_->act(eval_out_->obs, eval_alpha_.data, n, deterministic, rng, static_cast<uint32_t>(t),
+                      eval_actions_);
+        if (!deterministic)
+          for (std::size_t i = 0; i < n; ++i)
+            if (!finished[i]) entropic[i] -= discount * learner_->act_log_prob()(0, i);
+        discount *= gamma;
+        eval_env_->step(eval_actions_, *eval_out_);
+        for (std::size_t i = 0; i < n; ++i) {
+          if (finished[i]) continue;
+          if (eval_out_->terminated(0, i) != 0.0f || eval_out_->truncated(0, i) != 0.0f) {
+            finished[i] = 1;
+            returns += eval_out_->episode_return(0, i);
+          }
+        }
+      }
+      const double mean = returns / double(n);
+      if (deterministic) {
+        row.regular_return = mean;
+      } else {
+        row.stochastic_return = mean;
+        double e = 0;
+        for (double x : entropic) e += x;
+        row.entropic_value = e / double(n);
+      }
+    }
+    row.faults = env_->fault_count();
+    rows.push_back(row);
+  }
+  return rows;
+}
+
+std::vector<nn::Record> Trainer::checkpoint_records() {
+  std::vector<nn::Record> records;
+  learner_->append_records(records);
+  buffer_->append_records(records, "replay");
+  for (env::StateArray& a : env_->state())
+    std::visit([&](auto span) { records.push_back({"env." + a.name, span}); }, a.data);
+  auto whole = [](simd::MatView v) { return std::span<float>(v.data, v.rows * v.ld); };
+  for (auto [name, view] : {std::pair{"env.out.obs", out_->obs}, {"env.out.final_obs", out_->final_obs},
+                            {"env.out.reward", out_->reward}, {"env.out.terminated", out_->terminated},
+                            {"env.out.truncated", out_->truncated},
+                            {"env.out.episode_return", out_->episode_return},
+                            {"env.out.episode_length", out_->episode_length}})
+    records.push_back({name, whole(view)});
+  records.push_back({"trainer.counters", std::span<uint64_t>(counters_)});
+  records.push_back({"trainer.sums", std::span<double>(sums_)});
+  return records;
+}
+
+}  // namespace mas

@@ -1,0 +1,109 @@
+#pragma once
+// The trainer: N batched agents act in an environment, their transitions fill the replay
+// buffer, and the learner takes gradient steps; every eval_every transitions the policy is
+// evaluated at a list of alphas.
+//
+// Exploration (Algorithm 1): before warmup_steps transitions, uniform random actions; then
+// the stochastic policy, with alpha drawn per agent per environment step from the learner's
+// distribution (MAS) or the learner's own alpha (SACV0 / SACV1).
+//
+// Evaluation at each alpha: eval_episodes agents run one episode each with the
+// deterministic policy tanh(mean) (regular_return, and the environment's success metric
+// where it has one) and one with the stochastic policy (stochastic_return, and the
+// entropic value sum_t gamma^t H_t with H_t estimated by -log pi(a_t|s_t)).
+//
+// Every random draw is keyed by the seed, so a run is bitwise the same on any number of
+// threads, and checkpoint_records() holds everything a resumed run needs to continue
+// bitwise as if never stopped.
+
+#include "batch_env/batch_env.hpp"
+#include "mas/replay.hpp"
+#include "mas/sac.hpp"
+#include "nn/serialize.hpp"
+
+#include <array>
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace mas {
+
+struct TrainConfig {
+  std::string env = "toyhop";
+  std::size_t num_agents = 64;
+  std::size_t toyhop_episode_steps = 10;
+  float toyhop_delta_max = 0.1f;
+  uint64_t seed = 1;
+  uint64_t total_steps = 50000;   // transitions (agent-steps) to collect
+  uint64_t warmup_steps = 2000;   // transitions with uniform random actions
+  double replay_ratio = 1.0;      // gradient updates per transition collected
+  std::size_t replay_capacity = 1000000;
+  uint64_t eval_every = 5000;     // transitions between evaluations
+  std::size_t eval_episodes = 32;
+  std::vector<float> eval_alphas;  // empty: MAS at 0 and its distribution's mean, SAC at its alpha
+  SacConfig sac;                   // obs_dim and act_dim are taken from the environment
+
+  // Throws std::invalid_argument naming the field and its value.
+  void validate() const;
+};
+
+struct EvalRow {
+  uint64_t env_steps = 0;
+  double wall_s = 0;
+  float alpha_eval = 0;
+  double regular_return = 0;     // deterministic policy, mean over episodes
+  double stochastic_return = 0;  // stochastic policy
+  double entropic_value = 0;     // stochastic policy, sum_t gamma^t (-log pi)
+  UpdateStats train;             // averaged over the updates since the last evaluation
+  double train_alpha = 0;        // the learner's current alpha (SACV1: learned)
+  double env_steps_per_s = 0;
+  double updates_per_s = 0;
+  uint64_t updates = 0;
+  uint64_t faults = 0;
+};
+
+class Trainer {
+ public:
+  explicit Trainer(TrainConfig config);
+
+  const TrainConfig& config() const { return config_; }
+  uint64_t env_steps() const { return counters_[0]; }
+  uint64_t updates() const { return counters_[1]; }
+  bool done() const { return env_steps() >= config_.total_steps; }
+
+  struct Callbacks {
+    std::function<void(const std::vector<EvalRow>&)> on_eval;  // then a checkpoint may be taken
+    std::function<void(uint64_t steps, uint64_t total)> on_progress;
+  };
+  // Trains until total_steps, evaluating every eval_every transitions (and once at the end).
+  void run(const Callbacks& callbacks);
+
+  // Evaluates the current policy at every configured alpha.
+  std::vector<EvalRow> evaluate();
+  std::vector<EvalRow> evaluate(const std::vector<float>& alphas);
+
+  // The whole state of the run: learner, replay buffer, environment, counters.
+  std::vector<nn::Record> checkpoint_records();
+  SacLearner& learner() { return *learner_; }
+
+ private:
+  void collect_step();
+  std::vector<float> eval_alphas() const;
+
+  TrainConfig config_;
+  std::unique_ptr<env::BatchEnv> env_, eval_env_;
+  std::unique_ptr<env::StepOutput> out_, eval_out_;
+  std::unique_ptr<SacLearner> learner_;
+  std::unique_ptr<ReplayBuffer> buffer_;
+  simd::Arena arena_;
+  simd::MatView obs_, actions_, agent_alpha_, eval_actions_, eval_alpha_;
+  // env steps, updates, batched steps, evaluations
+  std::array<uint64_t, 4> counters_ = {0, 0, 0, 0};
+  // Running sums since the last evaluation, and what carries across evaluations.
+  enum Sum { kCritic, kActor, kAlphaLoss, kAlpha, kEntropy, kQ, kCount, kCredit, kWall, kSums };
+  std::array<double, kSums> sums_ = {};
+};
+
+}  // namespace mas
