@@ -1,5 +1,8 @@
 // The `mas` command.
 //   mas train --config F [--set key=value ...] --out DIR | --resume DIR
+//   mas eval --run DIR [--alpha a,b,c]
+//   mas sweep --config DIR [--variants a,b] --seeds N [--set key=value ...] --out DIR
+//   mas plot DIR
 //   mas keys                    every config key, its type, default and meaning
 //   mas demo                    steps a ToyHop batch under a scripted policy
 
@@ -14,8 +17,11 @@
 #include <tbb/global_control.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
+#include <filesystem>
 #include <cstdio>
 #include <memory>
 #include <numbers>
@@ -118,7 +124,7 @@ void print_eval(const std::vector<mas::EvalRow>& rows) {
 }
 
 int run_train(const std::string& config_file, const std::vector<std::string>& sets,
-              const std::string& out, const std::string& resume) {
+              const std::string& out, const std::string& resume, bool quiet = false) {
   using namespace mas;
   std::unique_ptr<RunDirectory> run;
   if (!resume.empty()) {
@@ -137,19 +143,102 @@ int run_train(const std::string& config_file, const std::vector<std::string>& se
     run->restore(trainer);
     fmt::print("resumed {} at {} steps, {} updates\n", resume, trainer.env_steps(), trainer.updates());
   }
-  fmt::print("training {} -> {}\n", format_alpha_dist(run->config().sac.alpha), run->path().string());
+  const SacConfig& sac = trainer.config().sac;
+  fmt::print("training {} -> {}\n",
+             sac.mode == AlphaMode::kSampled  ? "MAS, alpha ~ " + format_alpha_dist(sac.alpha)
+             : sac.mode == AlphaMode::kLearned ? fmt::format("SACV1, initial alpha {}, target entropy {}", sac.alpha.a, sac.target_entropy())
+                                               : fmt::format("SACV0, alpha {}", sac.alpha.a),
+             run->path().string());
   Progress progress(trainer.env_steps());
+  const bool tty = ::isatty(STDERR_FILENO) && !quiet;
   std::vector<EvalRow> last;
   trainer.run({[&](const std::vector<EvalRow>& rows) {
                  run->append_metrics(rows);
                  run->save(trainer);
                  last = rows;
-                 if (!::isatty(STDERR_FILENO)) print_eval(rows);
+                 if (!tty && !quiet) print_eval(rows);
                },
-               [&](uint64_t steps, uint64_t total) { progress.update(steps, total); }});
-  if (::isatty(STDERR_FILENO)) print_eval(last);
+               [&](uint64_t steps, uint64_t total) {
+                 if (!quiet) progress.update(steps, total);
+               }});
+  if (tty || quiet) print_eval(last);
   run->write_summary(trainer, last);
   return 0;
+}
+
+int run_eval(const std::string& dir, const std::vector<float>& alphas) {
+  using namespace mas;
+  RunDirectory run = RunDirectory::open(dir);
+  if (!run.has_checkpoint()) throw std::invalid_argument(dir + " has no checkpoint.bin to evaluate");
+  Trainer trainer(run.config());
+  run.restore(trainer);
+  const std::vector<EvalRow> rows = alphas.empty() ? trainer.evaluate() : trainer.evaluate(alphas);
+  fmt::print("{} at {} steps ({} episodes per alpha):\n", dir, trainer.env_steps(),
+             run.config().eval_episodes);
+  fmt::print("{:>10} {:>15} {:>18} {:>15}\n", "alpha", "regular_return", "stochastic_return",
+             "entropic_value");
+  for (const EvalRow& r : rows)
+    fmt::print("{:>10.4g} {:>15.4f} {:>18.4f} {:>15.3f}\n", r.alpha_eval, r.regular_return,
+               r.stochastic_return, r.entropic_value);
+  return 0;
+}
+
+// Variants x seeds: DIR/<variant>/seed<k>, each a run directory. Finished runs are kept,
+// interrupted ones resumed, so a sweep can be rerun until it is complete.
+int run_sweep(const std::string& config_dir, std::vector<std::string> variants, int seeds,
+              const std::vector<std::string>& sets, const std::string& out) {
+  namespace fs = std::filesystem;
+  if (!fs::is_directory(config_dir))
+    throw std::invalid_argument("sweep --config takes a folder of variant configs, got " + config_dir);
+  if (variants.empty()) {
+    for (const auto& e : fs::directory_iterator(config_dir))
+      if (e.path().extension() == ".toml") variants.push_back(e.path().stem().string());
+    std::sort(variants.begin(), variants.end());
+  }
+  for (const std::string& v : variants) {  // validate everything before the first run
+    const fs::path file = fs::path(config_dir) / (v + ".toml");
+    if (!fs::exists(file)) throw std::invalid_argument("sweep: no variant config " + file.string());
+    std::vector<std::string> all = sets;
+    all.push_back("run.seed=1");
+    mas::load_config(file, all);
+  }
+  const auto start = std::chrono::steady_clock::now();
+  int done = 0;
+  const int total = static_cast<int>(variants.size()) * seeds;
+  for (const std::string& v : variants)
+    for (int seed = 1; seed <= seeds; ++seed) {
+      const fs::path dir = fs::path(out) / v / fmt::format("seed{}", seed);
+      fmt::print("[{}/{}] {} seed {}\n", ++done, total, v, seed);
+      if (fs::exists(dir / "summary.json")) {
+        fmt::print("  already complete\n");
+        continue;
+      }
+      std::vector<std::string> all = sets;
+      all.push_back(fmt::format("run.seed={}", seed));
+      if (fs::exists(dir / "checkpoint.bin"))
+        run_train("", {}, "", dir.string(), true);
+      else {
+        fs::remove_all(dir);
+        run_train((fs::path(config_dir) / (v + ".toml")).string(), all, dir.string(), "", true);
+      }
+      const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+      fmt::print("  sweep: {:.0f} s elapsed\n", elapsed);
+    }
+  return 0;
+}
+
+int run_plot(const std::string& dir) {
+  namespace fs = std::filesystem;
+  const fs::path self = fs::canonical("/proc/self/exe");
+  fs::path script;
+  for (fs::path p = self.parent_path(); !p.empty() && p != p.root_path(); p = p.parent_path())
+    if (fs::exists(p / "scripts" / "plot.py")) {
+      script = p / "scripts" / "plot.py";
+      break;
+    }
+  if (script.empty()) throw std::runtime_error("cannot find scripts/plot.py above " + self.string());
+  const std::string cmd = fmt::format("/usr/bin/python3 '{}' '{}'", script.string(), dir);
+  return std::system(cmd.c_str()) == 0 ? 0 : 1;
 }
 
 }  // namespace
@@ -181,6 +270,30 @@ int main(int argc, char** argv) {
   train_cmd->add_option("--out", out, "New run directory");
   train_cmd->add_option("--resume", resume, "Continue the run in this directory from its checkpoint");
 
+  std::string eval_run;
+  std::vector<float> eval_alphas;
+  auto* eval_cmd = app.add_subcommand("eval", "Evaluate a run's checkpoint at chosen alphas");
+  eval_cmd->add_option("--run", eval_run, "Run directory")->required();
+  eval_cmd->add_option("--alpha", eval_alphas, "Alphas, comma-separated (default: the run's own)")
+      ->delimiter(',');
+
+  std::string sweep_dir, sweep_out;
+  std::vector<std::string> sweep_variants, sweep_sets;
+  int sweep_seeds = 1;
+  auto* sweep_cmd = app.add_subcommand("sweep", "Train variants x seeds");
+  sweep_cmd->add_option("--config", sweep_dir, "Folder of variant configs (configs/toyhop)")->required();
+  sweep_cmd->add_option("--variants", sweep_variants, "Variant names, comma-separated (default: all)")
+      ->delimiter(',');
+  sweep_cmd->add_option("--seeds", sweep_seeds, "Seeds 1..N per variant")
+      ->check(CLI::Range(1, 1000))
+      ->capture_default_str();
+  sweep_cmd->add_option("--set", sweep_sets, "Override a key in every run (repeatable)");
+  sweep_cmd->add_option("--out", sweep_out, "Sweep directory")->required();
+
+  std::string plot_dir;
+  auto* plot_cmd = app.add_subcommand("plot", "Plot a run or a sweep into PNG files (scripts/plot.py)");
+  plot_cmd->add_option("dir", plot_dir, "Run or sweep directory")->required();
+
   auto* keys_cmd = app.add_subcommand("keys", "List every config key with its type, default and meaning");
 
   CLI11_PARSE(app, argc, argv);
@@ -191,6 +304,9 @@ int main(int argc, char** argv) {
   try {
     if (*demo_cmd) return run_demo(demo);
     if (*train_cmd) return run_train(config_file, sets, out, resume);
+    if (*eval_cmd) return run_eval(eval_run, eval_alphas);
+    if (*sweep_cmd) return run_sweep(sweep_dir, sweep_variants, sweep_seeds, sweep_sets, sweep_out);
+    if (*plot_cmd) return run_plot(plot_dir);
     if (*keys_cmd) {
       for (const std::string& line : mas::config_key_docs()) fmt::print("{}\n", line);
       return 0;
