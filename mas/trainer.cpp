@@ -41,6 +41,9 @@ void TrainConfig::validate() const {
   if (eval_episodes == 0 || eval_episodes > (1u << 16)) bad(fmt::format("eval_episodes must be in [1, 65536], got {}", eval_episodes));
   for (float a : eval_alphas)
     if (!(a >= 0.0f) || !std::isfinite(a)) bad(fmt::format("eval_alphas must be >= 0, got {}", a));
+  if (sac.mode == AlphaMode::kSampled && sac.alpha.kind == AlphaKind::kProjection)
+    bad("proj(c) needs the V(alpha) value network that reshapes it during training, which the "
+        "trainer does not have yet; the distribution itself is mas::AlphaDistribution");
 }
 
 Trainer::Trainer(TrainConfig config) : config_(std::move(config)) {

@@ -79,6 +79,8 @@ class Trainer {
   };
   // Trains until total_steps, evaluating every eval_every transitions (and once at the end).
   void run(const Callbacks& callbacks);
+  // One batched environment step of every agent and the gradient updates it pays for.
+  void step() { collect_step(); }
 
   // Evaluates the current policy at every configured alpha.
   std::vector<EvalRow> evaluate();

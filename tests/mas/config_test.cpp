@@ -63,6 +63,8 @@ TEST_CASE("bad configs fail before any work, naming the key and what it allows")
                        std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("seed = 3\n", {}), doctest::Contains("section"),
                        std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_config("[sac]\nalgo = \"mas\"\nalpha_dist = \"proj(1)\"\n", {}),
+                       doctest::Contains("V(alpha)"), std::invalid_argument);
 }
 
 TEST_CASE("every shipped ToyHop config parses") {
