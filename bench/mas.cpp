@@ -18,26 +18,6 @@ using namespace mas;
 
 namespace {
 
-double fma_peak_flops(int threads) {
-  return bench::cached("fma_peak" + std::to_string(threads), [&] {
-    constexpr int kChains = 16;
-    constexpr std::size_t kIters = 1 << 20;
-    auto body = [] {
-      simd::Batch acc[kChains];
-      for (int c = 0; c < kChains; ++c) acc[c] = simd::Batch(static_cast<float>(c));
-      const simd::Batch mul(0.999999f), add(1e-7f);
-      for (std::size_t i = 0; i < kIters; ++i)
-        for (int c = 0; c < kChains; ++c) acc[c] = xsimd::fma(acc[c], mul, add);
-      float s = 0;
-      for (int c = 0; c < kChains; ++c) s += xsimd::hadd(acc[c]);
-      benchmark::DoNotOptimize(s);
-    };
-    const double seconds = bench::in_arena(threads, [&] {
-      return bench::seconds_per_call([&] { tbb::parallel_for(0, threads, [&](int) { body(); }); }, 0.1, 5);
-    });
-    return 2.0 * kChains * simd::kLanes * kIters * threads / seconds;
-  });
-}
 
 // Multiply-adds of one dense pass over a network, per sample.
 double macs(std::size_t in, const std::vector<std::size_t>& hidden, std::size_t out) {
@@ -91,7 +71,7 @@ void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
   const double flops = 2.0 * per_sample * 256 * double(state.iterations());
   state.counters["ms_per_update"] = seconds / double(state.iterations()) * 1e3;
   state.counters["GFLOPs"] = flops / seconds / 1e9;
-  state.counters["peak_frac"] = flops / seconds / fma_peak_flops(threads);
+  state.counters["peak_frac"] = flops / seconds / bench::fma_peak_flops(threads);
 }
 
 void BM_update_halfcheetah_mas(benchmark::State& s) { run_update(s, 17, 6, {256, 256}, AlphaMode::kSampled); }

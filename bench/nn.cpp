@@ -20,29 +20,6 @@ using namespace mas;
 
 namespace {
 
-// FLOP/s of independent FMA chains held in registers, on `threads` threads: the peak.
-double fma_peak_flops(int threads) {
-  return bench::cached("fma_peak" + std::to_string(threads), [&] {
-    constexpr int kChains = 16;
-    constexpr std::size_t kIters = 1 << 20;
-    auto body = [] {
-      simd::Batch acc[kChains];
-      for (int c = 0; c < kChains; ++c) acc[c] = simd::Batch(static_cast<float>(c));
-      const simd::Batch mul(0.999999f), add(1e-7f);
-      for (std::size_t i = 0; i < kIters; ++i)
-        for (int c = 0; c < kChains; ++c) acc[c] = xsimd::fma(acc[c], mul, add);
-      float s = 0;
-      for (int c = 0; c < kChains; ++c) s += xsimd::hadd(acc[c]);
-      benchmark::DoNotOptimize(s);
-    };
-    const double seconds = bench::in_arena(threads, [&] {
-      return bench::seconds_per_call([&] {
-        tbb::parallel_for(0, threads, [&](int) { body(); });
-      }, 0.1, 5);
-    });
-    return 2.0 * kChains * simd::kLanes * kIters * threads / seconds;
-  });
-}
 
 // One 256 -> 256 ReLU layer's forward pass through nn::forward (chunked over samples).
 void BM_dense_forward(benchmark::State& state) {
@@ -66,7 +43,7 @@ void BM_dense_forward(benchmark::State& state) {
   });
   const double flops = 2.0 * out * in * batch * static_cast<double>(state.iterations());
   state.counters["GFLOPs"] = flops / seconds / 1e9;
-  state.counters["peak_frac"] = flops / seconds / fma_peak_flops(threads);
+  state.counters["peak_frac"] = flops / seconds / bench::fma_peak_flops(threads);
 }
 BENCHMARK(BM_dense_forward)
     ->ArgsProduct({{256}, {256}, {256, 1024}, {1, 2}})
@@ -88,7 +65,7 @@ void BM_eigen_gemm(benchmark::State& state) {
   }
   const double flops = 2.0 * double(n) * double(n) * double(n) * double(state.iterations());
   state.counters["GFLOPs"] = flops / watch.seconds() / 1e9;
-  state.counters["peak_frac"] = flops / watch.seconds() / fma_peak_flops(1);
+  state.counters["peak_frac"] = flops / watch.seconds() / bench::fma_peak_flops(1);
 }
 BENCHMARK(BM_eigen_gemm)->Arg(256)->UseRealTime();
 
@@ -116,7 +93,7 @@ void BM_dense_backward(benchmark::State& state) {
   });
   const double flops = 4.0 * out * in * batch * static_cast<double>(state.iterations());
   state.counters["GFLOPs"] = flops / seconds / 1e9;
-  state.counters["peak_frac"] = flops / seconds / fma_peak_flops(threads);
+  state.counters["peak_frac"] = flops / seconds / bench::fma_peak_flops(threads);
 }
 BENCHMARK(BM_dense_backward)
     ->ArgsProduct({{256}, {256}, {256, 1024}, {1, 2}})
@@ -243,7 +220,7 @@ void run_train_step(benchmark::State& state, const nn::MlpSpec& spec, std::size_
   const double flops = double(members) * step_flops(mlp, batch) * iters;
   state.counters["us_per_step"] = seconds / iters * 1e6;
   state.counters["GFLOPs"] = flops / seconds / 1e9;
-  state.counters["peak_frac"] = flops / seconds / fma_peak_flops(threads);
+  state.counters["peak_frac"] = flops / seconds / bench::fma_peak_flops(threads);
   state.counters["vs_eigen"] = double(members) * eigen_step_seconds(spec, batch) * iters / seconds;
 }
 

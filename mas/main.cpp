@@ -166,13 +166,37 @@ int run_train(const std::string& config_file, const std::vector<std::string>& se
   return 0;
 }
 
-int run_eval(const std::string& dir, const std::vector<float>& alphas) {
+int run_eval(const std::string& dir, const std::vector<float>& alphas, const std::string& csv,
+             const std::string& trajectories) {
   using namespace mas;
   RunDirectory run = RunDirectory::open(dir);
   if (!run.has_checkpoint()) throw std::invalid_argument(dir + " has no checkpoint.bin to evaluate");
   Trainer trainer(run.config());
   run.restore(trainer);
-  const std::vector<EvalRow> rows = alphas.empty() ? trainer.evaluate() : trainer.evaluate(alphas);
+  std::unique_ptr<std::FILE, int (*)(std::FILE*)> traj(nullptr, &std::fclose);
+  if (!trajectories.empty()) {
+    traj.reset(std::fopen(trajectories.c_str(), "w"));
+    if (!traj) throw std::runtime_error("cannot write " + trajectories);
+    fmt::print(traj.get(), "alpha,policy,episode,t,obs...\n");
+  }
+  Trainer::EvalObserver observe;
+  if (traj)
+    observe = [&](float alpha, bool deterministic, std::size_t t, simd::ConstMatView obs) {
+      for (std::size_t i = 0; i < obs.cols; ++i) {
+        fmt::print(traj.get(), "{},{},{},{}", alpha, deterministic ? "deterministic" : "stochastic", i, t);
+        for (std::size_t r = 0; r < obs.rows; ++r) fmt::print(traj.get(), ",{}", obs(r, i));
+        fmt::print(traj.get(), "\n");
+      }
+    };
+  const std::vector<EvalRow> rows = trainer.evaluate(alphas, observe);
+  if (!csv.empty()) {
+    std::unique_ptr<std::FILE, int (*)(std::FILE*)> f(std::fopen(csv.c_str(), "w"), &std::fclose);
+    if (!f) throw std::runtime_error("cannot write " + csv);
+    fmt::print(f.get(), "alpha,regular_return,stochastic_return,entropic_value\n");
+    for (const EvalRow& r : rows)
+      fmt::print(f.get(), "{},{:.9g},{:.9g},{:.9g}\n", r.alpha_eval, r.regular_return,
+                 r.stochastic_return, r.entropic_value);
+  }
   fmt::print("{} at {} steps ({} episodes per alpha):\n", dir, trainer.env_steps(),
              run.config().eval_episodes);
   fmt::print("{:>10} {:>15} {:>18} {:>15}\n", "alpha", "regular_return", "stochastic_return",
@@ -244,6 +268,7 @@ int run_plot(const std::string& dir) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  std::setvbuf(stdout, nullptr, _IOLBF, 0);  // progress lines appear as they happen, also in logs
   CLI::App app{"mas: Multi-Alpha Soft Actor-Critic on batched CPU environments"};
   app.require_subcommand(1);
   std::size_t threads = 0;
@@ -276,6 +301,10 @@ int main(int argc, char** argv) {
   eval_cmd->add_option("--run", eval_run, "Run directory")->required();
   eval_cmd->add_option("--alpha", eval_alphas, "Alphas, comma-separated (default: the run's own)")
       ->delimiter(',');
+  std::string eval_csv, eval_traj;
+  eval_cmd->add_option("--csv", eval_csv, "Also write the table to this CSV file");
+  eval_cmd->add_option("--trajectories", eval_traj,
+                       "Write every evaluation step's observations to this CSV file");
 
   std::string sweep_dir, sweep_out;
   std::vector<std::string> sweep_variants, sweep_sets;
@@ -304,7 +333,7 @@ int main(int argc, char** argv) {
   try {
     if (*demo_cmd) return run_demo(demo);
     if (*train_cmd) return run_train(config_file, sets, out, resume);
-    if (*eval_cmd) return run_eval(eval_run, eval_alphas);
+    if (*eval_cmd) return run_eval(eval_run, eval_alphas, eval_csv, eval_traj);
     if (*sweep_cmd) return run_sweep(sweep_dir, sweep_variants, sweep_seeds, sweep_sets, sweep_out);
     if (*plot_cmd) return run_plot(plot_dir);
     if (*keys_cmd) {

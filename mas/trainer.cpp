@@ -131,23 +131,22 @@ void Trainer::run(const Callbacks& callbacks) {
     for (int k = kCritic; k <= kCount; ++k) sums_[k] = 0;
     counters_[3] += 1;
     sums_[kWall] = wall();
-    start = Clock::now();
     steps_at_eval = env_steps();
     updates_at_eval = updates();
     wall_at_eval = sums_[kWall];
     if (callbacks.on_eval) callbacks.on_eval(rows);
-    start = Clock::now();  // checkpoint time does not count as training time
+    start = Clock::now();  // writing metrics and the checkpoint does not count as training
   }
 }
 
-std::vector<EvalRow> Trainer::evaluate() { return evaluate(eval_alphas()); }
+std::vector<EvalRow> Trainer::evaluate() { return evaluate({}); }
 
-std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas) {
+std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas, const EvalObserver& observe) {
   const std::size_t n = config_.eval_episodes;
   const std::size_t horizon = eval_env_->spec().max_episode_steps;
   const float gamma = config_.sac.gamma;
   std::vector<EvalRow> rows;
-  for (float alpha : alphas) {
+  for (float alpha : alphas.empty() ? eval_alphas() : alphas) {
     EvalRow row;
     row.env_steps = env_steps();
     row.alpha_eval = alpha;
@@ -161,6 +160,7 @@ std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas) {
       std::vector<double> entropic(n, 0.0);
       double returns = 0, discount = 1;
       for (std::size_t t = 0; t < horizon; ++t) {
+        if (observe) observe(alpha, deterministic, t, eval_out_->obs);
         learner_->act(eval_out_->obs, eval_alpha_.data, n, deterministic, rng, static_cast<uint32_t>(t),
                       eval_actions_);
         if (!deterministic)

@@ -82,9 +82,12 @@ class Trainer {
   // One batched environment step of every agent and the gradient updates it pays for.
   void step() { collect_step(); }
 
-  // Evaluates the current policy at every configured alpha.
+  // Sees every evaluation step: the observations the policy acts on, (obs_dim x ld).
+  using EvalObserver = std::function<void(float alpha, bool deterministic, std::size_t t,
+                                          simd::ConstMatView obs)>;
+  // Evaluates the current policy at the given alphas (none: the configured ones).
   std::vector<EvalRow> evaluate();
-  std::vector<EvalRow> evaluate(const std::vector<float>& alphas);
+  std::vector<EvalRow> evaluate(const std::vector<float>& alphas, const EvalObserver& observe = {});
 
   // The whole state of the run: learner, replay buffer, environment, counters.
   std::vector<nn::Record> checkpoint_records();

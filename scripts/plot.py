@@ -7,6 +7,12 @@
                         smallest evaluated alpha) as mean and spread over seeds, moving
                         average of 5 evaluations; final.md: the last evaluation (not
                         smoothed) over seeds as a table
+    plot.py values EVAL_CSV OUT_PNG
+                        regular and entropic value against alpha (paper Fig. 2), from
+                        `mas eval --csv`
+    plot.py visitation TRAJ_CSV OUT_PNG
+                        ToyHop states visited by the stochastic and the deterministic
+                        policy at each alpha (paper Fig. 1), from `mas eval --trajectories`
 
 Uses Debian's python3-matplotlib (hence /usr/bin/python3); scripts/install-deps installs it.
 """
@@ -107,9 +113,58 @@ def plot_sweep(sweep_dir):
     print(os.path.join(sweep_dir, "final.md"))
 
 
+def plot_values(eval_csv, out):
+    rows = read_metrics(eval_csv)
+    alphas = [r["alpha"] for r in rows]
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    ax.plot(alphas, [r["regular_return"] for r in rows], "o-", color="tab:red", label="regular value (deterministic)")
+    ax.set_xlabel("alpha")
+    ax.set_ylabel("regular return", color="tab:red")
+    ax2 = ax.twinx()
+    ax2.plot(alphas, [r["entropic_value"] for r in rows], "s-", color="tab:blue", label="entropic value (stochastic)")
+    ax2.set_ylabel("entropic value  sum gamma^t H_t", color="tab:blue")
+    ax.grid(alpha=0.3)
+    fig.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    print(out)
+
+
+def plot_visitation(traj_csv, out):
+    with open(traj_csv, newline="") as f:
+        reader = csv.reader(f)
+        next(reader)
+        rows = [(float(r[0]), r[1], float(r[4]), float(r[5])) for r in reader if int(r[3]) > 0]
+    alphas = sorted({r[0] for r in rows})
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), sharex=True, sharey=True)
+    xs = [r[2] for r in rows]
+    ys = [r[3] for r in rows]
+    lim_x = (min(xs + [0]) - 0.05, max(xs + [0]) + 0.05)
+    lim_y = max(abs(y) for y in ys + [0.1]) + 0.05
+    import numpy as np
+    gx, gy = np.meshgrid(np.linspace(*lim_x, 200), np.linspace(-lim_y, lim_y, 200))
+    for ax, policy in zip(axes, ["stochastic", "deterministic"]):
+        ax.contourf(gx, gy, gx ** 2 - gy ** 2, levels=20, cmap="Blues_r", alpha=0.5)
+        for a in alphas:
+            sel = [r for r in rows if r[0] == a and r[1] == policy]
+            ax.scatter([r[2] for r in sel], [r[3] for r in sel], s=6, label=f"alpha = {a:g}")
+        ax.set_title(f"{policy} policy" if policy == "stochastic" else "MakeDeterministic(policy)")
+        ax.set_xlabel("x")
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("y")
+    axes[1].legend(markerscale=3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=120)
+    print(out)
+
+
 def main():
+    if len(sys.argv) == 4 and sys.argv[1] == "values":
+        return plot_values(sys.argv[2], sys.argv[3])
+    if len(sys.argv) == 4 and sys.argv[1] == "visitation":
+        return plot_visitation(sys.argv[2], sys.argv[3])
     if len(sys.argv) != 2:
-        sys.exit("usage: plot.py RUN_OR_SWEEP_DIR")
+        sys.exit("usage: plot.py RUN_OR_SWEEP_DIR | values EVAL_CSV OUT_PNG | visitation TRAJ_CSV OUT_PNG")
     d = sys.argv[1]
     if os.path.exists(os.path.join(d, "metrics.csv")):
         plot_run(d)

@@ -2,6 +2,10 @@
 // Helpers for measuring a peer or a limit inside the benchmark binary that reports against
 // it, so that every ratio compares two figures taken on the same machine in the same run.
 
+#include "simd/layout.hpp"
+
+#include <benchmark/benchmark.h>
+#include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
 #include <algorithm>
@@ -60,6 +64,29 @@ template <class F>
 auto in_arena(int threads, F&& f) {
   tbb::task_arena arena(threads);
   return arena.execute(std::forward<F>(f));
+}
+
+// FLOP/s of independent FMA chains held in registers, on `threads` threads: the machine's
+// compute peak, measured once per process.
+inline double fma_peak_flops(int threads) {
+  return cached("fma_peak" + std::to_string(threads), [&] {
+    constexpr int kChains = 16;
+    constexpr std::size_t kIters = 1 << 20;
+    auto body = [] {
+      simd::Batch acc[kChains];
+      for (int c = 0; c < kChains; ++c) acc[c] = simd::Batch(static_cast<float>(c));
+      const simd::Batch mul(0.999999f), add(1e-7f);
+      for (std::size_t i = 0; i < kIters; ++i)
+        for (int c = 0; c < kChains; ++c) acc[c] = xsimd::fma(acc[c], mul, add);
+      float s = 0;
+      for (int c = 0; c < kChains; ++c) s += xsimd::hadd(acc[c]);
+      benchmark::DoNotOptimize(s);
+    };
+    const double seconds = in_arena(threads, [&] {
+      return seconds_per_call([&] { tbb::parallel_for(0, threads, [&](int) { body(); }); }, 0.1, 5);
+    });
+    return 2.0 * kChains * simd::kLanes * kIters * threads / seconds;
+  });
 }
 
 }  // namespace mas::bench

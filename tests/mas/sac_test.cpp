@@ -3,6 +3,7 @@
 #include "mas/rng_purpose.hpp"
 #include "nn/reference.hpp"
 #include "simd/random.hpp"
+#include "tests/support/finite_difference.hpp"
 
 #include <doctest/doctest.h>
 
@@ -171,15 +172,8 @@ TEST_CASE("the actor gradient equals finite differences of the actor loss") {
     double worst = 0;
     for (std::size_t l = 0; l < actor.w.size(); ++l) {
       const Mat g = weight_grad(learner.actor(), l, 0);
-      for (Eigen::Index i = 0; i < actor.w[l].size(); ++i) {
-        const double keep = actor.w[l](i);
-        actor.w[l](i) = keep + h;
-        const double up = actor_loss();
-        actor.w[l](i) = keep - h;
-        const double down = actor_loss();
-        actor.w[l](i) = keep;
-        worst = std::max(worst, std::fabs(g(i) - (up - down) / (2 * h)));
-      }
+      for (Eigen::Index i = 0; i < actor.w[l].size(); ++i)
+        worst = std::max(worst, std::fabs(g(i) - test::central_difference(actor.w[l](i), h, actor_loss)));
     }
     CHECK(worst < 2e-4);
   }

@@ -3,6 +3,7 @@
 #include "nn/reference.hpp"
 
 #include "simd/random.hpp"
+#include "tests/support/finite_difference.hpp"
 #include "tests/support/thread_counts.hpp"
 
 #include <doctest/doctest.h>
@@ -130,14 +131,7 @@ TEST_CASE("head gradients match finite differences of the double-precision defin
       return l;
     };
     for (std::size_t j = 0; j < 2 * act; ++j) {
-      double& x = j < act ? mu[j] : raw[j - act];
-      const double keep = x;
-      x = keep + h;
-      const double up = loss();
-      x = keep - h;
-      const double down = loss();
-      x = keep;
-      const double fd = (up - down) / (2 * h);
+      const double fd = test::central_difference(j < act ? mu[j] : raw[j - act], h, loss);
       REQUIRE(d_head(j, i) == doctest::Approx(fd).epsilon(1e-4).scale(1.0));
     }
   }

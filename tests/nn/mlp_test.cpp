@@ -2,6 +2,7 @@
 
 #include "nn/reference.hpp"
 #include "simd/random.hpp"
+#include "tests/support/finite_difference.hpp"
 #include "tests/support/thread_counts.hpp"
 
 #include <doctest/doctest.h>
@@ -113,25 +114,13 @@ TEST_CASE("gradients match central finite differences of a double-precision refe
     for (std::size_t l = 0; l < eig.w.size(); ++l) {
       const ref::Matrix<double> dw_fused = weight_grad(mlp, l);
       for (Eigen::Index i = 0; i < eig.w[l].size(); ++i) {
-        const double keep = eig.w[l](i);
-        eig.w[l](i) = keep + h;
-        const double up = loss();
-        eig.w[l](i) = keep - h;
-        const double down = loss();
-        eig.w[l](i) = keep;
-        const double fd = (up - down) / (2 * h);
+        const double fd = test::central_difference(eig.w[l](i), h, loss);
         worst_fused = std::max(worst_fused, std::fabs(dw_fused(i) - fd) / std::max(1.0, std::fabs(fd)));
         worst_ref = std::max(worst_ref, std::fabs(eig.dw[l](i) - fd) / std::max(1.0, std::fabs(fd)));
       }
       const ref::Vector<double> db_fused = bias_grad(mlp, l);
       for (Eigen::Index i = 0; i < eig.b[l].size(); ++i) {
-        const double keep = eig.b[l](i);
-        eig.b[l](i) = keep + h;
-        const double up = loss();
-        eig.b[l](i) = keep - h;
-        const double down = loss();
-        eig.b[l](i) = keep;
-        const double fd = (up - down) / (2 * h);
+        const double fd = test::central_difference(eig.b[l](i), h, loss);
         worst_fused = std::max(worst_fused, std::fabs(db_fused(i) - fd) / std::max(1.0, std::fabs(fd)));
       }
     }
