@@ -116,6 +116,14 @@ void gemm_blocks(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, c
   }
 }
 
+// Elementwise passes over a parameter buffer: 8192-float chunks, or one chunk on the calling
+// thread below 64k floats, where waking a second thread costs more than the pass (the
+// ToyHop-sized learner's update ran 25 % slower on 2 threads than on 1 before this).
+std::size_t chunk_for(std::size_t n) {
+  constexpr std::size_t kParallelFloats = std::size_t{1} << 16;
+  return n < kParallelFloats ? std::max<std::size_t>(kLanes, (n + kLanes - 1) / kLanes * kLanes) : 8192;
+}
+
 Batch lane_index() {
   alignas(simd::kAlignBytes) float lanes[kLanes];
   for (std::size_t i = 0; i < kLanes; ++i)
@@ -186,7 +194,7 @@ void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, co
   const float inv_sqrt_bc2 = 1.0f / std::sqrt(1.0f - std::pow(cfg.beta2, static_cast<float>(t)));
   const Batch b1(cfg.beta1), b2(cfg.beta2), one_b1(1.0f - cfg.beta1), one_b2(1.0f - cfg.beta2);
   const Batch vstep(step), vinv(inv_sqrt_bc2), veps(cfg.eps);
-  simd::parallel_chunks(n, 8192, [&](std::size_t, std::size_t i0, std::size_t i1) {
+  simd::parallel_chunks(n, chunk_for(n), [&](std::size_t, std::size_t i0, std::size_t i1) {
     for (std::size_t i = i0; i < i1; i += kLanes) {
       const Batch gv = load(g + i);
       const Batch mv = b1 * load(m + i) + one_b1 * gv;
@@ -201,7 +209,7 @@ void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, co
 void polyak_update(float tau, std::size_t n, const float* source, float* target) {
   assert(n % kLanes == 0);
   const Batch a(tau), b(1.0f - tau);
-  simd::parallel_chunks(n, 8192, [&](std::size_t, std::size_t i0, std::size_t i1) {
+  simd::parallel_chunks(n, chunk_for(n), [&](std::size_t, std::size_t i0, std::size_t i1) {
     for (std::size_t i = i0; i < i1; i += kLanes)
       store(target + i, a * load(source + i) + b * load(target + i));
   });

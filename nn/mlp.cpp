@@ -87,10 +87,11 @@ MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch, bool training)
 }
 
 namespace {
-// Below this many multiply-adds per pass (about 10 us of one core) the chunks of a forward
+// Below this many multiply-adds per pass (about 50 us of one core) the chunks of a forward
 // or backward pass run on the calling thread: waking a second thread costs more than it
-// brings (measured on the ToyHop-sized 5 -> 64 -> 64 -> 1 critic at batch 256).
-constexpr double kParallelMacs = 2e6;
+// brings (measured with bench_mas_core's ToyHop-sized learner, whose twin critic at batch
+// 256 is 2.7M multiply-adds a pass, and bench_nn).
+constexpr double kParallelMacs = 8e6;
 
 bool worth_parallel(const Mlp& mlp, std::size_t batch) {
   return double(mlp.size()) * double(batch) >= kParallelMacs;

@@ -124,7 +124,7 @@ def plot_values(eval_csv, out):
     ax2.plot(alphas, [r["entropic_value"] for r in rows], "s-", color="tab:blue", label="entropic value (stochastic)")
     ax2.set_ylabel("entropic value  sum gamma^t H_t", color="tab:blue")
     ax.grid(alpha=0.3)
-    fig.legend(loc="lower right")
+    fig.legend(loc="center right", bbox_to_anchor=(0.85, 0.45))
     fig.tight_layout()
     fig.savefig(out, dpi=120)
     print(out)
