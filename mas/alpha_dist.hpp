@@ -17,6 +17,7 @@
 
 #include <cstddef>
 #include <functional>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -55,6 +56,9 @@ class AlphaDistribution {
   const std::vector<double>& probabilities() const { return probs_; }
   // Proj only: value[i] = V(grid()[i]); recomputes the probabilities.
   void set_projection(const std::vector<double>& value);
+  // Proj's probabilities and cumulative distribution, for checkpoints.
+  std::span<double> probabilities_storage() { return probs_; }
+  std::span<double> cdf_storage() { return cdf_; }
 
  private:
   float from_uniform(float u) const;  // Proj: inverse CDF of the discrete distribution

@@ -137,6 +137,9 @@ const std::vector<Key>& keys() {
     k.push_back(number_key("run.eval_episodes", "episodes per evaluated alpha", &TrainConfig::eval_episodes, 1, 65536));
     k.push_back(list_key<float>("run.eval_alphas", "alphas MAS is evaluated at ([] = 0 and the mean)",
                                 [](TrainConfig& c) -> std::vector<float>& { return c.eval_alphas; }, 0, 1e6, 0));
+    k.push_back(number_key("proj.refresh_every", "Proj: updates between refits of V(alpha)", &TrainConfig::proj_refresh_every, 1, kMaxU));
+    k.push_back(number_key("proj.fit_steps", "Proj: Adam steps per refit", &TrainConfig::proj_fit_steps, 0, 1e7));
+    k.push_back(number_key("proj.pairs", "Proj: (alpha, return) pairs kept for the fit", &TrainConfig::proj_pairs, 1, 1e8));
     k.push_back(number_key("toyhop.episode_steps", "ToyHop episode length", &TrainConfig::toyhop_episode_steps, 1, 1 << 24));
     k.push_back(number_key("toyhop.delta_max", "ToyHop longest hop", &TrainConfig::toyhop_delta_max, 1e-6, 1e6));
     k.push_back(string_key("sac.algo", "sacv0 (fixed alpha), sacv1 (learned alpha) or mas", {"sacv0", "sacv1", "mas"},

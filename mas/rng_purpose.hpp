@@ -15,6 +15,8 @@ enum class Purpose : uint32_t {
   kExploreNoise,         // eps of the acting policy, stream = agent, index = environment step
   kWarmupAction,         // uniform actions before learning starts
   kNetworkInit,          // seeds of network initialisation (index = network)
+  kAlphaValueSlot,       // Proj's V(alpha) fit: stream = slot, index = refresh, sub = step
+  kEpisodeAlpha,         // Proj: an agent's alpha for its next episode, index = env step
 };
 
 inline uint32_t purpose(Purpose p) { return static_cast<uint32_t>(p); }

@@ -41,9 +41,8 @@ void TrainConfig::validate() const {
   if (eval_episodes == 0 || eval_episodes > (1u << 16)) bad(fmt::format("eval_episodes must be in [1, 65536], got {}", eval_episodes));
   for (float a : eval_alphas)
     if (!(a >= 0.0f) || !std::isfinite(a)) bad(fmt::format("eval_alphas must be >= 0, got {}", a));
-  if (sac.mode == AlphaMode::kSampled && sac.alpha.kind == AlphaKind::kProjection)
-    bad("proj(c) needs the V(alpha) value network that reshapes it during training, which the "
-        "trainer does not have yet; the distribution itself is mas::AlphaDistribution");
+  if (proj_refresh_every == 0) bad("proj_refresh_every must be >= 1, got 0");
+  if (proj_pairs == 0) bad("proj_pairs must be >= 1, got 0");
 }
 
 Trainer::Trainer(TrainConfig config) : config_(std::move(config)) {
@@ -64,6 +63,24 @@ Trainer::Trainer(TrainConfig config) : config_(std::move(config)) {
   eval_actions_ = arena_.alloc<float>(spec.act_dim, config_.eval_episodes);
   eval_alpha_ = arena_.alloc<float>(1, config_.eval_episodes);
   env_->reset(config_.seed, *out_);
+  if (projection()) {
+    value_ = std::make_unique<AlphaValueModel>(config_.sac.conditioning, std::vector<std::size_t>{64, 64},
+                                               config_.proj_pairs, 256, config_.seed ^ 0xA1FAull);
+    agent_return_ = arena_.alloc<float>(1, config_.num_agents);
+    agent_discount_ = arena_.alloc<float>(1, config_.num_agents);
+    next_alpha_ = arena_.alloc<float>(1, config_.num_agents);
+    std::fill(agent_discount_.data, agent_discount_.data + agent_discount_.ld, 1.0f);
+    learner_->alpha_distribution().sample(simd::Rng{config_.seed}, {purpose(Purpose::kEpisodeAlpha), ~0u},
+                                          agent_alpha_.data, config_.num_agents);
+  }
+}
+
+// Proj: V(alpha) refitted on the pairs so far, and P reshaped by |dV/dalpha| on the grid.
+void Trainer::refresh_projection() {
+  const uint64_t refresh = updates() / config_.proj_refresh_every;
+  value_->fit(simd::Rng{config_.seed}, static_cast<uint32_t>(refresh), config_.proj_fit_steps);
+  AlphaDistribution& dist = learner_->alpha_distribution();
+  dist.set_projection(value_->values(dist.grid()));
 }
 
 std::vector<float> Trainer::eval_alphas() const {
@@ -83,14 +100,31 @@ void Trainer::collect_step() {
     for (std::size_t r = 0; r < actions_.rows; ++r)
       for (std::size_t i = 0; i < actions_.ld; ++i) actions_(r, i) = 2.0f * actions_(r, i) - 1.0f;
   } else {
-    learner_->alpha_distribution().sample(rng, {purpose(Purpose::kExploreAlpha), step},
-                                          agent_alpha_.data, n);
+    if (!projection())
+      learner_->alpha_distribution().sample(rng, {purpose(Purpose::kExploreAlpha), step},
+                                            agent_alpha_.data, n);
     learner_->act(obs_, agent_alpha_.data, n, false, rng, step, actions_);
   }
+  const bool policy_acted = env_steps() >= config_.warmup_steps;
   env_->step(actions_, *out_);
   buffer_->add(obs_, actions_, out_->reward, out_->final_obs, out_->terminated, n);
   counters_[0] += n;
   counters_[2] += 1;
+  if (projection()) {
+    // Each finished episode is one (alpha, discounted return) pair; the agent then draws the
+    // alpha of its next episode.
+    learner_->alpha_distribution().sample(rng, {purpose(Purpose::kEpisodeAlpha), step},
+                                          next_alpha_.data, n);
+    for (std::size_t i = 0; i < n; ++i) {
+      agent_return_(0, i) += agent_discount_(0, i) * out_->reward(0, i);
+      agent_discount_(0, i) *= config_.sac.gamma;
+      if (out_->terminated(0, i) == 0.0f && out_->truncated(0, i) == 0.0f) continue;
+      if (policy_acted) value_->add(agent_alpha_(0, i), agent_return_(0, i));
+      agent_return_(0, i) = 0.0f;
+      agent_discount_(0, i) = 1.0f;
+      agent_alpha_(0, i) = next_alpha_(0, i);
+    }
+  }
   if (env_steps() < config_.warmup_steps || buffer_->size() < config_.sac.batch) return;
   sums_[kCredit] += config_.replay_ratio * static_cast<double>(n);
   while (sums_[kCredit] >= 1.0) {
@@ -104,6 +138,8 @@ void Trainer::collect_step() {
     sums_[kCount] += 1;
     sums_[kCredit] -= 1.0;
     counters_[1] += 1;
+    if (projection() && counters_[1] % config_.proj_refresh_every == 0 && value_->size() > 0)
+      refresh_projection();
   }
 }
 
@@ -205,6 +241,15 @@ std::vector<nn::Record> Trainer::checkpoint_records() {
                             {"env.out.episode_return", out_->episode_return},
                             {"env.out.episode_length", out_->episode_length}})
     records.push_back({name, whole(view)});
+  if (projection()) {
+    value_->append_records(records, "proj.value");
+    AlphaDistribution& dist = learner_->alpha_distribution();
+    records.push_back({"proj.probabilities", dist.probabilities_storage()});
+    records.push_back({"proj.cdf", dist.cdf_storage()});
+    records.push_back({"proj.agent_alpha", whole(agent_alpha_)});
+    records.push_back({"proj.agent_return", whole(agent_return_)});
+    records.push_back({"proj.agent_discount", whole(agent_discount_)});
+  }
   records.push_back({"trainer.counters", std::span<uint64_t>(counters_)});
   records.push_back({"trainer.sums", std::span<double>(sums_)});
   return records;

@@ -5,7 +5,9 @@
 //
 // Exploration (Algorithm 1): before warmup_steps transitions, uniform random actions; then
 // the stochastic policy, with alpha drawn per agent per environment step from the learner's
-// distribution (MAS) or the learner's own alpha (SACV0 / SACV1).
+// distribution (MAS) or the learner's own alpha (SACV0 / SACV1). Under Proj([0, c]) each
+// agent instead holds one alpha per episode, so that its finished episodes are
+// (alpha, discounted regular return) pairs for the V(alpha) fit (mas/alpha_value.hpp).
 //
 // Evaluation at each alpha: eval_episodes agents run one episode each with the
 // deterministic policy tanh(mean) (regular_return, and the environment's success metric
@@ -17,6 +19,7 @@
 // bitwise as if never stopped.
 
 #include "batch_env/batch_env.hpp"
+#include "mas/alpha_value.hpp"
 #include "mas/replay.hpp"
 #include "mas/sac.hpp"
 #include "nn/serialize.hpp"
@@ -44,6 +47,11 @@ struct TrainConfig {
   std::size_t eval_episodes = 32;
   std::vector<float> eval_alphas;  // empty: MAS at 0 and its distribution's mean, SAC at its alpha
   SacConfig sac;                   // obs_dim and act_dim are taken from the environment
+  // Proj([0, c]) only: refit V(alpha) and reshape the distribution every proj_refresh_every
+  // updates, with proj_fit_steps Adam steps over the last proj_pairs (alpha, return) pairs.
+  uint64_t proj_refresh_every = 1000;
+  std::size_t proj_fit_steps = 200;
+  std::size_t proj_pairs = 8192;
 
   // Throws std::invalid_argument naming the field and its value.
   void validate() const;
@@ -95,6 +103,10 @@ class Trainer {
 
  private:
   void collect_step();
+  void refresh_projection();
+  bool projection() const {
+    return config_.sac.mode == AlphaMode::kSampled && config_.sac.alpha.kind == AlphaKind::kProjection;
+  }
   std::vector<float> eval_alphas() const;
 
   TrainConfig config_;
@@ -104,6 +116,8 @@ class Trainer {
   std::unique_ptr<ReplayBuffer> buffer_;
   simd::Arena arena_;
   simd::MatView obs_, actions_, agent_alpha_, eval_actions_, eval_alpha_;
+  std::unique_ptr<AlphaValueModel> value_;            // Proj only
+  simd::MatView agent_return_, agent_discount_, next_alpha_;  // Proj only, (1 x ld)
   // env steps, updates, batched steps, evaluations
   std::array<uint64_t, 4> counters_ = {0, 0, 0, 0};
   // Running sums since the last evaluation, and what carries across evaluations.

@@ -63,12 +63,13 @@ TEST_CASE("bad configs fail before any work, naming the key and what it allows")
                        std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("seed = 3\n", {}), doctest::Contains("section"),
                        std::invalid_argument);
-  CHECK_THROWS_WITH_AS(parse_config("[sac]\nalgo = \"mas\"\nalpha_dist = \"proj(1)\"\n", {}),
-                       doctest::Contains("V(alpha)"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_config("[proj]\nrefresh_every = 0\n", {}),
+                       doctest::Contains("proj.refresh_every"), std::invalid_argument);
 }
 
 TEST_CASE("every shipped ToyHop config parses") {
-  for (const char* name : {"mas1", "mas2", "mas5", "mas6", "mas7", "sacv1_reg", "sacv1_high",
+  for (const char* name : {"mas1", "mas2", "mas3", "mas4", "mas5", "mas6", "mas7", "sacv0_low",
+                           "sacv0_reg", "sacv0_high", "sacv0_grid", "sacv1_reg", "sacv1_high",
                            "sacv1_low", "sacv1_verylow"}) {
     CAPTURE(name);
     CHECK_NOTHROW(load_config(std::string(MAS_SOURCE_DIR) + "/configs/toyhop/" + name + ".toml", {}));

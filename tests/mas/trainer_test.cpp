@@ -92,38 +92,62 @@ TEST_CASE("the same config and seed give the same metrics on 1 and 2 threads") {
   CHECK(c.find("nan") == std::string::npos);
 }
 
-TEST_CASE("a resumed run continues bitwise as if it had never stopped") {
-  const TrainConfig config = parse_config(kSmallRun, {});
-  TempDir whole("mas_trainer_whole"), split("mas_trainer_split");
-  const std::string reference = train_to(whole.path, config);
-
-  {  // Stop after the second evaluation, as a kill right after its checkpoint would.
-    RunDirectory run = RunDirectory::create(split.path, config);
-    Trainer trainer(run.config());
-    int evals = 0;
-    struct Stop {};
-    try {
-      trainer.run({[&](const std::vector<EvalRow>& rows) {
-                     run.append_metrics(rows);
-                     run.save(trainer);
-                     if (++evals == 2) throw Stop{};
-                   },
-                   {}});
-    } catch (const Stop&) {
-    }
-    // A row written after the checkpoint, as if the kill came between the two.
-    std::ofstream(split.path / "metrics.csv", std::ios::app) << "1,2,3\n";
+TEST_CASE("Proj reshapes its distribution from the agents' episode returns") {
+  const TrainConfig config =
+      parse_config(kSmallRun, {"sac.alpha_dist=proj(1)", "sac.proj_grid=20",
+                               "proj.refresh_every=200", "proj.fit_steps=50"});
+  Trainer trainer(config);
+  const std::vector<double> before = trainer.learner().alpha_distribution().probabilities();
+  for (double p : before)
+    CHECK(p == doctest::Approx(1.0 / 21));
+  trainer.run({});
+  const std::vector<double> after = trainer.learner().alpha_distribution().probabilities();
+  CHECK(after != before);
+  double total = 0;
+  for (double p : after) {
+    CHECK(p > 0.0);
+    total += p;
   }
-  RunDirectory run = RunDirectory::open(split.path);
-  Trainer trainer(run.config());
-  run.restore(trainer);
-  CHECK(trainer.env_steps() == 800);
-  trainer.run({[&](const std::vector<EvalRow>& rows) {
-                 run.append_metrics(rows);
-                 run.save(trainer);
-               },
-               {}});
-  CHECK(without_timing(read(split.path / "metrics.csv")) == without_timing(reference));
+  CHECK(total == doctest::Approx(1.0));
+}
+
+TEST_CASE("a resumed run continues bitwise as if it had never stopped") {
+  for (const char* dist : {"unif(0, 2)", "proj(1)"}) {
+    CAPTURE(dist);
+    const TrainConfig config = parse_config(
+        kSmallRun,
+        {std::string("sac.alpha_dist=") + dist, "proj.refresh_every=150", "proj.fit_steps=20"});
+    TempDir whole("mas_trainer_whole"), split("mas_trainer_split");
+    const std::string reference = train_to(whole.path, config);
+
+    {  // Stop after the second evaluation, as a kill right after its checkpoint would.
+      RunDirectory run = RunDirectory::create(split.path, config);
+      Trainer trainer(run.config());
+      int evals = 0;
+      struct Stop {};
+      try {
+        trainer.run({[&](const std::vector<EvalRow>& rows) {
+                       run.append_metrics(rows);
+                       run.save(trainer);
+                       if (++evals == 2) throw Stop{};
+                     },
+                     {}});
+      } catch (const Stop&) {
+      }
+      // A row written after the checkpoint, as if the kill came between the two.
+      std::ofstream(split.path / "metrics.csv", std::ios::app) << "1,2,3\n";
+    }
+    RunDirectory run = RunDirectory::open(split.path);
+    Trainer trainer(run.config());
+    run.restore(trainer);
+    CHECK(trainer.env_steps() == 800);
+    trainer.run({[&](const std::vector<EvalRow>& rows) {
+                   run.append_metrics(rows);
+                   run.save(trainer);
+                 },
+                 {}});
+    CHECK(without_timing(read(split.path / "metrics.csv")) == without_timing(reference));
+  }
 }
 
 TEST_CASE("a corrupted checkpoint is refused and leaves the run as it was") {
