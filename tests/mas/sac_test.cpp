@@ -4,6 +4,7 @@
 #include "nn/reference.hpp"
 #include "simd/random.hpp"
 #include "tests/support/finite_difference.hpp"
+#include "tests/support/mlp_grads.hpp"
 
 #include <doctest/doctest.h>
 
@@ -87,13 +88,6 @@ double scaled_error(const Mat& a, const Mat& b) {
   return (a - b).cwiseAbs().maxCoeff() / std::max(1e-3, b.cwiseAbs().maxCoeff());
 }
 
-Mat weight_grad(nn::Mlp& m, std::size_t l, std::size_t k) {
-  const nn::DenseLayer& layer = m.layers()[l];
-  Mat g(layer.out, layer.in);
-  for (std::size_t r = 0; r < layer.out; ++r)
-    for (std::size_t i = 0; i < layer.in; ++i) g(r, i) = m.weight_grads(l, k)[r * layer.ldw + i];
-  return g;
-}
 
 }  // namespace
 
@@ -136,7 +130,7 @@ TEST_CASE("the critic target and loss equal a direct computation, bootstrapping 
       loss_ref += 0.5 * err.squaredNorm() / double(n);
       critic.backward(err / double(n));
       for (std::size_t l = 0; l < critic.w.size(); ++l)
-        CHECK(scaled_error(weight_grad(learner.critic(), l, k), critic.dw[l]) < 1e-4);
+        CHECK(scaled_error(test::weight_grad(learner.critic(), l, k), critic.dw[l]) < 1e-4);
     }
     CHECK(loss == doctest::Approx(loss_ref).epsilon(1e-5));
   }
@@ -171,7 +165,7 @@ TEST_CASE("the actor gradient equals finite differences of the actor loss") {
     const double h = 1e-6;
     double worst = 0;
     for (std::size_t l = 0; l < actor.w.size(); ++l) {
-      const Mat g = weight_grad(learner.actor(), l, 0);
+      const Mat g = test::weight_grad(learner.actor(), l, 0);
       for (Eigen::Index i = 0; i < actor.w[l].size(); ++i)
         worst = std::max(worst, std::fabs(g(i) - test::central_difference(actor.w[l](i), h, actor_loss)));
     }

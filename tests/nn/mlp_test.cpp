@@ -3,6 +3,7 @@
 #include "nn/reference.hpp"
 #include "simd/random.hpp"
 #include "tests/support/finite_difference.hpp"
+#include "tests/support/mlp_grads.hpp"
 #include "tests/support/thread_counts.hpp"
 
 #include <doctest/doctest.h>
@@ -28,20 +29,6 @@ double scaled_error(const A& a, const B& b) {
   REQUIRE(a.cols() == b.cols());
   const double scale = std::max(1e-3, b.cwiseAbs().maxCoeff());
   return (a - b).cwiseAbs().maxCoeff() / scale;
-}
-
-ref::Matrix<double> weight_grad(Mlp& mlp, std::size_t l) {
-  const DenseLayer& layer = mlp.layers()[l];
-  ref::Matrix<double> g(layer.out, layer.in);
-  for (std::size_t r = 0; r < layer.out; ++r)
-    for (std::size_t c = 0; c < layer.in; ++c) g(r, c) = mlp.weight_grads(l)[r * layer.ldw + c];
-  return g;
-}
-
-ref::Vector<double> bias_grad(Mlp& mlp, std::size_t l) {
-  ref::Vector<double> g(mlp.layers()[l].out);
-  for (Eigen::Index r = 0; r < g.size(); ++r) g(r) = mlp.bias_grads(l)[r];
-  return g;
 }
 
 }  // namespace
@@ -81,8 +68,8 @@ TEST_CASE("fused forward and backward equal the Eigen reference across batch siz
       CHECK(scaled_error(ref::to_matrix<double>(ctx.input_grad(), batch), dx_ref) < 1e-5);
       for (std::size_t l = 0; l < mlp.layers().size(); ++l) {
         CAPTURE(l);
-        CHECK(scaled_error(weight_grad(mlp, l), eig.dw[l]) < 1e-5);
-        CHECK(scaled_error(bias_grad(mlp, l), eig.db[l]) < 1e-5);
+        CHECK(scaled_error(test::weight_grad(mlp, l), eig.dw[l]) < 1e-5);
+        CHECK(scaled_error(test::bias_grad(mlp, l), eig.db[l]) < 1e-5);
       }
     }
   }
@@ -112,13 +99,13 @@ TEST_CASE("gradients match central finite differences of a double-precision refe
     const double h = 1e-6;
     double worst_fused = 0, worst_ref = 0;
     for (std::size_t l = 0; l < eig.w.size(); ++l) {
-      const ref::Matrix<double> dw_fused = weight_grad(mlp, l);
+      const ref::Matrix<double> dw_fused = test::weight_grad(mlp, l);
       for (Eigen::Index i = 0; i < eig.w[l].size(); ++i) {
         const double fd = test::central_difference(eig.w[l](i), h, loss);
         worst_fused = std::max(worst_fused, std::fabs(dw_fused(i) - fd) / std::max(1.0, std::fabs(fd)));
         worst_ref = std::max(worst_ref, std::fabs(eig.dw[l](i) - fd) / std::max(1.0, std::fabs(fd)));
       }
-      const ref::Vector<double> db_fused = bias_grad(mlp, l);
+      const ref::Vector<double> db_fused = test::bias_grad(mlp, l);
       for (Eigen::Index i = 0; i < eig.b[l].size(); ++i) {
         const double fd = test::central_difference(eig.b[l](i), h, loss);
         worst_fused = std::max(worst_fused, std::fabs(db_fused(i) - fd) / std::max(1.0, std::fabs(fd)));
@@ -213,13 +200,8 @@ TEST_CASE("a twin network evaluates both members in one pass, each equal to its 
       const ref::Matrix<double> y = eig.forward(xd);
       CHECK(scaled_error(q.row(k), y) < 1e-5);
       dx_sum += eig.backward(dd.row(k));
-      for (std::size_t l = 0; l < twin.layers().size(); ++l) {
-        const DenseLayer& layer = twin.layers()[l];
-        ref::Matrix<double> g(layer.out, layer.in);
-        for (std::size_t r = 0; r < layer.out; ++r)
-          for (std::size_t c = 0; c < layer.in; ++c) g(r, c) = twin.weight_grads(l, k)[r * layer.ldw + c];
-        CHECK(scaled_error(g, eig.dw[l]) < 1e-5);
-      }
+      for (std::size_t l = 0; l < twin.layers().size(); ++l)
+        CHECK(scaled_error(test::weight_grad(twin, l, k), eig.dw[l]) < 1e-5);
     }
     CHECK(scaled_error(ref::to_matrix<double>(ctx.input_grad(), batch), dx_sum) < 1e-5);
   }
