@@ -155,9 +155,11 @@ void activation_backward(std::size_t m, std::size_t n, Act act, const float* y, 
                          float* dz, std::size_t ld, float* db) {
   const Batch iota = lane_index();
   const Batch limit(static_cast<float>(n));
+  const std::size_t width = simd::padded(n);  // every padding column up to the next line
+  assert(width <= ld);
   for (std::size_t i = 0; i < m; ++i) {
     Batch sum(0.0f);
-    for (std::size_t j = 0; j < n; j += kLanes) {
+    for (std::size_t j = 0; j < width; j += kLanes) {
       const Batch yv = load(y + i * ld + j), dyv = load(dy + i * ld + j);
       Batch d = dyv;
       if (act == Act::kRelu) d = xsimd::select(yv > Batch(0.0f), dyv, Batch(0.0f));

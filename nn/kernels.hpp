@@ -32,8 +32,8 @@ void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a,
                    bool accumulate = false);
 
 // dZ = dY * act'(Y) where the derivative is taken from the layer's output Y (relu: Y > 0,
-// tanh: 1 - Y^2), columns >= n set to 0; db = rowsum(dZ) over columns [0, n) when db is not
-// null. All (m x n) with leading dimension ld; dz may alias dy.
+// tanh: 1 - Y^2), columns [n, padded(n)) set to 0; db = rowsum(dZ) over columns [0, n) when
+// db is not null. All (m x n) with leading dimension ld >= padded(n); dz may alias dy.
 void activation_backward(std::size_t m, std::size_t n, Act act, const float* y, const float* dy,
                          float* dz, std::size_t ld, float* db);
 
