@@ -14,8 +14,7 @@ enum class Purpose : uint32_t {
   kExploreAlpha,         // stream = agent, index = environment step
   kExploreNoise,         // eps of the acting policy, stream = agent, index = environment step
   kWarmupAction,         // uniform actions before learning starts
-  kNetworkInit,          // seeds of network initialisation (index = network)
-  kAlphaValueSlot,       // Proj's V(alpha) fit: stream = slot, index = refresh, sub = step
+  kAlphaValueSlot = 108, // Proj's V(alpha) fit: stream = slot, index = refresh, sub = step
   kEpisodeAlpha,         // Proj: an agent's alpha for its next episode, index = env step
 };
 

@@ -207,7 +207,6 @@ double SacLearner::actor_stage(bool apply) {
     d_q_(1, j) = first ? 0.0f : -inv_n;
     d_logp_(0, j) = alpha[j] * inv_n;
   }
-  for (std::size_t j = n; j < d_q_.ld; ++j) d_q_(0, j) = d_q_(1, j) = d_logp_(0, j) = 0.0f;
   // dJ/da~ through the critic (its parameters untouched), then through the head and actor.
   nn::backward(critic_, critic_ctx_, d_q_, false, true);
   const simd::ConstMatView dx = critic_ctx_.input_grad();
