@@ -1,5 +1,7 @@
 #include "batch_env/batch_env.hpp"
 
+#include "batch_env/halfcheetah.hpp"
+#include "batch_env/reach.hpp"
 #include "batch_env/toyhop.hpp"
 
 #include <functional>
@@ -14,6 +16,7 @@ StepOutput::StepOutput(const EnvSpec& spec, std::size_t n) : num_agents(n) {
   reward = arena_.alloc<float>(1, n);
   terminated = arena_.alloc<float>(1, n);
   truncated = arena_.alloc<float>(1, n);
+  success = arena_.alloc<float>(1, n);
   episode_return = arena_.alloc<float>(1, n);
   episode_length = arena_.alloc<float>(1, n);
 }
@@ -29,6 +32,18 @@ const std::vector<std::pair<std::string, Factory>>& registry() {
          ToyHopConfig config;
          config.num_agents = n;
          return std::make_unique<ToyHop>(config);
+       }},
+      {"halfcheetah",
+       [](std::size_t n) -> std::unique_ptr<BatchEnv> {
+         HalfCheetahConfig config;
+         config.num_agents = n;
+         return make_halfcheetah(config);
+       }},
+      {"reach",
+       [](std::size_t n) -> std::unique_ptr<BatchEnv> {
+         ReachConfig config;
+         config.num_agents = n;
+         return make_reach(config);
        }},
   };
   return envs;

@@ -32,7 +32,7 @@ namespace mas::env {
 // One named array of an environment's state (see BatchEnv::state()).
 struct StateArray {
   std::string name;
-  std::variant<std::span<float>, std::span<uint64_t>> data;
+  std::variant<std::span<float>, std::span<uint64_t>, std::span<double>> data;
 };
 
 struct EnvSpec {
@@ -42,6 +42,7 @@ struct EnvSpec {
   std::size_t max_episode_steps = 0;
   std::vector<float> action_low;   // (act_dim) native value that action -1 maps to
   std::vector<float> action_high;  // (act_dim) native value that action +1 maps to
+  bool has_success = false;        // whether StepOutput::success means anything
 };
 
 // What reset and step write, one column per agent, ld = simd::padded(num_agents).
@@ -54,6 +55,7 @@ struct StepOutput {
   simd::MatView reward;          // (1 x ld)
   simd::MatView terminated;      // (1 x ld) 1 where the episode reached a terminal state
   simd::MatView truncated;       // (1 x ld) 1 where it hit the time limit or a fault
+  simd::MatView success;         // (1 x ld) 1 where the step ended at the task's goal (0 without one)
   simd::MatView episode_return;  // (1 x ld) sum of the episode's rewards through this step
   simd::MatView episode_length;  // (1 x ld) steps of the episode through this step
 
@@ -73,8 +75,12 @@ class BatchEnv {
   // Agents whose episode a numerical fault ended since reset.
   virtual uint64_t fault_count() const = 0;
   // Every array that makes up the environment's state between steps, by name: what a
-  // checkpoint saves so that a resumed run steps on bitwise as if never stopped.
+  // checkpoint saves so that a resumed run steps on bitwise as if never stopped. An
+  // environment whose state lives elsewhere (MuJoCo's mjData) copies it into the arrays it
+  // returns, and copies them back in state_loaded(), which is called after a checkpoint was
+  // loaded into the arrays of the last state() call.
   virtual std::vector<StateArray> state() = 0;
+  virtual void state_loaded() {}
 };
 
 // The environments make_env knows, by name.

@@ -49,7 +49,7 @@ ToyHop::ToyHop(const ToyHopConfig& config) : config_(config) {
 
 void ToyHop::reset(uint64_t /*seed: ToyHop has no randomness*/, StepOutput& out) {
   for (simd::MatView v : {agent_x_, agent_y_, agent_step_, agent_return_, out.obs, out.final_obs,
-                          out.reward, out.terminated, out.truncated, out.episode_return,
+                          out.reward, out.terminated, out.truncated, out.success, out.episode_return,
                           out.episode_length})
     std::fill(v.data, v.data + v.rows * v.ld, 0.0f);
   faults_ = 0;
@@ -93,6 +93,7 @@ void ToyHop::step(simd::ConstMatView actions, StepOutput& out) {
       store(out.final_obs.row(1) + i, ny);
       store(out.reward.data + i, reward);
       store(out.terminated.data + i, zero);
+      store(out.success.data + i, zero);
       store(out.truncated.data + i, xsimd::select(done, one, zero));
       store(out.episode_return.data + i, ret);
       store(out.episode_length.data + i, steps);

@@ -14,6 +14,18 @@ find_package(xsimd 8 REQUIRED)
 find_package(CLI11 2 REQUIRED)
 find_package(tomlplusplus 3 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
+# MuJoCo's config needs the OpenGL headers (libgl-dev). Debian's 2.2.2 package also exports
+# /usr/include/libqhull_r/, which nothing it installs provides and its public headers never
+# include; CMake refuses a target with a missing include directory, so drop the missing ones.
+find_package(mujoco 2.2 REQUIRED)
+get_target_property(_mujoco_includes mujoco::mujoco INTERFACE_INCLUDE_DIRECTORIES)
+set(_mujoco_existing)
+foreach(_dir IN LISTS _mujoco_includes)
+  if(EXISTS "${_dir}")
+    list(APPEND _mujoco_existing "${_dir}")
+  endif()
+endforeach()
+set_target_properties(mujoco::mujoco PROPERTIES INTERFACE_INCLUDE_DIRECTORIES "${_mujoco_existing}")
 
 if(MAS_BUILD_TESTS OR MAS_BUILD_BENCH)
   find_package(Eigen3 3.4 REQUIRED NO_MODULE)

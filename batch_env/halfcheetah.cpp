@@ -1,0 +1,76 @@
+#include "batch_env/halfcheetah.hpp"
+
+#include "batch_env/rng_purpose.hpp"
+
+#include <string>
+
+namespace mas::env {
+
+void HalfCheetahConfig::validate() const {
+  if (episode_steps == 0 || episode_steps > (std::size_t{1} << 24))
+    throw std::invalid_argument("halfcheetah: episode_steps must be in [1, 2^24], got " +
+                                std::to_string(episode_steps));
+  if (!(reset_noise >= 0.0) || !std::isfinite(reset_noise))
+    throw std::invalid_argument("halfcheetah: reset_noise must be >= 0 and finite, got " +
+                                std::to_string(reset_noise));
+}
+
+HalfCheetahTask::HalfCheetahTask(const HalfCheetahConfig& config, const mjModel* model)
+    : model_(model),
+      episode_steps_(config.episode_steps),
+      reset_noise_(config.reset_noise),
+      dt_(model->opt.timestep * kFrameSkip) {
+  if (model->nq != kNq || model->nv != kNv || model->nu != kNu)
+    throw std::invalid_argument("halfcheetah: the model must have nq = 9, nv = 9, nu = 6; got nq = " +
+                                std::to_string(model->nq) + ", nv = " + std::to_string(model->nv) +
+                                ", nu = " + std::to_string(model->nu));
+}
+
+EnvSpec HalfCheetahTask::spec() const {
+  EnvSpec s{"halfcheetah", kNq - 1 + kNv, kNu, episode_steps_, {}, {}};
+  for (int j = 0; j < kNu; ++j) {
+    s.action_low.push_back(static_cast<float>(model_->actuator_ctrlrange[2 * j]));
+    s.action_high.push_back(static_cast<float>(model_->actuator_ctrlrange[2 * j + 1]));
+  }
+  return s;
+}
+
+void HalfCheetahTask::reset(const simd::Rng& rng, std::size_t agent, uint32_t episode, mjData* d) const {
+  const auto stream = static_cast<uint32_t>(agent);
+  mj_resetData(model_, d);
+  for (int r = 0; r < kNq; ++r) {
+    const double u = simd::ref::uniform(rng, {kPurposeResetQpos, episode}, stream, static_cast<uint32_t>(r));
+    d->qpos[r] = model_->qpos0[r] + reset_noise_ * (2.0 * u - 1.0);
+  }
+  for (int r = 0; r < kNv; ++r)
+    d->qvel[r] = reset_noise_ * simd::ref::normal(rng, {kPurposeResetQvel, episode}, stream, static_cast<uint32_t>(r));
+  mj_forward(model_, d);
+}
+
+bool HalfCheetahTask::step(std::size_t, mjData* d, const float* action, const MujocoBatch& batch,
+                           TaskStep& result) const {
+  const double x_before = d->qpos[0];
+  double ctrl_cost = 0.0;
+  for (int j = 0; j < kNu; ++j) {
+    d->ctrl[j] = action[j];
+    ctrl_cost += static_cast<double>(action[j]) * action[j];
+  }
+  if (!batch.advance(d, kFrameSkip)) return false;
+  result.reward = static_cast<float>((d->qpos[0] - x_before) / dt_ - kCtrlCost * ctrl_cost);
+  return true;
+}
+
+void HalfCheetahTask::observe(std::size_t, const mjData* d, float* obs, std::size_t ld) const {
+  for (int r = 1; r < kNq; ++r) obs[static_cast<std::size_t>(r - 1) * ld] = static_cast<float>(d->qpos[r]);
+  for (int r = 0; r < kNv; ++r) obs[static_cast<std::size_t>(kNq - 1 + r) * ld] = static_cast<float>(d->qvel[r]);
+}
+
+std::unique_ptr<HalfCheetah> make_halfcheetah(const HalfCheetahConfig& config) {
+  config.validate();
+  MujocoBatch batch(MujocoModel::from_file(config.model.empty() ? model_dir() / "halfcheetah.xml" : config.model),
+                    config.num_agents);
+  HalfCheetahTask task(config, batch.model());
+  return std::make_unique<HalfCheetah>(task, std::move(batch));
+}
+
+}  // namespace mas::env
