@@ -142,6 +142,7 @@ void MujocoBatch::state_loaded() {
       std::copy(in, in + count, p);
       in += count;
     });
+    mj_forward(model(), data(i));  // derived quantities (kinematics) for the next step
   }
 }
 

@@ -93,7 +93,8 @@ class MujocoBatch {
   // The part of each mjData that carries from one step to the next, per agent: time, qpos,
   // qvel, act, ctrl and qacc_warmstart (the solver's warm start, without which a resumed run
   // would round differently). state() copies it into one array for a checkpoint;
-  // state_loaded() copies that array back after a checkpoint was loaded into it.
+  // state_loaded() copies that array back after a checkpoint was loaded into it, and
+  // forward-computes every agent, so that its kinematics are current as after a step.
   std::vector<StateArray> state();
   void state_loaded();
 

@@ -78,10 +78,8 @@ void ReachTask::reset(const simd::Rng& rng, std::size_t agent, uint32_t episode,
 
 bool ReachTask::step(std::size_t agent, mjData* d, const float* action, const MujocoBatch& batch,
                      TaskStep& result) const {
-  // The Jacobian at the current pose (the data's derived quantities may be stale after a
-  // checkpoint restore, so recompute them).
-  mj_kinematics(model_, d);
-  mj_comPos(model_, d);
+  // The Jacobian at the current pose: reset, the previous step and a checkpoint restore all
+  // leave the data's kinematics current.
   const std::array<double, 3> ee = ee_position(d);
   std::array<double, 3> error;
   for (int k = 0; k < 3; ++k) {

@@ -6,13 +6,24 @@
 // counted the same way, as a fraction of the triad measured on the same thread count in the
 // same run (counter roofline_frac). At 1k and 64k agents the working set fits in cache, so
 // the fraction may exceed 1.
+//
+// BM_mujoco/<env> steps a MuJoCo environment (HalfCheetah, Reach) through the BatchEnv
+// contract. Its limit is the raw loop: the same agents' mjData stepped by a plain serial
+// loop of ctrl writes and mj_step calls on one thread, nothing else, measured in the same
+// run. Counters: vs_raw_1t = batched env-steps/s on 1 thread over the raw loop's;
+// scaling_2t = batched env-steps/s on 2 threads over 1 thread; raw_scaling_2t = the same
+// for the raw loop split over 2 threads, which is what the machine allows MuJoCo itself;
+// MB_per_agent = the bytes of one agent's mjData.
 
+#include "batch_env/halfcheetah.hpp"
+#include "batch_env/reach.hpp"
 #include "batch_env/toyhop.hpp"
 #include "bench/support/measure.hpp"
 #include "simd/parallel.hpp"
 
 #include <benchmark/benchmark.h>
 
+#include <map>
 #include <string>
 
 using namespace mas;
@@ -67,9 +78,9 @@ void BM_triad(benchmark::State& state) {
 BENCHMARK(BM_triad)->Arg(1)->Arg(2)->UseRealTime()->Unit(benchmark::kMillisecond);
 
 // Bytes one ToyHop step moves per agent: it loads x, y, step, return and the two actions,
-// and stores final_obs (2), reward, terminated, truncated, episode_return, episode_length,
+// and stores final_obs (2), reward, terminated, truncated, success, episode_return, episode_length,
 // obs (2) and the four state fields.
-constexpr double kToyHopBytesPerAgentStep = (6 + 13) * sizeof(float);
+constexpr double kToyHopBytesPerAgentStep = (6 + 14) * sizeof(float);
 
 void BM_toyhop(benchmark::State& state) {
   const std::size_t agents = static_cast<std::size_t>(state.range(0));
@@ -105,6 +116,126 @@ BENCHMARK(BM_toyhop)
     ->ArgsProduct({{1 << 10, 1 << 16, 1 << 20}, {1, 2}})
     ->ArgNames({"agents", "threads"})
     ->UseRealTime();
+
+std::unique_ptr<env::BatchEnv> make_mujoco(const std::string& name, std::size_t agents) {
+  return env::make_env(name, agents);
+}
+
+// Fixed actions in [-0.9, 0.9], different per agent and dimension.
+void fill_actions(simd::MatView actions) {
+  simd::fill_uniform(simd::Rng{5}, {1, 0}, actions);
+  for (std::size_t r = 0; r < actions.rows; ++r)
+    for (std::size_t i = 0; i < actions.ld; ++i) actions(r, i) = 1.8f * actions(r, i) - 0.9f;
+}
+
+template <class Env>
+env::MujocoBatch& batch_of(env::BatchEnv& e) {
+  return static_cast<Env&>(e).batch();
+}
+
+// mj_steps per environment step, for the raw loop.
+int substeps(const std::string& name) {
+  return name == "halfcheetah" ? env::HalfCheetahTask::kFrameSkip : env::ReachTask::kSubsteps;
+}
+
+env::MujocoBatch& mujoco_batch(const std::string& name, env::BatchEnv& e) {
+  return name == "halfcheetah" ? batch_of<env::HalfCheetah>(e) : batch_of<env::Reach>(e);
+}
+
+struct MujocoRates {
+  double raw = 0;          // env-steps/s of the raw loop, 1 thread
+  double raw_2t = 0;       // the raw loop split over 2 threads in chunks of kChunk agents
+  double batched[2] = {};  // env-steps/s of BatchEnv::step on 1 and 2 threads
+};
+
+// The three rates of one environment and agent count, measured in interleaved rounds on the
+// same environment instance (warmed up past the first steps after reset, when contacts are
+// still forming), best round of each. The raw loop steps the batch's own data: ctrl = the
+// action for HalfCheetah (what its step writes), the last step's IK targets for Reach, then
+// mj_step for the step's substeps, agent after agent on the calling thread.
+MujocoRates mujoco_rates(const std::string& name, std::size_t agents) {
+  static std::map<std::string, MujocoRates> cache;
+  const std::string key = name + std::to_string(agents);
+  if (auto it = cache.find(key); it != cache.end()) return it->second;
+  auto e = make_mujoco(name, agents);
+  env::StepOutput out(e->spec(), agents);
+  simd::Arena arena;
+  simd::MatView actions = arena.alloc<float>(e->spec().act_dim, agents);
+  fill_actions(actions);
+  e->reset(0, out);
+  for (int t = 0; t < 20; ++t) e->step(actions, out);
+  env::MujocoBatch& batch = mujoco_batch(name, *e);
+  const mjModel* m = batch.model();
+  const int n_sub = substeps(name);
+  const bool set_ctrl = name == "halfcheetah";
+  auto raw_range = [&](std::size_t begin, std::size_t end) {
+    for (std::size_t i = begin; i < end; ++i) {
+      mjData* d = batch.data(i);
+      if (set_ctrl)
+        for (int j = 0; j < m->nu; ++j) d->ctrl[j] = actions(static_cast<std::size_t>(j), i);
+      for (int s = 0; s < n_sub; ++s) mj_step(m, d);
+    }
+  };
+  auto raw = [&] { raw_range(0, agents); };
+  constexpr std::size_t chunk = env::MujocoBatch::kChunk;
+  auto raw_parallel = [&] {
+    tbb::parallel_for(std::size_t{0}, (agents + chunk - 1) / chunk,
+                      [&](std::size_t c) { raw_range(c * chunk, std::min(agents, (c + 1) * chunk)); },
+                      tbb::simple_partitioner());
+  };
+  const double min_seconds = 0.2;
+  MujocoRates best;
+  for (int round = 0; round < 3; ++round) {
+    best.raw = std::max(best.raw, static_cast<double>(agents) / bench::seconds_per_call(raw, min_seconds, 1));
+    best.raw_2t = std::max(best.raw_2t, static_cast<double>(agents) / bench::in_arena(2, [&] {
+      return bench::seconds_per_call(raw_parallel, min_seconds, 1);
+    }));
+    for (int threads : {1, 2})
+      best.batched[threads - 1] = std::max(
+          best.batched[threads - 1],
+          static_cast<double>(agents) / bench::in_arena(threads, [&] {
+            return bench::seconds_per_call([&] { e->step(actions, out); }, min_seconds, 1);
+          }));
+  }
+  return cache[key] = best;
+}
+
+void BM_mujoco(benchmark::State& state, const std::string& name) {
+  const std::size_t agents = static_cast<std::size_t>(state.range(0));
+  const int threads = static_cast<int>(state.range(1));
+  auto e = make_mujoco(name, agents);
+  env::StepOutput out(e->spec(), agents);
+  simd::Arena arena;
+  simd::MatView actions = arena.alloc<float>(e->spec().act_dim, agents);
+  fill_actions(actions);
+  e->reset(0, out);
+  const double seconds = bench::in_arena(threads, [&] {
+    bench::Stopwatch watch;
+    for (auto _ : state) {
+      e->step(actions, out);
+      benchmark::ClobberMemory();
+    }
+    return watch.seconds();
+  });
+  const double steps = static_cast<double>(agents) * static_cast<double>(state.iterations());
+  state.SetItemsProcessed(static_cast<int64_t>(steps));
+  state.counters["env_steps_per_s"] = steps / seconds;
+  state.counters["MB_per_agent"] = static_cast<double>(mujoco_batch(name, *e).bytes_per_agent()) / (1 << 20);
+  const MujocoRates rates = mujoco_rates(name, agents);
+  if (threads == 1)
+    state.counters["vs_raw_1t"] = rates.batched[0] / rates.raw;
+  else {
+    state.counters["scaling_2t"] = rates.batched[1] / rates.batched[0];
+    state.counters["raw_scaling_2t"] = rates.raw_2t / rates.raw;
+  }
+  if (e->fault_count() != 0) state.SkipWithError("an agent faulted: the measurement is not of plain stepping");
+}
+
+void mujoco_args(benchmark::internal::Benchmark* b) {
+  b->ArgsProduct({{1, 16, 256, 4096}, {1, 2}})->ArgNames({"agents", "threads"})->UseRealTime();
+}
+BENCHMARK_CAPTURE(BM_mujoco, halfcheetah, std::string("halfcheetah"))->Apply(mujoco_args);
+BENCHMARK_CAPTURE(BM_mujoco, reach, std::string("reach"))->Apply(mujoco_args);
 
 }  // namespace
 

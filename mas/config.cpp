@@ -124,7 +124,7 @@ const std::vector<Key>& keys() {
   static const std::vector<Key> all = [] {
     constexpr double kMaxU = 9.0e15;
     std::vector<Key> k;
-    k.push_back(string_key("run.env", "environment", {"toyhop"},
+    k.push_back(string_key("run.env", "environment", {"toyhop", "halfcheetah", "reach"},
                            [](TrainConfig& c, const std::string& v) { c.env = v; },
                            [](const TrainConfig& c) { return c.env; }));
     k.push_back(number_key("run.seed", "random seed of everything", &TrainConfig::seed, 0, kMaxU));
@@ -142,6 +142,9 @@ const std::vector<Key>& keys() {
     k.push_back(number_key("proj.pairs", "Proj: (alpha, return) pairs kept for the fit", &TrainConfig::proj_pairs, 1, 1e8));
     k.push_back(number_key("toyhop.episode_steps", "ToyHop episode length", &TrainConfig::toyhop_episode_steps, 1, 1 << 24));
     k.push_back(number_key("toyhop.delta_max", "ToyHop longest hop", &TrainConfig::toyhop_delta_max, 1e-6, 1e6));
+    k.push_back(string_key("reach.reward", "Reach reward: dense (-d) or sparse (-(d > 0.05))", {"dense", "sparse"},
+                           [](TrainConfig& c, const std::string& v) { c.reach_reward = v; },
+                           [](const TrainConfig& c) { return c.reach_reward; }));
     k.push_back(string_key("sac.algo", "sacv0 (fixed alpha), sacv1 (learned alpha) or mas", {"sacv0", "sacv1", "mas"},
                            [](TrainConfig& c, const std::string& v) {
                              c.sac.mode = v == "sacv0" ? AlphaMode::kFixed : v == "sacv1" ? AlphaMode::kLearned : AlphaMode::kSampled;

@@ -118,8 +118,9 @@ class Progress {
 void print_eval(const std::vector<mas::EvalRow>& rows) {
   for (const mas::EvalRow& r : rows)
     fmt::print("eval  steps {:>9}  alpha {:<6} regular {:>9.4f}  stochastic {:>9.4f}  entropic {:>9.3f}  "
-               "train alpha {:.4f}  {:.0f} steps/s  {:.0f} updates/s\n",
+               "{}train alpha {:.4f}  {:.0f} steps/s  {:.0f} updates/s\n",
                r.env_steps, r.alpha_eval, r.regular_return, r.stochastic_return, r.entropic_value,
+               std::isnan(r.success_rate) ? std::string() : fmt::format("success {:.2f}  ", r.success_rate),
                r.train_alpha, r.env_steps_per_s, r.updates_per_s);
 }
 

@@ -5,6 +5,7 @@
 #include <fmt/core.h>
 #include <nlohmann/json.hpp>
 
+#include <cmath>
 #include <fstream>
 #include <stdexcept>
 
@@ -32,7 +33,7 @@ RunDirectory::RunDirectory(fs::path dir, TrainConfig config)
 std::string RunDirectory::csv_header() {
   return "env_steps,wall_s,alpha_eval,regular_return,stochastic_return,entropic_value,"
          "critic_loss,actor_loss,alpha_loss,train_alpha,minibatch_alpha,entropy,q,updates,"
-         "env_steps_per_s,updates_per_s,faults\n";
+         "env_steps_per_s,updates_per_s,faults,success_rate\n";
 }
 
 RunDirectory RunDirectory::create(const fs::path& dir, const TrainConfig& config) {
@@ -61,11 +62,12 @@ bool RunDirectory::has_checkpoint() const { return fs::exists(checkpoint()); }
 void RunDirectory::append_metrics(const std::vector<EvalRow>& rows) {
   std::ofstream out(dir_ / "metrics.csv", std::ios::app);
   for (const EvalRow& r : rows)
-    out << fmt::format("{},{:.3f},{},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{},{:.1f},{:.1f},{}\n",
+    out << fmt::format("{},{:.3f},{},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{},{:.1f},{:.1f},{},{}\n",
                        r.env_steps, r.wall_s, r.alpha_eval, r.regular_return, r.stochastic_return,
                        r.entropic_value, r.train.critic_loss, r.train.actor_loss, r.train.alpha_loss,
                        r.train_alpha, r.train.alpha, r.train.entropy, r.train.q, r.updates,
-                       r.env_steps_per_s, r.updates_per_s, r.faults);
+                       r.env_steps_per_s, r.updates_per_s, r.faults,
+                       std::isnan(r.success_rate) ? std::string() : fmt::format("{:.6g}", r.success_rate));
   out.flush();
   if (!out) throw std::runtime_error("cannot append to " + (dir_ / "metrics.csv").string());
   metrics_bytes_ = fs::file_size(dir_ / "metrics.csv");
@@ -82,7 +84,8 @@ void RunDirectory::write_summary(const Trainer& trainer, const std::vector<EvalR
   nlohmann::json evals = nlohmann::json::array();
   for (const EvalRow& r : last)
     evals.push_back({{"alpha", r.alpha_eval}, {"regular_return", r.regular_return},
-                     {"stochastic_return", r.stochastic_return}, {"entropic_value", r.entropic_value}});
+                     {"stochastic_return", r.stochastic_return}, {"entropic_value", r.entropic_value},
+                     {"success_rate", std::isnan(r.success_rate) ? nlohmann::json() : nlohmann::json(r.success_rate)}});
   j["final_eval"] = evals;
   if (!last.empty()) {
     j["wall_s"] = last.front().wall_s;
@@ -102,6 +105,7 @@ void RunDirectory::restore(Trainer& trainer) {
   uint64_t bytes = 0;
   records.push_back({"run.metrics_bytes", std::span<uint64_t>(&bytes, 1)});
   nn::load_records(checkpoint(), records);
+  trainer.checkpoint_loaded();
   const fs::path metrics = dir_ / "metrics.csv";
   if (!fs::exists(metrics) || fs::file_size(metrics) < bytes)
     throw std::runtime_error(fmt::format("{} is shorter than its checkpoint expects ({} bytes)",

@@ -1,5 +1,7 @@
 #include "mas/trainer.hpp"
 
+#include "batch_env/halfcheetah.hpp"
+#include "batch_env/reach.hpp"
 #include "batch_env/toyhop.hpp"
 #include "mas/rng_purpose.hpp"
 
@@ -25,6 +27,12 @@ std::unique_ptr<env::BatchEnv> build_env(const TrainConfig& c, std::size_t agent
     t.episode_steps = c.toyhop_episode_steps;
     t.delta_max = c.toyhop_delta_max;
     return std::make_unique<env::ToyHop>(t);
+  }
+  if (c.env == "reach") {
+    env::ReachConfig r;
+    r.num_agents = agents;
+    r.reward = env::parse_reach_reward(c.reach_reward);
+    return env::make_reach(r);
   }
   return env::make_env(c.env, agents);
 }
@@ -194,7 +202,7 @@ std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas, const E
       eval_env_->reset(config_.seed + counters_[3], *eval_out_);
       std::vector<char> finished(n, 0);
       std::vector<double> entropic(n, 0.0);
-      double returns = 0, discount = 1;
+      double returns = 0, successes = 0, discount = 1;
       for (std::size_t t = 0; t < horizon; ++t) {
         if (observe) observe(alpha, deterministic, t, eval_out_->obs);
         learner_->act(eval_out_->obs, eval_alpha_.data, n, deterministic, rng, static_cast<uint32_t>(t),
@@ -209,12 +217,14 @@ std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas, const E
           if (eval_out_->terminated(0, i) != 0.0f || eval_out_->truncated(0, i) != 0.0f) {
             finished[i] = 1;
             returns += eval_out_->episode_return(0, i);
+            successes += eval_out_->success(0, i);
           }
         }
       }
       const double mean = returns / double(n);
       if (deterministic) {
         row.regular_return = mean;
+        row.success_rate = eval_env_->spec().has_success ? successes / double(n) : std::nan("");
       } else {
         row.stochastic_return = mean;
         double e = 0;
@@ -227,6 +237,8 @@ std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas, const E
   }
   return rows;
 }
+
+void Trainer::checkpoint_loaded() { env_->state_loaded(); }
 
 std::vector<nn::Record> Trainer::checkpoint_records() {
   std::vector<nn::Record> records;

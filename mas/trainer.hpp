@@ -38,6 +38,7 @@ struct TrainConfig {
   std::size_t num_agents = 64;
   std::size_t toyhop_episode_steps = 10;
   float toyhop_delta_max = 0.1f;
+  std::string reach_reward = "dense";  // "dense" (-d) or "sparse" (-(d > 0.05))
   uint64_t seed = 1;
   uint64_t total_steps = 50000;   // transitions (agent-steps) to collect
   uint64_t warmup_steps = 2000;   // transitions with uniform random actions
@@ -64,6 +65,7 @@ struct EvalRow {
   double regular_return = 0;     // deterministic policy, mean over episodes
   double stochastic_return = 0;  // stochastic policy
   double entropic_value = 0;     // stochastic policy, sum_t gamma^t (-log pi)
+  double success_rate = 0;       // deterministic policy: episodes ending at the goal (NaN without one)
   UpdateStats train;             // averaged over the updates since the last evaluation
   double train_alpha = 0;        // the learner's current alpha (SACV1: learned)
   double env_steps_per_s = 0;
@@ -99,6 +101,8 @@ class Trainer {
 
   // The whole state of the run: learner, replay buffer, environment, counters.
   std::vector<nn::Record> checkpoint_records();
+  // Call after a checkpoint was loaded into the records of the last checkpoint_records().
+  void checkpoint_loaded();
   SacLearner& learner() { return *learner_; }
 
  private:
