@@ -79,12 +79,23 @@ void ReplayBuffer::sample(const simd::Rng& rng, uint32_t update, Minibatch& out)
 }
 
 void ReplayBuffer::append_records(std::vector<nn::Record>& records, const std::string& prefix) {
-  auto span = [](simd::MatView v) { return std::span<float>(v.data, v.rows * v.ld); };
-  records.push_back({prefix + ".obs", span(obs_)});
-  records.push_back({prefix + ".action", span(action_)});
-  records.push_back({prefix + ".reward", span(reward_)});
-  records.push_back({prefix + ".next_obs", span(next_obs_)});
-  records.push_back({prefix + ".terminated", span(terminated_)});
+  const std::size_t filled = size();
+  const std::size_t capacity = capacity_;
+  auto add_rows = [&](const std::string& name, simd::MatView v, bool numbered) {
+    for (std::size_t r = 0; r < v.rows; ++r) {
+      float* row = v.row(r);
+      records.push_back({numbered ? name + "." + std::to_string(r) : name,
+                         std::span<float>(row, filled), false,
+                         [row, capacity](uint64_t count) {
+                           return count <= capacity ? std::span<float>(row, count) : std::span<float>();
+                         }});
+    }
+  };
+  add_rows(prefix + ".obs", obs_, true);
+  add_rows(prefix + ".action", action_, true);
+  add_rows(prefix + ".reward", reward_, false);
+  add_rows(prefix + ".next_obs", next_obs_, true);
+  add_rows(prefix + ".terminated", terminated_, false);
   records.push_back({prefix + ".counters", std::span<uint64_t>(counters_)});
 }
 

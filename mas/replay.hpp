@@ -49,7 +49,10 @@ class ReplayBuffer {
   // word of (stream j, Purpose::kReplaySlot, update): uniform, with replacement.
   void sample(const simd::Rng& rng, uint32_t update, Minibatch& out) const;
 
-  // Checkpoint records <prefix>.{obs,action,reward,next_obs,terminated,counters}.
+  // Checkpoint records <prefix>.{obs,action,next_obs}.<row>, <prefix>.{reward,terminated}
+  // and <prefix>.counters. Each row record holds the filled columns only (size(), at most
+  // capacity()), so an early checkpoint of a large buffer stays small; loading takes its
+  // length from the file.
   void append_records(std::vector<nn::Record>& records, const std::string& prefix);
 
  private:

@@ -151,12 +151,23 @@ void load_records(const std::filesystem::path& path, const std::vector<Record>& 
     found[name] = p;
   }
 
+  std::vector<std::span<char>> destinations;
   for (const Record& r : records) {
     const auto it = found.find(r.name);
     if (it == found.end()) fail(path, "has no record '" + r.name + "'");
     const uint8_t kind = kind_of(r);
-    const std::span<char> dst = bytes_of(r);
-    if (it->second.kind != kind || it->second.count != count_of(r))
+    std::span<char> dst = bytes_of(r);
+    uint64_t expected = count_of(r);
+    if (r.sized_by_file && kind == it->second.kind) {
+      const std::span<float> sized = r.sized_by_file(it->second.count);
+      dst = std::span<char>(reinterpret_cast<char*>(sized.data()), sized.size_bytes());
+      expected = sized.size();
+      if (expected != it->second.count)
+        fail(path, "record '" + r.name + "' holds " + std::to_string(it->second.count) +
+                       " values, more than this configuration has room for");
+    }
+    destinations.push_back(dst);
+    if (it->second.kind != kind || it->second.count != expected)
       fail(path, "record '" + r.name + "' holds " + std::to_string(it->second.count) +
                      " values of kind " + std::to_string(it->second.kind) + ", expected " +
                      std::to_string(count_of(r)) + " of kind " + std::to_string(kind) +
@@ -168,10 +179,10 @@ void load_records(const std::filesystem::path& path, const std::vector<Record>& 
     fail(path, "holds " + std::to_string(found.size()) + " records, expected " +
                    std::to_string(records.size()));
 
-  for (const Record& r : records) {
-    if (r.must_match) continue;
-    const std::span<char> dst = bytes_of(r);
-    std::memcpy(dst.data(), found.at(r.name).data, dst.size());
+  for (std::size_t k = 0; k < records.size(); ++k) {
+    const Record& r = records[k];
+    if (r.must_match || destinations[k].empty()) continue;
+    std::memcpy(destinations[k].data(), found.at(r.name).data, destinations[k].size());
   }
 }
 

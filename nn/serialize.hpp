@@ -17,6 +17,7 @@
 
 #include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <span>
 #include <string>
 #include <variant>
@@ -28,10 +29,14 @@ inline constexpr uint32_t kCheckpointVersion = 1;
 
 // A named array: read from by save(), written into by load(). A record that must_match is
 // not loaded but checked: load() fails unless the file holds exactly these values.
+// A float record with sized_by_file set takes its length from the file: load() calls it
+// with the stored count while validating, and copies into the span it returns, which must
+// hold exactly that many values (return an empty span to refuse the count).
 struct Record {
   std::string name;
   std::variant<std::span<float>, std::span<uint64_t>, std::span<double>> data;
   bool must_match = false;
+  std::function<std::span<float>(uint64_t count)> sized_by_file = {};
 };
 
 // Throws std::runtime_error naming the path and what went wrong.

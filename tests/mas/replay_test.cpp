@@ -2,6 +2,7 @@
 
 #include <doctest/doctest.h>
 
+#include <filesystem>
 #include <set>
 #include <stdexcept>
 
@@ -74,4 +75,41 @@ TEST_CASE("a replay buffer refuses zero sizes and batches larger than itself") {
   Transitions t(17, 0.0f);
   CHECK_THROWS_WITH_AS(small.add(t.obs, t.action, t.reward, t.next_obs, t.terminated, 17),
                        doctest::Contains("17"), std::invalid_argument);
+}
+
+TEST_CASE("a replay checkpoint holds the filled columns only and restores them whole") {
+  const auto path = std::filesystem::temp_directory_path() / "mas_replay_checkpoint_test.bin";
+  ReplayBuffer buffer(2, 1, 100000);
+  Transitions t(17, 0.0f);
+  buffer.add(t.obs, t.action, t.reward, t.next_obs, t.terminated, 17);
+  std::vector<nn::Record> records;
+  buffer.append_records(records, "replay");
+  nn::save_records(path, records);
+  // 17 columns x 7 rows of floats plus the names: far below the 100000-column capacity.
+  CHECK(std::filesystem::file_size(path) < 4096);
+
+  ReplayBuffer restored(2, 1, 100000);
+  std::vector<nn::Record> into;
+  restored.append_records(into, "replay");
+  nn::load_records(path, into);
+  CHECK(restored.size() == 17);
+  Minibatch a(2, 1, 64), b(2, 1, 64);
+  buffer.sample(simd::Rng{3}, 1, a);
+  restored.sample(simd::Rng{3}, 1, b);
+  for (std::size_t j = 0; j < 64; ++j) {
+    REQUIRE(a.obs(0, j) == b.obs(0, j));
+    REQUIRE(a.obs(1, j) == b.obs(1, j));
+    REQUIRE(a.action(0, j) == b.action(0, j));
+    REQUIRE(a.reward(0, j) == b.reward(0, j));
+    REQUIRE(a.next_obs(1, j) == b.next_obs(1, j));
+    REQUIRE(a.terminated(0, j) == b.terminated(0, j));
+  }
+
+  // A buffer too small for the checkpoint refuses it and keeps what it had.
+  ReplayBuffer small(2, 1, 10);
+  std::vector<nn::Record> small_records;
+  small.append_records(small_records, "replay");
+  CHECK_THROWS_WITH_AS(nn::load_records(path, small_records), doctest::Contains("room"), std::runtime_error);
+  CHECK(small.size() == 0);
+  std::filesystem::remove(path);
 }

@@ -11,6 +11,7 @@
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
+#include <tuple>
 
 using namespace mas;
 namespace fs = std::filesystem;
@@ -112,11 +113,15 @@ TEST_CASE("Proj reshapes its distribution from the agents' episode returns") {
 }
 
 TEST_CASE("a resumed run continues bitwise as if it had never stopped") {
-  for (const char* dist : {"unif(0, 2)", "proj(1)"}) {
+  // ToyHop under Unif and under Proj, and Reach: an environment whose state lives in MuJoCo,
+  // stopped 40 steps into its 50-step episodes.
+  for (auto [env, dist, every] : {std::tuple{"toyhop", "unif(0, 2)", 400}, {"toyhop", "proj(1)", 400},
+                                  {"reach", "unif(0, 2)", 360}}) {
+    CAPTURE(env);
     CAPTURE(dist);
     const TrainConfig config = parse_config(
-        kSmallRun,
-        {std::string("sac.alpha_dist=") + dist, "proj.refresh_every=150", "proj.fit_steps=20"});
+        kSmallRun, {std::string("run.env=") + env, std::string("sac.alpha_dist=") + dist,
+                    "run.eval_every=" + std::to_string(every), "proj.refresh_every=150", "proj.fit_steps=20"});
     TempDir whole("mas_trainer_whole"), split("mas_trainer_split");
     const std::string reference = train_to(whole.path, config);
 
@@ -140,7 +145,7 @@ TEST_CASE("a resumed run continues bitwise as if it had never stopped") {
     RunDirectory run = RunDirectory::open(split.path);
     Trainer trainer(run.config());
     run.restore(trainer);
-    CHECK(trainer.env_steps() == 800);
+    CHECK(trainer.env_steps() == 2 * static_cast<uint64_t>(every));
     trainer.run({[&](const std::vector<EvalRow>& rows) {
                    run.append_metrics(rows);
                    run.save(trainer);
