@@ -15,15 +15,19 @@
 #include <CLI/CLI.hpp>
 #include <fmt/core.h>
 #include <tbb/global_control.h>
+#include <tbb/task_arena.h>
 #include <unistd.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
 #include <filesystem>
 #include <cstdio>
 #include <memory>
+#include <mutex>
+#include <thread>
 #include <numbers>
 
 namespace {
@@ -210,8 +214,10 @@ int run_eval(const std::string& dir, const std::vector<float>& alphas, const std
 
 // Variants x seeds: DIR/<variant>/seed<k>, each a run directory. Finished runs are kept,
 // interrupted ones resumed, so a sweep can be rerun until it is complete.
+// With jobs > 1, that many runs train at once, each on its own thread in a TBB arena of
+// threads / jobs workers (results do not depend on it).
 int run_sweep(const std::string& config_dir, std::vector<std::string> variants, int seeds,
-              const std::vector<std::string>& sets, const std::string& out) {
+              const std::vector<std::string>& sets, const std::string& out, int jobs, std::size_t threads) {
   namespace fs = std::filesystem;
   if (!fs::is_directory(config_dir))
     throw std::invalid_argument("sweep --config takes a folder of variant configs, got " + config_dir);
@@ -227,28 +233,52 @@ int run_sweep(const std::string& config_dir, std::vector<std::string> variants, 
     all.push_back("run.seed=1");
     mas::load_config(file, all);
   }
-  const auto start = std::chrono::steady_clock::now();
-  int done = 0;
-  const int total = static_cast<int>(variants.size()) * seeds;
+  std::vector<std::pair<std::string, int>> runs;
   for (const std::string& v : variants)
-    for (int seed = 1; seed <= seeds; ++seed) {
-      const fs::path dir = fs::path(out) / v / fmt::format("seed{}", seed);
-      fmt::print("[{}/{}] {} seed {}\n", ++done, total, v, seed);
-      if (fs::exists(dir / "summary.json")) {
-        fmt::print("  already complete\n");
-        continue;
-      }
-      std::vector<std::string> all = sets;
-      all.push_back(fmt::format("run.seed={}", seed));
-      if (fs::exists(dir / "checkpoint.bin"))
-        run_train("", {}, "", dir.string(), true);
-      else {
-        fs::remove_all(dir);
-        run_train((fs::path(config_dir) / (v + ".toml")).string(), all, dir.string(), "", true);
-      }
-      const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-      fmt::print("  sweep: {:.0f} s elapsed\n", elapsed);
+    for (int seed = 1; seed <= seeds; ++seed) runs.emplace_back(v, seed);
+  const auto start = std::chrono::steady_clock::now();
+  std::atomic<std::size_t> next{0};
+  std::mutex print;
+  std::exception_ptr failure;
+  auto train_one = [&](const std::string& v, int seed, std::size_t k) {
+    const fs::path dir = fs::path(out) / v / fmt::format("seed{}", seed);
+    {
+      std::lock_guard lock(print);
+      fmt::print("[{}/{}] {} seed {}{}\n", k + 1, runs.size(), v, seed,
+                 fs::exists(dir / "summary.json") ? ": already complete" : "");
     }
+    if (fs::exists(dir / "summary.json")) return;
+    std::vector<std::string> all = sets;
+    all.push_back(fmt::format("run.seed={}", seed));
+    if (fs::exists(dir / "checkpoint.bin")) {
+      run_train("", {}, "", dir.string(), true);
+    } else {
+      fs::remove_all(dir);
+      run_train((fs::path(config_dir) / (v + ".toml")).string(), all, dir.string(), "", true);
+    }
+    std::lock_guard lock(print);
+    fmt::print("  {} seed {} done; sweep: {:.0f} s elapsed\n", v, seed,
+               std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+  };
+  const std::size_t cores = threads > 0 ? threads : std::max(1u, std::thread::hardware_concurrency());
+  const int per_job = static_cast<int>(std::max<std::size_t>(1, cores / static_cast<std::size_t>(jobs)));
+  auto worker = [&] {
+    tbb::task_arena arena(per_job);
+    for (std::size_t k = next++; k < runs.size(); k = next++) {
+      try {
+        arena.execute([&] { train_one(runs[k].first, runs[k].second, k); });
+      } catch (...) {
+        std::lock_guard lock(print);
+        if (!failure) failure = std::current_exception();
+        next = runs.size();  // hand out no more runs; the others finish theirs
+      }
+    }
+  };
+  std::vector<std::thread> workers;
+  for (int j = 1; j < jobs; ++j) workers.emplace_back(worker);
+  worker();
+  for (std::thread& t : workers) t.join();
+  if (failure) std::rethrow_exception(failure);
   return 0;
 }
 
@@ -310,6 +340,7 @@ int main(int argc, char** argv) {
   std::string sweep_dir, sweep_out;
   std::vector<std::string> sweep_variants, sweep_sets;
   int sweep_seeds = 1;
+  int sweep_jobs = 1;
   auto* sweep_cmd = app.add_subcommand("sweep", "Train variants x seeds");
   sweep_cmd->add_option("--config", sweep_dir, "Folder of variant configs (configs/toyhop)")->required();
   sweep_cmd->add_option("--variants", sweep_variants, "Variant names, comma-separated (default: all)")
@@ -319,6 +350,9 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   sweep_cmd->add_option("--set", sweep_sets, "Override a key in every run (repeatable)");
   sweep_cmd->add_option("--out", sweep_out, "Sweep directory")->required();
+  sweep_cmd->add_option("--jobs", sweep_jobs, "Runs trained at once, sharing the --threads")
+      ->check(CLI::Range(1, 64))
+      ->capture_default_str();
 
   std::string plot_dir;
   auto* plot_cmd = app.add_subcommand("plot", "Plot a run or a sweep into PNG files (scripts/plot.py)");
@@ -335,7 +369,7 @@ int main(int argc, char** argv) {
     if (*demo_cmd) return run_demo(demo);
     if (*train_cmd) return run_train(config_file, sets, out, resume);
     if (*eval_cmd) return run_eval(eval_run, eval_alphas, eval_csv, eval_traj);
-    if (*sweep_cmd) return run_sweep(sweep_dir, sweep_variants, sweep_seeds, sweep_sets, sweep_out);
+    if (*sweep_cmd) return run_sweep(sweep_dir, sweep_variants, sweep_seeds, sweep_sets, sweep_out, sweep_jobs, threads);
     if (*plot_cmd) return run_plot(plot_dir);
     if (*keys_cmd) {
       for (const std::string& line : mas::config_key_docs()) fmt::print("{}\n", line);
