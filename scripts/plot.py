@@ -5,7 +5,8 @@
                         line per evaluated alpha
     plot.py SWEEP_DIR   learning_curves.png: each variant's regular return (MAS at its
                         smallest evaluated alpha) as mean and spread over seeds, moving
-                        average of 5 evaluations; final.md: the last evaluation (not
+                        average of 5 evaluations, and beside it the success rate where
+                        the environment has one; final.md: the last evaluation (not
                         smoothed) over seeds as a table
     plot.py values EVAL_CSV OUT_PNG
                         regular and entropic value against alpha (paper Fig. 2), from
@@ -29,17 +30,22 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 def read_metrics(path):
     with open(path, newline="") as f:
-        return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
+        return [{k: float(v) if v != "" else math.nan for k, v in row.items()} for row in csv.DictReader(f)]
 
 
-def curve(rows):
-    """(steps, regular returns): SAC's one row per evaluation, or MAS at its smallest alpha."""
+def curve(rows, column="regular_return"):
+    """(steps, values of column): SAC's one row per evaluation, or MAS at its smallest alpha."""
     if len({r["env_steps"] for r in rows}) == len(rows):
         sel = rows
     else:
         a = min(r["alpha_eval"] for r in rows)
         sel = [r for r in rows if r["alpha_eval"] == a]
-    return [r["env_steps"] for r in sel], [r["regular_return"] for r in sel]
+    return [r["env_steps"] for r in sel], [r.get(column, math.nan) for r in sel]
+
+
+def mean_std(values):
+    m = sum(values) / len(values)
+    return m, math.sqrt(sum((x - m) ** 2 for x in values) / len(values))
 
 
 def smooth(values, window=5):
@@ -74,42 +80,52 @@ def plot_run(run_dir):
 
 def plot_sweep(sweep_dir):
     variants = sorted(d for d in os.listdir(sweep_dir) if os.path.isdir(os.path.join(sweep_dir, d)))
-    fig, ax = plt.subplots(figsize=(8, 5))
-    table = []
+    runs = {}
     for v in variants:
-        curves = []
         for seed in sorted(os.listdir(os.path.join(sweep_dir, v))):
             path = os.path.join(sweep_dir, v, seed, "metrics.csv")
             if os.path.exists(path):
-                steps, values = curve(read_metrics(path))
-                if values:
-                    curves.append((steps, smooth(values), values))
-        if not curves:
-            continue
-        n = min(len(c[1]) for c in curves)
-        steps = curves[0][0][:n]
-        mean = [sum(c[1][i] for c in curves) / len(curves) for i in range(n)]
-        std = [math.sqrt(sum((c[1][i] - mean[i]) ** 2 for c in curves) / len(curves)) for i in range(n)]
-        line, = ax.plot(steps, mean, label=f"{v} ({len(curves)} seeds)")
-        ax.fill_between(steps, [m - s for m, s in zip(mean, std)], [m + s for m, s in zip(mean, std)],
-                        color=line.get_color(), alpha=0.15)
-        finals = [c[2][n - 1] for c in curves]  # the last evaluation itself, not smoothed
-        f_mean = sum(finals) / len(finals)
-        f_std = math.sqrt(sum((x - f_mean) ** 2 for x in finals) / len(finals))
-        table.append((v, len(curves), f_mean, f_std, min(finals), max(finals), steps[-1]))
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel("regular return (moving average of 5 evaluations)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+                rows = read_metrics(path)
+                if rows:
+                    runs.setdefault(v, []).append(rows)
+    has_success = any(not math.isnan(r.get("success_rate", math.nan)) for rs in runs.values() for rows in rs for r in rows)
+    columns = ["regular_return"] + (["success_rate"] if has_success else [])
+    fig, axes = plt.subplots(1, len(columns), figsize=(8 * len(columns), 5), squeeze=False)
+    table = []
+    for v, seed_rows in runs.items():
+        finals = {}
+        for ax, column in zip(axes[0], columns):
+            curves = [curve(rows, column) for rows in seed_rows]
+            n = min(len(c[1]) for c in curves)
+            steps = curves[0][0][:n]
+            smoothed = [smooth(c[1][:n]) for c in curves]
+            stats = [mean_std([c[i] for c in smoothed]) for i in range(n)]
+            line, = ax.plot(steps, [m for m, _ in stats], label=f"{v} ({len(curves)} seeds)")
+            ax.fill_between(steps, [m - s for m, s in stats], [m + s for m, s in stats], color=line.get_color(), alpha=0.15)
+            finals[column] = [c[1][n - 1] for c in curves]  # the last evaluation itself, not smoothed
+            finals["steps"] = steps[-1]
+        table.append((v, finals))
+    for ax, column in zip(axes[0], columns):
+        ax.set_xlabel("environment steps")
+        ax.set_ylabel(("regular return" if column == "regular_return" else "success rate (deterministic policy)")
+                      + " (moving average of 5 evaluations)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
     fig.tight_layout()
     out = os.path.join(sweep_dir, "learning_curves.png")
     fig.savefig(out, dpi=120)
     print(out)
     with open(os.path.join(sweep_dir, "final.md"), "w") as f:
-        f.write("| variant | seeds | final regular return, mean | std | min | max | at steps |\n")
-        f.write("|---|---|---|---|---|---|---|\n")
-        for v, n, m, s, lo, hi, st in table:
-            f.write(f"| {v} | {n} | {m:.3f} | {s:.3f} | {lo:.3f} | {hi:.3f} | {st:.0f} |\n")
+        f.write("| variant | seeds | final regular return, mean | std | min | max |" + (" success rate, mean |" if has_success else "") + " at steps |\n")
+        f.write("|---|---|---|---|---|---|" + ("---|" if has_success else "") + "---|\n")
+        for v, finals in table:
+            regular = finals["regular_return"]
+            m, sd = mean_std(regular)
+            cells = [v, str(len(regular)), f"{m:.3f}", f"{sd:.3f}", f"{min(regular):.3f}", f"{max(regular):.3f}"]
+            if has_success:
+                cells.append(f"{mean_std(finals['success_rate'])[0]:.2f}")
+            cells.append(f"{finals['steps']:.0f}")
+            f.write("| " + " | ".join(cells) + " |\n")
     print(os.path.join(sweep_dir, "final.md"))
 
 
