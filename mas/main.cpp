@@ -197,18 +197,21 @@ int run_eval(const std::string& dir, const std::vector<float>& alphas, const std
   if (!csv.empty()) {
     std::unique_ptr<std::FILE, int (*)(std::FILE*)> f(std::fopen(csv.c_str(), "w"), &std::fclose);
     if (!f) throw std::runtime_error("cannot write " + csv);
-    fmt::print(f.get(), "alpha,regular_return,stochastic_return,entropic_value\n");
+    fmt::print(f.get(), "alpha,regular_return,stochastic_return,entropic_value,success_rate\n");
     for (const EvalRow& r : rows)
-      fmt::print(f.get(), "{},{:.9g},{:.9g},{:.9g}\n", r.alpha_eval, r.regular_return,
-                 r.stochastic_return, r.entropic_value);
+      fmt::print(f.get(), "{},{:.9g},{:.9g},{:.9g},{}\n", r.alpha_eval, r.regular_return,
+                 r.stochastic_return, r.entropic_value,
+                 std::isnan(r.success_rate) ? std::string() : fmt::format("{:.6g}", r.success_rate));
   }
   fmt::print("{} at {} steps ({} episodes per alpha):\n", dir, trainer.env_steps(),
              run.config().eval_episodes);
-  fmt::print("{:>10} {:>15} {:>18} {:>15}\n", "alpha", "regular_return", "stochastic_return",
-             "entropic_value");
+  const bool has_success = !rows.empty() && !std::isnan(rows.front().success_rate);
+  fmt::print("{:>10} {:>15} {:>18} {:>15}{}\n", "alpha", "regular_return", "stochastic_return",
+             "entropic_value", has_success ? "    success_rate" : "");
   for (const EvalRow& r : rows)
-    fmt::print("{:>10.4g} {:>15.4f} {:>18.4f} {:>15.3f}\n", r.alpha_eval, r.regular_return,
-               r.stochastic_return, r.entropic_value);
+    fmt::print("{:>10.4g} {:>15.4f} {:>18.4f} {:>15.3f}{}\n", r.alpha_eval, r.regular_return,
+               r.stochastic_return, r.entropic_value,
+               has_success ? fmt::format(" {:>15.3f}", r.success_rate) : std::string());
   return 0;
 }
 

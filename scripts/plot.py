@@ -127,6 +127,39 @@ def plot_sweep(sweep_dir):
             cells.append(f"{finals['steps']:.0f}")
             f.write("| " + " | ".join(cells) + " |\n")
     print(os.path.join(sweep_dir, "final.md"))
+    write_final_by_alpha(sweep_dir, runs, has_success)
+
+
+def write_final_by_alpha(sweep_dir, runs, has_success):
+    """final_by_alpha.md: the last evaluation of each variant evaluated at several alphas
+    (MAS), per alpha, mean over seeds."""
+    lines = []
+    for v, seed_rows in runs.items():
+        last = [[r for r in rows if r["env_steps"] == rows[-1]["env_steps"]] for rows in seed_rows]
+        alphas = sorted({r["alpha_eval"] for rows in last for r in rows})
+        if len(alphas) < 2:
+            continue
+        # Alphas every seed evaluated get a row each; the rest (Proj's mean, which differs
+        # between seeds) share one row.
+        common = [a for a in alphas if all(any(r["alpha_eval"] == a for r in rows) for rows in last)]
+        groups = [(f"{a:g}", lambda r, a=a: r["alpha_eval"] == a) for a in common]
+        if len(common) < len(alphas):
+            groups.append(("mean of P (per seed)", lambda r: r["alpha_eval"] not in common))
+        for label, pick in groups:
+            sel = [r for rows in last for r in rows if pick(r)]
+            m, sd = mean_std([r["regular_return"] for r in sel])
+            cells = [v, label, str(len(sel)), f"{m:.3f}", f"{sd:.3f}"]
+            if has_success:
+                cells.append(f"{mean_std([r['success_rate'] for r in sel])[0]:.2f}")
+            lines.append("| " + " | ".join(cells) + " |\n")
+    if not lines:
+        return
+    out = os.path.join(sweep_dir, "final_by_alpha.md")
+    with open(out, "w") as f:
+        f.write("| variant | alpha | seeds | final regular return, mean | std |" + (" success rate, mean |" if has_success else "") + "\n")
+        f.write("|---|---|---|---|---|" + ("---|" if has_success else "") + "\n")
+        f.writelines(lines)
+    print(out)
 
 
 def plot_values(eval_csv, out):
