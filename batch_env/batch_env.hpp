@@ -13,7 +13,8 @@
 // - A numerical fault in one agent (a NaN action or state) ends only that agent's episode:
 //   its reward is 0, final_obs is the observation it stepped from, and fault_count() grows.
 // - Every random draw uses simd::Rng keyed by the reset seed with counter
-//   (agent, purpose, step, sub), so a run is bitwise the same on any number of threads.
+//   (agent, purpose, index, sub), the index being a step or episode number (see
+//   batch_env/rng_purpose.hpp), so a run is bitwise the same on any number of threads.
 
 #include "simd/layout.hpp"
 

@@ -24,6 +24,10 @@ HalfCheetahTask::HalfCheetahTask(const HalfCheetahConfig& config, const mjModel*
     throw std::invalid_argument("halfcheetah: the model must have nq = 9, nv = 9, nu = 6; got nq = " +
                                 std::to_string(model->nq) + ", nv = " + std::to_string(model->nv) +
                                 ", nu = " + std::to_string(model->nu));
+  // Actions go to ctrl unmapped, as in Gym: every motor must take [-1, 1].
+  for (int j = 0; j < kNu; ++j)
+    if (model->actuator_ctrlrange[2 * j] != -1.0 || model->actuator_ctrlrange[2 * j + 1] != 1.0)
+      throw std::invalid_argument("halfcheetah: actuator " + std::to_string(j) + "'s ctrlrange must be [-1, 1]");
 }
 
 EnvSpec HalfCheetahTask::spec() const {

@@ -135,14 +135,20 @@ std::vector<StateArray> MujocoBatch::state() {
 
 void MujocoBatch::state_loaded() {
   const std::size_t width = state_width();
-  assert(staging_.size() == num_agents() * width);
+  if (staging_.size() != num_agents() * width)
+    throw std::logic_error("MujocoBatch::state_loaded without a state() call to load into");
+  const mjModel* m = model();
   for (std::size_t i = 0; i < num_agents(); ++i) {
+    mjData* d = data(i);
     const double* in = staging_.data() + i * width;
-    for_each_carried(model(), data(i), [&](mjtNum* p, int count) {
+    for_each_carried(m, d, [&](mjtNum* p, int count) {
       std::copy(in, in + count, p);
       in += count;
     });
-    mj_forward(model(), data(i));  // derived quantities (kinematics) for the next step
+    // The kinematics a step leaves behind, for tasks that read them before stepping (Reach's
+    // IK). Not mj_forward: its constraint solver overwrites qacc_warmstart.
+    mj_kinematics(m, d);
+    mj_comPos(m, d);
   }
 }
 

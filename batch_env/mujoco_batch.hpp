@@ -5,7 +5,9 @@
 // simulation, so lanes cannot be agents here: agents are stepped one at a time, in fixed
 // chunks of kChunk agents spread over the TBB threads. Each agent's result depends on its
 // own mjData only, so a batch is bitwise the same on any number of threads, and bitwise the
-// same as a serial loop of mj_step over the same data.
+// same as a serial loop of mj_step over the same data. (One thing is shared: MuJoCo 2.2
+// formats a warning's text into a static buffer, so two agents faulting at once race on
+// it; the silent handler never reads that text, but a thread sanitizer will report it.)
 //
 // Faults: MuJoCo reports a diverging simulation (a NaN or huge qpos, qvel or qacc, a full
 // contact or constraint list) as a warning counted in mjData::warning, and already resets
@@ -94,7 +96,8 @@ class MujocoBatch {
   // qvel, act, ctrl and qacc_warmstart (the solver's warm start, without which a resumed run
   // would round differently). state() copies it into one array for a checkpoint;
   // state_loaded() copies that array back after a checkpoint was loaded into it, and
-  // forward-computes every agent, so that its kinematics are current as after a step.
+  // recomputes each agent's kinematics (mj_kinematics, mj_comPos), as a step leaves them.
+  // Throws std::logic_error if no state() call came first.
   std::vector<StateArray> state();
   void state_loaded();
 
@@ -158,6 +161,9 @@ class MujocoEnv final : public BatchEnv {
  public:
   MujocoEnv(Task task, MujocoBatch batch)
       : task_(std::move(task)), batch_(std::move(batch)), spec_(task_.spec()) {
+    if (spec_.act_dim > kMaxActDim)
+      throw std::invalid_argument(spec_.name + ": act_dim " + std::to_string(spec_.act_dim) +
+                                  " exceeds MujocoEnv's " + std::to_string(kMaxActDim));
     const std::size_t n = batch_.num_agents();
     obs_ = arena_.alloc<float>(spec_.obs_dim, n);
     steps_.assign(n, 0);

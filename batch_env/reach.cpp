@@ -48,8 +48,8 @@ ReachTask::ReachTask(const ReachConfig& config, const mjModel* model)
     ok = model->actuator_trntype[j] == mjTRN_JOINT && model->actuator_trnid[2 * j] == j &&
          model->jnt_type[j] == mjJNT_HINGE && model->jnt_limited[j];
   if (!ok)
-    throw std::invalid_argument("reach: the model must have 7 limited hinges, a position servo on each "
-                                "(in joint order) and a site named \"ee\"");
+    throw std::invalid_argument("reach: the model must have 7 limited hinges, an actuator on each "
+                                "(in joint order; its ctrl is the joint's target) and a site named \"ee\"");
   goals_.assign(3 * config.num_agents, 0.0f);
 }
 

@@ -48,7 +48,9 @@ class ReachTask {
   // panda-gym's neutral joint angles
   static constexpr std::array<double, kNv> kHome = {0.0, 0.41, 0.0, -1.85, 0.0, 2.26, 0.79};
 
-  // Throws std::invalid_argument if the model lacks the 7 hinges, 7 servos or the "ee" site.
+  // Throws std::invalid_argument if the model lacks the 7 hinges, one actuator on each (in
+  // joint order) or the "ee" site. The actuators are expected to be position servos: ctrl
+  // is the joint target the IK computes.
   ReachTask(const ReachConfig& config, const mjModel* model);
 
   EnvSpec spec() const;

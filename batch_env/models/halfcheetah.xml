@@ -3,8 +3,8 @@
      Written for this project from the model's published dimensions: 14 kg in all, capsules
      of radius 0.046, the joint ranges, stiffnesses, dampings and motor gears below.
      qpos (9) = rootx, rootz, rooty, bthigh, bshin, bfoot, fthigh, fshin, ffoot; qvel (9).
-     <size> keeps each mjData near 0.6 MB instead of the default's 13.6 MB (maxuse_stack
-     stays far below nstack; see tests/batch_env/mujoco_test.cpp). -->
+     <size> keeps each mjData near 0.6 MB instead of the default's 13.6 MB; the stack,
+     constraint and contact use stay well inside it (checked in tests/batch_env/mujoco_test.cpp). -->
 <mujoco model="halfcheetah">
   <compiler angle="radian" coordinate="local" inertiafromgeom="true" settotalmass="14"/>
   <option timestep="0.01" gravity="0 0 -9.81"/>

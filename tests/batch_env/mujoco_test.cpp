@@ -90,10 +90,17 @@ TEST_CASE("batched HalfCheetah is bitwise a serial loop of mj_step, on 1 and 2 t
       }
     }
     CHECK(env->fault_count() == 0);
+    // The <size> element leaves room: stack, constraint rows and contacts stay well inside.
+    for (std::size_t i = 0; i < n; ++i) {
+      const mjData* d = env->batch().data(i);
+      CHECK(d->maxuse_stack < d->nstack / 4);
+      CHECK(d->maxuse_efc < m->njmax);
+      CHECK(d->maxuse_con < m->nconmax);
+    }
   }
 }
 
-TEST_CASE("HalfCheetah episodes are truncated at 1000 steps and restart from fresh reset noise") {
+TEST_CASE("HalfCheetah episodes are truncated at episode_steps and restart from fresh reset noise") {
   HalfCheetahConfig c;
   c.num_agents = 3;
   c.episode_steps = 7;  // the same rule as 1000, checked quickly
@@ -152,9 +159,20 @@ TEST_CASE("a malformed MJCF raises with MuJoCo's message") {
                        std::invalid_argument);
 }
 
-TEST_CASE("MuJoCo errors inside a step throw instead of exiting") {
+TEST_CASE("MuJoCo errors throw instead of exiting, also from inside mj_step") {
   install_mujoco_handlers();
   CHECK_THROWS_WITH_AS(mju_error("deliberate"), doctest::Contains("deliberate"), MujocoError);
+  // An error raised inside mj_step (here by a control callback, as a stack overflow would
+  // be) unwinds out of it: advance() reports a fault, and the reset data steps again.
+  auto env = cheetah(1);
+  MujocoBatch& batch = env->batch();
+  mjcb_control = [](const mjModel*, mjData*) { mju_error("raised inside mj_step"); };
+  const bool stepped = batch.advance(batch.data(0), 1);
+  mjcb_control = nullptr;
+  CHECK_FALSE(stepped);
+  mj_resetData(batch.model(), batch.data(0));
+  CHECK(batch.data(0)->pstack == 0);
+  CHECK(batch.advance(batch.data(0), 5));
 }
 
 TEST_CASE("a NaN action or a diverging state resets only that agent and is counted") {
@@ -195,6 +213,7 @@ TEST_CASE("a NaN action or a diverging state resets only that agent and is count
   CHECK(out.truncated(0, 2) == 0.0f);
   CHECK(out.episode_length(0, 2) == 1.0f);  // agent 2 is one step into its new episode
   for (std::size_t r = 0; r < 17; ++r) CHECK(std::isfinite(out.obs(r, 4)));
+  for (std::size_t r = 0; r < 17; ++r) CHECK(std::isfinite(out.final_obs(r, 4)));
 }
 
 TEST_CASE("each agent's mjData stays under 1 MB") {
@@ -345,11 +364,17 @@ TEST_CASE_TEMPLATE("a MuJoCo environment restored from its state() steps on bitw
     }, arrays[k].data);
   restored->state_loaded();
 
-  for (uint32_t t = 48; t < 60; ++t) {  // crosses Reach's episode end at 50
+  const mjModel* m = env->batch().model();
+  for (uint32_t t = 48; t < 120; ++t) {  // crosses Reach's episode ends at 50 and 100
     random_actions(actions, t);
     env->step(actions, out);
     restored->step(actions, out2);
     for (std::size_t i = 0; i < n; ++i) {
+      const mjData* a = env->batch().data(i);
+      const mjData* b = restored->batch().data(i);
+      REQUIRE(same_doubles(a->qpos, b->qpos, m->nq));
+      REQUIRE(same_doubles(a->qvel, b->qvel, m->nv));
+      REQUIRE(same_doubles(a->qacc_warmstart, b->qacc_warmstart, m->nv));
       REQUIRE(out.reward(0, i) == out2.reward(0, i));
       for (std::size_t r = 0; r < env->spec().obs_dim; ++r) REQUIRE(out.obs(r, i) == out2.obs(r, i));
     }
