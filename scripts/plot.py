@@ -136,9 +136,9 @@ def write_final_by_alpha(sweep_dir, runs, has_success):
     lines = []
     for v, seed_rows in runs.items():
         last = [[r for r in rows if r["env_steps"] == rows[-1]["env_steps"]] for rows in seed_rows]
+        if all(len(rows) < 2 for rows in last):
+            continue  # one alpha per evaluation (SAC; SACV1's changes between seeds)
         alphas = sorted({r["alpha_eval"] for rows in last for r in rows})
-        if len(alphas) < 2:
-            continue
         # Alphas every seed evaluated get a row each; the rest (Proj's mean, which differs
         # between seeds) share one row.
         common = [a for a in alphas if all(any(r["alpha_eval"] == a for r in rows) for rows in last)]
