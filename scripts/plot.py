@@ -11,6 +11,10 @@
     plot.py values EVAL_CSV OUT_PNG
                         regular and entropic value against alpha (paper Fig. 2), from
                         `mas eval --csv`
+    plot.py grid SWEEP_DIR NAME
+                        NAME.md and NAME.png: regular return (and success rate) against alpha,
+                        mean over seeds per variant, from the NAME.csv that
+                        `mas eval --run RUN --csv RUN/NAME.csv` wrote into each run
     plot.py visitation TRAJ_CSV OUT_PNG
                         ToyHop states visited by the stochastic and the deterministic
                         policy at each alpha (paper Fig. 1), from `mas eval --trajectories`
@@ -179,6 +183,49 @@ def plot_values(eval_csv, out):
     print(out)
 
 
+def plot_grid(sweep_dir, name):
+    by_variant = {}
+    for v in sorted(os.listdir(sweep_dir)):
+        vdir = os.path.join(sweep_dir, v)
+        if not os.path.isdir(vdir):
+            continue
+        for seed in sorted(os.listdir(vdir)):
+            path = os.path.join(vdir, seed, name + ".csv")
+            if os.path.exists(path):
+                by_variant.setdefault(v, []).append(read_metrics(path))
+    if not by_variant:
+        sys.exit(f"plot.py: no {name}.csv in the runs of {sweep_dir}")
+    has_success = any(not math.isnan(r.get("success_rate", math.nan)) for rs in by_variant.values() for rows in rs for r in rows)
+    columns = ["regular_return"] + (["success_rate"] if has_success else [])
+    fig, axes = plt.subplots(1, len(columns), figsize=(7 * len(columns), 4.5), squeeze=False)
+    lines = []
+    for v, seed_rows in by_variant.items():
+        alphas = sorted({r["alpha"] for rows in seed_rows for r in rows})
+        stats = {c: [mean_std([r[c] for rows in seed_rows for r in rows if r["alpha"] == a]) for a in alphas] for c in columns}
+        for ax, c in zip(axes[0], columns):
+            ax.errorbar(alphas, [m for m, _ in stats[c]], yerr=[s for _, s in stats[c]], marker="o", capsize=3,
+                        label=f"{v} ({len(seed_rows)} seeds)")
+        for k, a in enumerate(alphas):
+            m, sd = stats["regular_return"][k]
+            cells = [v, f"{a:g}", str(len(seed_rows)), f"{m:.3f}", f"{sd:.3f}"]
+            if has_success:
+                cells.append(f"{stats['success_rate'][k][0]:.2f}")
+            lines.append("| " + " | ".join(cells) + " |\n")
+    for ax, c in zip(axes[0], columns):
+        ax.set_xscale("symlog", linthresh=0.01)
+        ax.set_xlabel("alpha the policy is conditioned on")
+        ax.set_ylabel("regular return (deterministic policy)" if c == "regular_return" else "success rate (deterministic policy)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(os.path.join(sweep_dir, name + ".png"), dpi=120)
+    with open(os.path.join(sweep_dir, name + ".md"), "w") as f:
+        f.write("| variant | alpha | seeds | regular return, mean | std |" + (" success rate, mean |" if has_success else "") + "\n")
+        f.write("|---|---|---|---|---|" + ("---|" if has_success else "") + "\n")
+        f.writelines(lines)
+    print(os.path.join(sweep_dir, name + ".md"))
+
+
 def plot_visitation(traj_csv, out):
     with open(traj_csv, newline="") as f:
         reader = csv.reader(f)
@@ -210,10 +257,12 @@ def plot_visitation(traj_csv, out):
 def main():
     if len(sys.argv) == 4 and sys.argv[1] == "values":
         return plot_values(sys.argv[2], sys.argv[3])
+    if len(sys.argv) == 4 and sys.argv[1] == "grid":
+        return plot_grid(sys.argv[2], sys.argv[3])
     if len(sys.argv) == 4 and sys.argv[1] == "visitation":
         return plot_visitation(sys.argv[2], sys.argv[3])
     if len(sys.argv) != 2:
-        sys.exit("usage: plot.py RUN_OR_SWEEP_DIR | values EVAL_CSV OUT_PNG | visitation TRAJ_CSV OUT_PNG")
+        sys.exit("usage: plot.py RUN_OR_SWEEP_DIR | values EVAL_CSV OUT_PNG | grid SWEEP_DIR NAME | visitation TRAJ_CSV OUT_PNG")
     d = sys.argv[1]
     if os.path.exists(os.path.join(d, "metrics.csv")):
         plot_run(d)
