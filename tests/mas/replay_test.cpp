@@ -1,6 +1,7 @@
 #include "mas/replay.hpp"
 
 #include <doctest/doctest.h>
+#include <unistd.h>
 
 #include <filesystem>
 #include <set>
@@ -78,7 +79,9 @@ TEST_CASE("a replay buffer refuses zero sizes and batches larger than itself") {
 }
 
 TEST_CASE("a replay checkpoint holds the filled columns only and restores them whole") {
-  const auto path = std::filesystem::temp_directory_path() / "mas_replay_checkpoint_test.bin";
+  // One file per process: ctest runs this suite on 1 and 2 threads at the same time.
+  const auto path = std::filesystem::temp_directory_path() /
+                    ("mas_replay_checkpoint_test_" + std::to_string(::getpid()) + ".bin");
   ReplayBuffer buffer(2, 1, 100000);
   Transitions t(17, 0.0f);
   buffer.add(t.obs, t.action, t.reward, t.next_obs, t.terminated, 17);
