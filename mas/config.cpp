@@ -124,7 +124,7 @@ const std::vector<Key>& keys() {
   static const std::vector<Key> all = [] {
     constexpr double kMaxU = 9.0e15;
     std::vector<Key> k;
-    k.push_back(string_key("run.env", "environment", {"toyhop", "halfcheetah", "reach"},
+    k.push_back(string_key("run.env", "environment: toyhop, halfcheetah or reach", {"toyhop", "halfcheetah", "reach"},
                            [](TrainConfig& c, const std::string& v) { c.env = v; },
                            [](const TrainConfig& c) { return c.env; }));
     k.push_back(number_key("run.seed", "random seed of everything", &TrainConfig::seed, 0, kMaxU));
