@@ -25,6 +25,7 @@
 
 #include <map>
 #include <string>
+#include <tuple>
 
 using namespace mas;
 
@@ -142,6 +143,23 @@ env::MujocoBatch& mujoco_batch(const std::string& name, env::BatchEnv& e) {
   return name == "halfcheetah" ? batch_of<env::HalfCheetah>(e) : batch_of<env::Reach>(e);
 }
 
+// An environment reset with seed 0, its step output and fixed actions.
+struct MujocoSetup {
+  MujocoSetup(const std::string& name, std::size_t agents)
+      : env(make_mujoco(name, agents)), out(env->spec(), agents) {
+    actions = arena.alloc<float>(env->spec().act_dim, agents);
+    fill_actions(actions);
+    env->reset(0, out);
+  }
+  std::tuple<std::unique_ptr<env::BatchEnv>&, env::StepOutput&, simd::MatView&> parts() {
+    return {env, out, actions};
+  }
+  std::unique_ptr<env::BatchEnv> env;
+  env::StepOutput out;
+  simd::Arena arena;
+  simd::MatView actions;
+};
+
 struct MujocoRates {
   double raw = 0;          // env-steps/s of the raw loop, 1 thread
   double raw_2t = 0;       // the raw loop split over 2 threads in chunks of kChunk agents
@@ -157,12 +175,8 @@ MujocoRates mujoco_rates(const std::string& name, std::size_t agents) {
   static std::map<std::string, MujocoRates> cache;
   const std::string key = name + std::to_string(agents);
   if (auto it = cache.find(key); it != cache.end()) return it->second;
-  auto e = make_mujoco(name, agents);
-  env::StepOutput out(e->spec(), agents);
-  simd::Arena arena;
-  simd::MatView actions = arena.alloc<float>(e->spec().act_dim, agents);
-  fill_actions(actions);
-  e->reset(0, out);
+  MujocoSetup setup(name, agents);
+  auto [e, out, actions] = setup.parts();  // references into setup
   for (int t = 0; t < 20; ++t) e->step(actions, out);
   env::MujocoBatch& batch = mujoco_batch(name, *e);
   const mjModel* m = batch.model();
@@ -203,12 +217,8 @@ MujocoRates mujoco_rates(const std::string& name, std::size_t agents) {
 void BM_mujoco(benchmark::State& state, const std::string& name) {
   const std::size_t agents = static_cast<std::size_t>(state.range(0));
   const int threads = static_cast<int>(state.range(1));
-  auto e = make_mujoco(name, agents);
-  env::StepOutput out(e->spec(), agents);
-  simd::Arena arena;
-  simd::MatView actions = arena.alloc<float>(e->spec().act_dim, agents);
-  fill_actions(actions);
-  e->reset(0, out);
+  MujocoSetup setup(name, agents);
+  auto [e, out, actions] = setup.parts();  // references into setup
   const double seconds = bench::in_arena(threads, [&] {
     bench::Stopwatch watch;
     for (auto _ : state) {
