@@ -17,11 +17,16 @@
 // then ends that agent's episode and resets it, leaving the other agents untouched.
 
 #include "batch_env/batch_env.hpp"
+#include "simd/parallel.hpp"
+#include "simd/random.hpp"
 
 #include <mujoco/mujoco.h>
 
+#include <algorithm>
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <cstring>
 #include <filesystem>
 #include <memory>
 #include <stdexcept>
@@ -112,11 +117,6 @@ class MujocoBatch {
   std::vector<double> staging_;  // (num_agents x state_width()) see state()
 };
 
-}  // namespace mas::env
-
-#include "simd/parallel.hpp"
-
-namespace mas::env {
 
 template <class Body>
 void MujocoBatch::for_each_agent(Body&& body) {
@@ -127,15 +127,6 @@ void MujocoBatch::for_each_agent(Body&& body) {
   });
 }
 
-}  // namespace mas::env
-
-#include "simd/random.hpp"
-
-#include <algorithm>
-#include <cmath>
-#include <cstring>
-
-namespace mas::env {
 
 // What an environment's task reports for one agent's step.
 struct TaskStep {

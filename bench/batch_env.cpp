@@ -118,10 +118,6 @@ BENCHMARK(BM_toyhop)
     ->ArgNames({"agents", "threads"})
     ->UseRealTime();
 
-std::unique_ptr<env::BatchEnv> make_mujoco(const std::string& name, std::size_t agents) {
-  return env::make_env(name, agents);
-}
-
 // Fixed actions in [-0.9, 0.9], different per agent and dimension.
 void fill_actions(simd::MatView actions) {
   simd::fill_uniform(simd::Rng{5}, {1, 0}, actions);
@@ -146,7 +142,7 @@ env::MujocoBatch& mujoco_batch(const std::string& name, env::BatchEnv& e) {
 // An environment reset with seed 0, its step output and fixed actions.
 struct MujocoSetup {
   MujocoSetup(const std::string& name, std::size_t agents)
-      : env(make_mujoco(name, agents)), out(env->spec(), agents) {
+      : env(env::make_env(name, agents)), out(env->spec(), agents) {
     actions = arena.alloc<float>(env->spec().act_dim, agents);
     fill_actions(actions);
     env->reset(0, out);

@@ -120,7 +120,22 @@ TEST_CASE("HalfCheetah episodes are truncated at episode_steps and restart from 
   CHECK(out.episode_length(0, 0) == 7.0f);
   CHECK(out.final_obs(0, 0) != out.obs(0, 0));
   CHECK(out.obs(0, 0) != first_obs);  // episode 1 draws other noise than episode 0
-  CHECK(make_halfcheetah(HalfCheetahConfig{1, 1000, 0.1, {}})->spec().max_episode_steps == 1000);
+}
+
+TEST_CASE("a default HalfCheetah episode is truncated after exactly 1000 steps, as Gym's") {
+  auto env = cheetah(1);
+  StepOutput out(env->spec(), 1);
+  simd::Arena arena;
+  simd::MatView actions = arena.alloc<float>(6, 1);
+  env->reset(9, out);
+  for (uint32_t t = 0; t < 1000; ++t) {
+    random_actions(actions, t);
+    env->step(actions, out);
+    REQUIRE(out.truncated(0, 0) == (t == 999 ? 1.0f : 0.0f));
+    REQUIRE(out.terminated(0, 0) == 0.0f);
+  }
+  CHECK(out.episode_length(0, 0) == 1000.0f);
+  CHECK(env->fault_count() == 0);
 }
 
 TEST_CASE("HalfCheetah reset noise follows U(-0.1, 0.1) on qpos and 0.1 N(0, 1) on qvel") {
