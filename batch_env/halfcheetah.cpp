@@ -77,4 +77,27 @@ std::unique_ptr<HalfCheetah> make_halfcheetah(const HalfCheetahConfig& config) {
   return std::make_unique<HalfCheetah>(task, std::move(batch));
 }
 
+EnvEntry halfcheetah_entry() {
+  return {"halfcheetah",
+          {{.name = "episode_steps",
+            .type = ParamType::kInteger,
+            .default_value = int64_t{1000},
+            .doc = "HalfCheetah episode length",
+            .lo = 1,
+            .hi = 1 << 24},
+           {.name = "reset_noise",
+            .type = ParamType::kFloat,
+            .default_value = 0.1,
+            .doc = "HalfCheetah reset noise: qpos + U(-s, s), qvel = s N(0, 1)",
+            .lo = 0,
+            .hi = 10}},
+          [](std::size_t n, const EnvParams& params, EnvRole) -> std::unique_ptr<BatchEnv> {
+            HalfCheetahConfig config;
+            config.num_agents = n;
+            config.episode_steps = static_cast<std::size_t>(params.integer("episode_steps"));
+            config.reset_noise = params.real("reset_noise");
+            return make_halfcheetah(config);
+          }};
+}
+
 }  // namespace mas::env

@@ -52,5 +52,7 @@ class HalfCheetahTask {
 using HalfCheetah = MujocoEnv<HalfCheetahTask>;
 
 std::unique_ptr<HalfCheetah> make_halfcheetah(const HalfCheetahConfig& config);
+// The registry entry: keys halfcheetah.episode_steps and halfcheetah.reset_noise.
+EnvEntry halfcheetah_entry();
 
 }  // namespace mas::env

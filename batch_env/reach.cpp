@@ -132,4 +132,26 @@ std::unique_ptr<Reach> make_reach(const ReachConfig& config) {
   return std::make_unique<Reach>(std::move(task), std::move(batch));
 }
 
+EnvEntry reach_entry() {
+  return {"reach",
+          {{.name = "episode_steps",
+            .type = ParamType::kInteger,
+            .default_value = int64_t{50},
+            .doc = "Reach episode length",
+            .lo = 1,
+            .hi = 1 << 24},
+           {.name = "reward",
+            .type = ParamType::kString,
+            .default_value = std::string("dense"),
+            .doc = "Reach reward: dense (-d) or sparse (-(d > 0.05))",
+            .choices = {"dense", "sparse"}}},
+          [](std::size_t n, const EnvParams& params, EnvRole) -> std::unique_ptr<BatchEnv> {
+            ReachConfig config;
+            config.num_agents = n;
+            config.episode_steps = static_cast<std::size_t>(params.integer("episode_steps"));
+            config.reward = parse_reach_reward(params.text("reward"));
+            return make_reach(config);
+          }};
+}
+
 }  // namespace mas::env

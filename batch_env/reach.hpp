@@ -80,5 +80,7 @@ using Reach = MujocoEnv<ReachTask>;
 std::unique_ptr<Reach> make_reach(const ReachConfig& config);
 // "dense" or "sparse"; throws std::invalid_argument naming the value otherwise.
 ReachReward parse_reach_reward(const std::string& name);
+// The registry entry: keys reach.episode_steps and reach.reward.
+EnvEntry reach_entry();
 
 }  // namespace mas::env

@@ -3,6 +3,7 @@
 #include "simd/parallel.hpp"
 
 #include <cmath>
+#include <memory>
 #include <numbers>
 #include <stdexcept>
 #include <string>
@@ -34,6 +35,29 @@ double ToyHopConfig::optimal_return() const {
 
 EnvSpec toyhop_spec(const ToyHopConfig& config) {
   return {"toyhop", 2, 2, config.episode_steps, {-kPi, 0.0f}, {kPi, config.delta_max}};
+}
+
+EnvEntry toyhop_entry() {
+  return {"toyhop",
+          {{.name = "episode_steps",
+            .type = ParamType::kInteger,
+            .default_value = int64_t{10},
+            .doc = "ToyHop episode length",
+            .lo = 1,
+            .hi = 1 << 24},
+           {.name = "delta_max",
+            .type = ParamType::kFloat,
+            .default_value = 0.1,
+            .doc = "ToyHop longest hop",
+            .lo = 1e-6,
+            .hi = 1e6}},
+          [](std::size_t n, const EnvParams& params, EnvRole) -> std::unique_ptr<BatchEnv> {
+            ToyHopConfig config;
+            config.num_agents = n;
+            config.episode_steps = static_cast<std::size_t>(params.integer("episode_steps"));
+            config.delta_max = static_cast<float>(params.real("delta_max"));
+            return std::make_unique<ToyHop>(config);
+          }};
 }
 
 ToyHop::ToyHop(const ToyHopConfig& config) : config_(config) {

@@ -38,6 +38,9 @@ struct ToyHopConfig {
 
 EnvSpec toyhop_spec(const ToyHopConfig& config);
 
+// The registry entry: keys toyhop.episode_steps and toyhop.delta_max.
+EnvEntry toyhop_entry();
+
 // The batched SIMD implementation: lanes are agents.
 class ToyHop final : public BatchEnv {
  public:

@@ -4,6 +4,7 @@
 #include <fmt/ranges.h>
 #include <toml++/toml.h>
 
+#include <algorithm>
 #include <fstream>
 #include <functional>
 #include <limits>
@@ -11,6 +12,7 @@
 #include <regex>
 #include <sstream>
 #include <stdexcept>
+#include <variant>
 
 namespace mas {
 
@@ -116,6 +118,47 @@ Key list_key(std::string name, std::string doc, std::function<std::vector<T>&(Tr
           }};
 }
 
+// The TOML value of an environment key, as EnvParams::set takes it.
+env::ParamValue param_value(const toml::node& n, const env::ParamSpec& p,
+                            const std::string& where) {
+  if (const auto* i = n.as_integer()) return int64_t{i->get()};
+  if (const auto* f = n.as_floating_point()) return f->get();
+  if (const auto* s = n.as_string()) return s->get();
+  if (const auto* b = n.as_boolean()) return b->get();
+  bad(where, fmt::format("expected a {}, got a {}", env::param_type_name(p.type),
+                         toml::impl::node_type_friendly_names[static_cast<int>(n.type())]));
+}
+
+std::string format_param(const env::ParamValue& v) {
+  if (const auto* i = std::get_if<int64_t>(&v)) return num(*i);
+  if (const auto* d = std::get_if<double>(&v)) return num(*d);
+  if (const auto* b = std::get_if<bool>(&v)) return *b ? "true" : "false";
+  std::string quoted = "\"";
+  for (char ch : std::get<std::string>(v))
+    quoted += ch == '"' || ch == '\\' ? std::string{'\\', ch} : std::string{ch};
+  return quoted + "\"";
+}
+
+// `<env>.<param>`: stored in config.env_params[env], checked by EnvParams::set.
+Key env_key(const std::string& env_name, const env::ParamSpec& p) {
+  return {
+      env_name + "." + p.name, env::param_type_name(p.type), p.doc,
+      [=](TrainConfig& c, Pending&, const toml::node& n, const std::string& where) {
+        auto [it, _] = c.env_params.try_emplace(env_name, env::default_params(env_name));
+        try {
+          it->second.set(p.name, param_value(n, p, where));
+        } catch (const std::invalid_argument& e) {
+          // EnvParams names the key as "<name>: "; where already does.
+          const std::string message = e.what(), prefix = p.name + ": ";
+          bad(where, message.starts_with(prefix) ? message.substr(prefix.size()) : message);
+        }
+      },
+      [=](const TrainConfig& c) {
+        const auto it = c.env_params.find(env_name);
+        return format_param(it != c.env_params.end() ? it->second.value(p.name) : p.default_value);
+      }};
+}
+
 std::string algo_name(AlphaMode m) {
   return m == AlphaMode::kFixed ? "sacv0" : m == AlphaMode::kLearned ? "sacv1" : "mas";
 }
@@ -124,9 +167,10 @@ const std::vector<Key>& keys() {
   static const std::vector<Key> all = [] {
     constexpr double kMaxU = 9.0e15;
     std::vector<Key> k;
-    k.push_back(string_key("run.env", "environment: toyhop, halfcheetah or reach", {"toyhop", "halfcheetah", "reach"},
-                           [](TrainConfig& c, const std::string& v) { c.env = v; },
-                           [](const TrainConfig& c) { return c.env; }));
+    k.push_back(string_key(
+        "run.env", fmt::format("environment: {}", fmt::join(env::env_names(), ", ")),
+        env::env_names(), [](TrainConfig& c, const std::string& v) { c.env = v; },
+        [](const TrainConfig& c) { return c.env; }));
     k.push_back(number_key("run.seed", "random seed of everything", &TrainConfig::seed, 0, kMaxU));
     k.push_back(number_key("run.num_agents", "agents stepped together", &TrainConfig::num_agents, 1, 1 << 20));
     k.push_back(number_key("run.total_steps", "transitions (agent-steps) to collect", &TrainConfig::total_steps, 1, kMaxU));
@@ -140,11 +184,9 @@ const std::vector<Key>& keys() {
     k.push_back(number_key("proj.refresh_every", "Proj: updates between refits of V(alpha)", &TrainConfig::proj_refresh_every, 1, kMaxU));
     k.push_back(number_key("proj.fit_steps", "Proj: Adam steps per refit", &TrainConfig::proj_fit_steps, 0, 1e7));
     k.push_back(number_key("proj.pairs", "Proj: (alpha, return) pairs kept for the fit", &TrainConfig::proj_pairs, 1, 1e8));
-    k.push_back(number_key("toyhop.episode_steps", "ToyHop episode length", &TrainConfig::toyhop_episode_steps, 1, 1 << 24));
-    k.push_back(number_key("toyhop.delta_max", "ToyHop longest hop", &TrainConfig::toyhop_delta_max, 1e-6, 1e6));
-    k.push_back(string_key("reach.reward", "Reach reward: dense (-d) or sparse (-(d > 0.05))", {"dense", "sparse"},
-                           [](TrainConfig& c, const std::string& v) { c.reach_reward = v; },
-                           [](const TrainConfig& c) { return c.reach_reward; }));
+    for (const env::EnvEntry& e : env::env_registry())
+      for (const env::ParamSpec& p : e.params)
+        k.push_back(env_key(e.name, p));
     k.push_back(string_key("sac.algo", "sacv0 (fixed alpha), sacv1 (learned alpha) or mas", {"sacv0", "sacv1", "mas"},
                            [](TrainConfig& c, const std::string& v) {
                              c.sac.mode = v == "sacv0" ? AlphaMode::kFixed : v == "sacv1" ? AlphaMode::kLearned : AlphaMode::kSampled;
@@ -207,8 +249,17 @@ void apply(TrainConfig& c, Pending& pending, const std::string& name, const toml
            const std::string& where) {
   for (const Key& k : keys())
     if (k.name == name) return k.set(c, pending, value, where);
+  // In an environment's section, the keys of that environment; elsewhere every key.
+  const std::string section = name.substr(0, name.find('.'));
+  const std::vector<std::string> envs = env::env_names();
+  const bool env_section = std::find(envs.begin(), envs.end(), section) != envs.end();
   std::vector<std::string> names;
-  for (const Key& k : keys()) names.push_back(k.name);
+  for (const Key& k : keys())
+    if (!env_section || k.name.starts_with(section + ".")) names.push_back(k.name);
+  if (env_section)
+    bad(where, fmt::format("unknown key '{}'; the keys of {}: {}", name, section,
+                           names.empty() ? std::string("(none)")
+                                         : fmt::format("{}", fmt::join(names, ", "))));
   bad(where, fmt::format("unknown key '{}'; known keys: {}", name, fmt::join(names, ", ")));
 }
 

@@ -3,8 +3,11 @@
 #include "mas/config.hpp"
 
 #include <fmt/core.h>
+#include <fmt/ranges.h>
 #include <nlohmann/json.hpp>
 
+#include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <fstream>
 #include <stdexcept>
@@ -25,15 +28,57 @@ void write_text_atomic(const fs::path& path, const std::string& text) {
   fs::rename(tmp, path);
 }
 
+// metrics.csv's columns before the environment's episode metrics.
+const std::vector<std::string>& fixed_columns() {
+  static const std::vector<std::string> columns = {
+      "env_steps",       "wall_s",      "alpha_eval",  "regular_return", "stochastic_return",
+      "entropic_value",  "critic_loss", "actor_loss",  "alpha_loss",     "train_alpha",
+      "minibatch_alpha", "entropy",     "q",           "updates",        "env_steps_per_s",
+      "updates_per_s",   "faults",      "success_rate"};
+  return columns;
+}
+
+// A number, or an empty cell for NaN (a rate or mean over no episodes).
+std::string cell(double v, const char* format) {
+  return std::isnan(v) ? std::string() : fmt::format(fmt::runtime(format), v);
+}
+
+// The episode metrics named by metrics.csv's header (none if the file is missing or empty).
+std::vector<std::string> header_metrics(const fs::path& metrics) {
+  std::ifstream in(metrics);
+  std::string line;
+  if (!std::getline(in, line)) return {};
+  std::vector<std::string> columns;
+  for (std::size_t begin = 0; begin <= line.size();) {
+    const std::size_t end = std::min(line.find(',', begin), line.size());
+    columns.push_back(line.substr(begin, end - begin));
+    begin = end + 1;
+  }
+  const std::vector<std::string>& fixed = fixed_columns();
+  if (columns.size() < fixed.size() || !std::equal(fixed.begin(), fixed.end(), columns.begin()))
+    throw std::runtime_error(
+        fmt::format("{}'s header is not a metrics header: {}", metrics.string(), line));
+  return {columns.begin() + static_cast<std::ptrdiff_t>(fixed.size()), columns.end()};
+}
+
 }  // namespace
 
 RunDirectory::RunDirectory(fs::path dir, TrainConfig config)
     : dir_(std::move(dir)), config_(std::move(config)) {}
 
-std::string RunDirectory::csv_header() {
-  return "env_steps,wall_s,alpha_eval,regular_return,stochastic_return,entropic_value,"
-         "critic_loss,actor_loss,alpha_loss,train_alpha,minibatch_alpha,entropy,q,updates,"
-         "env_steps_per_s,updates_per_s,faults,success_rate\n";
+std::string RunDirectory::csv_header(const std::vector<std::string>& episode_metrics) {
+  std::vector<std::string> columns = fixed_columns();
+  for (const std::string& name : episode_metrics) {
+    const bool word = !name.empty() && std::all_of(name.begin(), name.end(), [](unsigned char ch) {
+      return std::isalnum(ch) || ch == '_';
+    });
+    if (!word || std::find(columns.begin(), columns.end(), name) != columns.end())
+      throw std::invalid_argument(fmt::format(
+          "episode metric '{}': a metrics.csv column needs a new name of letters, digits and _",
+          name));
+    columns.push_back(name);
+  }
+  return fmt::format("{}\n", fmt::join(columns, ","));
 }
 
 RunDirectory RunDirectory::create(const fs::path& dir, const TrainConfig& config) {
@@ -41,11 +86,19 @@ RunDirectory RunDirectory::create(const fs::path& dir, const TrainConfig& config
     throw std::invalid_argument(fmt::format(
         "{} already holds a run; continue it with --resume {} or choose another --out", dir.string(),
         dir.string()));
+  config.validate();
+  // The evaluation environment's metrics name the extra columns; one agent tells them.
+  const std::vector<std::string> metrics =
+      env::make_env(config.env, 1, config.env_params.at(config.env), env::EnvRole::kEval)
+          ->spec()
+          .episode_metrics;
+  const std::string header = csv_header(metrics);
   fs::create_directories(dir);
   RunDirectory run(dir, config);
+  run.episode_metrics_ = metrics;
   write_text_atomic(dir / "config.toml", to_toml(config));
-  write_text_atomic(dir / "metrics.csv", csv_header());
-  run.metrics_bytes_ = csv_header().size();
+  write_text_atomic(dir / "metrics.csv", header);
+  run.metrics_bytes_ = header.size();
   return run;
 }
 
@@ -54,20 +107,32 @@ RunDirectory RunDirectory::open(const fs::path& dir) {
     throw std::invalid_argument(fmt::format("{} holds no run (no config.toml)", dir.string()));
   RunDirectory run(dir, load_config(dir / "config.toml", {}));
   run.metrics_bytes_ = fs::exists(dir / "metrics.csv") ? fs::file_size(dir / "metrics.csv") : 0;
+  run.episode_metrics_ = header_metrics(dir / "metrics.csv");
   return run;
 }
 
 bool RunDirectory::has_checkpoint() const { return fs::exists(checkpoint()); }
 
 void RunDirectory::append_metrics(const std::vector<EvalRow>& rows) {
-  std::ofstream out(dir_ / "metrics.csv", std::ios::app);
   for (const EvalRow& r : rows)
-    out << fmt::format("{},{:.3f},{},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{},{:.1f},{:.1f},{},{}\n",
-                       r.env_steps, r.wall_s, r.alpha_eval, r.regular_return, r.stochastic_return,
-                       r.entropic_value, r.train.critic_loss, r.train.actor_loss, r.train.alpha_loss,
-                       r.train_alpha, r.train.alpha, r.train.entropy, r.train.q, r.updates,
-                       r.env_steps_per_s, r.updates_per_s, r.faults,
-                       std::isnan(r.success_rate) ? std::string() : fmt::format("{:.6g}", r.success_rate));
+    if (r.env_metrics.size() != episode_metrics_.size())
+      throw std::invalid_argument(
+          fmt::format("{} has columns for {} episode metrics ({}), a row has {}",
+                      (dir_ / "metrics.csv").string(), episode_metrics_.size(),
+                      fmt::join(episode_metrics_, ", "), r.env_metrics.size()));
+  std::ofstream out(dir_ / "metrics.csv", std::ios::app);
+  for (const EvalRow& r : rows) {
+    std::string line = fmt::format(
+        "{},{:.3f},{},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{},{:."
+        "1f},{:.1f},{},{}",
+        r.env_steps, r.wall_s, r.alpha_eval, r.regular_return, r.stochastic_return,
+        r.entropic_value, r.train.critic_loss, r.train.actor_loss, r.train.alpha_loss,
+        r.train_alpha, r.train.alpha, r.train.entropy, r.train.q, r.updates, r.env_steps_per_s,
+        r.updates_per_s, r.faults, cell(r.success_rate, "{:.6g}"));
+    for (double m : r.env_metrics)
+      line += "," + cell(m, "{:.9g}");
+    out << line << '\n';
+  }
   out.flush();
   if (!out) throw std::runtime_error("cannot append to " + (dir_ / "metrics.csv").string());
   metrics_bytes_ = fs::file_size(dir_ / "metrics.csv");
@@ -82,10 +147,19 @@ void RunDirectory::write_summary(const Trainer& trainer, const std::vector<EvalR
   j["env_steps"] = trainer.env_steps();
   j["updates"] = trainer.updates();
   nlohmann::json evals = nlohmann::json::array();
-  for (const EvalRow& r : last)
-    evals.push_back({{"alpha", r.alpha_eval}, {"regular_return", r.regular_return},
-                     {"stochastic_return", r.stochastic_return}, {"entropic_value", r.entropic_value},
-                     {"success_rate", std::isnan(r.success_rate) ? nlohmann::json() : nlohmann::json(r.success_rate)}});
+  auto number = [](double v) { return std::isnan(v) ? nlohmann::json() : nlohmann::json(v); };
+  const std::vector<std::string>& names = trainer.env_spec().episode_metrics;
+  for (const EvalRow& r : last) {
+    nlohmann::json metrics = nlohmann::json::object();
+    for (std::size_t m = 0; m < std::min(names.size(), r.env_metrics.size()); ++m)
+      metrics[names[m]] = number(r.env_metrics[m]);
+    evals.push_back({{"alpha", r.alpha_eval},
+                     {"regular_return", r.regular_return},
+                     {"stochastic_return", r.stochastic_return},
+                     {"entropic_value", r.entropic_value},
+                     {"success_rate", number(r.success_rate)},
+                     {"env_metrics", metrics}});
+  }
   j["final_eval"] = evals;
   if (!last.empty()) {
     j["wall_s"] = last.front().wall_s;
@@ -101,6 +175,12 @@ void RunDirectory::save(Trainer& trainer) {
 }
 
 void RunDirectory::restore(Trainer& trainer) {
+  const std::vector<std::string>& metrics_now = trainer.env_spec().episode_metrics;
+  if (episode_metrics_ != metrics_now)
+    throw std::invalid_argument(fmt::format(
+        "{} has columns for the episode metrics ({}), but {} now reports ({}); start a new run",
+        (dir_ / "metrics.csv").string(), fmt::join(episode_metrics_, ", "), config_.env,
+        fmt::join(metrics_now, ", ")));
   std::vector<nn::Record> records = trainer.checkpoint_records();
   uint64_t bytes = 0;
   records.push_back({"run.metrics_bytes", std::span<uint64_t>(&bytes, 1)});

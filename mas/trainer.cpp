@@ -1,12 +1,11 @@
 #include "mas/trainer.hpp"
 
-#include "batch_env/halfcheetah.hpp"
-#include "batch_env/reach.hpp"
-#include "batch_env/toyhop.hpp"
 #include "mas/rng_purpose.hpp"
 
 #include <fmt/core.h>
+#include <fmt/ranges.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -20,27 +19,21 @@ void copy_view(simd::ConstMatView src, simd::MatView dst) {
   for (std::size_t r = 0; r < src.rows; ++r) std::memcpy(dst.row(r), src.row(r), src.ld * sizeof(float));
 }
 
-std::unique_ptr<env::BatchEnv> build_env(const TrainConfig& c, std::size_t agents) {
-  if (c.env == "toyhop") {
-    env::ToyHopConfig t;
-    t.num_agents = agents;
-    t.episode_steps = c.toyhop_episode_steps;
-    t.delta_max = c.toyhop_delta_max;
-    return std::make_unique<env::ToyHop>(t);
-  }
-  if (c.env == "reach") {
-    env::ReachConfig r;
-    r.num_agents = agents;
-    r.reward = env::parse_reach_reward(c.reach_reward);
-    return env::make_reach(r);
-  }
-  return env::make_env(c.env, agents);
-}
-
 }  // namespace
+
+std::map<std::string, env::EnvParams> default_env_params() {
+  std::map<std::string, env::EnvParams> params;
+  for (const env::EnvEntry& e : env::env_registry())
+    params.emplace(e.name, env::EnvParams(e.params));
+  return params;
+}
 
 void TrainConfig::validate() const {
   auto bad = [](const std::string& what) { throw std::invalid_argument("train: " + what); };
+  const std::vector<std::string> envs = env::env_names();
+  if (std::find(envs.begin(), envs.end(), env) == envs.end())
+    bad(fmt::format("env must be one of {}, got '{}'", fmt::join(envs, ", "), env));
+  if (!env_params.contains(env)) bad(fmt::format("env_params holds no keys of env '{}'", env));
   if (num_agents == 0 || num_agents > (1u << 20)) bad(fmt::format("num_agents must be in [1, 2^20], got {}", num_agents));
   if (total_steps == 0) bad("total_steps must be >= 1, got 0");
   if (!(replay_ratio > 0.0) || replay_ratio > 1024.0) bad(fmt::format("replay_ratio must be in (0, 1024], got {}", replay_ratio));
@@ -55,16 +48,39 @@ void TrainConfig::validate() const {
 
 Trainer::Trainer(TrainConfig config) : config_(std::move(config)) {
   config_.validate();
-  env_ = build_env(config_, config_.num_agents);
-  eval_env_ = build_env(config_, config_.eval_episodes);
+  const env::EnvParams& params = config_.env_params.at(config_.env);
+  env_ = env::make_env(config_.env, config_.num_agents, params, env::EnvRole::kTrain);
+  eval_env_ = env::make_env(config_.env, config_.eval_episodes, params, env::EnvRole::kEval);
+  init();
+}
+
+Trainer::Trainer(TrainConfig config, std::unique_ptr<env::BatchEnv> env,
+                 std::unique_ptr<env::BatchEnv> eval_env)
+    : config_(std::move(config)), env_(std::move(env)), eval_env_(std::move(eval_env)) {
+  config_.validate();
+  init();
+}
+
+void Trainer::init() {
+  if (!env_ || !eval_env_) throw std::invalid_argument("train: a trainer needs both environments");
   const env::EnvSpec& spec = env_->spec();
+  const env::EnvSpec& eval_spec = eval_env_->spec();
+  if (env_->num_agents() != config_.num_agents || eval_env_->num_agents() != config_.eval_episodes)
+    throw std::invalid_argument(fmt::format(
+        "train: the environments have {} and {} agents; num_agents is {}, eval_episodes {}",
+        env_->num_agents(), eval_env_->num_agents(), config_.num_agents, config_.eval_episodes));
+  if (eval_spec.obs_dim != spec.obs_dim || eval_spec.act_dim != spec.act_dim)
+    throw std::invalid_argument(
+        fmt::format("train: {}'s evaluation environment has obs_dim {} and act_dim {}, its "
+                    "training one {} and {}",
+                    spec.name, eval_spec.obs_dim, eval_spec.act_dim, spec.obs_dim, spec.act_dim));
   config_.sac.obs_dim = spec.obs_dim;
   config_.sac.act_dim = spec.act_dim;
   const std::size_t act_batch = std::max(config_.num_agents, config_.eval_episodes);
   learner_ = std::make_unique<SacLearner>(config_.sac, config_.seed, act_batch);
   buffer_ = std::make_unique<ReplayBuffer>(spec.obs_dim, spec.act_dim, config_.replay_capacity);
   out_ = std::make_unique<env::StepOutput>(spec, config_.num_agents);
-  eval_out_ = std::make_unique<env::StepOutput>(spec, config_.eval_episodes);
+  eval_out_ = std::make_unique<env::StepOutput>(eval_spec, config_.eval_episodes);
   obs_ = arena_.alloc<float>(spec.obs_dim, config_.num_agents);
   actions_ = arena_.alloc<float>(spec.act_dim, config_.num_agents);
   agent_alpha_ = arena_.alloc<float>(1, config_.num_agents);
@@ -188,6 +204,7 @@ std::vector<EvalRow> Trainer::evaluate() { return evaluate({}); }
 std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas, const EvalObserver& observe) {
   const std::size_t n = config_.eval_episodes;
   const std::size_t horizon = eval_env_->spec().max_episode_steps;
+  const std::size_t num_metrics = eval_env_->spec().episode_metrics.size();
   const float gamma = config_.sac.gamma;
   std::vector<EvalRow> rows;
   for (float alpha : alphas.empty() ? eval_alphas() : alphas) {
@@ -203,6 +220,8 @@ std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas, const E
       std::vector<char> finished(n, 0);
       std::vector<double> entropic(n, 0.0);
       double returns = 0, successes = 0, discount = 1;
+      std::vector<double> metrics(num_metrics, 0.0);
+      std::size_t ended = 0;
       for (std::size_t t = 0; t < horizon; ++t) {
         if (observe) observe(alpha, deterministic, t, eval_out_->obs);
         learner_->act(eval_out_->obs, eval_alpha_.data, n, deterministic, rng, static_cast<uint32_t>(t),
@@ -216,8 +235,11 @@ std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas, const E
           if (finished[i]) continue;
           if (eval_out_->terminated(0, i) != 0.0f || eval_out_->truncated(0, i) != 0.0f) {
             finished[i] = 1;
+            ++ended;
             returns += eval_out_->episode_return(0, i);
             successes += eval_out_->success(0, i);
+            for (std::size_t m = 0; m < num_metrics; ++m)
+              metrics[m] += eval_out_->metrics(m, i);
           }
         }
       }
@@ -225,6 +247,10 @@ std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas, const E
       if (deterministic) {
         row.regular_return = mean;
         row.success_rate = eval_env_->spec().has_success ? successes / double(n) : std::nan("");
+        row.finished_episodes = ended;
+        for (double& m : metrics)
+          m = ended > 0 ? m / double(ended) : std::nan("");
+        row.env_metrics = metrics;
       } else {
         row.stochastic_return = mean;
         double e = 0;

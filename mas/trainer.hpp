@@ -11,8 +11,10 @@
 //
 // Evaluation at each alpha: eval_episodes agents run one episode each with the
 // deterministic policy tanh(mean) (regular_return, and the environment's success metric
-// where it has one) and one with the stochastic policy (stochastic_return, and the
-// entropic value sum_t gamma^t H_t with H_t estimated by -log pi(a_t|s_t)).
+// and episode metrics where it has them) and one with the stochastic policy
+// (stochastic_return, and the entropic value sum_t gamma^t H_t with H_t estimated by
+// -log pi(a_t|s_t)). The training environment is built with EnvRole::kTrain and
+// num_agents agents, the evaluation one with EnvRole::kEval and eval_episodes agents.
 //
 // Every random draw is keyed by the seed, so a run is bitwise the same on any number of
 // threads, and checkpoint_records() holds everything a resumed run needs to continue
@@ -27,18 +29,22 @@
 #include <array>
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <memory>
 #include <string>
 #include <vector>
 
 namespace mas {
 
+// Every registered environment's keys at their defaults, by environment name.
+std::map<std::string, env::EnvParams> default_env_params();
+
 struct TrainConfig {
   std::string env = "toyhop";
   std::size_t num_agents = 64;
-  std::size_t toyhop_episode_steps = 10;
-  float toyhop_delta_max = 0.1f;
-  std::string reach_reward = "dense";  // "dense" (-d) or "sparse" (-(d > 0.05))
+  // Every registered environment's keys (`[<env>]` sections), by environment name; the
+  // trainer builds env with env_params.at(env).
+  std::map<std::string, env::EnvParams> env_params = default_env_params();
   uint64_t seed = 1;
   uint64_t total_steps = 50000;   // transitions (agent-steps) to collect
   uint64_t warmup_steps = 2000;   // transitions with uniform random actions
@@ -66,6 +72,10 @@ struct EvalRow {
   double stochastic_return = 0;  // stochastic policy
   double entropic_value = 0;     // stochastic policy, sum_t gamma^t (-log pi)
   double success_rate = 0;       // deterministic policy: episodes ending at the goal (NaN without one)
+  // (spec.episode_metrics.size()), deterministic policy, mean over episodes (NaN over none)
+  std::vector<double> env_metrics;
+  // deterministic policy: episodes that ended within the horizon (what env_metrics average)
+  std::size_t finished_episodes = 0;
   UpdateStats train;             // averaged over the updates since the last evaluation
   double train_alpha = 0;        // the learner's current alpha (SACV1: learned)
   double env_steps_per_s = 0;
@@ -77,8 +87,14 @@ struct EvalRow {
 class Trainer {
  public:
   explicit Trainer(TrainConfig config);
+  // Trains in env and evaluates in eval_env (eval_episodes agents) instead of the ones
+  // config.env names; throws std::invalid_argument if their sizes do not fit the config.
+  Trainer(TrainConfig config, std::unique_ptr<env::BatchEnv> env,
+          std::unique_ptr<env::BatchEnv> eval_env);
 
   const TrainConfig& config() const { return config_; }
+  // The evaluation environment's spec (its episode_metrics are EvalRow::env_metrics).
+  const env::EnvSpec& env_spec() const { return eval_env_->spec(); }
   uint64_t env_steps() const { return counters_[0]; }
   uint64_t updates() const { return counters_[1]; }
   bool done() const { return env_steps() >= config_.total_steps; }
@@ -106,6 +122,7 @@ class Trainer {
   SacLearner& learner() { return *learner_; }
 
  private:
+  void init();  // everything but the environments, once they are built
   void collect_step();
   void refresh_projection();
   bool projection() const {

@@ -2,7 +2,11 @@
 
 #include <doctest/doctest.h>
 
+#include <algorithm>
+#include <filesystem>
 #include <stdexcept>
+#include <string>
+#include <vector>
 
 using namespace mas;
 
@@ -22,7 +26,7 @@ hidden = [64, 32]
   CHECK(c.seed == 9);
   CHECK(c.num_agents == 32);
   CHECK(c.eval_alphas == std::vector<float>{0.0f, 0.25f, 1.0f});
-  CHECK(c.toyhop_delta_max == 0.2f);
+  CHECK(c.env_params.at("toyhop").real("delta_max") == 0.2);
   CHECK(c.sac.mode == AlphaMode::kSampled);
   CHECK(c.sac.alpha.kind == AlphaKind::kGamma);
   CHECK(c.sac.alpha.a == 1.0f);
@@ -73,5 +77,127 @@ TEST_CASE("every shipped ToyHop config parses") {
                            "sacv1_low", "sacv1_verylow"}) {
     CAPTURE(name);
     CHECK_NOTHROW(load_config(std::string(MAS_SOURCE_DIR) + "/configs/toyhop/" + name + ".toml", {}));
+  }
+}
+
+TEST_CASE("env keys parse from their environment's section and from --set") {
+  const TrainConfig c = parse_config(
+      R"toml(
+[run]
+env = "reach"
+[toyhop]
+episode_steps = 20
+delta_max = 1
+[reach]
+reward = "sparse"
+)toml",
+      {"toyhop.delta_max=0.2", "halfcheetah.episode_steps=100", "reach.episode_steps=30"});
+  CHECK(c.env == "reach");
+  CHECK(c.env_params.at("toyhop").integer("episode_steps") == 20);
+  CHECK(c.env_params.at("toyhop").real("delta_max") == 0.2);
+  CHECK(c.env_params.at("halfcheetah").integer("episode_steps") == 100);
+  CHECK(c.env_params.at("halfcheetah").real("reset_noise") == 0.1);
+  CHECK(c.env_params.at("reach").text("reward") == "sparse");
+  CHECK(c.env_params.at("reach").integer("episode_steps") == 30);
+  // Every registered environment has its keys, at their defaults where nothing set them.
+  for (const std::string& name : env::env_names())
+    CHECK(c.env_params.contains(name));
+  CHECK(TrainConfig{}.env_params.at("reach").text("reward") == "dense");
+}
+
+TEST_CASE("an env key out of range or of the wrong type names the key and what it allows") {
+  CHECK_THROWS_WITH_AS(parse_config("[toyhop]\nepisode_steps = 0\n", {}, "a.toml"),
+                       "a.toml: toyhop.episode_steps: must be an integer in [1, 16777216], got 0",
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_config("", {"toyhop.delta_max=far"}),
+                       "--set toyhop.delta_max: expected a float in [1e-06, 1e+06], got \"far\"",
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_config("[toyhop]\ndelta_max = [0.1]\n", {}),
+                       doctest::Contains("toyhop.delta_max: expected a float, got a array"),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(
+      parse_config("[reach]\nreward = \"shaped\"\n", {}),
+      doctest::Contains("reach.reward: must be one of dense, sparse, got \"shaped\""),
+      std::invalid_argument);
+}
+
+TEST_CASE("an unknown env key names the environment's known keys") {
+  CHECK_THROWS_WITH_AS(
+      parse_config("[toyhop]\ndelta_mx = 0.2\n", {}),
+      "config: toyhop.delta_mx: unknown key 'toyhop.delta_mx'; the keys of toyhop: "
+      "toyhop.episode_steps, toyhop.delta_max",
+      std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_config("", {"reach.rewards=sparse"}),
+                       doctest::Contains("the keys of reach: reach.episode_steps, reach.reward"),
+                       std::invalid_argument);
+}
+
+TEST_CASE("run.env allows every registered environment") {
+  for (const std::string& name : env::env_names())
+    CHECK(parse_config("", {"run.env=" + name}).env == name);
+}
+
+TEST_CASE("the resolved config with env sections reads back to the same config") {
+  const TrainConfig a = parse_config("[run]\nenv = \"halfcheetah\"\n",
+                                     {"toyhop.delta_max=0.25", "toyhop.episode_steps=3",
+                                      "reach.reward=sparse", "halfcheetah.reset_noise=0"});
+  const std::string text = to_toml(a);
+  CHECK(text.find("[toyhop]\nepisode_steps = 3\ndelta_max = 0.25\n") != std::string::npos);
+  CHECK(text.find("[halfcheetah]\nepisode_steps = 1000\nreset_noise = 0.0\n") != std::string::npos);
+  CHECK(text.find("[reach]\nepisode_steps = 50\nreward = \"sparse\"\n") != std::string::npos);
+  const TrainConfig b = parse_config(text, {});
+  CHECK(to_toml(b) == text);
+  REQUIRE(b.env_params.size() == a.env_params.size());
+  for (const auto& [name, params] : a.env_params)
+    for (const env::ParamSpec& p : params.specs()) {
+      CAPTURE(name);
+      CAPTURE(p.name);
+      CHECK(b.env_params.at(name).value(p.name) == params.value(p.name));
+    }
+}
+
+TEST_CASE("mas keys lists every env key with its type, default and doc from the registry") {
+  const std::vector<std::string> docs = config_key_docs();
+  auto line_of = [&](const std::string& key) {
+    for (const std::string& line : docs)
+      if (line.starts_with(key + " ")) return line;
+    return std::string();
+  };
+  for (const env::EnvEntry& e : env::env_registry())
+    for (const env::ParamSpec& p : e.params) {
+      const std::string line = line_of(e.name + "." + p.name);
+      CAPTURE(e.name + "." + p.name);
+      REQUIRE(!line.empty());
+      CHECK(line.find(" " + env::param_type_name(p.type) + " ") != std::string::npos);
+      CHECK(line.ends_with(p.doc));
+    }
+  CHECK(line_of("toyhop.delta_max").find(" 0.1 ") != std::string::npos);
+  CHECK(line_of("reach.reward").find(" \"dense\" ") != std::string::npos);
+  CHECK(line_of("run.env").find("toyhop, halfcheetah, reach") != std::string::npos);
+}
+
+TEST_CASE("every config in configs/ parses, with the env values it had before the keys moved") {
+  namespace fs = std::filesystem;
+  std::vector<fs::path> files;
+  for (const auto& e : fs::recursive_directory_iterator(std::string(MAS_SOURCE_DIR) + "/configs"))
+    if (e.path().extension() == ".toml") files.push_back(e.path());
+  std::sort(files.begin(), files.end());
+  CHECK(files.size() >= 40);
+  for (const fs::path& file : files) {
+    CAPTURE(file.string());
+    const TrainConfig c = load_config(file, {});
+    CHECK(c.env == file.parent_path().filename().string());
+    // What the trainer built the environments with when the keys were TrainConfig fields
+    // (toyhop_episode_steps, toyhop_delta_max, reach_reward); the shipped configs set the
+    // defaults, and the other keys are new, at their environments' defaults.
+    CHECK(c.env_params.at("toyhop").integer("episode_steps") == 10);
+    CHECK(static_cast<float>(c.env_params.at("toyhop").real("delta_max")) == 0.1f);
+    CHECK(c.env_params.at("reach").text("reward") == "dense");
+    for (const auto& [name, params] : c.env_params)
+      for (const env::ParamSpec& p : params.specs()) {
+        CAPTURE(name + "." + p.name);
+        CHECK(params.value(p.name) == p.default_value);
+      }
+    CHECK(to_toml(parse_config(to_toml(c), {})) == to_toml(c));
   }
 }

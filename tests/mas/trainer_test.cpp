@@ -7,11 +7,17 @@
 #include <doctest/doctest.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
+#include <memory>
+#include <span>
 #include <sstream>
 #include <stdexcept>
+#include <string>
 #include <tuple>
+#include <vector>
 
 using namespace mas;
 namespace fs = std::filesystem;
@@ -67,6 +73,65 @@ std::string without_timing(const std::string& csv) {
     out << '\n';
   }
   return out.str();
+}
+
+// Agent i's episodes last first_length + i steps with a reward of 1 per step; each ended
+// episode reports its length and its number (0: the agent's first) as episode metrics.
+class EpisodeCounter final : public env::BatchEnv {
+ public:
+  EpisodeCounter(std::size_t num_agents, std::size_t first_length, std::size_t horizon)
+      : first_length_(first_length), agent_step_(num_agents), agent_episode_(num_agents) {
+    spec_ = {"counter", 1, 1, horizon, {-1.0f}, {1.0f}};
+    spec_.episode_metrics = {"length", "episode"};
+  }
+  const env::EnvSpec& spec() const override { return spec_; }
+  std::size_t num_agents() const override { return agent_step_.size(); }
+  void reset(uint64_t, env::StepOutput& out) override {
+    std::fill(agent_step_.begin(), agent_step_.end(), 0);
+    std::fill(agent_episode_.begin(), agent_episode_.end(), 0);
+    for (simd::MatView v : {out.obs, out.final_obs, out.reward, out.terminated, out.truncated,
+                            out.success, out.episode_return, out.episode_length, out.metrics})
+      std::fill(v.data, v.data + v.rows * v.ld, 0.0f);
+  }
+  void step(simd::ConstMatView, env::StepOutput& out) override {
+    for (std::size_t i = 0; i < num_agents(); ++i) {
+      const auto steps = static_cast<float>(++agent_step_[i]);
+      const bool done = agent_step_[i] >= first_length_ + i;
+      out.reward(0, i) = 1.0f;
+      out.episode_return(0, i) = steps;
+      out.episode_length(0, i) = steps;
+      out.final_obs(0, i) = steps;
+      out.truncated(0, i) = done ? 1.0f : 0.0f;
+      if (done) {
+        out.metrics(0, i) = steps;
+        out.metrics(1, i) = static_cast<float>(agent_episode_[i]++);
+        agent_step_[i] = 0;
+      }
+      out.obs(0, i) = static_cast<float>(agent_step_[i]);
+    }
+  }
+  uint64_t fault_count() const override { return 0; }
+  std::vector<env::StateArray> state() override {
+    return {{"step", std::span<uint64_t>(agent_step_)},
+            {"episode", std::span<uint64_t>(agent_episode_)}};
+  }
+
+ private:
+  env::EnvSpec spec_;
+  std::size_t first_length_;
+  std::vector<uint64_t> agent_step_, agent_episode_;  // (num_agents)
+};
+
+// kSmallRun with 4 training agents and 8 evaluation agents, for EpisodeCounter.
+TrainConfig counter_config() {
+  return parse_config(kSmallRun, {"run.num_agents=4", "run.eval_episodes=8", "run.total_steps=400",
+                                  "run.warmup_steps=100", "run.eval_every=200", "sac.batch=32"});
+}
+
+Trainer counter_trainer(std::size_t first_length, std::size_t horizon) {
+  const TrainConfig config = counter_config();
+  return Trainer(config, std::make_unique<EpisodeCounter>(config.num_agents, first_length, horizon),
+                 std::make_unique<EpisodeCounter>(config.eval_episodes, first_length, horizon));
 }
 
 std::string train_to(const fs::path& dir, const TrainConfig& config) {
@@ -178,4 +243,123 @@ TEST_CASE("a new run refuses a directory that already holds one") {
   RunDirectory::create(dir.path, config);
   CHECK_THROWS_WITH_AS(RunDirectory::create(dir.path, config), doctest::Contains("--resume"),
                        std::invalid_argument);
+}
+
+TEST_CASE("evaluation averages each episode metric over the first finished episode of each agent") {
+  // Horizon 6: agents 0..5 end their first episodes after 1..6 steps (agent 0 ends six), and
+  // agents 6 and 7 end none.
+  Trainer trainer = counter_trainer(1, 6);
+  const std::vector<EvalRow> rows = trainer.evaluate();
+  REQUIRE(rows.size() == 2);
+  for (const EvalRow& row : rows) {
+    CHECK(row.finished_episodes == 6);
+    REQUIRE(row.env_metrics.size() == 2);
+    CHECK(row.env_metrics[0] == doctest::Approx(3.5));  // mean length (1 + ... + 6) / 6
+    CHECK(row.env_metrics[1] == 0.0);                   // every agent's first episode
+    CHECK(row.regular_return == doctest::Approx(21.0 / 8));
+  }
+}
+
+TEST_CASE("an episode metric over no finished episode is NaN and an empty metrics.csv cell") {
+  Trainer trainer = counter_trainer(7, 6);
+  const std::vector<EvalRow> rows = trainer.evaluate();
+  REQUIRE(rows.size() == 2);
+  CHECK(rows[0].finished_episodes == 0);
+  REQUIRE(rows[0].env_metrics.size() == 2);
+  CHECK(std::isnan(rows[0].env_metrics[0]));
+  CHECK(std::isnan(rows[0].env_metrics[1]));
+
+  TempDir dir("mas_trainer_nan_metric");
+  RunDirectory::create(dir.path, trainer.config());
+  std::ofstream(dir.path / "metrics.csv", std::ios::trunc)
+      << RunDirectory::csv_header({"length", "episode"});
+  RunDirectory run = RunDirectory::open(dir.path);
+  run.append_metrics(rows);
+  std::stringstream csv(read(dir.path / "metrics.csv"));
+  std::string header, line;
+  std::getline(csv, header);
+  std::getline(csv, line);
+  CHECK(header.ends_with(",success_rate,length,episode"));
+  CHECK(line.ends_with(",0,,,"));  // faults, then empty success_rate, length and episode
+}
+
+TEST_CASE("metrics.csv's header is the fixed columns, then one per episode metric") {
+  const std::string fixed =
+      "env_steps,wall_s,alpha_eval,regular_return,stochastic_return,entropic_value,"
+      "critic_loss,actor_loss,alpha_loss,train_alpha,minibatch_alpha,entropy,q,updates,"
+      "env_steps_per_s,updates_per_s,faults,success_rate";
+  CHECK(RunDirectory::csv_header({}) == fixed + "\n");
+  CHECK(RunDirectory::csv_header({"avg_speed", "collisions"}) == fixed + ",avg_speed,collisions\n");
+  CHECK_THROWS_WITH_AS(RunDirectory::csv_header({"q"}), doctest::Contains("'q'"),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(RunDirectory::csv_header({"a,b"}), doctest::Contains("'a,b'"),
+                       std::invalid_argument);
+  // A ToyHop run's header is exactly what it was before environments had metrics.
+  TempDir dir("mas_trainer_header");
+  RunDirectory::create(dir.path, parse_config(kSmallRun, {}));
+  CHECK(read(dir.path / "metrics.csv") == fixed + "\n");
+}
+
+TEST_CASE("episode metrics reach metrics.csv and summary.json by name, and survive a resume") {
+  TempDir whole("mas_trainer_metrics_whole"), split("mas_trainer_metrics_split");
+  auto open_with_metrics = [](const fs::path& dir) {
+    RunDirectory::create(dir, counter_config());
+    std::ofstream(dir / "metrics.csv", std::ios::trunc)
+        << RunDirectory::csv_header({"length", "episode"});
+    return RunDirectory::open(dir);
+  };
+  std::vector<EvalRow> last;
+  {
+    RunDirectory run = open_with_metrics(whole.path);
+    Trainer trainer = counter_trainer(1, 6);
+    trainer.run({[&](const std::vector<EvalRow>& rows) {
+                   run.append_metrics(rows);
+                   run.save(trainer);
+                   last = rows;
+                 },
+                 {}});
+    run.write_summary(trainer, last);
+  }
+  const std::string reference = read(whole.path / "metrics.csv");
+  CHECK(std::count(reference.begin(), reference.end(), '\n') == 1 + 2 * 2);
+  CHECK(reference.find(",,3.5,0\n") != std::string::npos);  // empty success_rate, length, episode
+  const std::string summary = read(whole.path / "summary.json");
+  CHECK(summary.find("\"length\": 3.5") != std::string::npos);
+  CHECK(summary.find("\"episode\": 0.0") != std::string::npos);
+
+  {  // Stop after the first evaluation and its checkpoint.
+    RunDirectory run = open_with_metrics(split.path);
+    Trainer trainer = counter_trainer(1, 6);
+    struct Stop {};
+    try {
+      trainer.run({[&](const std::vector<EvalRow>& rows) {
+                     run.append_metrics(rows);
+                     run.save(trainer);
+                     throw Stop{};
+                   },
+                   {}});
+    } catch (const Stop&) {
+    }
+    std::ofstream(split.path / "metrics.csv", std::ios::app) << "1,2,3\n";
+  }
+  RunDirectory run = RunDirectory::open(split.path);
+  Trainer trainer = counter_trainer(1, 6);
+  run.restore(trainer);
+  CHECK(trainer.env_steps() == 200);
+  trainer.run({[&](const std::vector<EvalRow>& rows) {
+                 run.append_metrics(rows);
+                 run.save(trainer);
+               },
+               {}});
+  CHECK(without_timing(read(split.path / "metrics.csv")) == without_timing(reference));
+
+  // A run whose metrics.csv has other metric columns than the environment reports is refused
+  // before anything changes.
+  const std::string metrics = read(split.path / "metrics.csv");
+  RunDirectory other = RunDirectory::open(split.path);
+  Trainer toyhop(counter_config());
+  CHECK_THROWS_WITH_AS(other.restore(toyhop), doctest::Contains("length, episode"),
+                       std::invalid_argument);
+  CHECK(toyhop.env_steps() == 0);
+  CHECK(read(split.path / "metrics.csv") == metrics);
 }
