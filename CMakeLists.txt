@@ -23,6 +23,7 @@ include(ProjectTarget)
 
 add_subdirectory(simd)
 add_subdirectory(nn)
+add_subdirectory(maps)
 add_subdirectory(batch_env)
 add_subdirectory(mas)
 

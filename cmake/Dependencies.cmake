@@ -14,6 +14,7 @@ find_package(xsimd 8 REQUIRED)
 find_package(CLI11 2 REQUIRED)
 find_package(tomlplusplus 3 REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
+find_package(embree 3 REQUIRED)
 # MuJoCo's config needs the OpenGL headers (libgl-dev). Debian's 2.2.2 package also exports
 # /usr/include/libqhull_r/, which nothing it installs provides and its public headers never
 # include; CMake refuses a target with a missing include directory, so drop the missing ones.

@@ -26,3 +26,6 @@ mas_add_test_suite(mas_core mas/alpha_dist_test.cpp mas/replay_test.cpp mas/sac_
                    mas/trainer_test.cpp mas/config_test.cpp)
 target_compile_definitions(mas_core_tests PRIVATE MAS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 target_link_libraries(mas_core_tests PRIVATE nn_reference)
+mas_add_test_suite(maps maps/road_map_test.cpp maps/lane_graph_test.cpp maps/road_geometry_test.cpp
+                   maps/curb_scene_test.cpp)
+add_test(NAME maps_data_regenerates COMMAND python3 ${PROJECT_SOURCE_DIR}/scripts/make_maps.py --check)

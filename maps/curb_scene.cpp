@@ -1,0 +1,128 @@
+#include "maps/curb_scene.hpp"
+
+#include <fmt/core.h>
+#include <xmmintrin.h>
+
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+namespace mas::maps {
+
+namespace {
+
+constexpr unsigned int kFlushZero = 0x8000;       // MXCSR bit 15
+constexpr unsigned int kDenormalsZero = 0x0040;   // MXCSR bit 6
+constexpr double kCurbOverlap = 2e-4;             // m, past both ends of a segment
+
+void check(RTCDevice device, const char* what) {
+  const RTCError error = rtcGetDeviceError(device);
+  if (error != RTC_ERROR_NONE)
+    throw std::runtime_error(fmt::format("embree: {} failed (error {})", what, static_cast<int>(error)));
+}
+
+}  // namespace
+
+DenormalsZeroScope::DenormalsZeroScope() : saved_(_mm_getcsr()) {
+  _mm_setcsr(saved_ | kFlushZero | kDenormalsZero);
+}
+DenormalsZeroScope::~DenormalsZeroScope() { _mm_setcsr(saved_); }
+
+CurbScene::CurbScene(const std::vector<Segment>& curbs) {
+  if (curbs.empty()) throw std::invalid_argument("CurbScene: no curb segments");
+  // Embree's own threads build the scene; "verbose=0" keeps it silent.
+  device_ = rtcNewDevice("verbose=0,threads=1");
+  if (device_ == nullptr)
+    throw std::runtime_error(fmt::format("embree: rtcNewDevice failed (error {})",
+                                         static_cast<int>(rtcGetDeviceError(nullptr))));
+  try {
+    scene_ = rtcNewScene(device_);
+    check(device_, "rtcNewScene");
+    rtcSetSceneBuildQuality(scene_, RTC_BUILD_QUALITY_HIGH);
+    RTCGeometry geometry = rtcNewGeometry(device_, RTC_GEOMETRY_TYPE_QUAD);
+    check(device_, "rtcNewGeometry");
+    quads_ = curbs.size();
+    auto* vertices = static_cast<float*>(rtcSetNewGeometryBuffer(
+        geometry, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), 4 * quads_));
+    auto* indices = static_cast<unsigned int*>(rtcSetNewGeometryBuffer(
+        geometry, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT4, 4 * sizeof(unsigned int), quads_));
+    check(device_, "rtcSetNewGeometryBuffer");
+    for (std::size_t q = 0; q < quads_; ++q) {
+      // Each quad overlaps its neighbours by kCurbOverlap: Embree's quad test is not
+      // watertight along an edge two quads share, and rays would slip through the joints.
+      const Segment& s = curbs[q];
+      const double len = std::hypot(s.b.x - s.a.x, s.b.y - s.a.y);
+      const double ux = (s.b.x - s.a.x) / len * kCurbOverlap, uy = (s.b.y - s.a.y) / len * kCurbOverlap;
+      const float ax = float(s.a.x - ux), ay = float(s.a.y - uy), bx = float(s.b.x + ux), by = float(s.b.y + uy);
+      const float corners[4][3] = {{ax, ay, 0.0f}, {bx, by, 0.0f}, {bx, by, kCurbHeight}, {ax, ay, kCurbHeight}};
+      for (int v = 0; v < 4; ++v) {
+        for (int k = 0; k < 3; ++k) vertices[(4 * q + v) * 3 + k] = corners[v][k];
+        indices[4 * q + v] = static_cast<unsigned int>(4 * q + v);
+      }
+    }
+    rtcCommitGeometry(geometry);
+    rtcAttachGeometry(scene_, geometry);
+    rtcReleaseGeometry(geometry);
+    rtcCommitScene(scene_);
+    check(device_, "rtcCommitScene");
+  } catch (...) {
+    if (scene_ != nullptr) rtcReleaseScene(scene_);
+    rtcReleaseDevice(device_);
+    throw;
+  }
+}
+
+CurbScene::~CurbScene() {
+  rtcReleaseScene(scene_);
+  rtcReleaseDevice(device_);
+}
+
+float CurbScene::cast(float x, float y, float dx, float dy, float range) const {
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  RTCRayHit rh;
+  rh.ray.org_x = x;
+  rh.ray.org_y = y;
+  rh.ray.org_z = kRayHeight;
+  rh.ray.dir_x = dx;
+  rh.ray.dir_y = dy;
+  rh.ray.dir_z = 0.0f;
+  rh.ray.tnear = 0.0f;
+  rh.ray.tfar = range;
+  rh.ray.time = 0.0f;
+  rh.ray.mask = ~0u;
+  rh.ray.id = 0;
+  rh.ray.flags = 0;
+  rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
+  rh.hit.instID[0] = RTC_INVALID_GEOMETRY_ID;
+  rtcIntersect1(scene_, &context, &rh);
+  return rh.hit.geomID == RTC_INVALID_GEOMETRY_ID ? range : rh.ray.tfar;
+}
+
+void CurbScene::cast16(const int* valid, const float* x, const float* y, const float* dx,
+                       const float* dy, float range, float* dist) const {
+  RTCIntersectContext context;
+  rtcInitIntersectContext(&context);
+  alignas(64) RTCRayHit16 rh;
+  for (int k = 0; k < 16; ++k) {
+    rh.ray.org_x[k] = x[k];
+    rh.ray.org_y[k] = y[k];
+    rh.ray.org_z[k] = kRayHeight;
+    rh.ray.dir_x[k] = dx[k];
+    rh.ray.dir_y[k] = dy[k];
+    rh.ray.dir_z[k] = 0.0f;
+    rh.ray.tnear[k] = 0.0f;
+    rh.ray.tfar[k] = range;
+    rh.ray.time[k] = 0.0f;
+    rh.ray.mask[k] = ~0u;
+    rh.ray.id[k] = static_cast<unsigned int>(k);
+    rh.ray.flags[k] = 0;
+    rh.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
+    rh.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
+  }
+  rtcIntersect16(valid, scene_, &context, &rh);
+  for (int k = 0; k < 16; ++k)
+    if (valid[k] == -1) dist[k] = rh.hit.geomID[k] == RTC_INVALID_GEOMETRY_ID ? range : rh.ray.tfar[k];
+}
+
+}  // namespace mas::maps
