@@ -1,5 +1,6 @@
 #include "batch_env/batch_env.hpp"
 
+#include "batch_env/car.hpp"
 #include "batch_env/halfcheetah.hpp"
 #include "batch_env/reach.hpp"
 #include "batch_env/toyhop.hpp"
@@ -191,7 +192,8 @@ bool EnvParams::flag(const std::string& name) const {
 }
 
 const std::vector<EnvEntry>& env_registry() {
-  static const std::vector<EnvEntry> entries = {toyhop_entry(), halfcheetah_entry(), reach_entry()};
+  static const std::vector<EnvEntry> entries = {toyhop_entry(), halfcheetah_entry(), reach_entry(),
+                                                car_entry()};
   return entries;
 }
 

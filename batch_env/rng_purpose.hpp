@@ -10,6 +10,7 @@ enum : uint32_t {
   kPurposeResetQpos = 1,  // row = qpos coordinate, index = episode
   kPurposeResetQvel = 2,  // row = qvel coordinate, index = episode
   kPurposeGoal = 3,       // row = goal coordinate, index = episode
+  kPurposeCarRoute = 4,   // the car's next route, index = steps taken when it starts
 };
 
 }  // namespace mas::env

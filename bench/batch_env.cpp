@@ -14,7 +14,15 @@
 // scaling_2t = batched env-steps/s on 2 threads over 1 thread; raw_scaling_2t = the same
 // for the raw loop split over 2 threads, which is what the machine allows MuJoCo itself;
 // MB_per_agent = the bytes of one agent's mjData.
+//
+// BM_car steps the NoCrash car on Town01 (random spawn-pair routes) with 0 or 16 lane rays.
+// Its ray limit is a bare rtcIntersect16 loop over the same curb scene and the same rays (the
+// cars' body centres and headings after the step, the same fan of directions), on the same
+// thread count in the same run: counter vs_embree = rays/s inside the car step (counting
+// only the num_agents x rays of the observation, not the extra casts of episodes that
+// ended) over rays/s of the bare loop. The step does everything else too, so vs_embree < 1.
 
+#include "batch_env/car.hpp"
 #include "batch_env/halfcheetah.hpp"
 #include "batch_env/reach.hpp"
 #include "batch_env/toyhop.hpp"
@@ -242,6 +250,108 @@ void mujoco_args(benchmark::internal::Benchmark* b) {
 }
 BENCHMARK_CAPTURE(BM_mujoco, halfcheetah, std::string("halfcheetah"))->Apply(mujoco_args);
 BENCHMARK_CAPTURE(BM_mujoco, reach, std::string("reach"))->Apply(mujoco_args);
+
+// A car batch on Town01, driving routes between random spawn pairs.
+env::Car make_car(std::size_t agents, std::size_t rays) {
+  env::CarConfig c;
+  c.num_agents = agents;
+  c.map = "town01";
+  c.routes = "random";
+  c.rays = rays;
+  return env::Car(c);
+}
+
+// Rays/s of a bare rtcIntersect16 loop over the car's scene: the rays of every car's current
+// body centre and heading, packets of 16 cars per direction, filled and cast, nothing else.
+double bare_embree_rays_per_s(const env::Car& car, int threads) {
+  const env::CarWorld& w = car.world();
+  const std::size_t n = car.num_agents(), rays = w.ray_cos.size();
+  const float range = car.config().ray_range;
+  std::vector<float> cx(simd::padded(n)), cy(cx.size()), hx(cx.size()), hy(cx.size());
+  for (std::size_t i = 0; i < n; ++i) {
+    const float yaw = car.yaw()(0, i);
+    hx[i] = std::cos(yaw);
+    hy[i] = std::sin(yaw);
+    cx[i] = car.rear_x()(0, i) + 0.5f * env::CarModel::kWheelbase * hx[i];
+    cy[i] = car.rear_y()(0, i) + 0.5f * env::CarModel::kWheelbase * hy[i];
+  }
+  RTCScene scene = w.curbs->scene();
+  auto cast_all = [&] {
+    simd::parallel_chunks(n, env::Car::kChunk, [&](std::size_t, std::size_t begin, std::size_t end) {
+      const maps::DenormalsZeroScope denormals_zero;
+      RTCIntersectContext context;
+      rtcInitIntersectContext(&context);
+      alignas(64) int valid[16];
+      alignas(64) RTCRayHit16 rh;
+      for (std::size_t g = begin; g < end; g += 16) {
+        for (std::size_t k = 0; k < 16; ++k) valid[k] = g + k < end ? -1 : 0;
+        for (std::size_t j = 0; j < rays; ++j) {
+          const float c = w.ray_cos[j], s = w.ray_sin[j];
+          for (std::size_t k = 0; k < 16; ++k) {
+            rh.ray.org_x[k] = cx[g + k];
+            rh.ray.org_y[k] = cy[g + k];
+            rh.ray.org_z[k] = maps::kRayHeight;
+            rh.ray.dir_x[k] = hx[g + k] * c - hy[g + k] * s;
+            rh.ray.dir_y[k] = hy[g + k] * c + hx[g + k] * s;
+            rh.ray.dir_z[k] = 0.0f;
+            rh.ray.tnear[k] = 0.0f;
+            rh.ray.tfar[k] = range;
+            rh.ray.time[k] = 0.0f;
+            rh.ray.mask[k] = ~0u;
+            rh.ray.flags[k] = 0;
+            rh.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
+            rh.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
+          }
+          rtcIntersect16(valid, scene, &context, &rh);
+          benchmark::DoNotOptimize(rh.ray.tfar[0]);
+        }
+      }
+    });
+  };
+  const double seconds = bench::in_arena(threads, [&] { return bench::seconds_per_call(cast_all, 0.2, 3); });
+  return static_cast<double>(n * rays) / seconds;
+}
+
+void BM_car(benchmark::State& state) {
+  const std::size_t agents = static_cast<std::size_t>(state.range(0));
+  const int threads = static_cast<int>(state.range(1));
+  const std::size_t rays = static_cast<std::size_t>(state.range(2));
+  env::Car car = make_car(agents, rays);
+  env::StepOutput out(car.spec(), agents);
+  simd::Arena arena;
+  simd::MatView actions = arena.alloc<float>(2, agents);
+  for (std::size_t i = 0; i < agents; ++i) {
+    actions(0, i) = 0.02f * static_cast<float>(static_cast<int>(i % 11) - 5);
+    actions(1, i) = 0.0f + 0.05f * static_cast<float>(i % 5);
+  }
+  car.reset(1, out);
+  bench::in_arena(threads, [&] {
+    for (int t = 0; t < 20; ++t) car.step(actions, out);  // cars moving, some episodes ended
+  });
+  const double seconds = bench::in_arena(threads, [&] {
+    bench::Stopwatch watch;
+    for (auto _ : state) {
+      car.step(actions, out);
+      benchmark::ClobberMemory();
+    }
+    return watch.seconds();
+  });
+  const double steps = static_cast<double>(agents) * static_cast<double>(state.iterations());
+  state.SetItemsProcessed(static_cast<int64_t>(steps));
+  state.counters["agent_steps_per_s"] = steps / seconds;
+  if (rays > 0) {
+    const double car_rays = steps * static_cast<double>(rays) / seconds;
+    const double bare = bare_embree_rays_per_s(car, threads);
+    state.counters["Mrays_per_s"] = car_rays / 1e6;
+    state.counters["bare_Mrays_per_s"] = bare / 1e6;
+    state.counters["vs_embree"] = car_rays / bare;
+  }
+}
+BENCHMARK(BM_car)
+    ->ArgsProduct({{1 << 10, 1 << 16, 1 << 20}, {1, 2}, {0, 16}})
+    ->ArgNames({"agents", "threads", "rays"})
+    ->UseRealTime()
+    ->Unit(benchmark::kMillisecond);
 
 }  // namespace
 

@@ -1,0 +1,700 @@
+#include "batch_env/car.hpp"
+
+#include "batch_env/rng_purpose.hpp"
+#include "simd/parallel.hpp"
+
+#include <fmt/core.h>
+
+#include <algorithm>
+#include <cmath>
+#include <numbers>
+#include <stdexcept>
+
+namespace mas::env {
+
+namespace {
+
+using simd::Batch;
+using simd::Mask;
+using BatchI = xsimd::batch<int32_t, simd::Arch>;
+using simd::BatchU32;
+using M = CarModel;
+
+constexpr std::size_t kMaxAgents = std::size_t{1} << 24;
+constexpr float kTwoPi = 6.28318530717958647f;
+constexpr float kInvTwoPi = 1.0f / kTwoPi;
+constexpr float kHalfWheelbase = 0.5f * M::kWheelbase;
+constexpr float kInvWheelbase = 1.0f / M::kWheelbase;
+constexpr float kInvDt = 1.0f / M::kDt;
+constexpr float kInvAccelMax = 1.0f / M::kAccelMax;
+constexpr float kSteerStep = M::kSteerRate * M::kDt;
+constexpr float kGoalRadius2 = M::kGoalRadius * M::kGoalRadius;
+constexpr int kObsBase = 5;  // phi_near, phi_far, v, d, steer; the rays follow
+// The body's check points, (along, across) from its centre: corners and side midpoints.
+constexpr float kHalfLength = 0.5f * M::kLength, kHalfWidth = 0.5f * M::kWidth;
+constexpr std::array<std::array<float, 2>, 6> kBodyPoints = {{{kHalfLength, kHalfWidth},
+                                                              {kHalfLength, -kHalfWidth},
+                                                              {-kHalfLength, kHalfWidth},
+                                                              {-kHalfLength, -kHalfWidth},
+                                                              {0.0f, kHalfWidth},
+                                                              {0.0f, -kHalfWidth}}};
+enum Metric { kAvgSpeed, kSpeedStd, kCompletion, kOffRoad, kOffRoute, kMetrics };
+
+// The scalar reference evaluates the transcendental functions through the same vector code,
+// lane 0 of a broadcast register, so that both implementations agree bitwise.
+float vsin(float x) { return xsimd::sin(Batch(x)).get(0); }
+float vcos(float x) { return xsimd::cos(Batch(x)).get(0); }
+float vtan(float x) { return xsimd::tan(Batch(x)).get(0); }
+float vatan2(float y, float x) { return xsimd::atan2(Batch(y), Batch(x)).get(0); }
+
+// The desired speed of action a in [-1, 1]: 0 at -1, v0 at 0, v_max at +1, linear between.
+Batch desired_speed(Batch a, float v0) {
+  return xsimd::select(a < Batch(0.0f), (a + Batch(1.0f)) * Batch(v0),
+                       Batch(v0) + a * Batch(M::kSpeedMax - v0));
+}
+
+Mask on_road(const maps::RoadMask& m, Batch px, Batch py) {
+  const Batch fx = (px - Batch(m.origin_x)) * Batch(m.inv_cell);
+  const Batch fy = (py - Batch(m.origin_y)) * Batch(m.inv_cell);
+  const Mask inside = (fx >= Batch(0.0f)) & (fy >= Batch(0.0f)) &
+                      (fx < Batch(static_cast<float>(m.width))) & (fy < Batch(static_cast<float>(m.height)));
+  const BatchI ix = xsimd::batch_cast<int32_t>(xsimd::select(inside, fx, Batch(0.0f)));
+  const BatchI iy = xsimd::batch_cast<int32_t>(xsimd::select(inside, fy, Batch(0.0f)));
+  const BatchI cell = iy * BatchI(m.width) + ix;
+  const BatchU32 word = BatchU32::gather(m.words.data(), cell >> 5);
+  const BatchU32 bit = (word >> xsimd::bitwise_cast<BatchU32>(cell & BatchI(31))) & BatchU32(1u);
+  return inside & (xsimd::batch_cast<float>(xsimd::bitwise_cast<BatchI>(bit)) != Batch(0.0f));
+}
+
+Batch gather(const std::vector<float>& v, BatchI index) { return Batch::gather(v.data(), index); }
+BatchI to_index(Batch x) { return xsimd::batch_cast<int32_t>(x); }
+
+// Where a car is on its route, and what it sees of it (everything but the rays).
+struct Track {
+  Batch cx, cy, hx, hy;        // body centre, heading
+  Batch lateral, progress;     // m
+  Batch phi_near, phi_far;     // rad
+  Mask at_goal, off_road;
+};
+
+// Advances `waypoint` past the route segments the body centre has left (at most
+// kMaxAdvance) and measures the car against its route.
+Track track(const CarWorld& w, Batch x, Batch y, Batch yaw, Batch route, Batch& waypoint) {
+  Track t;
+  t.hx = xsimd::cos(yaw);
+  t.hy = xsimd::sin(yaw);
+  t.cx = x + Batch(kHalfWheelbase) * t.hx;
+  t.cy = y + Batch(kHalfWheelbase) * t.hy;
+  const BatchI r = to_index(route);
+  const Batch begin = gather(w.route_begin, r), last = gather(w.route_last, r);
+  Batch ax, ay, ex, ey, along, len2;
+  for (int k = 0;; ++k) {
+    const BatchI ia = to_index(begin + waypoint);
+    ax = gather(w.waypoint_x, ia);
+    ay = gather(w.waypoint_y, ia);
+    ex = gather(w.waypoint_x, ia + BatchI(1)) - ax;
+    ey = gather(w.waypoint_y, ia + BatchI(1)) - ay;
+    along = (t.cx - ax) * ex + (t.cy - ay) * ey;
+    len2 = ex * ex + ey * ey;
+    if (k == M::kMaxAdvance) break;
+    const Mask advance = (along > len2) & (waypoint + Batch(1.0f) < last);
+    if (!xsimd::any(advance)) break;
+    waypoint = waypoint + xsimd::select(advance, Batch(1.0f), Batch(0.0f));
+  }
+  const Batch seg = xsimd::sqrt(len2);
+  t.lateral = (ex * (t.cy - ay) - ey * (t.cx - ax)) / seg;
+  const Batch frac = xsimd::clip(along / len2, Batch(0.0f), Batch(1.0f));
+  t.progress = gather(w.waypoint_s, to_index(begin + waypoint)) + frac * seg;
+  Batch sum_near(0.0f), sum_far(0.0f);
+  for (int j = 1; j <= 10; ++j) {
+    const BatchI iw = to_index(begin + xsimd::min(waypoint + Batch(static_cast<float>(j)), last));
+    const Batch dx = gather(w.waypoint_x, iw) - t.cx, dy = gather(w.waypoint_y, iw) - t.cy;
+    const Batch e = xsimd::atan2(t.hx * dy - t.hy * dx, t.hx * dx + t.hy * dy);
+    (j <= 5 ? sum_near : sum_far) += e;
+  }
+  t.phi_near = sum_near * Batch(0.2f);
+  t.phi_far = sum_far * Batch(0.2f);
+  const Batch gx = gather(w.route_goal_x, r) - t.cx, gy = gather(w.route_goal_y, r) - t.cy;
+  t.at_goal = gx * gx + gy * gy < Batch(kGoalRadius2);
+  Mask on = Mask(true);
+  for (const auto& [a, b] : kBodyPoints)
+    on = on & on_road(w.mask, t.cx + Batch(a) * t.hx - Batch(b) * t.hy, t.cy + Batch(a) * t.hy + Batch(b) * t.hx);
+  t.off_road = !on;
+  return t;
+}
+
+void write_obs(simd::MatView obs, std::size_t i, const Track& t, Batch speed, Batch steer,
+               float inv_lane_offset) {
+  simd::store(obs.row(0) + i, t.phi_near);
+  simd::store(obs.row(1) + i, t.phi_far);
+  simd::store(obs.row(2) + i, speed * Batch(1.0f / M::kSpeedMax));
+  simd::store(obs.row(3) + i, t.lateral * Batch(inv_lane_offset));
+  simd::store(obs.row(4) + i, steer * Batch(1.0f / M::kSteerMax));
+}
+
+float route_draw(const simd::Rng& rng, std::size_t agent, uint64_t steps_taken, std::size_t routes) {
+  const auto block = simd::ref::draw_block(rng, static_cast<uint32_t>(agent),
+                                           {kPurposeCarRoute, static_cast<uint32_t>(steps_taken)}, 0);
+  const float r = std::floor(simd::ref::unit_closed_open(block[0]) * static_cast<float>(routes));
+  return std::min(r, static_cast<float>(routes - 1));
+}
+
+}  // namespace
+
+float desired_speed(float a, float v0) { return a < 0.0f ? (a + 1.0f) * v0 : v0 + a * (M::kSpeedMax - v0); }
+
+VehicleState vehicle_step(const VehicleState& s, float a0, float a1, float speed_at_zero) {
+  const float steer_target = std::clamp(a0, -1.0f, 1.0f) * M::kSteerMax;
+  const float steer_new = s.steer + std::clamp(steer_target - s.steer, -kSteerStep, kSteerStep);
+  const float error = desired_speed(std::clamp(a1, -1.0f, 1.0f), speed_at_zero) - s.speed;
+  const float resistance = s.speed > 0.0f ? M::kRolling + M::kDrag * s.speed * s.speed : 0.0f;
+  const float u_raw = M::kKp * error + M::kKi * s.pid_integral - M::kKd * ((s.speed - s.prev_speed) * kInvDt) +
+                      resistance * kInvAccelMax;
+  const float u = std::clamp(u_raw, -1.0f, 1.0f);
+  const float accel = (u > 0.0f ? u * M::kAccelMax : u * M::kBrakeMax) - resistance;
+  VehicleState n;
+  n.speed = std::max(0.0f, s.speed + accel * M::kDt);
+  n.prev_speed = s.speed;
+  n.steer = steer_new;
+  n.pid_integral = std::abs(u_raw) < 1.0f && std::abs(error) < M::kIntegralBand ? s.pid_integral + error * M::kDt
+                                                                                 : s.pid_integral;
+  const float ds = (s.speed + n.speed) * (0.5f * M::kDt);
+  const float half = (ds * (vtan(steer_new) * kInvWheelbase)) * 0.5f;
+  const float sinc = std::abs(half) < 1e-3f ? 1.0f - half * half * (1.0f / 6.0f) : vsin(half) / half;
+  const float chord = ds * sinc, dir = s.yaw + half;
+  n.rear_x = s.rear_x + chord * vcos(dir);
+  n.rear_y = s.rear_y + chord * vsin(dir);
+  const float yaw = s.yaw + (half + half);
+  n.yaw = yaw - kTwoPi * std::floor(yaw * kInvTwoPi + 0.5f);
+  return n;
+}
+
+void CarConfig::validate() const {
+  auto bad = [](const std::string& what) { throw std::invalid_argument("car: " + what); };
+  if (num_agents == 0 || num_agents > kMaxAgents)
+    bad(fmt::format("num_agents must be in [1, {}], got {}", kMaxAgents, num_agents));
+  if (map.empty()) bad("map must name a map or a map file, got \"\"");
+  if (routes.empty()) bad("routes must be a split of the map's routes or \"random\", got \"\"");
+  if (routes == "random" && (random_routes == 0 || random_routes > 100000))
+    bad(fmt::format("random_routes must be in [1, 100000], got {}", random_routes));
+  if (rays > 64) bad(fmt::format("rays must be in [0, 64], got {}", rays));
+  if (!(ray_fov_deg > 0.0f && ray_fov_deg <= 360.0f)) bad(fmt::format("ray_fov_deg must be in (0, 360], got {}", ray_fov_deg));
+  if (!(ray_range > 0.0f && ray_range <= 1000.0f)) bad(fmt::format("ray_range must be in (0, 1000] m, got {}", ray_range));
+  if (!(lateral_cost >= 0.0f && lateral_cost <= 1000.0f)) bad(fmt::format("lateral_cost must be in [0, 1000], got {}", lateral_cost));
+  if (!(speed_at_zero >= 0.0f && speed_at_zero < M::kSpeedMax))
+    bad(fmt::format("speed_at_zero must be in [0, {:.3f}) m/s, got {}", M::kSpeedMax, speed_at_zero));
+  if (!(max_deviation > 0.0f && max_deviation <= 1000.0f))
+    bad(fmt::format("max_deviation must be in (0, 1000] m, got {}", max_deviation));
+}
+
+CarWorld::CarWorld(const CarConfig& c) {
+  c.validate();
+  map = maps::load_road_map(maps::resolve_map(c.map));
+  graph = std::make_unique<maps::LaneGraph>(map);
+  if (c.routes == "random") {
+    // Spawn pairs from a generator of their own, so that the pool is the same for any run seed.
+    const simd::Rng pool{c.random_routes_seed};
+    const std::size_t spawns = map.spawn_points.size();
+    for (uint32_t k = 0; routes.size() < c.random_routes; ++k) {
+      if (k > 100 * c.random_routes + 1000)
+        throw std::invalid_argument(fmt::format("car: {} has too few plannable spawn pairs for {} random routes",
+                                                map.name, c.random_routes));
+      const auto block = simd::ref::draw_block(pool, k, {kPurposeCarRoute, 0xFFFFFFFFu}, 0);
+      const auto start = static_cast<std::size_t>(simd::ref::unit_closed_open(block[0]) * float(spawns));
+      const auto goal = static_cast<std::size_t>(simd::ref::unit_closed_open(block[1]) * float(spawns));
+      if (start == goal || start >= spawns || goal >= spawns) continue;
+      maps::Route route = graph->plan_spawns(start, goal);
+      if (route.length < 20.0) continue;
+      route.name = fmt::format("random_{:04}", routes.size());
+      routes.push_back(std::move(route));
+    }
+  } else {
+    routes = graph->plan_routes(c.routes);
+    if (routes.empty()) {
+      std::string splits;
+      for (const auto& r : map.routes)
+        if (splits.find("\"" + r.split + "\"") == std::string::npos) splits += (splits.empty() ? "" : ", ") + ("\"" + r.split + "\"");
+      throw std::invalid_argument(fmt::format("car: map {} has no routes of split \"{}\"; it has {}{}", map.name,
+                                              c.routes, splits.empty() ? "none" : splits, ", or use \"random\""));
+    }
+  }
+  for (const maps::Route& r : routes) {
+    if (r.waypoints.size() < 2) throw std::invalid_argument("car: route " + r.name + " has fewer than 2 waypoints");
+    route_begin.push_back(static_cast<float>(waypoint_x.size()));
+    route_last.push_back(static_cast<float>(r.waypoints.size() - 1));
+    route_length.push_back(static_cast<float>(r.length));
+    const double steps = std::ceil(r.timeout_s / M::kDt - 1e-9);
+    route_timeout_steps.push_back(static_cast<float>(steps));
+    max_episode_steps = std::max(max_episode_steps, static_cast<std::size_t>(steps));
+    route_goal_x.push_back(static_cast<float>(r.waypoints.back().x));
+    route_goal_y.push_back(static_cast<float>(r.waypoints.back().y));
+    const maps::Vec2 p0 = r.waypoints[0], p1 = r.waypoints[1];
+    const double yaw = std::atan2(p1.y - p0.y, p1.x - p0.x);
+    route_rear_x.push_back(static_cast<float>(p0.x - kHalfWheelbase * std::cos(yaw)));
+    route_rear_y.push_back(static_cast<float>(p0.y - kHalfWheelbase * std::sin(yaw)));
+    route_yaw.push_back(static_cast<float>(yaw));
+    for (std::size_t k = 0; k < r.waypoints.size(); ++k) {
+      waypoint_x.push_back(static_cast<float>(r.waypoints[k].x));
+      waypoint_y.push_back(static_cast<float>(r.waypoints[k].y));
+      waypoint_s.push_back(static_cast<float>(r.waypoint_s[k]));
+    }
+  }
+  if (waypoint_x.size() >= (std::size_t{1} << 24))
+    throw std::invalid_argument(fmt::format("car: {} waypoints, more than 2^24", waypoint_x.size()));
+  mask = maps::RoadMask::build(map);
+  curbs = std::make_unique<maps::CurbScene>(maps::curb_segments(map));
+  const double fov = c.ray_fov_deg * std::numbers::pi / 180.0;
+  for (std::size_t j = 0; j < c.rays; ++j) {
+    // Evenly over the field of view; a full circle does not repeat its first direction.
+    const double span = c.ray_fov_deg >= 360.0f ? fov * double(c.rays - 1) / double(c.rays) : fov;
+    const double angle = c.rays == 1 ? 0.0 : -0.5 * span + span * double(j) / double(c.rays - 1);
+    ray_cos.push_back(static_cast<float>(std::cos(angle)));
+    ray_sin.push_back(static_cast<float>(std::sin(angle)));
+  }
+}
+
+EnvSpec car_spec(const CarConfig& c, const CarWorld& w) {
+  EnvSpec s;
+  s.name = "car";
+  s.obs_dim = kObsBase + c.rays;
+  s.act_dim = 2;
+  s.max_episode_steps = w.max_episode_steps;
+  s.action_low = {-M::kSteerMax, 0.0f};
+  s.action_high = {M::kSteerMax, M::kSpeedMax};
+  s.has_success = true;
+  s.episode_metrics = {"avg_speed", "speed_std", "route_completion", "off_road", "off_route"};
+  return s;
+}
+
+Car::Car(const CarConfig& config) : config_(config) {
+  world_ = std::make_shared<const CarWorld>(config_);
+  spec_ = car_spec(config_, *world_);
+  const std::size_t n = config_.num_agents;
+  for (simd::MatView* v : {&s_.rear_x, &s_.rear_y, &s_.yaw, &s_.speed, &s_.prev_speed, &s_.steer,
+                           &s_.pid_integral, &s_.route, &s_.waypoint, &s_.steps, &s_.ret,
+                           &s_.speed_sum, &s_.speed_sq, &now_.x, &now_.y, &now_.hx, &now_.hy,
+                           &ended_.x, &ended_.y, &ended_.hx, &ended_.hy, &ended_mask_})
+    *v = arena_.alloc<float>(1, n);
+  chunk_faults_.assign(simd::chunk_count(n, kChunk), 0);
+}
+
+void Car::reset(uint64_t seed, StepOutput& out) {
+  assert(out.num_agents == config_.num_agents);
+  seed_ = seed;
+  rng_ = simd::Rng{seed};
+  steps_taken_ = 0;
+  faults_ = 0;
+  const CarWorld& w = *world_;
+  const std::size_t routes = w.routes.size();
+  for (simd::MatView v : {out.obs, out.final_obs, out.reward, out.terminated, out.truncated,
+                          out.success, out.episode_return, out.episode_length, out.metrics})
+    std::fill(v.data, v.data + v.rows * v.ld, 0.0f);
+  for (std::size_t i = 0; i < s_.route.ld; ++i) {
+    const float r = config_.order == RouteOrder::kCyclic ? static_cast<float>(i % routes)
+                                                         : route_draw(rng_, i, 0, routes);
+    const auto k = static_cast<std::size_t>(r);
+    s_.route(0, i) = r;
+    s_.rear_x(0, i) = w.route_rear_x[k];
+    s_.rear_y(0, i) = w.route_rear_y[k];
+    s_.yaw(0, i) = w.route_yaw[k];
+    for (simd::MatView v : {s_.speed, s_.prev_speed, s_.steer, s_.pid_integral, s_.waypoint, s_.steps,
+                            s_.ret, s_.speed_sum, s_.speed_sq})
+      v(0, i) = 0.0f;
+  }
+  const float inv_offset = 1.0f / static_cast<float>(w.map.lane_offset);
+  simd::parallel_chunks(config_.num_agents, kChunk, [&](std::size_t, std::size_t begin, std::size_t end) {
+    for (std::size_t i = begin; i < end; i += simd::kLanes) {
+      Batch waypoint = simd::load(s_.waypoint.data + i);
+      const Track t = track(w, simd::load(s_.rear_x.data + i), simd::load(s_.rear_y.data + i),
+                            simd::load(s_.yaw.data + i), simd::load(s_.route.data + i), waypoint);
+      simd::store(s_.waypoint.data + i, waypoint);
+      write_obs(out.obs, i, t, Batch(0.0f), Batch(0.0f), inv_offset);
+      simd::store(now_.x.data + i, t.cx);
+      simd::store(now_.y.data + i, t.cy);
+      simd::store(now_.hx.data + i, t.hx);
+      simd::store(now_.hy.data + i, t.hy);
+    }
+    if (config_.rays > 0) cast_rays(now_, out.obs, begin, end);
+  });
+}
+
+void Car::step(simd::ConstMatView actions, StepOutput& out) {
+  assert(actions.rows == 2 && actions.ld == s_.rear_x.ld && out.num_agents == config_.num_agents);
+  simd::parallel_chunks(config_.num_agents, kChunk, [&](std::size_t chunk, std::size_t begin, std::size_t end) {
+    step_chunk(actions, out, begin, end, chunk_faults_[chunk]);
+  });
+  ++steps_taken_;
+  for (uint64_t f : chunk_faults_) faults_ += f;
+}
+
+// One step of the cars [begin, end); lanes = agents.
+void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t begin, std::size_t end,
+                     uint64_t& faults) {
+  const CarWorld& w = *world_;
+  const std::size_t n = config_.num_agents;
+  const float v0 = config_.speed_at_zero;
+  const float inv_offset = 1.0f / static_cast<float>(w.map.lane_offset);
+  const Batch zero(0.0f), one(1.0f);
+  const auto next_steps = static_cast<uint32_t>(steps_taken_ + 1);
+  const float routes = static_cast<float>(w.routes.size());
+  uint64_t chunk_faults = 0;
+  for (std::size_t i = begin; i < end; i += simd::kLanes) {
+    const Batch x = simd::load(s_.rear_x.data + i), y = simd::load(s_.rear_y.data + i);
+    const Batch yaw = simd::load(s_.yaw.data + i), v = simd::load(s_.speed.data + i);
+    const Batch v_prev = simd::load(s_.prev_speed.data + i), steer = simd::load(s_.steer.data + i);
+    const Batch integral = simd::load(s_.pid_integral.data + i);
+    const Batch a0 = simd::load(actions.row(0) + i), a1 = simd::load(actions.row(1) + i);
+
+    // Controls: rate-limited steering, PID on the speed error (derivative on the measurement).
+    const Batch steer_target = xsimd::clip(a0, -one, one) * Batch(M::kSteerMax);
+    const Batch steer_new = steer + xsimd::clip(steer_target - steer, Batch(-kSteerStep), Batch(kSteerStep));
+    const Batch error = desired_speed(xsimd::clip(a1, -one, one), v0) - v;
+    const Batch resistance = xsimd::select(v > zero, Batch(M::kRolling) + Batch(M::kDrag) * v * v, zero);
+    const Batch u_raw = Batch(M::kKp) * error + Batch(M::kKi) * integral - Batch(M::kKd) * ((v - v_prev) * Batch(kInvDt)) +
+                        resistance * Batch(kInvAccelMax);
+    const Batch u = xsimd::clip(u_raw, -one, one);
+    const Batch integral_new = xsimd::select((xsimd::abs(u_raw) < one) & (xsimd::abs(error) < Batch(M::kIntegralBand)),
+                                             integral + error * Batch(M::kDt), integral);
+    const Batch accel = xsimd::select(u > zero, u * Batch(M::kAccelMax), u * Batch(M::kBrakeMax)) - resistance;
+    const Batch v_new = xsimd::max(zero, v + accel * Batch(M::kDt));
+
+    // Motion along the arc of constant steer for the step's mean speed.
+    const Batch ds = (v + v_new) * Batch(0.5f * M::kDt);
+    const Batch half = (ds * (xsimd::tan(steer_new) * Batch(kInvWheelbase))) * Batch(0.5f);
+    const Batch sinc = xsimd::select(xsimd::abs(half) < Batch(1e-3f), one - half * half * Batch(1.0f / 6.0f),
+                                     xsimd::sin(half) / half);
+    const Batch chord = ds * sinc, dir = yaw + half;
+    Batch x_new = x + chord * xsimd::cos(dir), y_new = y + chord * xsimd::sin(dir);
+    Batch yaw_new = yaw + (half + half);
+    yaw_new = yaw_new - Batch(kTwoPi) * xsimd::floor(yaw_new * Batch(kInvTwoPi) + Batch(0.5f));
+
+    // A NaN action or a non-finite result keeps the car where it was.
+    const Batch big(1e30f);
+    const Mask ok = (a0 == a0) & (a1 == a1) & (xsimd::abs(x_new) < big) & (xsimd::abs(y_new) < big) &
+                    (xsimd::abs(yaw_new) < big) & (v_new < big);
+    x_new = xsimd::select(ok, x_new, x);
+    y_new = xsimd::select(ok, y_new, y);
+    yaw_new = xsimd::select(ok, yaw_new, yaw);
+    const Batch speed = xsimd::select(ok, v_new, v);
+    const Batch steer_out = xsimd::select(ok, steer_new, steer);
+    const Batch route = simd::load(s_.route.data + i);
+    Batch waypoint = simd::load(s_.waypoint.data + i);
+    const Track t = track(w, x_new, y_new, yaw_new, route, waypoint);
+
+    // Rewards, episode ends and per-episode metrics.
+    const Batch steps = simd::load(s_.steps.data + i) + one;
+    const Batch reward = xsimd::select(ok, speed - Batch(config_.lateral_cost) * xsimd::abs(t.lateral), zero);
+    const Batch ret = simd::load(s_.ret.data + i) + reward;
+    const Batch speed_sum = simd::load(s_.speed_sum.data + i) + xsimd::select(ok, speed, zero);
+    const Batch speed_sq = simd::load(s_.speed_sq.data + i) + xsimd::select(ok, speed * speed, zero);
+    const Mask off_route = xsimd::abs(t.lateral) > Batch(config_.max_deviation);
+    const Mask terminated = ok & (t.off_road | off_route | t.at_goal);
+    const Mask timeout = steps >= gather(w.route_timeout_steps, to_index(route));
+    const Mask faulted = !ok, running = !terminated;
+    const Mask truncated = faulted | (running & timeout);
+    const Mask done = terminated | truncated;
+
+    write_obs(out.final_obs, i, t, speed, steer_out, inv_offset);
+    simd::store(out.reward.data + i, reward);
+    simd::store(out.terminated.data + i, xsimd::select(terminated, one, zero));
+    simd::store(out.truncated.data + i, xsimd::select(truncated, one, zero));
+    simd::store(out.success.data + i, xsimd::select(ok & t.at_goal, one, zero));
+    simd::store(out.episode_return.data + i, ret);
+    simd::store(out.episode_length.data + i, steps);
+    const Batch mean = speed_sum / steps;
+    simd::store(out.metrics.row(kAvgSpeed) + i, mean);
+    simd::store(out.metrics.row(kSpeedStd) + i, xsimd::sqrt(xsimd::max(zero, speed_sq / steps - mean * mean)));
+    simd::store(out.metrics.row(kCompletion) + i,
+                xsimd::clip(t.progress / gather(w.route_length, to_index(route)), zero, one));
+    simd::store(out.metrics.row(kOffRoad) + i, xsimd::select(ok & t.off_road, one, zero));
+    simd::store(out.metrics.row(kOffRoute) + i, xsimd::select(ok & off_route, one, zero));
+    simd::store(ended_mask_.data + i, xsimd::select(done, one, zero));
+    simd::store(ended_.x.data + i, t.cx);
+    simd::store(ended_.y.data + i, t.cy);
+    simd::store(ended_.hx.data + i, t.hx);
+    simd::store(ended_.hy.data + i, t.hy);
+
+    Batch state[13] = {x_new, y_new, yaw_new, speed, xsimd::select(ok, v, v_prev), steer_out,
+                       xsimd::select(ok, integral_new, integral), route, waypoint, steps, ret, speed_sum, speed_sq};
+    Track now = t;
+    if (xsimd::any(done)) {
+      // Next episodes: a new route, the car at its start, at rest.
+      Batch next_route;
+      if (config_.order == RouteOrder::kCyclic) {
+        next_route = route + one;
+        next_route = xsimd::select(next_route >= Batch(routes), zero, next_route);
+      } else {
+        const auto block = simd::draw_block(rng_, static_cast<uint32_t>(i), {kPurposeCarRoute, next_steps}, 0);
+        next_route = xsimd::min(xsimd::floor(simd::unit_closed_open(block.w[0]) * Batch(routes)), Batch(routes - 1.0f));
+      }
+      const BatchI r = to_index(next_route);
+      const Batch fresh[13] = {gather(w.route_rear_x, r), gather(w.route_rear_y, r), gather(w.route_yaw, r),
+                               zero, zero, zero, zero, next_route, zero, zero, zero, zero, zero};
+      for (int k = 0; k < 13; ++k) state[k] = xsimd::select(done, fresh[k], state[k]);
+      Batch start_waypoint = state[8];
+      const Track begun = track(w, state[0], state[1], state[2], state[7], start_waypoint);
+      state[8] = xsimd::select(done, start_waypoint, state[8]);
+      now.cx = xsimd::select(done, begun.cx, t.cx);
+      now.cy = xsimd::select(done, begun.cy, t.cy);
+      now.hx = xsimd::select(done, begun.hx, t.hx);
+      now.hy = xsimd::select(done, begun.hy, t.hy);
+      now.phi_near = xsimd::select(done, begun.phi_near, t.phi_near);
+      now.phi_far = xsimd::select(done, begun.phi_far, t.phi_far);
+      now.lateral = xsimd::select(done, begun.lateral, t.lateral);
+    }
+    write_obs(out.obs, i, now, state[3], state[5], inv_offset);
+    simd::store(now_.x.data + i, now.cx);
+    simd::store(now_.y.data + i, now.cy);
+    simd::store(now_.hx.data + i, now.hx);
+    simd::store(now_.hy.data + i, now.hy);
+    simd::MatView* fields[13] = {&s_.rear_x, &s_.rear_y, &s_.yaw, &s_.speed, &s_.prev_speed, &s_.steer,
+                                 &s_.pid_integral, &s_.route, &s_.waypoint, &s_.steps, &s_.ret,
+                                 &s_.speed_sum, &s_.speed_sq};
+    for (int k = 0; k < 13; ++k) simd::store(fields[k]->data + i, state[k]);
+
+    if (!xsimd::all(ok)) {
+      alignas(simd::kAlignBytes) float bad[simd::kLanes];
+      simd::store(bad, xsimd::select(ok, zero, one));
+      for (std::size_t l = 0; l < simd::kLanes && i + l < n; ++l) chunk_faults += bad[l] != 0.0f;
+    }
+  }
+  faults = chunk_faults;
+  if (config_.rays == 0) return;
+  cast_rays(now_, out.obs, begin, end);
+  for (std::size_t j = 0; j < config_.rays; ++j)
+    std::copy(out.obs.row(kObsBase + j) + begin, out.obs.row(kObsBase + j) + end, out.final_obs.row(kObsBase + j) + begin);
+  cast_rays(ended_, out.final_obs, begin, end);
+}
+
+// The rays of cars [begin, end) from `from` into rows kObsBase.. of obs, 16 cars a packet.
+// from = ended_: only the cars whose episode ended this step.
+void Car::cast_rays(const RayOrigins& from, simd::MatView obs, std::size_t begin, std::size_t end) const {
+  const CarWorld& w = *world_;
+  const bool only_ended = &from == &ended_;
+  const float range = config_.ray_range, inv_range = 1.0f / range;
+  const maps::DenormalsZeroScope denormals_zero;
+  alignas(64) int valid[16];
+  alignas(64) float dx[16], dy[16], dist[16];
+  for (std::size_t g = begin; g < end; g += 16) {
+    bool any = false;
+    for (std::size_t k = 0; k < 16; ++k) {
+      const bool active = g + k < end && (!only_ended || ended_mask_(0, g + k) != 0.0f);
+      valid[k] = active ? -1 : 0;
+      any = any || active;
+    }
+    if (!any) continue;
+    for (std::size_t j = 0; j < config_.rays; ++j) {
+      const float c = w.ray_cos[j], s = w.ray_sin[j];
+      for (std::size_t k = 0; k < 16; ++k) {
+        const float hx = from.hx(0, g + k), hy = from.hy(0, g + k);
+        dx[k] = hx * c - hy * s;
+        dy[k] = hy * c + hx * s;
+      }
+      w.curbs->cast16(valid, from.x.data + g, from.y.data + g, dx, dy, range, dist);
+      float* row = obs.row(kObsBase + j);
+      for (std::size_t k = 0; k < 16; ++k)
+        if (valid[k] == -1) row[g + k] = dist[k] * inv_range;
+    }
+  }
+}
+
+std::vector<StateArray> Car::state() {
+  auto whole = [](simd::MatView v) { return std::span<float>(v.data, v.rows * v.ld); };
+  return {{"rear_x", whole(s_.rear_x)},       {"rear_y", whole(s_.rear_y)},
+          {"yaw", whole(s_.yaw)},             {"speed", whole(s_.speed)},
+          {"prev_speed", whole(s_.prev_speed)}, {"steer", whole(s_.steer)},
+          {"pid_integral", whole(s_.pid_integral)}, {"route", whole(s_.route)},
+          {"waypoint", whole(s_.waypoint)},   {"steps", whole(s_.steps)},
+          {"return", whole(s_.ret)},          {"speed_sum", whole(s_.speed_sum)},
+          {"speed_sq", whole(s_.speed_sq)},
+          {"steps_taken", std::span<uint64_t>(&steps_taken_, 1)},
+          {"seed", std::span<uint64_t>(&seed_, 1)},
+          {"faults", std::span<uint64_t>(&faults_, 1)}};
+}
+
+// ---------------------------------------------------------------------------------------
+// The scalar reference.
+
+CarReference::CarReference(const CarConfig& config) : config_(config), world_(config) {
+  agents_.resize(config_.num_agents);
+}
+
+void CarReference::begin_episode(std::size_t i, bool first) {
+  const std::size_t routes = world_.routes.size();
+  Agent& a = agents_[i];
+  float route;
+  if (config_.order == RouteOrder::kCyclic)
+    route = first ? static_cast<float>(i % routes) : (a.route + 1.0f >= static_cast<float>(routes) ? 0.0f : a.route + 1.0f);
+  else
+    route = route_draw(rng_, i, first ? 0 : steps_taken_ + 1, routes);
+  const auto k = static_cast<std::size_t>(route);
+  a = Agent{};
+  a.route = route;
+  a.rear_x = world_.route_rear_x[k];
+  a.rear_y = world_.route_rear_y[k];
+  a.yaw = world_.route_yaw[k];
+}
+
+void CarReference::observe(Agent& a, float* obs, float& lateral, float& progress, bool& off_road,
+                           bool& at_goal) {
+  const CarWorld& w = world_;
+  const auto r = static_cast<std::size_t>(a.route);
+  const float hx = vcos(a.yaw), hy = vsin(a.yaw);
+  const float cx = a.rear_x + kHalfWheelbase * hx, cy = a.rear_y + kHalfWheelbase * hy;
+  const float begin = w.route_begin[r], last = w.route_last[r];
+  float ax, ay, ex, ey, along, len2;
+  for (int k = 0;; ++k) {
+    const auto ia = static_cast<std::size_t>(begin + a.waypoint);
+    ax = w.waypoint_x[ia];
+    ay = w.waypoint_y[ia];
+    ex = w.waypoint_x[ia + 1] - ax;
+    ey = w.waypoint_y[ia + 1] - ay;
+    along = (cx - ax) * ex + (cy - ay) * ey;
+    len2 = ex * ex + ey * ey;
+    if (k == M::kMaxAdvance || !(along > len2 && a.waypoint + 1.0f < last)) break;
+    a.waypoint += 1.0f;
+  }
+  const float seg = std::sqrt(len2);
+  lateral = (ex * (cy - ay) - ey * (cx - ax)) / seg;
+  progress = w.waypoint_s[static_cast<std::size_t>(begin + a.waypoint)] + std::clamp(along / len2, 0.0f, 1.0f) * seg;
+  float sum_near = 0.0f, sum_far = 0.0f;
+  for (int j = 1; j <= 10; ++j) {
+    const auto iw = static_cast<std::size_t>(begin + std::min(a.waypoint + static_cast<float>(j), last));
+    const float dx = w.waypoint_x[iw] - cx, dy = w.waypoint_y[iw] - cy;
+    (j <= 5 ? sum_near : sum_far) += vatan2(hx * dy - hy * dx, hx * dx + hy * dy);
+  }
+  const float gx = w.route_goal_x[r] - cx, gy = w.route_goal_y[r] - cy;
+  at_goal = gx * gx + gy * gy < kGoalRadius2;
+  off_road = false;
+  for (const auto& [p, q] : kBodyPoints)
+    off_road = off_road || !w.mask.on_road(cx + p * hx - q * hy, cy + p * hy + q * hx);
+  obs[0] = sum_near * 0.2f;
+  obs[1] = sum_far * 0.2f;
+  obs[2] = a.speed * (1.0f / M::kSpeedMax);
+  obs[3] = lateral * (1.0f / static_cast<float>(w.map.lane_offset));
+  obs[4] = a.steer * (1.0f / M::kSteerMax);
+  const maps::DenormalsZeroScope denormals_zero;
+  for (std::size_t j = 0; j < config_.rays; ++j) {
+    const float dx = hx * w.ray_cos[j] - hy * w.ray_sin[j], dy = hy * w.ray_cos[j] + hx * w.ray_sin[j];
+    obs[kObsBase + j] = w.curbs->cast(cx, cy, dx, dy, config_.ray_range) * (1.0f / config_.ray_range);
+  }
+}
+
+void CarReference::reset(uint64_t seed, std::vector<Step>& out) {
+  rng_ = simd::Rng{seed};
+  steps_taken_ = 0;
+  const std::size_t obs_dim = kObsBase + config_.rays;
+  out.assign(agents_.size(), Step{});
+  for (std::size_t i = 0; i < agents_.size(); ++i) {
+    begin_episode(i, true);
+    Step& s = out[i];
+    s.obs.assign(obs_dim, 0.0f);
+    s.final_obs.assign(obs_dim, 0.0f);
+    s.metrics.assign(kMetrics, 0.0f);
+    float lateral, progress;
+    bool off_road, at_goal;
+    observe(agents_[i], s.obs.data(), lateral, progress, off_road, at_goal);
+  }
+}
+
+void CarReference::step(const std::vector<std::array<float, 2>>& actions, std::vector<Step>& out) {
+  const std::size_t obs_dim = kObsBase + config_.rays;
+  out.resize(agents_.size());
+  for (std::size_t i = 0; i < agents_.size(); ++i) {
+    Agent& a = agents_[i];
+    Step& s = out[i];
+    s.obs.assign(obs_dim, 0.0f);
+    s.final_obs.assign(obs_dim, 0.0f);
+    s.metrics.assign(kMetrics, 0.0f);
+    const float a0 = actions[i][0], a1 = actions[i][1];
+    const VehicleState n = vehicle_step({a.rear_x, a.rear_y, a.yaw, a.speed, a.prev_speed, a.steer, a.pid_integral},
+                                        a0, a1, config_.speed_at_zero);
+    const bool ok = !std::isnan(a0) && !std::isnan(a1) && std::abs(n.rear_x) < 1e30f &&
+                    std::abs(n.rear_y) < 1e30f && std::abs(n.yaw) < 1e30f && n.speed < 1e30f;
+    if (ok) {
+      a.rear_x = n.rear_x;
+      a.rear_y = n.rear_y;
+      a.yaw = n.yaw;
+      a.speed = n.speed;
+      a.prev_speed = n.prev_speed;
+      a.steer = n.steer;
+      a.pid_integral = n.pid_integral;
+    }
+    float lateral, progress;
+    bool off_road, at_goal;
+    observe(a, s.final_obs.data(), lateral, progress, off_road, at_goal);
+    a.steps += 1.0f;
+    s.reward = ok ? a.speed - config_.lateral_cost * std::abs(lateral) : 0.0f;
+    a.ret += s.reward;
+    if (ok) {
+      a.speed_sum += a.speed;
+      a.speed_sq += a.speed * a.speed;
+    }
+    const bool off_route = std::abs(lateral) > config_.max_deviation;
+    const auto r = static_cast<std::size_t>(a.route);
+    s.terminated = ok && (off_road || off_route || at_goal);
+    s.truncated = !ok || (!s.terminated && a.steps >= world_.route_timeout_steps[r]);
+    s.success = ok && at_goal;
+    s.episode_return = a.ret;
+    s.episode_length = a.steps;
+    const float mean = a.speed_sum / a.steps;
+    s.metrics[kAvgSpeed] = mean;
+    s.metrics[kSpeedStd] = std::sqrt(std::max(0.0f, a.speed_sq / a.steps - mean * mean));
+    s.metrics[kCompletion] = std::clamp(progress / world_.route_length[r], 0.0f, 1.0f);
+    s.metrics[kOffRoad] = ok && off_road ? 1.0f : 0.0f;
+    s.metrics[kOffRoute] = ok && off_route ? 1.0f : 0.0f;
+    if (s.terminated || s.truncated) {
+      begin_episode(i, false);
+      observe(a, s.obs.data(), lateral, progress, off_road, at_goal);
+    } else {
+      s.obs = s.final_obs;
+    }
+  }
+  ++steps_taken_;
+}
+
+// ---------------------------------------------------------------------------------------
+// The registry entry: the car's config keys.
+
+EnvEntry car_entry() {
+  EnvEntry e;
+  e.name = "car";
+  auto text = [](std::string name, std::string value, std::string doc) {
+    return ParamSpec{std::move(name), ParamType::kString, std::move(value), std::move(doc), 0, 0, {}};
+  };
+  auto number = [](std::string name, ParamType type, ParamValue value, std::string doc, double lo, double hi) {
+    return ParamSpec{std::move(name), type, std::move(value), std::move(doc), lo, hi, {}};
+  };
+  e.params = {
+      text("map", "town01", "map driven in training (a maps/data name or a .json path)"),
+      text("routes", "train", "training routes: a split of the map's routes, or random"),
+      text("eval_map", "town02", "map the policy is evaluated on"),
+      text("eval_routes", "test", "evaluation routes, one episode per route"),
+      number("random_routes", ParamType::kInteger, int64_t{256}, "routes = random: spawn pairs planned once", 1, 100000),
+      number("rays", ParamType::kInteger, int64_t{0}, "lane rays to the curbs in the observation (0: the paper's MDP)", 0, 64),
+      number("ray_fov_deg", ParamType::kFloat, 180.0, "field of view of the rays (degrees)", 1e-3, 360),
+      number("ray_range", ParamType::kFloat, 20.0, "longest ray (m)", 1e-3, 1000),
+      number("lateral_cost", ParamType::kFloat, 1.0, "c in the reward v - c |d|", 0, 1000),
+      number("speed_at_zero", ParamType::kFloat, 1.0, "speed (m/s) that the speed action 0 asks for", 0, 11.1),
+      number("max_deviation", ParamType::kFloat, 10.0, "distance from the route (m) that ends an episode", 1e-3, 1000),
+  };
+  e.make = [](std::size_t n, const EnvParams& p, EnvRole role) -> std::unique_ptr<BatchEnv> {
+    CarConfig c;
+    c.num_agents = n;
+    const bool eval = role == EnvRole::kEval;
+    c.map = p.text(eval ? "eval_map" : "map");
+    c.routes = p.text(eval ? "eval_routes" : "routes");
+    c.order = eval ? RouteOrder::kCyclic : RouteOrder::kRandom;
+    c.random_routes = static_cast<std::size_t>(p.integer("random_routes"));
+    c.rays = static_cast<std::size_t>(p.integer("rays"));
+    c.ray_fov_deg = static_cast<float>(p.real("ray_fov_deg"));
+    c.ray_range = static_cast<float>(p.real("ray_range"));
+    c.lateral_cost = static_cast<float>(p.real("lateral_cost"));
+    c.speed_at_zero = static_cast<float>(p.real("speed_at_zero"));
+    c.max_deviation = static_cast<float>(p.real("max_deviation"));
+    return std::make_unique<Car>(c);
+  };
+  return e;
+}
+
+}  // namespace mas::env

@@ -1,0 +1,227 @@
+#pragma once
+// The batched NoCrash-empty car: a kinematic bicycle driving planned routes on a road map
+// (maps/), thousands of cars at once, lanes are agents. The paper's CARLA MDP (Section IV-B).
+//
+//   state        rear-axle position and yaw, speed, steer angle, the PID's integral and last
+//                speed, the route and the index of the route segment the car is on
+//   action (2)   in [-1, 1]: desired steer a0 * steer_max; desired speed piecewise linear,
+//                -1 -> 0, 0 -> speed_at_zero (small, not 0: the paper's bias), +1 -> v_max
+//                (40 km/h); steering moves towards its target at most steer_rate * dt per step,
+//                and a PID turns the speed error into throttle (up to accel_max) or brake (up
+//                to brake_max), less rolling and air resistance (which the PID feeds forward)
+//   motion       rear-axle bicycle, wheelbase L: yaw rate v tan(delta) / L, integrated exactly
+//                along the arc for the step's mean speed (constant steer drives a circle of
+//                radius L / tan(delta)); dt = 0.1 s
+//   observation  (5 + rays) phi_near, phi_far: mean heading error (rad) from the body centre
+//                to route waypoints 1-5 and 6-10 ahead; v / v_max; d / lane_offset, d the
+//                signed lateral distance of the body centre to the route (positive: left);
+//                steer / steer_max; then per lane ray the distance to the curb / ray_range,
+//                rays fanned evenly over ray_fov_deg around the heading (Embree rtcIntersect16,
+//                one packet = one ray direction for 16 cars)
+//   reward       v - lateral_cost * |d|
+//   episodes     terminated when the body touches a curb (any of its corners or side
+//                midpoints off the road: off_road), when it strays max_deviation from its
+//                route (off_route), or at the goal (the body centre within 2 m of the route's
+//                end: success); truncated at NoCrash's timeout (0.72 s per metre + 20 s)
+//   routes       each episode drives one route of the map's `routes` split ("train", "test")
+//                or of a pool of random spawn pairs ("random"); in random order, drawn from the
+//                counter RNG keyed by (seed, agent, steps so far), or cyclic (agent i drives
+//                route i, then i + 1, ...: one episode per route for evaluation)
+//   metrics      per episode: avg_speed (m/s, mean over steps), speed_std (m/s),
+//                route_completion (fraction of the route's length), off_road, off_route
+//
+// A numerical fault (a NaN action, a non-finite state) keeps the car where it was, ends the
+// episode as truncated with reward 0 and is counted.
+
+#include "batch_env/batch_env.hpp"
+#include "maps/curb_scene.hpp"
+#include "maps/lane_graph.hpp"
+#include "maps/road_geometry.hpp"
+#include "simd/layout.hpp"
+#include "simd/random.hpp"
+
+#include <array>
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <string>
+#include <vector>
+
+namespace mas::env {
+
+// The vehicle and its controllers: a Lincoln MKZ 2017 (CARLA's lincoln.mkz_2017).
+struct CarModel {
+  static constexpr float kDt = 0.1f;             // s per step
+  static constexpr float kWheelbase = 2.871f;    // m
+  static constexpr float kLength = 4.902f;       // m, body; centred on the wheelbase's middle
+  static constexpr float kWidth = 2.128f;        // m
+  static constexpr float kSteerMax = 0.61086524f;  // rad (35 degrees) at the front wheels
+  static constexpr float kSteerRate = 1.0f;      // rad/s
+  static constexpr float kSpeedMax = 40.0f / 3.6f;  // m/s
+  static constexpr float kAccelMax = 3.5f;       // m/s^2 at full throttle
+  static constexpr float kBrakeMax = 8.0f;       // m/s^2 at full brake
+  static constexpr float kRolling = 0.1f;        // m/s^2 while moving
+  static constexpr float kDrag = 0.0005f;        // 1/m: air resistance kDrag * v^2
+  static constexpr float kKp = 1.0f;             // per m/s of speed error
+  static constexpr float kKi = 0.3f;             // per m of integrated error
+  static constexpr float kKd = 0.05f;            // per m/s^2, on the measured speed
+  static constexpr float kIntegralBand = 0.5f;   // m/s: the integral runs only this close
+  static constexpr float kGoalRadius = 2.0f;     // m (NoCrash)
+  static constexpr int kMaxAdvance = 4;          // route segments passed per step, at most
+};
+
+// The vehicle alone: one step of its controllers and its motion (what the scalar reference
+// steps; the batched Car computes the same operations on registers).
+struct VehicleState {
+  float rear_x = 0, rear_y = 0, yaw = 0;  // m, m, rad in [-pi, pi)
+  float speed = 0, prev_speed = 0;        // m/s, now and one step before
+  float steer = 0;                        // rad
+  float pid_integral = 0;                 // m
+};
+// a0, a1: the steer and speed actions, clipped to [-1, 1].
+VehicleState vehicle_step(const VehicleState& s, float a0, float a1, float speed_at_zero);
+// The speed (m/s) that speed action a asks for.
+float desired_speed(float a, float speed_at_zero);
+
+enum class RouteOrder { kRandom, kCyclic };
+
+struct CarConfig {
+  std::size_t num_agents = 64;
+  std::string map = "town01";       // a map of maps/data, or a path to a map file
+  std::string routes = "train";     // a split of the map's routes, or "random"
+  RouteOrder order = RouteOrder::kRandom;
+  std::size_t random_routes = 256;  // routes = "random": spawn pairs planned at construction
+  uint64_t random_routes_seed = 1;
+  std::size_t rays = 0;
+  float ray_fov_deg = 180.0f;
+  float ray_range = 20.0f;     // m
+  float lateral_cost = 1.0f;   // c in the reward v - c |d|
+  float speed_at_zero = 1.0f;  // m/s that speed action 0 asks for
+  float max_deviation = 10.0f; // m from the route before the episode ends as off_route
+
+  // Throws std::invalid_argument naming the offending field and value.
+  void validate() const;
+};
+
+// What every car shares, read-only: the map, its lanes and routes, the road raster and the
+// curb scene. Built once per environment.
+struct CarWorld {
+  explicit CarWorld(const CarConfig& config);
+
+  maps::RoadMap map;
+  std::unique_ptr<maps::LaneGraph> graph;
+  std::vector<maps::Route> routes;
+  maps::RoadMask mask;
+  std::unique_ptr<maps::CurbScene> curbs;
+  // Route table, one entry per route, as floats for gathers (all exact integers < 2^24).
+  std::vector<float> route_begin;          // (routes) index of the first waypoint
+  std::vector<float> route_last;           // (routes) waypoints - 1
+  std::vector<float> route_length;         // (routes) m
+  std::vector<float> route_timeout_steps;  // (routes) ceil(timeout_s / dt)
+  std::vector<float> route_goal_x, route_goal_y;        // (routes) the last waypoint
+  std::vector<float> route_rear_x, route_rear_y;        // (routes) start: rear axle
+  std::vector<float> route_yaw;                         // (routes) start: heading
+  std::vector<float> waypoint_x, waypoint_y, waypoint_s;  // (all waypoints) s = m from the start
+  std::vector<float> ray_cos, ray_sin;                  // (rays) direction relative to heading
+  std::size_t max_episode_steps = 0;
+};
+
+EnvSpec car_spec(const CarConfig& config, const CarWorld& world);
+EnvEntry car_entry();
+
+class Car final : public BatchEnv {
+ public:
+  explicit Car(const CarConfig& config);
+
+  const EnvSpec& spec() const override { return spec_; }
+  std::size_t num_agents() const override { return config_.num_agents; }
+  void reset(uint64_t seed, StepOutput& out) override;
+  void step(simd::ConstMatView actions, StepOutput& out) override;
+  uint64_t fault_count() const override { return faults_; }
+  std::vector<StateArray> state() override;
+  void state_loaded() override { rng_ = simd::Rng{seed_}; }
+
+  const CarConfig& config() const { return config_; }
+  const CarWorld& world() const { return *world_; }
+  // Per-agent state, (1 x ld) each, for scripted controllers and figures.
+  simd::ConstMatView rear_x() const { return s_.rear_x; }
+  simd::ConstMatView rear_y() const { return s_.rear_y; }
+  simd::ConstMatView yaw() const { return s_.yaw; }
+  simd::ConstMatView speed() const { return s_.speed; }
+  simd::ConstMatView route() const { return s_.route; }
+  simd::ConstMatView waypoint() const { return s_.waypoint; }
+
+  static constexpr std::size_t kChunk = 512;  // agents per parallel task
+
+ private:
+  struct State {
+    simd::MatView rear_x, rear_y, yaw;  // (1 x ld) m, m, rad in [-pi, pi)
+    simd::MatView speed, prev_speed;    // (1 x ld) m/s now and before the last step
+    simd::MatView steer;                // (1 x ld) rad
+    simd::MatView pid_integral;         // (1 x ld) m
+    simd::MatView route;                // (1 x ld) route id
+    simd::MatView waypoint;             // (1 x ld) index in the route of the segment's start
+    simd::MatView steps;                // (1 x ld) steps of the episode
+    simd::MatView ret;                  // (1 x ld) reward summed over the episode
+    simd::MatView speed_sum, speed_sq;  // (1 x ld) sums of v and v^2 over the episode
+  };
+  // Where each car's rays start and point, (1 x ld) each: now and, for cars whose episode
+  // ended this step, where it ended.
+  struct RayOrigins {
+    simd::MatView x, y, hx, hy;
+  };
+
+  void step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t begin, std::size_t end,
+                  uint64_t& faults);
+  void cast_rays(const RayOrigins& from, simd::MatView obs, std::size_t begin, std::size_t end) const;
+
+  CarConfig config_;
+  std::shared_ptr<const CarWorld> world_;
+  EnvSpec spec_;
+  simd::Arena arena_;
+  State s_;
+  RayOrigins now_, ended_;
+  simd::MatView ended_mask_;  // (1 x ld) 1 where the episode ended this step
+  std::vector<uint64_t> chunk_faults_;  // (chunks)
+  simd::Rng rng_;
+  uint64_t steps_taken_ = 0;  // batched steps since reset
+  uint64_t faults_ = 0;
+  uint64_t seed_ = 0;
+};
+
+// The plain reference: one car at a time, scalar code, the same vector math functions (sin,
+// cos, tan, atan2 evaluated through xsimd so that results agree bitwise) and rtcIntersect1
+// for the rays.
+class CarReference {
+ public:
+  explicit CarReference(const CarConfig& config);
+
+  struct Agent {
+    float rear_x = 0, rear_y = 0, yaw = 0, speed = 0, prev_speed = 0, steer = 0, pid_integral = 0;
+    float route = 0, waypoint = 0, steps = 0, ret = 0, speed_sum = 0, speed_sq = 0;
+  };
+  struct Step {
+    std::vector<float> obs, final_obs, metrics;
+    float reward = 0, episode_return = 0, episode_length = 0;
+    bool terminated = false, truncated = false, success = false;
+  };
+
+  void reset(uint64_t seed, std::vector<Step>& out);
+  // actions[i] = (steer, speed) of agent i.
+  void step(const std::vector<std::array<float, 2>>& actions, std::vector<Step>& out);
+  const std::vector<Agent>& agents() const { return agents_; }
+  const CarWorld& world() const { return world_; }
+
+ private:
+  void begin_episode(std::size_t i, bool first);
+  void observe(Agent& a, float* obs, float& lateral, float& progress, bool& off_road,
+               bool& at_goal);
+
+  CarConfig config_;
+  CarWorld world_;
+  std::vector<Agent> agents_;
+  simd::Rng rng_;
+  uint64_t steps_taken_ = 0;
+};
+
+}  // namespace mas::env

@@ -1,0 +1,436 @@
+#include "batch_env/car.hpp"
+
+#include "tests/support/thread_counts.hpp"
+
+#include <doctest/doctest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <numbers>
+#include <random>
+#include <stdexcept>
+
+using namespace mas;
+using namespace mas::env;
+using M = CarModel;
+
+namespace {
+
+CarConfig town02(std::size_t agents, RouteOrder order = RouteOrder::kCyclic, std::string routes = "test") {
+  CarConfig c;
+  c.num_agents = agents;
+  c.map = "town02";
+  c.routes = std::move(routes);
+  c.order = order;
+  return c;
+}
+
+// Actions that wander: steer and speed follow slow random walks, so that cars speed up,
+// turn, leave the road and start new episodes.
+class WanderingActions {
+ public:
+  WanderingActions(std::size_t agents, uint32_t seed) : state_(agents, {0.0f, 0.3f}), gen_(seed) {}
+  std::vector<std::array<float, 2>> next() {
+    std::normal_distribution<float> noise(0.0f, 0.25f);
+    for (auto& a : state_) {
+      a[0] = std::clamp(0.9f * a[0] + noise(gen_), -1.2f, 1.2f);
+      a[1] = std::clamp(a[1] + 0.5f * noise(gen_), -1.0f, 1.0f);
+    }
+    return state_;
+  }
+
+ private:
+  std::vector<std::array<float, 2>> state_;
+  std::mt19937 gen_;
+};
+
+void to_view(const std::vector<std::array<float, 2>>& a, simd::MatView v) {
+  for (std::size_t i = 0; i < a.size(); ++i) {
+    v(0, i) = a[i][0];
+    v(1, i) = a[i][1];
+  }
+}
+
+// Compares agent i of a batched output with the reference's, bitwise in everything but the
+// rays (rows 5..), which Embree's packet and single-ray paths may round differently.
+void check_same(const StepOutput& out, const std::vector<CarReference::Step>& ref, std::size_t obs_dim,
+                std::size_t t) {
+  for (std::size_t i = 0; i < ref.size(); ++i) {
+    CAPTURE(t);
+    CAPTURE(i);
+    const CarReference::Step& r = ref[i];
+    for (std::size_t f = 0; f < obs_dim; ++f) {
+      CAPTURE(f);
+      if (f < 5) {
+        REQUIRE(out.obs(f, i) == r.obs[f]);
+        REQUIRE(out.final_obs(f, i) == r.final_obs[f]);
+      } else {
+        REQUIRE(std::abs(out.obs(f, i) - r.obs[f]) <= 1e-5f);
+        REQUIRE(std::abs(out.final_obs(f, i) - r.final_obs[f]) <= 1e-5f);
+      }
+    }
+    REQUIRE(out.reward(0, i) == r.reward);
+    REQUIRE((out.terminated(0, i) != 0.0f) == r.terminated);
+    REQUIRE((out.truncated(0, i) != 0.0f) == r.truncated);
+    REQUIRE((out.success(0, i) != 0.0f) == r.success);
+    REQUIRE(out.episode_return(0, i) == r.episode_return);
+    REQUIRE(out.episode_length(0, i) == r.episode_length);
+    if (r.terminated || r.truncated)
+      for (std::size_t m = 0; m < r.metrics.size(); ++m) REQUIRE(out.metrics(m, i) == r.metrics[m]);
+  }
+}
+
+}  // namespace
+
+TEST_CASE("constant steer drives the rear axle on a circle of radius L / tan(delta)") {
+  for (float a0 : {0.3f, -0.6f, 1.0f}) {
+    CAPTURE(a0);
+    const float delta = a0 * M::kSteerMax;
+    const double radius = M::kWheelbase / std::tan(static_cast<double>(delta));
+    VehicleState s;
+    s.rear_x = 10.0f;
+    s.rear_y = -3.0f;
+    s.yaw = 0.4f;
+    s.steer = delta;  // already at the target: no rate limit in play
+    const double cx = s.rear_x - radius * std::sin(s.yaw), cy = s.rear_y + radius * std::cos(s.yaw);
+    double turned = 0;
+    for (int t = 0; t < 300; ++t) {
+      const float yaw = s.yaw;
+      s = vehicle_step(s, a0, 0.4f, 1.0f);
+      turned += std::remainder(double(s.yaw) - yaw, 2 * std::numbers::pi);
+      REQUIRE(std::hypot(s.rear_x - cx, s.rear_y - cy) == doctest::Approx(std::abs(radius)).epsilon(1e-4));
+      REQUIRE(s.steer == delta);
+    }
+    // The heading turned by the arc length over the radius: the car really went round.
+    CHECK(std::abs(turned) > 2 * std::numbers::pi);
+  }
+}
+
+TEST_CASE("the PID reaches a commanded speed within 6 s and overshoots it by less than 2 %") {
+  for (auto [from, to] : {std::pair{0.0f, 8.0f}, {0.0f, M::kSpeedMax}, {11.0f, 3.0f}, {5.0f, 0.0f}}) {
+    CAPTURE(from);
+    CAPTURE(to);
+    // The speed action that asks for `to`.
+    const float v0 = 1.0f;
+    const float a1 = to < v0 ? to / v0 - 1.0f : (to - v0) / (M::kSpeedMax - v0);
+    REQUIRE(desired_speed(a1, v0) == doctest::Approx(to).epsilon(1e-5));
+    VehicleState s;
+    s.speed = s.prev_speed = from;
+    int settled = -1;
+    for (int t = 1; t <= 300; ++t) {
+      s = vehicle_step(s, 0.0f, a1, v0);
+      if (to > from) REQUIRE(s.speed <= to * 1.02f + 1e-3f);
+      if (to < from) REQUIRE(s.speed >= to * 0.98f - 1e-3f);
+      const bool close = std::abs(s.speed - to) <= 0.02f * std::max(to, 1.0f);
+      if (close && settled < 0) settled = t;
+      if (settled >= 0) REQUIRE(close);  // and holds it
+    }
+    REQUIRE(settled > 0);
+    CHECK(settled * M::kDt <= 6.0f);
+  }
+}
+
+TEST_CASE("the speed action maps -1 to rest, 0 to a small speed and +1 to 40 km/h") {
+  CHECK(desired_speed(-1.0f, 1.0f) == 0.0f);
+  CHECK(desired_speed(0.0f, 1.0f) == 1.0f);
+  CHECK(desired_speed(1.0f, 1.0f) == doctest::Approx(40.0 / 3.6));
+}
+
+TEST_CASE("the car's spec declares its observation, actions, goal and per-episode metrics") {
+  CarConfig c = town02(3);
+  c.rays = 8;
+  Car car(c);
+  CHECK(car.spec().name == "car");
+  CHECK(car.spec().obs_dim == 13);
+  CHECK(car.spec().act_dim == 2);
+  CHECK(car.spec().has_success);
+  CHECK(car.spec().episode_metrics ==
+        std::vector<std::string>{"avg_speed", "speed_std", "route_completion", "off_road", "off_route"});
+  // The episode limit is the longest route's timeout.
+  double longest = 0;
+  for (const auto& r : car.world().routes) longest = std::max(longest, r.timeout_s);
+  CHECK(car.spec().max_episode_steps == static_cast<std::size_t>(std::ceil(longest / M::kDt - 1e-9)));
+}
+
+TEST_CASE("the batched car equals the scalar reference bitwise, at 1, 15, 16, 17 and 4097 cars") {
+  for (std::size_t n : {1, 15, 16, 17, 4097}) {
+    for (RouteOrder order : {RouteOrder::kRandom, RouteOrder::kCyclic}) {
+      for (int threads : {1, 2}) {
+        CAPTURE(n);
+        CAPTURE(threads);
+        const CarConfig c = town02(n, order, order == RouteOrder::kRandom ? "random" : "test");
+        mas::test::with_threads(threads, [&] {
+          Car car(c);
+          CarReference ref(c);
+          StepOutput out(car.spec(), n);
+          std::vector<CarReference::Step> expected;
+          simd::Arena arena;
+          simd::MatView actions = arena.alloc<float>(2, n);
+          car.reset(7, out);
+          ref.reset(7, expected);
+          check_same(out, expected, car.spec().obs_dim, 0);
+          WanderingActions wander(n, 3);
+          const std::size_t steps = n > 1000 ? 120 : 400;
+          for (std::size_t t = 1; t <= steps; ++t) {
+            auto a = wander.next();
+            if (t == 50) a[n / 2][1] = std::nanf("");
+            to_view(a, actions);
+            car.step(actions, out);
+            ref.step(a, expected);
+            check_same(out, expected, car.spec().obs_dim, t);
+          }
+          CHECK(car.fault_count() == 1);
+        });
+      }
+    }
+  }
+}
+
+TEST_CASE("with lane rays the batched car still follows the reference") {
+  CarConfig c = town02(33, RouteOrder::kRandom, "random");
+  c.rays = 16;
+  c.ray_fov_deg = 270.0f;
+  Car car(c);
+  CarReference ref(c);
+  StepOutput out(car.spec(), c.num_agents);
+  std::vector<CarReference::Step> expected;
+  simd::Arena arena;
+  simd::MatView actions = arena.alloc<float>(2, c.num_agents);
+  car.reset(11, out);
+  ref.reset(11, expected);
+  check_same(out, expected, car.spec().obs_dim, 0);
+  WanderingActions wander(c.num_agents, 5);
+  std::size_t ended = 0;
+  for (std::size_t t = 1; t <= 300; ++t) {
+    const auto a = wander.next();
+    to_view(a, actions);
+    car.step(actions, out);
+    ref.step(a, expected);
+    check_same(out, expected, car.spec().obs_dim, t);
+    for (const auto& e : expected) ended += e.terminated || e.truncated;
+  }
+  CHECK(ended > 10);  // the final observations of ended episodes were compared too
+}
+
+TEST_CASE("rays on a straight road measure the distance to both curbs") {
+  CarConfig c = town02(1, RouteOrder::kCyclic, "test");
+  c.rays = 3;
+  c.ray_fov_deg = 180.0f;  // right, ahead, left
+  c.ray_range = 30.0f;
+  c.max_deviation = 1000.0f;  // the car is placed away from its route
+  Car car(c);
+  StepOutput out(car.spec(), 1);
+  car.reset(1, out);
+  // Put the car in the middle of the longest lane, on its centre line, heading along it.
+  const maps::LaneGraph& g = *car.world().graph;
+  const maps::Lane* lane = &g.lanes()[0];
+  for (const auto& l : g.lanes())
+    if (l.piece.length > lane->piece.length) lane = &l;
+  const maps::Vec2 mid = lane->piece.point(0.5 * lane->piece.length);
+  const double yaw = lane->piece.heading;
+  auto state = car.state();
+  auto set = [&](const std::string& name, float value) {
+    for (auto& a : state)
+      if (a.name == name) std::get<std::span<float>>(a.data)[0] = value;
+  };
+  set("rear_x", static_cast<float>(mid.x - 0.5 * M::kWheelbase * std::cos(yaw)));
+  set("rear_y", static_cast<float>(mid.y - 0.5 * M::kWheelbase * std::sin(yaw)));
+  set("yaw", static_cast<float>(yaw));
+  simd::Arena arena;
+  simd::MatView actions = arena.alloc<float>(2, 1);
+  actions(1, 0) = -1.0f;  // stay at rest
+  car.step(actions, out);
+  const maps::RoadMap& m = car.world().map;
+  REQUIRE(out.terminated(0, 0) == 0.0f);
+  CHECK(out.final_obs(5, 0) * c.ray_range == doctest::Approx(m.curb_offset - m.lane_offset).epsilon(1e-4));
+  CHECK(out.final_obs(6, 0) == 1.0f);  // nothing ahead within 30 m: the lane is longer than 60 m
+  CHECK(out.final_obs(7, 0) * c.ray_range == doctest::Approx(m.curb_offset + m.lane_offset).epsilon(1e-4));
+}
+
+TEST_CASE("a body that crosses the curb ends the episode as off-road; one just inside does not") {
+  for (double margin : {0.1, -0.1}) {
+    CAPTURE(margin);
+    CarConfig c = town02(1, RouteOrder::kCyclic, "test");
+    c.max_deviation = 1000.0f;  // the car is placed away from its route
+    Car car(c);
+    StepOutput out(car.spec(), 1);
+    car.reset(1, out);
+    const maps::RoadMap& m = car.world().map;
+    const maps::Lane* lane = &car.world().graph->lanes()[0];
+    for (const auto& l : car.world().graph->lanes())
+      if (l.piece.length > lane->piece.length) lane = &l;
+    // Shift the car to the right of its lane until its right side is `margin` beyond the curb.
+    const double shift = (m.curb_offset - m.lane_offset) - 0.5 * M::kWidth + margin;
+    const double yaw = lane->piece.heading;
+    const maps::Vec2 mid = lane->piece.point(0.5 * lane->piece.length);
+    const double cx = mid.x + shift * std::sin(yaw), cy = mid.y - shift * std::cos(yaw);
+    for (auto& a : car.state()) {
+      auto v = std::get_if<std::span<float>>(&a.data);
+      if (!v) continue;
+      if (a.name == "rear_x") (*v)[0] = static_cast<float>(cx - 0.5 * M::kWheelbase * std::cos(yaw));
+      if (a.name == "rear_y") (*v)[0] = static_cast<float>(cy - 0.5 * M::kWheelbase * std::sin(yaw));
+      if (a.name == "yaw") (*v)[0] = static_cast<float>(yaw);
+    }
+    simd::Arena arena;
+    simd::MatView actions = arena.alloc<float>(2, 1);
+    actions(1, 0) = -1.0f;
+    car.step(actions, out);
+    CHECK((out.terminated(0, 0) != 0.0f) == (margin > 0));
+    CHECK((out.metrics(3, 0) != 0.0f) == (margin > 0));  // off_road
+  }
+}
+
+TEST_CASE("a NaN action ends only that car's episode, keeping its last observation") {
+  const std::size_t n = 40;
+  Car car(town02(n));
+  StepOutput out(car.spec(), n);
+  simd::Arena arena;
+  simd::MatView actions = arena.alloc<float>(2, n);
+  simd::MatView before = arena.alloc<float>(car.spec().obs_dim, n);
+  car.reset(3, out);
+  for (std::size_t i = 0; i < n; ++i) actions(1, i) = 0.5f;
+  for (int t = 0; t < 20; ++t) car.step(actions, out);
+  for (std::size_t f = 0; f < before.rows; ++f)
+    std::memcpy(before.row(f), out.obs.row(f), before.ld * sizeof(float));
+  actions(0, 17) = std::nanf("");
+  car.step(actions, out);
+  CHECK(car.fault_count() == 1);
+  for (std::size_t i = 0; i < n; ++i) {
+    CAPTURE(i);
+    CHECK((out.truncated(0, i) != 0.0f) == (i == 17));
+    CHECK(out.terminated(0, i) == 0.0f);
+  }
+  CHECK(out.reward(0, 17) == 0.0f);
+  for (std::size_t f = 0; f < before.rows; ++f) CHECK(out.final_obs(f, 17) == before(f, 17));
+  CHECK(out.episode_length(0, 16) == 21.0f);
+}
+
+TEST_CASE("a car at rest is truncated at its route's NoCrash timeout") {
+  Car car(town02(2));
+  StepOutput out(car.spec(), 2);
+  simd::Arena arena;
+  simd::MatView actions = arena.alloc<float>(2, 2);
+  actions(1, 0) = actions(1, 1) = -1.0f;
+  car.reset(1, out);
+  const auto limit = static_cast<std::size_t>(car.world().route_timeout_steps[0]);
+  CHECK(limit == static_cast<std::size_t>(std::ceil(car.world().routes[0].timeout_s / M::kDt - 1e-9)));
+  for (std::size_t t = 1; t < limit; ++t) {
+    car.step(actions, out);
+    REQUIRE(out.truncated(0, 0) == 0.0f);
+  }
+  car.step(actions, out);
+  CHECK(out.truncated(0, 0) == 1.0f);
+  CHECK(out.terminated(0, 0) == 0.0f);
+  CHECK(out.metrics(0, 0) == 0.0f);  // avg_speed
+  CHECK(out.metrics(2, 0) == 0.0f);  // route_completion
+  CHECK(car.route()(0, 0) == 1.0f);  // cyclic: the next route
+}
+
+TEST_CASE("pure pursuit at a fixed speed completes every Town02 test route on the road") {
+  const std::size_t n = 25;
+  Car car(town02(n));
+  REQUIRE(car.world().routes.size() == n);
+  StepOutput out(car.spec(), n);
+  simd::Arena arena;
+  simd::MatView actions = arena.alloc<float>(2, n);
+  car.reset(1, out);
+  const float speed = 6.0f, lookahead = 6.0f, v0 = car.config().speed_at_zero;
+  const float a1 = (speed - v0) / (M::kSpeedMax - v0);
+  const CarWorld& w = car.world();
+  std::vector<int> finished(n, 0);
+  std::vector<float> avg_speed(n, 0.0f);
+  for (std::size_t t = 0; t < car.spec().max_episode_steps && std::count(finished.begin(), finished.end(), 0) > 0; ++t) {
+    for (std::size_t i = 0; i < n; ++i) {
+      // The first waypoint ahead of the current one at least `lookahead` from the rear axle.
+      const auto r = static_cast<std::size_t>(car.route()(0, i));
+      const auto begin = static_cast<std::size_t>(w.route_begin[r]), last = static_cast<std::size_t>(w.route_last[r]);
+      const float x = car.rear_x()(0, i), y = car.rear_y()(0, i), yaw = car.yaw()(0, i);
+      std::size_t k = static_cast<std::size_t>(car.waypoint()(0, i));
+      while (k < last && std::hypot(w.waypoint_x[begin + k] - x, w.waypoint_y[begin + k] - y) < lookahead) ++k;
+      const float dx = w.waypoint_x[begin + k] - x, dy = w.waypoint_y[begin + k] - y;
+      const float alpha = std::atan2(dy, dx) - yaw;
+      const float delta = std::atan2(2.0f * M::kWheelbase * std::sin(alpha), std::hypot(dx, dy));
+      actions(0, i) = std::clamp(delta / M::kSteerMax, -1.0f, 1.0f);
+      actions(1, i) = a1;
+    }
+    car.step(actions, out);
+    for (std::size_t i = 0; i < n; ++i) {
+      if (finished[i] || (out.terminated(0, i) == 0.0f && out.truncated(0, i) == 0.0f)) continue;
+      CAPTURE(i);
+      CHECK(out.success(0, i) == 1.0f);
+      CHECK(out.metrics(3, i) == 0.0f);  // off_road
+      CHECK(out.metrics(4, i) == 0.0f);  // off_route
+      CHECK(out.metrics(2, i) > 0.98f);  // route_completion
+      finished[i] = 1;
+      avg_speed[i] = out.metrics(0, i);
+    }
+  }
+  CHECK(std::count(finished.begin(), finished.end(), 1) == static_cast<long>(n));
+  double mean = 0;
+  for (float v : avg_speed) mean += v / n;
+  MESSAGE("pure pursuit at 6 m/s: average speed over the 25 Town02 routes " << mean << " m/s");
+}
+
+TEST_CASE("a restored state steps on bitwise as if never stopped") {
+  CarConfig c = town02(20, RouteOrder::kRandom, "random");
+  c.rays = 4;
+  Car a(c), b(c);
+  StepOutput out_a(a.spec(), c.num_agents), out_b(b.spec(), c.num_agents);
+  simd::Arena arena;
+  simd::MatView actions = arena.alloc<float>(2, c.num_agents);
+  WanderingActions wander(c.num_agents, 9);
+  a.reset(5, out_a);
+  for (int t = 0; t < 60; ++t) {
+    to_view(wander.next(), actions);
+    a.step(actions, out_a);
+  }
+  b.reset(99, out_b);  // another seed and state, all overwritten below
+  auto sa = a.state(), sb = b.state();
+  REQUIRE(sa.size() == sb.size());
+  for (std::size_t k = 0; k < sa.size(); ++k)
+    std::visit([&](auto src) {
+      auto dst = std::get<decltype(src)>(sb[k].data);
+      REQUIRE(dst.size() == src.size());
+      std::copy(src.begin(), src.end(), dst.begin());
+    }, sa[k].data);
+  b.state_loaded();
+  for (int t = 0; t < 80; ++t) {
+    to_view(wander.next(), actions);
+    a.step(actions, out_a);
+    b.step(actions, out_b);
+    for (std::size_t i = 0; i < c.num_agents; ++i) {
+      for (std::size_t f = 0; f < a.spec().obs_dim; ++f) {
+        CAPTURE(t);
+        CAPTURE(i);
+        CAPTURE(f);
+        REQUIRE(out_a.obs(f, i) == out_b.obs(f, i));
+      }
+      REQUIRE(out_a.reward(0, i) == out_b.reward(0, i));
+      REQUIRE(out_a.truncated(0, i) == out_b.truncated(0, i));
+    }
+  }
+}
+
+TEST_CASE("car configs out of range, and a route split the map lacks, fail naming the value") {
+  auto fails = [](CarConfig c, const char* needle) {
+    CHECK_THROWS_WITH_AS(Car{c}, doctest::Contains(needle), std::invalid_argument);
+  };
+  CarConfig c = town02(4);
+  c.num_agents = 0;
+  fails(c, "num_agents");
+  c = town02(4);
+  c.rays = 65;
+  fails(c, "rays");
+  c = town02(4);
+  c.ray_range = -1;
+  fails(c, "ray_range");
+  c = town02(4);
+  c.speed_at_zero = 20;
+  fails(c, "speed_at_zero");
+  c = town02(4, RouteOrder::kRandom, "train");
+  fails(c, "\"test\"");  // Town02 has test routes only: the message lists them
+  c = town02(4);
+  c.map = "town99";
+  fails(c, "town99");
+}
