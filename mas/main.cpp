@@ -4,10 +4,13 @@
 //   mas sweep --config DIR [--variants a,b] --seeds N [--set key=value ...] --out DIR
 //   mas plot DIR
 //   mas keys                    every config key, its type, default and meaning
+//   mas routes --map M          every route of a road map as CSV
+//   mas map --map M --out DIR   a road map's geometry as CSV files and a PNG
 //   mas demo                    steps a ToyHop batch under a scripted policy
 
 #include "batch_env/toyhop.hpp"
 #include "mas/config.hpp"
+#include "mas/map_commands.hpp"
 #include "mas/run_dir.hpp"
 #include "mas/trainer.hpp"
 #include "simd/random.hpp"
@@ -194,24 +197,41 @@ int run_eval(const std::string& dir, const std::vector<float>& alphas, const std
       }
     };
   const std::vector<EvalRow> rows = trainer.evaluate(alphas, observe);
+  const std::vector<std::string>& metrics = trainer.env_spec().episode_metrics;
+  auto cell = [](double v, int digits) {
+    return std::isnan(v) ? std::string() : fmt::format("{:.{}g}", v, digits);
+  };
   if (!csv.empty()) {
     std::unique_ptr<std::FILE, int (*)(std::FILE*)> f(std::fopen(csv.c_str(), "w"), &std::fclose);
     if (!f) throw std::runtime_error("cannot write " + csv);
-    fmt::print(f.get(), "alpha,regular_return,stochastic_return,entropic_value,success_rate\n");
-    for (const EvalRow& r : rows)
-      fmt::print(f.get(), "{},{:.9g},{:.9g},{:.9g},{}\n", r.alpha_eval, r.regular_return,
-                 r.stochastic_return, r.entropic_value,
-                 std::isnan(r.success_rate) ? std::string() : fmt::format("{:.6g}", r.success_rate));
+    fmt::print(f.get(), "alpha,regular_return,stochastic_return,entropic_value,success_rate");
+    for (const std::string& m : metrics)
+      fmt::print(f.get(), ",{}", m);
+    fmt::print(f.get(), "\n");
+    for (const EvalRow& r : rows) {
+      fmt::print(f.get(), "{},{:.9g},{:.9g},{:.9g},{}", r.alpha_eval, r.regular_return,
+                 r.stochastic_return, r.entropic_value, cell(r.success_rate, 6));
+      for (double v : r.env_metrics)
+        fmt::print(f.get(), ",{}", cell(v, 9));
+      fmt::print(f.get(), "\n");
+    }
   }
   fmt::print("{} at {} steps ({} episodes per alpha):\n", dir, trainer.env_steps(),
              run.config().eval_episodes);
   const bool has_success = !rows.empty() && !std::isnan(rows.front().success_rate);
-  fmt::print("{:>10} {:>15} {:>18} {:>15}{}\n", "alpha", "regular_return", "stochastic_return",
+  fmt::print("{:>10} {:>15} {:>18} {:>15}{}", "alpha", "regular_return", "stochastic_return",
              "entropic_value", has_success ? "    success_rate" : "");
-  for (const EvalRow& r : rows)
-    fmt::print("{:>10.4g} {:>15.4f} {:>18.4f} {:>15.3f}{}\n", r.alpha_eval, r.regular_return,
+  for (const std::string& m : metrics)
+    fmt::print(" {:>15}", m);
+  fmt::print("\n");
+  for (const EvalRow& r : rows) {
+    fmt::print("{:>10.4g} {:>15.4f} {:>18.4f} {:>15.3f}{}", r.alpha_eval, r.regular_return,
                r.stochastic_return, r.entropic_value,
                has_success ? fmt::format(" {:>15.3f}", r.success_rate) : std::string());
+    for (std::size_t m = 0; m < r.env_metrics.size() && m < metrics.size(); ++m)
+      fmt::print(" {:>{}.4g}", r.env_metrics[m], std::max<std::size_t>(15, metrics[m].size()));
+    fmt::print("\n");
+  }
   return 0;
 }
 
@@ -285,7 +305,8 @@ int run_sweep(const std::string& config_dir, std::vector<std::string> variants, 
   return 0;
 }
 
-int run_plot(const std::string& dir) {
+// Runs scripts/plot.py (found above the executable) with the given arguments.
+int run_plot_script(const std::string& args) {
   namespace fs = std::filesystem;
   const fs::path self = fs::canonical("/proc/self/exe");
   fs::path script;
@@ -295,8 +316,15 @@ int run_plot(const std::string& dir) {
       break;
     }
   if (script.empty()) throw std::runtime_error("cannot find scripts/plot.py above " + self.string());
-  const std::string cmd = fmt::format("/usr/bin/python3 '{}' '{}'", script.string(), dir);
+  const std::string cmd = fmt::format("/usr/bin/python3 '{}' {}", script.string(), args);
   return std::system(cmd.c_str()) == 0 ? 0 : 1;
+}
+
+int run_plot(const std::string& dir) { return run_plot_script(fmt::format("'{}'", dir)); }
+
+int run_map(const std::string& map, const std::string& out) {
+  const std::filesystem::path png = mas::export_map(map, out);
+  return run_plot_script(fmt::format("map '{}' '{}'", out, png.stem().string()));
 }
 
 }  // namespace
@@ -363,6 +391,17 @@ int main(int argc, char** argv) {
 
   auto* keys_cmd = app.add_subcommand("keys", "List every config key with its type, default and meaning");
 
+  std::string routes_map, routes_split, routes_waypoints;
+  auto* routes_cmd = app.add_subcommand("routes", "Print every route of a road map as CSV");
+  routes_cmd->add_option("--map", routes_map, "Map name (maps/data) or map file")->required();
+  routes_cmd->add_option("--split", routes_split, "Only the routes of this split (train, test)");
+  routes_cmd->add_option("--waypoints", routes_waypoints, "Also write every route's waypoints to this CSV file");
+
+  std::string map_name, map_out;
+  auto* map_cmd = app.add_subcommand("map", "Draw a road map with its lanes, curbs and routes");
+  map_cmd->add_option("--map", map_name, "Map name (maps/data) or map file")->required();
+  map_cmd->add_option("--out", map_out, "Folder for the CSV files and <map>.png")->required();
+
   CLI11_PARSE(app, argc, argv);
 
   std::unique_ptr<tbb::global_control> limit;
@@ -374,6 +413,11 @@ int main(int argc, char** argv) {
     if (*eval_cmd) return run_eval(eval_run, eval_alphas, eval_csv, eval_traj);
     if (*sweep_cmd) return run_sweep(sweep_dir, sweep_variants, sweep_seeds, sweep_sets, sweep_out, sweep_jobs, threads);
     if (*plot_cmd) return run_plot(plot_dir);
+    if (*routes_cmd) {
+      mas::print_routes(stdout, routes_map, routes_split, routes_waypoints);
+      return 0;
+    }
+    if (*map_cmd) return run_map(map_name, map_out);
     if (*keys_cmd) {
       for (const std::string& line : mas::config_key_docs()) fmt::print("{}\n", line);
       return 0;

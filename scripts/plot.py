@@ -18,6 +18,9 @@
     plot.py visitation TRAJ_CSV OUT_PNG
                         ToyHop states visited by the stochastic and the deterministic
                         policy at each alpha (paper Fig. 1), from `mas eval --trajectories`
+    plot.py map DIR NAME
+                        DIR/NAME.png: a road map's curbs, lanes, spawn points and routes, from
+                        the CSV files `mas map --map NAME --out DIR` wrote
 
 Uses Debian's python3-matplotlib (hence /usr/bin/python3); scripts/install-deps installs it.
 """
@@ -254,15 +257,60 @@ def plot_visitation(traj_csv, out):
     print(out)
 
 
+def read_rows(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def plot_map(d, name):
+    """Curbs in black, lane centres and junction movements in grey, spawn points as dots,
+    each route in its own colour, with its start (circle) and goal (cross)."""
+    curbs = read_rows(os.path.join(d, f"{name}_curbs.csv"))
+    lanes = read_rows(os.path.join(d, f"{name}_lanes.csv"))
+    spawns = read_rows(os.path.join(d, f"{name}_spawns.csv"))
+    routes = read_rows(os.path.join(d, f"{name}_routes.csv"))
+    xs = [float(c["x0"]) for c in curbs] + [float(c["x1"]) for c in curbs]
+    ys = [float(c["y0"]) for c in curbs] + [float(c["y1"]) for c in curbs]
+    width = max(xs) - min(xs)
+    fig, ax = plt.subplots(figsize=(10, 10 * (max(ys) - min(ys)) / width + 0.5))
+    for c in curbs:
+        ax.plot([float(c["x0"]), float(c["x1"])], [float(c["y0"]), float(c["y1"])], color="black", lw=0.8)
+    pieces = {}
+    for r in lanes:
+        pieces.setdefault(r["piece"], []).append((float(r["x"]), float(r["y"])))
+    for pts in pieces.values():
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], color="0.7", lw=0.5)
+    ax.scatter([float(s["x"]) for s in spawns], [float(s["y"]) for s in spawns], s=4, color="0.4", zorder=3)
+    by_route = {}
+    for r in routes:
+        by_route.setdefault(r["route"], []).append((float(r["x"]), float(r["y"])))
+    cmap = plt.get_cmap("tab20")
+    for k, (route, pts) in enumerate(sorted(by_route.items())):
+        colour = cmap(k % 20)
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], color=colour, lw=1.2, alpha=0.8)
+        ax.plot(*pts[0], "o", color=colour, ms=4)
+        ax.plot(*pts[-1], "x", color=colour, ms=6)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"{name}: {len(by_route)} routes, {len(spawns)} spawn points")
+    fig.tight_layout()
+    out = os.path.join(d, f"{name}.png")
+    fig.savefig(out, dpi=130)
+    print(out)
+
+
 def main():
     if len(sys.argv) == 4 and sys.argv[1] == "values":
         return plot_values(sys.argv[2], sys.argv[3])
     if len(sys.argv) == 4 and sys.argv[1] == "grid":
         return plot_grid(sys.argv[2], sys.argv[3])
+    if len(sys.argv) == 4 and sys.argv[1] == "map":
+        return plot_map(sys.argv[2], sys.argv[3])
     if len(sys.argv) == 4 and sys.argv[1] == "visitation":
         return plot_visitation(sys.argv[2], sys.argv[3])
     if len(sys.argv) != 2:
-        sys.exit("usage: plot.py RUN_OR_SWEEP_DIR | values EVAL_CSV OUT_PNG | grid SWEEP_DIR NAME | visitation TRAJ_CSV OUT_PNG")
+        sys.exit("usage: plot.py RUN_OR_SWEEP_DIR | values EVAL_CSV OUT_PNG | grid SWEEP_DIR NAME | visitation TRAJ_CSV OUT_PNG | map DIR NAME")
     d = sys.argv[1]
     if os.path.exists(os.path.join(d, "metrics.csv")):
         plot_run(d)
