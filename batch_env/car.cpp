@@ -16,7 +16,7 @@ namespace {
 
 using simd::Batch;
 using simd::Mask;
-using BatchI = xsimd::batch<int32_t, simd::Arch>;
+using BatchI = simd::BatchI32;
 using simd::BatchU32;
 using M = CarModel;
 
@@ -61,12 +61,12 @@ Mask on_road(const maps::RoadMask& m, Batch px, Batch py) {
   const BatchI ix = xsimd::batch_cast<int32_t>(xsimd::select(inside, fx, Batch(0.0f)));
   const BatchI iy = xsimd::batch_cast<int32_t>(xsimd::select(inside, fy, Batch(0.0f)));
   const BatchI cell = iy * BatchI(m.width) + ix;
-  const BatchU32 word = BatchU32::gather(m.words.data(), cell >> 5);
+  const BatchU32 word = simd::gather(m.words.data(), cell >> 5);
   const BatchU32 bit = (word >> xsimd::bitwise_cast<BatchU32>(cell & BatchI(31))) & BatchU32(1u);
   return inside & (xsimd::batch_cast<float>(xsimd::bitwise_cast<BatchI>(bit)) != Batch(0.0f));
 }
 
-Batch gather(const std::vector<float>& v, BatchI index) { return Batch::gather(v.data(), index); }
+Batch gather(const std::vector<float>& v, BatchI index) { return simd::gather(v.data(), index); }
 BatchI to_index(Batch x) { return xsimd::batch_cast<int32_t>(x); }
 
 // Where a car is on its route, and what it sees of it (everything but the rays).
@@ -116,10 +116,13 @@ Track track(const CarWorld& w, Batch x, Batch y, Batch yaw, Batch route, Batch& 
   t.phi_far = sum_far * Batch(0.2f);
   const Batch gx = gather(w.route_goal_x, r) - t.cx, gy = gather(w.route_goal_y, r) - t.cy;
   t.at_goal = gx * gx + gy * gy < Batch(kGoalRadius2);
-  Mask on = Mask(true);
-  for (const auto& [a, b] : kBodyPoints)
-    on = on & on_road(w.mask, t.cx + Batch(a) * t.hx - Batch(b) * t.hy, t.cy + Batch(a) * t.hy + Batch(b) * t.hx);
-  t.off_road = !on;
+  auto body_on_road = [&](std::size_t k) {
+    const Batch a(kBodyPoints[k][0]), b(kBodyPoints[k][1]);
+    return on_road(w.mask, t.cx + a * t.hx - b * t.hy, t.cy + a * t.hy + b * t.hx);
+  };
+  Mask on = body_on_road(0);
+  for (std::size_t k = 1; k < kBodyPoints.size(); ++k) on = on & body_on_road(k);
+  t.off_road = ~on;
   return t;
 }
 
@@ -390,7 +393,7 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
     const Mask off_route = xsimd::abs(t.lateral) > Batch(config_.max_deviation);
     const Mask terminated = ok & (t.off_road | off_route | t.at_goal);
     const Mask timeout = steps >= gather(w.route_timeout_steps, to_index(route));
-    const Mask faulted = !ok, running = !terminated;
+    const Mask faulted = ~ok, running = ~terminated;
     const Mask truncated = faulted | (running & timeout);
     const Mask done = terminated | truncated;
 
@@ -483,14 +486,16 @@ void Car::cast_rays(const RayOrigins& from, simd::MatView obs, std::size_t begin
       any = any || active;
     }
     if (!any) continue;
+    maps::RayPacket16 packet(*w.curbs, valid, from.x.data + g, from.y.data + g, range);
+    const float* hx = from.hx.data + g;
+    const float* hy = from.hy.data + g;
     for (std::size_t j = 0; j < config_.rays; ++j) {
       const float c = w.ray_cos[j], s = w.ray_sin[j];
       for (std::size_t k = 0; k < 16; ++k) {
-        const float hx = from.hx(0, g + k), hy = from.hy(0, g + k);
-        dx[k] = hx * c - hy * s;
-        dy[k] = hy * c + hx * s;
+        dx[k] = hx[k] * c - hy[k] * s;
+        dy[k] = hy[k] * c + hx[k] * s;
       }
-      w.curbs->cast16(valid, from.x.data + g, from.y.data + g, dx, dy, range, dist);
+      packet.cast(dx, dy, dist);
       float* row = obs.row(kObsBase + j);
       for (std::size_t k = 0; k < 16; ++k)
         if (valid[k] == -1) row[g + k] = dist[k] * inv_range;

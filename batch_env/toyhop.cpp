@@ -111,7 +111,7 @@ void ToyHop::step(simd::ConstMatView actions, StepOutput& out) {
       const Batch reward = xsimd::select(ok, nx * nx - ny * ny, zero);
       const Batch steps = load(agent_step_.data + i) + one;
       const Batch ret = load(agent_return_.data + i) + reward;
-      const Mask done = (steps >= episode_steps) | !ok;
+      const Mask done = (steps >= episode_steps) | ~ok;
 
       store(out.final_obs.row(0) + i, nx);
       store(out.final_obs.row(1) + i, ny);

@@ -18,9 +18,10 @@
 // BM_car steps the NoCrash car on Town01 (random spawn-pair routes) with 0 or 16 lane rays.
 // Its ray limit is a bare rtcIntersect16 loop over the same curb scene and the same rays (the
 // cars' body centres and headings after the step, the same fan of directions), on the same
-// thread count in the same run: counter vs_embree = rays/s inside the car step (counting
-// only the num_agents x rays of the observation, not the extra casts of episodes that
-// ended) over rays/s of the bare loop. The step does everything else too, so vs_embree < 1.
+// thread count in the same run, in interleaved rounds (best of 3 each): counter vs_embree =
+// rays/s inside the car step (counting only the num_agents x rays of the observation, not
+// the extra casts of episodes that ended) over rays/s of the bare loop. The step does
+// everything else too, so vs_embree < 1.
 
 #include "batch_env/car.hpp"
 #include "batch_env/halfcheetah.hpp"
@@ -262,7 +263,8 @@ env::Car make_car(std::size_t agents, std::size_t rays) {
 }
 
 // Rays/s of a bare rtcIntersect16 loop over the car's scene: the rays of every car's current
-// body centre and heading, packets of 16 cars per direction, filled and cast, nothing else.
+// body centre and heading, packets of 16 cars, origins written once per packet, directions
+// and lengths once per cast, nothing else.
 double bare_embree_rays_per_s(const env::Car& car, int threads) {
   const env::CarWorld& w = car.world();
   const std::size_t n = car.num_agents(), rays = w.ray_cos.size();
@@ -284,23 +286,25 @@ double bare_embree_rays_per_s(const env::Car& car, int threads) {
       alignas(64) int valid[16];
       alignas(64) RTCRayHit16 rh;
       for (std::size_t g = begin; g < end; g += 16) {
-        for (std::size_t k = 0; k < 16; ++k) valid[k] = g + k < end ? -1 : 0;
+        for (std::size_t k = 0; k < 16; ++k) {
+          valid[k] = g + k < end ? -1 : 0;
+          rh.ray.org_x[k] = cx[g + k];
+          rh.ray.org_y[k] = cy[g + k];
+          rh.ray.org_z[k] = maps::kRayHeight;
+          rh.ray.dir_z[k] = 0.0f;
+          rh.ray.tnear[k] = 0.0f;
+          rh.ray.time[k] = 0.0f;
+          rh.ray.mask[k] = ~0u;
+          rh.ray.flags[k] = 0;
+          rh.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
+        }
         for (std::size_t j = 0; j < rays; ++j) {
           const float c = w.ray_cos[j], s = w.ray_sin[j];
           for (std::size_t k = 0; k < 16; ++k) {
-            rh.ray.org_x[k] = cx[g + k];
-            rh.ray.org_y[k] = cy[g + k];
-            rh.ray.org_z[k] = maps::kRayHeight;
             rh.ray.dir_x[k] = hx[g + k] * c - hy[g + k] * s;
             rh.ray.dir_y[k] = hy[g + k] * c + hx[g + k] * s;
-            rh.ray.dir_z[k] = 0.0f;
-            rh.ray.tnear[k] = 0.0f;
             rh.ray.tfar[k] = range;
-            rh.ray.time[k] = 0.0f;
-            rh.ray.mask[k] = ~0u;
-            rh.ray.flags[k] = 0;
             rh.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
-            rh.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
           }
           rtcIntersect16(valid, scene, &context, &rh);
           benchmark::DoNotOptimize(rh.ray.tfar[0]);
@@ -308,7 +312,7 @@ double bare_embree_rays_per_s(const env::Car& car, int threads) {
       }
     });
   };
-  const double seconds = bench::in_arena(threads, [&] { return bench::seconds_per_call(cast_all, 0.2, 3); });
+  const double seconds = bench::in_arena(threads, [&] { return bench::seconds_per_call(cast_all, 0.2, 1); });
   return static_cast<double>(n * rays) / seconds;
 }
 
@@ -340,8 +344,16 @@ void BM_car(benchmark::State& state) {
   state.SetItemsProcessed(static_cast<int64_t>(steps));
   state.counters["agent_steps_per_s"] = steps / seconds;
   if (rays > 0) {
-    const double car_rays = steps * static_cast<double>(rays) / seconds;
-    const double bare = bare_embree_rays_per_s(car, threads);
+    // The car's ray rate and the bare loop's, in interleaved rounds on the same cars, best
+    // round of each: both see the same state of the machine.
+    double car_rays = 0, bare = 0;
+    for (int round = 0; round < 3; ++round) {
+      const double step_s = bench::in_arena(threads, [&] {
+        return bench::seconds_per_call([&] { car.step(actions, out); }, 0.2, 1);
+      });
+      car_rays = std::max(car_rays, static_cast<double>(agents * rays) / step_s);
+      bare = std::max(bare, bare_embree_rays_per_s(car, threads));
+    }
     state.counters["Mrays_per_s"] = car_rays / 1e6;
     state.counters["bare_Mrays_per_s"] = bare / 1e6;
     state.counters["vs_embree"] = car_rays / bare;

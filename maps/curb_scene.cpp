@@ -1,6 +1,7 @@
 #include "maps/curb_scene.hpp"
 
 #include <fmt/core.h>
+#include <tbb/task_arena.h>
 #include <xmmintrin.h>
 
 #include <cmath>
@@ -30,8 +31,7 @@ DenormalsZeroScope::~DenormalsZeroScope() { _mm_setcsr(saved_); }
 
 CurbScene::CurbScene(const std::vector<Segment>& curbs) {
   if (curbs.empty()) throw std::invalid_argument("CurbScene: no curb segments");
-  // Embree's own threads build the scene; "verbose=0" keeps it silent.
-  device_ = rtcNewDevice("verbose=0,threads=1");
+  device_ = rtcNewDevice("verbose=0");
   if (device_ == nullptr)
     throw std::runtime_error(fmt::format("embree: rtcNewDevice failed (error {})",
                                          static_cast<int>(rtcGetDeviceError(nullptr))));
@@ -63,7 +63,10 @@ CurbScene::CurbScene(const std::vector<Segment>& curbs) {
     rtcCommitGeometry(geometry);
     rtcAttachGeometry(scene_, geometry);
     rtcReleaseGeometry(geometry);
-    rtcCommitScene(scene_);
+    // Embree builds on TBB in the calling arena: a one-thread arena gives the same BVH on any
+    // machine and thread count (a device option "threads=1" would instead cap the whole
+    // process's TBB parallelism through a global_control).
+    tbb::task_arena(1).execute([&] { rtcCommitScene(scene_); });
     check(device_, "rtcCommitScene");
   } catch (...) {
     if (scene_ != nullptr) rtcReleaseScene(scene_);
@@ -101,28 +104,39 @@ float CurbScene::cast(float x, float y, float dx, float dy, float range) const {
 
 void CurbScene::cast16(const int* valid, const float* x, const float* y, const float* dx,
                        const float* dy, float range, float* dist) const {
-  RTCIntersectContext context;
-  rtcInitIntersectContext(&context);
-  alignas(64) RTCRayHit16 rh;
+  RayPacket16 packet(*this, valid, x, y, range);
+  packet.cast(dx, dy, dist);
+}
+
+RayPacket16::RayPacket16(const CurbScene& scene, const int* valid, const float* x, const float* y,
+                         float range)
+    : scene_(scene.scene()), range_(range) {
+  rtcInitIntersectContext(&context_);
   for (int k = 0; k < 16; ++k) {
-    rh.ray.org_x[k] = x[k];
-    rh.ray.org_y[k] = y[k];
-    rh.ray.org_z[k] = kRayHeight;
-    rh.ray.dir_x[k] = dx[k];
-    rh.ray.dir_y[k] = dy[k];
-    rh.ray.dir_z[k] = 0.0f;
-    rh.ray.tnear[k] = 0.0f;
-    rh.ray.tfar[k] = range;
-    rh.ray.time[k] = 0.0f;
-    rh.ray.mask[k] = ~0u;
-    rh.ray.id[k] = static_cast<unsigned int>(k);
-    rh.ray.flags[k] = 0;
-    rh.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
-    rh.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
+    valid_[k] = valid[k];
+    rh_.ray.org_x[k] = x[k];
+    rh_.ray.org_y[k] = y[k];
+    rh_.ray.org_z[k] = kRayHeight;
+    rh_.ray.dir_z[k] = 0.0f;
+    rh_.ray.tnear[k] = 0.0f;
+    rh_.ray.time[k] = 0.0f;
+    rh_.ray.mask[k] = ~0u;
+    rh_.ray.id[k] = static_cast<unsigned int>(k);
+    rh_.ray.flags[k] = 0;
+    rh_.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
   }
-  rtcIntersect16(valid, scene_, &context, &rh);
+}
+
+void RayPacket16::cast(const float* dx, const float* dy, float* dist) {
+  for (int k = 0; k < 16; ++k) {
+    rh_.ray.dir_x[k] = dx[k];
+    rh_.ray.dir_y[k] = dy[k];
+    rh_.ray.tfar[k] = range_;
+    rh_.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
+  }
+  rtcIntersect16(valid_, scene_, &context_, &rh_);
   for (int k = 0; k < 16; ++k)
-    if (valid[k] == -1) dist[k] = rh.hit.geomID[k] == RTC_INVALID_GEOMETRY_ID ? range : rh.ray.tfar[k];
+    if (valid_[k] == -1) dist[k] = rh_.hit.geomID[k] == RTC_INVALID_GEOMETRY_ID ? range_ : rh_.ray.tfar[k];
 }
 
 }  // namespace mas::maps

@@ -31,6 +31,25 @@ class DenormalsZeroScope {
   unsigned int saved_;
 };
 
+class CurbScene;
+
+// 16 rays from fixed origins (x[k], y[k]), lane k active where valid[k] == -1, cast along one
+// direction per lane at a time: the origins are written into the packet once, and each cast
+// rewrites only the directions and the ray lengths. The caller holds a DenormalsZeroScope.
+class RayPacket16 {
+ public:
+  RayPacket16(const CurbScene& scene, const int* valid, const float* x, const float* y, float range);
+  // dist[k] = distance to the first curb along (dx[k], dy[k]), or range; active lanes only.
+  void cast(const float* dx, const float* dy, float* dist);
+
+ private:
+  RTCScene scene_;
+  float range_;
+  alignas(64) int valid_[16];
+  alignas(64) RTCRayHit16 rh_;
+  RTCIntersectContext context_;
+};
+
 class CurbScene {
  public:
   // Throws std::runtime_error with Embree's message if the device or the build fails.

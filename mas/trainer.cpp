@@ -242,6 +242,7 @@ std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas, const E
               metrics[m] += eval_out_->metrics(m, i);
           }
         }
+        if (ended == n) break;  // every evaluation episode is over
       }
       const double mean = returns / double(n);
       if (deterministic) {

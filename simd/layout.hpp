@@ -114,4 +114,27 @@ class Arena {
 inline Batch load(const float* p) { return Batch::load_aligned(p); }
 inline void store(float* p, Batch v) { v.store_aligned(p); }
 
+using BatchI32 = xsimd::batch<int32_t, Arch>;
+
+// Lane i = table[index[i]]. xsimd 8.1 gathers element by element on every architecture;
+// AVX-512 and AVX2 have a gather instruction, used here.
+template <class T, class A = Arch>
+xsimd::batch<T, A> gather(const T* table, xsimd::batch<int32_t, A> index) {
+  static_assert(sizeof(T) == 4, "32-bit elements");
+  using R = xsimd::batch<T, A>;
+  if constexpr (std::is_base_of_v<xsimd::avx512f, A>) {
+    if constexpr (std::is_same_v<T, float>)
+      return R(_mm512_i32gather_ps(index, table, 4));
+    else
+      return R(_mm512_i32gather_epi32(index, table, 4));
+  } else if constexpr (std::is_base_of_v<xsimd::avx2, A>) {
+    if constexpr (std::is_same_v<T, float>)
+      return R(_mm256_i32gather_ps(table, index, 4));
+    else
+      return R(_mm256_i32gather_epi32(reinterpret_cast<const int*>(table), index, 4));
+  } else {
+    return R::gather(table, index);
+  }
+}
+
 }  // namespace mas::simd

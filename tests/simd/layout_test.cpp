@@ -49,3 +49,24 @@ TEST_CASE("a column range views a chunk of agents with the same leading dimensio
   ConstMatView as_const = chunk;
   CHECK(as_const(1, 0) == 116.0f);
 }
+
+TEST_CASE("gather reads table[index] in every lane, for floats and 32-bit words") {
+  std::vector<float> floats(1000);
+  std::vector<uint32_t> words(1000);
+  for (std::size_t i = 0; i < floats.size(); ++i) {
+    floats[i] = 0.5f * static_cast<float>(i) - 7.0f;
+    words[i] = static_cast<uint32_t>(i * 2654435761u);
+  }
+  alignas(mas::simd::kAlignBytes) int32_t index[mas::simd::kLanes];
+  for (int32_t start : {0, 1, 15, 16, 17, 500, 999}) {
+    for (std::size_t l = 0; l < mas::simd::kLanes; ++l)
+      index[l] = static_cast<int32_t>((static_cast<std::size_t>(start) + 37 * l) % floats.size());
+    const auto idx = mas::simd::BatchI32::load_aligned(index);
+    const auto f = mas::simd::gather(floats.data(), idx);
+    const auto w = mas::simd::gather(words.data(), idx);
+    for (std::size_t l = 0; l < mas::simd::kLanes; ++l) {
+      CHECK(f.get(l) == floats[static_cast<std::size_t>(index[l])]);
+      CHECK(w.get(l) == words[static_cast<std::size_t>(index[l])]);
+    }
+  }
+}
