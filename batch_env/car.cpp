@@ -162,7 +162,10 @@ VehicleState vehicle_step(const VehicleState& s, float a0, float a1, float speed
   n.pid_integral = std::abs(u_raw) < 1.0f && std::abs(error) < M::kIntegralBand ? s.pid_integral + error * M::kDt
                                                                                  : s.pid_integral;
   const float ds = (s.speed + n.speed) * (0.5f * M::kDt);
-  const float half = (ds * (vtan(steer_new) * kInvWheelbase)) * 0.5f;
+  const float v_mean = (s.speed + n.speed) * 0.5f;
+  const float grip = M::kLateralAccelMax / std::max(v_mean * v_mean, 1e-6f);
+  const float curvature = std::clamp(vtan(steer_new) * kInvWheelbase, -grip, grip);
+  const float half = (ds * curvature) * 0.5f;
   const float sinc = std::abs(half) < 1e-3f ? 1.0f - half * half * (1.0f / 6.0f) : vsin(half) / half;
   const float chord = ds * sinc, dir = s.yaw + half;
   n.rear_x = s.rear_x + chord * vcos(dir);
@@ -361,9 +364,13 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
     const Batch accel = xsimd::select(u > zero, u * Batch(M::kAccelMax), u * Batch(M::kBrakeMax)) - resistance;
     const Batch v_new = xsimd::max(zero, v + accel * Batch(M::kDt));
 
-    // Motion along the arc of constant steer for the step's mean speed.
+    // Motion along the arc of constant steer for the step's mean speed; past the tyres' grip
+    // the car runs wide, on the arc whose lateral acceleration is the grip limit.
     const Batch ds = (v + v_new) * Batch(0.5f * M::kDt);
-    const Batch half = (ds * (xsimd::tan(steer_new) * Batch(kInvWheelbase))) * Batch(0.5f);
+    const Batch v_mean = (v + v_new) * Batch(0.5f);
+    const Batch grip = Batch(M::kLateralAccelMax) / xsimd::max(v_mean * v_mean, Batch(1e-6f));
+    const Batch curvature = xsimd::clip(xsimd::tan(steer_new) * Batch(kInvWheelbase), -grip, grip);
+    const Batch half = (ds * curvature) * Batch(0.5f);
     const Batch sinc = xsimd::select(xsimd::abs(half) < Batch(1e-3f), one - half * half * Batch(1.0f / 6.0f),
                                      xsimd::sin(half) / half);
     const Batch chord = ds * sinc, dir = yaw + half;

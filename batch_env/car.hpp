@@ -11,7 +11,9 @@
 //                to brake_max), less rolling and air resistance (which the PID feeds forward)
 //   motion       rear-axle bicycle, wheelbase L: yaw rate v tan(delta) / L, integrated exactly
 //                along the arc for the step's mean speed (constant steer drives a circle of
-//                radius L / tan(delta)); dt = 0.1 s
+//                radius L / tan(delta)); past the grip limit (v^2 tan(delta) / L above
+//                lateral_accel_max) the car runs wide on the arc of radius v^2 /
+//                lateral_accel_max; dt = 0.1 s
 //   observation  (5 + rays) phi_near, phi_far: mean heading error (rad) from the body centre
 //                to route waypoints 1-5 and 6-10 ahead; v / v_max; d / lane_offset, d the
 //                signed lateral distance of the body centre to the route (positive: left);
@@ -60,6 +62,7 @@ struct CarModel {
   static constexpr float kSpeedMax = 40.0f / 3.6f;  // m/s
   static constexpr float kAccelMax = 3.5f;       // m/s^2 at full throttle
   static constexpr float kBrakeMax = 8.0f;       // m/s^2 at full brake
+  static constexpr float kLateralAccelMax = 8.0f;  // m/s^2: the tyres' grip (about 0.8 g)
   static constexpr float kRolling = 0.1f;        // m/s^2 while moving
   static constexpr float kDrag = 0.0005f;        // 1/m: air resistance kDrag * v^2
   static constexpr float kKp = 1.0f;             // per m/s of speed error

@@ -107,6 +107,23 @@ TEST_CASE("constant steer drives the rear axle on a circle of radius L / tan(del
   }
 }
 
+TEST_CASE("past the grip limit the car runs wide, turning at lateral acceleration a_max") {
+  // Full steer at about 10 m/s asks for v^2 tan(delta) / L = 24 m/s^2.
+  VehicleState s;
+  s.speed = s.prev_speed = 10.0f;
+  s.steer = M::kSteerMax;
+  const float a1 = (10.0f - 1.0f) / (M::kSpeedMax - 1.0f);
+  for (int t = 0; t < 100; ++t) {
+    const VehicleState n = vehicle_step(s, 1.0f, a1, 1.0f);
+    const double v_mean = 0.5 * (double(s.speed) + n.speed), ds = v_mean * M::kDt;
+    const double turned = std::remainder(double(n.yaw) - s.yaw, 2 * std::numbers::pi);
+    REQUIRE(v_mean * v_mean * std::tan(double(M::kSteerMax)) / M::kWheelbase > M::kLateralAccelMax);
+    // curvature turned / ds = a_max / v^2
+    REQUIRE(turned / ds == doctest::Approx(M::kLateralAccelMax / (v_mean * v_mean)).epsilon(1e-3));
+    s = n;
+  }
+}
+
 TEST_CASE("the PID reaches a commanded speed within 6 s and overshoots it by less than 2 %") {
   for (auto [from, to] : {std::pair{0.0f, 8.0f}, {0.0f, M::kSpeedMax}, {11.0f, 3.0f}, {5.0f, 0.0f}}) {
     CAPTURE(from);
@@ -335,7 +352,7 @@ TEST_CASE("pure pursuit at a fixed speed completes every Town02 test route on th
   simd::Arena arena;
   simd::MatView actions = arena.alloc<float>(2, n);
   car.reset(1, out);
-  const float speed = 6.0f, lookahead = 6.0f, v0 = car.config().speed_at_zero;
+  const float speed = 5.0f, lookahead = 6.0f, v0 = car.config().speed_at_zero;
   const float a1 = (speed - v0) / (M::kSpeedMax - v0);
   const CarWorld& w = car.world();
   std::vector<int> finished(n, 0);
@@ -369,7 +386,7 @@ TEST_CASE("pure pursuit at a fixed speed completes every Town02 test route on th
   CHECK(std::count(finished.begin(), finished.end(), 1) == static_cast<long>(n));
   double mean = 0;
   for (float v : avg_speed) mean += v / n;
-  MESSAGE("pure pursuit at 6 m/s: average speed over the 25 Town02 routes " << mean << " m/s");
+  MESSAGE("pure pursuit at 5 m/s: average speed over the 25 Town02 routes " << mean << " m/s");
 }
 
 TEST_CASE("a restored state steps on bitwise as if never stopped") {
