@@ -307,21 +307,49 @@ void Car::reset(uint64_t seed, StepOutput& out) {
                             s_.ret, s_.speed_sum, s_.speed_sq})
       v(0, i) = 0.0f;
   }
-  const float inv_offset = 1.0f / static_cast<float>(w.map.lane_offset);
   simd::parallel_chunks(config_.num_agents, kChunk, [&](std::size_t, std::size_t begin, std::size_t end) {
-    for (std::size_t i = begin; i < end; i += simd::kLanes) {
-      Batch waypoint = simd::load(s_.waypoint.data + i);
-      const Track t = track(w, simd::load(s_.rear_x.data + i), simd::load(s_.rear_y.data + i),
-                            simd::load(s_.yaw.data + i), simd::load(s_.route.data + i), waypoint);
-      simd::store(s_.waypoint.data + i, waypoint);
-      write_obs(out.obs, i, t, Batch(0.0f), Batch(0.0f), inv_offset);
-      simd::store(now_.x.data + i, t.cx);
-      simd::store(now_.y.data + i, t.cy);
-      simd::store(now_.hx.data + i, t.hx);
-      simd::store(now_.hy.data + i, t.hy);
-    }
-    if (config_.rays > 0) cast_rays(now_, out.obs, begin, end);
+    observe_range(out, begin, end);
   });
+}
+
+void Car::observe_range(StepOutput& out, std::size_t begin, std::size_t end) {
+  const CarWorld& w = *world_;
+  const float inv_offset = 1.0f / static_cast<float>(w.map.lane_offset);
+  for (std::size_t i = begin; i < end; i += simd::kLanes) {
+    Batch waypoint = simd::load(s_.waypoint.data + i);
+    const Track t = track(w, simd::load(s_.rear_x.data + i), simd::load(s_.rear_y.data + i),
+                          simd::load(s_.yaw.data + i), simd::load(s_.route.data + i), waypoint);
+    simd::store(s_.waypoint.data + i, waypoint);
+    write_obs(out.obs, i, t, simd::load(s_.speed.data + i), simd::load(s_.steer.data + i), inv_offset);
+    simd::store(now_.x.data + i, t.cx);
+    simd::store(now_.y.data + i, t.cy);
+    simd::store(now_.hx.data + i, t.hx);
+    simd::store(now_.hy.data + i, t.hy);
+  }
+  if (config_.rays > 0) cast_rays(now_, out.obs, begin, end);
+}
+
+void Car::place(std::size_t agent, std::size_t route, double s, float speed, StepOutput& out) {
+  const CarWorld& w = *world_;
+  if (agent >= config_.num_agents || route >= w.routes.size())
+    throw std::invalid_argument(fmt::format("car: place: car {} of {}, route {} of {}", agent, config_.num_agents,
+                                            route, w.routes.size()));
+  const maps::Route& r = w.routes[route];
+  std::size_t k = 0;
+  while (k + 2 < r.waypoints.size() && r.waypoint_s[k + 1] <= s) ++k;
+  const maps::Vec2 a = r.waypoints[k], b = r.waypoints[k + 1];
+  const double f = std::clamp((s - r.waypoint_s[k]) / (r.waypoint_s[k + 1] - r.waypoint_s[k]), 0.0, 1.0);
+  const double yaw = std::atan2(b.y - a.y, b.x - a.x);
+  const double cx = a.x + f * (b.x - a.x), cy = a.y + f * (b.y - a.y);
+  s_.rear_x(0, agent) = static_cast<float>(cx - kHalfWheelbase * std::cos(yaw));
+  s_.rear_y(0, agent) = static_cast<float>(cy - kHalfWheelbase * std::sin(yaw));
+  s_.yaw(0, agent) = static_cast<float>(yaw);
+  s_.speed(0, agent) = s_.prev_speed(0, agent) = speed;
+  s_.route(0, agent) = static_cast<float>(route);
+  s_.waypoint(0, agent) = static_cast<float>(k);
+  for (simd::MatView v : {s_.steer, s_.pid_integral, s_.steps, s_.ret, s_.speed_sum, s_.speed_sq}) v(0, agent) = 0.0f;
+  const std::size_t begin = agent / 16 * 16;
+  observe_range(out, begin, std::min(config_.num_agents, begin + 16));
 }
 
 void Car::step(simd::ConstMatView actions, StepOutput& out) {
@@ -668,6 +696,23 @@ void CarReference::step(const std::vector<std::array<float, 2>>& actions, std::v
 // ---------------------------------------------------------------------------------------
 // The registry entry: the car's config keys.
 
+CarConfig car_config(std::size_t num_agents, const EnvParams& p, EnvRole role) {
+  CarConfig c;
+  c.num_agents = num_agents;
+  const bool eval = role == EnvRole::kEval;
+  c.map = p.text(eval ? "eval_map" : "map");
+  c.routes = p.text(eval ? "eval_routes" : "routes");
+  c.order = eval ? RouteOrder::kCyclic : RouteOrder::kRandom;
+  c.random_routes = static_cast<std::size_t>(p.integer("random_routes"));
+  c.rays = static_cast<std::size_t>(p.integer("rays"));
+  c.ray_fov_deg = static_cast<float>(p.real("ray_fov_deg"));
+  c.ray_range = static_cast<float>(p.real("ray_range"));
+  c.lateral_cost = static_cast<float>(p.real("lateral_cost"));
+  c.speed_at_zero = static_cast<float>(p.real("speed_at_zero"));
+  c.max_deviation = static_cast<float>(p.real("max_deviation"));
+  return c;
+}
+
 EnvEntry car_entry() {
   EnvEntry e;
   e.name = "car";
@@ -691,20 +736,7 @@ EnvEntry car_entry() {
       number("max_deviation", ParamType::kFloat, 10.0, "distance from the route (m) that ends an episode", 1e-3, 1000),
   };
   e.make = [](std::size_t n, const EnvParams& p, EnvRole role) -> std::unique_ptr<BatchEnv> {
-    CarConfig c;
-    c.num_agents = n;
-    const bool eval = role == EnvRole::kEval;
-    c.map = p.text(eval ? "eval_map" : "map");
-    c.routes = p.text(eval ? "eval_routes" : "routes");
-    c.order = eval ? RouteOrder::kCyclic : RouteOrder::kRandom;
-    c.random_routes = static_cast<std::size_t>(p.integer("random_routes"));
-    c.rays = static_cast<std::size_t>(p.integer("rays"));
-    c.ray_fov_deg = static_cast<float>(p.real("ray_fov_deg"));
-    c.ray_range = static_cast<float>(p.real("ray_range"));
-    c.lateral_cost = static_cast<float>(p.real("lateral_cost"));
-    c.speed_at_zero = static_cast<float>(p.real("speed_at_zero"));
-    c.max_deviation = static_cast<float>(p.real("max_deviation"));
-    return std::make_unique<Car>(c);
+    return std::make_unique<Car>(car_config(n, p, role));
   };
   return e;
 }

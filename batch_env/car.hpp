@@ -131,6 +131,9 @@ struct CarWorld {
 
 EnvSpec car_spec(const CarConfig& config, const CarWorld& world);
 EnvEntry car_entry();
+// The config the registry entry builds from the car's keys: training (map, routes, random
+// order) or evaluation (eval_map, eval_routes, cyclic order).
+CarConfig car_config(std::size_t num_agents, const EnvParams& params, EnvRole role);
 
 class Car final : public BatchEnv {
  public:
@@ -143,6 +146,11 @@ class Car final : public BatchEnv {
   uint64_t fault_count() const override { return faults_; }
   std::vector<StateArray> state() override;
   void state_loaded() override { rng_ = simd::Rng{seed_}; }
+
+  // Puts car `agent` on `route`, `s` metres from its start, on the lane centre and heading
+  // along it, at `speed` m/s with straight steering, as at the start of an episode (figures
+  // start policies from such a common state), and writes its observation into out.obs.
+  void place(std::size_t agent, std::size_t route, double s, float speed, StepOutput& out);
 
   const CarConfig& config() const { return config_; }
   const CarWorld& world() const { return *world_; }
@@ -176,6 +184,8 @@ class Car final : public BatchEnv {
 
   void step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t begin, std::size_t end,
                   uint64_t& faults);
+  // out.obs of the cars [begin, end) from their state; begin a multiple of 16.
+  void observe_range(StepOutput& out, std::size_t begin, std::size_t end);
   void cast_rays(const RayOrigins& from, simd::MatView obs, std::size_t begin, std::size_t end) const;
 
   CarConfig config_;

@@ -6,10 +6,12 @@
 //   mas keys                    every config key, its type, default and meaning
 //   mas routes --map M          every route of a road map as CSV
 //   mas map --map M --out DIR   a road map's geometry as CSV files and a PNG
+//   mas drive --run DIR ...     one car from a common state under a run's policy, as CSV
 //   mas demo                    steps a ToyHop batch under a scripted policy
 
 #include "batch_env/toyhop.hpp"
 #include "mas/config.hpp"
+#include "mas/drive.hpp"
 #include "mas/map_commands.hpp"
 #include "mas/run_dir.hpp"
 #include "mas/trainer.hpp"
@@ -402,6 +404,17 @@ int main(int argc, char** argv) {
   map_cmd->add_option("--map", map_name, "Map name (maps/data) or map file")->required();
   map_cmd->add_option("--out", map_out, "Folder for the CSV files and <map>.png")->required();
 
+  std::string drive_run, drive_csv;
+  mas::DriveOptions drive;
+  auto* drive_cmd = app.add_subcommand("drive", "Drive one car of a car run's evaluation map from a common state");
+  drive_cmd->add_option("--run", drive_run, "Run directory (a car run)")->required();
+  drive_cmd->add_option("--route", drive.route, "Evaluation route id")->capture_default_str();
+  drive_cmd->add_option("--start", drive.start_m, "Metres along the route")->check(CLI::Range(0.0, 1e6))->capture_default_str();
+  drive_cmd->add_option("--speed", drive.speed, "Speed at the start (m/s)")->check(CLI::Range(0.0f, 11.1f))->capture_default_str();
+  drive_cmd->add_option("--alpha", drive.alpha, "MAS: the policy's alpha")->check(CLI::Range(0.0f, 1e6f))->capture_default_str();
+  drive_cmd->add_option("--steps", drive.steps, "Steps of 0.1 s")->check(CLI::Range(std::size_t{1}, std::size_t{100000}))->capture_default_str();
+  drive_cmd->add_option("--csv", drive_csv, "Trajectory CSV to write")->required();
+
   CLI11_PARSE(app, argc, argv);
 
   std::unique_ptr<tbb::global_control> limit;
@@ -418,6 +431,10 @@ int main(int argc, char** argv) {
       return 0;
     }
     if (*map_cmd) return run_map(map_name, map_out);
+    if (*drive_cmd) {
+      mas::drive(drive_run, drive, drive_csv);
+      return 0;
+    }
     if (*keys_cmd) {
       for (const std::string& line : mas::config_key_docs()) fmt::print("{}\n", line);
       return 0;

@@ -451,3 +451,23 @@ TEST_CASE("car configs out of range, and a route split the map lacks, fail namin
   c.map = "town99";
   fails(c, "town99");
 }
+
+TEST_CASE("a placed car sits on its route's centre line at the given speed, and drives on from there") {
+  Car car(town02(3));
+  StepOutput out(car.spec(), 3);
+  car.reset(1, out);
+  const auto& route = car.world().routes[4];
+  car.place(1, 4, 0.5 * route.length, 6.0f, out);
+  CHECK(car.route()(0, 1) == 4.0f);
+  CHECK(car.speed()(0, 1) == 6.0f);
+  CHECK(out.obs(2, 1) == doctest::Approx(6.0 / M::kSpeedMax));
+  CHECK(std::abs(out.obs(3, 1)) < 1e-3f);  // on the route
+  CHECK(out.obs(4, 1) == 0.0f);            // straight steering
+  simd::Arena arena;
+  simd::MatView actions = arena.alloc<float>(2, 3);
+  for (std::size_t i = 0; i < 3; ++i) actions(1, i) = (6.0f - 1.0f) / (M::kSpeedMax - 1.0f);
+  car.step(actions, out);
+  CHECK(out.reward(0, 1) == doctest::Approx(6.0).epsilon(0.05));  // v - |d| at about 6 m/s
+  CHECK(out.episode_length(0, 1) == 1.0f);
+  CHECK_THROWS_AS(car.place(3, 0, 0.0, 1.0f, out), std::invalid_argument);
+}

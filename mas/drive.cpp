@@ -1,0 +1,56 @@
+#include "mas/drive.hpp"
+
+#include "batch_env/car.hpp"
+#include "mas/run_dir.hpp"
+#include "mas/trainer.hpp"
+
+#include <fmt/core.h>
+
+#include <cmath>
+#include <cstdio>
+#include <memory>
+#include <stdexcept>
+
+namespace mas {
+
+void drive(const std::filesystem::path& run_dir, const DriveOptions& o, const std::filesystem::path& csv) {
+  RunDirectory run = RunDirectory::open(run_dir);
+  if (run.config().env != "car")
+    throw std::invalid_argument(fmt::format("drive: {} trains on {}, not the car", run_dir.string(), run.config().env));
+  if (!run.has_checkpoint()) throw std::invalid_argument(run_dir.string() + " has no checkpoint.bin to drive");
+  Trainer trainer(run.config());
+  run.restore(trainer);
+  env::Car car(env::car_config(1, run.config().env_params.at("car"), env::EnvRole::kEval));
+  env::StepOutput out(car.spec(), 1);
+  car.reset(run.config().seed, out);
+  car.place(0, o.route, o.start_m, o.speed, out);
+  simd::Arena arena;
+  simd::MatView actions = arena.alloc<float>(car.spec().act_dim, 1);
+  simd::MatView alpha = arena.alloc<float>(1, 1);
+  alpha(0, 0) = run.config().sac.mode == AlphaMode::kSampled ? o.alpha : trainer.learner().current_alpha();
+
+  std::unique_ptr<std::FILE, int (*)(std::FILE*)> f(std::fopen(csv.c_str(), "w"), &std::fclose);
+  if (!f) throw std::runtime_error("cannot write " + csv.string());
+  fmt::print(f.get(), "t,x,y,yaw,speed,reward,terminated,truncated\n");
+  auto row = [&](std::size_t t, float reward, float terminated, float truncated) {
+    const float yaw = car.yaw()(0, 0);
+    const float x = car.rear_x()(0, 0) + 0.5f * env::CarModel::kWheelbase * std::cos(yaw);
+    const float y = car.rear_y()(0, 0) + 0.5f * env::CarModel::kWheelbase * std::sin(yaw);
+    fmt::print(f.get(), "{},{:.4f},{:.4f},{:.5f},{:.4f},{:.5f},{},{}\n", t, x, y, yaw, car.speed()(0, 0), reward,
+               terminated, truncated);
+  };
+  row(0, 0.0f, 0.0f, 0.0f);
+  const simd::Rng rng{run.config().seed};
+  for (std::size_t t = 1; t <= o.steps; ++t) {
+    trainer.learner().act(out.obs, alpha.data, 1, true, rng, static_cast<uint32_t>(t), actions);
+    car.step(actions, out);
+    const bool ended = out.terminated(0, 0) != 0.0f || out.truncated(0, 0) != 0.0f;
+    if (ended) {
+      fmt::print(f.get(), "{},,,,,{:.5f},{},{}\n", t, out.reward(0, 0), out.terminated(0, 0), out.truncated(0, 0));
+      break;
+    }
+    row(t, out.reward(0, 0), 0.0f, 0.0f);
+  }
+}
+
+}  // namespace mas
