@@ -42,10 +42,18 @@ enum Metric { kAvgSpeed, kSpeedStd, kCompletion, kOffRoad, kOffRoute, kMetrics }
 
 // The scalar reference evaluates the transcendental functions through the same vector code,
 // lane 0 of a broadcast register, so that both implementations agree bitwise.
-float vsin(float x) { return xsimd::sin(Batch(x)).get(0); }
-float vcos(float x) { return xsimd::cos(Batch(x)).get(0); }
-float vtan(float x) { return xsimd::tan(Batch(x)).get(0); }
-float vatan2(float y, float x) { return xsimd::atan2(Batch(y), Batch(x)).get(0); }
+float vsin(float x) {
+  return xsimd::sin(Batch(x)).get(0);
+}
+float vcos(float x) {
+  return xsimd::cos(Batch(x)).get(0);
+}
+float vtan(float x) {
+  return xsimd::tan(Batch(x)).get(0);
+}
+float vatan2(float y, float x) {
+  return xsimd::atan2(Batch(y), Batch(x)).get(0);
+}
 
 // The desired speed of action a in [-1, 1]: 0 at -1, v0 at 0, v_max at +1, linear between.
 Batch desired_speed(Batch a, float v0) {
@@ -53,11 +61,13 @@ Batch desired_speed(Batch a, float v0) {
                        Batch(v0) + a * Batch(M::kSpeedMax - v0));
 }
 
+// Lane i: whether point (px, py) lies on the road, by the raster's cell of it (off outside).
 Mask on_road(const maps::RoadMask& m, Batch px, Batch py) {
   const Batch fx = (px - Batch(m.origin_x)) * Batch(m.inv_cell);
   const Batch fy = (py - Batch(m.origin_y)) * Batch(m.inv_cell);
   const Mask inside = (fx >= Batch(0.0f)) & (fy >= Batch(0.0f)) &
-                      (fx < Batch(static_cast<float>(m.width))) & (fy < Batch(static_cast<float>(m.height)));
+                      (fx < Batch(static_cast<float>(m.width))) &
+                      (fy < Batch(static_cast<float>(m.height)));
   const BatchI ix = xsimd::batch_cast<int32_t>(xsimd::select(inside, fx, Batch(0.0f)));
   const BatchI iy = xsimd::batch_cast<int32_t>(xsimd::select(inside, fy, Batch(0.0f)));
   const BatchI cell = iy * BatchI(m.width) + ix;
@@ -66,14 +76,18 @@ Mask on_road(const maps::RoadMask& m, Batch px, Batch py) {
   return inside & (xsimd::batch_cast<float>(xsimd::bitwise_cast<BatchI>(bit)) != Batch(0.0f));
 }
 
-Batch gather(const std::vector<float>& v, BatchI index) { return simd::gather(v.data(), index); }
-BatchI to_index(Batch x) { return xsimd::batch_cast<int32_t>(x); }
+Batch gather(const std::vector<float>& v, BatchI index) {
+  return simd::gather(v.data(), index);
+}
+BatchI to_index(Batch x) {
+  return xsimd::batch_cast<int32_t>(x);
+}
 
 // Where a car is on its route, and what it sees of it (everything but the rays).
 struct Track {
-  Batch cx, cy, hx, hy;        // body centre, heading
-  Batch lateral, progress;     // m
-  Batch phi_near, phi_far;     // rad
+  Batch cx, cy, hx, hy;     // body centre, heading
+  Batch lateral, progress;  // m
+  Batch phi_near, phi_far;  // rad
   Mask at_goal, off_road;
 };
 
@@ -121,7 +135,8 @@ Track track(const CarWorld& w, Batch x, Batch y, Batch yaw, Batch route, Batch& 
     return on_road(w.mask, t.cx + a * t.hx - b * t.hy, t.cy + a * t.hy + b * t.hx);
   };
   Mask on = body_on_road(0);
-  for (std::size_t k = 1; k < kBodyPoints.size(); ++k) on = on & body_on_road(k);
+  for (std::size_t k = 1; k < kBodyPoints.size(); ++k)
+    on = on & body_on_road(k);
   t.off_road = ~on;
   return t;
 }
@@ -135,38 +150,43 @@ void write_obs(simd::MatView obs, std::size_t i, const Track& t, Batch speed, Ba
   simd::store(obs.row(4) + i, steer * Batch(1.0f / M::kSteerMax));
 }
 
-float route_draw(const simd::Rng& rng, std::size_t agent, uint64_t steps_taken, std::size_t routes) {
-  const auto block = simd::ref::draw_block(rng, static_cast<uint32_t>(agent),
-                                           {kPurposeCarRoute, static_cast<uint32_t>(steps_taken)}, 0);
+float route_draw(const simd::Rng& rng, std::size_t agent, uint64_t steps_taken,
+                 std::size_t routes) {
+  const auto block = simd::ref::draw_block(
+      rng, static_cast<uint32_t>(agent), {kPurposeCarRoute, static_cast<uint32_t>(steps_taken)}, 0);
   const float r = std::floor(simd::ref::unit_closed_open(block[0]) * static_cast<float>(routes));
   return std::min(r, static_cast<float>(routes - 1));
 }
 
 }  // namespace
 
-float desired_speed(float a, float v0) { return a < 0.0f ? (a + 1.0f) * v0 : v0 + a * (M::kSpeedMax - v0); }
+float desired_speed(float a, float v0) {
+  return a < 0.0f ? (a + 1.0f) * v0 : v0 + a * (M::kSpeedMax - v0);
+}
 
 VehicleState vehicle_step(const VehicleState& s, float a0, float a1, float speed_at_zero) {
   const float steer_target = std::clamp(a0, -1.0f, 1.0f) * M::kSteerMax;
   const float steer_new = s.steer + std::clamp(steer_target - s.steer, -kSteerStep, kSteerStep);
   const float error = desired_speed(std::clamp(a1, -1.0f, 1.0f), speed_at_zero) - s.speed;
   const float resistance = s.speed > 0.0f ? M::kRolling + M::kDrag * s.speed * s.speed : 0.0f;
-  const float u_raw = M::kKp * error + M::kKi * s.pid_integral - M::kKd * ((s.speed - s.prev_speed) * kInvDt) +
-                      resistance * kInvAccelMax;
+  const float u_raw = M::kKp * error + M::kKi * s.pid_integral -
+                      M::kKd * ((s.speed - s.prev_speed) * kInvDt) + resistance * kInvAccelMax;
   const float u = std::clamp(u_raw, -1.0f, 1.0f);
   const float accel = (u > 0.0f ? u * M::kAccelMax : u * M::kBrakeMax) - resistance;
   VehicleState n;
   n.speed = std::max(0.0f, s.speed + accel * M::kDt);
   n.prev_speed = s.speed;
   n.steer = steer_new;
-  n.pid_integral = std::abs(u_raw) < 1.0f && std::abs(error) < M::kIntegralBand ? s.pid_integral + error * M::kDt
-                                                                                 : s.pid_integral;
+  n.pid_integral = std::abs(u_raw) < 1.0f && std::abs(error) < M::kIntegralBand
+                       ? s.pid_integral + error * M::kDt
+                       : s.pid_integral;
   const float ds = (s.speed + n.speed) * (0.5f * M::kDt);
   const float v_mean = (s.speed + n.speed) * 0.5f;
   const float grip = M::kLateralAccelMax / std::max(v_mean * v_mean, 1e-6f);
   const float curvature = std::clamp(vtan(steer_new) * kInvWheelbase, -grip, grip);
   const float half = (ds * curvature) * 0.5f;
-  const float sinc = std::abs(half) < 1e-3f ? 1.0f - half * half * (1.0f / 6.0f) : vsin(half) / half;
+  const float sinc =
+      std::abs(half) < 1e-3f ? 1.0f - half * half * (1.0f / 6.0f) : vsin(half) / half;
   const float chord = ds * sinc, dir = s.yaw + half;
   n.rear_x = s.rear_x + chord * vcos(dir);
   n.rear_y = s.rear_y + chord * vsin(dir);
@@ -184,11 +204,15 @@ void CarConfig::validate() const {
   if (routes == "random" && (random_routes == 0 || random_routes > 100000))
     bad(fmt::format("random_routes must be in [1, 100000], got {}", random_routes));
   if (rays > 64) bad(fmt::format("rays must be in [0, 64], got {}", rays));
-  if (!(ray_fov_deg > 0.0f && ray_fov_deg <= 360.0f)) bad(fmt::format("ray_fov_deg must be in (0, 360], got {}", ray_fov_deg));
-  if (!(ray_range > 0.0f && ray_range <= 1000.0f)) bad(fmt::format("ray_range must be in (0, 1000] m, got {}", ray_range));
-  if (!(lateral_cost >= 0.0f && lateral_cost <= 1000.0f)) bad(fmt::format("lateral_cost must be in [0, 1000], got {}", lateral_cost));
+  if (!(ray_fov_deg > 0.0f && ray_fov_deg <= 360.0f))
+    bad(fmt::format("ray_fov_deg must be in (0, 360], got {}", ray_fov_deg));
+  if (!(ray_range > 0.0f && ray_range <= 1000.0f))
+    bad(fmt::format("ray_range must be in (0, 1000] m, got {}", ray_range));
+  if (!(lateral_cost >= 0.0f && lateral_cost <= 1000.0f))
+    bad(fmt::format("lateral_cost must be in [0, 1000], got {}", lateral_cost));
   if (!(speed_at_zero >= 0.0f && speed_at_zero < M::kSpeedMax))
-    bad(fmt::format("speed_at_zero must be in [0, {:.3f}) m/s, got {}", M::kSpeedMax, speed_at_zero));
+    bad(fmt::format("speed_at_zero must be in [0, {:.3f}) m/s, got {}", M::kSpeedMax,
+                    speed_at_zero));
   if (!(max_deviation > 0.0f && max_deviation <= 1000.0f))
     bad(fmt::format("max_deviation must be in (0, 1000] m, got {}", max_deviation));
 }
@@ -203,13 +227,21 @@ CarWorld::CarWorld(const CarConfig& c) {
     const std::size_t spawns = map.spawn_points.size();
     for (uint32_t k = 0; routes.size() < c.random_routes; ++k) {
       if (k > 100 * c.random_routes + 1000)
-        throw std::invalid_argument(fmt::format("car: {} has too few plannable spawn pairs for {} random routes",
-                                                map.name, c.random_routes));
+        throw std::invalid_argument(
+            fmt::format("car: {} has too few plannable spawn pairs for {} random routes", map.name,
+                        c.random_routes));
       const auto block = simd::ref::draw_block(pool, k, {kPurposeCarRoute, 0xFFFFFFFFu}, 0);
-      const auto start = static_cast<std::size_t>(simd::ref::unit_closed_open(block[0]) * float(spawns));
-      const auto goal = static_cast<std::size_t>(simd::ref::unit_closed_open(block[1]) * float(spawns));
+      const auto start =
+          static_cast<std::size_t>(simd::ref::unit_closed_open(block[0]) * float(spawns));
+      const auto goal =
+          static_cast<std::size_t>(simd::ref::unit_closed_open(block[1]) * float(spawns));
       if (start == goal || start >= spawns || goal >= spawns) continue;
-      maps::Route route = graph->plan_spawns(start, goal);
+      maps::Route route;
+      try {
+        route = graph->plan_spawns(start, goal);
+      } catch (const std::invalid_argument&) {
+        continue;  // no legal route between them (a dead end)
+      }
       if (route.length < 20.0) continue;
       route.name = fmt::format("random_{:04}", routes.size());
       routes.push_back(std::move(route));
@@ -219,13 +251,18 @@ CarWorld::CarWorld(const CarConfig& c) {
     if (routes.empty()) {
       std::string splits;
       for (const auto& r : map.routes)
-        if (splits.find("\"" + r.split + "\"") == std::string::npos) splits += (splits.empty() ? "" : ", ") + ("\"" + r.split + "\"");
-      throw std::invalid_argument(fmt::format("car: map {} has no routes of split \"{}\"; it has {}{}", map.name,
-                                              c.routes, splits.empty() ? "none" : splits, ", or use \"random\""));
+        if (splits.find("\"" + r.split + "\"") == std::string::npos)
+          splits += (splits.empty() ? "" : ", ") + ("\"" + r.split + "\"");
+      throw std::invalid_argument(
+          fmt::format("car: map {} has no routes of split \"{}\"; it has {}{}", map.name, c.routes,
+                      splits.empty() ? "none" : splits, ", or use \"random\""));
     }
   }
   for (const maps::Route& r : routes) {
-    if (r.waypoints.size() < 2) throw std::invalid_argument("car: route " + r.name + " has fewer than 2 waypoints");
+    if (r.waypoints.size() < 2 || !(r.length > M::kGoalRadius))
+      throw std::invalid_argument(
+          fmt::format("car: route {} of {} is {:.2f} m long: it starts at its goal (within {} m)",
+                      r.name, map.name, r.length, M::kGoalRadius));
     route_begin.push_back(static_cast<float>(waypoint_x.size()));
     route_last.push_back(static_cast<float>(r.waypoints.size() - 1));
     route_length.push_back(static_cast<float>(r.length));
@@ -246,7 +283,8 @@ CarWorld::CarWorld(const CarConfig& c) {
     }
   }
   if (waypoint_x.size() >= (std::size_t{1} << 24))
-    throw std::invalid_argument(fmt::format("car: {} waypoints, more than 2^24", waypoint_x.size()));
+    throw std::invalid_argument(
+        fmt::format("car: {} waypoints, more than 2^24", waypoint_x.size()));
   mask = maps::RoadMask::build(map);
   curbs = std::make_unique<maps::CurbScene>(maps::curb_segments(map));
   const double fov = c.ray_fov_deg * std::numbers::pi / 180.0;
@@ -276,10 +314,11 @@ Car::Car(const CarConfig& config) : config_(config) {
   world_ = std::make_shared<const CarWorld>(config_);
   spec_ = car_spec(config_, *world_);
   const std::size_t n = config_.num_agents;
-  for (simd::MatView* v : {&s_.rear_x, &s_.rear_y, &s_.yaw, &s_.speed, &s_.prev_speed, &s_.steer,
-                           &s_.pid_integral, &s_.route, &s_.waypoint, &s_.steps, &s_.ret,
-                           &s_.speed_sum, &s_.speed_sq, &now_.x, &now_.y, &now_.hx, &now_.hy,
-                           &ended_.x, &ended_.y, &ended_.hx, &ended_.hy, &ended_mask_})
+  for (simd::MatView* v :
+       {&s_.rear_x,       &s_.rear_y, &s_.yaw,      &s_.speed,   &s_.prev_speed, &s_.steer,
+        &s_.pid_integral, &s_.route,  &s_.waypoint, &s_.steps,   &s_.ret,        &s_.speed_sum,
+        &s_.speed_sq,     &now_.x,    &now_.y,      &now_.hx,    &now_.hy,       &ended_.x,
+        &ended_.y,        &ended_.hx, &ended_.hy,   &ended_mask_})
     *v = arena_.alloc<float>(1, n);
   chunk_faults_.assign(simd::chunk_count(n, kChunk), 0);
 }
@@ -303,13 +342,13 @@ void Car::reset(uint64_t seed, StepOutput& out) {
     s_.rear_x(0, i) = w.route_rear_x[k];
     s_.rear_y(0, i) = w.route_rear_y[k];
     s_.yaw(0, i) = w.route_yaw[k];
-    for (simd::MatView v : {s_.speed, s_.prev_speed, s_.steer, s_.pid_integral, s_.waypoint, s_.steps,
-                            s_.ret, s_.speed_sum, s_.speed_sq})
+    for (simd::MatView v : {s_.speed, s_.prev_speed, s_.steer, s_.pid_integral, s_.waypoint,
+                            s_.steps, s_.ret, s_.speed_sum, s_.speed_sq})
       v(0, i) = 0.0f;
   }
-  simd::parallel_chunks(config_.num_agents, kChunk, [&](std::size_t, std::size_t begin, std::size_t end) {
-    observe_range(out, begin, end);
-  });
+  simd::parallel_chunks(
+      config_.num_agents, kChunk,
+      [&](std::size_t, std::size_t begin, std::size_t end) { observe_range(out, begin, end); });
 }
 
 void Car::observe_range(StepOutput& out, std::size_t begin, std::size_t end) {
@@ -320,7 +359,8 @@ void Car::observe_range(StepOutput& out, std::size_t begin, std::size_t end) {
     const Track t = track(w, simd::load(s_.rear_x.data + i), simd::load(s_.rear_y.data + i),
                           simd::load(s_.yaw.data + i), simd::load(s_.route.data + i), waypoint);
     simd::store(s_.waypoint.data + i, waypoint);
-    write_obs(out.obs, i, t, simd::load(s_.speed.data + i), simd::load(s_.steer.data + i), inv_offset);
+    write_obs(out.obs, i, t, simd::load(s_.speed.data + i), simd::load(s_.steer.data + i),
+              inv_offset);
     simd::store(now_.x.data + i, t.cx);
     simd::store(now_.y.data + i, t.cy);
     simd::store(now_.hx.data + i, t.hx);
@@ -332,13 +372,15 @@ void Car::observe_range(StepOutput& out, std::size_t begin, std::size_t end) {
 void Car::place(std::size_t agent, std::size_t route, double s, float speed, StepOutput& out) {
   const CarWorld& w = *world_;
   if (agent >= config_.num_agents || route >= w.routes.size())
-    throw std::invalid_argument(fmt::format("car: place: car {} of {}, route {} of {}", agent, config_.num_agents,
-                                            route, w.routes.size()));
+    throw std::invalid_argument(fmt::format("car: place: car {} of {}, route {} of {}", agent,
+                                            config_.num_agents, route, w.routes.size()));
   const maps::Route& r = w.routes[route];
   std::size_t k = 0;
-  while (k + 2 < r.waypoints.size() && r.waypoint_s[k + 1] <= s) ++k;
+  while (k + 2 < r.waypoints.size() && r.waypoint_s[k + 1] <= s)
+    ++k;
   const maps::Vec2 a = r.waypoints[k], b = r.waypoints[k + 1];
-  const double f = std::clamp((s - r.waypoint_s[k]) / (r.waypoint_s[k + 1] - r.waypoint_s[k]), 0.0, 1.0);
+  const double f =
+      std::clamp((s - r.waypoint_s[k]) / (r.waypoint_s[k + 1] - r.waypoint_s[k]), 0.0, 1.0);
   const double yaw = std::atan2(b.y - a.y, b.x - a.x);
   const double cx = a.x + f * (b.x - a.x), cy = a.y + f * (b.y - a.y);
   s_.rear_x(0, agent) = static_cast<float>(cx - kHalfWheelbase * std::cos(yaw));
@@ -347,23 +389,26 @@ void Car::place(std::size_t agent, std::size_t route, double s, float speed, Ste
   s_.speed(0, agent) = s_.prev_speed(0, agent) = speed;
   s_.route(0, agent) = static_cast<float>(route);
   s_.waypoint(0, agent) = static_cast<float>(k);
-  for (simd::MatView v : {s_.steer, s_.pid_integral, s_.steps, s_.ret, s_.speed_sum, s_.speed_sq}) v(0, agent) = 0.0f;
+  for (simd::MatView v : {s_.steer, s_.pid_integral, s_.steps, s_.ret, s_.speed_sum, s_.speed_sq})
+    v(0, agent) = 0.0f;
   const std::size_t begin = agent / 16 * 16;
   observe_range(out, begin, std::min(config_.num_agents, begin + 16));
 }
 
 void Car::step(simd::ConstMatView actions, StepOutput& out) {
   assert(actions.rows == 2 && actions.ld == s_.rear_x.ld && out.num_agents == config_.num_agents);
-  simd::parallel_chunks(config_.num_agents, kChunk, [&](std::size_t chunk, std::size_t begin, std::size_t end) {
-    step_chunk(actions, out, begin, end, chunk_faults_[chunk]);
-  });
+  simd::parallel_chunks(config_.num_agents, kChunk,
+                        [&](std::size_t chunk, std::size_t begin, std::size_t end) {
+                          step_chunk(actions, out, begin, end, chunk_faults_[chunk]);
+                        });
   ++steps_taken_;
-  for (uint64_t f : chunk_faults_) faults_ += f;
+  for (uint64_t f : chunk_faults_)
+    faults_ += f;
 }
 
 // One step of the cars [begin, end); lanes = agents.
-void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t begin, std::size_t end,
-                     uint64_t& faults) {
+void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t begin,
+                     std::size_t end, uint64_t& faults) {
   const CarWorld& w = *world_;
   const std::size_t n = config_.num_agents;
   const float v0 = config_.speed_at_zero;
@@ -381,15 +426,20 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
 
     // Controls: rate-limited steering, PID on the speed error (derivative on the measurement).
     const Batch steer_target = xsimd::clip(a0, -one, one) * Batch(M::kSteerMax);
-    const Batch steer_new = steer + xsimd::clip(steer_target - steer, Batch(-kSteerStep), Batch(kSteerStep));
+    const Batch steer_new =
+        steer + xsimd::clip(steer_target - steer, Batch(-kSteerStep), Batch(kSteerStep));
     const Batch error = desired_speed(xsimd::clip(a1, -one, one), v0) - v;
-    const Batch resistance = xsimd::select(v > zero, Batch(M::kRolling) + Batch(M::kDrag) * v * v, zero);
-    const Batch u_raw = Batch(M::kKp) * error + Batch(M::kKi) * integral - Batch(M::kKd) * ((v - v_prev) * Batch(kInvDt)) +
+    const Batch resistance =
+        xsimd::select(v > zero, Batch(M::kRolling) + Batch(M::kDrag) * v * v, zero);
+    const Batch u_raw = Batch(M::kKp) * error + Batch(M::kKi) * integral -
+                        Batch(M::kKd) * ((v - v_prev) * Batch(kInvDt)) +
                         resistance * Batch(kInvAccelMax);
     const Batch u = xsimd::clip(u_raw, -one, one);
-    const Batch integral_new = xsimd::select((xsimd::abs(u_raw) < one) & (xsimd::abs(error) < Batch(M::kIntegralBand)),
-                                             integral + error * Batch(M::kDt), integral);
-    const Batch accel = xsimd::select(u > zero, u * Batch(M::kAccelMax), u * Batch(M::kBrakeMax)) - resistance;
+    const Batch integral_new =
+        xsimd::select((xsimd::abs(u_raw) < one) & (xsimd::abs(error) < Batch(M::kIntegralBand)),
+                      integral + error * Batch(M::kDt), integral);
+    const Batch accel =
+        xsimd::select(u > zero, u * Batch(M::kAccelMax), u * Batch(M::kBrakeMax)) - resistance;
     const Batch v_new = xsimd::max(zero, v + accel * Batch(M::kDt));
 
     // Motion along the arc of constant steer for the step's mean speed; past the tyres' grip
@@ -399,8 +449,9 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
     const Batch grip = Batch(M::kLateralAccelMax) / xsimd::max(v_mean * v_mean, Batch(1e-6f));
     const Batch curvature = xsimd::clip(xsimd::tan(steer_new) * Batch(kInvWheelbase), -grip, grip);
     const Batch half = (ds * curvature) * Batch(0.5f);
-    const Batch sinc = xsimd::select(xsimd::abs(half) < Batch(1e-3f), one - half * half * Batch(1.0f / 6.0f),
-                                     xsimd::sin(half) / half);
+    const Batch sinc =
+        xsimd::select(xsimd::abs(half) < Batch(1e-3f), one - half * half * Batch(1.0f / 6.0f),
+                      xsimd::sin(half) / half);
     const Batch chord = ds * sinc, dir = yaw + half;
     Batch x_new = x + chord * xsimd::cos(dir), y_new = y + chord * xsimd::sin(dir);
     Batch yaw_new = yaw + (half + half);
@@ -408,8 +459,9 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
 
     // A NaN action or a non-finite result keeps the car where it was.
     const Batch big(1e30f);
-    const Mask ok = (a0 == a0) & (a1 == a1) & (xsimd::abs(x_new) < big) & (xsimd::abs(y_new) < big) &
-                    (xsimd::abs(yaw_new) < big) & (v_new < big);
+    const Mask ok = (a0 == a0) & (a1 == a1) & (xsimd::abs(x_new) < big) &
+                    (xsimd::abs(y_new) < big) & (xsimd::abs(yaw_new) < big) & (v_new < big) &
+                    (xsimd::abs(integral_new) < big) & (xsimd::abs(steer_new) < big);
     x_new = xsimd::select(ok, x_new, x);
     y_new = xsimd::select(ok, y_new, y);
     yaw_new = xsimd::select(ok, yaw_new, yaw);
@@ -421,10 +473,12 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
 
     // Rewards, episode ends and per-episode metrics.
     const Batch steps = simd::load(s_.steps.data + i) + one;
-    const Batch reward = xsimd::select(ok, speed - Batch(config_.lateral_cost) * xsimd::abs(t.lateral), zero);
+    const Batch reward =
+        xsimd::select(ok, speed - Batch(config_.lateral_cost) * xsimd::abs(t.lateral), zero);
     const Batch ret = simd::load(s_.ret.data + i) + reward;
     const Batch speed_sum = simd::load(s_.speed_sum.data + i) + xsimd::select(ok, speed, zero);
-    const Batch speed_sq = simd::load(s_.speed_sq.data + i) + xsimd::select(ok, speed * speed, zero);
+    const Batch speed_sq =
+        simd::load(s_.speed_sq.data + i) + xsimd::select(ok, speed * speed, zero);
     const Mask off_route = xsimd::abs(t.lateral) > Batch(config_.max_deviation);
     const Mask terminated = ok & (t.off_road | off_route | t.at_goal);
     const Mask timeout = steps >= gather(w.route_timeout_steps, to_index(route));
@@ -441,7 +495,8 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
     simd::store(out.episode_length.data + i, steps);
     const Batch mean = speed_sum / steps;
     simd::store(out.metrics.row(kAvgSpeed) + i, mean);
-    simd::store(out.metrics.row(kSpeedStd) + i, xsimd::sqrt(xsimd::max(zero, speed_sq / steps - mean * mean)));
+    simd::store(out.metrics.row(kSpeedStd) + i,
+                xsimd::sqrt(xsimd::max(zero, speed_sq / steps - mean * mean)));
     simd::store(out.metrics.row(kCompletion) + i,
                 xsimd::clip(t.progress / gather(w.route_length, to_index(route)), zero, one));
     simd::store(out.metrics.row(kOffRoad) + i, xsimd::select(ok & t.off_road, one, zero));
@@ -452,8 +507,19 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
     simd::store(ended_.hx.data + i, t.hx);
     simd::store(ended_.hy.data + i, t.hy);
 
-    Batch state[13] = {x_new, y_new, yaw_new, speed, xsimd::select(ok, v, v_prev), steer_out,
-                       xsimd::select(ok, integral_new, integral), route, waypoint, steps, ret, speed_sum, speed_sq};
+    Batch state[13] = {x_new,
+                       y_new,
+                       yaw_new,
+                       speed,
+                       xsimd::select(ok, v, v_prev),
+                       steer_out,
+                       xsimd::select(ok, integral_new, integral),
+                       route,
+                       waypoint,
+                       steps,
+                       ret,
+                       speed_sum,
+                       speed_sq};
     Track now = t;
     if (xsimd::any(done)) {
       // Next episodes: a new route, the car at its start, at rest.
@@ -462,13 +528,27 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
         next_route = route + one;
         next_route = xsimd::select(next_route >= Batch(routes), zero, next_route);
       } else {
-        const auto block = simd::draw_block(rng_, static_cast<uint32_t>(i), {kPurposeCarRoute, next_steps}, 0);
-        next_route = xsimd::min(xsimd::floor(simd::unit_closed_open(block.w[0]) * Batch(routes)), Batch(routes - 1.0f));
+        const auto block =
+            simd::draw_block(rng_, static_cast<uint32_t>(i), {kPurposeCarRoute, next_steps}, 0);
+        next_route = xsimd::min(xsimd::floor(simd::unit_closed_open(block.w[0]) * Batch(routes)),
+                                Batch(routes - 1.0f));
       }
       const BatchI r = to_index(next_route);
-      const Batch fresh[13] = {gather(w.route_rear_x, r), gather(w.route_rear_y, r), gather(w.route_yaw, r),
-                               zero, zero, zero, zero, next_route, zero, zero, zero, zero, zero};
-      for (int k = 0; k < 13; ++k) state[k] = xsimd::select(done, fresh[k], state[k]);
+      const Batch fresh[13] = {gather(w.route_rear_x, r),
+                               gather(w.route_rear_y, r),
+                               gather(w.route_yaw, r),
+                               zero,
+                               zero,
+                               zero,
+                               zero,
+                               next_route,
+                               zero,
+                               zero,
+                               zero,
+                               zero,
+                               zero};
+      for (int k = 0; k < 13; ++k)
+        state[k] = xsimd::select(done, fresh[k], state[k]);
       Batch start_waypoint = state[8];
       const Track begun = track(w, state[0], state[1], state[2], state[7], start_waypoint);
       state[8] = xsimd::select(done, start_waypoint, state[8]);
@@ -485,28 +565,33 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
     simd::store(now_.y.data + i, now.cy);
     simd::store(now_.hx.data + i, now.hx);
     simd::store(now_.hy.data + i, now.hy);
-    simd::MatView* fields[13] = {&s_.rear_x, &s_.rear_y, &s_.yaw, &s_.speed, &s_.prev_speed, &s_.steer,
-                                 &s_.pid_integral, &s_.route, &s_.waypoint, &s_.steps, &s_.ret,
-                                 &s_.speed_sum, &s_.speed_sq};
-    for (int k = 0; k < 13; ++k) simd::store(fields[k]->data + i, state[k]);
+    simd::MatView* fields[13] = {&s_.rear_x,     &s_.rear_y, &s_.yaw,          &s_.speed,
+                                 &s_.prev_speed, &s_.steer,  &s_.pid_integral, &s_.route,
+                                 &s_.waypoint,   &s_.steps,  &s_.ret,          &s_.speed_sum,
+                                 &s_.speed_sq};
+    for (int k = 0; k < 13; ++k)
+      simd::store(fields[k]->data + i, state[k]);
 
     if (!xsimd::all(ok)) {
       alignas(simd::kAlignBytes) float bad[simd::kLanes];
       simd::store(bad, xsimd::select(ok, zero, one));
-      for (std::size_t l = 0; l < simd::kLanes && i + l < n; ++l) chunk_faults += bad[l] != 0.0f;
+      for (std::size_t l = 0; l < simd::kLanes && i + l < n; ++l)
+        chunk_faults += bad[l] != 0.0f;
     }
   }
   faults = chunk_faults;
   if (config_.rays == 0) return;
   cast_rays(now_, out.obs, begin, end);
   for (std::size_t j = 0; j < config_.rays; ++j)
-    std::copy(out.obs.row(kObsBase + j) + begin, out.obs.row(kObsBase + j) + end, out.final_obs.row(kObsBase + j) + begin);
+    std::copy(out.obs.row(kObsBase + j) + begin, out.obs.row(kObsBase + j) + end,
+              out.final_obs.row(kObsBase + j) + begin);
   cast_rays(ended_, out.final_obs, begin, end);
 }
 
 // The rays of cars [begin, end) from `from` into rows kObsBase.. of obs, 16 cars a packet.
 // from = ended_: only the cars whose episode ended this step.
-void Car::cast_rays(const RayOrigins& from, simd::MatView obs, std::size_t begin, std::size_t end) const {
+void Car::cast_rays(const RayOrigins& from, simd::MatView obs, std::size_t begin,
+                    std::size_t end) const {
   const CarWorld& w = *world_;
   const bool only_ended = &from == &ended_;
   const float range = config_.ray_range, inv_range = 1.0f / range;
@@ -540,12 +625,18 @@ void Car::cast_rays(const RayOrigins& from, simd::MatView obs, std::size_t begin
 
 std::vector<StateArray> Car::state() {
   auto whole = [](simd::MatView v) { return std::span<float>(v.data, v.rows * v.ld); };
-  return {{"rear_x", whole(s_.rear_x)},       {"rear_y", whole(s_.rear_y)},
-          {"yaw", whole(s_.yaw)},             {"speed", whole(s_.speed)},
-          {"prev_speed", whole(s_.prev_speed)}, {"steer", whole(s_.steer)},
-          {"pid_integral", whole(s_.pid_integral)}, {"route", whole(s_.route)},
-          {"waypoint", whole(s_.waypoint)},   {"steps", whole(s_.steps)},
-          {"return", whole(s_.ret)},          {"speed_sum", whole(s_.speed_sum)},
+  return {{"rear_x", whole(s_.rear_x)},
+          {"rear_y", whole(s_.rear_y)},
+          {"yaw", whole(s_.yaw)},
+          {"speed", whole(s_.speed)},
+          {"prev_speed", whole(s_.prev_speed)},
+          {"steer", whole(s_.steer)},
+          {"pid_integral", whole(s_.pid_integral)},
+          {"route", whole(s_.route)},
+          {"waypoint", whole(s_.waypoint)},
+          {"steps", whole(s_.steps)},
+          {"return", whole(s_.ret)},
+          {"speed_sum", whole(s_.speed_sum)},
           {"speed_sq", whole(s_.speed_sq)},
           {"steps_taken", std::span<uint64_t>(&steps_taken_, 1)},
           {"seed", std::span<uint64_t>(&seed_, 1)},
@@ -564,7 +655,8 @@ void CarReference::begin_episode(std::size_t i, bool first) {
   Agent& a = agents_[i];
   float route;
   if (config_.order == RouteOrder::kCyclic)
-    route = first ? static_cast<float>(i % routes) : (a.route + 1.0f >= static_cast<float>(routes) ? 0.0f : a.route + 1.0f);
+    route = first ? static_cast<float>(i % routes)
+                  : (a.route + 1.0f >= static_cast<float>(routes) ? 0.0f : a.route + 1.0f);
   else
     route = route_draw(rng_, i, first ? 0 : steps_taken_ + 1, routes);
   const auto k = static_cast<std::size_t>(route);
@@ -596,10 +688,12 @@ void CarReference::observe(Agent& a, float* obs, float& lateral, float& progress
   }
   const float seg = std::sqrt(len2);
   lateral = (ex * (cy - ay) - ey * (cx - ax)) / seg;
-  progress = w.waypoint_s[static_cast<std::size_t>(begin + a.waypoint)] + std::clamp(along / len2, 0.0f, 1.0f) * seg;
+  progress = w.waypoint_s[static_cast<std::size_t>(begin + a.waypoint)] +
+             std::clamp(along / len2, 0.0f, 1.0f) * seg;
   float sum_near = 0.0f, sum_far = 0.0f;
   for (int j = 1; j <= 10; ++j) {
-    const auto iw = static_cast<std::size_t>(begin + std::min(a.waypoint + static_cast<float>(j), last));
+    const auto iw =
+        static_cast<std::size_t>(begin + std::min(a.waypoint + static_cast<float>(j), last));
     const float dx = w.waypoint_x[iw] - cx, dy = w.waypoint_y[iw] - cy;
     (j <= 5 ? sum_near : sum_far) += vatan2(hx * dy - hy * dx, hx * dx + hy * dy);
   }
@@ -615,8 +709,10 @@ void CarReference::observe(Agent& a, float* obs, float& lateral, float& progress
   obs[4] = a.steer * (1.0f / M::kSteerMax);
   const maps::DenormalsZeroScope denormals_zero;
   for (std::size_t j = 0; j < config_.rays; ++j) {
-    const float dx = hx * w.ray_cos[j] - hy * w.ray_sin[j], dy = hy * w.ray_cos[j] + hx * w.ray_sin[j];
-    obs[kObsBase + j] = w.curbs->cast(cx, cy, dx, dy, config_.ray_range) * (1.0f / config_.ray_range);
+    const float dx = hx * w.ray_cos[j] - hy * w.ray_sin[j],
+                dy = hy * w.ray_cos[j] + hx * w.ray_sin[j];
+    obs[kObsBase + j] =
+        w.curbs->cast(cx, cy, dx, dy, config_.ray_range) * (1.0f / config_.ray_range);
   }
 }
 
@@ -647,10 +743,12 @@ void CarReference::step(const std::vector<std::array<float, 2>>& actions, std::v
     s.final_obs.assign(obs_dim, 0.0f);
     s.metrics.assign(kMetrics, 0.0f);
     const float a0 = actions[i][0], a1 = actions[i][1];
-    const VehicleState n = vehicle_step({a.rear_x, a.rear_y, a.yaw, a.speed, a.prev_speed, a.steer, a.pid_integral},
-                                        a0, a1, config_.speed_at_zero);
+    const VehicleState n =
+        vehicle_step({a.rear_x, a.rear_y, a.yaw, a.speed, a.prev_speed, a.steer, a.pid_integral},
+                     a0, a1, config_.speed_at_zero);
     const bool ok = !std::isnan(a0) && !std::isnan(a1) && std::abs(n.rear_x) < 1e30f &&
-                    std::abs(n.rear_y) < 1e30f && std::abs(n.yaw) < 1e30f && n.speed < 1e30f;
+                    std::abs(n.rear_y) < 1e30f && std::abs(n.yaw) < 1e30f && n.speed < 1e30f &&
+                    std::abs(n.pid_integral) < 1e30f && std::abs(n.steer) < 1e30f;
     if (ok) {
       a.rear_x = n.rear_x;
       a.rear_y = n.rear_y;
@@ -717,9 +815,11 @@ EnvEntry car_entry() {
   EnvEntry e;
   e.name = "car";
   auto text = [](std::string name, std::string value, std::string doc) {
-    return ParamSpec{std::move(name), ParamType::kString, std::move(value), std::move(doc), 0, 0, {}};
+    return ParamSpec{
+        std::move(name), ParamType::kString, std::move(value), std::move(doc), 0, 0, {}};
   };
-  auto number = [](std::string name, ParamType type, ParamValue value, std::string doc, double lo, double hi) {
+  auto number = [](std::string name, ParamType type, ParamValue value, std::string doc, double lo,
+                   double hi) {
     return ParamSpec{std::move(name), type, std::move(value), std::move(doc), lo, hi, {}};
   };
   e.params = {
@@ -727,13 +827,18 @@ EnvEntry car_entry() {
       text("routes", "train", "training routes: a split of the map's routes, or random"),
       text("eval_map", "town02", "map the policy is evaluated on"),
       text("eval_routes", "test", "evaluation routes, one episode per route"),
-      number("random_routes", ParamType::kInteger, int64_t{256}, "routes = random: spawn pairs planned once", 1, 100000),
-      number("rays", ParamType::kInteger, int64_t{0}, "lane rays to the curbs in the observation (0: the paper's MDP)", 0, 64),
-      number("ray_fov_deg", ParamType::kFloat, 180.0, "field of view of the rays (degrees)", 1e-3, 360),
+      number("random_routes", ParamType::kInteger, int64_t{256},
+             "routes = random: spawn pairs planned once", 1, 100000),
+      number("rays", ParamType::kInteger, int64_t{0},
+             "lane rays to the curbs in the observation (0: the paper's MDP)", 0, 64),
+      number("ray_fov_deg", ParamType::kFloat, 180.0, "field of view of the rays (degrees)", 1e-3,
+             360),
       number("ray_range", ParamType::kFloat, 20.0, "longest ray (m)", 1e-3, 1000),
       number("lateral_cost", ParamType::kFloat, 1.0, "c in the reward v - c |d|", 0, 1000),
-      number("speed_at_zero", ParamType::kFloat, 1.0, "speed (m/s) that the speed action 0 asks for", 0, 11.1),
-      number("max_deviation", ParamType::kFloat, 10.0, "distance from the route (m) that ends an episode", 1e-3, 1000),
+      number("speed_at_zero", ParamType::kFloat, 1.0,
+             "speed (m/s) that the speed action 0 asks for", 0, 11.1),
+      number("max_deviation", ParamType::kFloat, 10.0,
+             "distance from the route (m) that ends an episode", 1e-3, 1000),
   };
   e.make = [](std::size_t n, const EnvParams& p, EnvRole role) -> std::unique_ptr<BatchEnv> {
     return std::make_unique<Car>(car_config(n, p, role));

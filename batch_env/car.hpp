@@ -53,24 +53,24 @@ namespace mas::env {
 
 // The vehicle and its controllers: a Lincoln MKZ 2017 (CARLA's lincoln.mkz_2017).
 struct CarModel {
-  static constexpr float kDt = 0.1f;             // s per step
-  static constexpr float kWheelbase = 2.871f;    // m
-  static constexpr float kLength = 4.902f;       // m, body; centred on the wheelbase's middle
-  static constexpr float kWidth = 2.128f;        // m
-  static constexpr float kSteerMax = 0.61086524f;  // rad (35 degrees) at the front wheels
-  static constexpr float kSteerRate = 1.0f;      // rad/s
+  static constexpr float kDt = 0.1f;                // s per step
+  static constexpr float kWheelbase = 2.871f;       // m
+  static constexpr float kLength = 4.902f;          // m, body; centred on the wheelbase's middle
+  static constexpr float kWidth = 2.128f;           // m
+  static constexpr float kSteerMax = 0.61086524f;   // rad (35 degrees) at the front wheels
+  static constexpr float kSteerRate = 1.0f;         // rad/s
   static constexpr float kSpeedMax = 40.0f / 3.6f;  // m/s
-  static constexpr float kAccelMax = 3.5f;       // m/s^2 at full throttle
-  static constexpr float kBrakeMax = 8.0f;       // m/s^2 at full brake
-  static constexpr float kLateralAccelMax = 8.0f;  // m/s^2: the tyres' grip (about 0.8 g)
-  static constexpr float kRolling = 0.1f;        // m/s^2 while moving
-  static constexpr float kDrag = 0.0005f;        // 1/m: air resistance kDrag * v^2
-  static constexpr float kKp = 1.0f;             // per m/s of speed error
-  static constexpr float kKi = 0.3f;             // per m of integrated error
-  static constexpr float kKd = 0.05f;            // per m/s^2, on the measured speed
-  static constexpr float kIntegralBand = 0.5f;   // m/s: the integral runs only this close
-  static constexpr float kGoalRadius = 2.0f;     // m (NoCrash)
-  static constexpr int kMaxAdvance = 4;          // route segments passed per step, at most
+  static constexpr float kAccelMax = 3.5f;          // m/s^2 at full throttle
+  static constexpr float kBrakeMax = 8.0f;          // m/s^2 at full brake
+  static constexpr float kLateralAccelMax = 8.0f;   // m/s^2: the tyres' grip (about 0.8 g)
+  static constexpr float kRolling = 0.1f;           // m/s^2 while moving
+  static constexpr float kDrag = 0.0005f;           // 1/m: air resistance kDrag * v^2
+  static constexpr float kKp = 1.0f;                // per m/s of speed error
+  static constexpr float kKi = 0.3f;                // per m of integrated error
+  static constexpr float kKd = 0.05f;               // per m/s^2, on the measured speed
+  static constexpr float kIntegralBand = 0.5f;      // m/s: the integral runs only this close
+  static constexpr float kGoalRadius = 2.0f;        // m (NoCrash)
+  static constexpr int kMaxAdvance = 4;             // route segments passed per step, at most
 };
 
 // The vehicle alone: one step of its controllers and its motion (what the scalar reference
@@ -90,17 +90,17 @@ enum class RouteOrder { kRandom, kCyclic };
 
 struct CarConfig {
   std::size_t num_agents = 64;
-  std::string map = "town01";       // a map of maps/data, or a path to a map file
-  std::string routes = "train";     // a split of the map's routes, or "random"
+  std::string map = "town01";    // a map of maps/data, or a path to a map file
+  std::string routes = "train";  // a split of the map's routes, or "random"
   RouteOrder order = RouteOrder::kRandom;
   std::size_t random_routes = 256;  // routes = "random": spawn pairs planned at construction
   uint64_t random_routes_seed = 1;
   std::size_t rays = 0;
   float ray_fov_deg = 180.0f;
-  float ray_range = 20.0f;     // m
-  float lateral_cost = 1.0f;   // c in the reward v - c |d|
-  float speed_at_zero = 1.0f;  // m/s that speed action 0 asks for
-  float max_deviation = 10.0f; // m from the route before the episode ends as off_route
+  float ray_range = 20.0f;      // m
+  float lateral_cost = 1.0f;    // c in the reward v - c |d|
+  float speed_at_zero = 1.0f;   // m/s that speed action 0 asks for
+  float max_deviation = 10.0f;  // m from the route before the episode ends as off_route
 
   // Throws std::invalid_argument naming the offending field and value.
   void validate() const;
@@ -117,15 +117,15 @@ struct CarWorld {
   maps::RoadMask mask;
   std::unique_ptr<maps::CurbScene> curbs;
   // Route table, one entry per route, as floats for gathers (all exact integers < 2^24).
-  std::vector<float> route_begin;          // (routes) index of the first waypoint
-  std::vector<float> route_last;           // (routes) waypoints - 1
-  std::vector<float> route_length;         // (routes) m
-  std::vector<float> route_timeout_steps;  // (routes) ceil(timeout_s / dt)
-  std::vector<float> route_goal_x, route_goal_y;        // (routes) the last waypoint
-  std::vector<float> route_rear_x, route_rear_y;        // (routes) start: rear axle
-  std::vector<float> route_yaw;                         // (routes) start: heading
+  std::vector<float> route_begin;                         // (routes) index of the first waypoint
+  std::vector<float> route_last;                          // (routes) waypoints - 1
+  std::vector<float> route_length;                        // (routes) m
+  std::vector<float> route_timeout_steps;                 // (routes) ceil(timeout_s / dt)
+  std::vector<float> route_goal_x, route_goal_y;          // (routes) the last waypoint
+  std::vector<float> route_rear_x, route_rear_y;          // (routes) start: rear axle
+  std::vector<float> route_yaw;                           // (routes) start: heading
   std::vector<float> waypoint_x, waypoint_y, waypoint_s;  // (all waypoints) s = m from the start
-  std::vector<float> ray_cos, ray_sin;                  // (rays) direction relative to heading
+  std::vector<float> ray_cos, ray_sin;                    // (rays) direction relative to heading
   std::size_t max_episode_steps = 0;
 };
 
@@ -186,7 +186,8 @@ class Car final : public BatchEnv {
                   uint64_t& faults);
   // out.obs of the cars [begin, end) from their state; begin a multiple of 16.
   void observe_range(StepOutput& out, std::size_t begin, std::size_t end);
-  void cast_rays(const RayOrigins& from, simd::MatView obs, std::size_t begin, std::size_t end) const;
+  void cast_rays(const RayOrigins& from, simd::MatView obs, std::size_t begin,
+                 std::size_t end) const;
 
   CarConfig config_;
   std::shared_ptr<const CarWorld> world_;
@@ -194,7 +195,7 @@ class Car final : public BatchEnv {
   simd::Arena arena_;
   State s_;
   RayOrigins now_, ended_;
-  simd::MatView ended_mask_;  // (1 x ld) 1 where the episode ended this step
+  simd::MatView ended_mask_;            // (1 x ld) 1 where the episode ended this step
   std::vector<uint64_t> chunk_faults_;  // (chunks)
   simd::Rng rng_;
   uint64_t steps_taken_ = 0;  // batched steps since reset

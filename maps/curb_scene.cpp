@@ -12,14 +12,15 @@ namespace mas::maps {
 
 namespace {
 
-constexpr unsigned int kFlushZero = 0x8000;       // MXCSR bit 15
-constexpr unsigned int kDenormalsZero = 0x0040;   // MXCSR bit 6
-constexpr double kCurbOverlap = 2e-4;             // m, past both ends of a segment
+constexpr unsigned int kFlushZero = 0x8000;      // MXCSR bit 15
+constexpr unsigned int kDenormalsZero = 0x0040;  // MXCSR bit 6
+constexpr double kCurbOverlap = 2e-4;            // m, past both ends of a segment
 
 void check(RTCDevice device, const char* what) {
   const RTCError error = rtcGetDeviceError(device);
   if (error != RTC_ERROR_NONE)
-    throw std::runtime_error(fmt::format("embree: {} failed (error {})", what, static_cast<int>(error)));
+    throw std::runtime_error(
+        fmt::format("embree: {} failed (error {})", what, static_cast<int>(error)));
 }
 
 }  // namespace
@@ -27,7 +28,9 @@ void check(RTCDevice device, const char* what) {
 DenormalsZeroScope::DenormalsZeroScope() : saved_(_mm_getcsr()) {
   _mm_setcsr(saved_ | kFlushZero | kDenormalsZero);
 }
-DenormalsZeroScope::~DenormalsZeroScope() { _mm_setcsr(saved_); }
+DenormalsZeroScope::~DenormalsZeroScope() {
+  _mm_setcsr(saved_);
+}
 
 CurbScene::CurbScene(const std::vector<Segment>& curbs) {
   if (curbs.empty()) throw std::invalid_argument("CurbScene: no curb segments");
@@ -52,11 +55,15 @@ CurbScene::CurbScene(const std::vector<Segment>& curbs) {
       // watertight along an edge two quads share, and rays would slip through the joints.
       const Segment& s = curbs[q];
       const double len = std::hypot(s.b.x - s.a.x, s.b.y - s.a.y);
-      const double ux = (s.b.x - s.a.x) / len * kCurbOverlap, uy = (s.b.y - s.a.y) / len * kCurbOverlap;
-      const float ax = float(s.a.x - ux), ay = float(s.a.y - uy), bx = float(s.b.x + ux), by = float(s.b.y + uy);
-      const float corners[4][3] = {{ax, ay, 0.0f}, {bx, by, 0.0f}, {bx, by, kCurbHeight}, {ax, ay, kCurbHeight}};
+      const double ux = (s.b.x - s.a.x) / len * kCurbOverlap,
+                   uy = (s.b.y - s.a.y) / len * kCurbOverlap;
+      const float ax = float(s.a.x - ux), ay = float(s.a.y - uy), bx = float(s.b.x + ux),
+                  by = float(s.b.y + uy);
+      const float corners[4][3] = {
+          {ax, ay, 0.0f}, {bx, by, 0.0f}, {bx, by, kCurbHeight}, {ax, ay, kCurbHeight}};
       for (int v = 0; v < 4; ++v) {
-        for (int k = 0; k < 3; ++k) vertices[(4 * q + v) * 3 + k] = corners[v][k];
+        for (int k = 0; k < 3; ++k)
+          vertices[(4 * q + v) * 3 + k] = corners[v][k];
         indices[4 * q + v] = static_cast<unsigned int>(4 * q + v);
       }
     }
@@ -136,7 +143,8 @@ void RayPacket16::cast(const float* dx, const float* dy, float* dist) {
   }
   rtcIntersect16(valid_, scene_, &context_, &rh_);
   for (int k = 0; k < 16; ++k)
-    if (valid_[k] == -1) dist[k] = rh_.hit.geomID[k] == RTC_INVALID_GEOMETRY_ID ? range_ : rh_.ray.tfar[k];
+    if (valid_[k] == -1)
+      dist[k] = rh_.hit.geomID[k] == RTC_INVALID_GEOMETRY_ID ? range_ : rh_.ray.tfar[k];
 }
 
 }  // namespace mas::maps

@@ -38,7 +38,8 @@ class CurbScene;
 // rewrites only the directions and the ray lengths. The caller holds a DenormalsZeroScope.
 class RayPacket16 {
  public:
-  RayPacket16(const CurbScene& scene, const int* valid, const float* x, const float* y, float range);
+  RayPacket16(const CurbScene& scene, const int* valid, const float* x, const float* y,
+              float range);
   // dist[k] = distance to the first curb along (dx[k], dy[k]), or range; active lanes only.
   void cast(const float* dx, const float* dy, float* dist);
 

@@ -15,10 +15,18 @@ namespace {
 
 constexpr double kPi = std::numbers::pi;
 
-Vec2 unit(double heading) { return {std::cos(heading), std::sin(heading)}; }
-double dot(Vec2 a, Vec2 b) { return a.x * b.x + a.y * b.y; }
-double cross(Vec2 a, Vec2 b) { return a.x * b.y - a.y * b.x; }
-Vec2 sub(Vec2 a, Vec2 b) { return {a.x - b.x, a.y - b.y}; }
+Vec2 unit(double heading) {
+  return {std::cos(heading), std::sin(heading)};
+}
+double dot(Vec2 a, Vec2 b) {
+  return a.x * b.x + a.y * b.y;
+}
+double cross(Vec2 a, Vec2 b) {
+  return a.x * b.y - a.y * b.x;
+}
+Vec2 sub(Vec2 a, Vec2 b) {
+  return {a.x - b.x, a.y - b.y};
+}
 
 // A part [s0, s1] of a piece, as a route is made of.
 struct Span {
@@ -33,10 +41,13 @@ double wrap_angle(double a) {
   return a <= -kPi ? a + 2.0 * kPi : a;
 }
 
-double nocrash_timeout_s(double length_m) { return length_m / 1000.0 / 5.0 * 3600.0 + 20.0; }
+double nocrash_timeout_s(double length_m) {
+  return length_m / 1000.0 / 5.0 * 3600.0 + 20.0;
+}
 
 Vec2 Piece::point(double s) const {
-  if (std::abs(curvature) < 1e-12) return {start.x + s * std::cos(heading), start.y + s * std::sin(heading)};
+  if (std::abs(curvature) < 1e-12)
+    return {start.x + s * std::cos(heading), start.y + s * std::sin(heading)};
   const double h1 = heading + curvature * s;
   return {start.x + (std::sin(h1) - std::sin(heading)) / curvature,
           start.y - (std::cos(h1) - std::cos(heading)) / curvature};
@@ -55,17 +66,21 @@ LaneGraph::LaneGraph(const RoadMap& map) : map_(map) {
       lane.road = k;
       lane.from = from;
       lane.to = to;
-      lane.piece.start = {p0.x + setback * u.x + offset * right.x, p0.y + setback * u.y + offset * right.y};
+      lane.piece.start = {p0.x + setback * u.x + offset * right.x,
+                          p0.y + setback * u.y + offset * right.y};
       lane.piece.heading = std::atan2(u.y, u.x);
       lane.piece.length = length - 2.0 * setback;
       lanes_.push_back(lane);
     }
   }
   from_.resize(lanes_.size());
+  std::vector<std::vector<std::size_t>> leaving(map_.nodes.size());  // lanes starting at a node
+  for (std::size_t l = 0; l < lanes_.size(); ++l)
+    leaving[lanes_[l].from].push_back(l);
   for (std::size_t in = 0; in < lanes_.size(); ++in) {
-    for (std::size_t out = 0; out < lanes_.size(); ++out) {
+    for (std::size_t out : leaving[lanes_[in].to]) {
       const Lane &li = lanes_[in], &lo = lanes_[out];
-      if (lo.from != li.to || lo.road == li.road) continue;  // not adjacent, or a U-turn
+      if (lo.road == li.road) continue;  // a U-turn
       const Vec2 di = unit(li.piece.heading), d_out = unit(lo.piece.heading);
       Movement m;
       m.node = li.to;
@@ -90,6 +105,18 @@ LaneGraph::LaneGraph(const RoadMap& map) : map_(map) {
       movements_.push_back(m);
     }
   }
+  for (std::size_t i = 0; i < map_.spawn_points.size(); ++i) {
+    const Pose& p = map_.spawn_points[i];
+    const LanePosition at = snap(p);
+    const double length = lanes_[at.lane].piece.length;
+    const double beyond = at.s < 0 ? -at.s : at.s > length ? at.s - length : 0.0;
+    if (std::hypot(beyond, at.lateral) > map_.lane_width)
+      throw std::invalid_argument(
+          fmt::format("{}: spawn_points[{}]: ({:.2f}, {:.2f}) is {:.2f} m from the nearest lane "
+                      "heading its way (at most "
+                      "lane_width {} m)",
+                      map_.name, i, p.x, p.y, std::hypot(beyond, at.lateral), map_.lane_width));
+  }
 }
 
 LanePosition LaneGraph::snap(const Pose& pose) const {
@@ -109,13 +136,15 @@ LanePosition LaneGraph::snap(const Pose& pose) const {
     }
   }
   if (!std::isfinite(best_distance))
-    throw std::invalid_argument(fmt::format("{}: no lane heads along the pose ({:.2f}, {:.2f}, {:.1f} deg)",
-                                            map_.name, pose.x, pose.y, pose.yaw * 180.0 / kPi));
+    throw std::invalid_argument(
+        fmt::format("{}: no lane heads along the pose ({:.2f}, {:.2f}, {:.1f} deg)", map_.name,
+                    pose.x, pose.y, pose.yaw * 180.0 / kPi));
   return best;
 }
 
 Route LaneGraph::plan(const Pose& start, const Pose& goal, double spacing) const {
-  if (!(spacing > 0.0)) throw std::invalid_argument(fmt::format("waypoint spacing must be positive, got {}", spacing));
+  if (!(spacing > 0.0))
+    throw std::invalid_argument(fmt::format("waypoint spacing must be positive, got {}", spacing));
   const LanePosition a = snap(start), b = snap(goal);
   const double s0 = std::clamp(a.s, 0.0, lanes_[a.lane].piece.length);
   const double s1 = std::clamp(b.s, 0.0, lanes_[b.lane].piece.length);
@@ -131,8 +160,8 @@ Route LaneGraph::plan(const Pose& start, const Pose& goal, double spacing) const
     // left at its end; it is a target again only by driving round a loop.
     const double inf = std::numeric_limits<double>::infinity();
     std::vector<double> cost(lanes_.size(), inf);
-    std::vector<std::size_t> via(lanes_.size(), 0);     // movement that reached lane l
-    std::vector<char> from_start(lanes_.size(), 0);     // ...straight from the start lane
+    std::vector<std::size_t> via(lanes_.size(), 0);  // movement that reached lane l
+    std::vector<char> from_start(lanes_.size(), 0);  // ...straight from the start lane
     using Item = std::pair<double, std::size_t>;
     std::priority_queue<Item, std::vector<Item>, std::greater<>> queue;
     const double leave = lanes_[a.lane].piece.length - s0;
@@ -163,7 +192,8 @@ Route LaneGraph::plan(const Pose& start, const Pose& goal, double spacing) const
       }
     }
     if (!std::isfinite(cost[b.lane]))
-      throw std::invalid_argument(fmt::format("{}: no legal route from lane {} to lane {}", map_.name, a.lane, b.lane));
+      throw std::invalid_argument(
+          fmt::format("{}: no legal route from lane {} to lane {}", map_.name, a.lane, b.lane));
     std::vector<std::size_t> moves;
     for (std::size_t l = b.lane;;) {
       moves.push_back(via[l]);
@@ -182,10 +212,12 @@ Route LaneGraph::plan(const Pose& start, const Pose& goal, double spacing) const
       spans.push_back({&next, 0.0, k + 1 == moves.size() ? s1 : next.length});
     }
   }
-  for (const Span& sp : spans) route.length += sp.s1 - sp.s0;
+  for (const Span& sp : spans)
+    route.length += sp.s1 - sp.s0;
   route.timeout_s = nocrash_timeout_s(route.length);
 
-  const auto segments = static_cast<std::size_t>(std::max(1.0, std::ceil(route.length / spacing - 1e-9)));
+  const auto segments =
+      static_cast<std::size_t>(std::max(1.0, std::ceil(route.length / spacing - 1e-9)));
   const double step = route.length / static_cast<double>(segments);
   std::size_t k = 0;
   double done = 0.0;  // arclength of the spans before spans[k]
@@ -204,8 +236,8 @@ Route LaneGraph::plan(const Pose& start, const Pose& goal, double spacing) const
 
 Route LaneGraph::plan_spawns(std::size_t start, std::size_t goal, double spacing) const {
   if (start >= map_.spawn_points.size() || goal >= map_.spawn_points.size())
-    throw std::invalid_argument(fmt::format("{}: spawn points {} and {} (the map has {})", map_.name, start,
-                                            goal, map_.spawn_points.size()));
+    throw std::invalid_argument(fmt::format("{}: spawn points {} and {} (the map has {})",
+                                            map_.name, start, goal, map_.spawn_points.size()));
   Route r = plan(map_.spawn_points[start], map_.spawn_points[goal], spacing);
   r.start = start;
   r.goal = goal;

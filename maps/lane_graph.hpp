@@ -56,12 +56,12 @@ struct LanePosition {
 
 struct Route {
   std::string name;
-  std::size_t start = 0, goal = 0;  // spawn-point ids (when planned from spawn points)
-  Pose start_pose, goal_pose;       // the poses as given
-  std::vector<Vec2> waypoints;      // (n) along the lane centres, equally spaced, ends included
-  std::vector<double> waypoint_s;   // (n) arclength of each waypoint from the start
-  double length = 0;                // m, start to goal along the lanes
-  double timeout_s = 0;             // NoCrash: the time to drive it at 5 km/h, plus 20 s
+  std::size_t start = 0, goal = 0;     // spawn-point ids (when planned from spawn points)
+  Pose start_pose, goal_pose;          // the poses as given
+  std::vector<Vec2> waypoints;         // (n) along the lane centres, equally spaced, ends included
+  std::vector<double> waypoint_s;      // (n) arclength of each waypoint from the start
+  double length = 0;                   // m, start to goal along the lanes
+  double timeout_s = 0;                // NoCrash: the time to drive it at 5 km/h, plus 20 s
   std::vector<std::size_t> lanes;      // lanes driven, in order
   std::vector<std::size_t> movements;  // movements taken, in order: lanes[k] -> lanes[k + 1]
 };

@@ -1,5 +1,7 @@
 #include "maps/road_geometry.hpp"
 
+#include <fmt/core.h>
+
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -35,8 +37,8 @@ struct Box {
 
 // A quarter disc of sidewalk at a junction corner: inside the circle and beyond both curbs.
 struct Corner {
-  Vec2 centre;     // the junction square's corner
-  Vec2 d1, d2;     // the two arms' directions
+  Vec2 centre;  // the junction square's corner
+  Vec2 d1, d2;  // the two arms' directions
   Vec2 node;
   double radius;
   bool contains(Vec2 p, double curb) const {
@@ -135,7 +137,8 @@ std::vector<Segment> curb_segments(const RoadMap& m, int arc_chords) {
 }
 
 RoadMask RoadMask::build(const RoadMap& m, double cell, double margin) {
-  if (!(cell > 0.0) || !(margin >= 0.0)) throw std::invalid_argument("RoadMask: cell must be > 0, margin >= 0");
+  if (!(cell > 0.0) || !(margin >= 0.0))
+    throw std::invalid_argument("RoadMask: cell must be > 0, margin >= 0");
   double x0 = m.nodes[0].x, x1 = x0, y0 = m.nodes[0].y, y1 = y0;
   for (const Vec2& p : m.nodes) {
     x0 = std::min(x0, p.x), x1 = std::max(x1, p.x);
@@ -146,11 +149,16 @@ RoadMask RoadMask::build(const RoadMap& m, double cell, double margin) {
   mask.origin_x = static_cast<float>(std::floor(x0 - pad));
   mask.origin_y = static_cast<float>(std::floor(y0 - pad));
   mask.inv_cell = static_cast<float>(1.0 / cell);
-  const double w = std::ceil((x1 + pad - mask.origin_x) / cell), h = std::ceil((y1 + pad - mask.origin_y) / cell);
-  if (w * h > 4e9) throw std::invalid_argument("RoadMask: the map needs more than 4e9 cells at this resolution");
+  const double w = std::ceil((x1 + pad - mask.origin_x) / cell),
+               h = std::ceil((y1 + pad - mask.origin_y) / cell);
+  // Cell indices are int32 and the lookup compares float cell coordinates with the size.
+  if (w * h >= 2147483648.0 || w >= 16777216.0 || h >= 16777216.0)
+    throw std::invalid_argument(fmt::format(
+        "RoadMask: {} needs {:.0f} x {:.0f} cells of {} m, more than 2^31", m.name, w, h, cell));
   mask.width = static_cast<int32_t>(w);
   mask.height = static_cast<int32_t>(h);
-  const std::size_t cells = static_cast<std::size_t>(mask.width) * static_cast<std::size_t>(mask.height);
+  const std::size_t cells =
+      static_cast<std::size_t>(mask.width) * static_cast<std::size_t>(mask.height);
   mask.words.assign((cells + 31) / 32, 0u);
   // A cell's centre as the lookup sees it: the float cell index, back to metres.
   auto centre = [&](int32_t ix, int32_t iy) {
@@ -165,8 +173,10 @@ RoadMask RoadMask::build(const RoadMap& m, double cell, double margin) {
       mask.words[i >> 5] &= ~(1u << (i & 31));
   };
   auto cells_of = [&](double lo, double hi, double origin, int32_t n) {
-    const auto a = static_cast<int32_t>(std::clamp(std::floor((lo - origin) / cell - 0.5), 0.0, double(n - 1)));
-    const auto b = static_cast<int32_t>(std::clamp(std::ceil((hi - origin) / cell - 0.5), 0.0, double(n - 1)));
+    const auto a = static_cast<int32_t>(
+        std::clamp(std::floor((lo - origin) / cell - 0.5), 0.0, double(n - 1)));
+    const auto b =
+        static_cast<int32_t>(std::clamp(std::ceil((hi - origin) / cell - 0.5), 0.0, double(n - 1)));
     return std::pair{a, b};
   };
   const Region g = region(m);
@@ -178,8 +188,10 @@ RoadMask RoadMask::build(const RoadMap& m, double cell, double margin) {
         if (b.contains(centre(ix, iy))) set(ix, iy, true);
   }
   for (const Corner& k : g.corners) {
-    const auto [ix0, ix1] = cells_of(k.centre.x - k.radius, k.centre.x + k.radius, mask.origin_x, mask.width);
-    const auto [iy0, iy1] = cells_of(k.centre.y - k.radius, k.centre.y + k.radius, mask.origin_y, mask.height);
+    const auto [ix0, ix1] =
+        cells_of(k.centre.x - k.radius, k.centre.x + k.radius, mask.origin_x, mask.width);
+    const auto [iy0, iy1] =
+        cells_of(k.centre.y - k.radius, k.centre.y + k.radius, mask.origin_y, mask.height);
     for (int32_t iy = iy0; iy <= iy1; ++iy)
       for (int32_t ix = ix0; ix <= ix1; ++ix)
         if (k.contains(centre(ix, iy), m.curb_offset)) set(ix, iy, false);

@@ -40,7 +40,8 @@ struct RoadMask {
   // computes the same float operations.
   int64_t cell_of(float x, float y) const {
     const float fx = (x - origin_x) * inv_cell, fy = (y - origin_y) * inv_cell;
-    if (!(fx >= 0.0f && fy >= 0.0f && fx < static_cast<float>(width) && fy < static_cast<float>(height)))
+    if (!(fx >= 0.0f && fy >= 0.0f && fx < static_cast<float>(width) &&
+          fy < static_cast<float>(height)))
       return -1;
     return static_cast<int64_t>(static_cast<int32_t>(fy)) * width + static_cast<int32_t>(fx);
   }

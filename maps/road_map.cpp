@@ -4,6 +4,7 @@
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <cstdlib>
 #include <fstream>
@@ -20,8 +21,8 @@ using json = nlohmann::json;
 
 constexpr std::size_t kMaxFileBytes = std::size_t{64} << 20;
 constexpr std::size_t kMaxDepth = 8;  // the format nests 4 deep
-constexpr std::size_t kMaxItems = 1000000;
-constexpr double kMaxCoordinate = 1e6;  // m
+constexpr std::size_t kMaxItems = 100000;
+constexpr double kMaxCoordinate = 1e5;  // m: float car states keep about 1 cm there
 
 class Reader {
  public:
@@ -55,10 +56,16 @@ class Reader {
     return static_cast<std::size_t>(i);
   }
 
-  std::string text(const json& v, const std::string& field) const {
+  // Names become file names and CSV cells: letters, digits, '_', '-' and '.' only.
+  std::string name(const json& v, const std::string& field) const {
     if (!v.is_string()) fail(field, fmt::format("expected a string, got {}", brief(v)));
     const std::string s = v.get<std::string>();
-    if (s.empty() || s.size() > 256) fail(field, "must be 1 to 256 characters");
+    if (s.empty() || s.size() > 64) fail(field, "must be 1 to 64 characters");
+    const bool plain = std::all_of(s.begin(), s.end(), [](unsigned char c) {
+      return std::isalnum(c) || c == '_' || c == '-' || c == '.';
+    });
+    if (!plain || s == "." || s == "..")
+      fail(field, fmt::format("{} may hold only letters, digits, '_', '-' and '.'", brief(v)));
     return s;
   }
 
@@ -80,14 +87,17 @@ class Reader {
   std::string source_;
 };
 
-bool axis_aligned(Vec2 a, Vec2 b) { return std::abs(a.x - b.x) < 1e-6 || std::abs(a.y - b.y) < 1e-6; }
+bool axis_aligned(Vec2 a, Vec2 b) {
+  return std::abs(a.x - b.x) < 1e-6 || std::abs(a.y - b.y) < 1e-6;
+}
 
 }  // namespace
 
 RoadMap parse_road_map(std::string_view text, const std::string& source) {
   const Reader r(source);
   if (text.size() > kMaxFileBytes)
-    r.fail("file", fmt::format("{} bytes, more than the {} a map may have", text.size(), kMaxFileBytes));
+    r.fail("file",
+           fmt::format("{} bytes, more than the {} a map may have", text.size(), kMaxFileBytes));
   json doc;
   try {
     // The callback sees every nesting level before the parser descends: a hostile file of
@@ -104,24 +114,29 @@ RoadMap parse_road_map(std::string_view text, const std::string& source) {
   }
   if (!doc.is_object()) r.fail("file", "expected a JSON object at the top level");
 
-  if (r.text(r.member(doc, "format", ""), "format") != "mas-road-map")
-    r.fail("format", fmt::format("expected \"mas-road-map\", got {}", Reader::brief(doc["format"])));
+  if (r.name(r.member(doc, "format", ""), "format") != "mas-road-map")
+    r.fail("format",
+           fmt::format("expected \"mas-road-map\", got {}", Reader::brief(doc["format"])));
   const json& version = r.member(doc, "version", "");
   if (!version.is_number_integer() || version.get<int64_t>() != kRoadMapVersion)
-    r.fail("version", fmt::format("this build reads version {}, got {}", kRoadMapVersion, Reader::brief(version)));
+    r.fail("version", fmt::format("this build reads version {}, got {}", kRoadMapVersion,
+                                  Reader::brief(version)));
 
   RoadMap m;
-  m.name = r.text(r.member(doc, "name", ""), "name");
+  m.name = r.name(r.member(doc, "name", ""), "name");
   m.lane_width = r.number(r.member(doc, "lane_width", ""), "lane_width", 1.0, 10.0);
   m.lane_offset = r.number(r.member(doc, "lane_offset", ""), "lane_offset", 0.5, 10.0);
   m.curb_offset = r.number(r.member(doc, "curb_offset", ""), "curb_offset", 1.0, 20.0);
-  m.junction_setback = r.number(r.member(doc, "junction_setback", ""), "junction_setback", 1.0, 50.0);
+  m.junction_setback =
+      r.number(r.member(doc, "junction_setback", ""), "junction_setback", 1.0, 50.0);
   if (!(m.curb_offset >= m.lane_offset + 0.5 * m.lane_width))
-    r.fail("curb_offset", fmt::format("{} leaves no room for a {} m lane centred {} m from the centreline",
-                                      m.curb_offset, m.lane_width, m.lane_offset));
+    r.fail("curb_offset",
+           fmt::format("{} leaves no room for a {} m lane centred {} m from the centreline",
+                       m.curb_offset, m.lane_width, m.lane_offset));
   if (!(m.junction_setback > m.curb_offset))
-    r.fail("junction_setback", fmt::format("{} must exceed curb_offset {} (junction corners need a radius)",
-                                           m.junction_setback, m.curb_offset));
+    r.fail("junction_setback",
+           fmt::format("{} must exceed curb_offset {} (junction corners need a radius)",
+                       m.junction_setback, m.curb_offset));
 
   const json& nodes = r.array(r.member(doc, "nodes", ""), "nodes", 2, kMaxItems);
   for (std::size_t i = 0; i < nodes.size(); ++i) {
@@ -145,7 +160,8 @@ RoadMap parse_road_map(std::string_view text, const std::string& source) {
       r.fail(f, fmt::format("a second road between nodes {} and {}", a, b));
     const Vec2 pa = m.nodes[a], pb = m.nodes[b];
     if (!axis_aligned(pa, pb))
-      r.fail(f, fmt::format("road from ({}, {}) to ({}, {}) is not axis-aligned", pa.x, pa.y, pb.x, pb.y));
+      r.fail(f, fmt::format("road from ({}, {}) to ({}, {}) is not axis-aligned", pa.x, pa.y, pb.x,
+                            pb.y));
     const double length = std::hypot(pb.x - pa.x, pb.y - pa.y);
     if (!(length > 2.0 * m.junction_setback))
       r.fail(f, fmt::format("road of {:.2f} m is shorter than its two junctions ({} m)", length,
@@ -182,12 +198,15 @@ RoadMap parse_road_map(std::string_view text, const std::string& source) {
     const json& e = routes[i];
     if (!e.is_object()) r.fail(f, fmt::format("expected an object, got {}", Reader::brief(e)));
     RouteSpec route;
-    route.name = r.text(r.member(e, "name", f), f + ".name");
-    route.split = r.text(r.member(e, "split", f), f + ".split");
-    route.start = r.index(r.member(e, "start", f), f + ".start", m.spawn_points.size(), "spawn point");
+    route.name = r.name(r.member(e, "name", f), f + ".name");
+    route.split = r.name(r.member(e, "split", f), f + ".split");
+    route.start =
+        r.index(r.member(e, "start", f), f + ".start", m.spawn_points.size(), "spawn point");
     route.goal = r.index(r.member(e, "goal", f), f + ".goal", m.spawn_points.size(), "spawn point");
-    if (route.start == route.goal) r.fail(f, fmt::format("starts and ends at spawn point {}", route.start));
-    if (!names.insert(route.name).second) r.fail(f + ".name", fmt::format("\"{}\" is used twice", route.name));
+    if (route.start == route.goal)
+      r.fail(f, fmt::format("starts and ends at spawn point {}", route.start));
+    if (!names.insert(route.name).second)
+      r.fail(f + ".name", fmt::format("\"{}\" is used twice", route.name));
     m.routes.push_back(route);
   }
   return m;

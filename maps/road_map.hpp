@@ -34,14 +34,14 @@ struct RouteSpec {
 
 struct RoadMap {
   std::string name;
-  double lane_width = 4.0;        // m, one driving lane per direction
-  double lane_offset = 2.0;       // m, lane centre from the road centreline
-  double curb_offset = 4.25;      // m, curb from the road centreline
-  double junction_setback = 6.5;  // m, where straight lanes end, from the node
-  std::vector<Vec2> nodes;                           // (nodes)
-  std::vector<std::array<std::size_t, 2>> roads;     // (roads) node ids, two-way
-  std::vector<Pose> spawn_points;                    // (spawns)
-  std::vector<RouteSpec> routes;                     // (routes)
+  double lane_width = 4.0;                        // m, one driving lane per direction
+  double lane_offset = 2.0;                       // m, lane centre from the road centreline
+  double curb_offset = 4.25;                      // m, curb from the road centreline
+  double junction_setback = 6.5;                  // m, where straight lanes end, from the node
+  std::vector<Vec2> nodes;                        // (nodes)
+  std::vector<std::array<std::size_t, 2>> roads;  // (roads) node ids, two-way
+  std::vector<Pose> spawn_points;                 // (spawns)
+  std::vector<RouteSpec> routes;                  // (routes)
 };
 
 inline constexpr int kRoadMapVersion = 1;

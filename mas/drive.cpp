@@ -13,11 +13,14 @@
 
 namespace mas {
 
-void drive(const std::filesystem::path& run_dir, const DriveOptions& o, const std::filesystem::path& csv) {
+void drive(const std::filesystem::path& run_dir, const DriveOptions& o,
+           const std::filesystem::path& csv) {
   RunDirectory run = RunDirectory::open(run_dir);
   if (run.config().env != "car")
-    throw std::invalid_argument(fmt::format("drive: {} trains on {}, not the car", run_dir.string(), run.config().env));
-  if (!run.has_checkpoint()) throw std::invalid_argument(run_dir.string() + " has no checkpoint.bin to drive");
+    throw std::invalid_argument(
+        fmt::format("drive: {} trains on {}, not the car", run_dir.string(), run.config().env));
+  if (!run.has_checkpoint())
+    throw std::invalid_argument(run_dir.string() + " has no checkpoint.bin to drive");
   Trainer trainer(run.config());
   run.restore(trainer);
   env::Car car(env::car_config(1, run.config().env_params.at("car"), env::EnvRole::kEval));
@@ -27,7 +30,8 @@ void drive(const std::filesystem::path& run_dir, const DriveOptions& o, const st
   simd::Arena arena;
   simd::MatView actions = arena.alloc<float>(car.spec().act_dim, 1);
   simd::MatView alpha = arena.alloc<float>(1, 1);
-  alpha(0, 0) = run.config().sac.mode == AlphaMode::kSampled ? o.alpha : trainer.learner().current_alpha();
+  alpha(0, 0) =
+      run.config().sac.mode == AlphaMode::kSampled ? o.alpha : trainer.learner().current_alpha();
 
   std::unique_ptr<std::FILE, int (*)(std::FILE*)> f(std::fopen(csv.c_str(), "w"), &std::fclose);
   if (!f) throw std::runtime_error("cannot write " + csv.string());
@@ -36,8 +40,8 @@ void drive(const std::filesystem::path& run_dir, const DriveOptions& o, const st
     const float yaw = car.yaw()(0, 0);
     const float x = car.rear_x()(0, 0) + 0.5f * env::CarModel::kWheelbase * std::cos(yaw);
     const float y = car.rear_y()(0, 0) + 0.5f * env::CarModel::kWheelbase * std::sin(yaw);
-    fmt::print(f.get(), "{},{:.4f},{:.4f},{:.5f},{:.4f},{:.5f},{},{}\n", t, x, y, yaw, car.speed()(0, 0), reward,
-               terminated, truncated);
+    fmt::print(f.get(), "{},{:.4f},{:.4f},{:.5f},{:.4f},{:.5f},{},{}\n", t, x, y, yaw,
+               car.speed()(0, 0), reward, terminated, truncated);
   };
   row(0, 0.0f, 0.0f, 0.0f);
   const simd::Rng rng{run.config().seed};
@@ -46,7 +50,8 @@ void drive(const std::filesystem::path& run_dir, const DriveOptions& o, const st
     car.step(actions, out);
     const bool ended = out.terminated(0, 0) != 0.0f || out.truncated(0, 0) != 0.0f;
     if (ended) {
-      fmt::print(f.get(), "{},,,,,{:.5f},{},{}\n", t, out.reward(0, 0), out.terminated(0, 0), out.truncated(0, 0));
+      fmt::print(f.get(), "{},,,,,{:.5f},{},{}\n", t, out.reward(0, 0), out.terminated(0, 0),
+                 out.truncated(0, 0));
       break;
     }
     row(t, out.reward(0, 0), 0.0f, 0.0f);

@@ -9,11 +9,11 @@
 namespace mas {
 
 struct DriveOptions {
-  std::size_t route = 0;    // route id of the evaluation routes
-  double start_m = 0;       // metres along the route
-  float speed = 6.0f;       // m/s at the start
-  float alpha = 0.0f;       // MAS: the policy's alpha; SACV0 / SACV1 use their own
-  std::size_t steps = 30;   // 3 s
+  std::size_t route = 0;   // route id of the evaluation routes
+  double start_m = 0;      // metres along the route
+  float speed = 6.0f;      // m/s at the start
+  float alpha = 0.0f;      // MAS: the policy's alpha; SACV0 / SACV1 use their own
+  std::size_t steps = 30;  // 3 s
 };
 
 // Writes t,x,y,yaw,speed,reward,terminated,truncated (the body centre, t = 0 the start).

@@ -24,7 +24,8 @@ File open_for_writing(const std::filesystem::path& path) {
 std::vector<maps::Route> routes_of(const maps::LaneGraph& graph, const std::string& split) {
   std::vector<maps::Route> routes = graph.plan_routes(split);
   if (routes.empty() && !split.empty())
-    throw std::invalid_argument(fmt::format("map {} has no routes of split \"{}\"", graph.map().name, split));
+    throw std::invalid_argument(
+        fmt::format("map {} has no routes of split \"{}\"", graph.map().name, split));
   return routes;
 }
 
@@ -45,8 +46,8 @@ void print_routes(std::FILE* out, const std::string& map, const std::string& spl
                r.waypoints.size());
     if (wp)
       for (std::size_t k = 0; k < r.waypoints.size(); ++k)
-        fmt::print(wp.get(), "{},{},{:.3f},{:.3f},{:.3f}\n", r.name, k, r.waypoints[k].x, r.waypoints[k].y,
-                   r.waypoint_s[k]);
+        fmt::print(wp.get(), "{},{},{:.3f},{:.3f},{:.3f}\n", r.name, k, r.waypoints[k].x,
+                   r.waypoints[k].y, r.waypoint_s[k]);
   }
 }
 
@@ -65,11 +66,14 @@ std::filesystem::path export_map(const std::string& map, const std::filesystem::
       fmt::print(lanes.get(), "{},{},{:.3f},{:.3f}\n", id, kind, q.x, q.y);
     }
   };
-  for (std::size_t l = 0; l < graph.lanes().size(); ++l) sample(graph.lanes()[l].piece, fmt::format("lane{}", l), "lane");
+  for (std::size_t l = 0; l < graph.lanes().size(); ++l)
+    sample(graph.lanes()[l].piece, fmt::format("lane{}", l), "lane");
   for (std::size_t m = 0; m < graph.movements().size(); ++m) {
     const maps::Movement& mv = graph.movements()[m];
     sample(mv.piece, fmt::format("move{}", m),
-           mv.turn == maps::Turn::kLeft ? "left" : mv.turn == maps::Turn::kRight ? "right" : "straight");
+           mv.turn == maps::Turn::kLeft    ? "left"
+           : mv.turn == maps::Turn::kRight ? "right"
+                                           : "straight");
   }
 
   File curbs = open_for_writing(dir / (name + "_curbs.csv"));
@@ -88,7 +92,8 @@ std::filesystem::path export_map(const std::string& map, const std::filesystem::
   fmt::print(routes.get(), "route,k,x,y\n");
   for (const maps::Route& r : graph.plan_routes(""))
     for (std::size_t k = 0; k < r.waypoints.size(); ++k)
-      fmt::print(routes.get(), "{},{},{:.3f},{:.3f}\n", r.name, k, r.waypoints[k].x, r.waypoints[k].y);
+      fmt::print(routes.get(), "{},{},{:.3f},{:.3f}\n", r.name, k, r.waypoints[k].x,
+                 r.waypoints[k].y);
   return dir / (name + ".png");
 }
 

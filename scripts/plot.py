@@ -21,6 +21,16 @@
     plot.py map DIR NAME
                         DIR/NAME.png: a road map's curbs, lanes, spawn points and routes, from
                         the CSV files `mas map --map NAME --out DIR` wrote
+    plot.py car SWEEP_DIR OUT_DIR
+                        the car's Table II (table2.md: the paper's average speed next to the
+                        sweep's last evaluation, with success, route completion and off-road
+                        rates, mean and spread over seeds), curves.png (average speed and
+                        success on the evaluation routes against environment steps) and, where
+                        the runs hold a family.csv from `mas eval --csv`, family.md/.png (each
+                        MAS network's average speed and success across alpha)
+    plot.py drive MAP_DIR NAME OUT_PNG CSV:LABEL ...
+                        trajectories from `mas drive` drawn on map NAME (the CSV files of
+                        `mas map` in MAP_DIR), zoomed to them (paper Fig. 6)
 
 Uses Debian's python3-matplotlib (hence /usr/bin/python3); scripts/install-deps installs it.
 """
@@ -300,17 +310,156 @@ def plot_map(d, name):
     print(out)
 
 
+# Table II of the paper: average speed (m/s) and its standard deviation over 25 Town02
+# routes x 5 seeds.
+PAPER_TABLE2 = {"sacv1_high": (3.01, 0.85), "sacv1_reg": (3.34, 1.34), "sacv1_low": (4.70, 1.36),
+                "mas1": (6.30, 1.32), "mas5": (3.74, 1.56), "mas6": (2.82, 1.54), "mas7": (3.19, 1.23)}
+CAR_COLUMNS = ["avg_speed", "speed_std", "success_rate", "route_completion", "off_road"]
+
+
+def sweep_runs(sweep_dir):
+    runs = {}
+    for v in sorted(os.listdir(sweep_dir)):
+        vdir = os.path.join(sweep_dir, v)
+        if not os.path.isdir(vdir):
+            continue
+        for seed in sorted(os.listdir(vdir)):
+            path = os.path.join(vdir, seed, "metrics.csv")
+            if os.path.exists(path) and os.path.exists(os.path.join(vdir, seed, "summary.json")):
+                runs.setdefault(v, []).append((os.path.join(vdir, seed), read_metrics(path)))
+    return runs
+
+
+def fmt_stat(values, digits=2):
+    m, sd = mean_std(values)
+    return f"{m:.{digits}f} +- {sd:.{digits}f}"
+
+
+def plot_car(sweep_dir, out_dir):
+    runs = sweep_runs(sweep_dir)
+    if not runs:
+        sys.exit(f"plot.py: no finished runs in {sweep_dir}")
+    os.makedirs(out_dir, exist_ok=True)
+    order = [v for v in PAPER_TABLE2 if v in runs] + [v for v in runs if v not in PAPER_TABLE2]
+    with open(os.path.join(out_dir, "table2.md"), "w") as f:
+        f.write("| variant | paper avg speed | paper std | avg speed (m/s) | speed std (m/s) | success | route completion | off-road | seeds | env-steps |\n")
+        f.write("|---|---|---|---|---|---|---|---|---|---|\n")
+        for v in order:
+            finals = []
+            for _, rows in runs[v]:
+                steps, _ = curve(rows)
+                last = [r for r in rows if r["env_steps"] == steps[-1]]
+                finals.append(min(last, key=lambda r: r["alpha_eval"]))  # MAS at alpha 0
+            paper = PAPER_TABLE2.get(v)
+            cells = [v, f"{paper[0]:.2f}" if paper else "", f"{paper[1]:.2f}" if paper else ""]
+            cells += [fmt_stat([r[c] for r in finals]) for c in CAR_COLUMNS]
+            cells += [str(len(finals)), f"{finals[0]['env_steps']:.0f}"]
+            f.write("| " + " | ".join(cells) + " |\n")
+    print(os.path.join(out_dir, "table2.md"))
+
+    fig, axes = plt.subplots(1, 2, figsize=(15, 5))
+    for v in order:
+        for ax, column in zip(axes, ["avg_speed", "success_rate"]):
+            curves = [curve(rows, column) for _, rows in runs[v]]
+            n = min(len(c[1]) for c in curves)
+            steps = curves[0][0][:n]
+            stats = [mean_std([c[1][i] for c in curves]) for i in range(n)]
+            line, = ax.plot(steps, [m for m, _ in stats], label=f"{v} ({len(curves)} seeds)")
+            ax.fill_between(steps, [m - sd for m, sd in stats], [m + sd for m, sd in stats], color=line.get_color(), alpha=0.12)
+    axes[0].set_ylabel("average speed on the Town02 test routes (m/s)")
+    axes[1].set_ylabel("success rate on the Town02 test routes")
+    for ax in axes:
+        ax.set_xlabel("environment steps (all cars)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("deterministic policy (MAS at alpha 0), mean and standard deviation over seeds")
+    fig.tight_layout()
+    fig.savefig(os.path.join(out_dir, "curves.png"), dpi=120)
+    print(os.path.join(out_dir, "curves.png"))
+
+    family = {}
+    for v in order:
+        for run_dir, _ in runs[v]:
+            path = os.path.join(run_dir, "family.csv")
+            if os.path.exists(path):
+                family.setdefault(v, []).append(read_metrics(path))
+    if not family:
+        return
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
+    with open(os.path.join(out_dir, "family.md"), "w") as f:
+        f.write("| variant | alpha | seeds | avg speed (m/s) | success | route completion | off-road |\n|---|---|---|---|---|---|---|\n")
+        for v, seed_rows in family.items():
+            alphas = sorted({r["alpha"] for rows in seed_rows for r in rows})
+            for ax, column in zip(axes, ["avg_speed", "success_rate"]):
+                stats = [mean_std([r[column] for rows in seed_rows for r in rows if r["alpha"] == a]) for a in alphas]
+                ax.errorbar(alphas, [m for m, _ in stats], yerr=[sd for _, sd in stats], marker="o", capsize=3,
+                            label=f"{v} ({len(seed_rows)} seeds)")
+            for a in alphas:
+                at = [r for rows in seed_rows for r in rows if r["alpha"] == a]
+                cells = [v, f"{a:g}", str(len(at))] + [fmt_stat([r[c] for r in at]) for c in ["avg_speed", "success_rate", "route_completion", "off_road"]]
+                f.write("| " + " | ".join(cells) + " |\n")
+    for ax, label in zip(axes, ["average speed (m/s)", "success rate"]):
+        ax.set_xscale("symlog", linthresh=0.05)
+        ax.set_xlabel("alpha the deterministic policy is conditioned on")
+        ax.set_ylabel(label + " on the Town02 test routes")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(os.path.join(out_dir, "family.png"), dpi=120)
+    print(os.path.join(out_dir, "family.md"))
+
+
+def plot_drive(map_dir, name, out, traces):
+    curbs = read_rows(os.path.join(map_dir, f"{name}_curbs.csv"))
+    lanes = read_rows(os.path.join(map_dir, f"{name}_lanes.csv"))
+    fig, ax = plt.subplots(figsize=(8, 8))
+    xs, ys = [], []
+    for spec in traces:
+        path, label = spec.split(":", 1)
+        rows = [r for r in read_rows(path) if r["x"] != ""]
+        x = [float(r["x"]) for r in rows]
+        y = [float(r["y"]) for r in rows]
+        xs += x
+        ys += y
+        line, = ax.plot(x, y, "o-", ms=3, lw=1.5, label=f"{label}: {len(rows) - 1} steps, "
+                        f"{sum(math.hypot(x[i + 1] - x[i], y[i + 1] - y[i]) for i in range(len(x) - 1)):.1f} m")
+        ax.plot(x[-1], y[-1], "s", color=line.get_color(), ms=7)
+    pad = 10
+    x0, x1, y0, y1 = min(xs) - pad, max(xs) + pad, min(ys) - pad, max(ys) + pad
+    for c in curbs:
+        ax.plot([float(c["x0"]), float(c["x1"])], [float(c["y0"]), float(c["y1"])], color="black", lw=1)
+    pieces = {}
+    for r in lanes:
+        pieces.setdefault(r["piece"], []).append((float(r["x"]), float(r["y"])))
+    for pts in pieces.values():
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], color="0.75", lw=0.6, zorder=0)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.legend(fontsize=8, loc="best")
+    ax.set_title("from a common state: deterministic policies, 0.1 s per dot")
+    fig.tight_layout()
+    fig.savefig(out, dpi=130)
+    print(out)
+
+
 def main():
     if len(sys.argv) == 4 and sys.argv[1] == "values":
         return plot_values(sys.argv[2], sys.argv[3])
     if len(sys.argv) == 4 and sys.argv[1] == "grid":
         return plot_grid(sys.argv[2], sys.argv[3])
+    if len(sys.argv) == 4 and sys.argv[1] == "car":
+        return plot_car(sys.argv[2], sys.argv[3])
+    if len(sys.argv) >= 6 and sys.argv[1] == "drive":
+        return plot_drive(sys.argv[2], sys.argv[3], sys.argv[4], sys.argv[5:])
     if len(sys.argv) == 4 and sys.argv[1] == "map":
         return plot_map(sys.argv[2], sys.argv[3])
     if len(sys.argv) == 4 and sys.argv[1] == "visitation":
         return plot_visitation(sys.argv[2], sys.argv[3])
     if len(sys.argv) != 2:
-        sys.exit("usage: plot.py RUN_OR_SWEEP_DIR | values EVAL_CSV OUT_PNG | grid SWEEP_DIR NAME | visitation TRAJ_CSV OUT_PNG | map DIR NAME")
+        sys.exit("usage: plot.py RUN_OR_SWEEP_DIR | values EVAL_CSV OUT_PNG | grid SWEEP_DIR NAME | visitation TRAJ_CSV OUT_PNG | map DIR NAME | car SWEEP_DIR OUT_DIR | drive MAP_DIR NAME OUT_PNG CSV:LABEL ...")
     d = sys.argv[1]
     if os.path.exists(os.path.join(d, "metrics.csv")):
         plot_run(d)

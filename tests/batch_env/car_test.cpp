@@ -4,9 +4,12 @@
 
 #include <doctest/doctest.h>
 
+#include <unistd.h>
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <filesystem>
+#include <fstream>
 #include <numbers>
 #include <random>
 #include <stdexcept>
@@ -17,7 +20,8 @@ using M = CarModel;
 
 namespace {
 
-CarConfig town02(std::size_t agents, RouteOrder order = RouteOrder::kCyclic, std::string routes = "test") {
+CarConfig town02(std::size_t agents, RouteOrder order = RouteOrder::kCyclic,
+                 std::string routes = "test") {
   CarConfig c;
   c.num_agents = agents;
   c.map = "town02";
@@ -54,8 +58,8 @@ void to_view(const std::vector<std::array<float, 2>>& a, simd::MatView v) {
 
 // Compares agent i of a batched output with the reference's, bitwise in everything but the
 // rays (rows 5..), which Embree's packet and single-ray paths may round differently.
-void check_same(const StepOutput& out, const std::vector<CarReference::Step>& ref, std::size_t obs_dim,
-                std::size_t t) {
+void check_same(const StepOutput& out, const std::vector<CarReference::Step>& ref,
+                std::size_t obs_dim, std::size_t t) {
   for (std::size_t i = 0; i < ref.size(); ++i) {
     CAPTURE(t);
     CAPTURE(i);
@@ -77,7 +81,8 @@ void check_same(const StepOutput& out, const std::vector<CarReference::Step>& re
     REQUIRE(out.episode_return(0, i) == r.episode_return);
     REQUIRE(out.episode_length(0, i) == r.episode_length);
     if (r.terminated || r.truncated)
-      for (std::size_t m = 0; m < r.metrics.size(); ++m) REQUIRE(out.metrics(m, i) == r.metrics[m]);
+      for (std::size_t m = 0; m < r.metrics.size(); ++m)
+        REQUIRE(out.metrics(m, i) == r.metrics[m]);
   }
 }
 
@@ -99,7 +104,8 @@ TEST_CASE("constant steer drives the rear axle on a circle of radius L / tan(del
       const float yaw = s.yaw;
       s = vehicle_step(s, a0, 0.4f, 1.0f);
       turned += std::remainder(double(s.yaw) - yaw, 2 * std::numbers::pi);
-      REQUIRE(std::hypot(s.rear_x - cx, s.rear_y - cy) == doctest::Approx(std::abs(radius)).epsilon(1e-4));
+      REQUIRE(std::hypot(s.rear_x - cx, s.rear_y - cy) ==
+              doctest::Approx(std::abs(radius)).epsilon(1e-4));
       REQUIRE(s.steer == delta);
     }
     // The heading turned by the arc length over the radius: the car really went round.
@@ -125,7 +131,8 @@ TEST_CASE("past the grip limit the car runs wide, turning at lateral acceleratio
 }
 
 TEST_CASE("the PID reaches a commanded speed within 6 s and overshoots it by less than 2 %") {
-  for (auto [from, to] : {std::pair{0.0f, 8.0f}, {0.0f, M::kSpeedMax}, {11.0f, 3.0f}, {5.0f, 0.0f}}) {
+  for (auto [from, to] :
+       {std::pair{0.0f, 8.0f}, {0.0f, M::kSpeedMax}, {11.0f, 3.0f}, {5.0f, 0.0f}}) {
     CAPTURE(from);
     CAPTURE(to);
     // The speed action that asks for `to`.
@@ -162,12 +169,15 @@ TEST_CASE("the car's spec declares its observation, actions, goal and per-episod
   CHECK(car.spec().obs_dim == 13);
   CHECK(car.spec().act_dim == 2);
   CHECK(car.spec().has_success);
-  CHECK(car.spec().episode_metrics ==
-        std::vector<std::string>{"avg_speed", "speed_std", "route_completion", "off_road", "off_route"});
+  CHECK(car.spec().episode_metrics == std::vector<std::string>{"avg_speed", "speed_std",
+                                                               "route_completion", "off_road",
+                                                               "off_route"});
   // The episode limit is the longest route's timeout.
   double longest = 0;
-  for (const auto& r : car.world().routes) longest = std::max(longest, r.timeout_s);
-  CHECK(car.spec().max_episode_steps == static_cast<std::size_t>(std::ceil(longest / M::kDt - 1e-9)));
+  for (const auto& r : car.world().routes)
+    longest = std::max(longest, r.timeout_s);
+  CHECK(car.spec().max_episode_steps ==
+        static_cast<std::size_t>(std::ceil(longest / M::kDt - 1e-9)));
 }
 
 TEST_CASE("the batched car equals the scalar reference bitwise, at 1, 15, 16, 17 and 4097 cars") {
@@ -225,7 +235,8 @@ TEST_CASE("with lane rays the batched car still follows the reference") {
     car.step(actions, out);
     ref.step(a, expected);
     check_same(out, expected, car.spec().obs_dim, t);
-    for (const auto& e : expected) ended += e.terminated || e.truncated;
+    for (const auto& e : expected)
+      ended += e.terminated || e.truncated;
   }
   CHECK(ended > 10);  // the final observations of ended episodes were compared too
 }
@@ -260,9 +271,11 @@ TEST_CASE("rays on a straight road measure the distance to both curbs") {
   car.step(actions, out);
   const maps::RoadMap& m = car.world().map;
   REQUIRE(out.terminated(0, 0) == 0.0f);
-  CHECK(out.final_obs(5, 0) * c.ray_range == doctest::Approx(m.curb_offset - m.lane_offset).epsilon(1e-4));
+  CHECK(out.final_obs(5, 0) * c.ray_range ==
+        doctest::Approx(m.curb_offset - m.lane_offset).epsilon(1e-4));
   CHECK(out.final_obs(6, 0) == 1.0f);  // nothing ahead within 30 m: the lane is longer than 60 m
-  CHECK(out.final_obs(7, 0) * c.ray_range == doctest::Approx(m.curb_offset + m.lane_offset).epsilon(1e-4));
+  CHECK(out.final_obs(7, 0) * c.ray_range ==
+        doctest::Approx(m.curb_offset + m.lane_offset).epsilon(1e-4));
 }
 
 TEST_CASE("a body that crosses the curb ends the episode as off-road; one just inside does not") {
@@ -285,8 +298,10 @@ TEST_CASE("a body that crosses the curb ends the episode as off-road; one just i
     for (auto& a : car.state()) {
       auto v = std::get_if<std::span<float>>(&a.data);
       if (!v) continue;
-      if (a.name == "rear_x") (*v)[0] = static_cast<float>(cx - 0.5 * M::kWheelbase * std::cos(yaw));
-      if (a.name == "rear_y") (*v)[0] = static_cast<float>(cy - 0.5 * M::kWheelbase * std::sin(yaw));
+      if (a.name == "rear_x")
+        (*v)[0] = static_cast<float>(cx - 0.5 * M::kWheelbase * std::cos(yaw));
+      if (a.name == "rear_y")
+        (*v)[0] = static_cast<float>(cy - 0.5 * M::kWheelbase * std::sin(yaw));
       if (a.name == "yaw") (*v)[0] = static_cast<float>(yaw);
     }
     simd::Arena arena;
@@ -306,8 +321,10 @@ TEST_CASE("a NaN action ends only that car's episode, keeping its last observati
   simd::MatView actions = arena.alloc<float>(2, n);
   simd::MatView before = arena.alloc<float>(car.spec().obs_dim, n);
   car.reset(3, out);
-  for (std::size_t i = 0; i < n; ++i) actions(1, i) = 0.5f;
-  for (int t = 0; t < 20; ++t) car.step(actions, out);
+  for (std::size_t i = 0; i < n; ++i)
+    actions(1, i) = 0.5f;
+  for (int t = 0; t < 20; ++t)
+    car.step(actions, out);
   for (std::size_t f = 0; f < before.rows; ++f)
     std::memcpy(before.row(f), out.obs.row(f), before.ld * sizeof(float));
   actions(0, 17) = std::nanf("");
@@ -319,7 +336,8 @@ TEST_CASE("a NaN action ends only that car's episode, keeping its last observati
     CHECK(out.terminated(0, i) == 0.0f);
   }
   CHECK(out.reward(0, 17) == 0.0f);
-  for (std::size_t f = 0; f < before.rows; ++f) CHECK(out.final_obs(f, 17) == before(f, 17));
+  for (std::size_t f = 0; f < before.rows; ++f)
+    CHECK(out.final_obs(f, 17) == before(f, 17));
   CHECK(out.episode_length(0, 16) == 21.0f);
 }
 
@@ -331,7 +349,8 @@ TEST_CASE("a car at rest is truncated at its route's NoCrash timeout") {
   actions(1, 0) = actions(1, 1) = -1.0f;
   car.reset(1, out);
   const auto limit = static_cast<std::size_t>(car.world().route_timeout_steps[0]);
-  CHECK(limit == static_cast<std::size_t>(std::ceil(car.world().routes[0].timeout_s / M::kDt - 1e-9)));
+  CHECK(limit ==
+        static_cast<std::size_t>(std::ceil(car.world().routes[0].timeout_s / M::kDt - 1e-9)));
   for (std::size_t t = 1; t < limit; ++t) {
     car.step(actions, out);
     REQUIRE(out.truncated(0, 0) == 0.0f);
@@ -357,14 +376,19 @@ TEST_CASE("pure pursuit at a fixed speed completes every Town02 test route on th
   const CarWorld& w = car.world();
   std::vector<int> finished(n, 0);
   std::vector<float> avg_speed(n, 0.0f);
-  for (std::size_t t = 0; t < car.spec().max_episode_steps && std::count(finished.begin(), finished.end(), 0) > 0; ++t) {
+  for (std::size_t t = 0;
+       t < car.spec().max_episode_steps && std::count(finished.begin(), finished.end(), 0) > 0;
+       ++t) {
     for (std::size_t i = 0; i < n; ++i) {
       // The first waypoint ahead of the current one at least `lookahead` from the rear axle.
       const auto r = static_cast<std::size_t>(car.route()(0, i));
-      const auto begin = static_cast<std::size_t>(w.route_begin[r]), last = static_cast<std::size_t>(w.route_last[r]);
+      const auto begin = static_cast<std::size_t>(w.route_begin[r]),
+                 last = static_cast<std::size_t>(w.route_last[r]);
       const float x = car.rear_x()(0, i), y = car.rear_y()(0, i), yaw = car.yaw()(0, i);
       std::size_t k = static_cast<std::size_t>(car.waypoint()(0, i));
-      while (k < last && std::hypot(w.waypoint_x[begin + k] - x, w.waypoint_y[begin + k] - y) < lookahead) ++k;
+      while (k < last &&
+             std::hypot(w.waypoint_x[begin + k] - x, w.waypoint_y[begin + k] - y) < lookahead)
+        ++k;
       const float dx = w.waypoint_x[begin + k] - x, dy = w.waypoint_y[begin + k] - y;
       const float alpha = std::atan2(dy, dx) - yaw;
       const float delta = std::atan2(2.0f * M::kWheelbase * std::sin(alpha), std::hypot(dx, dy));
@@ -385,7 +409,8 @@ TEST_CASE("pure pursuit at a fixed speed completes every Town02 test route on th
   }
   CHECK(std::count(finished.begin(), finished.end(), 1) == static_cast<long>(n));
   double mean = 0;
-  for (float v : avg_speed) mean += v / n;
+  for (float v : avg_speed)
+    mean += v / n;
   MESSAGE("pure pursuit at 5 m/s: average speed over the 25 Town02 routes " << mean << " m/s");
 }
 
@@ -406,11 +431,13 @@ TEST_CASE("a restored state steps on bitwise as if never stopped") {
   auto sa = a.state(), sb = b.state();
   REQUIRE(sa.size() == sb.size());
   for (std::size_t k = 0; k < sa.size(); ++k)
-    std::visit([&](auto src) {
-      auto dst = std::get<decltype(src)>(sb[k].data);
-      REQUIRE(dst.size() == src.size());
-      std::copy(src.begin(), src.end(), dst.begin());
-    }, sa[k].data);
+    std::visit(
+        [&](auto src) {
+          auto dst = std::get<decltype(src)>(sb[k].data);
+          REQUIRE(dst.size() == src.size());
+          std::copy(src.begin(), src.end(), dst.begin());
+        },
+        sa[k].data);
   b.state_loaded();
   for (int t = 0; t < 80; ++t) {
     to_view(wander.next(), actions);
@@ -422,11 +449,18 @@ TEST_CASE("a restored state steps on bitwise as if never stopped") {
         CAPTURE(i);
         CAPTURE(f);
         REQUIRE(out_a.obs(f, i) == out_b.obs(f, i));
+        REQUIRE(out_a.final_obs(f, i) == out_b.final_obs(f, i));
       }
-      REQUIRE(out_a.reward(0, i) == out_b.reward(0, i));
-      REQUIRE(out_a.truncated(0, i) == out_b.truncated(0, i));
+      for (simd::MatView StepOutput::*field :
+           {&StepOutput::reward, &StepOutput::terminated, &StepOutput::truncated,
+            &StepOutput::success, &StepOutput::episode_return, &StepOutput::episode_length})
+        REQUIRE((out_a.*field)(0, i) == (out_b.*field)(0, i));
+      if (out_a.terminated(0, i) != 0.0f || out_a.truncated(0, i) != 0.0f)
+        for (std::size_t m = 0; m < out_a.metrics.rows; ++m)
+          REQUIRE(out_a.metrics(m, i) == out_b.metrics(m, i));
     }
   }
+  CHECK(a.fault_count() == b.fault_count());
 }
 
 TEST_CASE("car configs out of range, and a route split the map lacks, fail naming the value") {
@@ -452,7 +486,8 @@ TEST_CASE("car configs out of range, and a route split the map lacks, fail namin
   fails(c, "town99");
 }
 
-TEST_CASE("a placed car sits on its route's centre line at the given speed, and drives on from there") {
+TEST_CASE(
+    "a placed car sits on its route's centre line at the given speed, and drives on from there") {
   Car car(town02(3));
   StepOutput out(car.spec(), 3);
   car.reset(1, out);
@@ -465,9 +500,94 @@ TEST_CASE("a placed car sits on its route's centre line at the given speed, and 
   CHECK(out.obs(4, 1) == 0.0f);            // straight steering
   simd::Arena arena;
   simd::MatView actions = arena.alloc<float>(2, 3);
-  for (std::size_t i = 0; i < 3; ++i) actions(1, i) = (6.0f - 1.0f) / (M::kSpeedMax - 1.0f);
+  for (std::size_t i = 0; i < 3; ++i)
+    actions(1, i) = (6.0f - 1.0f) / (M::kSpeedMax - 1.0f);
   car.step(actions, out);
   CHECK(out.reward(0, 1) == doctest::Approx(6.0).epsilon(0.05));  // v - |d| at about 6 m/s
   CHECK(out.episode_length(0, 1) == 1.0f);
   CHECK_THROWS_AS(car.place(3, 0, 0.0, 1.0f, out), std::invalid_argument);
+}
+
+namespace {
+
+// A map file in the test's temporary folder: the square loop of tests/maps, with a spur to
+// a dead end when `dead_end` is set, and spawn points and one route as given.
+std::string write_map(const std::string& file, bool dead_end, const std::string& spawns,
+                      const std::string& routes) {
+  const std::string path = (std::filesystem::temp_directory_path() / file).string();
+  std::ofstream out(path);
+  out << R"({"format": "mas-road-map", "version": 1, "name": "square", "lane_width": 4.0,
+             "lane_offset": 2.0, "curb_offset": 4.25, "junction_setback": 6.5,
+             "nodes": [[0, 0], [100, 0], [100, 100], [0, 100])"
+      << (dead_end
+              ? R"(, [50, 100], [50, 160]], "roads": [[0, 1], [0, 3], [1, 2], [2, 4], [4, 3], [4, 5]],)"
+              : R"(], "roads": [[0, 1], [0, 3], [1, 2], [2, 3]],)")
+      << R"("spawn_points": )" << spawns << R"(, "routes": )" << routes << "}";
+  return path;
+}
+
+}  // namespace
+
+TEST_CASE("a route that starts at its goal is refused, naming it") {
+  CarConfig c;
+  c.num_agents = 2;
+  c.map = write_map("car_test_zero_route_" + std::to_string(::getpid()) + ".json", false,
+                    "[[50, -2, 0], [50, -2, 0]]",
+                    R"([{"name": "nowhere", "split": "train", "start": 0, "goal": 1}])");
+  CHECK_THROWS_WITH_AS(Car{c}, doctest::Contains("route nowhere"), std::invalid_argument);
+}
+
+TEST_CASE("random routes skip spawn pairs that no legal route joins (a dead end)") {
+  CarConfig c;
+  c.num_agents = 4;
+  c.routes = "random";
+  c.random_routes = 20;
+  // spawn 2 heads into the dead-end spur: no U-turn brings a car back out
+  c.map = write_map("car_test_dead_end_" + std::to_string(::getpid()) + ".json", true,
+                    "[[30, -2, 0], [102, 50, 90], [52, 130, 90]]", "[]");
+  Car car(c);
+  CHECK(car.world().routes.size() == 20);
+  for (const auto& r : car.world().routes)
+    CHECK(r.start != 2);
+}
+
+TEST_CASE("a car farther than max_deviation from its route ends as off_route, on the road") {
+  CarConfig c = town02(1);
+  c.max_deviation = 3.0f;
+  Car car(c);
+  StepOutput out(car.spec(), 1);
+  car.reset(1, out);
+  car.place(0, 4, 0.5 * car.world().routes[4].length, 0.0f, out);
+  // 3.5 m to the left of the lane centre: over the centreline, still 2.75 m from the far curb
+  const float yaw = car.yaw()(0, 0);
+  for (auto& a : car.state()) {
+    if (a.name == "rear_x") std::get<std::span<float>>(a.data)[0] -= 3.5f * std::sin(yaw);
+    if (a.name == "rear_y") std::get<std::span<float>>(a.data)[0] += 3.5f * std::cos(yaw);
+  }
+  simd::Arena arena;
+  simd::MatView actions = arena.alloc<float>(2, 1);
+  actions(1, 0) = -1.0f;
+  car.step(actions, out);
+  CHECK(out.terminated(0, 0) == 1.0f);
+  CHECK(out.metrics(4, 0) == 1.0f);  // off_route
+  CHECK(out.metrics(3, 0) == 0.0f);  // not off_road
+  CHECK(out.success(0, 0) == 0.0f);
+}
+
+TEST_CASE("a NaN in the PID's state is a fault, in the batched car and in the reference") {
+  CarConfig c = town02(3);
+  Car car(c);
+  StepOutput out(car.spec(), 3);
+  car.reset(1, out);
+  for (auto& a : car.state())
+    if (a.name == "pid_integral") std::get<std::span<float>>(a.data)[1] = std::nanf("");
+  simd::Arena arena;
+  simd::MatView actions = arena.alloc<float>(2, 3);
+  car.step(actions, out);
+  CHECK(car.fault_count() == 1);
+  CHECK(out.truncated(0, 1) == 1.0f);
+  CHECK(out.truncated(0, 0) == 0.0f);
+  // The next episode starts clean.
+  car.step(actions, out);
+  CHECK(car.fault_count() == 1);
 }

@@ -429,3 +429,9 @@ TEST_CASE("a goal that only a U-turn reaches cannot be planned, and plan says so
                        std::invalid_argument);
   CHECK(g.plan({20, -2, 0}, {80, -2, 0}).length == doctest::Approx(60.0));
 }
+
+TEST_CASE("a spawn point farther than a lane width from every lane heading its way is refused") {
+  RoadMap m = square_loop(100.0);
+  m.spawn_points.push_back({50.0, 50.0, 0.0});  // in the middle of the block
+  CHECK_THROWS_WITH_AS(LaneGraph{m}, doctest::Contains("spawn_points[1]"), std::invalid_argument);
+}
