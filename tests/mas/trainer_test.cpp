@@ -178,10 +178,11 @@ TEST_CASE("Proj reshapes its distribution from the agents' episode returns") {
 }
 
 TEST_CASE("a resumed run continues bitwise as if it had never stopped") {
-  // ToyHop under Unif and under Proj, and Reach: an environment whose state lives in MuJoCo,
-  // stopped 40 steps into its 50-step episodes.
+  // ToyHop under Unif and under Proj, Reach (an environment whose state lives in MuJoCo,
+  // stopped 40 steps into its 50-step episodes) and the car (mid-route, its next routes drawn
+  // from the counter RNG).
   for (auto [env, dist, every] : {std::tuple{"toyhop", "unif(0, 2)", 400}, {"toyhop", "proj(1)", 400},
-                                  {"reach", "unif(0, 2)", 360}}) {
+                                  {"reach", "unif(0, 2)", 360}, {"car", "unif(0, 2)", 400}}) {
     CAPTURE(env);
     CAPTURE(dist);
     const TrainConfig config = parse_config(
