@@ -18,7 +18,7 @@
 // BM_car steps the NoCrash car on Town01 (random spawn-pair routes) with 0 or 16 lane rays.
 // Its ray limit is a bare rtcIntersect16 loop over the same curb scene and the same rays (the
 // cars' body centres and headings after the step, the same fan of directions), on the same
-// thread count in the same run, in interleaved rounds (best of 3 each): counter vs_embree =
+// thread count in the same run, in interleaved rounds (best of 5 each): counter vs_embree =
 // rays/s inside the car step (counting only the num_agents x rays of the observation, not
 // the extra casts of episodes that ended) over rays/s of the bare loop. The step does
 // everything else too, so vs_embree < 1.
@@ -312,7 +312,7 @@ double bare_embree_rays_per_s(const env::Car& car, int threads) {
       }
     });
   };
-  const double seconds = bench::in_arena(threads, [&] { return bench::seconds_per_call(cast_all, 0.2, 1); });
+  const double seconds = bench::in_arena(threads, [&] { return bench::seconds_per_call(cast_all, 0.3, 1); });
   return static_cast<double>(n * rays) / seconds;
 }
 
@@ -347,9 +347,9 @@ void BM_car(benchmark::State& state) {
     // The car's ray rate and the bare loop's, in interleaved rounds on the same cars, best
     // round of each: both see the same state of the machine.
     double car_rays = 0, bare = 0;
-    for (int round = 0; round < 3; ++round) {
+    for (int round = 0; round < 5; ++round) {
       const double step_s = bench::in_arena(threads, [&] {
-        return bench::seconds_per_call([&] { car.step(actions, out); }, 0.2, 1);
+        return bench::seconds_per_call([&] { car.step(actions, out); }, 0.3, 1);
       });
       car_rays = std::max(car_rays, static_cast<double>(agents * rays) / step_s);
       bare = std::max(bare, bare_embree_rays_per_s(car, threads));
