@@ -314,11 +314,10 @@ Car::Car(const CarConfig& config) : config_(config) {
   world_ = std::make_shared<const CarWorld>(config_);
   spec_ = car_spec(config_, *world_);
   const std::size_t n = config_.num_agents;
-  for (simd::MatView* v :
-       {&s_.rear_x,       &s_.rear_y, &s_.yaw,      &s_.speed,   &s_.prev_speed, &s_.steer,
-        &s_.pid_integral, &s_.route,  &s_.waypoint, &s_.steps,   &s_.ret,        &s_.speed_sum,
-        &s_.speed_sq,     &now_.x,    &now_.y,      &now_.hx,    &now_.hy,       &ended_.x,
-        &ended_.y,        &ended_.hx, &ended_.hy,   &ended_mask_})
+  for (simd::MatView* v : s_.fields())
+    *v = arena_.alloc<float>(1, n);
+  for (simd::MatView* v : {&now_.x, &now_.y, &now_.hx, &now_.hy, &ended_.x, &ended_.y, &ended_.hx,
+                           &ended_.hy, &ended_mask_})
     *v = arena_.alloc<float>(1, n);
   chunk_faults_.assign(simd::chunk_count(n, kChunk), 0);
 }
@@ -416,6 +415,8 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
   const Batch zero(0.0f), one(1.0f);
   const auto next_steps = static_cast<uint32_t>(steps_taken_ + 1);
   const float routes = static_cast<float>(w.routes.size());
+  const auto fields = s_.fields();
+  using F = State::Field;
   uint64_t chunk_faults = 0;
   for (std::size_t i = begin; i < end; i += simd::kLanes) {
     const Batch x = simd::load(s_.rear_x.data + i), y = simd::load(s_.rear_y.data + i);
@@ -502,26 +503,29 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
     simd::store(out.metrics.row(kOffRoad) + i, xsimd::select(ok & t.off_road, one, zero));
     simd::store(out.metrics.row(kOffRoute) + i, xsimd::select(ok & off_route, one, zero));
     simd::store(ended_mask_.data + i, xsimd::select(done, one, zero));
-    simd::store(ended_.x.data + i, t.cx);
-    simd::store(ended_.y.data + i, t.cy);
-    simd::store(ended_.hx.data + i, t.hx);
-    simd::store(ended_.hy.data + i, t.hy);
 
-    Batch state[13] = {x_new,
-                       y_new,
-                       yaw_new,
-                       speed,
-                       xsimd::select(ok, v, v_prev),
-                       steer_out,
-                       xsimd::select(ok, integral_new, integral),
-                       route,
-                       waypoint,
-                       steps,
-                       ret,
-                       speed_sum,
-                       speed_sq};
+    Batch state[F::kFields];
+    state[F::kRearX] = x_new;
+    state[F::kRearY] = y_new;
+    state[F::kYaw] = yaw_new;
+    state[F::kSpeed] = speed;
+    state[F::kPrevSpeed] = xsimd::select(ok, v, v_prev);
+    state[F::kSteer] = steer_out;
+    state[F::kIntegral] = xsimd::select(ok, integral_new, integral);
+    state[F::kRoute] = route;
+    state[F::kWaypoint] = waypoint;
+    state[F::kSteps] = steps;
+    state[F::kReturn] = ret;
+    state[F::kSpeedSum] = speed_sum;
+    state[F::kSpeedSq] = speed_sq;
     Track now = t;
     if (xsimd::any(done)) {
+      // Where the ended episodes ended, for the rays of their final observations (read only
+      // where ended_mask_ is set).
+      simd::store(ended_.x.data + i, t.cx);
+      simd::store(ended_.y.data + i, t.cy);
+      simd::store(ended_.hx.data + i, t.hx);
+      simd::store(ended_.hy.data + i, t.hy);
       // Next episodes: a new route, the car at its start, at rest.
       Batch next_route;
       if (config_.order == RouteOrder::kCyclic) {
@@ -534,24 +538,19 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
                                 Batch(routes - 1.0f));
       }
       const BatchI r = to_index(next_route);
-      const Batch fresh[13] = {gather(w.route_rear_x, r),
-                               gather(w.route_rear_y, r),
-                               gather(w.route_yaw, r),
-                               zero,
-                               zero,
-                               zero,
-                               zero,
-                               next_route,
-                               zero,
-                               zero,
-                               zero,
-                               zero,
-                               zero};
-      for (int k = 0; k < 13; ++k)
+      Batch fresh[F::kFields];
+      for (Batch& f : fresh)
+        f = zero;
+      fresh[F::kRearX] = gather(w.route_rear_x, r);
+      fresh[F::kRearY] = gather(w.route_rear_y, r);
+      fresh[F::kYaw] = gather(w.route_yaw, r);
+      fresh[F::kRoute] = next_route;
+      for (int k = 0; k < F::kFields; ++k)
         state[k] = xsimd::select(done, fresh[k], state[k]);
-      Batch start_waypoint = state[8];
-      const Track begun = track(w, state[0], state[1], state[2], state[7], start_waypoint);
-      state[8] = xsimd::select(done, start_waypoint, state[8]);
+      Batch start_waypoint = state[F::kWaypoint];
+      const Track begun = track(w, state[F::kRearX], state[F::kRearY], state[F::kYaw],
+                                state[F::kRoute], start_waypoint);
+      state[F::kWaypoint] = xsimd::select(done, start_waypoint, state[F::kWaypoint]);
       now.cx = xsimd::select(done, begun.cx, t.cx);
       now.cy = xsimd::select(done, begun.cy, t.cy);
       now.hx = xsimd::select(done, begun.hx, t.hx);
@@ -560,17 +559,13 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
       now.phi_far = xsimd::select(done, begun.phi_far, t.phi_far);
       now.lateral = xsimd::select(done, begun.lateral, t.lateral);
     }
-    write_obs(out.obs, i, now, state[3], state[5], inv_offset);
+    write_obs(out.obs, i, now, state[F::kSpeed], state[F::kSteer], inv_offset);
     simd::store(now_.x.data + i, now.cx);
     simd::store(now_.y.data + i, now.cy);
     simd::store(now_.hx.data + i, now.hx);
     simd::store(now_.hy.data + i, now.hy);
-    simd::MatView* fields[13] = {&s_.rear_x,     &s_.rear_y, &s_.yaw,          &s_.speed,
-                                 &s_.prev_speed, &s_.steer,  &s_.pid_integral, &s_.route,
-                                 &s_.waypoint,   &s_.steps,  &s_.ret,          &s_.speed_sum,
-                                 &s_.speed_sq};
-    for (int k = 0; k < 13; ++k)
-      simd::store(fields[k]->data + i, state[k]);
+    for (int k = 0; k < F::kFields; ++k)
+      simd::store(fields[static_cast<std::size_t>(k)]->data + i, state[k]);
 
     if (!xsimd::all(ok)) {
       alignas(simd::kAlignBytes) float bad[simd::kLanes];
@@ -624,23 +619,15 @@ void Car::cast_rays(const RayOrigins& from, simd::MatView obs, std::size_t begin
 }
 
 std::vector<StateArray> Car::state() {
-  auto whole = [](simd::MatView v) { return std::span<float>(v.data, v.rows * v.ld); };
-  return {{"rear_x", whole(s_.rear_x)},
-          {"rear_y", whole(s_.rear_y)},
-          {"yaw", whole(s_.yaw)},
-          {"speed", whole(s_.speed)},
-          {"prev_speed", whole(s_.prev_speed)},
-          {"steer", whole(s_.steer)},
-          {"pid_integral", whole(s_.pid_integral)},
-          {"route", whole(s_.route)},
-          {"waypoint", whole(s_.waypoint)},
-          {"steps", whole(s_.steps)},
-          {"return", whole(s_.ret)},
-          {"speed_sum", whole(s_.speed_sum)},
-          {"speed_sq", whole(s_.speed_sq)},
-          {"steps_taken", std::span<uint64_t>(&steps_taken_, 1)},
-          {"seed", std::span<uint64_t>(&seed_, 1)},
-          {"faults", std::span<uint64_t>(&faults_, 1)}};
+  std::vector<StateArray> arrays;
+  const auto fields = s_.fields();
+  for (std::size_t k = 0; k < fields.size(); ++k)
+    arrays.push_back(
+        {State::kNames[k], std::span<float>(fields[k]->data, fields[k]->rows * fields[k]->ld)});
+  arrays.push_back({"steps_taken", std::span<uint64_t>(&steps_taken_, 1)});
+  arrays.push_back({"seed", std::span<uint64_t>(&seed_, 1)});
+  arrays.push_back({"faults", std::span<uint64_t>(&faults_, 1)});
+  return arrays;
 }
 
 // ---------------------------------------------------------------------------------------
@@ -822,22 +809,25 @@ EnvEntry car_entry() {
                    double hi) {
     return ParamSpec{std::move(name), type, std::move(value), std::move(doc), lo, hi, {}};
   };
+  // The defaults are CarConfig's; eval_map and eval_routes are the evaluation's own.
+  const CarConfig d;
   e.params = {
-      text("map", "town01", "map driven in training (a maps/data name or a .json path)"),
-      text("routes", "train", "training routes: a split of the map's routes, or random"),
+      text("map", d.map, "map driven in training (a maps/data name or a .json path)"),
+      text("routes", d.routes, "training routes: a split of the map's routes, or random"),
       text("eval_map", "town02", "map the policy is evaluated on"),
       text("eval_routes", "test", "evaluation routes, one episode per route"),
-      number("random_routes", ParamType::kInteger, int64_t{256},
+      number("random_routes", ParamType::kInteger, static_cast<int64_t>(d.random_routes),
              "routes = random: spawn pairs planned once", 1, 100000),
-      number("rays", ParamType::kInteger, int64_t{0},
+      number("rays", ParamType::kInteger, static_cast<int64_t>(d.rays),
              "lane rays to the curbs in the observation (0: the paper's MDP)", 0, 64),
-      number("ray_fov_deg", ParamType::kFloat, 180.0, "field of view of the rays (degrees)", 1e-3,
-             360),
-      number("ray_range", ParamType::kFloat, 20.0, "longest ray (m)", 1e-3, 1000),
-      number("lateral_cost", ParamType::kFloat, 1.0, "c in the reward v - c |d|", 0, 1000),
-      number("speed_at_zero", ParamType::kFloat, 1.0,
+      number("ray_fov_deg", ParamType::kFloat, double{d.ray_fov_deg},
+             "field of view of the rays (degrees)", 1e-3, 360),
+      number("ray_range", ParamType::kFloat, double{d.ray_range}, "longest ray (m)", 1e-3, 1000),
+      number("lateral_cost", ParamType::kFloat, double{d.lateral_cost}, "c in the reward v - c |d|",
+             0, 1000),
+      number("speed_at_zero", ParamType::kFloat, double{d.speed_at_zero},
              "speed (m/s) that the speed action 0 asks for", 0, 11.1),
-      number("max_deviation", ParamType::kFloat, 10.0,
+      number("max_deviation", ParamType::kFloat, double{d.max_deviation},
              "distance from the route (m) that ends an episode", 1e-3, 1000),
   };
   e.make = [](std::size_t n, const EnvParams& p, EnvRole role) -> std::unique_ptr<BatchEnv> {

@@ -175,6 +175,32 @@ class Car final : public BatchEnv {
     simd::MatView steps;                // (1 x ld) steps of the episode
     simd::MatView ret;                  // (1 x ld) reward summed over the episode
     simd::MatView speed_sum, speed_sq;  // (1 x ld) sums of v and v^2 over the episode
+
+    // Every field, in one order: step() holds them in registers by these indices, state()
+    // saves them under kNames.
+    enum Field {
+      kRearX,
+      kRearY,
+      kYaw,
+      kSpeed,
+      kPrevSpeed,
+      kSteer,
+      kIntegral,
+      kRoute,
+      kWaypoint,
+      kSteps,
+      kReturn,
+      kSpeedSum,
+      kSpeedSq,
+      kFields
+    };
+    static constexpr std::array<const char*, kFields> kNames = {
+        "rear_x", "rear_y",   "yaw",   "speed",  "prev_speed", "steer",   "pid_integral",
+        "route",  "waypoint", "steps", "return", "speed_sum",  "speed_sq"};
+    std::array<simd::MatView*, kFields> fields() {
+      return {&rear_x, &rear_y,   &yaw,   &speed, &prev_speed, &steer,   &pid_integral,
+              &route,  &waypoint, &steps, &ret,   &speed_sum,  &speed_sq};
+    }
   };
   // Where each car's rays start and point, (1 x ld) each: now and, for cars whose episode
   // ended this step, where it ended.

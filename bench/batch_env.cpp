@@ -87,6 +87,20 @@ void BM_triad(benchmark::State& state) {
 }
 BENCHMARK(BM_triad)->Arg(1)->Arg(2)->UseRealTime()->Unit(benchmark::kMillisecond);
 
+// Wall seconds of Google Benchmark's timing loop over env.step(actions, out), inside a TBB
+// arena of `threads` threads.
+double timed_steps(benchmark::State& state, int threads, env::BatchEnv& env,
+                   simd::ConstMatView actions, env::StepOutput& out) {
+  return bench::in_arena(threads, [&] {
+    bench::Stopwatch watch;
+    for (auto _ : state) {
+      env.step(actions, out);
+      benchmark::ClobberMemory();
+    }
+    return watch.seconds();
+  });
+}
+
 // Bytes one ToyHop step moves per agent: it loads x, y, step, return and the two actions,
 // and stores final_obs (2), reward, terminated, truncated, success, episode_return, episode_length,
 // obs (2) and the four state fields.
@@ -107,14 +121,7 @@ void BM_toyhop(benchmark::State& state) {
   }
   toyhop.reset(0, out);
   const double roofline = triad_bytes_per_s(threads);
-  const double seconds = bench::in_arena(threads, [&] {
-    bench::Stopwatch watch;
-    for (auto _ : state) {
-      toyhop.step(actions, out);
-      benchmark::ClobberMemory();
-    }
-    return watch.seconds();
-  });
+  const double seconds = timed_steps(state, threads, toyhop, actions, out);
   const double agent_steps = static_cast<double>(agents) * static_cast<double>(state.iterations());
   const double bytes_per_s = agent_steps * kToyHopBytesPerAgentStep / seconds;
   state.SetItemsProcessed(static_cast<int64_t>(agent_steps));
@@ -224,14 +231,7 @@ void BM_mujoco(benchmark::State& state, const std::string& name) {
   const int threads = static_cast<int>(state.range(1));
   MujocoSetup setup(name, agents);
   auto [e, out, actions] = setup.parts();  // references into setup
-  const double seconds = bench::in_arena(threads, [&] {
-    bench::Stopwatch watch;
-    for (auto _ : state) {
-      e->step(actions, out);
-      benchmark::ClobberMemory();
-    }
-    return watch.seconds();
-  });
+  const double seconds = timed_steps(state, threads, *e, actions, out);
   const double steps = static_cast<double>(agents) * static_cast<double>(state.iterations());
   state.SetItemsProcessed(static_cast<int64_t>(steps));
   state.counters["env_steps_per_s"] = steps / seconds;
@@ -326,20 +326,13 @@ void BM_car(benchmark::State& state) {
   simd::MatView actions = arena.alloc<float>(2, agents);
   for (std::size_t i = 0; i < agents; ++i) {
     actions(0, i) = 0.02f * static_cast<float>(static_cast<int>(i % 11) - 5);
-    actions(1, i) = 0.0f + 0.05f * static_cast<float>(i % 5);
+    actions(1, i) = 0.05f * static_cast<float>(i % 5);
   }
   car.reset(1, out);
   bench::in_arena(threads, [&] {
     for (int t = 0; t < 20; ++t) car.step(actions, out);  // cars moving, some episodes ended
   });
-  const double seconds = bench::in_arena(threads, [&] {
-    bench::Stopwatch watch;
-    for (auto _ : state) {
-      car.step(actions, out);
-      benchmark::ClobberMemory();
-    }
-    return watch.seconds();
-  });
+  const double seconds = timed_steps(state, threads, car, actions, out);
   const double steps = static_cast<double>(agents) * static_cast<double>(state.iterations());
   state.SetItemsProcessed(static_cast<int64_t>(steps));
   state.counters["agent_steps_per_s"] = steps / seconds;
