@@ -58,7 +58,7 @@ struct Triad {
     simd::parallel_chunks(kTriadElems, kTriadChunk, [&](std::size_t, std::size_t lo, std::size_t hi) {
       const simd::Batch scale(s);
       for (std::size_t i = lo; i < hi; i += simd::kLanes)
-        simd::store(a.data + i, xsimd::fma(scale, simd::load(c.data + i), simd::load(b.data + i)));
+        simd::store(a.data + i, simd::fma(scale, simd::load(c.data + i), simd::load(b.data + i)));
     });
   }
   static constexpr double kBytes = 3.0 * sizeof(float) * kTriadElems;

@@ -31,9 +31,14 @@ double macs(std::size_t in, const std::vector<std::size_t>& hidden, std::size_t 
 }
 
 void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
-                std::vector<std::size_t> hidden, AlphaMode mode) {
+                std::vector<std::size_t> hidden, AlphaMode mode, nn::Precision precision) {
   const int threads = static_cast<int>(state.range(0));
+  if (nn::effective_precision(precision) != precision) {
+    state.SkipWithError("bf16 is not available on this build or CPU");
+    return;
+  }
   SacConfig c;
+  c.precision = precision;
   c.obs_dim = obs;
   c.act_dim = act;
   c.hidden = hidden;
@@ -74,12 +79,15 @@ void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
   state.counters["peak_frac"] = flops / seconds / bench::fma_peak_flops(threads);
 }
 
-void BM_update_halfcheetah_mas(benchmark::State& s) { run_update(s, 17, 6, {256, 256}, AlphaMode::kSampled); }
-void BM_update_halfcheetah_sacv1(benchmark::State& s) { run_update(s, 17, 6, {256, 256}, AlphaMode::kLearned); }
-void BM_update_toyhop_mas(benchmark::State& s) { run_update(s, 2, 2, {64, 64}, AlphaMode::kSampled); }
-BENCHMARK(BM_update_halfcheetah_mas)->Arg(1)->Arg(2)->ArgName("threads")->UseRealTime()->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_update_halfcheetah_sacv1)->Arg(1)->Arg(2)->ArgName("threads")->UseRealTime()->Unit(benchmark::kMillisecond);
-BENCHMARK(BM_update_toyhop_mas)->Arg(1)->Arg(2)->ArgName("threads")->UseRealTime()->Unit(benchmark::kMillisecond);
+void BM_update_halfcheetah_mas(benchmark::State& s, nn::Precision p) { run_update(s, 17, 6, {256, 256}, AlphaMode::kSampled, p); }
+void BM_update_halfcheetah_sacv1(benchmark::State& s, nn::Precision p) { run_update(s, 17, 6, {256, 256}, AlphaMode::kLearned, p); }
+void BM_update_toyhop_mas(benchmark::State& s, nn::Precision p) { run_update(s, 2, 2, {64, 64}, AlphaMode::kSampled, p); }
+#define MAS_UPDATE_BENCH(name)                                                                       \
+  BENCHMARK_CAPTURE(name, fp32, nn::Precision::kFp32)->Arg(1)->Arg(2)->ArgName("threads")->UseRealTime()->Unit(benchmark::kMillisecond); \
+  BENCHMARK_CAPTURE(name, bf16, nn::Precision::kBf16)->Arg(1)->Arg(2)->ArgName("threads")->UseRealTime()->Unit(benchmark::kMillisecond)
+MAS_UPDATE_BENCH(BM_update_halfcheetah_mas);
+MAS_UPDATE_BENCH(BM_update_halfcheetah_sacv1);
+MAS_UPDATE_BENCH(BM_update_toyhop_mas);
 
 // The ToyHop trainer loop as configs/toyhop runs it (16 agents, replay ratio 1, 64 x 64
 // networks): batched environment steps with their gradient updates, evaluation excluded.

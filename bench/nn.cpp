@@ -29,7 +29,7 @@ void BM_dense_forward(benchmark::State& state) {
   const int threads = static_cast<int>(state.range(3));
   nn::Mlp mlp({in, {}, out, nn::Act::kRelu, nn::Act::kRelu});
   mlp.init(1);
-  nn::MlpContext ctx(mlp, batch, false);
+  nn::MlpContext ctx(mlp, batch, nn::Pass::kInference);
   simd::Arena arena;
   simd::MatView x = arena.alloc<float>(in, batch);
   simd::fill_uniform(simd::Rng{1}, {1, 0}, x);

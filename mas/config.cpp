@@ -236,6 +236,13 @@ const std::vector<Key>& keys() {
                            [](const TrainConfig& c) {
                              return std::string(c.sac.conditioning.input == nn::AlphaInput::kLinear ? "linear" : "log");
                            }));
+    k.push_back(string_key("sac.precision",
+                           "dense products: fp32, or bf16 (bf16 operands, fp32 accumulation; fp32 where the CPU lacks AVX512_BF16)",
+                           {"fp32", "bf16"},
+                           [](TrainConfig& c, const std::string& v) {
+                             c.sac.precision = v == "bf16" ? nn::Precision::kBf16 : nn::Precision::kFp32;
+                           },
+                           [](const TrainConfig& c) { return std::string(nn::precision_name(c.sac.precision)); }));
     k.push_back(number_key_at<float>("sac.log_std_min", "lower bound of the policy's log-std",
                                      [](TrainConfig& c) -> float& { return c.sac.log_std.lo; }, -100, 100));
     k.push_back(number_key_at<float>("sac.log_std_max", "upper bound of the policy's log-std",

@@ -50,6 +50,7 @@ struct SacConfig {
   bool alpha_per_sample = false;      // kSampled: one alpha per sample, not per minibatch
   nn::AlphaConditioning conditioning; // used only with kSampled
   nn::LogStdBounds log_std;
+  nn::Precision precision = nn::Precision::kFp32;  // of the training passes (acting is fp32)
 
   // Throws std::invalid_argument naming the field and its value.
   void validate() const;

@@ -1,5 +1,7 @@
 #include "nn/kernels.hpp"
 
+#include "nn/blocking.hpp"
+
 #include "simd/parallel.hpp"
 
 #include <cmath>
@@ -13,17 +15,7 @@ using simd::kLanes;
 using simd::load;
 using simd::store;
 
-// Register blocking of the micro-kernel: kRows output rows x kRegs registers of columns.
-// 6 x 4 = 24 accumulators + 4 column loads + 1 broadcast fit AVX-512's 32 registers.
-constexpr int kRows = kLanes >= 16 ? 6 : 4;
-constexpr int kRegs = kLanes >= 16 ? 4 : 3;
-
-template <Act A>
-inline Batch activate(Batch z) {
-  if constexpr (A == Act::kRelu) return xsimd::max(z, Batch(0.0f));
-  if constexpr (A == Act::kTanh) return xsimd::tanh(z);
-  return z;
-}
+using blocking::activate;
 
 // y[0:R, 0:C*kLanes] = act(a[0:R, :] x[:, 0:C*kLanes] + bias), or += when accumulating.
 template <int R, int C, Act A>
@@ -41,7 +33,7 @@ inline void micro_kernel(std::size_t k, StridedMatrix a, const float* x, std::si
     for (int r = 0; r < R; ++r) {
       const Batch w(ap[r * a.row_stride]);
       for (int c = 0; c < C; ++c)
-        acc[r][c] = xsimd::fma(w, xv[c], acc[r][c]);
+        acc[r][c] = simd::fma(w, xv[c], acc[r][c]);
     }
   }
   for (int r = 0; r < R; ++r)
@@ -49,71 +41,17 @@ inline void micro_kernel(std::size_t k, StridedMatrix a, const float* x, std::si
       store(y + r * ldy + c * kLanes, activate<A>(acc[r][c]));
 }
 
-template <int R, Act A>
-inline void micro_dispatch_regs(int regs, std::size_t k, StridedMatrix a, const float* x,
-                                std::size_t ldx, const float* bias, float* y, std::size_t ldy,
-                                bool accumulate) {
-  static_assert(kRegs <= 4);
-  switch (regs) {
-    case 4:
-      if constexpr (kRegs >= 4) micro_kernel<R, 4, A>(k, a, x, ldx, bias, y, ldy, accumulate);
-      break;
-    case 3:
-      micro_kernel<R, 3, A>(k, a, x, ldx, bias, y, ldy, accumulate);
-      break;
-    case 2:
-      micro_kernel<R, 2, A>(k, a, x, ldx, bias, y, ldy, accumulate);
-      break;
-    default:
-      micro_kernel<R, 1, A>(k, a, x, ldx, bias, y, ldy, accumulate);
-      break;
-  }
-}
-
-template <Act A>
-inline void micro_dispatch(int rows, int regs, std::size_t k, StridedMatrix a, const float* x,
-                           std::size_t ldx, const float* bias, float* y, std::size_t ldy,
-                           bool accumulate) {
-  static_assert(kRows <= 6);
-  switch (rows) {
-    case 6:
-      if constexpr (kRows >= 6)
-        micro_dispatch_regs<6, A>(regs, k, a, x, ldx, bias, y, ldy, accumulate);
-      break;
-    case 5:
-      if constexpr (kRows >= 5)
-        micro_dispatch_regs<5, A>(regs, k, a, x, ldx, bias, y, ldy, accumulate);
-      break;
-    case 4:
-      micro_dispatch_regs<4, A>(regs, k, a, x, ldx, bias, y, ldy, accumulate);
-      break;
-    case 3:
-      micro_dispatch_regs<3, A>(regs, k, a, x, ldx, bias, y, ldy, accumulate);
-      break;
-    case 2:
-      micro_dispatch_regs<2, A>(regs, k, a, x, ldx, bias, y, ldy, accumulate);
-      break;
-    default:
-      micro_dispatch_regs<1, A>(regs, k, a, x, ldx, bias, y, ldy, accumulate);
-      break;
-  }
-}
-
 template <Act A>
 void gemm_blocks(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, const float* x,
                  std::size_t ldx, const float* bias, float* y, std::size_t ldy, bool accumulate) {
-  const std::size_t regs = (n + kLanes - 1) / kLanes;
-  // Column blocks outside, row blocks inside: one kRegs-wide panel of X stays in cache while
-  // every row block of A streams past it.
-  for (std::size_t r0 = 0; r0 < regs; r0 += kRegs) {
-    const int nregs = static_cast<int>(std::min<std::size_t>(kRegs, regs - r0));
-    for (std::size_t i0 = 0; i0 < m; i0 += kRows) {
-      const int nrows = static_cast<int>(std::min<std::size_t>(kRows, m - i0));
-      const StridedMatrix a_block{a.data + i0 * a.row_stride, a.row_stride, a.col_stride};
-      micro_dispatch<A>(nrows, nregs, k, a_block, x + r0 * kLanes, ldx, bias ? bias + i0 : nullptr,
-                        y + i0 * ldy + r0 * kLanes, ldy, accumulate);
-    }
-  }
+  blocking::for_each_block(m, n, [&](int rows, int regs, std::size_t i0, std::size_t j0) {
+    const StridedMatrix a_block{a.data + i0 * a.row_stride, a.row_stride, a.col_stride};
+    const float* b_block = bias ? bias + i0 : nullptr;
+    blocking::dispatch<blocking::kRows, blocking::kRegs>(rows, regs, [&](auto r, auto c) {
+      micro_kernel<decltype(r)::value, decltype(c)::value, A>(k, a_block, x + j0, ldx, b_block,
+                                                              y + i0 * ldy + j0, ldy, accumulate);
+    });
+  });
 }
 
 // Elementwise passes over a parameter buffer: 8192-float chunks, or one chunk on the calling

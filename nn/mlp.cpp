@@ -68,21 +68,37 @@ void Mlp::init(uint64_t seed) {
   }
 }
 
-MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch, bool training)
-    : max_batch_(max_batch), training_(training) {
+MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch, Pass pass, Precision precision)
+    : max_batch_(max_batch),
+      training_(pass == Pass::kTraining),
+      precision_(effective_precision(precision)) {
   if (max_batch == 0) throw std::invalid_argument("MlpContext: max_batch must be >= 1, got 0");
   const std::size_t k = mlp.members();
+  const std::size_t chunks = simd::chunk_count(max_batch, kBatchChunk);
+  const bool packed = precision_ == Precision::kBf16;
   for (const DenseLayer& layer : mlp.layers()) {
     outputs_.push_back(arena_.alloc<float>(k * layer.out, max_batch));
-    if (training) {
+    if (packed) {
+      w_rows_.push_back(arena_.alloc<bf16>(k * layer.out, even(layer.in)));
+      x_pairs_.push_back(arena_.alloc<bf16>(k * even(layer.in) / 2, pair_row_elems(max_batch)));
+    }
+    if (training_) {
       deltas_.push_back(arena_.alloc<float>(k * layer.out, max_batch));
-      inputs_t_.push_back(arena_.alloc<float>(k * max_batch, layer.in));
+      if (packed) {
+        w_pairs_.push_back(arena_.alloc<bf16>(k * even(layer.out) / 2, pair_row_elems(layer.in)));
+        dz_pairs_.push_back(arena_.alloc<bf16>(k * even(layer.out) / 2, pair_row_elems(max_batch)));
+        dz_rows_.push_back(arena_.alloc<bf16>(k * chunks * layer.out, kBatchChunk));
+        xt_pairs_.push_back(
+            arena_.alloc<bf16>(k * chunks * kBatchChunk / 2, pair_row_elems(layer.in)));
+      } else {
+        inputs_t_.push_back(arena_.alloc<float>(k * max_batch, layer.in));
+      }
     }
   }
-  if (training) {
+  if (training_) {
     input_grad_ = arena_.alloc<float>(mlp.in_dim(), max_batch);
     if (k > 1) member_input_grads_ = arena_.alloc<float>(k * mlp.in_dim(), max_batch);
-    chunk_grads_ = arena_.alloc<float>(simd::chunk_count(max_batch, kBatchChunk) - 1, mlp.size());
+    chunk_grads_ = arena_.alloc<float>(chunks - 1, mlp.size());
   }
 }
 
@@ -104,27 +120,109 @@ T* member_rows(const simd::View2D<T>& v, std::size_t k, std::size_t rows) {
 }
 }  // namespace
 
+// The three products of a layer for one member k and one chunk of n samples from column b,
+// in either precision. Y, dZ and dX are (rows x ld) fp32 blocks at the chunk's first column.
+struct LayerPasses {
+  // Y = act(W X + b); lanes = samples
+  static void forward(const Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k,
+                      std::size_t b, std::size_t n, const float* x, std::size_t ldx, float* y,
+                      std::size_t ldy) {
+    const DenseLayer& layer = mlp.layers()[l];
+    if (ctx.precision_ == Precision::kFp32) {
+      gemm_bias_act(layer.out, n, layer.in, {mlp.weights(l, k), layer.ldw, 1}, x, ldx,
+                    mlp.bias(l, k), layer.act, y, ldy);
+      return;
+    }
+    const auto& w = ctx.w_rows_[l];
+    const auto& xp = ctx.x_pairs_[l];
+    bf16* x_chunk = xp.row(k * even(layer.in) / 2) + 2 * b;
+    pack_pairs(layer.in, n, {x, ldx, 1}, simd::padded(n), x_chunk, xp.ld);
+    gemm_bf16(layer.out, n, layer.in, {w.row(k * layer.out), w.ld, 2}, x_chunk, xp.ld,
+              mlp.bias(l, k), layer.act, y, ldy);
+  }
+
+  // dW = dZ X^T, as dZ (out x n) times X^T (n x in); lanes = input features
+  static void weight_grad(Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k,
+                          std::size_t chunk, std::size_t n, const float* dz, std::size_t ldz,
+                          const float* x, std::size_t ldx, float* dw) {
+    const DenseLayer& layer = mlp.layers()[l];
+    const std::size_t slot = k * simd::chunk_count(ctx.max_batch_, kBatchChunk) + chunk;
+    if (ctx.precision_ == Precision::kFp32) {
+      simd::MatView xt = ctx.inputs_t_[l];
+      float* xt_chunk = xt.data + (k * ctx.max_batch_ + chunk * kBatchChunk) * xt.ld;
+      transpose(layer.in, n, x, ldx, xt_chunk, xt.ld);
+      gemm_bias_act(layer.out, layer.in, n, {dz, ldz, 1}, xt_chunk, xt.ld, nullptr,
+                    Act::kIdentity, dw, layer.ldw);
+      return;
+    }
+    const auto& dzr = ctx.dz_rows_[l];
+    const auto& xtp = ctx.xt_pairs_[l];
+    bf16* dz_chunk = dzr.row(slot * layer.out);
+    bf16* xt_chunk = xtp.row(slot * kBatchChunk / 2);
+    pack_rows(layer.out, n, {dz, ldz, 1}, dz_chunk, dzr.ld);
+    pack_pairs(n, layer.in, {x, 1, ldx}, layer.in, xt_chunk, xtp.ld);
+    gemm_bf16(layer.out, layer.in, n, {dz_chunk, dzr.ld, 2}, xt_chunk, xtp.ld, nullptr,
+              Act::kIdentity, dw, layer.ldw);
+  }
+
+  // dX = W^T dZ; lanes = samples
+  static void input_grad(Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k,
+                         std::size_t b, std::size_t n, const float* dz, std::size_t ldz,
+                         float* dx, std::size_t ldx) {
+    const DenseLayer& layer = mlp.layers()[l];
+    if (ctx.precision_ == Precision::kFp32) {
+      gemm_bias_act(layer.in, n, layer.out, {mlp.weights(l, k), 1, layer.ldw}, dz, ldz, nullptr,
+                    Act::kIdentity, dx, ldx);
+      return;
+    }
+    const auto& wp = ctx.w_pairs_[l];
+    const auto& dzp = ctx.dz_pairs_[l];
+    bf16* dz_chunk = dzp.row(k * even(layer.out) / 2) + 2 * b;
+    pack_pairs(layer.out, n, {dz, ldz, 1}, simd::padded(n), dz_chunk, dzp.ld);
+    gemm_bf16(layer.in, n, layer.out, {wp.row(k * even(layer.out) / 2), 2, wp.ld}, dz_chunk,
+              dzp.ld, nullptr, Act::kIdentity, dx, ldx);
+  }
+
+  // The bf16 copies of every member's weights: rows of W for forward, pairs of W's rows (read
+  // as W^T) for backward; one task per member and layer.
+  enum class Layout { kRows, kRowPairs };
+  static void pack_weights(const Mlp& mlp, MlpContext& ctx, Layout layout, bool parallel) {
+    const std::size_t layers = mlp.layers().size();
+    simd::parallel_tasks(mlp.members() * layers, [&](std::size_t task) {
+      const std::size_t k = task / layers, l = task % layers;
+      const DenseLayer& layer = mlp.layers()[l];
+      const StridedMatrix w{mlp.weights(l, k), layer.ldw, 1};
+      if (layout == Layout::kRowPairs) {
+        const auto& wp = ctx.w_pairs_[l];
+        pack_pairs(layer.out, layer.in, w, layer.in, wp.row(k * even(layer.out) / 2), wp.ld);
+      } else {
+        const auto& wr = ctx.w_rows_[l];
+        pack_rows(layer.out, layer.in, w, wr.row(k * layer.out), wr.ld);
+      }
+    }, parallel);
+  }
+};
+
 void forward(const Mlp& mlp, simd::ConstMatView x, std::size_t batch, MlpContext& ctx) {
   assert(x.rows == mlp.in_dim() && batch <= ctx.max_batch_ && x.ld >= simd::padded(batch));
   ctx.batch_ = batch;
   ctx.input_ = x;
   const std::size_t chunks = simd::chunk_count(batch, kBatchChunk);
+  const bool parallel = worth_parallel(mlp, batch);
+  if (ctx.precision_ == Precision::kBf16) LayerPasses::pack_weights(mlp, ctx, LayerPasses::Layout::kRows, parallel);
   simd::parallel_tasks(mlp.members() * chunks, [&](std::size_t task) {
     const std::size_t k = task / chunks, b = (task % chunks) * kBatchChunk;
     const std::size_t n = std::min(batch, b + kBatchChunk) - b;
     const float* in = x.data + b;
     std::size_t ld_in = x.ld;
     for (std::size_t l = 0; l < mlp.layers().size(); ++l) {
-      const DenseLayer& layer = mlp.layers()[l];
       simd::MatView y = ctx.outputs_[l];
-      float* y_chunk = member_rows(y, k, layer.out) + b;
-      // Y = act(W X + b); lanes = samples
-      gemm_bias_act(layer.out, n, layer.in, {mlp.weights(l, k), layer.ldw, 1}, in, ld_in,
-                    mlp.bias(l, k), layer.act, y_chunk, y.ld);
+      float* y_chunk = member_rows(y, k, mlp.layers()[l].out) + b;
+      LayerPasses::forward(mlp, ctx, l, k, b, n, in, ld_in, y_chunk, y.ld);
       in = y_chunk;
       ld_in = y.ld;
     }
-  }, worth_parallel(mlp, batch));
+  }, parallel);
 }
 
 void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, bool param_grads,
@@ -135,6 +233,8 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, bool param_gr
   const std::size_t layers = mlp.layers().size();
   const std::size_t members = mlp.members();
   const std::size_t chunks = simd::chunk_count(batch, kBatchChunk);
+  const bool parallel = worth_parallel(mlp, batch);
+  if (ctx.precision_ == Precision::kBf16) LayerPasses::pack_weights(mlp, ctx, LayerPasses::Layout::kRowPairs, parallel);
   simd::parallel_tasks(members * chunks, [&](std::size_t task) {
     const std::size_t k = task / chunks, chunk = task % chunks, b = chunk * kBatchChunk;
     const std::size_t n = std::min(batch, b + kBatchChunk) - b;
@@ -152,15 +252,10 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, bool param_gr
         const float* x = l == 0 ? ctx.input_.data + b
                                 : member_rows(ctx.outputs_[l - 1], k, layer.in) + b;
         const std::size_t ldx = l == 0 ? ctx.input_.ld : ctx.outputs_[l - 1].ld;
-        // dW = dZ X^T, as dZ (out x n) times X^T (n x in); lanes = input features
-        simd::MatView xt = ctx.inputs_t_[l];
-        float* xt_chunk = xt.data + (k * ctx.max_batch_ + b) * xt.ld;
-        transpose(layer.in, n, x, ldx, xt_chunk, xt.ld);
-        gemm_bias_act(layer.out, layer.in, n, {dz, ld, 1}, xt_chunk, xt.ld, nullptr,
-                      Act::kIdentity, grads + mlp.w_offset(l, k), layer.ldw);
+        LayerPasses::weight_grad(mlp, ctx, l, k, chunk, n, dz, ld, x, ldx,
+                                 grads + mlp.w_offset(l, k));
       }
       if (l > 0 || input_grad) {
-        // dX = W^T dZ; lanes = samples
         float* dx;
         std::size_t ldx;
         if (l > 0) {
@@ -173,12 +268,11 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, bool param_gr
           dx = ctx.input_grad_.data + b;
           ldx = ctx.input_grad_.ld;
         }
-        gemm_bias_act(layer.in, n, layer.out, {mlp.weights(l, k), 1, layer.ldw}, dz, ld, nullptr,
-                      Act::kIdentity, dx, ldx);
+        LayerPasses::input_grad(mlp, ctx, l, k, b, n, dz, ld, dx, ldx);
         dy = dx;
       }
     }
-  }, worth_parallel(mlp, batch));
+  }, parallel);
   if (input_grad && members > 1) {
     // dL/dX = sum over members, in member order.
     const std::size_t in = mlp.in_dim();

@@ -15,11 +15,18 @@
 // forward() keeps each layer's output in an MlpContext; backward() consumes it. The input
 // of forward() is not copied: it must stay unchanged until backward() has run.
 //
+// A context's precision says how its passes multiply: kFp32, or kBf16 (nn/bf16.hpp): the
+// dense products take bf16 operands, packed as each pass runs (weights m k conversions
+// against the product's m k n multiply-adds), and accumulate in fp32; biases, activations,
+// gradients and the parameters stay fp32. kBf16 runs as kFp32 where bf16_available() is
+// false.
+//
 // Parallelism is over fixed chunks of kBatchChunk samples: each chunk runs every layer for
 // its own columns without waiting for the others, and backward() gives each chunk its own
 // gradient buffer, summed in chunk order afterwards. Chunks depend on the batch size alone,
 // so results are bitwise the same on any number of threads.
 
+#include "nn/bf16.hpp"
 #include "nn/kernels.hpp"
 #include "simd/layout.hpp"
 
@@ -96,14 +103,19 @@ class Mlp {
   std::size_t size_ = 0;
 };
 
+enum class Pass { kInference, kTraining };
+
 // What forward() keeps for backward(), and backward()'s scratch, for batches of up to
 // max_batch samples.
 class MlpContext {
  public:
-  // training = false leaves out backward()'s buffers (for acting and evaluation).
-  MlpContext(const Mlp& mlp, std::size_t max_batch, bool training = true);
+  // Pass::kInference leaves out backward()'s buffers (for acting and evaluation).
+  MlpContext(const Mlp& mlp, std::size_t max_batch, Pass pass = Pass::kTraining,
+             Precision precision = Precision::kFp32);
 
   std::size_t max_batch() const { return max_batch_; }
+  // The precision the passes run at: the requested one, or kFp32 where bf16 is unavailable.
+  Precision precision() const { return precision_; }
   std::size_t batch() const { return batch_; }
   // (members out x ld) the network's output after forward().
   simd::ConstMatView output() const { return outputs_.back(); }
@@ -113,6 +125,8 @@ class MlpContext {
  private:
   friend void forward(const Mlp&, simd::ConstMatView, std::size_t, MlpContext&);
   friend void backward(Mlp&, MlpContext&, simd::ConstMatView, bool, bool);
+  friend struct LayerPasses;
+  using Bf16View = simd::View2D<bf16>;
 
   std::size_t max_batch_;
   std::size_t batch_ = 0;
@@ -125,6 +139,14 @@ class MlpContext {
   simd::MatView member_input_grads_;     // (members in x ld) when members > 1
   simd::MatView chunk_grads_;            // (chunks - 1) x mlp.size(): chunks 1.. accumulate here
   bool training_;
+  Precision precision_;
+  // kBf16 only, per layer l with in_l -> out_l, K = members, C = sample chunks:
+  std::vector<Bf16View> w_rows_;    // (K out_l x even(in_l)) rows of W: forward's A
+  std::vector<Bf16View> x_pairs_;   // (K even(in_l)/2 x 2 ld) pairs of input rows: forward's X
+  std::vector<Bf16View> w_pairs_;   // (K even(out_l)/2 x 2 padded(in_l)) pairs of W's rows: dX's A = W^T
+  std::vector<Bf16View> dz_pairs_;  // (K even(out_l)/2 x 2 ld) pairs of dZ's rows: dX's X
+  std::vector<Bf16View> dz_rows_;   // (K C out_l x kBatchChunk) rows of dZ per chunk: dW's A
+  std::vector<Bf16View> xt_pairs_;  // (K C kBatchChunk/2 x 2 padded(in_l)) pairs of samples: dW's X = X^T
 };
 
 // Y = f(X) for the first `batch` columns of x (in x ld, ld >= padded(batch)), every member.

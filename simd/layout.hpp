@@ -116,6 +116,19 @@ inline void store(float* p, Batch v) { v.store_aligned(p); }
 
 using BatchI32 = xsimd::batch<int32_t, Arch>;
 
+// x * y + z rounded once. xsimd 8.1 has no AVX-512 fma: its generic fallback writes
+// x * y + z, which -ffp-contract=off keeps as a multiply and an add, rounded twice and, on
+// cores whose adds share the FMA ports, at half the FMA rate (107 against 213 GFLOP/s on one
+// Intel core here). Without an FMA unit (x86-64-v2) it is xsimd's multiply and add.
+template <class A = Arch>
+xsimd::batch<float, A> fma(xsimd::batch<float, A> x, xsimd::batch<float, A> y,
+                           xsimd::batch<float, A> z) {
+  if constexpr (std::is_base_of_v<xsimd::avx512f, A>)
+    return _mm512_fmadd_ps(x, y, z);
+  else
+    return xsimd::fma(x, y, z);
+}
+
 // Lane i = table[index[i]]. xsimd 8.1 gathers element by element on every architecture;
 // AVX-512 and AVX2 have a gather instruction, used here.
 template <class T, class A = Arch>

@@ -17,7 +17,7 @@ endfunction()
 mas_add_test_suite(simd simd/layout_test.cpp simd/vmath_test.cpp simd/philox_test.cpp
                    simd/random_test.cpp simd/parallel_test.cpp)
 target_link_libraries(simd_tests PRIVATE random123)
-mas_add_test_suite(nn nn/kernels_test.cpp nn/mlp_test.cpp nn/gaussian_test.cpp
+mas_add_test_suite(nn nn/kernels_test.cpp nn/bf16_test.cpp nn/mlp_bf16_test.cpp nn/mlp_test.cpp nn/gaussian_test.cpp
                    nn/serialize_test.cpp nn/alpha_test.cpp)
 target_link_libraries(nn_tests PRIVATE nn_reference)
 mas_add_test_suite(batch_env batch_env/batch_env_test.cpp batch_env/toyhop_test.cpp

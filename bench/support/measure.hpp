@@ -77,7 +77,7 @@ inline double fma_peak_flops(int threads) {
       for (int c = 0; c < kChains; ++c) acc[c] = simd::Batch(static_cast<float>(c));
       const simd::Batch mul(0.999999f), add(1e-7f);
       for (std::size_t i = 0; i < kIters; ++i)
-        for (int c = 0; c < kChains; ++c) acc[c] = xsimd::fma(acc[c], mul, add);
+        for (int c = 0; c < kChains; ++c) acc[c] = simd::fma(acc[c], mul, add);
       float s = 0;
       for (int c = 0; c < kChains; ++c) s += xsimd::hadd(acc[c]);
       benchmark::DoNotOptimize(s);

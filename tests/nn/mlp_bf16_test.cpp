@@ -1,0 +1,179 @@
+// Mlp passes in bf16 (nn/bf16.hpp) against the double-precision Eigen reference, and the
+// fallback to fp32 where the build or CPU has no AVX512_BF16.
+
+#include "nn/mlp.hpp"
+
+#include "nn/reference.hpp"
+#include "simd/random.hpp"
+#include "tests/support/finite_difference.hpp"
+#include "tests/support/mlp_grads.hpp"
+#include "tests/support/thread_counts.hpp"
+
+#include <doctest/doctest.h>
+
+#include <cmath>
+#include <vector>
+
+using namespace mas;
+using namespace mas::nn;
+
+namespace {
+
+void fill_signed(simd::MatView v, uint32_t purpose) {
+  simd::fill_uniform(simd::Rng{91}, {purpose, 0}, {v.data, v.rows, v.ld, v.ld});
+  for (std::size_t i = 0; i < v.rows * v.ld; ++i) v.data[i] = 2.0f * v.data[i] - 1.0f;
+}
+
+constexpr double kBf16U = 1.0 / 256;
+constexpr double kFp32U = 1.0 / (1 << 24);
+
+// The first-order bound on the bf16 forward error of an L-layer network. Layer l's output
+// error is at most |W_l| (layer l-1's error) + (2u + u^2 + k_l 2^-24) |W_l| |y_{l-1}| (its
+// own products, nn/bf16.hpp), activations being 1-Lipschitz. So every output is off by at
+// most sum_l eps_l times the network of absolute values, |W_L| ... |W_1| |X| + the |b|
+// terms, with identity activations (each |y_l| is at most that network's layer l); 1.01
+// covers the second-order terms.
+ref::Matrix<double> forward_error_bound(const Mlp& mlp, const ref::Matrix<double>& x) {
+  ref::EigenMlp<double> abs_net(mlp);
+  double eps = 0;
+  for (std::size_t l = 0; l < abs_net.w.size(); ++l) {
+    abs_net.w[l] = abs_net.w[l].cwiseAbs();
+    abs_net.b[l] = abs_net.b[l].cwiseAbs();
+    abs_net.act[l] = Act::kIdentity;
+    eps += 2 * kBf16U + kBf16U * kBf16U + double(mlp.layers()[l].in + 2) * kFp32U;
+  }
+  return 1.01 * eps * abs_net.forward(x.cwiseAbs());
+}
+
+double scaled_error(const ref::Matrix<double>& a, const ref::Matrix<double>& b) {
+  REQUIRE(a.rows() == b.rows());
+  REQUIRE(a.cols() == b.cols());
+  return (a - b).cwiseAbs().maxCoeff() / std::max(1e-3, b.cwiseAbs().maxCoeff());
+}
+
+}  // namespace
+
+TEST_CASE("a bf16 context runs bf16 where the CPU has it, fp32 bitwise otherwise") {
+  Mlp mlp({23, {64, 64}, 3, Act::kRelu, Act::kIdentity});
+  mlp.init(4);
+  const std::size_t batch = 40;
+  MlpContext fp32(mlp, batch), bf16(mlp, batch, Pass::kTraining, Precision::kBf16);
+  CHECK(fp32.precision() == Precision::kFp32);
+  CHECK(bf16.precision() == (bf16_available() ? Precision::kBf16 : Precision::kFp32));
+  simd::Arena arena;
+  simd::MatView x = arena.alloc<float>(23, batch);
+  fill_signed(x, 1);
+  forward(mlp, x, batch, fp32);
+  forward(mlp, x, batch, bf16);
+  const ref::Matrix<double> y32 = ref::to_matrix<double>(fp32.output(), batch);
+  const ref::Matrix<double> y16 = ref::to_matrix<double>(bf16.output(), batch);
+  if (bf16_available())
+    CHECK(y32 != y16);  // the bf16 kernel really ran
+  else
+    CHECK(y32 == y16);
+}
+
+TEST_CASE("bf16 forward stays within the bf16 rounding bound of the double reference") {
+  if (!bf16_available()) return;
+  struct Case {
+    MlpSpec spec;
+    std::vector<std::size_t> batches;
+  };
+  const std::vector<Case> cases = {
+      {{23, {37, 19}, 3, Act::kRelu, Act::kIdentity}, {1, 15, 16, 17, 256, 1000}},
+      {{5, {33}, 12, Act::kTanh, Act::kTanh}, {1, 17, 256}},
+      {{23, {256, 256}, 1, Act::kRelu, Act::kIdentity}, {256}},
+  };
+  for (const Case& c : cases) {
+    for (std::size_t batch : c.batches) {
+      CAPTURE(c.spec.in);
+      CAPTURE(batch);
+      Mlp mlp(c.spec);
+      mlp.init(3);
+      MlpContext ctx(mlp, batch, Pass::kInference, Precision::kBf16);
+      MlpContext fp32(mlp, batch, Pass::kInference);
+      simd::Arena arena;
+      simd::MatView x = arena.alloc<float>(c.spec.in, batch);
+      fill_signed(x, 2);
+      forward(mlp, x, batch, ctx);
+      forward(mlp, x, batch, fp32);
+      const ref::Matrix<double> xd = ref::to_matrix<double>(x, batch);
+      ref::EigenMlp<double> eig(mlp);
+      const ref::Matrix<double> y_ref = eig.forward(xd);
+      const ref::Matrix<double> err = (ref::to_matrix<double>(ctx.output(), batch) - y_ref).cwiseAbs();
+      const ref::Matrix<double> bound = forward_error_bound(mlp, xd);
+      CHECK((err.array() <= bound.array()).all());
+      // bf16 really ran: its error is far above fp32's.
+      const double fp32_err = (ref::to_matrix<double>(fp32.output(), batch) - y_ref).cwiseAbs().maxCoeff();
+      CHECK(err.maxCoeff() > 20 * fp32_err);
+    }
+  }
+}
+
+// The backward pass multiplies by bf16 copies of W, dZ and X (2 products per layer for dW
+// and dX, each with relative error <= 2u + u^2 per term), after a forward that is itself off
+// by the bound above; a smooth (tanh) network keeps that first order, so gradients are off by
+// a few times 2L 2u relative to their scale: 2 x 3 x 2 x 2^-8 = 0.047 for 3 layers.
+constexpr double kBackwardScaledBound = 0.047;
+
+TEST_CASE("bf16 gradients equal the double reference and its finite differences to bf16 accuracy") {
+  if (!bf16_available()) return;
+  const std::size_t batch = 300;
+  Mlp mlp({23, {64, 48}, 3, Act::kTanh, Act::kIdentity});
+  mlp.init(8);
+  MlpContext ctx(mlp, batch, Pass::kTraining, Precision::kBf16);
+  simd::Arena arena;
+  simd::MatView x = arena.alloc<float>(23, batch), c = arena.alloc<float>(3, batch);
+  fill_signed(x, 3);
+  fill_signed(c, 4);
+  // L = sum_ij C_ij Y_ij, so dL/dY = C.
+  forward(mlp, x, batch, ctx);
+  backward(mlp, ctx, c, true, true);
+  const ref::Matrix<double> xd = ref::to_matrix<double>(x, batch);
+  const ref::Matrix<double> cd = ref::to_matrix<double>(c, batch);
+  ref::EigenMlp<double> eig(mlp);
+  eig.forward(xd);
+  const ref::Matrix<double> dx_ref = eig.backward(cd);
+  const double dx_err = scaled_error(ref::to_matrix<double>(ctx.input_grad(), batch), dx_ref);
+  CHECK(dx_err < kBackwardScaledBound);
+  CHECK(dx_err > 1e-4);  // bf16, not fp32 (whose error here is ~1e-6)
+  auto loss = [&] { return eig.forward(xd).cwiseProduct(cd).sum(); };
+  for (std::size_t l = 0; l < eig.w.size(); ++l) {
+    CAPTURE(l);
+    const ref::Matrix<double> dw = test::weight_grad(mlp, l);
+    CHECK(scaled_error(dw, eig.dw[l]) < kBackwardScaledBound);
+    CHECK(scaled_error(test::bias_grad(mlp, l), eig.db[l]) < kBackwardScaledBound);
+    // Central differences of the double network on a sample of weights, relative to the
+    // layer's largest gradient.
+    const double scale = std::max(1e-3, eig.dw[l].cwiseAbs().maxCoeff());
+    for (Eigen::Index i = 0; i < eig.w[l].size(); i += 7) {
+      const double fd = test::central_difference(eig.w[l](i), 1e-6, loss);
+      REQUIRE(std::fabs(dw(i) - fd) / scale < kBackwardScaledBound);
+    }
+  }
+}
+
+TEST_CASE("bf16 passes are bitwise the same on 1 and 2 threads") {
+  if (!bf16_available()) return;
+  for (std::size_t members : {1u, 2u}) {
+    CAPTURE(members);
+    const std::size_t batch = 384;
+    auto run = [&] {
+      Mlp mlp({23, {256, 256}, 1, Act::kRelu, Act::kIdentity}, members);
+      mlp.init(5);
+      MlpContext ctx(mlp, batch, Pass::kTraining, Precision::kBf16);
+      simd::Arena arena;
+      simd::MatView x = arena.alloc<float>(23, batch), d = arena.alloc<float>(members, batch);
+      fill_signed(x, 5);
+      fill_signed(d, 6);
+      forward(mlp, x, batch, ctx);
+      backward(mlp, ctx, d, true, true);
+      std::vector<float> out(mlp.grads().begin(), mlp.grads().end());
+      out.insert(out.end(), ctx.output().data, ctx.output().data + members * ctx.output().ld);
+      out.insert(out.end(), ctx.input_grad().data,
+                 ctx.input_grad().data + 23 * ctx.input_grad().ld);
+      return out;
+    };
+    CHECK(test::with_threads(1, run) == test::with_threads(2, run));
+  }
+}
