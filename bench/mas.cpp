@@ -3,6 +3,7 @@
 // machine's FMA peak measured in the same run (counter peak_frac), on 1 and 2 threads; and
 // the ToyHop trainer loop's transitions and updates per second.
 
+#include "bench/support/bf16_peaks.hpp"
 #include "bench/support/measure.hpp"
 #include "mas/replay.hpp"
 #include "mas/sac.hpp"
@@ -76,7 +77,10 @@ void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
   const double flops = 2.0 * per_sample * 256 * double(state.iterations());
   state.counters["ms_per_update"] = seconds / double(state.iterations()) * 1e3;
   state.counters["GFLOPs"] = flops / seconds / 1e9;
-  state.counters["peak_frac"] = flops / seconds / bench::fma_peak_flops(threads);
+  const double peak = precision == nn::Precision::kBf16
+                         ? bench::bf16_peak_flops(threads, nn::best_bf16_unit())
+                         : bench::fma_peak_flops(threads);
+  state.counters["peak_frac"] = flops / seconds / peak;
 }
 
 void BM_update_halfcheetah_mas(benchmark::State& s, nn::Precision p) { run_update(s, 17, 6, {256, 256}, AlphaMode::kSampled, p); }

@@ -1,8 +1,12 @@
-// bench_nn: the fused dense-layer kernels against the machine's FMA peak (counter
-// peak_frac, from a register-only FMA loop measured in the same run) and against a plain
-// Eigen implementation of the same computation (counter vs_eigen).
+// bench_nn: the fused dense-layer kernels, in fp32 and bf16, against the peak of the unit
+// they run on (counter peak_frac: a register-only loop of FMAs, vdpbf16ps or tdpbf16ps
+// measured in the same run), against oneDNN's matmul on the same shapes and threads
+// (vs_onednn = oneDNN's time / ours) and against a plain Eigen implementation of a training
+// step (vs_eigen).
 
+#include "bench/support/bf16_peaks.hpp"
 #include "bench/support/measure.hpp"
+#include "bench/support/onednn_peer.hpp"
 #include "nn/adam.hpp"
 #include "nn/kernels.hpp"
 #include "nn/mlp.hpp"
@@ -14,6 +18,7 @@
 #include <benchmark/benchmark.h>
 
 #include <string>
+#include <tuple>
 #include <vector>
 
 using namespace mas;
@@ -21,15 +26,34 @@ using namespace mas;
 namespace {
 
 
-// One 256 -> 256 ReLU layer's forward pass through nn::forward (chunked over samples).
-void BM_dense_forward(benchmark::State& state) {
+// The peak of the unit a pass at this precision runs on.
+double matching_peak(nn::Precision precision, int threads) {
+  if (nn::effective_precision(precision) == nn::Precision::kFp32)
+    return bench::fma_peak_flops(threads);
+  return bench::bf16_peak_flops(threads, nn::best_bf16_unit());
+}
+
+bench::PeerType peer_type(nn::Precision precision) {
+  return precision == nn::Precision::kBf16 ? bench::PeerType::kBf16 : bench::PeerType::kF32;
+}
+
+bool skip_unavailable(benchmark::State& state, nn::Precision precision) {
+  if (nn::effective_precision(precision) == precision) return false;
+  state.SkipWithError("bf16 is not available on this build or CPU");
+  return true;
+}
+
+// One out x in ReLU layer's forward pass through nn::forward (chunked over samples), and
+// oneDNN's matmul with ReLU on the same layout.
+void BM_dense_forward(benchmark::State& state, nn::Precision precision) {
+  if (skip_unavailable(state, precision)) return;
   const auto out = static_cast<std::size_t>(state.range(0));
   const auto in = static_cast<std::size_t>(state.range(1));
   const auto batch = static_cast<std::size_t>(state.range(2));
   const int threads = static_cast<int>(state.range(3));
   nn::Mlp mlp({in, {}, out, nn::Act::kRelu, nn::Act::kRelu});
   mlp.init(1);
-  nn::MlpContext ctx(mlp, batch, nn::Pass::kInference);
+  nn::MlpContext ctx(mlp, batch, nn::Pass::kInference, precision);
   simd::Arena arena;
   simd::MatView x = arena.alloc<float>(in, batch);
   simd::fill_uniform(simd::Rng{1}, {1, 0}, x);
@@ -41,15 +65,78 @@ void BM_dense_forward(benchmark::State& state) {
     }
     return watch.seconds();
   });
-  const double flops = 2.0 * out * in * batch * static_cast<double>(state.iterations());
+  const double iters = static_cast<double>(state.iterations());
+  const double flops = 2.0 * out * in * batch * iters;
+  const auto [o, i, b] = std::tuple{int64_t(out), int64_t(in), int64_t(batch)};
+  const double peer =
+      bench::onednn_seconds({{o, i, b, false, false, true}}, peer_type(precision), threads);
   state.counters["GFLOPs"] = flops / seconds / 1e9;
-  state.counters["peak_frac"] = flops / seconds / bench::fma_peak_flops(threads);
+  state.counters["peak_frac"] = flops / seconds / matching_peak(precision, threads);
+  state.counters["vs_onednn"] = peer * iters / seconds;
 }
-BENCHMARK(BM_dense_forward)
-    ->ArgsProduct({{256}, {256}, {256, 1024}, {1, 2}})
-    ->ArgNames({"out", "in", "batch", "threads"})
-    ->UseRealTime();
 
+// One layer's backward: dZ = dY * relu'(Y) with db, dW = dZ X^T, dX = W^T dZ; the peer does
+// the two products (dW, dX) alone.
+void BM_dense_backward(benchmark::State& state, nn::Precision precision) {
+  if (skip_unavailable(state, precision)) return;
+  const auto out = static_cast<std::size_t>(state.range(0));
+  const auto in = static_cast<std::size_t>(state.range(1));
+  const auto batch = static_cast<std::size_t>(state.range(2));
+  const int threads = static_cast<int>(state.range(3));
+  nn::Mlp mlp({in, {}, out, nn::Act::kRelu, nn::Act::kRelu});
+  mlp.init(1);
+  nn::MlpContext ctx(mlp, batch, nn::Pass::kTraining, precision);
+  simd::Arena arena;
+  simd::MatView x = arena.alloc<float>(in, batch), dy = arena.alloc<float>(out, batch);
+  simd::fill_uniform(simd::Rng{1}, {1, 0}, x);
+  simd::fill_uniform(simd::Rng{1}, {2, 0}, dy);
+  nn::forward(mlp, x, batch, ctx);
+  const double seconds = bench::in_arena(threads, [&] {
+    bench::Stopwatch watch;
+    for (auto _ : state) {
+      nn::backward(mlp, ctx, dy, true, true);
+      benchmark::ClobberMemory();
+    }
+    return watch.seconds();
+  });
+  const double iters = static_cast<double>(state.iterations());
+  const double flops = 4.0 * out * in * batch * iters;
+  const auto [o, i, b] = std::tuple{int64_t(out), int64_t(in), int64_t(batch)};
+  const double peer = bench::onednn_seconds(
+      {{o, b, i, false, true, false},   // dW = dZ X^T
+       {i, o, b, true, false, false}},  // dX = W^T dZ
+      peer_type(precision), threads);
+  state.counters["GFLOPs"] = flops / seconds / 1e9;
+  state.counters["peak_frac"] = flops / seconds / matching_peak(precision, threads);
+  state.counters["vs_onednn"] = peer * iters / seconds;
+}
+
+#define MAS_DENSE_BENCH(name)                                                                   \
+  BENCHMARK_CAPTURE(name, fp32, nn::Precision::kFp32)                                           \
+      ->ArgsProduct({{256}, {256}, {256, 1024}, {1, 2}})                                        \
+      ->ArgNames({"out", "in", "batch", "threads"})                                             \
+      ->UseRealTime();                                                                          \
+  BENCHMARK_CAPTURE(name, bf16, nn::Precision::kBf16)                                           \
+      ->ArgsProduct({{256}, {256}, {256, 1024}, {1, 2}})                                        \
+      ->ArgNames({"out", "in", "batch", "threads"})                                             \
+      ->UseRealTime()
+MAS_DENSE_BENCH(BM_dense_forward);
+MAS_DENSE_BENCH(BM_dense_backward);
+
+// The register-only peaks themselves, for the record.
+void BM_peak(benchmark::State& state, int unit) {
+  const int threads = static_cast<int>(state.range(0));
+  double flops = 0;
+  for (auto _ : state) {
+    flops = unit < 0 ? bench::fma_peak_flops(threads)
+                     : bench::bf16_peak_flops(threads, static_cast<nn::Bf16Unit>(unit));
+  }
+  state.counters["GFLOPs"] = flops / 1e9;
+  state.counters["vs_fma"] = flops / bench::fma_peak_flops(threads);
+}
+BENCHMARK_CAPTURE(BM_peak, fma_fp32, -1)->Arg(1)->Arg(2)->ArgName("threads")->Iterations(1);
+BENCHMARK_CAPTURE(BM_peak, avx512_bf16, int(nn::Bf16Unit::kAvx512))->Arg(1)->Arg(2)->ArgName("threads")->Iterations(1);
+BENCHMARK_CAPTURE(BM_peak, amx_bf16, int(nn::Bf16Unit::kAmx))->Arg(1)->Arg(2)->ArgName("threads")->Iterations(1);
 
 // Eigen's own float GEMM at the same shape, single-threaded (Eigen without OpenMP), for
 // the record: its speed is what vs_eigen's peer is made of.
@@ -68,37 +155,6 @@ void BM_eigen_gemm(benchmark::State& state) {
   state.counters["peak_frac"] = flops / watch.seconds() / bench::fma_peak_flops(1);
 }
 BENCHMARK(BM_eigen_gemm)->Arg(256)->UseRealTime();
-
-// One layer's backward: dZ = dY * relu'(Y) with db, X^T, dW = dZ X^T, dX = W^T dZ.
-void BM_dense_backward(benchmark::State& state) {
-  const auto out = static_cast<std::size_t>(state.range(0));
-  const auto in = static_cast<std::size_t>(state.range(1));
-  const auto batch = static_cast<std::size_t>(state.range(2));
-  const int threads = static_cast<int>(state.range(3));
-  nn::Mlp mlp({in, {}, out, nn::Act::kRelu, nn::Act::kRelu});
-  mlp.init(1);
-  nn::MlpContext ctx(mlp, batch);
-  simd::Arena arena;
-  simd::MatView x = arena.alloc<float>(in, batch), dy = arena.alloc<float>(out, batch);
-  simd::fill_uniform(simd::Rng{1}, {1, 0}, x);
-  simd::fill_uniform(simd::Rng{1}, {2, 0}, dy);
-  nn::forward(mlp, x, batch, ctx);
-  const double seconds = bench::in_arena(threads, [&] {
-    bench::Stopwatch watch;
-    for (auto _ : state) {
-      nn::backward(mlp, ctx, dy, true, true);
-      benchmark::ClobberMemory();
-    }
-    return watch.seconds();
-  });
-  const double flops = 4.0 * out * in * batch * static_cast<double>(state.iterations());
-  state.counters["GFLOPs"] = flops / seconds / 1e9;
-  state.counters["peak_frac"] = flops / seconds / bench::fma_peak_flops(threads);
-}
-BENCHMARK(BM_dense_backward)
-    ->ArgsProduct({{256}, {256}, {256, 1024}, {1, 2}})
-    ->ArgNames({"out", "in", "batch", "threads"})
-    ->UseRealTime();
 
 // Adam over one 256 x 256 layer's parameters: memory-bound, 4 streams in, 3 out.
 void BM_adam(benchmark::State& state) {
@@ -193,15 +249,17 @@ double eigen_step_instance_seconds(const nn::MlpSpec& spec, std::size_t batch) {
 }
 
 // One training step of a network: forward, backward with parameter gradients, Adam. With
-// two members (a twin critic) both are trained in the same pass; the Eigen peer trains each
-// member in turn.
-void run_train_step(benchmark::State& state, const nn::MlpSpec& spec, std::size_t members = 1) {
+// two members (a twin critic) both are trained in the same pass; the Eigen peer (fp32)
+// trains each member in turn.
+void run_train_step(benchmark::State& state, nn::Precision precision, const nn::MlpSpec& spec,
+                    std::size_t members = 1) {
+  if (skip_unavailable(state, precision)) return;
   const auto batch = static_cast<std::size_t>(state.range(0));
   const int threads = static_cast<int>(state.range(1));
   nn::Mlp mlp(spec, members);
   mlp.init(1);
   nn::Adam adam(mlp);
-  nn::MlpContext ctx(mlp, batch);
+  nn::MlpContext ctx(mlp, batch, nn::Pass::kTraining, precision);
   simd::Arena arena;
   simd::MatView x = arena.alloc<float>(spec.in, batch);
   simd::MatView d = arena.alloc<float>(members * spec.out, batch);
@@ -220,26 +278,35 @@ void run_train_step(benchmark::State& state, const nn::MlpSpec& spec, std::size_
   const double flops = double(members) * step_flops(mlp, batch) * iters;
   state.counters["us_per_step"] = seconds / iters * 1e6;
   state.counters["GFLOPs"] = flops / seconds / 1e9;
-  state.counters["peak_frac"] = flops / seconds / bench::fma_peak_flops(threads);
+  state.counters["peak_frac"] = flops / seconds / matching_peak(precision, threads);
   state.counters["vs_eigen"] = double(members) * eigen_step_seconds(spec, batch) * iters / seconds;
 }
 
-void BM_critic_step_halfcheetah(benchmark::State& state) {
-  run_train_step(state, {17 + 6, {256, 256}, 1});
+void BM_critic_step_halfcheetah(benchmark::State& state, nn::Precision p) {
+  run_train_step(state, p, {17 + 6, {256, 256}, 1});
 }
-void BM_twin_critic_step_halfcheetah(benchmark::State& state) {
-  run_train_step(state, {17 + 6, {256, 256}, 1}, 2);
+void BM_twin_critic_step_halfcheetah(benchmark::State& state, nn::Precision p) {
+  run_train_step(state, p, {17 + 6, {256, 256}, 1}, 2);
 }
-void BM_actor_step_halfcheetah(benchmark::State& state) {
-  run_train_step(state, {17, {256, 256}, 12});
+void BM_actor_step_halfcheetah(benchmark::State& state, nn::Precision p) {
+  run_train_step(state, p, {17, {256, 256}, 12});
 }
-void BM_critic_step_toyhop(benchmark::State& state) { run_train_step(state, {2 + 2 + 1, {64, 64}, 1}); }
-void BM_actor_step_toyhop(benchmark::State& state) { run_train_step(state, {2 + 1, {64, 64}, 4}); }
-BENCHMARK(BM_critic_step_halfcheetah)->ArgsProduct({{256}, {1, 2}})->ArgNames({"batch", "threads"})->UseRealTime();
-BENCHMARK(BM_twin_critic_step_halfcheetah)->ArgsProduct({{256}, {1, 2}})->ArgNames({"batch", "threads"})->UseRealTime();
-BENCHMARK(BM_actor_step_halfcheetah)->ArgsProduct({{256}, {1, 2}})->ArgNames({"batch", "threads"})->UseRealTime();
-BENCHMARK(BM_critic_step_toyhop)->ArgsProduct({{256}, {1, 2}})->ArgNames({"batch", "threads"})->UseRealTime();
-BENCHMARK(BM_actor_step_toyhop)->ArgsProduct({{256}, {1, 2}})->ArgNames({"batch", "threads"})->UseRealTime();
+void BM_critic_step_toyhop(benchmark::State& state, nn::Precision p) {
+  run_train_step(state, p, {2 + 2 + 1, {64, 64}, 1});
+}
+void BM_actor_step_toyhop(benchmark::State& state, nn::Precision p) {
+  run_train_step(state, p, {2 + 1, {64, 64}, 4});
+}
+#define MAS_STEP_BENCH(name)                                                                  \
+  BENCHMARK_CAPTURE(name, fp32, nn::Precision::kFp32)                                         \
+      ->ArgsProduct({{256}, {1, 2}})->ArgNames({"batch", "threads"})->UseRealTime();          \
+  BENCHMARK_CAPTURE(name, bf16, nn::Precision::kBf16)                                         \
+      ->ArgsProduct({{256}, {1, 2}})->ArgNames({"batch", "threads"})->UseRealTime()
+MAS_STEP_BENCH(BM_critic_step_halfcheetah);
+MAS_STEP_BENCH(BM_twin_critic_step_halfcheetah);
+MAS_STEP_BENCH(BM_actor_step_halfcheetah);
+MAS_STEP_BENCH(BM_critic_step_toyhop);
+MAS_STEP_BENCH(BM_actor_step_toyhop);
 
 }  // namespace
 

@@ -39,4 +39,13 @@ if(MAS_BUILD_TESTS)
 endif()
 if(MAS_BUILD_BENCH)
   find_package(benchmark REQUIRED)
+  # oneDNN, bench_nn's peer; Debian builds it on OpenMP, whose thread count the bench sets.
+  # Debian's dnnl-config.cmake also demands OpenCL's headers (for its GPU runtime, unused
+  # here), so the library and headers are found directly.
+  find_library(DNNL_LIBRARY dnnl REQUIRED)
+  find_path(DNNL_INCLUDE_DIR oneapi/dnnl/dnnl.hpp REQUIRED)
+  add_library(onednn INTERFACE IMPORTED)
+  set_target_properties(onednn PROPERTIES INTERFACE_INCLUDE_DIRECTORIES ${DNNL_INCLUDE_DIR}
+                                          INTERFACE_LINK_LIBRARIES ${DNNL_LIBRARY})
+  find_package(OpenMP REQUIRED)
 endif()

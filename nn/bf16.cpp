@@ -2,6 +2,10 @@
 
 #include "nn/blocking.hpp"
 
+#include <sys/syscall.h>
+#include <unistd.h>
+
+#include <array>
 #include <atomic>
 #include <cassert>
 #include <cmath>
@@ -9,15 +13,27 @@
 
 namespace mas::nn {
 
-const char* precision_name(Precision p) { return p == Precision::kBf16 ? "bf16" : "fp32"; }
+const char* precision_name(Precision p) {
+  return p == Precision::kBf16 ? "bf16" : "fp32";
+}
+const char* unit_name(Bf16Unit unit) {
+  return unit == Bf16Unit::kAmx ? "amx" : "avx512_bf16";
+}
 
 namespace {
-// The bf16 kernel exists in builds that target AVX512_BF16; elsewhere (the portable preset,
-// older CPUs) bf16 requests run the fp32 kernels.
+// The kernels exist in builds that target the instructions (the release preset's
+// -march=native on such a CPU); elsewhere (the portable preset, older CPUs) bf16 requests
+// run the fp32 kernels.
 #if defined(__AVX512BF16__)
 constexpr bool kBf16Compiled = true;
 #else
 constexpr bool kBf16Compiled = false;
+#endif
+#if defined(__AVX512BF16__) && defined(__AMX_BF16__) && defined(__AMX_TILE__)
+#define MAS_NN_AMX 1
+constexpr bool kAmxCompiled = true;
+#else
+constexpr bool kAmxCompiled = false;
 #endif
 }  // namespace
 
@@ -30,23 +46,44 @@ bool bf16_available() {
   return available;
 }
 
+bool amx_available() {
+  static const bool available = [] {
+    if constexpr (!kAmxCompiled) return false;
+    __builtin_cpu_init();
+    if (!bf16_available() || !__builtin_cpu_supports("amx-bf16")) return false;
+    // Linux keeps AMX's 8 KB of tile data out of a process's state until it asks for it
+    // (arch_prctl ARCH_REQ_XCOMP_PERM for XFEATURE_XTILEDATA); the grant is process-wide.
+    constexpr int kReqXcompPerm = 0x1023, kXfeatureXtiledata = 18;
+    return syscall(SYS_arch_prctl, kReqXcompPerm, kXfeatureXtiledata) == 0;
+  }();
+  return available;
+}
+
+Bf16Unit best_bf16_unit() {
+  return amx_available() ? Bf16Unit::kAmx : Bf16Unit::kAvx512;
+}
+
 Precision effective_precision(Precision requested) {
   if (requested == Precision::kFp32 || bf16_available()) return requested;
   static std::atomic<bool> told{false};
   if (!told.exchange(true))
-    std::fprintf(stderr, "nn: bf16 requested, but %s; using fp32\n",
-                 kBf16Compiled ? "this CPU lacks AVX512_BF16"
-                               : "this build does not target AVX512_BF16");
+    std::fprintf(
+        stderr, "nn: bf16 requested, but %s; using fp32\n",
+        kBf16Compiled ? "this CPU lacks AVX512_BF16" : "this build does not target AVX512_BF16");
   return Precision::kFp32;
 }
 
+namespace ref {
+
 void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::size_t ldo) {
-  assert(ldo >= even(k));
+  assert(ldo >= packed_k(k));
   for (std::size_t i = 0; i < m; ++i) {
     const float* row = a.data + i * a.row_stride;
     bf16* o = out + i * ldo;
-    for (std::size_t p = 0; p < k; ++p) o[p] = to_bf16(row[p * a.col_stride]);
-    if (k % 2) o[k] = 0;
+    for (std::size_t p = 0; p < k; ++p)
+      o[p] = to_bf16(row[p * a.col_stride]);
+    for (std::size_t p = k; p < packed_k(k); ++p)
+      o[p] = 0;
   }
 }
 
@@ -54,20 +91,30 @@ void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_
                 std::size_t ldo) {
   const std::size_t cols = simd::padded(n);
   assert(ldo >= 2 * cols && cols_valid <= cols);
-  for (std::size_t q = 0; q < even(k) / 2; ++q) {
-    bf16* o = out + q * ldo;
+  for (std::size_t q = 0; q < packed_k(k) / 2; ++q)
     for (std::size_t s = 0; s < 2; ++s) {
       const std::size_t p = 2 * q + s;
-      if (p >= k) {
-        for (std::size_t j = 0; j < cols; ++j) o[2 * j + s] = 0;
-        continue;
-      }
-      const float* row = x.data + p * x.row_stride;
-      for (std::size_t j = 0; j < cols_valid; ++j) o[2 * j + s] = to_bf16(row[j * x.col_stride]);
-      for (std::size_t j = cols_valid; j < cols; ++j) o[2 * j + s] = 0;
+      for (std::size_t j = 0; j < cols; ++j)
+        out[q * ldo + 2 * j + s] =
+            p < k && j < cols_valid ? to_bf16(x.data[p * x.row_stride + j * x.col_stride]) : 0;
     }
-  }
 }
+
+void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
+               const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
+               std::size_t ldy, bool accumulate) {
+  for (std::size_t i = 0; i < m; ++i)
+    for (std::size_t j = 0; j < n; ++j) {
+      double z = accumulate ? y[i * ldy + j] : (bias ? bias[i] : 0.0);
+      for (std::size_t p = 0; p < k; ++p)
+        z += double{from_bf16(a[i * lda + p])} * from_bf16(x[p / 2 * ldx + 2 * j + p % 2]);
+      if (act == Act::kRelu) z = std::max(z, 0.0);
+      if (act == Act::kTanh) z = std::tanh(z);
+      y[i * ldy + j] = static_cast<float>(z);
+    }
+}
+
+}  // namespace ref
 
 #if defined(__AVX512BF16__)
 namespace {
@@ -76,11 +123,74 @@ using simd::Batch;
 using simd::kLanes;
 static_assert(kLanes == 16, "AVX512_BF16 builds use 16-float registers");
 
+// Lanes l < count of 16.
+__mmask16 first_lanes(std::size_t count) {
+  return count >= 16 ? __mmask16(0xffff) : static_cast<__mmask16>((1u << count) - 1u);
+}
+
+// 16 floats to 16 bf16 (vcvtneps2bf16: round to nearest even, denormals flushed).
+__m256i to_bf16x16(__m512 v) {
+  return reinterpret_cast<__m256i>(_mm512_cvtneps_pbh(v));
+}
+
+// Two registers of floats to 16 (lo[j], hi[j]) pairs.
+__m512i to_pairs(__m512 lo, __m512 hi) {
+  const __m512i both =
+      reinterpret_cast<__m512i>(_mm512_cvtne2ps_pbh(hi, lo));  // lo 0..15, hi 0..15
+  const __m512i interleave =
+      _mm512_set_epi16(31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24, 8, 23, 7, 22, 6,
+                       21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
+  return _mm512_permutexvar_epi16(interleave, both);
+}
+
+// Stage S of transposing a 16 x 16 block in registers (rows[i][j] becomes rows[j][i] after
+// stages 0-3). At scale d = 8 >> S, rows i and i + d (bit d of i clear) swap their
+// off-diagonal d x d blocks:
+//   new_i[j]     = bit d of j ? old_{i+d}[j - d] : old_i[j]
+//   new_{i+d}[j] = bit d of j ? old_{i+d}[j]     : old_i[j + d]
+// as two two-source permutes per row pair (index >= 16 picks the second source).
+template <int S>
+[[gnu::always_inline]] inline void transpose_stage(__m512 rows[16]) {
+  constexpr int d = 8 >> S;
+  alignas(64) static constexpr auto indices = [] {
+    std::array<std::array<int, 16>, 2> lo_hi{};
+    for (int j = 0; j < 16; ++j) {
+      lo_hi[0][j] = (j & d) ? 16 + j - d : j;
+      lo_hi[1][j] = (j & d) ? 16 + j : j + d;
+    }
+    return lo_hi;
+  }();
+  const __m512i lo = _mm512_load_si512(indices[0].data()),
+                hi = _mm512_load_si512(indices[1].data());
+#pragma GCC unroll 16
+  for (int i = 0; i < 16; ++i) {
+    if (i & d) continue;
+    const __m512 a = rows[i], b = rows[i + d];
+    rows[i] = _mm512_permutex2var_ps(a, lo, b);
+    rows[i + d] = _mm512_permutex2var_ps(a, hi, b);
+  }
+}
+
+// The 16 x 16 block v(t, l) = src[t * stride + l] for t < rows, l < lanes (zeros elsewhere),
+// transposed: block[l] holds v(0..15, l).
+[[gnu::always_inline]] inline void load_transposed(const float* src, std::size_t stride,
+                                                   std::size_t rows, std::size_t lanes,
+                                                   __m512 block[16]) {
+  const __mmask16 valid = first_lanes(lanes);
+#pragma GCC unroll 16
+  for (std::size_t t = 0; t < 16; ++t)
+    block[t] = t < rows ? _mm512_maskz_loadu_ps(valid, src + t * stride) : _mm512_setzero_ps();
+  transpose_stage<0>(block);
+  transpose_stage<1>(block);
+  transpose_stage<2>(block);
+  transpose_stage<3>(block);
+}
+
 // y[0:R, 0:16 C] = act(a[0:R, :] x[:, 0:16 C] + bias), or += when accumulating. Per step q,
 // each accumulator lane j gains a(r, 2q) x(2q, j) + a(r, 2q + 1) x(2q + 1, j): one pair of
 // a broadcast to every lane as a 32-bit word, 16 pairs of x from one packed row.
 template <int R, int C, Act A>
-inline void micro_kernel(std::size_t k, PairedMatrix a, const bf16* x,
+inline void micro_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf16* x,
                          std::size_t ldx, const float* bias, float* y, std::size_t ldy,
                          bool accumulate) {
   __m512 acc[R][C];
@@ -88,13 +198,13 @@ inline void micro_kernel(std::size_t k, PairedMatrix a, const bf16* x,
     for (int c = 0; c < C; ++c)
       acc[r][c] = accumulate ? _mm512_load_ps(y + r * ldy + c * kLanes)
                              : _mm512_set1_ps(bias ? bias[r] : 0.0f);
-  for (std::size_t q = 0; q < even(k) / 2; ++q, x += ldx) {
+  for (std::size_t q = 0; q < (k + 1) / 2; ++q, x += ldx) {
     __m512bh xv[C];
     for (int c = 0; c < C; ++c)
       xv[c] = reinterpret_cast<__m512bh>(_mm512_load_si512(x + 2 * c * kLanes));
     for (int r = 0; r < R; ++r) {
       uint32_t pair;
-      std::memcpy(&pair, a.data + r * a.row_stride + q * a.pair_stride, sizeof pair);
+      std::memcpy(&pair, a + r * lda + 2 * q, sizeof pair);
       const __m512bh w = reinterpret_cast<__m512bh>(_mm512_set1_epi32(static_cast<int>(pair)));
       for (int c = 0; c < C; ++c)
         acc[r][c] = _mm512_dpbf16_ps(acc[r][c], w, xv[c]);
@@ -106,59 +216,247 @@ inline void micro_kernel(std::size_t k, PairedMatrix a, const bf16* x,
 }
 
 template <Act A>
-void gemm_blocks(std::size_t m, std::size_t n, std::size_t k, PairedMatrix a, const bf16* x, std::size_t ldx, const float* bias, float* y, std::size_t ldy,
-                 bool accumulate) {
+void avx512_blocks(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
+                   const bf16* x, std::size_t ldx, const float* bias, float* y, std::size_t ldy,
+                   bool accumulate) {
   blocking::for_each_block(m, n, [&](int rows, int regs, std::size_t i0, std::size_t j0) {
-    const PairedMatrix a_block{a.data + i0 * a.row_stride, a.row_stride, a.pair_stride};
     const float* b_block = bias ? bias + i0 : nullptr;
     blocking::dispatch<blocking::kRows, blocking::kRegs>(rows, regs, [&](auto r, auto c) {
       micro_kernel<decltype(r)::value, decltype(c)::value, A>(
-          k, a_block, x + 2 * j0, ldx, b_block, y + i0 * ldy + j0, ldy, accumulate);
+          k, a + i0 * lda, lda, x + 2 * j0, ldx, b_block, y + i0 * ldy + j0, ldy, accumulate);
     });
   });
 }
 
-}  // namespace
+void avx512_gemm(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
+                 const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
+                 std::size_t ldy, bool accumulate) {
+  switch (act) {
+    case Act::kIdentity:
+      avx512_blocks<Act::kIdentity>(m, n, k, a, lda, x, ldx, bias, y, ldy, accumulate);
+      break;
+    case Act::kRelu:
+      avx512_blocks<Act::kRelu>(m, n, k, a, lda, x, ldx, bias, y, ldy, accumulate);
+      break;
+    case Act::kTanh:
+      avx512_blocks<Act::kTanh>(m, n, k, a, lda, x, ldx, bias, y, ldy, accumulate);
+      break;
+  }
+}
+
+#if defined(MAS_NN_AMX)
+// AMX: 8 tile registers of 16 rows x 64 bytes. A block of up to 2 x 2 output tiles
+// (32 rows x 32 columns of fp32) keeps its accumulators in tiles 0-3 (C(r, c) = 2 r + c)
+// for the whole k loop; tiles 4-5 hold A's 16-row x 32-k slices, 6-7 X's 16-pair x 16-column
+// slices. The tile shape is per-thread state that other code may release (oneDNN does after
+// each of its AMX kernels), so each product loads it and releases the tiles when done.
+struct TileConfig {
+  uint8_t palette = 1;
+  uint8_t start_row = 0;
+  uint8_t reserved[14] = {};
+  uint16_t colsb[16] = {};
+  uint8_t rows[16] = {};
+};
+
+void configure_tiles() {
+  alignas(64) TileConfig config;
+  for (int t = 0; t < 8; ++t) {
+    config.colsb[t] = 64;
+    config.rows[t] = 16;
+  }
+  _tile_loadconfig(&config);
+}
+
+template <int TR, int TC>
+void amx_block(std::size_t k_tiles, const bf16* a, std::size_t lda, const bf16* x, std::size_t ldx,
+               float* y, std::size_t ldy, bool accumulate) {
+  const std::size_t a_stride = lda * sizeof(bf16), x_stride = ldx * sizeof(bf16);
+  const std::size_t y_stride = ldy * sizeof(float);
+  float* y1 = y + 16 * ldy;
+  if (accumulate) {
+    _tile_loadd(0, y, y_stride);
+    if constexpr (TC == 2) _tile_loadd(1, y + 16, y_stride);
+    if constexpr (TR == 2) _tile_loadd(2, y1, y_stride);
+    if constexpr (TR == 2 && TC == 2) _tile_loadd(3, y1 + 16, y_stride);
+  } else {
+    _tile_zero(0);
+    if constexpr (TC == 2) _tile_zero(1);
+    if constexpr (TR == 2) _tile_zero(2);
+    if constexpr (TR == 2 && TC == 2) _tile_zero(3);
+  }
+  for (std::size_t t = 0; t < k_tiles; ++t) {
+    const bf16* at = a + t * kTileK;
+    const bf16* xt = x + t * (kTileK / 2) * ldx;
+    _tile_loadd(4, at, a_stride);
+    if constexpr (TR == 2) _tile_loadd(5, at + 16 * lda, a_stride);
+    _tile_loadd(6, xt, x_stride);
+    if constexpr (TC == 2) _tile_loadd(7, xt + 32, x_stride);
+    _tile_dpbf16ps(0, 4, 6);
+    if constexpr (TC == 2) _tile_dpbf16ps(1, 4, 7);
+    if constexpr (TR == 2) _tile_dpbf16ps(2, 5, 6);
+    if constexpr (TR == 2 && TC == 2) _tile_dpbf16ps(3, 5, 7);
+  }
+  _tile_stored(0, y, y_stride);
+  if constexpr (TC == 2) _tile_stored(1, y + 16, y_stride);
+  if constexpr (TR == 2) _tile_stored(2, y1, y_stride);
+  if constexpr (TR == 2 && TC == 2) _tile_stored(3, y1 + 16, y_stride);
+}
+
+template <Act A>
+void bias_act(std::size_t rows, std::size_t cols, const float* bias, float* y, std::size_t ldy) {
+  for (std::size_t r = 0; r < rows; ++r) {
+    const Batch b(bias ? bias[r] : 0.0f);
+    for (std::size_t c = 0; c < cols; c += kLanes)
+      blocking::activate<A>(simd::load(y + r * ldy + c) + b).store_aligned(y + r * ldy + c);
+  }
+}
+
+// Rows [0, m) with m a multiple of 16.
+void amx_gemm(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
+              const bf16* x, std::size_t ldx, const float* bias, Act act, float* y, std::size_t ldy,
+              bool accumulate) {
+  assert(m % 16 == 0 && lda % kTileK == 0 && ldx % kTileK == 0);
+  configure_tiles();
+  const std::size_t col_tiles = simd::padded(n) / 16, k_tiles = packed_k(k) / kTileK;
+  for (std::size_t t0 = 0; t0 < col_tiles; t0 += 2) {
+    const bool two_cols = t0 + 2 <= col_tiles;
+    for (std::size_t i0 = 0; i0 < m; i0 += 32) {
+      const bool two_rows = i0 + 32 <= m;
+      const bf16* ab = a + i0 * lda;
+      const bf16* xb = x + 2 * 16 * t0;
+      float* yb = y + i0 * ldy + 16 * t0;
+      if (two_rows && two_cols)
+        amx_block<2, 2>(k_tiles, ab, lda, xb, ldx, yb, ldy, accumulate);
+      else if (two_rows)
+        amx_block<2, 1>(k_tiles, ab, lda, xb, ldx, yb, ldy, accumulate);
+      else if (two_cols)
+        amx_block<1, 2>(k_tiles, ab, lda, xb, ldx, yb, ldy, accumulate);
+      else
+        amx_block<1, 1>(k_tiles, ab, lda, xb, ldx, yb, ldy, accumulate);
+      if (bias || act != Act::kIdentity) {
+        const std::size_t rows = two_rows ? 32 : 16, cols = two_cols ? 32 : 16;
+        const float* bb = bias ? bias + i0 : nullptr;
+        switch (act) {
+          case Act::kIdentity:
+            bias_act<Act::kIdentity>(rows, cols, bb, yb, ldy);
+            break;
+          case Act::kRelu:
+            bias_act<Act::kRelu>(rows, cols, bb, yb, ldy);
+            break;
+          case Act::kTanh:
+            bias_act<Act::kTanh>(rows, cols, bb, yb, ldy);
+            break;
+        }
+      }
+    }
+  }
+  _tile_release();
+}
 #endif
 
-void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, PairedMatrix a, const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
-               std::size_t ldy, bool accumulate) {
+}  // namespace
+
+void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::size_t ldo) {
+  assert(ldo >= packed_k(k));
+  const std::size_t kp = packed_k(k);
+  if (a.col_stride == 1) {
+    for (std::size_t i = 0; i < m; ++i) {
+      const float* row = a.data + i * a.row_stride;
+      bf16* o = out + i * ldo;
+      for (std::size_t p = 0; p < kp; p += 16) {
+        const __m512 v =
+            p < k ? _mm512_maskz_loadu_ps(first_lanes(k - p), row + p) : _mm512_setzero_ps();
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(o + p), to_bf16x16(v));
+      }
+    }
+  } else if (a.row_stride == 1) {
+    // a(i, p) = data[i + p cs]: 16 x 16 blocks read along i, transposed in registers.
+    for (std::size_t i0 = 0; i0 < m; i0 += 16) {
+      const std::size_t rows = std::min<std::size_t>(16, m - i0);
+      for (std::size_t p0 = 0; p0 < kp; p0 += 16) {
+        __m512 block[16];  // block[r] = a(i0 + r, p0 .. p0 + 15)
+        load_transposed(a.data + i0 + p0 * a.col_stride, a.col_stride,
+                        p0 < k ? std::min<std::size_t>(16, k - p0) : 0, rows, block);
+#pragma GCC unroll 16
+        for (std::size_t r = 0; r < rows; ++r)
+          _mm256_storeu_si256(reinterpret_cast<__m256i*>(out + (i0 + r) * ldo + p0),
+                              to_bf16x16(block[r]));
+      }
+    }
+  } else {
+    ref::pack_rows(m, k, a, out, ldo);
+  }
+}
+
+void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_valid, bf16* out,
+                std::size_t ldo) {
+  const std::size_t cols = simd::padded(n);
+  assert(ldo >= 2 * cols && cols_valid <= cols);
+  if (x.col_stride == 1) {
+    // Rows 2q and 2q + 1 interleaved, 16 columns at a time.
+    for (std::size_t q = 0; q < packed_k(k) / 2; ++q) {
+      const float* lo = x.data + 2 * q * x.row_stride;
+      const float* hi = lo + x.row_stride;
+      for (std::size_t j = 0; j < cols; j += 16) {
+        const __mmask16 valid = j < cols_valid ? first_lanes(cols_valid - j) : 0;
+        const __m512 l = 2 * q < k ? _mm512_maskz_loadu_ps(valid, lo + j) : _mm512_setzero_ps();
+        const __m512 h = 2 * q + 1 < k ? _mm512_maskz_loadu_ps(valid, hi + j) : _mm512_setzero_ps();
+        _mm512_storeu_si512(out + q * ldo + 2 * j, to_pairs(l, h));
+      }
+    }
+  } else if (x.row_stride == 1) {
+    // x(p, j) = data[p + j cs]: 16 x 16 blocks read along p, transposed in registers, then
+    // paired as in the contiguous case.
+    for (std::size_t j0 = 0; j0 < cols; j0 += 16) {
+      const std::size_t lanes = j0 < cols_valid ? std::min<std::size_t>(16, cols_valid - j0) : 0;
+      for (std::size_t p0 = 0; p0 < packed_k(k); p0 += 16) {
+        __m512 block[16];  // block[s] = x(p0 + s, j0 .. j0 + 15)
+        load_transposed(x.data + p0 + j0 * x.col_stride, x.col_stride, lanes,
+                        p0 < k ? std::min<std::size_t>(16, k - p0) : 0, block);
+#pragma GCC unroll 8
+        for (std::size_t s = 0; s < 16; s += 2)
+          _mm512_storeu_si512(out + (p0 + s) / 2 * ldo + 2 * j0, to_pairs(block[s], block[s + 1]));
+      }
+    }
+  } else {
+    ref::pack_pairs(k, n, x, cols_valid, out, ldo);
+  }
+}
+
+#else
+
+void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::size_t ldo) {
+  ref::pack_rows(m, k, a, out, ldo);
+}
+
+void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_valid, bf16* out,
+                std::size_t ldo) {
+  ref::pack_pairs(k, n, x, cols_valid, out, ldo);
+}
+
+#endif
+
+void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
+               const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
+               std::size_t ldy, bool accumulate, Bf16Unit unit) {
   assert(bf16_available());
   assert(!accumulate || (bias == nullptr && act == Act::kIdentity));
   if (m == 0 || n == 0) return;
 #if defined(__AVX512BF16__)
-  switch (act) {
-    case Act::kIdentity:
-      gemm_blocks<Act::kIdentity>(m, n, k, a, x, ldx, bias, y, ldy, accumulate);
-      break;
-    case Act::kRelu:
-      gemm_blocks<Act::kRelu>(m, n, k, a, x, ldx, bias, y, ldy, accumulate);
-      break;
-    case Act::kTanh:
-      gemm_blocks<Act::kTanh>(m, n, k, a, x, ldx, bias, y, ldy, accumulate);
-      break;
+  std::size_t done = 0;
+#if defined(MAS_NN_AMX)
+  if (unit == Bf16Unit::kAmx && amx_available()) {
+    done = m / 16 * 16;
+    if (done > 0) amx_gemm(done, n, k, a, lda, x, ldx, bias, act, y, ldy, accumulate);
   }
+#endif
+  if (done < m)
+    avx512_gemm(m - done, n, k, a + done * lda, lda, x, ldx, bias ? bias + done : nullptr, act,
+                y + done * ldy, ldy, accumulate);
 #else
-  (void)a, (void)x, (void)ldx, (void)bias, (void)act, (void)y, (void)ldy, (void)accumulate;
+  (void)k, (void)a, (void)lda, (void)x, (void)ldx, (void)bias, (void)act, (void)y, (void)ldy,
+      (void)accumulate, (void)unit;
 #endif
 }
-
-namespace ref {
-
-void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, PairedMatrix a, const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
-               std::size_t ldy, bool accumulate) {
-  for (std::size_t i = 0; i < m; ++i)
-    for (std::size_t j = 0; j < n; ++j) {
-      double z = accumulate ? y[i * ldy + j] : (bias ? bias[i] : 0.0);
-      for (std::size_t p = 0; p < k; ++p)
-        z += double{from_bf16(a.data[i * a.row_stride + p / 2 * a.pair_stride + p % 2])} *
-             from_bf16(x[p / 2 * ldx + 2 * j + p % 2]);
-      if (act == Act::kRelu) z = std::max(z, 0.0);
-      if (act == Act::kTanh) z = std::tanh(z);
-      y[i * ldy + j] = static_cast<float>(z);
-    }
-}
-
-}  // namespace ref
 
 }  // namespace mas::nn

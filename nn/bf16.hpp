@@ -1,5 +1,10 @@
 #pragma once
-// Dense products with bf16 operands and fp32 accumulation (AVX512_BF16's vdpbf16ps).
+// Dense products with bf16 operands and fp32 accumulation, on one of two units:
+//   kAvx512  AVX512_BF16's vdpbf16ps: 16 lanes x 2 products per instruction (Zen 4/5,
+//            Cooper Lake and later Xeons; on Sapphire Rapids half the fp32 FMA rate);
+//   kAmx     AMX-BF16's tdpbf16ps: a 16 x 16 fp32 tile += a 16 x 32 by 32 x 16 bf16
+//            product per instruction (Sapphire Rapids and later), with kAvx512 for the
+//            rows that do not fill a 16-row tile.
 //
 // bf16 keeps fp32's sign and 8-bit exponent and the top 7 bits of its mantissa: converting
 // an fp32 value rounds it to 8 significant bits (relative error <= u = 2^-8, round to
@@ -9,13 +14,13 @@
 // per product) plus fp32 summation error (<= k 2^-24 relative, to first order):
 //   |Y - Y_exact| <= (2^-7 + 2^-16 + k 2^-24) sum_p |a_ip| |x_pj|   per element.
 //
-// Operands are packed so that the two terms vdpbf16ps pairs are adjacent in memory:
+// Operands are packed so that the two terms both units pair are adjacent in memory, with k
+// rounded up to packed_k(k) by zeros (whole AMX tiles):
+//   A (m x k) row-major:                                      a[i * lda + p]
 //   X (k x n) as k/2 rows of (x(2q, j), x(2q + 1, j)) pairs:  x[q * ldx + 2 j + (p & 1)]
-//   A (m x k) as a PairedMatrix: the pair (a(i, 2q), a(i, 2q + 1)) at
-//     data + i * row_stride + q * pair_stride; pack_rows makes {out, ldo, 2} (rows of A
-//     with k rounded up to even), and a pack_pairs of A^T is {out, 2, ldo}.
-// Lanes are columns, as in gemm_bias_act: columns [n, round_up(n, kLanes)) are computed
-// too and must be packed (pack_pairs packs them).
+// which are also the layouts of AMX's A and B tiles. Lanes are columns, as in
+// gemm_bias_act: columns [n, round_up(n, kLanes)) are computed too and must be packed
+// (pack_pairs packs them).
 
 #include "nn/kernels.hpp"
 
@@ -40,11 +45,13 @@ Precision effective_precision(Precision requested);
 
 using bf16 = uint16_t;
 
-struct PairedMatrix {
-  const bf16* data;
-  std::size_t row_stride;
-  std::size_t pair_stride;
-};
+enum class Bf16Unit { kAvx512, kAmx };
+
+// The fastest unit this CPU offers (kAmx needs the kernel's permission for AMX state, which
+// this call asks for once); meaningful only where bf16_available().
+Bf16Unit best_bf16_unit();
+bool amx_available();
+const char* unit_name(Bf16Unit unit);
 
 // fp32 -> bf16, round to nearest even; NaN stays NaN.
 inline bf16 to_bf16(float f) {
@@ -62,29 +69,44 @@ inline float from_bf16(bf16 h) {
   return f;
 }
 
-// Elements per packed row: k rounded up to even (pack_rows), 2 x padded columns (pack_pairs).
-inline std::size_t even(std::size_t k) { return (k + 1) / 2 * 2; }
-inline std::size_t pair_row_elems(std::size_t n) { return 2 * simd::padded(n); }
+// The packed extent of a k-long dimension: whole AMX tiles of 32 bf16 (64 bytes).
+inline constexpr std::size_t kTileK = 32;
+inline std::size_t packed_k(std::size_t k) {
+  return (k + kTileK - 1) / kTileK * kTileK;
+}
+// bf16 per row of a pack_pairs result: 2 x padded(n) columns.
+inline std::size_t pair_row_elems(std::size_t n) {
+  return 2 * simd::padded(n);
+}
 
-// out[i * ldo + p] = bf16(a(i, p)) for i < m, p < k; column k of an odd k is 0. ldo >= even(k).
+// out[i * ldo + p] = bf16(a(i, p)) for i < m, p < k, and 0 for p in [k, packed_k(k)).
+// a(i, p) = a.data[i * a.row_stride + p * a.col_stride]. ldo >= packed_k(k).
 void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::size_t ldo);
 
-// out[q * ldo + 2 j + s] = bf16(x(2q + s, j)) for q < even(k) / 2, j < padded(n); row k of
-// an odd k is 0, and so is every column j >= cols_valid (cols_valid <= padded(n); pass n
+// out[q * ldo + 2 j + s] = bf16(x(2q + s, j)) for q < packed_k(k) / 2, j < padded(n), with
+// 0 for rows 2q + s >= k and for columns j >= cols_valid (cols_valid <= padded(n); pass n
 // where x's padding columns may hold garbage, padded(n) where they are computed lanes).
 // x(p, j) = x.data[p * x.row_stride + j * x.col_stride]. ldo >= pair_row_elems(n).
 void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_valid, bf16* out,
                 std::size_t ldo);
 
-// Y = act(A X + b), or Y += A X, as gemm_bias_act but from packed bf16 operands: A (m x k)
-// paired, X from pack_pairs with ldx. Only where bf16_available().
-void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, PairedMatrix a, const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
-               std::size_t ldy, bool accumulate = false);
+// Y = act(A X + b), or Y += A X, as gemm_bias_act but from packed bf16 operands: A from
+// pack_rows with lda, X from pack_pairs with ldx (64-byte aligned rows: lda and ldx
+// multiples of 32). Only where bf16_available().
+void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
+               const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
+               std::size_t ldy, bool accumulate = false, Bf16Unit unit = best_bf16_unit());
 
 namespace ref {
 // The plain loops over the same packed operands, accumulated in double.
-void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, PairedMatrix a, const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
+void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
+               const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
                std::size_t ldy, bool accumulate = false);
+// pack_rows and pack_pairs element by element with to_bf16 (the vector versions agree
+// except that they flush denormal inputs to zero, as both units do when multiplying).
+void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::size_t ldo);
+void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_valid, bf16* out,
+                std::size_t ldo);
 }  // namespace ref
 
 }  // namespace mas::nn

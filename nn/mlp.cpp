@@ -79,14 +79,15 @@ MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch, Pass pass, Precisi
   for (const DenseLayer& layer : mlp.layers()) {
     outputs_.push_back(arena_.alloc<float>(k * layer.out, max_batch));
     if (packed) {
-      w_rows_.push_back(arena_.alloc<bf16>(k * layer.out, even(layer.in)));
-      x_pairs_.push_back(arena_.alloc<bf16>(k * even(layer.in) / 2, pair_row_elems(max_batch)));
+      w_rows_.push_back(arena_.alloc<bf16>(k * layer.out, packed_k(layer.in)));
+      x_pairs_.push_back(arena_.alloc<bf16>(k * packed_k(layer.in) / 2, pair_row_elems(max_batch)));
     }
     if (training_) {
       deltas_.push_back(arena_.alloc<float>(k * layer.out, max_batch));
       if (packed) {
-        w_pairs_.push_back(arena_.alloc<bf16>(k * even(layer.out) / 2, pair_row_elems(layer.in)));
-        dz_pairs_.push_back(arena_.alloc<bf16>(k * even(layer.out) / 2, pair_row_elems(max_batch)));
+        wt_rows_.push_back(arena_.alloc<bf16>(k * layer.in, packed_k(layer.out)));
+        dz_pairs_.push_back(
+            arena_.alloc<bf16>(k * packed_k(layer.out) / 2, pair_row_elems(max_batch)));
         dz_rows_.push_back(arena_.alloc<bf16>(k * chunks * layer.out, kBatchChunk));
         xt_pairs_.push_back(
             arena_.alloc<bf16>(k * chunks * kBatchChunk / 2, pair_row_elems(layer.in)));
@@ -135,9 +136,9 @@ struct LayerPasses {
     }
     const auto& w = ctx.w_rows_[l];
     const auto& xp = ctx.x_pairs_[l];
-    bf16* x_chunk = xp.row(k * even(layer.in) / 2) + 2 * b;
+    bf16* x_chunk = xp.row(k * packed_k(layer.in) / 2) + 2 * b;
     pack_pairs(layer.in, n, {x, ldx, 1}, simd::padded(n), x_chunk, xp.ld);
-    gemm_bf16(layer.out, n, layer.in, {w.row(k * layer.out), w.ld, 2}, x_chunk, xp.ld,
+    gemm_bf16(layer.out, n, layer.in, w.row(k * layer.out), w.ld, x_chunk, xp.ld,
               mlp.bias(l, k), layer.act, y, ldy);
   }
 
@@ -161,7 +162,7 @@ struct LayerPasses {
     bf16* xt_chunk = xtp.row(slot * kBatchChunk / 2);
     pack_rows(layer.out, n, {dz, ldz, 1}, dz_chunk, dzr.ld);
     pack_pairs(n, layer.in, {x, 1, ldx}, layer.in, xt_chunk, xtp.ld);
-    gemm_bf16(layer.out, layer.in, n, {dz_chunk, dzr.ld, 2}, xt_chunk, xtp.ld, nullptr,
+    gemm_bf16(layer.out, layer.in, n, dz_chunk, dzr.ld, xt_chunk, xtp.ld, nullptr,
               Act::kIdentity, dw, layer.ldw);
   }
 
@@ -175,29 +176,44 @@ struct LayerPasses {
                     Act::kIdentity, dx, ldx);
       return;
     }
-    const auto& wp = ctx.w_pairs_[l];
+    const auto& wt = ctx.wt_rows_[l];
     const auto& dzp = ctx.dz_pairs_[l];
-    bf16* dz_chunk = dzp.row(k * even(layer.out) / 2) + 2 * b;
+    bf16* dz_chunk = dzp.row(k * packed_k(layer.out) / 2) + 2 * b;
     pack_pairs(layer.out, n, {dz, ldz, 1}, simd::padded(n), dz_chunk, dzp.ld);
-    gemm_bf16(layer.in, n, layer.out, {wp.row(k * even(layer.out) / 2), 2, wp.ld}, dz_chunk,
-              dzp.ld, nullptr, Act::kIdentity, dx, ldx);
+    gemm_bf16(layer.in, n, layer.out, wt.row(k * layer.in), wt.ld, dz_chunk, dzp.ld, nullptr,
+              Act::kIdentity, dx, ldx);
   }
 
-  // The bf16 copies of every member's weights: rows of W for forward, pairs of W's rows (read
-  // as W^T) for backward; one task per member and layer.
-  enum class Layout { kRows, kRowPairs };
-  static void pack_weights(const Mlp& mlp, MlpContext& ctx, Layout layout, bool parallel) {
-    const std::size_t layers = mlp.layers().size();
-    simd::parallel_tasks(mlp.members() * layers, [&](std::size_t task) {
-      const std::size_t k = task / layers, l = task % layers;
-      const DenseLayer& layer = mlp.layers()[l];
-      const StridedMatrix w{mlp.weights(l, k), layer.ldw, 1};
-      if (layout == Layout::kRowPairs) {
-        const auto& wp = ctx.w_pairs_[l];
-        pack_pairs(layer.out, layer.in, w, layer.in, wp.row(k * even(layer.out) / 2), wp.ld);
+  // The bf16 copies of every member's weights: rows of W for forward, rows of W^T for
+  // backward (layers from first_layer on). Tasks are blocks of kPackRows packed rows of one
+  // member's layer, so that one wide layer still splits across threads.
+  enum class Layout { kRows, kTransposedRows };
+  static constexpr std::size_t kPackRows = 64;
+  static void pack_weights(const Mlp& mlp, MlpContext& ctx, Layout layout,
+                           std::size_t first_layer, bool parallel) {
+    const auto& layers = mlp.layers();
+    auto packed_rows = [&](const DenseLayer& layer) {
+      return layout == Layout::kRows ? layer.out : layer.in;
+    };
+    std::size_t blocks_per_member = 0;
+    for (std::size_t l = first_layer; l < layers.size(); ++l)
+      blocks_per_member += simd::chunk_count(packed_rows(layers[l]), kPackRows);
+    simd::parallel_tasks(mlp.members() * blocks_per_member, [&](std::size_t task) {
+      const std::size_t k = task / blocks_per_member;
+      std::size_t block = task % blocks_per_member, l = first_layer;
+      while (block >= simd::chunk_count(packed_rows(layers[l]), kPackRows))
+        block -= simd::chunk_count(packed_rows(layers[l++]), kPackRows);
+      const DenseLayer& layer = layers[l];
+      const std::size_t r0 = block * kPackRows;
+      const std::size_t rows = std::min(kPackRows, packed_rows(layer) - r0);
+      const float* w = mlp.weights(l, k);
+      if (layout == Layout::kTransposedRows) {
+        const auto& wt = ctx.wt_rows_[l];
+        pack_rows(rows, layer.out, {w + r0, 1, layer.ldw}, wt.row(k * layer.in + r0), wt.ld);
       } else {
         const auto& wr = ctx.w_rows_[l];
-        pack_rows(layer.out, layer.in, w, wr.row(k * layer.out), wr.ld);
+        pack_rows(rows, layer.in, {w + r0 * layer.ldw, layer.ldw, 1}, wr.row(k * layer.out + r0),
+                  wr.ld);
       }
     }, parallel);
   }
@@ -209,7 +225,8 @@ void forward(const Mlp& mlp, simd::ConstMatView x, std::size_t batch, MlpContext
   ctx.input_ = x;
   const std::size_t chunks = simd::chunk_count(batch, kBatchChunk);
   const bool parallel = worth_parallel(mlp, batch);
-  if (ctx.precision_ == Precision::kBf16) LayerPasses::pack_weights(mlp, ctx, LayerPasses::Layout::kRows, parallel);
+  if (ctx.precision_ == Precision::kBf16)
+    LayerPasses::pack_weights(mlp, ctx, LayerPasses::Layout::kRows, 0, parallel);
   simd::parallel_tasks(mlp.members() * chunks, [&](std::size_t task) {
     const std::size_t k = task / chunks, b = (task % chunks) * kBatchChunk;
     const std::size_t n = std::min(batch, b + kBatchChunk) - b;
@@ -234,7 +251,9 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, bool param_gr
   const std::size_t members = mlp.members();
   const std::size_t chunks = simd::chunk_count(batch, kBatchChunk);
   const bool parallel = worth_parallel(mlp, batch);
-  if (ctx.precision_ == Precision::kBf16) LayerPasses::pack_weights(mlp, ctx, LayerPasses::Layout::kRowPairs, parallel);
+  if (ctx.precision_ == Precision::kBf16)
+    LayerPasses::pack_weights(mlp, ctx, LayerPasses::Layout::kTransposedRows, input_grad ? 0 : 1,
+                              parallel);
   simd::parallel_tasks(members * chunks, [&](std::size_t task) {
     const std::size_t k = task / chunks, chunk = task % chunks, b = chunk * kBatchChunk;
     const std::size_t n = std::min(batch, b + kBatchChunk) - b;

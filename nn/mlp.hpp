@@ -140,11 +140,11 @@ class MlpContext {
   simd::MatView chunk_grads_;            // (chunks - 1) x mlp.size(): chunks 1.. accumulate here
   bool training_;
   Precision precision_;
-  // kBf16 only, per layer l with in_l -> out_l, K = members, C = sample chunks:
-  std::vector<Bf16View> w_rows_;    // (K out_l x even(in_l)) rows of W: forward's A
-  std::vector<Bf16View> x_pairs_;   // (K even(in_l)/2 x 2 ld) pairs of input rows: forward's X
-  std::vector<Bf16View> w_pairs_;   // (K even(out_l)/2 x 2 padded(in_l)) pairs of W's rows: dX's A = W^T
-  std::vector<Bf16View> dz_pairs_;  // (K even(out_l)/2 x 2 ld) pairs of dZ's rows: dX's X
+  // kBf16 only, per layer l with in_l -> out_l, K = members, C = sample chunks, P = packed_k:
+  std::vector<Bf16View> w_rows_;    // (K out_l x P(in_l)) rows of W: forward's A
+  std::vector<Bf16View> x_pairs_;   // (K P(in_l)/2 x 2 ld) pairs of input rows: forward's X
+  std::vector<Bf16View> wt_rows_;   // (K in_l x P(out_l)) rows of W^T: dX's A
+  std::vector<Bf16View> dz_pairs_;  // (K P(out_l)/2 x 2 ld) pairs of dZ's rows: dX's X
   std::vector<Bf16View> dz_rows_;   // (K C out_l x kBatchChunk) rows of dZ per chunk: dW's A
   std::vector<Bf16View> xt_pairs_;  // (K C kBatchChunk/2 x 2 padded(in_l)) pairs of samples: dW's X = X^T
 };

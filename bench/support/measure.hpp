@@ -66,13 +66,23 @@ auto in_arena(int threads, F&& f) {
   return arena.execute(std::forward<F>(f));
 }
 
+// FLOP/s of body() -- a register-only loop of flops_per_call FLOPs -- run on `threads`
+// threads at once, best of 5 rounds.
+template <class Body>
+double register_loop_flops(int threads, double flops_per_call, Body&& body) {
+  const double seconds = in_arena(threads, [&] {
+    return seconds_per_call([&] { tbb::parallel_for(0, threads, [&](int) { body(); }); }, 0.1, 5);
+  });
+  return flops_per_call * threads / seconds;
+}
+
 // FLOP/s of independent FMA chains held in registers, on `threads` threads: the machine's
-// compute peak, measured once per process.
+// fp32 compute peak, measured once per process.
 inline double fma_peak_flops(int threads) {
   return cached("fma_peak" + std::to_string(threads), [&] {
     constexpr int kChains = 16;
     constexpr std::size_t kIters = 1 << 20;
-    auto body = [] {
+    return register_loop_flops(threads, 2.0 * kChains * simd::kLanes * kIters, [] {
       simd::Batch acc[kChains];
       for (int c = 0; c < kChains; ++c) acc[c] = simd::Batch(static_cast<float>(c));
       const simd::Batch mul(0.999999f), add(1e-7f);
@@ -81,11 +91,7 @@ inline double fma_peak_flops(int threads) {
       float s = 0;
       for (int c = 0; c < kChains; ++c) s += xsimd::hadd(acc[c]);
       benchmark::DoNotOptimize(s);
-    };
-    const double seconds = in_arena(threads, [&] {
-      return seconds_per_call([&] { tbb::parallel_for(0, threads, [&](int) { body(); }); }, 0.1, 5);
     });
-    return 2.0 * kChains * simd::kLanes * kIters * threads / seconds;
   });
 }
 

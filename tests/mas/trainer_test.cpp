@@ -158,6 +158,26 @@ TEST_CASE("the same config and seed give the same metrics on 1 and 2 threads") {
   CHECK(c.find("nan") == std::string::npos);
 }
 
+TEST_CASE("bf16 training gives the same metrics on 1 and 2 threads, and not fp32's") {
+  // 256 x 256 networks at batch 256: each pass splits across threads (nn::Mlp's threshold).
+  const std::vector<std::string> big = {"sac.hidden=[256, 256]", "sac.batch=256",
+                                        "run.total_steps=600", "run.eval_every=200"};
+  auto with = [&](const char* precision) {
+    std::vector<std::string> sets = big;
+    sets.push_back(std::string("sac.precision=\"") + precision + "\"");
+    return parse_config(kSmallRun, sets);
+  };
+  TempDir one("mas_trainer_bf16_1t"), two("mas_trainer_bf16_2t"), fp32("mas_trainer_fp32");
+  const std::string a = test::with_threads(1, [&] { return train_to(one.path, with("bf16")); });
+  const std::string b = test::with_threads(2, [&] { return train_to(two.path, with("bf16")); });
+  const std::string c = test::with_threads(2, [&] { return train_to(fp32.path, with("fp32")); });
+  CHECK(without_timing(a) == without_timing(b));
+  if (nn::bf16_available())
+    CHECK(without_timing(a) != without_timing(c));
+  else
+    CHECK(without_timing(a) == without_timing(c));
+}
+
 TEST_CASE("Proj reshapes its distribution from the agents' episode returns") {
   const TrainConfig config =
       parse_config(kSmallRun, {"sac.alpha_dist=proj(1)", "sac.proj_grid=20",

@@ -15,12 +15,20 @@ namespace {
 
 void fill_signed(simd::MatView v, uint32_t purpose) {
   simd::fill_uniform(simd::Rng{77}, {purpose, 0}, {v.data, v.rows, v.ld, v.ld});
-  for (std::size_t i = 0; i < v.rows * v.ld; ++i) v.data[i] = 2.0f * v.data[i] - 1.0f;
+  for (std::size_t i = 0; i < v.rows * v.ld; ++i)
+    v.data[i] = 2.0f * v.data[i] - 1.0f;
 }
 
 // Unit roundoff of a bf16 conversion (8 significant bits) and of an fp32 add.
 constexpr double kBf16U = 1.0 / 256;
 constexpr double kFp32U = 1.0 / (1 << 24);
+
+// The units this CPU has: AVX512_BF16, and AMX where present.
+std::vector<Bf16Unit> units() {
+  std::vector<Bf16Unit> u = {Bf16Unit::kAvx512};
+  if (amx_available()) u.push_back(Bf16Unit::kAmx);
+  return u;
+}
 
 }  // namespace
 
@@ -49,19 +57,51 @@ TEST_CASE("packing puts the two terms of each pair side by side and pads with ze
   const std::size_t k = 5, n = 3;
   simd::MatView x = arena.alloc<float>(k, n);
   for (std::size_t p = 0; p < k; ++p)
-    for (std::size_t j = 0; j < x.ld; ++j) x(p, j) = static_cast<float>(10 * p + j);
-  std::vector<bf16> pairs(3 * pair_row_elems(n), 0xffff);
-  pack_pairs(k, n, {x.data, x.ld, 1}, n, pairs.data(), pair_row_elems(n));
+    for (std::size_t j = 0; j < x.ld; ++j)
+      x(p, j) = static_cast<float>(10 * p + j);
   const std::size_t ldo = pair_row_elems(n);
+  std::vector<bf16> pairs(packed_k(k) / 2 * ldo, 0xffff);
+  ref::pack_pairs(k, n, {x.data, x.ld, 1}, n, pairs.data(), ldo);
   CHECK(from_bf16(pairs[0 * ldo + 2 * 2 + 0]) == 2.0f);   // x(0, 2)
   CHECK(from_bf16(pairs[0 * ldo + 2 * 2 + 1]) == 12.0f);  // x(1, 2)
   CHECK(from_bf16(pairs[1 * ldo + 2 * 1 + 1]) == 31.0f);  // x(3, 1)
   CHECK(pairs[2 * ldo + 2 * 0 + 1] == 0);                 // row k = 5 of an odd k
   CHECK(pairs[0 * ldo + 2 * 3] == 0);                     // column 3 >= cols_valid
-  std::vector<bf16> rows(2 * even(k), 0xffff);
-  pack_rows(2, k, {x.data, 1, x.ld}, rows.data(), even(k));  // A = x^T
-  CHECK(from_bf16(rows[1 * even(k) + 4]) == 41.0f);          // x(4, 1)
-  CHECK(rows[0 * even(k) + 5] == 0);
+  CHECK(pairs[15 * ldo + 2 * 0] == 0);                    // rows up to packed_k(k) = 32
+  std::vector<bf16> rows(2 * packed_k(k), 0xffff);
+  ref::pack_rows(2, k, {x.data, 1, x.ld}, rows.data(), packed_k(k));  // A = x^T
+  CHECK(from_bf16(rows[1 * packed_k(k) + 4]) == 41.0f);               // x(4, 1)
+  CHECK(rows[0 * packed_k(k) + 5] == 0);
+  CHECK(rows[1 * packed_k(k) + 31] == 0);
+}
+
+TEST_CASE("the vector packings equal the element-by-element ones, strided and across tails") {
+  for (std::size_t rows : {1u, 2u, 15u, 16u, 17u, 64u}) {
+    for (std::size_t cols : {1u, 15u, 16u, 17u, 130u}) {
+      CAPTURE(rows);
+      CAPTURE(cols);
+      simd::Arena arena;
+      simd::MatView x = arena.alloc<float>(rows, cols), xt = arena.alloc<float>(cols, rows);
+      fill_signed(x, 11);
+      for (std::size_t r = 0; r < rows; ++r)
+        for (std::size_t c = 0; c < cols; ++c)
+          xt(c, r) = x(r, c);
+      for (const StridedMatrix src :
+           {StridedMatrix{x.data, x.ld, 1}, StridedMatrix{xt.data, 1, xt.ld}}) {
+        const std::size_t ldr = packed_k(cols) + 32;
+        std::vector<bf16> fast(rows * ldr, 1), slow(rows * ldr, 1);
+        pack_rows(rows, cols, src, fast.data(), ldr);
+        ref::pack_rows(rows, cols, src, slow.data(), ldr);
+        CHECK(fast == slow);
+        // Pairs of rows of x (k = rows, n = cols), valid columns cut short by one.
+        const std::size_t ldp = pair_row_elems(cols);
+        std::vector<bf16> fast_p(packed_k(rows) / 2 * ldp, 1), slow_p(fast_p.size(), 1);
+        pack_pairs(rows, cols, src, cols - 1, fast_p.data(), ldp);
+        ref::pack_pairs(rows, cols, src, cols - 1, slow_p.data(), ldp);
+        CHECK(fast_p == slow_p);
+      }
+    }
+  }
 }
 
 TEST_CASE("the bf16 product equals the plain loops on the same operands across tails") {
@@ -73,7 +113,7 @@ TEST_CASE("the bf16 product equals the plain loops on the same operands across t
   CHECK(effective_precision(Precision::kBf16) == Precision::kBf16);
   for (std::size_t m : {1u, 5u, 6u, 7u, 17u, 64u}) {
     for (std::size_t n : {0u, 1u, 15u, 16u, 17u, 256u, 1000u}) {
-      for (std::size_t k : {1u, 2u, 3u, 23u, 256u}) {
+      for (std::size_t k : {1u, 2u, 3u, 23u, 33u, 256u}) {
         for (Act act : {Act::kIdentity, Act::kRelu, Act::kTanh}) {
           CAPTURE(m);
           CAPTURE(n);
@@ -86,57 +126,69 @@ TEST_CASE("the bf16 product equals the plain loops on the same operands across t
           fill_signed(a, 1);
           fill_signed(x, 2);
           fill_signed(b, 3);
-          std::vector<bf16> ap(m * even(k)), xp(even(k) / 2 * pair_row_elems(n) + 1);
-          pack_rows(m, k, {a.data, a.ld, 1}, ap.data(), even(k));
-          simd::Arena packed;
-          auto xv = packed.alloc<bf16>(even(k) / 2, pair_row_elems(n));
+          auto ap = arena.alloc<bf16>(m, packed_k(k));
+          pack_rows(m, k, {a.data, a.ld, 1}, ap.data, ap.ld);
+          auto xv = arena.alloc<bf16>(packed_k(k) / 2, pair_row_elems(n));
           pack_pairs(k, n, {x.data, x.ld, 1}, n, xv.data, xv.ld);
-          gemm_bf16(m, n, k, {ap.data(), even(k), 2}, xv.data, xv.ld, b.data, act, y.data, y.ld);
-          ref::gemm_bf16(m, n, k, {ap.data(), even(k), 2}, xv.data, xv.ld, b.data, act, y_ref.data,
+          ref::gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, b.data, act, y_ref.data,
                          y_ref.ld);
-          ref::gemm_bias_act(m, n, k, {a.data, a.ld, 1}, x.data, x.ld, b.data, act,
-                             y_exact.data, y_exact.ld);
-          for (std::size_t i = 0; i < m; ++i)
-            for (std::size_t j = 0; j < n; ++j) {
-              double abs_sum = std::fabs(b(0, i));
-              for (std::size_t p = 0; p < k; ++p) abs_sum += std::fabs(a(i, p) * x(p, j));
-              // Same operands: only the fp32 summation differs (k + 1 adds, the bias
-              // included). Activations are 1-Lipschitz, so the bounds hold after them.
-              REQUIRE(std::fabs(y(i, j) - y_ref(i, j)) <=
-                      (k + 2) * kFp32U * abs_sum + 1e-30);
-              // Against the exact fp32-operand product: the bound of nn/bf16.hpp.
-              const double bound = (2 * kBf16U + kBf16U * kBf16U + (k + 2) * kFp32U) * abs_sum;
-              REQUIRE(std::fabs(y(i, j) - y_exact(i, j)) <= bound + 1e-30);
-            }
+          ref::gemm_bias_act(m, n, k, {a.data, a.ld, 1}, x.data, x.ld, b.data, act, y_exact.data,
+                             y_exact.ld);
+          for (Bf16Unit unit : units()) {
+            CAPTURE(unit_name(unit));
+            gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, b.data, act, y.data, y.ld, false,
+                      unit);
+            for (std::size_t i = 0; i < m; ++i)
+              for (std::size_t j = 0; j < n; ++j) {
+                double abs_sum = std::fabs(b(0, i));
+                for (std::size_t p = 0; p < k; ++p)
+                  abs_sum += std::fabs(a(i, p) * x(p, j));
+                // Same operands: only the fp32 summation differs (k + 1 adds, the bias
+                // included). Activations are 1-Lipschitz, so the bounds hold after them.
+                REQUIRE(std::fabs(y(i, j) - y_ref(i, j)) <= (k + 2) * kFp32U * abs_sum + 1e-30);
+                // Against the exact fp32-operand product: the bound of nn/bf16.hpp.
+                const double bound = (2 * kBf16U + kBf16U * kBf16U + (k + 2) * kFp32U) * abs_sum;
+                REQUIRE(std::fabs(y(i, j) - y_exact(i, j)) <= bound + 1e-30);
+              }
+          }
         }
       }
     }
   }
 }
 
-TEST_CASE("the bf16 product reads A as pairs of A^T's rows and accumulates into Y") {
+TEST_CASE("the bf16 product reads A packed from A^T and accumulates into Y") {
   if (!bf16_available()) return;
-  const std::size_t m = 7, n = 33, k = 37;
-  simd::Arena arena;
-  simd::MatView a = arena.alloc<float>(m, k), x = arena.alloc<float>(k, n),
-                y = arena.alloc<float>(m, n), y_ref = arena.alloc<float>(m, n);
-  fill_signed(a, 4);
-  fill_signed(x, 5);
-  fill_signed(y, 6);
-  std::copy(y.data, y.data + m * y.ld, y_ref.data);
-  // A^T (k x m) packed as pairs of its rows: the layout of W^T in the backward pass.
-  auto ap = arena.alloc<bf16>(even(k) / 2, pair_row_elems(m));
-  pack_pairs(k, m, {a.data, 1, a.ld}, m, ap.data, ap.ld);
-  auto xv = arena.alloc<bf16>(even(k) / 2, pair_row_elems(n));
-  pack_pairs(k, n, {x.data, x.ld, 1}, n, xv.data, xv.ld);
-  gemm_bf16(m, n, k, {ap.data, 2, ap.ld}, xv.data, xv.ld, nullptr, Act::kIdentity, y.data, y.ld,
-            true);
-  ref::gemm_bf16(m, n, k, {ap.data, 2, ap.ld}, xv.data, xv.ld, nullptr, Act::kIdentity,
-                 y_ref.data, y_ref.ld, true);
-  for (std::size_t i = 0; i < m; ++i)
-    for (std::size_t j = 0; j < n; ++j) {
-      double abs_sum = std::fabs(y_ref(i, j));
-      for (std::size_t p = 0; p < k; ++p) abs_sum += std::fabs(a(i, p) * x(p, j));
-      CHECK(std::fabs(y(i, j) - y_ref(i, j)) <= (k + 2) * kFp32U * abs_sum);
+  for (std::size_t m : {7u, 37u, 48u}) {
+    CAPTURE(m);
+    const std::size_t n = 33, k = 37;
+    simd::Arena arena;
+    simd::MatView at = arena.alloc<float>(k, m);  // A = at^T: A(i, p) = at[p * ld + i]
+    simd::MatView x = arena.alloc<float>(k, n), y0 = arena.alloc<float>(m, n),
+                  y = arena.alloc<float>(m, n), y_ref = arena.alloc<float>(m, n);
+    fill_signed(at, 4);
+    fill_signed(x, 5);
+    fill_signed(y0, 6);
+    // A from the strided view of its transpose's storage, as W^T in the backward pass.
+    auto ap = arena.alloc<bf16>(m, packed_k(k));
+    pack_rows(m, k, {at.data, 1, at.ld}, ap.data, ap.ld);
+    auto xv = arena.alloc<bf16>(packed_k(k) / 2, pair_row_elems(n));
+    pack_pairs(k, n, {x.data, x.ld, 1}, n, xv.data, xv.ld);
+    std::copy(y0.data, y0.data + m * y0.ld, y_ref.data);
+    ref::gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, nullptr, Act::kIdentity, y_ref.data,
+                   y_ref.ld, true);
+    for (Bf16Unit unit : units()) {
+      CAPTURE(unit_name(unit));
+      std::copy(y0.data, y0.data + m * y0.ld, y.data);
+      gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, nullptr, Act::kIdentity, y.data, y.ld,
+                true, unit);
+      for (std::size_t i = 0; i < m; ++i)
+        for (std::size_t j = 0; j < n; ++j) {
+          double abs_sum = std::fabs(y0(i, j));
+          for (std::size_t p = 0; p < k; ++p)
+            abs_sum += std::fabs(at(p, i) * x(p, j));
+          CHECK(std::fabs(y(i, j) - y_ref(i, j)) <= (k + 2) * kFp32U * abs_sum);
+        }
     }
+  }
 }

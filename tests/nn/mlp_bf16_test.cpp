@@ -21,7 +21,8 @@ namespace {
 
 void fill_signed(simd::MatView v, uint32_t purpose) {
   simd::fill_uniform(simd::Rng{91}, {purpose, 0}, {v.data, v.rows, v.ld, v.ld});
-  for (std::size_t i = 0; i < v.rows * v.ld; ++i) v.data[i] = 2.0f * v.data[i] - 1.0f;
+  for (std::size_t i = 0; i < v.rows * v.ld; ++i)
+    v.data[i] = 2.0f * v.data[i] - 1.0f;
 }
 
 constexpr double kBf16U = 1.0 / 256;
@@ -100,11 +101,13 @@ TEST_CASE("bf16 forward stays within the bf16 rounding bound of the double refer
       const ref::Matrix<double> xd = ref::to_matrix<double>(x, batch);
       ref::EigenMlp<double> eig(mlp);
       const ref::Matrix<double> y_ref = eig.forward(xd);
-      const ref::Matrix<double> err = (ref::to_matrix<double>(ctx.output(), batch) - y_ref).cwiseAbs();
+      const ref::Matrix<double> err =
+          (ref::to_matrix<double>(ctx.output(), batch) - y_ref).cwiseAbs();
       const ref::Matrix<double> bound = forward_error_bound(mlp, xd);
       CHECK((err.array() <= bound.array()).all());
       // bf16 really ran: its error is far above fp32's.
-      const double fp32_err = (ref::to_matrix<double>(fp32.output(), batch) - y_ref).cwiseAbs().maxCoeff();
+      const double fp32_err =
+          (ref::to_matrix<double>(fp32.output(), batch) - y_ref).cwiseAbs().maxCoeff();
       CHECK(err.maxCoeff() > 20 * fp32_err);
     }
   }
