@@ -19,6 +19,7 @@ StepOutput::StepOutput(const EnvSpec& spec, std::size_t n) : num_agents(n) {
   reward = arena_.alloc<float>(1, n);
   terminated = arena_.alloc<float>(1, n);
   truncated = arena_.alloc<float>(1, n);
+  faulted = arena_.alloc<float>(1, n);
   success = arena_.alloc<float>(1, n);
   episode_return = arena_.alloc<float>(1, n);
   episode_length = arena_.alloc<float>(1, n);

@@ -331,7 +331,7 @@ void Car::reset(uint64_t seed, StepOutput& out) {
   const CarWorld& w = *world_;
   const std::size_t routes = w.routes.size();
   for (simd::MatView v : {out.obs, out.final_obs, out.reward, out.terminated, out.truncated,
-                          out.success, out.episode_return, out.episode_length, out.metrics})
+                          out.faulted, out.success, out.episode_return, out.episode_length, out.metrics})
     std::fill(v.data, v.data + v.rows * v.ld, 0.0f);
   for (std::size_t i = 0; i < s_.route.ld; ++i) {
     const float r = config_.order == RouteOrder::kCyclic ? static_cast<float>(i % routes)
@@ -491,6 +491,7 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
     simd::store(out.reward.data + i, reward);
     simd::store(out.terminated.data + i, xsimd::select(terminated, one, zero));
     simd::store(out.truncated.data + i, xsimd::select(truncated, one, zero));
+    simd::store(out.faulted.data + i, xsimd::select(faulted, one, zero));
     simd::store(out.success.data + i, xsimd::select(ok & t.at_goal, one, zero));
     simd::store(out.episode_return.data + i, ret);
     simd::store(out.episode_length.data + i, steps);

@@ -172,7 +172,7 @@ class MujocoEnv final : public BatchEnv {
   void reset(uint64_t seed, StepOutput& out) override {
     rng_ = simd::Rng{seed};
     for (simd::MatView v : {out.obs, out.final_obs, out.reward, out.terminated, out.truncated,
-                            out.success, out.episode_return, out.episode_length})
+                            out.faulted, out.success, out.episode_return, out.episode_length})
       std::fill(v.data, v.data + v.rows * v.ld, 0.0f);
     std::fill(steps_.begin(), steps_.end(), 0);
     std::fill(episodes_.begin(), episodes_.end(), 0);
@@ -211,6 +211,7 @@ class MujocoEnv final : public BatchEnv {
       out.reward.data[i] = result.reward;
       out.terminated.data[i] = result.terminated ? 1.0f : 0.0f;
       out.truncated.data[i] = truncated ? 1.0f : 0.0f;
+      out.faulted.data[i] = ok ? 0.0f : 1.0f;
       out.success.data[i] = result.success ? 1.0f : 0.0f;
       out.episode_return.data[i] = returns_[i];
       out.episode_length.data[i] = static_cast<float>(steps_[i]);

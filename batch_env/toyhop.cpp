@@ -73,8 +73,8 @@ ToyHop::ToyHop(const ToyHopConfig& config) : config_(config) {
 
 void ToyHop::reset(uint64_t /*seed: ToyHop has no randomness*/, StepOutput& out) {
   for (simd::MatView v : {agent_x_, agent_y_, agent_step_, agent_return_, out.obs, out.final_obs,
-                          out.reward, out.terminated, out.truncated, out.success, out.episode_return,
-                          out.episode_length})
+                          out.reward, out.terminated, out.truncated, out.faulted, out.success,
+                          out.episode_return, out.episode_length})
     std::fill(v.data, v.data + v.rows * v.ld, 0.0f);
   faults_ = 0;
 }
@@ -119,6 +119,7 @@ void ToyHop::step(simd::ConstMatView actions, StepOutput& out) {
       store(out.terminated.data + i, zero);
       store(out.success.data + i, zero);
       store(out.truncated.data + i, xsimd::select(done, one, zero));
+      store(out.faulted.data + i, xsimd::select(ok, zero, one));
       store(out.episode_return.data + i, ret);
       store(out.episode_length.data + i, steps);
 

@@ -28,9 +28,16 @@ void AlphaDistSpec::validate() const {
       if (grid < 2 || grid > 100000) bad(fmt::format("projection grid M must be in [2, 100000], got {}", grid));
       break;
   }
+  if (!(zero_share >= 0.0f && zero_share < 1.0f))
+    bad(fmt::format("mix's share of alpha = 0 must be in [0, 1), got {}", zero_share));
 }
 
 std::string AlphaDistSpec::describe() const {
+  if (zero_share > 0.0f) {
+    AlphaDistSpec base = *this;
+    base.zero_share = 0.0f;
+    return fmt::format("Mix({}, {})", zero_share, base.describe());
+  }
   switch (kind) {
     case AlphaKind::kFixed: return fmt::format("Fixed({})", a);
     case AlphaKind::kUniform: return fmt::format("Unif([{}, {}])", a, b);
@@ -50,14 +57,15 @@ AlphaDistribution::AlphaDistribution(AlphaDistSpec spec) : spec_(spec) {
 }
 
 float AlphaDistribution::mean() const {
+  const float keep = 1.0f - spec_.zero_share;
   switch (spec_.kind) {
-    case AlphaKind::kFixed: return spec_.a;
-    case AlphaKind::kUniform: return 0.5f * (spec_.a + spec_.b);
-    case AlphaKind::kGamma: return spec_.a * spec_.b;
+    case AlphaKind::kFixed: return keep * spec_.a;
+    case AlphaKind::kUniform: return keep * 0.5f * (spec_.a + spec_.b);
+    case AlphaKind::kGamma: return keep * spec_.a * spec_.b;
     case AlphaKind::kProjection: {
       double m = 0;
       for (std::size_t i = 0; i < grid_.size(); ++i) m += probs_[i] * grid_[i];
-      return static_cast<float>(m);
+      return keep * static_cast<float>(m);
     }
   }
   return 0.0f;
@@ -97,6 +105,24 @@ float AlphaDistribution::from_uniform(float u) const {
 
 void AlphaDistribution::sample(const simd::Rng& rng, simd::DrawSite site, float* out,
                                std::size_t n, uint32_t first_stream) const {
+  sample_base(rng, site, out, n, first_stream);
+  if (spec_.zero_share == 0.0f || n == 0) return;
+  // Mix: a second draw per element, at the same site with the purpose's top bit set (no
+  // purpose uses it), sets alpha to 0 with probability p.
+  constexpr std::size_t kBlock = 256;
+  alignas(simd::kAlignBytes) float coin[kBlock];
+  const simd::DrawSite coin_site{site.purpose | kMixCoinBit, site.index};
+  for (std::size_t i0 = 0; i0 < n; i0 += kBlock) {
+    const std::size_t m = std::min(kBlock, n - i0);
+    simd::fill_uniform(rng, coin_site, {coin, 1, m, simd::padded(m)},
+                       first_stream + static_cast<uint32_t>(i0));
+    for (std::size_t i = 0; i < m; ++i)
+      if (coin[i] < spec_.zero_share) out[i0 + i] = 0.0f;
+  }
+}
+
+void AlphaDistribution::sample_base(const simd::Rng& rng, simd::DrawSite site, float* out,
+                                    std::size_t n, uint32_t first_stream) const {
   const simd::MatView row{out, 1, n, simd::padded(n)};
   switch (spec_.kind) {
     case AlphaKind::kFixed:

@@ -4,6 +4,8 @@
 //   Unif([lo, hi])  MAS1 [0, 2], MAS2 [0, 1], MAS5 [0, 0.5]
 //   Gamma(k, theta) shape-scale, mean k theta:       MAS6 (1, 0.17), MAS7 (1, 0.67)
 //   Proj([0, c])    the projection method:           MAS3 [0, 1], MAS4 [0, 2]
+// and Mix(p, P): alpha = 0 exactly with probability p, else alpha ~ P (any of the above), for
+// training the alpha = 0 member of the family on more than P's density near 0 gives it.
 //
 // Proj: alpha takes the grid values alpha_i = i c / M, i = 0..M, with probability
 // proportional to f_i = |dV/dalpha| at alpha_i, V(alpha) being the expected regular return
@@ -26,16 +28,19 @@ namespace mas {
 enum class AlphaKind { kFixed, kUniform, kGamma, kProjection };
 
 inline constexpr double kProjFloor = 0.01;
+// Mix's zero-or-not draw uses the caller's draw site with this bit added to its purpose.
+inline constexpr uint32_t kMixCoinBit = 1u << 31;
 
 struct AlphaDistSpec {
   AlphaKind kind = AlphaKind::kFixed;
   float a = 0.2f;  // Fixed: the value; Uniform: lo; Gamma: shape k; Proj: unused (lo = 0)
   float b = 0.0f;  // Uniform: hi; Gamma: scale theta; Proj: c
   std::size_t grid = 100;  // Proj: M
+  float zero_share = 0.0f; // Mix(p, P): p, the probability of alpha = 0 exactly (0: plain P)
 
   // Throws std::invalid_argument naming the parameter and its value.
   void validate() const;
-  std::string describe() const;  // "Unif([0, 2])", "Gamma(1, 0.17)", ...
+  std::string describe() const;  // "Unif([0, 2])", "Gamma(1, 0.17)", "Mix(0.1, Unif([0, 2]))"
 };
 
 class AlphaDistribution {
@@ -62,6 +67,8 @@ class AlphaDistribution {
 
  private:
   float from_uniform(float u) const;  // Proj: inverse CDF of the discrete distribution
+  void sample_base(const simd::Rng& rng, simd::DrawSite site, float* out, std::size_t n,
+                   uint32_t first_stream) const;  // P alone
 
   AlphaDistSpec spec_;
   std::vector<float> grid_;

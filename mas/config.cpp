@@ -211,7 +211,7 @@ const std::vector<Key>& keys() {
                    pending.alpha = static_cast<float>(v);
                  },
                  [](const TrainConfig& c) { return num(c.sac.mode == AlphaMode::kSampled ? 0.2f : c.sac.alpha.a); }});
-    k.push_back({"sac.alpha_dist", "string", "MAS's P: unif(lo, hi), gamma(k, theta), proj(c) or fixed(a)",
+    k.push_back({"sac.alpha_dist", "string", "MAS's P: unif(lo, hi), gamma(k, theta), proj(c), fixed(a), or mix(p, one of those): alpha = 0 with probability p",
                  [](TrainConfig&, Pending& pending, const toml::node& n, const std::string& where) {
                    const auto* s = n.as_string();
                    if (!s) bad(where, "expected a string such as \"unif(0, 2)\"");
@@ -243,6 +243,8 @@ const std::vector<Key>& keys() {
                              c.sac.precision = v == "bf16" ? nn::Precision::kBf16 : nn::Precision::kFp32;
                            },
                            [](const TrainConfig& c) { return std::string(nn::precision_name(c.sac.precision)); }));
+    k.push_back(number_key_at<float>("sac.alpha_log_eps", "MAS's log feature: log(alpha + eps)",
+                                     [](TrainConfig& c) -> float& { return c.sac.conditioning.eps; }, 1e-6, 10));
     k.push_back(number_key_at<float>("sac.log_std_min", "lower bound of the policy's log-std",
                                      [](TrainConfig& c) -> float& { return c.sac.log_std.lo; }, -100, 100));
     k.push_back(number_key_at<float>("sac.log_std_max", "upper bound of the policy's log-std",
@@ -287,11 +289,23 @@ void walk(TrainConfig& c, Pending& pending, const toml::table& t, const std::str
 }  // namespace
 
 AlphaDistSpec parse_alpha_dist(const std::string& text, std::size_t proj_grid) {
+  // mix(p, P): a share p of exact zeros over any other form.
+  static const std::regex mix(R"(\s*mix\s*\(\s*([-+0-9.eE]+)\s*,(.*)\)\s*)");
+  std::smatch mm;
+  if (std::regex_match(text, mm, mix)) {
+    const std::string inner = mm[2];
+    if (std::regex_search(inner, std::regex("mix"))) 
+      throw std::invalid_argument(fmt::format("sac.alpha_dist: \"{}\" nests mix()", text));
+    AlphaDistSpec s = parse_alpha_dist(inner, proj_grid);
+    s.zero_share = std::stof(mm[1]);
+    s.validate();
+    return s;
+  }
   static const std::regex pattern(R"(\s*(unif|gamma|proj|fixed)\s*\(\s*([-+0-9.eE]+)\s*(?:,\s*([-+0-9.eE]+)\s*)?\)\s*)");
   std::smatch m;
   if (!std::regex_match(text, m, pattern))
     throw std::invalid_argument(fmt::format(
-        "sac.alpha_dist: cannot read \"{}\"; write unif(lo, hi), gamma(k, theta), proj(c) or fixed(a)", text));
+        "sac.alpha_dist: cannot read \"{}\"; write unif(lo, hi), gamma(k, theta), proj(c), fixed(a) or mix(p, any of those)", text));
   const std::string kind = m[1];
   const bool two = m[3].matched;
   const float x = std::stof(m[2]), y = two ? std::stof(m[3]) : 0.0f;
@@ -308,6 +322,11 @@ AlphaDistSpec parse_alpha_dist(const std::string& text, std::size_t proj_grid) {
 }
 
 std::string format_alpha_dist(const AlphaDistSpec& s) {
+  if (s.zero_share > 0.0f) {
+    AlphaDistSpec base = s;
+    base.zero_share = 0.0f;
+    return fmt::format("mix({}, {})", s.zero_share, format_alpha_dist(base));
+  }
   switch (s.kind) {
     case AlphaKind::kFixed: return fmt::format("fixed({})", s.a);
     case AlphaKind::kUniform: return fmt::format("unif({}, {})", s.a, s.b);

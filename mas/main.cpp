@@ -183,6 +183,10 @@ int run_eval(const std::string& dir, const std::vector<float>& alphas, const std
   if (!run.has_checkpoint()) throw std::invalid_argument(dir + " has no checkpoint.bin to evaluate");
   Trainer trainer(run.config());
   run.restore(trainer);
+  if (!alphas.empty() && run.config().sac.mode != AlphaMode::kSampled)
+    fmt::print(stderr, "mas eval: {} acts at its own alpha ({}); --alpha is ignored\n",
+               run.config().sac.mode == AlphaMode::kLearned ? "SACV1" : "SACV0",
+               trainer.learner().current_alpha());
   std::unique_ptr<std::FILE, int (*)(std::FILE*)> traj(nullptr, &std::fclose);
   if (!trajectories.empty()) {
     traj.reset(std::fopen(trajectories.c_str(), "w"));

@@ -33,11 +33,24 @@ ReplayBuffer::ReplayBuffer(std::size_t obs_dim, std::size_t act_dim, std::size_t
 
 void ReplayBuffer::add(simd::ConstMatView obs, simd::ConstMatView action,
                        simd::ConstMatView reward, simd::ConstMatView next_obs,
-                       simd::ConstMatView terminated, std::size_t n) {
+                       simd::ConstMatView terminated, std::size_t n, const float* drop) {
   if (n > capacity_)
     throw std::invalid_argument(
         fmt::format("replay buffer of capacity {} cannot take {} transitions at once", capacity_, n));
   assert(obs.rows == obs_.rows && action.rows == action_.rows && next_obs.rows == obs_.rows);
+  if (drop && std::any_of(drop, drop + n, [](float d) { return d != 0.0f; })) {
+    // Column by column, leaving the dropped ones out.
+    for (std::size_t i = 0; i < n; ++i) {
+      if (drop[i] != 0.0f) continue;
+      const std::size_t slot = counters_[1];
+      for (auto [src, dst] : {std::pair{obs, obs_}, std::pair{action, action_}, std::pair{reward, reward_},
+                              std::pair{next_obs, next_obs_}, std::pair{terminated, terminated_}})
+        for (std::size_t r = 0; r < dst.rows; ++r) dst(r, slot) = src(r, i);
+      counters_[1] = (slot + 1) % capacity_;
+      counters_[0] = std::min<uint64_t>(capacity_, counters_[0] + 1);
+    }
+    return;
+  }
   const std::size_t head = counters_[1];
   const std::size_t first = std::min(n, capacity_ - head);  // columns before the wrap
   auto copy = [&](simd::ConstMatView src, simd::MatView dst) {

@@ -42,8 +42,11 @@ class ReplayBuffer {
   std::size_t act_dim() const { return action_.rows; }
 
   // Appends the first n columns as n transitions (n <= capacity), overwriting the oldest.
+  // drop (n floats) or null: columns i with drop[i] != 0 are left out (a faulted step,
+  // StepOutput::faulted, is no transition of the MDP).
   void add(simd::ConstMatView obs, simd::ConstMatView action, simd::ConstMatView reward,
-           simd::ConstMatView next_obs, simd::ConstMatView terminated, std::size_t n);
+           simd::ConstMatView next_obs, simd::ConstMatView terminated, std::size_t n,
+           const float* drop = nullptr);
 
   // Slot j of the minibatch holds transition (w_j size) >> 32, where w_j is the first Philox
   // word of (stream j, Purpose::kReplaySlot, update): uniform, with replacement.

@@ -131,7 +131,8 @@ void Trainer::collect_step() {
   }
   const bool policy_acted = env_steps() >= config_.warmup_steps;
   env_->step(actions_, *out_);
-  buffer_->add(obs_, actions_, out_->reward, out_->final_obs, out_->terminated, n);
+  buffer_->add(obs_, actions_, out_->reward, out_->final_obs, out_->terminated, n,
+               out_->faulted.data);
   counters_[0] += n;
   counters_[2] += 1;
   if (projection()) {
@@ -143,7 +144,8 @@ void Trainer::collect_step() {
       agent_return_(0, i) += agent_discount_(0, i) * out_->reward(0, i);
       agent_discount_(0, i) *= config_.sac.gamma;
       if (out_->terminated(0, i) == 0.0f && out_->truncated(0, i) == 0.0f) continue;
-      if (policy_acted) value_->add(agent_alpha_(0, i), agent_return_(0, i));
+      if (policy_acted && out_->faulted(0, i) == 0.0f)
+        value_->add(agent_alpha_(0, i), agent_return_(0, i));
       agent_return_(0, i) = 0.0f;
       agent_discount_(0, i) = 1.0f;
       agent_alpha_(0, i) = next_alpha_(0, i);
@@ -207,7 +209,9 @@ std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas, const E
   const std::size_t num_metrics = eval_env_->spec().episode_metrics.size();
   const float gamma = config_.sac.gamma;
   std::vector<EvalRow> rows;
-  for (float alpha : alphas.empty() ? eval_alphas() : alphas) {
+  // SACV0 and SACV1 act at their own alpha whatever is asked: one row, labelled with it.
+  const bool conditioned = config_.sac.mode == AlphaMode::kSampled;
+  for (float alpha : alphas.empty() || !conditioned ? eval_alphas() : alphas) {
     EvalRow row;
     row.env_steps = env_steps();
     row.alpha_eval = alpha;

@@ -111,7 +111,8 @@ class Trainer {
   // Sees every evaluation step: the observations the policy acts on, (obs_dim x ld).
   using EvalObserver = std::function<void(float alpha, bool deterministic, std::size_t t,
                                           simd::ConstMatView obs)>;
-  // Evaluates the current policy at the given alphas (none: the configured ones).
+  // Evaluates the current policy at the given alphas (none: the configured ones). SACV0 and
+  // SACV1 give one row at their own alpha, whatever alphas asks for.
   std::vector<EvalRow> evaluate();
   std::vector<EvalRow> evaluate(const std::vector<float>& alphas, const EvalObserver& observe = {});
 

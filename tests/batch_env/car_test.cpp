@@ -333,6 +333,7 @@ TEST_CASE("a NaN action ends only that car's episode, keeping its last observati
   for (std::size_t i = 0; i < n; ++i) {
     CAPTURE(i);
     CHECK((out.truncated(0, i) != 0.0f) == (i == 17));
+    CHECK((out.faulted(0, i) != 0.0f) == (i == 17));
     CHECK(out.terminated(0, i) == 0.0f);
   }
   CHECK(out.reward(0, 17) == 0.0f);

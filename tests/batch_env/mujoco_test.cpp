@@ -212,6 +212,7 @@ TEST_CASE("a NaN action or a diverging state resets only that agent and is count
   env->step(actions, out);
   CHECK(env->fault_count() == 1);
   CHECK(out.truncated(0, 2) == 1.0f);
+  for (std::size_t i = 0; i < n; ++i) CHECK(out.faulted(0, i) == (i == 2 ? 1.0f : 0.0f));
   CHECK(out.reward(0, 2) == 0.0f);
   CHECK(out.episode_length(0, 2) == 11.0f);
   for (std::size_t r = 0; r < 17; ++r) CHECK(out.final_obs(r, 2) == obs_before[r]);

@@ -129,11 +129,13 @@ TEST_CASE("a NaN action ends only that agent's episode and is counted") {
   env.step(actions, out);
   CHECK(env.fault_count() == 1);
   CHECK(out.truncated(0, 16) == 1.0f);
+  CHECK(out.faulted(0, 16) == 1.0f);
   CHECK(out.reward(0, 16) == 0.0f);
   CHECK(out.final_obs(0, 16) == doctest::Approx(0.1f));  // the observation it stepped from
   CHECK(out.obs(0, 16) == 0.0f);
   for (std::size_t i = 0; i < 16; ++i) {
     CHECK(out.truncated(0, i) == 0.0f);
+    CHECK(out.faulted(0, i) == 0.0f);
     CHECK(out.obs(0, i) == doctest::Approx(0.2f));
   }
   env.reset(0, out);

@@ -111,3 +111,37 @@ TEST_CASE("invalid alpha distributions throw, naming the parameter") {
                        doctest::Contains("grid M"), std::invalid_argument);
   CHECK(AlphaDistSpec{AlphaKind::kGamma, 1.0f, 0.17f}.describe() == "Gamma(1, 0.17)");
 }
+
+TEST_CASE("mix(p, P) puts mass p on alpha = 0 exactly and draws P elsewhere") {
+  const std::size_t n = 200000;
+  AlphaDistSpec spec{AlphaKind::kUniform, 0.0f, 2.0f};
+  spec.zero_share = 0.25f;
+  const AlphaDistribution d(spec);
+  CHECK(d.spec().describe() == "Mix(0.25, Unif([0, 2]))");
+  CHECK(d.mean() == doctest::Approx(0.75 * 1.0));
+  simd::Arena arena;
+  simd::MatView v = arena.alloc<float>(1, n), plain = arena.alloc<float>(1, n);
+  d.sample(simd::Rng{3}, {1, 0}, v.data, n);
+  AlphaDistribution({AlphaKind::kUniform, 0.0f, 2.0f}).sample(simd::Rng{3}, {1, 0}, plain.data, n);
+  std::size_t zeros = 0;
+  double rest = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (v(0, i) == 0.0f) {
+      ++zeros;
+    } else {
+      REQUIRE(v(0, i) == plain(0, i));  // not zeroed: the draw P would have made
+      rest += v(0, i);
+    }
+  }
+  const double p = double(zeros) / double(n);
+  CHECK(std::fabs(p - 0.25) < 5 * std::sqrt(0.25 * 0.75 / double(n)));
+  CHECK(rest / double(n - zeros) == doctest::Approx(1.0).epsilon(0.01));
+  // One alpha per minibatch: sample_one draws the same first element as sample().
+  CHECK(d.sample_one(simd::Rng{3}, {1, 0}) == v(0, 0));
+  // More than one block of coins (256): the streams continue across blocks.
+  simd::MatView tail = arena.alloc<float>(1, 300);
+  d.sample(simd::Rng{3}, {1, 0}, tail.data, 300);
+  for (std::size_t i = 0; i < 300; ++i) CHECK(tail(0, i) == v(0, i));
+  spec.zero_share = 1.0f;
+  CHECK_THROWS_WITH_AS(AlphaDistribution{spec}, doctest::Contains("got 1"), std::invalid_argument);
+}

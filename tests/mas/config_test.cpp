@@ -46,6 +46,23 @@ TEST_CASE("the resolved config reads back to the same config") {
   CHECK(b.sac.target_entropy_offset == -2.0f);
 }
 
+TEST_CASE("mix() and the log feature's eps parse, and read back") {
+  const TrainConfig a = parse_config(
+      "[sac]\nalgo = \"mas\"\nalpha_dist = \"mix(0.1, proj(1))\"\nalpha_log_eps = 0.1\n", {});
+  CHECK(a.sac.alpha.kind == AlphaKind::kProjection);
+  CHECK(a.sac.alpha.zero_share == 0.1f);
+  CHECK(a.sac.alpha.b == 1.0f);
+  CHECK(a.sac.conditioning.eps == 0.1f);
+  const std::string text = to_toml(a);
+  CHECK(text.find("alpha_dist = \"mix(0.1, proj(1))\"") != std::string::npos);
+  CHECK(to_toml(parse_config(text, {})) == text);
+  CHECK_THROWS_WITH_AS(parse_config("", {"sac.alpha_dist=\"mix(1.5, unif(0, 2))\"", "sac.algo=\"mas\""}),
+                       doctest::Contains("got 1.5"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(
+      parse_config("", {"sac.alpha_dist=\"mix(0.1, mix(0.1, unif(0, 2)))\"", "sac.algo=\"mas\""}),
+      doctest::Contains("nests mix()"), std::invalid_argument);
+}
+
 TEST_CASE("bad configs fail before any work, naming the key and what it allows") {
   CHECK_THROWS_WITH_AS(parse_config("[run]\nsed = 3\n", {}), doctest::Contains("unknown key 'run.sed'"),
                        std::invalid_argument);

@@ -6,6 +6,7 @@
 #include <filesystem>
 #include <set>
 #include <stdexcept>
+#include <vector>
 
 using namespace mas;
 
@@ -56,6 +57,38 @@ TEST_CASE("the replay ring keeps the newest transitions and samples them whole")
     seen.insert(int(id));
   }
   CHECK(seen.size() == 50);  // 1000 uniform draws over 50 slots reach all of them
+}
+
+TEST_CASE("faulted steps are left out of the replay ring, across its wrap") {
+  ReplayBuffer buffer(2, 1, 20);
+  std::vector<float> drop(17, 0.0f);
+  drop[3] = drop[16] = 1.0f;  // ids 3 and 16, then 20 and 33
+  std::set<int> kept;
+  for (int step = 0; step < 2; ++step) {
+    Transitions t(17, float(17 * step));
+    buffer.add(t.obs, t.action, t.reward, t.next_obs, t.terminated, 17, drop.data());
+    CHECK(buffer.size() == std::min<std::size_t>(20, 15 * (step + 1)));
+  }
+  // 30 kept (ids 0-33 without 3, 16, 20, 33), the newest 20 of them in the ring: 11..32.
+  Minibatch mb(2, 1, 2000);
+  buffer.sample(simd::Rng{1}, 0, mb);
+  for (std::size_t j = 0; j < mb.batch; ++j) {
+    const int id = int(mb.obs(0, j));
+    REQUIRE(id != 16);
+    REQUIRE(id != 20);
+    REQUIRE(id >= 11);
+    REQUIRE(id <= 32);
+    REQUIRE(mb.reward(0, j) == 2.0f * float(id));
+    REQUIRE(mb.next_obs(1, j) == -float(id) - 0.5f);
+    kept.insert(id);
+  }
+  CHECK(kept.size() == 20);
+  // A drop mask of zeros stores everything, as without one.
+  ReplayBuffer plain(2, 1, 20);
+  std::vector<float> none(17, 0.0f);
+  Transitions t(17, 0.0f);
+  plain.add(t.obs, t.action, t.reward, t.next_obs, t.terminated, 17, none.data());
+  CHECK(plain.size() == 17);
 }
 
 TEST_CASE("the same update index samples the same minibatch, another index another") {

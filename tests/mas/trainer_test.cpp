@@ -178,6 +178,24 @@ TEST_CASE("bf16 training gives the same metrics on 1 and 2 threads, and not fp32
     CHECK(without_timing(a) == without_timing(c));
 }
 
+TEST_CASE("SACV0 and SACV1 evaluate once, at the alpha they act with, whatever is asked") {
+  for (const char* algo : {"sacv0", "sacv1"}) {
+    CAPTURE(algo);
+    Trainer trainer(parse_config(kSmallRun, {std::string("sac.algo=\"") + algo + "\"",
+                                             "sac.alpha=0.3", "run.total_steps=400"}));
+    trainer.run({});
+    const std::vector<EvalRow> rows = trainer.evaluate({0.0f, 0.5f, 1.0f});
+    REQUIRE(rows.size() == 1);
+    CHECK(rows[0].alpha_eval == trainer.learner().current_alpha());
+    if (std::string(algo) == "sacv0") CHECK(rows[0].alpha_eval == 0.3f);
+  }
+  Trainer mas(parse_config(kSmallRun, {"run.total_steps=400"}));
+  mas.run({});
+  const std::vector<EvalRow> rows = mas.evaluate({0.0f, 0.5f, 1.0f});
+  REQUIRE(rows.size() == 3);
+  CHECK(rows[1].alpha_eval == 0.5f);
+}
+
 TEST_CASE("Proj reshapes its distribution from the agents' episode returns") {
   const TrainConfig config =
       parse_config(kSmallRun, {"sac.alpha_dist=proj(1)", "sac.proj_grid=20",
