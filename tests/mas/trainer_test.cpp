@@ -159,8 +159,9 @@ TEST_CASE("the same config and seed give the same metrics on 1 and 2 threads") {
 }
 
 TEST_CASE("bf16 training gives the same metrics on 1 and 2 threads, and not fp32's") {
-  // 256 x 256 networks at batch 256: each pass splits across threads (nn::Mlp's threshold).
-  const std::vector<std::string> big = {"sac.hidden=[256, 256]", "sac.batch=256",
+  // 128 x 128 networks at batch 256: the twin critics' passes split across threads (nn::Mlp's
+  // threshold is 8M multiply-adds a pass) and run on AMX tiles where the CPU has them.
+  const std::vector<std::string> big = {"sac.hidden=[128, 128]", "sac.batch=256",
                                         "run.total_steps=600", "run.eval_every=200"};
   auto with = [&](const char* precision) {
     std::vector<std::string> sets = big;
