@@ -294,7 +294,7 @@ AlphaDistSpec parse_alpha_dist(const std::string& text, std::size_t proj_grid) {
   std::smatch mm;
   if (std::regex_match(text, mm, mix)) {
     const std::string inner = mm[2];
-    if (std::regex_search(inner, std::regex("mix"))) 
+    if (inner.find("mix") != std::string::npos)
       throw std::invalid_argument(fmt::format("sac.alpha_dist: \"{}\" nests mix()", text));
     AlphaDistSpec s = parse_alpha_dist(inner, proj_grid);
     s.zero_share = std::stof(mm[1]);

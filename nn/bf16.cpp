@@ -231,17 +231,9 @@ void avx512_blocks(std::size_t m, std::size_t n, std::size_t k, const bf16* a, s
 void avx512_gemm(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                  const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
                  std::size_t ldy, bool accumulate) {
-  switch (act) {
-    case Act::kIdentity:
-      avx512_blocks<Act::kIdentity>(m, n, k, a, lda, x, ldx, bias, y, ldy, accumulate);
-      break;
-    case Act::kRelu:
-      avx512_blocks<Act::kRelu>(m, n, k, a, lda, x, ldx, bias, y, ldy, accumulate);
-      break;
-    case Act::kTanh:
-      avx512_blocks<Act::kTanh>(m, n, k, a, lda, x, ldx, bias, y, ldy, accumulate);
-      break;
-  }
+  blocking::with_act(act, [&](auto a_) {
+    avx512_blocks<decltype(a_)::value>(m, n, k, a, lda, x, ldx, bias, y, ldy, accumulate);
+  });
 }
 
 #if defined(MAS_NN_AMX)
@@ -336,17 +328,9 @@ void amx_gemm(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::s
       if (bias || act != Act::kIdentity) {
         const std::size_t rows = two_rows ? 32 : 16, cols = two_cols ? 32 : 16;
         const float* bb = bias ? bias + i0 : nullptr;
-        switch (act) {
-          case Act::kIdentity:
-            bias_act<Act::kIdentity>(rows, cols, bb, yb, ldy);
-            break;
-          case Act::kRelu:
-            bias_act<Act::kRelu>(rows, cols, bb, yb, ldy);
-            break;
-          case Act::kTanh:
-            bias_act<Act::kTanh>(rows, cols, bb, yb, ldy);
-            break;
-        }
+        blocking::with_act(act, [&](auto a_) {
+          bias_act<decltype(a_)::value>(rows, cols, bb, yb, ldy);
+        });
       }
     }
   }

@@ -28,6 +28,19 @@ inline Batch activate(Batch z) {
   return z;
 }
 
+// f(std::integral_constant<Act, A>) for the run-time activation: one instance per Act.
+template <class F>
+inline void with_act(Act act, F&& f) {
+  switch (act) {
+    case Act::kIdentity:
+      return f(std::integral_constant<Act, Act::kIdentity>{});
+    case Act::kRelu:
+      return f(std::integral_constant<Act, Act::kRelu>{});
+    case Act::kTanh:
+      return f(std::integral_constant<Act, Act::kTanh>{});
+  }
+}
+
 // block(rows, regs, i0, j0) for every block: rows <= kRows output rows from row i0,
 // regs <= kRegs registers of columns from column j0.
 template <class Block>

@@ -76,17 +76,9 @@ void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a,
                    bool accumulate) {
   assert(!accumulate || (bias == nullptr && act == Act::kIdentity));
   if (m == 0 || n == 0) return;
-  switch (act) {
-    case Act::kIdentity:
-      gemm_blocks<Act::kIdentity>(m, n, k, a, x, ldx, bias, y, ldy, accumulate);
-      break;
-    case Act::kRelu:
-      gemm_blocks<Act::kRelu>(m, n, k, a, x, ldx, bias, y, ldy, accumulate);
-      break;
-    case Act::kTanh:
-      gemm_blocks<Act::kTanh>(m, n, k, a, x, ldx, bias, y, ldy, accumulate);
-      break;
-  }
+  blocking::with_act(act, [&](auto a_) {
+    gemm_blocks<decltype(a_)::value>(m, n, k, a, x, ldx, bias, y, ldy, accumulate);
+  });
 }
 
 void activation_backward(std::size_t m, std::size_t n, Act act, const float* y, const float* dy,

@@ -147,7 +147,6 @@ struct LayerPasses {
                           std::size_t chunk, std::size_t n, const float* dz, std::size_t ldz,
                           const float* x, std::size_t ldx, float* dw) {
     const DenseLayer& layer = mlp.layers()[l];
-    const std::size_t slot = k * simd::chunk_count(ctx.max_batch_, kBatchChunk) + chunk;
     if (ctx.precision_ == Precision::kFp32) {
       simd::MatView xt = ctx.inputs_t_[l];
       float* xt_chunk = xt.data + (k * ctx.max_batch_ + chunk * kBatchChunk) * xt.ld;
@@ -156,6 +155,7 @@ struct LayerPasses {
                     Act::kIdentity, dw, layer.ldw);
       return;
     }
+    const std::size_t slot = k * simd::chunk_count(ctx.max_batch_, kBatchChunk) + chunk;
     const auto& dzr = ctx.dz_rows_[l];
     const auto& xtp = ctx.xt_pairs_[l];
     bf16* dz_chunk = dzr.row(slot * layer.out);

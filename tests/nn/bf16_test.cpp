@@ -2,6 +2,8 @@
 
 #include "simd/random.hpp"
 
+#include "tests/support/numerics.hpp"
+
 #include <doctest/doctest.h>
 
 #include <cmath>
@@ -12,16 +14,6 @@ using namespace mas;
 using namespace mas::nn;
 
 namespace {
-
-void fill_signed(simd::MatView v, uint32_t purpose) {
-  simd::fill_uniform(simd::Rng{77}, {purpose, 0}, {v.data, v.rows, v.ld, v.ld});
-  for (std::size_t i = 0; i < v.rows * v.ld; ++i)
-    v.data[i] = 2.0f * v.data[i] - 1.0f;
-}
-
-// Unit roundoff of a bf16 conversion (8 significant bits) and of an fp32 add.
-constexpr double kBf16U = 1.0 / 256;
-constexpr double kFp32U = 1.0 / (1 << 24);
 
 // The units this CPU has: AVX512_BF16, and AMX where present.
 std::vector<Bf16Unit> units() {
@@ -45,10 +37,10 @@ TEST_CASE("bf16 conversion rounds to the nearest of 8 significant bits, ties to 
   CHECK(std::isinf(from_bf16(to_bf16(std::numeric_limits<float>::max()))));  // rounds up
   simd::Arena arena;
   simd::MatView v = arena.alloc<float>(1, 4096);
-  fill_signed(v, 9);
+  test::fill_signed(v, 77, 9);
   for (std::size_t i = 0; i < v.cols; ++i) {
     const float x = v(0, i) * 1e3f;
-    REQUIRE(std::fabs(from_bf16(to_bf16(x)) - x) <= kBf16U * std::fabs(x));
+    REQUIRE(std::fabs(from_bf16(to_bf16(x)) - x) <= test::kBf16U * std::fabs(x));
   }
 }
 
@@ -82,7 +74,7 @@ TEST_CASE("the vector packings equal the element-by-element ones, strided and ac
       CAPTURE(cols);
       simd::Arena arena;
       simd::MatView x = arena.alloc<float>(rows, cols), xt = arena.alloc<float>(cols, rows);
-      fill_signed(x, 11);
+      test::fill_signed(x, 77, 11);
       for (std::size_t r = 0; r < rows; ++r)
         for (std::size_t c = 0; c < cols; ++c)
           xt(c, r) = x(r, c);
@@ -123,9 +115,9 @@ TEST_CASE("the bf16 product equals the plain loops on the same operands across t
           simd::MatView a = arena.alloc<float>(m, k), x = arena.alloc<float>(k, n),
                         b = arena.alloc<float>(1, m), y = arena.alloc<float>(m, n),
                         y_ref = arena.alloc<float>(m, n), y_exact = arena.alloc<float>(m, n);
-          fill_signed(a, 1);
-          fill_signed(x, 2);
-          fill_signed(b, 3);
+          test::fill_signed(a, 77, 1);
+          test::fill_signed(x, 77, 2);
+          test::fill_signed(b, 77, 3);
           auto ap = arena.alloc<bf16>(m, packed_k(k));
           pack_rows(m, k, {a.data, a.ld, 1}, ap.data, ap.ld);
           auto xv = arena.alloc<bf16>(packed_k(k) / 2, pair_row_elems(n));
@@ -145,9 +137,9 @@ TEST_CASE("the bf16 product equals the plain loops on the same operands across t
                   abs_sum += std::fabs(a(i, p) * x(p, j));
                 // Same operands: only the fp32 summation differs (k + 1 adds, the bias
                 // included). Activations are 1-Lipschitz, so the bounds hold after them.
-                REQUIRE(std::fabs(y(i, j) - y_ref(i, j)) <= (k + 2) * kFp32U * abs_sum + 1e-30);
+                REQUIRE(std::fabs(y(i, j) - y_ref(i, j)) <= (k + 2) * test::kFp32U * abs_sum + 1e-30);
                 // Against the exact fp32-operand product: the bound of nn/bf16.hpp.
-                const double bound = (2 * kBf16U + kBf16U * kBf16U + (k + 2) * kFp32U) * abs_sum;
+                const double bound = (2 * test::kBf16U + test::kBf16U * test::kBf16U + (k + 2) * test::kFp32U) * abs_sum;
                 REQUIRE(std::fabs(y(i, j) - y_exact(i, j)) <= bound + 1e-30);
               }
           }
@@ -166,9 +158,9 @@ TEST_CASE("the bf16 product reads A packed from A^T and accumulates into Y") {
     simd::MatView at = arena.alloc<float>(k, m);  // A = at^T: A(i, p) = at[p * ld + i]
     simd::MatView x = arena.alloc<float>(k, n), y0 = arena.alloc<float>(m, n),
                   y = arena.alloc<float>(m, n), y_ref = arena.alloc<float>(m, n);
-    fill_signed(at, 4);
-    fill_signed(x, 5);
-    fill_signed(y0, 6);
+    test::fill_signed(at, 77, 4);
+    test::fill_signed(x, 77, 5);
+    test::fill_signed(y0, 77, 6);
     // A from the strided view of its transpose's storage, as W^T in the backward pass.
     auto ap = arena.alloc<bf16>(m, packed_k(k));
     pack_rows(m, k, {at.data, 1, at.ld}, ap.data, ap.ld);
@@ -187,7 +179,7 @@ TEST_CASE("the bf16 product reads A packed from A^T and accumulates into Y") {
           double abs_sum = std::fabs(y0(i, j));
           for (std::size_t p = 0; p < k; ++p)
             abs_sum += std::fabs(at(p, i) * x(p, j));
-          CHECK(std::fabs(y(i, j) - y_ref(i, j)) <= (k + 2) * kFp32U * abs_sum);
+          CHECK(std::fabs(y(i, j) - y_ref(i, j)) <= (k + 2) * test::kFp32U * abs_sum);
         }
     }
   }

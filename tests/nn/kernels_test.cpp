@@ -2,6 +2,8 @@
 
 #include "simd/random.hpp"
 
+#include "tests/support/numerics.hpp"
+
 #include <doctest/doctest.h>
 
 #include <cmath>
@@ -11,12 +13,6 @@ using namespace mas;
 using namespace mas::nn;
 
 namespace {
-
-// Uniform values in [-1, 1) into every element of v, padding included.
-void fill_signed(simd::MatView v, uint32_t purpose) {
-  simd::fill_uniform(simd::Rng{2024}, {purpose, 0}, {v.data, v.rows, v.ld, v.ld});
-  for (std::size_t i = 0; i < v.rows * v.ld; ++i) v.data[i] = 2.0f * v.data[i] - 1.0f;
-}
 
 // max |a - b| over the (rows x cols) block, divided by max(1, max |b|).
 double scaled_error(const float* a, const float* b, std::size_t rows, std::size_t cols,
@@ -45,9 +41,9 @@ TEST_CASE("the fused product Y = act(A X + b) equals the plain loops across tail
           simd::MatView a = arena.alloc<float>(m, k), x = arena.alloc<float>(k, n),
                         b = arena.alloc<float>(1, m), y = arena.alloc<float>(m, n),
                         y_ref = arena.alloc<float>(m, n);
-          fill_signed(a, 1);
-          fill_signed(x, 2);
-          fill_signed(b, 3);
+          test::fill_signed(a, 2024, 1);
+          test::fill_signed(x, 2024, 2);
+          test::fill_signed(b, 2024, 3);
           gemm_bias_act(m, n, k, {a.data, a.ld, 1}, x.data, x.ld, b.data, act, y.data, y.ld);
           ref::gemm_bias_act(m, n, k, {a.data, a.ld, 1}, x.data, x.ld, b.data, act, y_ref.data,
                              y_ref.ld);
@@ -66,9 +62,9 @@ TEST_CASE("the fused product reads a transposed A and accumulates into Y") {
       simd::MatView at = arena.alloc<float>(k, m);  // A = at^T: A(i, p) = at[p * ld + i]
       simd::MatView x = arena.alloc<float>(k, n), y = arena.alloc<float>(m, n),
                     y_ref = arena.alloc<float>(m, n);
-      fill_signed(at, 4);
-      fill_signed(x, 5);
-      fill_signed(y, 6);
+      test::fill_signed(at, 2024, 4);
+      test::fill_signed(x, 2024, 5);
+      test::fill_signed(y, 2024, 6);
       std::copy(y.data, y.data + m * y.ld, y_ref.data);
       gemm_bias_act(m, n, k, {at.data, 1, at.ld}, x.data, x.ld, nullptr, Act::kIdentity, y.data,
                     y.ld, true);
@@ -87,8 +83,8 @@ TEST_CASE("activation backward multiplies by the derivative, zeroes padding and 
       simd::Arena arena;
       simd::MatView y = arena.alloc<float>(m, n), dy = arena.alloc<float>(m, n),
                     dz = arena.alloc<float>(m, n), db = arena.alloc<float>(1, m);
-      fill_signed(y, 7);
-      fill_signed(dy, 8);
+      test::fill_signed(y, 2024, 7);
+      test::fill_signed(dy, 2024, 8);
       activation_backward(m, n, act, y.data, dy.data, dz.data, dz.ld, db.data);
       for (std::size_t r = 0; r < m; ++r) {
         double sum = 0;
@@ -114,7 +110,7 @@ TEST_CASE("transpose writes X^T and zeroes the padding columns") {
     for (std::size_t n : {1u, 16u, 33u, 300u}) {
       simd::Arena arena;
       simd::MatView x = arena.alloc<float>(m, n), xt = arena.alloc<float>(n, m);
-      fill_signed(x, 9);
+      test::fill_signed(x, 2024, 9);
       std::fill(xt.data, xt.data + n * xt.ld, 7.0f);
       transpose(m, n, x.data, x.ld, xt.data, xt.ld);
       for (std::size_t j = 0; j < n; ++j) {
@@ -131,7 +127,7 @@ TEST_CASE("fused Adam equals the scalar reference bitwise over many steps") {
     simd::Arena arena;
     simd::MatView p = arena.alloc<float>(1, n), g = arena.alloc<float>(1, n),
                   m = arena.alloc<float>(1, n), v = arena.alloc<float>(1, n);
-    fill_signed(p, 10);
+    test::fill_signed(p, 2024, 10);
     std::vector<float> p_ref(p.data, p.data + n), m_ref(n, 0.0f), v_ref(n, 0.0f);
     AdamConfig cfg;
     cfg.lr = 1e-3f;

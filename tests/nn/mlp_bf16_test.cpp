@@ -7,6 +7,7 @@
 #include "simd/random.hpp"
 #include "tests/support/finite_difference.hpp"
 #include "tests/support/mlp_grads.hpp"
+#include "tests/support/numerics.hpp"
 #include "tests/support/thread_counts.hpp"
 
 #include <doctest/doctest.h>
@@ -18,15 +19,6 @@ using namespace mas;
 using namespace mas::nn;
 
 namespace {
-
-void fill_signed(simd::MatView v, uint32_t purpose) {
-  simd::fill_uniform(simd::Rng{91}, {purpose, 0}, {v.data, v.rows, v.ld, v.ld});
-  for (std::size_t i = 0; i < v.rows * v.ld; ++i)
-    v.data[i] = 2.0f * v.data[i] - 1.0f;
-}
-
-constexpr double kBf16U = 1.0 / 256;
-constexpr double kFp32U = 1.0 / (1 << 24);
 
 // The first-order bound on the bf16 forward error of an L-layer network. Layer l's output
 // error is at most |W_l| (layer l-1's error) + (2u + u^2 + k_l 2^-24) |W_l| |y_{l-1}| (its
@@ -41,7 +33,7 @@ ref::Matrix<double> forward_error_bound(const Mlp& mlp, const ref::Matrix<double
     abs_net.w[l] = abs_net.w[l].cwiseAbs();
     abs_net.b[l] = abs_net.b[l].cwiseAbs();
     abs_net.act[l] = Act::kIdentity;
-    eps += 2 * kBf16U + kBf16U * kBf16U + double(mlp.layers()[l].in + 2) * kFp32U;
+    eps += 2 * test::kBf16U + test::kBf16U * test::kBf16U + double(mlp.layers()[l].in + 2) * test::kFp32U;
   }
   return 1.01 * eps * abs_net.forward(x.cwiseAbs());
 }
@@ -63,7 +55,7 @@ TEST_CASE("a bf16 context runs bf16 where the CPU has it, fp32 bitwise otherwise
   CHECK(bf16.precision() == (bf16_available() ? Precision::kBf16 : Precision::kFp32));
   simd::Arena arena;
   simd::MatView x = arena.alloc<float>(23, batch);
-  fill_signed(x, 1);
+  test::fill_signed(x, 91, 1);
   forward(mlp, x, batch, fp32);
   forward(mlp, x, batch, bf16);
   const ref::Matrix<double> y32 = ref::to_matrix<double>(fp32.output(), batch);
@@ -95,7 +87,7 @@ TEST_CASE("bf16 forward stays within the bf16 rounding bound of the double refer
       MlpContext fp32(mlp, batch, Pass::kInference);
       simd::Arena arena;
       simd::MatView x = arena.alloc<float>(c.spec.in, batch);
-      fill_signed(x, 2);
+      test::fill_signed(x, 91, 2);
       forward(mlp, x, batch, ctx);
       forward(mlp, x, batch, fp32);
       const ref::Matrix<double> xd = ref::to_matrix<double>(x, batch);
@@ -127,8 +119,8 @@ TEST_CASE("bf16 gradients equal the double reference and its finite differences 
   MlpContext ctx(mlp, batch, Pass::kTraining, Precision::kBf16);
   simd::Arena arena;
   simd::MatView x = arena.alloc<float>(23, batch), c = arena.alloc<float>(3, batch);
-  fill_signed(x, 3);
-  fill_signed(c, 4);
+  test::fill_signed(x, 91, 3);
+  test::fill_signed(c, 91, 4);
   // L = sum_ij C_ij Y_ij, so dL/dY = C.
   forward(mlp, x, batch, ctx);
   backward(mlp, ctx, c, true, true);
@@ -167,8 +159,8 @@ TEST_CASE("bf16 passes are bitwise the same on 1 and 2 threads") {
       MlpContext ctx(mlp, batch, Pass::kTraining, Precision::kBf16);
       simd::Arena arena;
       simd::MatView x = arena.alloc<float>(23, batch), d = arena.alloc<float>(members, batch);
-      fill_signed(x, 5);
-      fill_signed(d, 6);
+      test::fill_signed(x, 91, 5);
+      test::fill_signed(d, 91, 6);
       forward(mlp, x, batch, ctx);
       backward(mlp, ctx, d, true, true);
       std::vector<float> out(mlp.grads().begin(), mlp.grads().end());

@@ -4,6 +4,7 @@
 #include "simd/random.hpp"
 #include "tests/support/finite_difference.hpp"
 #include "tests/support/mlp_grads.hpp"
+#include "tests/support/numerics.hpp"
 #include "tests/support/thread_counts.hpp"
 
 #include <doctest/doctest.h>
@@ -16,11 +17,6 @@ using namespace mas;
 using namespace mas::nn;
 
 namespace {
-
-void fill_signed(simd::MatView v, uint32_t purpose, float scale = 1.0f) {
-  simd::fill_uniform(simd::Rng{77}, {purpose, 0}, {v.data, v.rows, v.ld, v.ld});
-  for (std::size_t i = 0; i < v.rows * v.ld; ++i) v.data[i] = scale * (2.0f * v.data[i] - 1.0f);
-}
 
 // max |a - b| / max(1e-3, max |b|): error relative to the matrix's scale.
 template <class A, class B>
@@ -55,8 +51,8 @@ TEST_CASE("fused forward and backward equal the Eigen reference across batch siz
       simd::Arena arena;
       simd::MatView x = arena.alloc<float>(c.spec.in, batch);
       simd::MatView d_out = arena.alloc<float>(c.spec.out, batch);
-      fill_signed(x, 1);
-      fill_signed(d_out, 2);
+      test::fill_signed(x, 77, 1);
+      test::fill_signed(d_out, 77, 2);
 
       forward(mlp, x, batch, ctx);
       backward(mlp, ctx, d_out, true, true);
@@ -84,8 +80,8 @@ TEST_CASE("gradients match central finite differences of a double-precision refe
     MlpContext ctx(mlp, batch);
     simd::Arena arena;
     simd::MatView x = arena.alloc<float>(5, batch), c = arena.alloc<float>(2, batch);
-    fill_signed(x, 3);
-    fill_signed(c, 4);
+    test::fill_signed(x, 77, 3);
+    test::fill_signed(c, 77, 4);
     // L = sum_ij C_ij Y_ij, so dL/dY = C.
     forward(mlp, x, batch, ctx);
     backward(mlp, ctx, c, true, false);
@@ -124,8 +120,8 @@ TEST_CASE("forward and backward are bitwise the same on 1 and 2 threads") {
     MlpContext ctx(mlp, batch);
     simd::Arena arena;
     simd::MatView x = arena.alloc<float>(23, batch), d = arena.alloc<float>(1, batch);
-    fill_signed(x, 5);
-    fill_signed(d, 6);
+    test::fill_signed(x, 77, 5);
+    test::fill_signed(d, 77, 6);
     forward(mlp, x, batch, ctx);
     backward(mlp, ctx, d, true, true);
     std::vector<float> out(mlp.grads().begin(), mlp.grads().end());
@@ -185,8 +181,8 @@ TEST_CASE("a twin network evaluates both members in one pass, each equal to its 
     MlpContext ctx(twin, batch);
     simd::Arena arena;
     simd::MatView x = arena.alloc<float>(23, batch), d_out = arena.alloc<float>(2, batch);
-    fill_signed(x, 7);
-    fill_signed(d_out, 8);
+    test::fill_signed(x, 77, 7);
+    test::fill_signed(d_out, 77, 8);
     forward(twin, x, batch, ctx);
     backward(twin, ctx, d_out, true, true);
 
@@ -215,8 +211,8 @@ TEST_CASE("a twin network's gradients are bitwise the same on 1 and 2 threads") 
     MlpContext ctx(twin, batch);
     simd::Arena arena;
     simd::MatView x = arena.alloc<float>(23, batch), d = arena.alloc<float>(2, batch);
-    fill_signed(x, 9);
-    fill_signed(d, 10);
+    test::fill_signed(x, 77, 9);
+    test::fill_signed(d, 77, 10);
     forward(twin, x, batch, ctx);
     backward(twin, ctx, d, true, true);
     std::vector<float> out(twin.grads().begin(), twin.grads().end());
