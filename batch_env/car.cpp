@@ -619,6 +619,24 @@ void Car::cast_rays(const RayOrigins& from, simd::MatView obs, std::size_t begin
   }
 }
 
+void Car::state_loaded() {
+  const CarWorld& w = *world_;
+  auto index = [](float v, float count) { return v >= 0.0f && v < count && v == std::floor(v); };
+  for (std::size_t i = 0; i < s_.route.ld; ++i) {
+    const float route = s_.route(0, i), waypoint = s_.waypoint(0, i);
+    if (!index(route, static_cast<float>(w.routes.size())))
+      throw std::runtime_error(fmt::format("car state: agent {} drives route {}, which the map's {} routes do not hold",
+                                           i, route, w.routes.size()));
+    const float last = w.route_last[static_cast<std::size_t>(route)];
+    if (!index(waypoint, last))
+      throw std::runtime_error(fmt::format("car state: agent {} is at waypoint {} of route {}, which has {} segments",
+                                           i, waypoint, route, last));
+    if (!(s_.steps(0, i) >= 0.0f && std::isfinite(s_.steps(0, i))))
+      throw std::runtime_error(fmt::format("car state: agent {} has taken {} steps", i, s_.steps(0, i)));
+  }
+  rng_ = simd::Rng{seed_};
+}
+
 std::vector<StateArray> Car::state() {
   std::vector<StateArray> arrays;
   const auto fields = s_.fields();

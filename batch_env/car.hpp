@@ -145,7 +145,9 @@ class Car final : public BatchEnv {
   void step(simd::ConstMatView actions, StepOutput& out) override;
   uint64_t fault_count() const override { return faults_; }
   std::vector<StateArray> state() override;
-  void state_loaded() override { rng_ = simd::Rng{seed_}; }
+  // Throws std::runtime_error naming the agent if a loaded route or waypoint index is not
+  // one of the map's (a hostile or mismatched checkpoint): step() indexes with them.
+  void state_loaded() override;
 
   // Puts car `agent` on `route`, `s` metres from its start, on the lane centre and heading
   // along it, at `speed` m/s with straight steering, as at the start of an episode (figures

@@ -2,6 +2,7 @@
 
 #include "mas/rng_purpose.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 namespace mas {
@@ -63,13 +64,15 @@ void AlphaValueModel::fit(const simd::Rng& rng, uint32_t refresh, std::size_t st
 }
 
 std::vector<double> AlphaValueModel::values(const std::vector<float>& alphas) {
-  const std::size_t n = alphas.size();
-  assert(n <= ctx_.max_batch());
-  std::copy(alphas.begin(), alphas.end(), alpha_.data);
-  conditioning_.write(alpha_.data, x_.data, n);
-  nn::forward(net_, x_, n, ctx_);
-  std::vector<double> v(n);
-  for (std::size_t i = 0; i < n; ++i) v[i] = ctx_.output()(0, i);
+  std::vector<double> v(alphas.size());
+  // In chunks of the context's batch: a Proj grid may hold up to 100001 points.
+  for (std::size_t first = 0; first < alphas.size(); first += ctx_.max_batch()) {
+    const std::size_t n = std::min(ctx_.max_batch(), alphas.size() - first);
+    std::copy_n(alphas.begin() + static_cast<std::ptrdiff_t>(first), n, alpha_.data);
+    conditioning_.write(alpha_.data, x_.data, n);
+    nn::forward(net_, x_, n, ctx_);
+    for (std::size_t i = 0; i < n; ++i) v[first + i] = ctx_.output()(0, i);
+  }
   return v;
 }
 

@@ -1,22 +1,27 @@
 #include "mas/config.hpp"
 
+#include "io/files.hpp"
+
 #include <fmt/core.h>
 #include <fmt/ranges.h>
 #include <toml++/toml.h>
 
 #include <algorithm>
-#include <fstream>
+#include <cctype>
+#include <cerrno>
+#include <cstdlib>
 #include <functional>
 #include <limits>
 #include <map>
 #include <regex>
-#include <sstream>
 #include <stdexcept>
 #include <variant>
 
 namespace mas {
 
 namespace {
+
+constexpr double kMaxAlpha = 1e6;  // sac.alpha's bound, and every alpha distribution's
 
 // The alpha distribution and the algorithm depend on each other: parse_config resolves
 // them after every key is read, from these raw values.
@@ -207,7 +212,7 @@ const std::vector<Key>& keys() {
     k.push_back({"sac.alpha", "float", "SACV0's fixed alpha, SACV1's initial alpha",
                  [](TrainConfig&, Pending& pending, const toml::node& n, const std::string& where) {
                    const double v = as_number(n, where, false);
-                   if (!(v >= 0 && v <= 1e6)) bad(where, fmt::format("must be in [0, 1e6], got {}", v));
+                   if (!(v >= 0 && v <= kMaxAlpha)) bad(where, fmt::format("must be in [0, {}], got {}", kMaxAlpha, v));
                    pending.alpha = static_cast<float>(v);
                  },
                  [](const TrainConfig& c) { return num(c.sac.mode == AlphaMode::kSampled ? 0.2f : c.sac.alpha.a); }});
@@ -288,6 +293,23 @@ void walk(TrainConfig& c, Pending& pending, const toml::table& t, const std::str
 
 }  // namespace
 
+namespace {
+
+// A parameter of sac.alpha_dist: a finite number in [lo, hi].
+float dist_param(const std::string& text, const std::string& word, const char* what, double lo, double hi) {
+  char* stop = nullptr;
+  errno = 0;
+  const double v = std::strtod(word.c_str(), &stop);
+  if (stop != word.c_str() + word.size() || word.empty())
+    throw std::invalid_argument(fmt::format("sac.alpha_dist: \"{}\": {} \"{}\" is not a number", text, what, word));
+  if (errno == ERANGE || !(v >= lo && v <= hi))
+    throw std::invalid_argument(
+        fmt::format("sac.alpha_dist: \"{}\": {} must be in [{}, {}], got {}", text, what, lo, hi, word));
+  return static_cast<float>(v);
+}
+
+}  // namespace
+
 AlphaDistSpec parse_alpha_dist(const std::string& text, std::size_t proj_grid) {
   // mix(p, P): a share p of exact zeros over any other form.
   static const std::regex mix(R"(\s*mix\s*\(\s*([-+0-9.eE]+)\s*,(.*)\)\s*)");
@@ -297,7 +319,7 @@ AlphaDistSpec parse_alpha_dist(const std::string& text, std::size_t proj_grid) {
     if (inner.find("mix") != std::string::npos)
       throw std::invalid_argument(fmt::format("sac.alpha_dist: \"{}\" nests mix()", text));
     AlphaDistSpec s = parse_alpha_dist(inner, proj_grid);
-    s.zero_share = std::stof(mm[1]);
+    s.zero_share = dist_param(text, mm[1], "mix's share of zeros", 0, 1);
     s.validate();
     return s;
   }
@@ -308,9 +330,14 @@ AlphaDistSpec parse_alpha_dist(const std::string& text, std::size_t proj_grid) {
         "sac.alpha_dist: cannot read \"{}\"; write unif(lo, hi), gamma(k, theta), proj(c), fixed(a) or mix(p, any of those)", text));
   const std::string kind = m[1];
   const bool two = m[3].matched;
-  const float x = std::stof(m[2]), y = two ? std::stof(m[3]) : 0.0f;
   if ((kind == "unif" || kind == "gamma") != two)
     throw std::invalid_argument(fmt::format("sac.alpha_dist: \"{}\" has the wrong number of parameters", text));
+  // Alphas as large as sac.alpha allows; gamma's shape (a count) to 1000.
+  const bool gamma = kind == "gamma";
+  const float x = dist_param(text, m[2], gamma ? "the shape k" : "alpha", 0, gamma ? 1e3 : kMaxAlpha);
+  const float y = two ? dist_param(text, m[3], gamma ? "the scale theta" : "alpha", 0, kMaxAlpha) : 0.0f;
+  if (gamma && double(x) * double(y) > kMaxAlpha)
+    throw std::invalid_argument(fmt::format("sac.alpha_dist: \"{}\": the mean k theta must be <= {}", text, kMaxAlpha));
   AlphaDistSpec s;
   s.grid = proj_grid;
   if (kind == "unif") s = {AlphaKind::kUniform, x, y, proj_grid};
@@ -351,14 +378,29 @@ TrainConfig parse_config(std::string_view text, const std::vector<std::string>& 
     const auto eq = o.find('=');
     if (eq == std::string::npos || eq == 0)
       bad("--set " + o, "expected section.key=value, e.g. run.seed=3");
-    const std::string name = o.substr(0, eq);
+    const std::string name = o.substr(0, eq), value = o.substr(eq + 1);
+    if (value.find_first_of("\n\r") != std::string::npos)
+      bad("--set " + name, "a value is one line; this one holds a line break");
     toml::table one;
     try {
-      one = toml::parse("v = " + o.substr(eq + 1));
-    } catch (const toml::parse_error&) {
-      // A bare word is a string: --set sac.algo=mas
-      one = toml::parse("v = \"" + o.substr(eq + 1) + "\"");
+      one = toml::parse("v = " + value);
+    } catch (const toml::parse_error& e) {
+      // Bare text is a string (--set sac.algo=mas, --set sac.alpha_dist='unif(0, 1)'); what
+      // starts like a number, a list or a quoted string was meant as one.
+      const bool bare = !value.empty() && std::string_view("+-.0123456789[{\"'").find(value.front()) == std::string_view::npos;
+      if (!bare) bad("--set " + name, fmt::format("cannot read {}: {}", value, e.description()));
+      std::string quoted;
+      for (char ch : value) {
+        if (ch == '"' || ch == '\\') quoted += '\\';
+        quoted += ch;
+      }
+      try {
+        one = toml::parse("v = \"" + quoted + "\"");
+      } catch (const toml::parse_error& again) {
+        bad("--set " + name, fmt::format("cannot read {} as a string: {}", value, again.description()));
+      }
     }
+    if (one.size() != 1) bad("--set " + name, "takes one value");
     apply(c, pending, name, *one.get("v"), "--set " + name);
   }
   if (c.sac.mode == AlphaMode::kSampled) {
@@ -376,11 +418,31 @@ TrainConfig parse_config(std::string_view text, const std::vector<std::string>& 
 }
 
 TrainConfig load_config(const std::filesystem::path& file, const std::vector<std::string>& overrides) {
-  std::ifstream in(file);
-  if (!in) throw std::invalid_argument(fmt::format("cannot read config file {}", file.string()));
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return parse_config(ss.str(), overrides, file.string());
+  if (std::filesystem::is_directory(file))
+    throw std::invalid_argument(fmt::format(
+        "config {} is a folder; train takes one .toml file (sweep --config takes a folder)", file.string()));
+  std::string text;
+  try {
+    text = io::read_file(file);
+  } catch (const std::runtime_error& e) {
+    throw std::invalid_argument(fmt::format("config: {}", e.what()));
+  }
+  try {
+    if (toml::parse(text, file.string()).empty())
+      throw std::invalid_argument(fmt::format("config {} sets no key (an empty file?); a config names at least run.env", file.string()));
+  } catch (const toml::parse_error&) {
+    // parse_config reports it with the line
+  }
+  return parse_config(text, overrides, file.string());
+}
+
+std::vector<std::string> config_differences(const TrainConfig& a, const TrainConfig& b) {
+  std::vector<std::string> diff;
+  for (const Key& k : keys()) {
+    const std::string va = k.get(a), vb = k.get(b);
+    if (va != vb) diff.push_back(fmt::format("{}: {} -> {}", k.name, va, vb));
+  }
+  return diff;
 }
 
 std::string to_toml(const TrainConfig& c) {

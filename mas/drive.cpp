@@ -1,6 +1,7 @@
 #include "mas/drive.hpp"
 
 #include "batch_env/car.hpp"
+#include "io/text_file.hpp"
 #include "mas/run_dir.hpp"
 #include "mas/trainer.hpp"
 
@@ -15,14 +16,14 @@ namespace mas {
 
 void drive(const std::filesystem::path& run_dir, const DriveOptions& o,
            const std::filesystem::path& csv) {
-  RunDirectory run = RunDirectory::open(run_dir);
+  const RunDirectory run = RunDirectory::open(run_dir, Access::kReader);
   if (run.config().env != "car")
     throw std::invalid_argument(
         fmt::format("drive: {} trains on {}, not the car", run_dir.string(), run.config().env));
   if (!run.has_checkpoint())
     throw std::invalid_argument(run_dir.string() + " has no checkpoint.bin to drive");
   Trainer trainer(run.config());
-  run.restore(trainer);
+  run.load(trainer);
   env::Car car(env::car_config(1, run.config().env_params.at("car"), env::EnvRole::kEval));
   env::StepOutput out(car.spec(), 1);
   car.reset(run.config().seed, out);
@@ -33,14 +34,13 @@ void drive(const std::filesystem::path& run_dir, const DriveOptions& o,
   alpha(0, 0) =
       run.config().sac.mode == AlphaMode::kSampled ? o.alpha : trainer.learner().current_alpha();
 
-  std::unique_ptr<std::FILE, int (*)(std::FILE*)> f(std::fopen(csv.c_str(), "w"), &std::fclose);
-  if (!f) throw std::runtime_error("cannot write " + csv.string());
-  fmt::print(f.get(), "t,x,y,yaw,speed,reward,terminated,truncated\n");
+  io::TextFile f(csv);
+  f.print("t,x,y,yaw,speed,reward,terminated,truncated\n");
   auto row = [&](std::size_t t, float reward, float terminated, float truncated) {
     const float yaw = car.yaw()(0, 0);
     const float x = car.rear_x()(0, 0) + 0.5f * env::CarModel::kWheelbase * std::cos(yaw);
     const float y = car.rear_y()(0, 0) + 0.5f * env::CarModel::kWheelbase * std::sin(yaw);
-    fmt::print(f.get(), "{},{:.4f},{:.4f},{:.5f},{:.4f},{:.5f},{},{}\n", t, x, y, yaw,
+    f.print("{},{:.4f},{:.4f},{:.5f},{:.4f},{:.5f},{},{}\n", t, x, y, yaw,
                car.speed()(0, 0), reward, terminated, truncated);
   };
   row(0, 0.0f, 0.0f, 0.0f);
@@ -50,12 +50,13 @@ void drive(const std::filesystem::path& run_dir, const DriveOptions& o,
     car.step(actions, out);
     const bool ended = out.terminated(0, 0) != 0.0f || out.truncated(0, 0) != 0.0f;
     if (ended) {
-      fmt::print(f.get(), "{},,,,,{:.5f},{},{}\n", t, out.reward(0, 0), out.terminated(0, 0),
+      f.print("{},,,,,{:.5f},{},{}\n", t, out.reward(0, 0), out.terminated(0, 0),
                  out.truncated(0, 0));
       break;
     }
     row(t, out.reward(0, 0), 0.0f, 0.0f);
   }
+  f.commit();
 }
 
 }  // namespace mas

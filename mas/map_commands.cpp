@@ -1,5 +1,6 @@
 #include "mas/map_commands.hpp"
 
+#include "io/text_file.hpp"
 #include "maps/lane_graph.hpp"
 #include "maps/road_geometry.hpp"
 
@@ -12,14 +13,6 @@
 namespace mas {
 
 namespace {
-
-using File = std::unique_ptr<std::FILE, int (*)(std::FILE*)>;
-
-File open_for_writing(const std::filesystem::path& path) {
-  File f(std::fopen(path.c_str(), "w"), &std::fclose);
-  if (!f) throw std::runtime_error(fmt::format("cannot write {}", path.string()));
-  return f;
-}
 
 std::vector<maps::Route> routes_of(const maps::LaneGraph& graph, const std::string& split) {
   std::vector<maps::Route> routes = graph.plan_routes(split);
@@ -35,10 +28,10 @@ void print_routes(std::FILE* out, const std::string& map, const std::string& spl
                   const std::string& waypoints_file) {
   const maps::LaneGraph graph(maps::load_road_map(maps::resolve_map(map)));
   const std::vector<maps::Route> routes = routes_of(graph, split);
-  File wp(nullptr, &std::fclose);
+  std::unique_ptr<io::TextFile> wp;
   if (!waypoints_file.empty()) {
-    wp = open_for_writing(waypoints_file);
-    fmt::print(wp.get(), "route,k,x,y,s\n");
+    wp = std::make_unique<io::TextFile>(waypoints_file);
+    wp->print("route,k,x,y,s\n");
   }
   fmt::print(out, "route,start,goal,length_m,timeout_s,waypoints\n");
   for (const maps::Route& r : routes) {
@@ -46,9 +39,10 @@ void print_routes(std::FILE* out, const std::string& map, const std::string& spl
                r.waypoints.size());
     if (wp)
       for (std::size_t k = 0; k < r.waypoints.size(); ++k)
-        fmt::print(wp.get(), "{},{},{:.3f},{:.3f},{:.3f}\n", r.name, k, r.waypoints[k].x,
+        wp->print("{},{},{:.3f},{:.3f},{:.3f}\n", r.name, k, r.waypoints[k].x,
                    r.waypoints[k].y, r.waypoint_s[k]);
   }
+  if (wp) wp->commit();
 }
 
 std::filesystem::path export_map(const std::string& map, const std::filesystem::path& dir) {
@@ -57,13 +51,13 @@ std::filesystem::path export_map(const std::string& map, const std::filesystem::
   std::filesystem::create_directories(dir);
   const std::string name = road_map.name;
 
-  File lanes = open_for_writing(dir / (name + "_lanes.csv"));
-  fmt::print(lanes.get(), "piece,kind,x,y\n");
+  io::TextFile lanes(dir / (name + "_lanes.csv"));
+  lanes.print("piece,kind,x,y\n");
   auto sample = [&](const maps::Piece& p, const std::string& id, const char* kind) {
     const int points = std::max(2, static_cast<int>(std::ceil(p.length / 1.0)) + 1);
     for (int k = 0; k < points; ++k) {
       const maps::Vec2 q = p.point(p.length * k / (points - 1));
-      fmt::print(lanes.get(), "{},{},{:.3f},{:.3f}\n", id, kind, q.x, q.y);
+      lanes.print("{},{},{:.3f},{:.3f}\n", id, kind, q.x, q.y);
     }
   };
   for (std::size_t l = 0; l < graph.lanes().size(); ++l)
@@ -76,24 +70,25 @@ std::filesystem::path export_map(const std::string& map, const std::filesystem::
                                            : "straight");
   }
 
-  File curbs = open_for_writing(dir / (name + "_curbs.csv"));
-  fmt::print(curbs.get(), "x0,y0,x1,y1\n");
+  io::TextFile curbs(dir / (name + "_curbs.csv"));
+  curbs.print("x0,y0,x1,y1\n");
   for (const maps::Segment& s : maps::curb_segments(road_map))
-    fmt::print(curbs.get(), "{:.3f},{:.3f},{:.3f},{:.3f}\n", s.a.x, s.a.y, s.b.x, s.b.y);
+    curbs.print("{:.3f},{:.3f},{:.3f},{:.3f}\n", s.a.x, s.a.y, s.b.x, s.b.y);
 
-  File spawns = open_for_writing(dir / (name + "_spawns.csv"));
-  fmt::print(spawns.get(), "index,x,y,yaw\n");
+  io::TextFile spawns(dir / (name + "_spawns.csv"));
+  spawns.print("index,x,y,yaw\n");
   for (std::size_t i = 0; i < road_map.spawn_points.size(); ++i) {
     const maps::Pose& p = road_map.spawn_points[i];
-    fmt::print(spawns.get(), "{},{:.3f},{:.3f},{:.5f}\n", i, p.x, p.y, p.yaw);
+    spawns.print("{},{:.3f},{:.3f},{:.5f}\n", i, p.x, p.y, p.yaw);
   }
 
-  File routes = open_for_writing(dir / (name + "_routes.csv"));
-  fmt::print(routes.get(), "route,k,x,y\n");
+  io::TextFile routes(dir / (name + "_routes.csv"));
+  routes.print("route,k,x,y\n");
   for (const maps::Route& r : graph.plan_routes(""))
     for (std::size_t k = 0; k < r.waypoints.size(); ++k)
-      fmt::print(routes.get(), "{},{},{:.3f},{:.3f}\n", r.name, k, r.waypoints[k].x,
+      routes.print("{},{},{:.3f},{:.3f}\n", r.name, k, r.waypoints[k].x,
                  r.waypoints[k].y);
+  for (io::TextFile* f : {&lanes, &curbs, &spawns, &routes}) f->commit();
   return dir / (name + ".png");
 }
 

@@ -57,6 +57,9 @@ class ReplayBuffer {
   // capacity()), so an early checkpoint of a large buffer stays small; loading takes its
   // length from the file.
   void append_records(std::vector<nn::Record>& records, const std::string& prefix);
+  // After a load into those records: throws std::runtime_error unless the counters fit the
+  // capacity and every row record held size() columns (a hostile or mismatched file).
+  void check_loaded() const;
 
  private:
   std::size_t capacity_;
@@ -67,6 +70,7 @@ class ReplayBuffer {
   simd::MatView next_obs_;    // (obs_dim x capacity)
   simd::MatView terminated_;  // (1 x capacity)
   std::array<uint64_t, 2> counters_ = {0, 0};  // size, head (next column written)
+  std::array<uint64_t, 2> loaded_columns_ = {0, 0};  // fewest, most columns of a loaded row
 };
 
 }  // namespace mas

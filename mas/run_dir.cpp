@@ -2,6 +2,9 @@
 
 #include "mas/config.hpp"
 
+#define XXH_INLINE_ALL
+#include <xxhash.h>
+
 #include <fmt/core.h>
 #include <fmt/ranges.h>
 #include <nlohmann/json.hpp>
@@ -10,6 +13,7 @@
 #include <cctype>
 #include <cmath>
 #include <fstream>
+#include <sstream>
 #include <stdexcept>
 
 namespace mas {
@@ -17,16 +21,6 @@ namespace mas {
 namespace fs = std::filesystem;
 
 namespace {
-
-void write_text_atomic(const fs::path& path, const std::string& text) {
-  const fs::path tmp = path.string() + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::trunc);
-    out << text;
-    if (!out) throw std::runtime_error("cannot write " + tmp.string());
-  }
-  fs::rename(tmp, path);
-}
 
 // metrics.csv's columns before the environment's episode metrics.
 const std::vector<std::string>& fixed_columns() {
@@ -45,7 +39,8 @@ std::string cell(double v, const char* format) {
 
 // The episode metrics named by metrics.csv's header (none if the file is missing or empty).
 std::vector<std::string> header_metrics(const fs::path& metrics) {
-  std::ifstream in(metrics);
+  if (!fs::exists(metrics)) return {};
+  std::istringstream in(io::read_file(metrics));
   std::string line;
   if (!std::getline(in, line)) return {};
   std::vector<std::string> columns;
@@ -82,10 +77,6 @@ std::string RunDirectory::csv_header(const std::vector<std::string>& episode_met
 }
 
 RunDirectory RunDirectory::create(const fs::path& dir, const TrainConfig& config) {
-  if (fs::exists(dir / "config.toml"))
-    throw std::invalid_argument(fmt::format(
-        "{} already holds a run; continue it with --resume {} or choose another --out", dir.string(),
-        dir.string()));
   config.validate();
   // The evaluation environment's metrics name the extra columns; one agent tells them.
   const std::vector<std::string> metrics =
@@ -93,36 +84,68 @@ RunDirectory RunDirectory::create(const fs::path& dir, const TrainConfig& config
           ->spec()
           .episode_metrics;
   const std::string header = csv_header(metrics);
+  if (fs::exists(dir) && !fs::is_directory(dir))
+    throw std::invalid_argument(fmt::format("--out {} is a file, not a folder", dir.string()));
   fs::create_directories(dir);
   RunDirectory run(dir, config);
+  run.lock_ = std::make_unique<io::DirLock>(dir, io::command_line());
+  if (fs::exists(dir / "config.toml"))
+    throw std::invalid_argument(fmt::format(
+        "{} already holds a run; continue it with --resume {} or choose another --out", dir.string(),
+        dir.string()));
+  io::remove_stale_temps(dir);
+  std::vector<std::string> others;
+  for (const fs::directory_entry& e : fs::directory_iterator(dir))
+    if (e.path().filename() != ".lock") others.push_back(e.path().filename().string());
+  if (!others.empty()) {
+    std::sort(others.begin(), others.end());
+    if (others.size() > 5) others.resize(5), others.push_back("...");
+    throw std::invalid_argument(fmt::format(
+        "{} is not empty ({}) and holds no run; --out takes a new or empty folder", dir.string(),
+        fmt::join(others, ", ")));
+  }
   run.episode_metrics_ = metrics;
-  write_text_atomic(dir / "config.toml", to_toml(config));
-  write_text_atomic(dir / "metrics.csv", header);
+  const std::string toml = to_toml(config);
+  io::write_file_atomic(dir / "config.toml", toml);
+  io::write_file_atomic(dir / "metrics.csv", header);
   run.metrics_bytes_ = header.size();
+  run.identity_ = {XXH64(toml.data(), toml.size(), 0), config.seed};
   return run;
 }
 
-RunDirectory RunDirectory::open(const fs::path& dir) {
+RunDirectory RunDirectory::open(const fs::path& dir, Access access) {
+  if (!fs::is_directory(dir)) throw std::invalid_argument(fmt::format("{} is not a folder", dir.string()));
+  std::unique_ptr<io::DirLock> lock;
+  if (access == Access::kOwner) lock = std::make_unique<io::DirLock>(dir, io::command_line());
   if (!fs::exists(dir / "config.toml"))
     throw std::invalid_argument(fmt::format("{} holds no run (no config.toml)", dir.string()));
-  RunDirectory run(dir, load_config(dir / "config.toml", {}));
+  const std::string toml = io::read_file(dir / "config.toml");
+  RunDirectory run(dir, parse_config(toml, {}, (dir / "config.toml").string()));
+  run.lock_ = std::move(lock);
+  if (run.lock_) io::remove_stale_temps(dir);
   run.metrics_bytes_ = fs::exists(dir / "metrics.csv") ? fs::file_size(dir / "metrics.csv") : 0;
   run.episode_metrics_ = header_metrics(dir / "metrics.csv");
+  run.identity_ = {XXH64(toml.data(), toml.size(), 0), run.config_.seed};
   return run;
 }
 
 bool RunDirectory::has_checkpoint() const { return fs::exists(checkpoint()); }
 
+void RunDirectory::require_owner(const char* what) const {
+  if (!lock_) throw std::logic_error(fmt::format("RunDirectory::{} on {} opened read-only", what, dir_.string()));
+}
+
 void RunDirectory::append_metrics(const std::vector<EvalRow>& rows) {
+  require_owner("append_metrics");
   for (const EvalRow& r : rows)
     if (r.env_metrics.size() != episode_metrics_.size())
       throw std::invalid_argument(
           fmt::format("{} has columns for {} episode metrics ({}), a row has {}",
                       (dir_ / "metrics.csv").string(), episode_metrics_.size(),
                       fmt::join(episode_metrics_, ", "), r.env_metrics.size()));
-  std::ofstream out(dir_ / "metrics.csv", std::ios::app);
+  std::string lines;
   for (const EvalRow& r : rows) {
-    std::string line = fmt::format(
+    lines += fmt::format(
         "{},{:.3f},{},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{},{:."
         "1f},{:.1f},{},{}",
         r.env_steps, r.wall_s, r.alpha_eval, r.regular_return, r.stochastic_return,
@@ -130,15 +153,15 @@ void RunDirectory::append_metrics(const std::vector<EvalRow>& rows) {
         r.train_alpha, r.train.alpha, r.train.entropy, r.train.q, r.updates, r.env_steps_per_s,
         r.updates_per_s, r.faults, cell(r.success_rate, "{:.6g}"));
     for (double m : r.env_metrics)
-      line += "," + cell(m, "{:.9g}");
-    out << line << '\n';
+      lines += "," + cell(m, "{:.9g}");
+    lines += '\n';
   }
-  out.flush();
-  if (!out) throw std::runtime_error("cannot append to " + (dir_ / "metrics.csv").string());
-  metrics_bytes_ = fs::file_size(dir_ / "metrics.csv");
+  io::append_file(dir_ / "metrics.csv", lines);
+  metrics_bytes_ += lines.size();
 }
 
 void RunDirectory::write_summary(const Trainer& trainer, const std::vector<EvalRow>& last) const {
+  require_owner("write_summary");
   nlohmann::json j;
   j["algo"] = config_.sac.mode == AlphaMode::kSampled ? "mas" : config_.sac.mode == AlphaMode::kLearned ? "sacv1" : "sacv0";
   j["alpha_dist"] = format_alpha_dist(config_.sac.alpha);
@@ -165,16 +188,18 @@ void RunDirectory::write_summary(const Trainer& trainer, const std::vector<EvalR
     j["wall_s"] = last.front().wall_s;
     j["train_alpha"] = last.front().train_alpha;
   }
-  write_text_atomic(dir_ / "summary.json", j.dump(2) + "\n");
+  io::write_file_atomic(dir_ / "summary.json", j.dump(2) + "\n");
 }
 
 void RunDirectory::save(Trainer& trainer) {
+  require_owner("save");
   std::vector<nn::Record> records = trainer.checkpoint_records();
   records.push_back({"run.metrics_bytes", std::span<uint64_t>(&metrics_bytes_, 1)});
+  records.push_back({"run.identity", std::span<uint64_t>(identity_)});
   nn::save_records(checkpoint(), records);
 }
 
-void RunDirectory::restore(Trainer& trainer) {
+uint64_t RunDirectory::load_checked(Trainer& trainer) const {
   const std::vector<std::string>& metrics_now = trainer.env_spec().episode_metrics;
   if (episode_metrics_ != metrics_now)
     throw std::invalid_argument(fmt::format(
@@ -183,15 +208,41 @@ void RunDirectory::restore(Trainer& trainer) {
         fmt::join(metrics_now, ", ")));
   std::vector<nn::Record> records = trainer.checkpoint_records();
   uint64_t bytes = 0;
+  std::array<uint64_t, 2> identity = identity_;
   records.push_back({"run.metrics_bytes", std::span<uint64_t>(&bytes, 1)});
-  nn::load_records(checkpoint(), records);
+  records.push_back({"run.identity", std::span<uint64_t>(identity), true});
+  try {
+    nn::load_records(checkpoint(), records);
+  } catch (const std::runtime_error& e) {
+    if (std::string(e.what()).find("'run.identity' differs") == std::string::npos) throw;
+    throw std::runtime_error(fmt::format(
+        "{} belongs to another run (its config.toml or seed differ from {}'s); refusing to resume from it",
+        checkpoint().string(), dir_.string()));
+  }
   trainer.checkpoint_loaded();
+  return bytes;
+}
+
+void RunDirectory::load(Trainer& trainer) const { load_checked(trainer); }
+
+void RunDirectory::restore(Trainer& trainer) {
+  require_owner("restore");
   const fs::path metrics = dir_ / "metrics.csv";
-  if (!fs::exists(metrics) || fs::file_size(metrics) < bytes)
+  const uint64_t size = fs::exists(metrics) ? fs::file_size(metrics) : 0;
+  const uint64_t bytes = load_checked(trainer);
+  if (size < bytes)
     throw std::runtime_error(fmt::format("{} is shorter than its checkpoint expects ({} bytes)",
                                          metrics.string(), bytes));
   fs::resize_file(metrics, bytes);
   metrics_bytes_ = bytes;
+}
+
+void RunDirectory::start_over(const Trainer& trainer) {
+  require_owner("start_over");
+  episode_metrics_ = trainer.env_spec().episode_metrics;
+  const std::string header = csv_header(episode_metrics_);
+  io::write_file_atomic(dir_ / "metrics.csv", header);
+  metrics_bytes_ = header.size();
 }
 
 }  // namespace mas

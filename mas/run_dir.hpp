@@ -5,37 +5,56 @@
 //                   column per episode metric of the environment (EnvSpec::episode_metrics)
 //   summary.json    the final evaluation, totals and throughput
 //   checkpoint.bin  the whole training state, rewritten atomically after every evaluation
+//   .lock           the owner's pid and command line, flock()ed while it runs
 //   *.png           plots, made by `mas plot` (scripts/plot.py)
 
+#include "io/files.hpp"
 #include "mas/trainer.hpp"
 
+#include <array>
 #include <filesystem>
+#include <memory>
 #include <string>
 #include <vector>
 
 namespace mas {
 
+// kOwner holds the folder's lock (io::DirLock on <dir>/.lock) for the life of the object and
+// may write; a second owner, in any process, is refused with the pid and command line of
+// the first. kReader only reads (eval and drive on a run that may be training).
+enum class Access { kReader, kOwner };
+
 class RunDirectory {
  public:
-  // A new run: creates dir (refusing one that already holds a run) and writes config.toml,
-  // and metrics.csv's header with the episode metrics of the environment config.env builds.
+  // A new run, owned: creates dir, takes its lock, refuses a folder that already holds a
+  // run or anything else, then writes config.toml and metrics.csv's header with the episode
+  // metrics of the environment config.env builds. Stale temporary files are removed.
   static RunDirectory create(const std::filesystem::path& dir, const TrainConfig& config);
-  // An existing run, for --resume and eval: reads its config.toml and metrics.csv's header.
-  static RunDirectory open(const std::filesystem::path& dir);
+  // An existing run: reads its config.toml and metrics.csv's header.
+  static RunDirectory open(const std::filesystem::path& dir, Access access);
 
   const std::filesystem::path& path() const { return dir_; }
   const TrainConfig& config() const { return config_; }
   std::filesystem::path checkpoint() const { return dir_ / "checkpoint.bin"; }
   bool has_checkpoint() const;
 
+  // Owner only. Appends rows to metrics.csv (checked and fsynced).
   void append_metrics(const std::vector<EvalRow>& rows);
   void write_summary(const Trainer& trainer, const std::vector<EvalRow>& last) const;
 
-  // Checkpoints the trainer together with the length of metrics.csv it matches.
+  // Owner only. Checkpoints the trainer with the run's identity (a hash of config.toml and
+  // the seed) and the length of metrics.csv it matches.
   void save(Trainer& trainer);
-  // Restores the trainer and cuts metrics.csv back to the rows the checkpoint had seen.
-  // Throws, changing nothing, if metrics.csv's metric columns are not the environment's.
+  // Owner only. Restores the trainer and cuts metrics.csv back to the rows the checkpoint
+  // had seen. Throws, changing nothing, if the checkpoint belongs to another run or
+  // metrics.csv's metric columns are not the environment's.
   void restore(Trainer& trainer);
+  // Owner only, for a run without a checkpoint (it stopped before its first evaluation):
+  // rewrites metrics.csv as the trainer's environment's header alone, so that the run starts
+  // again from step 0.
+  void start_over(const Trainer& trainer);
+  // Loads the checkpoint into the trainer and changes no file (either access).
+  void load(Trainer& trainer) const;
 
   // metrics.csv's first line: the fixed columns, then one per episode metric. Throws
   // std::invalid_argument on a metric name that is not [A-Za-z0-9_]+ or repeats a column.
@@ -43,10 +62,16 @@ class RunDirectory {
 
  private:
   RunDirectory(std::filesystem::path dir, TrainConfig config);
+  void require_owner(const char* what) const;
+  // The checkpoint's bytes of metrics.csv, after checking identity and metric columns.
+  uint64_t load_checked(Trainer& trainer) const;
+
   std::filesystem::path dir_;
   TrainConfig config_;
+  std::unique_ptr<io::DirLock> lock_;  // kOwner only
   std::vector<std::string> episode_metrics_;  // metrics.csv's columns after success_rate
   uint64_t metrics_bytes_ = 0;
+  std::array<uint64_t, 2> identity_ = {0, 0};  // XXH64 of config.toml's text, seed
 };
 
 }  // namespace mas

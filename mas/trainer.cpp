@@ -39,6 +39,9 @@ void TrainConfig::validate() const {
   if (!(replay_ratio > 0.0) || replay_ratio > 1024.0) bad(fmt::format("replay_ratio must be in (0, 1024], got {}", replay_ratio));
   if (replay_capacity < num_agents) bad(fmt::format("replay_capacity ({}) must hold one step of all {} agents", replay_capacity, num_agents));
   if (eval_every == 0) bad("eval_every must be >= 1, got 0");
+  if (sac.batch > replay_capacity)
+    bad(fmt::format("sac.batch ({}) must fit in the replay buffer (run.replay_capacity {}), or no update ever runs",
+                    sac.batch, replay_capacity));
   if (eval_episodes == 0 || eval_episodes > (1u << 16)) bad(fmt::format("eval_episodes must be in [1, 65536], got {}", eval_episodes));
   for (float a : eval_alphas)
     if (!(a >= 0.0f) || !std::isfinite(a)) bad(fmt::format("eval_alphas must be >= 0, got {}", a));
@@ -169,7 +172,7 @@ void Trainer::collect_step() {
   }
 }
 
-void Trainer::run(const Callbacks& callbacks) {
+Trainer::RunEnd Trainer::run(const Callbacks& callbacks) {
   using Clock = std::chrono::steady_clock;
   auto start = Clock::now();
   uint64_t steps_at_eval = env_steps(), updates_at_eval = updates();
@@ -179,7 +182,13 @@ void Trainer::run(const Callbacks& callbacks) {
     collect_step();
     if (callbacks.on_progress) callbacks.on_progress(env_steps(), config_.total_steps);
     const bool eval_due = env_steps() / config_.eval_every > (env_steps() - config_.num_agents) / config_.eval_every;
-    if (!eval_due && !done()) continue;
+    if (!eval_due && !done()) {
+      if (callbacks.should_stop && callbacks.should_stop()) {
+        sums_[kWall] = wall();
+        return RunEnd::kStopped;
+      }
+      continue;
+    }
     const double train_s = wall() - wall_at_eval;
     std::vector<EvalRow> rows = evaluate();
     const double count = std::max(1.0, sums_[kCount]);
@@ -198,7 +207,9 @@ void Trainer::run(const Callbacks& callbacks) {
     wall_at_eval = sums_[kWall];
     if (callbacks.on_eval) callbacks.on_eval(rows);
     start = Clock::now();  // writing metrics and the checkpoint does not count as training
+    if (!done() && callbacks.should_stop && callbacks.should_stop()) return RunEnd::kStopped;
   }
+  return RunEnd::kDone;
 }
 
 std::vector<EvalRow> Trainer::evaluate() { return evaluate({}); }
@@ -269,7 +280,10 @@ std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas, const E
   return rows;
 }
 
-void Trainer::checkpoint_loaded() { env_->state_loaded(); }
+void Trainer::checkpoint_loaded() {
+  buffer_->check_loaded();
+  env_->state_loaded();
+}
 
 std::vector<nn::Record> Trainer::checkpoint_records() {
   std::vector<nn::Record> records;

@@ -100,11 +100,15 @@ class Trainer {
   bool done() const { return env_steps() >= config_.total_steps; }
 
   struct Callbacks {
-    std::function<void(const std::vector<EvalRow>&)> on_eval;  // then a checkpoint may be taken
-    std::function<void(uint64_t steps, uint64_t total)> on_progress;
+    std::function<void(const std::vector<EvalRow>&)> on_eval = {};  // then a checkpoint may be taken
+    std::function<void(uint64_t steps, uint64_t total)> on_progress = {};
+    std::function<bool()> should_stop = {};  // polled after every step
   };
-  // Trains until total_steps, evaluating every eval_every transitions (and once at the end).
-  void run(const Callbacks& callbacks);
+  enum class RunEnd { kDone, kStopped };
+  // Trains until total_steps, evaluating every eval_every transitions (and once at the end),
+  // or until should_stop() says so: then it returns kStopped between two steps, where a
+  // checkpoint continues the run exactly as if it had not stopped.
+  RunEnd run(const Callbacks& callbacks);
   // One batched environment step of every agent and the gradient updates it pays for.
   void step() { collect_step(); }
 

@@ -3,13 +3,9 @@
 #define XXH_INLINE_ALL
 #include <xxhash.h>
 
-#include <fcntl.h>
-#include <unistd.h>
+#include "io/files.hpp"
 
-#include <cerrno>
 #include <cstring>
-#include <fstream>
-#include <iterator>
 #include <map>
 #include <stdexcept>
 
@@ -20,8 +16,8 @@ namespace {
 constexpr char kMagic[8] = {'M', 'A', 'S', 'C', 'K', 'P', 'T', '\0'};
 constexpr uint8_t kFloat32 = 1, kUint64 = 2, kFloat64 = 3;
 
-[[noreturn]] void fail(const std::filesystem::path& path, const std::string& what) {
-  throw std::runtime_error("checkpoint " + path.string() + ": " + what);
+[[noreturn]] void fail(const std::string& source, const std::string& what) {
+  throw std::runtime_error("checkpoint " + source + ": " + what);
 }
 
 template <class T>
@@ -56,16 +52,6 @@ uint64_t count_of(const Record& r) {
   return std::visit([](const auto& s) { return static_cast<uint64_t>(s.size()); }, r.data);
 }
 
-void write_all(int fd, const std::vector<char>& bytes, const std::filesystem::path& path) {
-  std::size_t done = 0;
-  while (done < bytes.size()) {
-    const ssize_t n = ::write(fd, bytes.data() + done, bytes.size() - done);
-    if (n < 0 && errno == EINTR) continue;
-    if (n < 0) fail(path, std::string("write failed: ") + std::strerror(errno));
-    done += static_cast<std::size_t>(n);
-  }
-}
-
 }  // namespace
 
 void save_records(const std::filesystem::path& path, const std::vector<Record>& records) {
@@ -82,35 +68,15 @@ void save_records(const std::filesystem::path& path, const std::vector<Record>& 
   }
   put(out, static_cast<uint64_t>(XXH64(out.data(), out.size(), 0)));
 
-  const std::filesystem::path tmp = path.string() + ".tmp." + std::to_string(::getpid());
-  const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
-  if (fd < 0) fail(path, "cannot create " + tmp.string() + ": " + std::strerror(errno));
-  try {
-    write_all(fd, out, tmp);
-    if (::fsync(fd) != 0) fail(tmp, std::string("fsync failed: ") + std::strerror(errno));
-  } catch (...) {
-    ::close(fd);
-    ::unlink(tmp.c_str());
-    throw;
-  }
-  ::close(fd);
-  if (::rename(tmp.c_str(), path.c_str()) != 0) {
-    const std::string err = std::strerror(errno);
-    ::unlink(tmp.c_str());
-    fail(path, "cannot rename " + tmp.string() + " over it: " + err);
-  }
-  const std::filesystem::path dir = path.has_parent_path() ? path.parent_path() : ".";
-  const int dfd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
-  if (dfd >= 0) {
-    ::fsync(dfd);
-    ::close(dfd);
-  }
+  io::write_file_atomic(path, std::string_view(out.data(), out.size()));
 }
 
 void load_records(const std::filesystem::path& path, const std::vector<Record>& records) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) fail(path, "cannot open it (does the run directory hold a checkpoint?)");
-  const std::vector<char> bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  load_records_from_bytes(io::read_file(path), path.string(), records);
+}
+
+void load_records_from_bytes(std::string_view bytes, const std::string& path,
+                             const std::vector<Record>& records) {
   const std::size_t header = sizeof(kMagic) + 2 * sizeof(uint32_t);
   if (bytes.size() < header + sizeof(uint64_t))
     fail(path, "truncated: " + std::to_string(bytes.size()) + " bytes is smaller than any checkpoint");
@@ -148,7 +114,7 @@ void load_records(const std::filesystem::path& path, const std::vector<Record>& 
     p.data = bytes.data() + pos;
     pos += p.count * elem;
     if (pos > bytes.size() - sizeof(uint64_t)) fail(path, "record '" + name + "' is truncated");
-    found[name] = p;
+    if (!found.emplace(name, p).second) fail(path, "record '" + name + "' appears twice");
   }
 
   std::vector<std::span<char>> destinations;
@@ -173,7 +139,7 @@ void load_records(const std::filesystem::path& path, const std::vector<Record>& 
                      std::to_string(count_of(r)) + " of kind " + std::to_string(kind) +
                      " (a checkpoint of another configuration?)");
     if (r.must_match && std::memcmp(it->second.data, dst.data(), dst.size()) != 0)
-      fail(path, "record '" + r.name + "' differs from this configuration's");
+      fail(path, "record '" + r.name + "' differs from this configuration's (a checkpoint of another run?)");
   }
   if (found.size() != records.size())
     fail(path, "holds " + std::to_string(found.size()) + " records, expected " +

@@ -7,8 +7,8 @@
 //   u64 XXH64 (seed 0) of every byte before it
 // Little-endian, as written by the machine that saved it.
 //
-// save() writes a temporary file next to the target, fsyncs it, renames it over the target
-// and fsyncs the directory: a crash at any moment leaves the old file or the new one, never
+// save() writes through io::write_file_atomic (a temporary file, fsynced, renamed over the
+// target, the folder fsynced): a crash at any moment leaves the old file or the new one, never
 // a mix. load() validates the whole file (magic, version, checksum, every record's name,
 // kind and size) before it copies anything, so a bad file changes nothing.
 
@@ -20,6 +20,7 @@
 #include <functional>
 #include <span>
 #include <string>
+#include <string_view>
 #include <variant>
 #include <vector>
 
@@ -44,6 +45,9 @@ void save_records(const std::filesystem::path& path, const std::vector<Record>& 
 // Throws std::runtime_error naming the path and the first problem found; copies nothing then.
 // The file must hold exactly the given records (any order).
 void load_records(const std::filesystem::path& path, const std::vector<Record>& records);
+// The same from a checkpoint's bytes; source names them in messages.
+void load_records_from_bytes(std::string_view bytes, const std::string& source,
+                             const std::vector<Record>& records);
 
 // The records of a network and, if given, its optimiser: <prefix>.shape (in, hidden...,
 // out, members; must_match, kept in `shape`, which must outlive the records),

@@ -14,6 +14,7 @@ function(mas_add_test_suite name)
   endforeach()
 endfunction()
 
+mas_add_test_suite(io io/files_test.cpp)
 mas_add_test_suite(simd simd/layout_test.cpp simd/vmath_test.cpp simd/philox_test.cpp
                    simd/random_test.cpp simd/parallel_test.cpp)
 target_link_libraries(simd_tests PRIVATE random123)
@@ -23,9 +24,16 @@ target_link_libraries(nn_tests PRIVATE nn_reference)
 mas_add_test_suite(batch_env batch_env/batch_env_test.cpp batch_env/toyhop_test.cpp
                    batch_env/mujoco_test.cpp batch_env/car_test.cpp)
 mas_add_test_suite(mas_core mas/alpha_dist_test.cpp mas/replay_test.cpp mas/sac_test.cpp
-                   mas/trainer_test.cpp mas/config_test.cpp)
+                   mas/trainer_test.cpp mas/config_test.cpp mas/commands_test.cpp)
 target_compile_definitions(mas_core_tests PRIVATE MAS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 target_link_libraries(mas_core_tests PRIVATE nn_reference)
 mas_add_test_suite(maps maps/road_map_test.cpp maps/lane_graph_test.cpp maps/road_geometry_test.cpp
                    maps/curb_scene_test.cpp)
 add_test(NAME maps_data_regenerates COMMAND python3 ${PROJECT_SOURCE_DIR}/scripts/make_maps.py --check)
+
+# The mas command under SIGINT, SIGKILL and its own errors: real runs of a few seconds. Not in
+# the sanitizer build, where a run takes ~50x longer; the in-process tests of
+# mas/commands_test.cpp take the same paths there.
+if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
+  add_test(NAME mas_crash_consistency COMMAND ${PROJECT_SOURCE_DIR}/tests/cli/crash_test.sh $<TARGET_FILE:mas> 5)
+endif()

@@ -464,6 +464,30 @@ TEST_CASE("a restored state steps on bitwise as if never stopped") {
   CHECK(a.fault_count() == b.fault_count());
 }
 
+TEST_CASE("a loaded state with a route or waypoint the map lacks is refused, naming the agent") {
+  Car car(town02(3));
+  StepOutput out(car.spec(), 3);
+  car.reset(1, out);
+  auto field = [&](const char* name) {
+    for (StateArray& a : car.state())
+      if (a.name == name) return std::get<std::span<float>>(a.data);
+    FAIL("no state array " << name);
+    return std::span<float>();
+  };
+  const std::size_t routes = car.world().routes.size();
+  field("route")[1] = static_cast<float>(routes);
+  CHECK_THROWS_WITH_AS(car.state_loaded(), doctest::Contains("agent 1 drives route"), std::runtime_error);
+  field("route")[1] = 0.5f;
+  CHECK_THROWS_AS(car.state_loaded(), std::runtime_error);
+  field("route")[1] = 0.0f;
+  field("waypoint")[2] = 1e9f;
+  CHECK_THROWS_WITH_AS(car.state_loaded(), doctest::Contains("agent 2 is at waypoint"), std::runtime_error);
+  field("waypoint")[2] = std::nanf("");
+  CHECK_THROWS_AS(car.state_loaded(), std::runtime_error);
+  field("waypoint")[2] = 0.0f;
+  CHECK_NOTHROW(car.state_loaded());
+}
+
 TEST_CASE("car configs out of range, and a route split the map lacks, fail naming the value") {
   auto fails = [](CarConfig c, const char* needle) {
     CHECK_THROWS_WITH_AS(Car{c}, doctest::Contains(needle), std::invalid_argument);

@@ -1,7 +1,9 @@
 #include "mas/alpha_dist.hpp"
+#include "mas/alpha_value.hpp"
 
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <vector>
@@ -144,4 +146,22 @@ TEST_CASE("mix(p, P) puts mass p on alpha = 0 exactly and draws P elsewhere") {
   for (std::size_t i = 0; i < 300; ++i) CHECK(tail(0, i) == v(0, i));
   spec.zero_share = 1.0f;
   CHECK_THROWS_WITH_AS(AlphaDistribution{spec}, doctest::Contains("got 1"), std::invalid_argument);
+}
+
+TEST_CASE("V(alpha) evaluates grids larger than its batch, each point as it would alone") {
+  // Proj's grid goes to 100001 points; the model's forward context holds 4096 samples.
+  AlphaValueModel model({nn::AlphaInput::kLog}, {8, 8}, 64, 32, 7);
+  for (int i = 0; i < 64; ++i) model.add(0.03f * float(i), std::sin(0.1f * float(i)));
+  model.fit(simd::Rng{1}, 0, 5);
+  for (std::size_t n : {std::size_t{0}, std::size_t{1}, std::size_t{4096}, std::size_t{4097}, std::size_t{100001}}) {
+    CAPTURE(n);
+    std::vector<float> grid(n);
+    for (std::size_t i = 0; i < n; ++i) grid[i] = 2.0f * float(i) / float(std::max<std::size_t>(1, n - 1));
+    const std::vector<double> all = model.values(grid);
+    REQUIRE(all.size() == n);
+    for (std::size_t i : {std::size_t{0}, n / 2, n > 0 ? n - 1 : 0}) {
+      if (i >= n) continue;
+      CHECK(model.values({grid[i]})[0] == all[i]);
+    }
+  }
 }

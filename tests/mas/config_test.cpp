@@ -88,6 +88,41 @@ TEST_CASE("bad configs fail before any work, naming the key and what it allows")
                        doctest::Contains("proj.refresh_every"), std::invalid_argument);
 }
 
+TEST_CASE("alpha distributions take finite parameters in range, named when they are not") {
+  auto dist = [](const std::string& d) { return parse_config("", {"sac.algo=mas", "sac.alpha_dist=" + d}); };
+  CHECK_THROWS_WITH_AS(dist("fixed(3e38)"), doctest::Contains("alpha must be in [0, 1000000], got 3e38"),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(dist("unif(0, 1e39)"), doctest::Contains("got 1e39"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(dist("unif(0, 1e999)"), doctest::Contains("got 1e999"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(dist("gamma(1e4, 1)"), doctest::Contains("the shape k must be in [0, 1000]"),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(dist("gamma(1000, 1e5)"), doctest::Contains("the mean k theta"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(dist("mix(2, unif(0, 1))"), doctest::Contains("mix's share of zeros"),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(dist("unif(0, 1.2.3)"), doctest::Contains("\"1.2.3\" is not a number"),
+                       std::invalid_argument);
+  CHECK(dist("unif(0, 1e6)").sac.alpha.b == 1e6f);
+}
+
+TEST_CASE("a minibatch larger than the replay buffer is refused") {
+  CHECK_THROWS_WITH_AS(parse_config("", {"sac.batch=512", "run.replay_capacity=256"}),
+                       doctest::Contains("sac.batch (512) must fit in the replay buffer"), std::invalid_argument);
+}
+
+TEST_CASE("--set reads one value, and names a number it cannot read") {
+  CHECK_THROWS_WITH_AS(parse_config("", {"run.seed=99999999999999999999"}),
+                       doctest::Contains("--set run.seed: cannot read 99999999999999999999"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_config("", {"run.seed=3\nrun.env=\"car\""}), doctest::Contains("line break"),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_config("", {"run.eval_alphas=[0, 1"}), doctest::Contains("cannot read [0, 1"),
+                       std::invalid_argument);
+  CHECK(parse_config("", {"run.seed=3 # a comment"}).seed == 3);
+  CHECK_THROWS_WITH_AS(parse_config("", {"run.env=to\"y"}), doctest::Contains("allowed: toyhop"),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_config("", {"run.env=a\x01b"}), doctest::Contains("--set run.env"),
+                       std::invalid_argument);
+}
+
 TEST_CASE("every shipped ToyHop config parses") {
   for (const char* name : {"mas1", "mas2", "mas3", "mas4", "mas5", "mas6", "mas7", "sacv0_low",
                            "sacv0_reg", "sacv0_high", "sacv0_grid", "sacv1_reg", "sacv1_high",

@@ -2,6 +2,7 @@
 
 #include "mas/config.hpp"
 #include "mas/run_dir.hpp"
+#include "tests/support/files.hpp"
 #include "tests/support/thread_counts.hpp"
 
 #include <doctest/doctest.h>
@@ -40,40 +41,6 @@ alpha_dist = "unif(0, 2)"
 hidden = [16, 16]
 batch = 64
 )toml";
-
-struct TempDir {
-  fs::path path;
-  explicit TempDir(const std::string& name) {
-    path = fs::temp_directory_path() / (name + "_" + std::to_string(::getpid()));
-    fs::remove_all(path);
-  }
-  ~TempDir() { fs::remove_all(path); }
-};
-
-std::string read(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
-// metrics.csv without the timing columns (wall_s, env_steps_per_s, updates_per_s), which
-// are the only ones allowed to differ between two runs of one config.
-std::string without_timing(const std::string& csv) {
-  std::stringstream in(csv), out;
-  std::string line;
-  while (std::getline(in, line)) {
-    std::stringstream fields(line);
-    std::string f;
-    int col = 0;
-    while (std::getline(fields, f, ',')) {
-      if (col != 1 && col != 14 && col != 15) out << f << ',';
-      ++col;
-    }
-    out << '\n';
-  }
-  return out.str();
-}
 
 // Agent i's episodes last first_length + i steps with a reward of 1 per step; each ended
 // episode reports its length and its number (0: the agent's first) as episode metrics.
@@ -142,19 +109,19 @@ std::string train_to(const fs::path& dir, const TrainConfig& config) {
                  run.save(trainer);
                },
                {}});
-  return read(dir / "metrics.csv");
+  return test::read_text(dir / "metrics.csv");
 }
 
 }  // namespace
 
 TEST_CASE("the same config and seed give the same metrics on 1 and 2 threads") {
   const TrainConfig config = parse_config(kSmallRun, {});
-  TempDir one("mas_trainer_1t"), two("mas_trainer_2t");
+  test::TempDir one("mas_trainer_1t"), two("mas_trainer_2t");
   const std::string a = test::with_threads(1, [&] { return train_to(one.path, config); });
   const std::string b = test::with_threads(2, [&] { return train_to(two.path, config); });
   CHECK(std::count(a.begin(), a.end(), '\n') == 1 + 4 * 2);
-  CHECK(without_timing(a) == without_timing(b));
-  const std::string c = without_timing(a);
+  CHECK(test::without_timing(a) == test::without_timing(b));
+  const std::string c = test::without_timing(a);
   CHECK(c.find("nan") == std::string::npos);
 }
 
@@ -168,15 +135,15 @@ TEST_CASE("bf16 training gives the same metrics on 1 and 2 threads, and not fp32
     sets.push_back(std::string("sac.precision=\"") + precision + "\"");
     return parse_config(kSmallRun, sets);
   };
-  TempDir one("mas_trainer_bf16_1t"), two("mas_trainer_bf16_2t"), fp32("mas_trainer_fp32");
+  test::TempDir one("mas_trainer_bf16_1t"), two("mas_trainer_bf16_2t"), fp32("mas_trainer_fp32");
   const std::string a = test::with_threads(1, [&] { return train_to(one.path, with("bf16")); });
   const std::string b = test::with_threads(2, [&] { return train_to(two.path, with("bf16")); });
   const std::string c = test::with_threads(2, [&] { return train_to(fp32.path, with("fp32")); });
-  CHECK(without_timing(a) == without_timing(b));
+  CHECK(test::without_timing(a) == test::without_timing(b));
   if (nn::bf16_available())
-    CHECK(without_timing(a) != without_timing(c));
+    CHECK(test::without_timing(a) != test::without_timing(c));
   else
-    CHECK(without_timing(a) == without_timing(c));
+    CHECK(test::without_timing(a) == test::without_timing(c));
 }
 
 TEST_CASE("SACV0 and SACV1 evaluate once, at the alpha they act with, whatever is asked") {
@@ -227,7 +194,7 @@ TEST_CASE("a resumed run continues bitwise as if it had never stopped") {
     const TrainConfig config = parse_config(
         kSmallRun, {std::string("run.env=") + env, std::string("sac.alpha_dist=") + dist,
                     "run.eval_every=" + std::to_string(every), "proj.refresh_every=150", "proj.fit_steps=20"});
-    TempDir whole("mas_trainer_whole"), split("mas_trainer_split");
+    test::TempDir whole("mas_trainer_whole"), split("mas_trainer_split");
     const std::string reference = train_to(whole.path, config);
 
     {  // Stop after the second evaluation, as a kill right after its checkpoint would.
@@ -247,7 +214,7 @@ TEST_CASE("a resumed run continues bitwise as if it had never stopped") {
       // A row written after the checkpoint, as if the kill came between the two.
       std::ofstream(split.path / "metrics.csv", std::ios::app) << "1,2,3\n";
     }
-    RunDirectory run = RunDirectory::open(split.path);
+    RunDirectory run = RunDirectory::open(split.path, Access::kOwner);
     Trainer trainer(run.config());
     run.restore(trainer);
     CHECK(trainer.env_steps() == 2 * static_cast<uint64_t>(every));
@@ -256,30 +223,30 @@ TEST_CASE("a resumed run continues bitwise as if it had never stopped") {
                    run.save(trainer);
                  },
                  {}});
-    CHECK(without_timing(read(split.path / "metrics.csv")) == without_timing(reference));
+    CHECK(test::without_timing(test::read_text(split.path / "metrics.csv")) == test::without_timing(reference));
   }
 }
 
 TEST_CASE("a corrupted checkpoint is refused and leaves the run as it was") {
   const TrainConfig config = parse_config(kSmallRun, {});
-  TempDir dir("mas_trainer_corrupt");
+  test::TempDir dir("mas_trainer_corrupt");
   train_to(dir.path, config);
-  const std::string metrics = read(dir.path / "metrics.csv");
+  const std::string metrics = test::read_text(dir.path / "metrics.csv");
   {
     std::fstream f(dir.path / "checkpoint.bin", std::ios::in | std::ios::out | std::ios::binary);
     f.seekp(100);
     f.put('\x7f');
   }
-  RunDirectory run = RunDirectory::open(dir.path);
+  RunDirectory run = RunDirectory::open(dir.path, Access::kOwner);
   Trainer trainer(run.config());
   CHECK_THROWS_WITH_AS(run.restore(trainer), doctest::Contains("checksum"), std::runtime_error);
   CHECK(trainer.env_steps() == 0);
-  CHECK(read(dir.path / "metrics.csv") == metrics);
+  CHECK(test::read_text(dir.path / "metrics.csv") == metrics);
 }
 
 TEST_CASE("a new run refuses a directory that already holds one") {
   const TrainConfig config = parse_config(kSmallRun, {});
-  TempDir dir("mas_trainer_twice");
+  test::TempDir dir("mas_trainer_twice");
   RunDirectory::create(dir.path, config);
   CHECK_THROWS_WITH_AS(RunDirectory::create(dir.path, config), doctest::Contains("--resume"),
                        std::invalid_argument);
@@ -309,13 +276,13 @@ TEST_CASE("an episode metric over no finished episode is NaN and an empty metric
   CHECK(std::isnan(rows[0].env_metrics[0]));
   CHECK(std::isnan(rows[0].env_metrics[1]));
 
-  TempDir dir("mas_trainer_nan_metric");
+  test::TempDir dir("mas_trainer_nan_metric");
   RunDirectory::create(dir.path, trainer.config());
   std::ofstream(dir.path / "metrics.csv", std::ios::trunc)
       << RunDirectory::csv_header({"length", "episode"});
-  RunDirectory run = RunDirectory::open(dir.path);
+  RunDirectory run = RunDirectory::open(dir.path, Access::kOwner);
   run.append_metrics(rows);
-  std::stringstream csv(read(dir.path / "metrics.csv"));
+  std::stringstream csv(test::read_text(dir.path / "metrics.csv"));
   std::string header, line;
   std::getline(csv, header);
   std::getline(csv, line);
@@ -335,18 +302,18 @@ TEST_CASE("metrics.csv's header is the fixed columns, then one per episode metri
   CHECK_THROWS_WITH_AS(RunDirectory::csv_header({"a,b"}), doctest::Contains("'a,b'"),
                        std::invalid_argument);
   // A ToyHop run's header is exactly what it was before environments had metrics.
-  TempDir dir("mas_trainer_header");
+  test::TempDir dir("mas_trainer_header");
   RunDirectory::create(dir.path, parse_config(kSmallRun, {}));
-  CHECK(read(dir.path / "metrics.csv") == fixed + "\n");
+  CHECK(test::read_text(dir.path / "metrics.csv") == fixed + "\n");
 }
 
 TEST_CASE("episode metrics reach metrics.csv and summary.json by name, and survive a resume") {
-  TempDir whole("mas_trainer_metrics_whole"), split("mas_trainer_metrics_split");
+  test::TempDir whole("mas_trainer_metrics_whole"), split("mas_trainer_metrics_split");
   auto open_with_metrics = [](const fs::path& dir) {
     RunDirectory::create(dir, counter_config());
     std::ofstream(dir / "metrics.csv", std::ios::trunc)
         << RunDirectory::csv_header({"length", "episode"});
-    return RunDirectory::open(dir);
+    return RunDirectory::open(dir, Access::kOwner);
   };
   std::vector<EvalRow> last;
   {
@@ -360,10 +327,10 @@ TEST_CASE("episode metrics reach metrics.csv and summary.json by name, and survi
                  {}});
     run.write_summary(trainer, last);
   }
-  const std::string reference = read(whole.path / "metrics.csv");
+  const std::string reference = test::read_text(whole.path / "metrics.csv");
   CHECK(std::count(reference.begin(), reference.end(), '\n') == 1 + 2 * 2);
   CHECK(reference.find(",,3.5,0\n") != std::string::npos);  // empty success_rate, length, episode
-  const std::string summary = read(whole.path / "summary.json");
+  const std::string summary = test::read_text(whole.path / "summary.json");
   CHECK(summary.find("\"length\": 3.5") != std::string::npos);
   CHECK(summary.find("\"episode\": 0.0") != std::string::npos);
 
@@ -382,24 +349,26 @@ TEST_CASE("episode metrics reach metrics.csv and summary.json by name, and survi
     }
     std::ofstream(split.path / "metrics.csv", std::ios::app) << "1,2,3\n";
   }
-  RunDirectory run = RunDirectory::open(split.path);
-  Trainer trainer = counter_trainer(1, 6);
-  run.restore(trainer);
-  CHECK(trainer.env_steps() == 200);
-  trainer.run({[&](const std::vector<EvalRow>& rows) {
-                 run.append_metrics(rows);
-                 run.save(trainer);
-               },
-               {}});
-  CHECK(without_timing(read(split.path / "metrics.csv")) == without_timing(reference));
+  {
+    RunDirectory run = RunDirectory::open(split.path, Access::kOwner);
+    Trainer trainer = counter_trainer(1, 6);
+    run.restore(trainer);
+    CHECK(trainer.env_steps() == 200);
+    trainer.run({[&](const std::vector<EvalRow>& rows) {
+                   run.append_metrics(rows);
+                   run.save(trainer);
+                 },
+                 {}});
+    CHECK(test::without_timing(test::read_text(split.path / "metrics.csv")) == test::without_timing(reference));
+  }
 
   // A run whose metrics.csv has other metric columns than the environment reports is refused
   // before anything changes.
-  const std::string metrics = read(split.path / "metrics.csv");
-  RunDirectory other = RunDirectory::open(split.path);
+  const std::string metrics = test::read_text(split.path / "metrics.csv");
+  RunDirectory other = RunDirectory::open(split.path, Access::kOwner);
   Trainer toyhop(counter_config());
   CHECK_THROWS_WITH_AS(other.restore(toyhop), doctest::Contains("length, episode"),
                        std::invalid_argument);
   CHECK(toyhop.env_steps() == 0);
-  CHECK(read(split.path / "metrics.csv") == metrics);
+  CHECK(test::read_text(split.path / "metrics.csv") == metrics);
 }

@@ -1,6 +1,7 @@
 #include "nn/serialize.hpp"
 
 #include "simd/random.hpp"
+#include "tests/support/files.hpp"
 
 #include <doctest/doctest.h>
 
@@ -14,15 +15,6 @@ using namespace mas::nn;
 namespace fs = std::filesystem;
 
 namespace {
-
-struct TempDir {
-  fs::path path;
-  TempDir() {
-    path = fs::temp_directory_path() / ("mas_serialize_test_" + std::to_string(::getpid()));
-    fs::create_directories(path);
-  }
-  ~TempDir() { fs::remove_all(path); }
-};
 
 // A network after a few Adam steps, so that parameters, moments and the count are non-trivial.
 struct Trained {
@@ -57,7 +49,7 @@ const MlpSpec kSpec{7, {33, 17}, 1};
 }  // namespace
 
 TEST_CASE("a checkpoint round-trips parameters, Adam moments and the step count bitwise") {
-  TempDir dir;
+  test::TempDir dir("mas_serialize_test");
   Trained a(kSpec, 1), b(kSpec, 2);
   save_records(dir.path / "ckpt.bin", a.records());
   load_records(dir.path / "ckpt.bin", b.records());
@@ -70,7 +62,7 @@ TEST_CASE("a checkpoint round-trips parameters, Adam moments and the step count 
 }
 
 TEST_CASE("a truncated or corrupted checkpoint is refused and loads nothing") {
-  TempDir dir;
+  test::TempDir dir("mas_serialize_test");
   Trained a(kSpec, 1);
   const fs::path good = dir.path / "good.bin", bad = dir.path / "bad.bin";
   save_records(good, a.records());
@@ -95,7 +87,7 @@ TEST_CASE("a truncated or corrupted checkpoint is refused and loads nothing") {
 }
 
 TEST_CASE("a checkpoint of another network shape is refused, naming the record") {
-  TempDir dir;
+  test::TempDir dir("mas_serialize_test");
   Trained a(kSpec, 1);
   save_records(dir.path / "c.bin", a.records());
   Trained wider({7, {33, 18}, 1}, 2);
@@ -113,8 +105,18 @@ TEST_CASE("a missing checkpoint names its path") {
                        doctest::Contains("/nonexistent/ckpt.bin"), std::runtime_error);
 }
 
+TEST_CASE("a checkpoint path that is a folder is refused with the reason") {
+  test::TempDir dir("mas_serialize_folder");
+  Trained a(kSpec, 1);
+  fs::create_directories(dir.path / "ckpt.bin");
+  CHECK_THROWS_WITH_AS(load_records(dir.path / "ckpt.bin", a.records()),
+                       doctest::Contains("Is a directory"), std::runtime_error);
+  CHECK_THROWS_WITH_AS(save_records(dir.path / "ckpt.bin", a.records()),
+                       doctest::Contains("Is a directory"), std::runtime_error);
+}
+
 TEST_CASE("saving over a checkpoint replaces it whole") {
-  TempDir dir;
+  test::TempDir dir("mas_serialize_test");
   Trained a(kSpec, 1), b(kSpec, 2), c(kSpec, 3);
   save_records(dir.path / "c.bin", a.records());
   save_records(dir.path / "c.bin", b.records());

@@ -1,0 +1,204 @@
+#include "io/files.hpp"
+
+#include <fcntl.h>
+#include <sys/file.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <cstring>
+#include <stdexcept>
+
+namespace mas::io {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+[[noreturn]] void fail(const fs::path& path, const std::string& what, int err) {
+  throw std::runtime_error("cannot " + what + " " + path.string() + ": " + std::strerror(err));
+}
+
+void write_all(int fd, std::string_view bytes, const fs::path& path) {
+  while (!bytes.empty()) {
+    const ssize_t n = ::write(fd, bytes.data(), bytes.size());
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) fail(path, "write", errno);
+    if (n == 0) fail(path, "write", EIO);
+    bytes.remove_prefix(static_cast<std::size_t>(n));
+  }
+}
+
+void sync_and_close(int fd, const fs::path& path) {
+  if (::fsync(fd) != 0) {
+    const int err = errno;
+    ::close(fd);
+    fail(path, "fsync", err);
+  }
+  if (::close(fd) != 0) fail(path, "close", errno);
+}
+
+void sync_folder(const fs::path& path) {
+  const fs::path dir = path.has_parent_path() ? path.parent_path() : fs::path(".");
+  const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+  if (fd < 0) fail(dir, "open the folder", errno);
+  const int rc = ::fsync(fd);
+  const int err = errno;
+  ::close(fd);
+  if (rc != 0) fail(dir, "fsync the folder", err);
+}
+
+bool is_temp_name(const std::string& name) {
+  const std::size_t at = name.rfind(".tmp.");
+  if (at == std::string::npos || at == 0 || at + 5 == name.size()) return false;
+  for (std::size_t i = at + 5; i < name.size(); ++i)
+    if (name[i] < '0' || name[i] > '9') return false;
+  return true;
+}
+
+}  // namespace
+
+AtomicFile::AtomicFile(fs::path path)
+    : path_(std::move(path)), tmp_(path_.string() + ".tmp." + std::to_string(::getpid())) {
+  if (fs::is_directory(path_)) fail(path_, "write", EISDIR);
+  fd_ = ::open(tmp_.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
+  if (fd_ < 0) fail(tmp_, "create", errno);
+}
+
+AtomicFile::~AtomicFile() {
+  if (fd_ < 0) return;
+  ::close(fd_);
+  ::unlink(tmp_.c_str());
+}
+
+void AtomicFile::write(std::string_view bytes) {
+  if (fd_ < 0) throw std::logic_error("AtomicFile::write after commit: " + path_.string());
+  buffer_.append(bytes);
+  if (buffer_.size() >= (std::size_t{1} << 20)) flush();
+}
+
+void AtomicFile::flush() {
+  try {
+    write_all(fd_, buffer_, tmp_);
+  } catch (...) {
+    ::close(fd_);
+    fd_ = -1;
+    ::unlink(tmp_.c_str());
+    throw;
+  }
+  buffer_.clear();
+}
+
+void AtomicFile::commit() {
+  if (fd_ < 0) throw std::logic_error("AtomicFile::commit twice: " + path_.string());
+  flush();
+  const int fd = fd_;
+  fd_ = -1;
+  try {
+    sync_and_close(fd, tmp_);
+    if (::rename(tmp_.c_str(), path_.c_str()) != 0) fail(path_, "rename " + tmp_.string() + " over", errno);
+  } catch (...) {
+    ::unlink(tmp_.c_str());
+    throw;
+  }
+  sync_folder(path_);
+}
+
+void write_file_atomic(const fs::path& path, std::string_view bytes) {
+  AtomicFile file(path);
+  file.write(bytes);
+  file.commit();
+}
+
+void append_file(const fs::path& path, std::string_view bytes) {
+  const int fd = ::open(path.c_str(), O_WRONLY | O_APPEND | O_CLOEXEC);
+  if (fd < 0) fail(path, "append to", errno);
+  try {
+    write_all(fd, bytes, path);
+  } catch (...) {
+    ::close(fd);
+    throw;
+  }
+  sync_and_close(fd, path);
+}
+
+std::string read_file(const fs::path& path) {
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  if (fd < 0) fail(path, "read", errno);
+  struct stat st {};
+  const int err = ::fstat(fd, &st) != 0 ? errno : S_ISDIR(st.st_mode) ? EISDIR : S_ISREG(st.st_mode) ? 0 : EINVAL;
+  if (err != 0) {
+    ::close(fd);
+    fail(path, "read", err);
+  }
+  std::string bytes;
+  char chunk[1 << 16];
+  for (;;) {
+    const ssize_t n = ::read(fd, chunk, sizeof(chunk));
+    if (n < 0 && errno == EINTR) continue;
+    if (n < 0) {
+      const int read_err = errno;
+      ::close(fd);
+      fail(path, "read", read_err);
+    }
+    if (n == 0) break;
+    bytes.append(chunk, static_cast<std::size_t>(n));
+  }
+  ::close(fd);
+  return bytes;
+}
+
+std::size_t remove_stale_temps(const fs::path& dir) {
+  std::size_t removed = 0;
+  std::error_code ec;
+  for (const fs::directory_entry& e : fs::directory_iterator(dir, ec)) {
+    if (!e.is_regular_file() || !is_temp_name(e.path().filename().string())) continue;
+    if (fs::remove(e.path(), ec)) ++removed;
+  }
+  return removed;
+}
+
+DirLock::DirLock(const fs::path& dir, std::string_view what) : dir_(dir) {
+  const fs::path file = dir / ".lock";
+  fd_ = ::open(file.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (fd_ < 0) fail(file, "open the lock file", errno);
+  if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
+    const int err = errno;
+    std::string holder(256, '\0');
+    const ssize_t n = ::pread(fd_, holder.data(), holder.size(), 0);
+    holder.resize(n > 0 ? static_cast<std::size_t>(n) : 0);
+    while (!holder.empty() && (holder.back() == '\n' || holder.back() == '\0')) holder.pop_back();
+    ::close(fd_);
+    fd_ = -1;
+    if (err != EWOULDBLOCK) fail(file, "lock", err);
+    throw std::runtime_error(dir.string() + " is in use by " +
+                             (holder.empty() ? std::string("another process") : holder) +
+                             "; wait for it to finish or stop it first");
+  }
+  const std::string me = "pid " + std::to_string(::getpid()) + " (" + std::string(what) + ")\n";
+  if (::ftruncate(fd_, 0) != 0 || ::pwrite(fd_, me.data(), me.size(), 0) != static_cast<ssize_t>(me.size())) {
+    const int err = errno;
+    ::close(fd_);
+    fd_ = -1;
+    fail(file, "write", err);
+  }
+}
+
+std::string command_line() {
+  std::string words;
+  try {
+    words = read_file("/proc/self/cmdline");
+  } catch (const std::runtime_error&) {
+    return "?";
+  }
+  while (!words.empty() && words.back() == '\0') words.pop_back();
+  for (char& ch : words)
+    if (ch == '\0' || ch == '\n') ch = ' ';
+  return words.size() > 200 ? words.substr(0, 197) + "..." : words;
+}
+
+DirLock::~DirLock() {
+  if (fd_ >= 0) ::close(fd_);
+}
+
+}  // namespace mas::io

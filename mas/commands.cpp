@@ -1,0 +1,448 @@
+#include "mas/commands.hpp"
+
+#include "batch_env/toyhop.hpp"
+#include "io/files.hpp"
+#include "io/text_file.hpp"
+#include "mas/config.hpp"
+#include "mas/map_commands.hpp"
+#include "mas/run_dir.hpp"
+#include "mas/stop_signal.hpp"
+#include "mas/trainer.hpp"
+#include "simd/random.hpp"
+
+#include <fmt/core.h>
+#include <fmt/ranges.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <tbb/task_arena.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cerrno>
+#include <chrono>
+#include <cmath>
+#include <csignal>
+#include <cstdlib>
+#include <cstring>
+#include <iterator>
+#include <memory>
+#include <mutex>
+#include <numbers>
+#include <stdexcept>
+#include <thread>
+
+extern char** environ;
+
+namespace mas {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+// A progress bar with steps/s and ETA on a terminal; a plain line every 10 % otherwise.
+class Progress {
+ public:
+  explicit Progress(uint64_t start) : tty_(::isatty(STDERR_FILENO)), start_steps_(start) {}
+  void update(uint64_t steps, uint64_t total) {
+    const double elapsed = std::chrono::duration<double>(Clock::now() - start_).count();
+    const double rate = double(steps - start_steps_) / std::max(elapsed, 1e-9);
+    const double eta = double(total - steps) / std::max(rate, 1e-9);
+    const double frac = double(steps) / double(total);
+    if (tty_) {
+      if (elapsed - last_ < 0.2 && steps < total) return;
+      last_ = elapsed;
+      const int width = 30, fill = static_cast<int>(frac * width);
+      fmt::print(stderr, "\r[{}{}] {:5.1f}%  {}/{} steps  {:.0f} steps/s  ETA {:.0f} s ",
+                 std::string(fill, '#'), std::string(width - fill, ' '), 100 * frac, steps, total,
+                 rate, eta);
+      if (steps >= total) fmt::print(stderr, "\n");
+    } else {
+      const int decile = static_cast<int>(frac * 10);
+      if (decile <= last_decile_) return;
+      last_decile_ = decile;
+      fmt::print(stderr, "progress: {}/{} steps ({:.0f}%), {:.0f} steps/s, ETA {:.0f} s\n", steps,
+                 total, 100 * frac, rate, eta);
+    }
+  }
+
+ private:
+  using Clock = std::chrono::steady_clock;
+  bool tty_;
+  uint64_t start_steps_;
+  Clock::time_point start_ = Clock::now();
+  double last_ = -1;
+  int last_decile_ = -1;
+};
+
+void print_eval(const std::vector<EvalRow>& rows) {
+  for (const EvalRow& r : rows)
+    fmt::print("eval  steps {:>9}  alpha {:<6} regular {:>9.4f}  stochastic {:>9.4f}  entropic {:>9.3f}  "
+               "{}train alpha {:.4f}  {:.0f} steps/s  {:.0f} updates/s\n",
+               r.env_steps, r.alpha_eval, r.regular_return, r.stochastic_return, r.entropic_value,
+               std::isnan(r.success_rate) ? std::string() : fmt::format("success {:.2f}  ", r.success_rate),
+               r.train_alpha, r.env_steps_per_s, r.updates_per_s);
+}
+
+std::string signal_name(int signal_number) {
+  return signal_number == SIGINT ? "SIGINT" : signal_number == SIGTERM ? "SIGTERM" : fmt::format("signal {}", signal_number);
+}
+
+enum class TrainEnd { kTrained, kAlreadyComplete, kStopped };
+
+TrainEnd train_run(const TrainArgs& a, Verbosity verbosity) {
+  const bool resuming = !a.resume.empty();
+  if (resuming && (!a.config_file.empty() || !a.sets.empty()))
+    throw std::invalid_argument("--resume continues a run with its own config.toml; drop --config and --set");
+  if (!resuming && (a.config_file.empty() || a.out.empty()))
+    throw std::invalid_argument("train needs --config FILE and --out DIR (or --resume DIR)");
+  const bool quiet = verbosity == Verbosity::kQuiet;
+  std::unique_ptr<RunDirectory> run;
+  std::unique_ptr<Trainer> trainer;
+  if (resuming) {
+    run = std::make_unique<RunDirectory>(RunDirectory::open(a.resume, Access::kOwner));
+    trainer = std::make_unique<Trainer>(run->config());
+    if (run->has_checkpoint()) {
+      run->restore(*trainer);
+      if (trainer->done()) {
+        if (!quiet)
+          fmt::print("{} is complete ({} steps, {} updates); nothing to do\n", a.resume.string(),
+                     trainer->env_steps(), trainer->updates());
+        return TrainEnd::kAlreadyComplete;
+      }
+      if (!quiet)
+        fmt::print("resumed {} at {} steps, {} updates\n", a.resume.string(), trainer->env_steps(),
+                   trainer->updates());
+    } else {
+      run->start_over(*trainer);
+      if (!quiet) fmt::print("{} stopped before its first checkpoint; training it from step 0\n", a.resume.string());
+    }
+  } else {
+    const TrainConfig config = load_config(a.config_file, a.sets);
+    // The environments and buffers exist before the run folder does: a failure here (a
+    // missing model file, too little memory) leaves nothing behind.
+    trainer = std::make_unique<Trainer>(config);
+    run = std::make_unique<RunDirectory>(RunDirectory::create(a.out, config));
+  }
+  const SacConfig& sac = trainer->config().sac;
+  if (!quiet)
+    fmt::print("training {} -> {}\n",
+               sac.mode == AlphaMode::kSampled  ? "MAS, alpha ~ " + format_alpha_dist(sac.alpha)
+               : sac.mode == AlphaMode::kLearned ? fmt::format("SACV1, initial alpha {}, target entropy {}", sac.alpha.a, sac.target_entropy())
+                                                 : fmt::format("SACV0, alpha {}", sac.alpha.a),
+               run->path().string());
+  Progress progress(trainer->env_steps());
+  const bool tty = ::isatty(STDERR_FILENO) && !quiet;
+  std::vector<EvalRow> last;
+  const Trainer::RunEnd end = trainer->run(
+      {[&](const std::vector<EvalRow>& rows) {
+         run->append_metrics(rows);
+         // The summary before the checkpoint: a checkpoint of a finished run implies one.
+         if (trainer->done()) run->write_summary(*trainer, rows);
+         run->save(*trainer);
+         last = rows;
+         if (!tty && !quiet) print_eval(rows);
+       },
+       [&](uint64_t steps, uint64_t total) {
+         if (!quiet) progress.update(steps, total);
+       },
+       [] { return stop_requested() != 0; }});
+  if (end == Trainer::RunEnd::kStopped) {
+    run->save(*trainer);
+    fmt::print(stderr, "\n{}: stopped by {} at {} of {} steps; checkpoint written. Continue with: mas train --resume {}\n",
+               run->path().string(), signal_name(stop_requested()), trainer->env_steps(),
+               trainer->config().total_steps, run->path().string());
+    return TrainEnd::kStopped;
+  }
+  if (tty && !quiet) print_eval(last);
+  return TrainEnd::kTrained;
+}
+
+// Every file at most two folders below dir named metrics.csv: the runs a plot can draw.
+bool holds_a_run(const fs::path& dir) {
+  if (fs::exists(dir / "metrics.csv")) return true;
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(dir, ec); it != fs::recursive_directory_iterator(); it.increment(ec)) {
+    if (ec) break;
+    if (it.depth() >= 2) it.disable_recursion_pending();
+    if (it->path().filename() == "metrics.csv") return true;
+  }
+  return false;
+}
+
+}  // namespace
+
+int train(const TrainArgs& args, Verbosity verbosity) {
+  return train_run(args, verbosity) == TrainEnd::kStopped ? 128 + stop_requested() : 0;
+}
+
+std::vector<float> parse_alpha_list(const std::string& text) {
+  std::vector<float> alphas;
+  for (std::size_t begin = 0;;) {
+    const std::size_t end = std::min(text.find(',', begin), text.size());
+    std::string item = text.substr(begin, end - begin);
+    item.erase(0, item.find_first_not_of(" \t"));
+    item.erase(item.find_last_not_of(" \t") + 1);
+    if (item.empty())
+      throw std::invalid_argument(fmt::format("--alpha \"{}\": item {} is empty", text, alphas.size() + 1));
+    char* stop = nullptr;
+    errno = 0;
+    const double v = std::strtod(item.c_str(), &stop);
+    if (stop != item.c_str() + item.size())
+      throw std::invalid_argument(fmt::format("--alpha \"{}\": \"{}\" is not a number", text, item));
+    if (!std::isfinite(v) || errno == ERANGE || v < 0.0 || v > 1e6)
+      throw std::invalid_argument(fmt::format("--alpha \"{}\": {} is not an alpha in [0, 1e6]", text, item));
+    alphas.push_back(static_cast<float>(v));
+    if (end == text.size()) break;
+    begin = end + 1;
+  }
+  return alphas;
+}
+
+int eval(const EvalArgs& a) {
+  const RunDirectory run = RunDirectory::open(a.run, Access::kReader);
+  if (!run.has_checkpoint()) throw std::invalid_argument(a.run.string() + " has no checkpoint.bin to evaluate");
+  Trainer trainer(run.config());
+  run.load(trainer);
+  if (!a.alphas.empty() && run.config().sac.mode != AlphaMode::kSampled)
+    fmt::print(stderr, "mas eval: {} acts at its own alpha ({}); --alpha is ignored\n",
+               run.config().sac.mode == AlphaMode::kLearned ? "SACV1" : "SACV0",
+               trainer.learner().current_alpha());
+  std::unique_ptr<io::TextFile> traj;
+  if (!a.trajectories.empty()) {
+    traj = std::make_unique<io::TextFile>(a.trajectories);
+    traj->print("alpha,policy,episode,t,obs...\n");
+  }
+  Trainer::EvalObserver observe;
+  if (traj)
+    observe = [&](float alpha, bool deterministic, std::size_t t, simd::ConstMatView obs) {
+      for (std::size_t i = 0; i < obs.cols; ++i) {
+        traj->print("{},{},{},{}", alpha, deterministic ? "deterministic" : "stochastic", i, t);
+        for (std::size_t r = 0; r < obs.rows; ++r) traj->print(",{}", obs(r, i));
+        traj->print("\n");
+      }
+    };
+  const std::vector<EvalRow> rows = trainer.evaluate(a.alphas, observe);
+  if (traj) traj->commit();
+  const std::vector<std::string>& metrics = trainer.env_spec().episode_metrics;
+  auto cell = [](double v, int digits) {
+    return std::isnan(v) ? std::string() : fmt::format("{:.{}g}", v, digits);
+  };
+  if (!a.csv.empty()) {
+    io::TextFile csv(a.csv);
+    csv.print("alpha,regular_return,stochastic_return,entropic_value,success_rate");
+    for (const std::string& m : metrics) csv.print(",{}", m);
+    csv.print("\n");
+    for (const EvalRow& r : rows) {
+      csv.print("{},{:.9g},{:.9g},{:.9g},{}", r.alpha_eval, r.regular_return, r.stochastic_return,
+                r.entropic_value, cell(r.success_rate, 6));
+      for (double v : r.env_metrics) csv.print(",{}", cell(v, 9));
+      csv.print("\n");
+    }
+    csv.commit();
+  }
+  fmt::print("{} at {} steps ({} episodes per alpha):\n", a.run.string(), trainer.env_steps(),
+             run.config().eval_episodes);
+  const bool has_success = !rows.empty() && !std::isnan(rows.front().success_rate);
+  fmt::print("{:>10} {:>15} {:>18} {:>15}{}", "alpha", "regular_return", "stochastic_return",
+             "entropic_value", has_success ? "    success_rate" : "");
+  for (const std::string& m : metrics) fmt::print(" {:>15}", m);
+  fmt::print("\n");
+  for (const EvalRow& r : rows) {
+    fmt::print("{:>10.4g} {:>15.4f} {:>18.4f} {:>15.3f}{}", r.alpha_eval, r.regular_return,
+               r.stochastic_return, r.entropic_value,
+               has_success ? fmt::format(" {:>15.3f}", r.success_rate) : std::string());
+    for (std::size_t m = 0; m < r.env_metrics.size() && m < metrics.size(); ++m)
+      fmt::print(" {:>{}.4g}", r.env_metrics[m], std::max<std::size_t>(15, metrics[m].size()));
+    fmt::print("\n");
+  }
+  return 0;
+}
+
+// With jobs > 1, that many runs train at once, each on its own thread in a TBB arena of
+// threads / jobs workers (results do not depend on it).
+int sweep(const SweepArgs& a) {
+  if (!fs::is_directory(a.config_dir))
+    throw std::invalid_argument("sweep --config takes a folder of variant configs, got " + a.config_dir.string());
+  if (a.seeds < 1 || a.jobs < 1)
+    throw std::invalid_argument(fmt::format("sweep: --seeds ({}) and --jobs ({}) must be >= 1", a.seeds, a.jobs));
+  std::vector<std::string> variants = a.variants;
+  if (variants.empty()) {
+    for (const auto& e : fs::directory_iterator(a.config_dir))
+      if (e.path().extension() == ".toml") variants.push_back(e.path().stem().string());
+    std::sort(variants.begin(), variants.end());
+    if (variants.empty()) throw std::invalid_argument("sweep: " + a.config_dir.string() + " holds no .toml configs");
+  }
+  struct Run {
+    std::string variant;
+    int seed;
+    fs::path dir;
+    std::vector<std::string> sets;
+  };
+  std::vector<Run> runs;
+  for (const std::string& v : variants) {
+    const fs::path file = a.config_dir / (v + ".toml");
+    if (!fs::exists(file)) throw std::invalid_argument("sweep: no variant config " + file.string());
+    for (int seed = 1; seed <= a.seeds; ++seed) {
+      std::vector<std::string> sets = a.sets;
+      sets.push_back(fmt::format("run.seed={}", seed));
+      runs.push_back({v, seed, a.out / v / fmt::format("seed{}", seed), sets});
+    }
+  }
+  fs::create_directories(a.out);
+  const io::DirLock lock(a.out, io::command_line());
+  // Everything is checked before the first run starts: every config, and that every run
+  // already there was trained with what the configs and --set give now.
+  for (const Run& r : runs) {
+    const TrainConfig wanted = load_config(a.config_dir / (r.variant + ".toml"), r.sets);
+    const fs::path existing = r.dir / "config.toml";
+    if (!fs::exists(existing)) continue;
+    const TrainConfig had = parse_config(io::read_file(existing), {}, existing.string());
+    const std::vector<std::string> diff = config_differences(had, wanted);
+    if (!diff.empty())
+      throw std::invalid_argument(fmt::format(
+          "sweep: {} was trained with another config ({}); rerun with the settings it had, or "
+          "choose another --out",
+          r.dir.string(), fmt::join(diff, "; ")));
+  }
+  const auto start = std::chrono::steady_clock::now();
+  std::atomic<std::size_t> next{0};
+  std::mutex print;
+  std::exception_ptr failure;
+  bool stopped = false;
+  auto train_one = [&](const Run& r, std::size_t k) {
+    {
+      std::lock_guard guard(print);
+      fmt::print("[{}/{}] {} seed {}\n", k + 1, runs.size(), r.variant, r.seed);
+    }
+    TrainArgs args;
+    if (fs::exists(r.dir / "config.toml")) {
+      args.resume = r.dir;
+    } else {
+      args.config_file = a.config_dir / (r.variant + ".toml");
+      args.sets = r.sets;
+      args.out = r.dir;
+    }
+    const TrainEnd end = train_run(args, Verbosity::kQuiet);
+    std::lock_guard guard(print);
+    const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    if (end == TrainEnd::kStopped) {
+      stopped = true;
+      fmt::print("  {} seed {} stopped; checkpoint written\n", r.variant, r.seed);
+    } else {
+      fmt::print("  {} seed {} {}; sweep: {:.0f} s elapsed\n", r.variant, r.seed,
+                 end == TrainEnd::kAlreadyComplete ? "already complete" : "done", elapsed);
+    }
+  };
+  const std::size_t cores = a.threads > 0 ? a.threads : std::max(1u, std::thread::hardware_concurrency());
+  const int per_job = static_cast<int>(std::max<std::size_t>(1, cores / static_cast<std::size_t>(a.jobs)));
+  auto worker = [&] {
+    tbb::task_arena arena(per_job);
+    for (std::size_t k = next++; k < runs.size() && stop_requested() == 0; k = next++) {
+      try {
+        arena.execute([&] { train_one(runs[k], k); });
+      } catch (...) {
+        std::lock_guard guard(print);
+        if (!failure) failure = std::current_exception();
+        next = runs.size();  // hand out no more runs; the others finish theirs
+      }
+    }
+  };
+  std::vector<std::thread> workers;
+  for (int j = 1; j < a.jobs; ++j) workers.emplace_back(worker);
+  worker();
+  for (std::thread& t : workers) t.join();
+  if (failure) std::rethrow_exception(failure);
+  if (stopped || stop_requested() != 0) {
+    fmt::print(stderr, "sweep stopped by {}; rerun the same command to continue\n", signal_name(stop_requested()));
+    return 128 + stop_requested();
+  }
+  return 0;
+}
+
+int run_program(const std::string& program, const std::vector<std::string>& args) {
+  std::vector<std::string> words = {program};
+  words.insert(words.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (std::string& w : words) argv.push_back(w.data());
+  argv.push_back(nullptr);
+  pid_t pid = 0;
+  const int rc = ::posix_spawn(&pid, program.c_str(), nullptr, nullptr, argv.data(), environ);
+  if (rc != 0) throw std::runtime_error(fmt::format("cannot run {}: {}", program, std::strerror(rc)));
+  int status = 0;
+  while (::waitpid(pid, &status, 0) < 0)
+    if (errno != EINTR) throw std::runtime_error(fmt::format("waiting for {}: {}", program, std::strerror(errno)));
+  return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+}
+
+fs::path find_plot_script(const fs::path& executable) {
+  std::error_code ec;
+  fs::path self = fs::canonical(executable, ec);
+  if (ec) self = executable;
+  for (fs::path p = self.parent_path(); !p.empty() && p != p.root_path(); p = p.parent_path())
+    if (fs::exists(p / "scripts" / "plot.py")) return p / "scripts" / "plot.py";
+  const fs::path source = fs::path(MAS_SOURCE_DIR) / "scripts" / "plot.py";
+  if (fs::exists(source)) return source;
+  throw std::runtime_error(fmt::format("cannot find scripts/plot.py above {} nor in the source tree {}",
+                                       self.string(), MAS_SOURCE_DIR));
+}
+
+int plot(const fs::path& dir) {
+  if (!fs::is_directory(dir)) throw std::invalid_argument(fmt::format("plot: {} is not a folder", dir.string()));
+  if (!holds_a_run(dir))
+    throw std::invalid_argument(fmt::format("plot: {} holds no run (no metrics.csv in it or two levels below)", dir.string()));
+  return run_program("/usr/bin/python3", {find_plot_script().string(), dir.string()}) == 0 ? 0 : 1;
+}
+
+int draw_map(const std::string& map, const fs::path& out) {
+  const fs::path png = export_map(map, out);
+  return run_program("/usr/bin/python3", {find_plot_script().string(), "map", out.string(), png.stem().string()}) == 0 ? 0 : 1;
+}
+
+// Every agent hops at full length with its heading perturbed by N(0, heading_noise^2)
+// radians: a scripted stand-in for a stochastic policy.
+int demo(const DemoArgs& opt) {
+  if (!(opt.heading_noise >= 0.0f && opt.heading_noise <= 10.0f))
+    throw std::invalid_argument(fmt::format("demo: --heading-noise must be in [0, 10] rad, got {}", opt.heading_noise));
+  env::ToyHopConfig config;
+  config.num_agents = opt.agents;
+  env::ToyHop toyhop(config);
+  env::StepOutput out(toyhop.spec(), opt.agents);
+  simd::Arena arena;
+  simd::MatView actions = arena.alloc<float>(2, opt.agents);
+  std::fill(actions.row(1), actions.row(1) + actions.ld, 1.0f);
+
+  const std::size_t steps = opt.episodes * config.episode_steps;
+  double step_seconds = 0.0, return_sum = 0.0;
+  std::size_t episodes_done = 0;
+  const simd::Rng rng{opt.seed};
+  toyhop.reset(opt.seed, out);
+  for (std::size_t t = 0; t < steps; ++t) {
+    simd::MatView heading{actions.row(0), 1, opt.agents, actions.ld};
+    simd::fill_normal(rng, {1, static_cast<uint32_t>(t)}, heading);
+    const float to_action = opt.heading_noise / std::numbers::pi_v<float>;
+    for (std::size_t i = 0; i < opt.agents; ++i) heading(0, i) *= to_action;
+
+    const auto start = std::chrono::steady_clock::now();
+    toyhop.step(actions, out);
+    step_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+
+    for (std::size_t i = 0; i < opt.agents; ++i)
+      if (out.truncated(0, i) != 0.0f || out.terminated(0, i) != 0.0f) {
+        return_sum += out.episode_return(0, i);
+        ++episodes_done;
+      }
+  }
+  const double agent_steps = static_cast<double>(steps) * static_cast<double>(opt.agents);
+  fmt::print("ToyHop demo: {} agents x {} steps ({} episodes of {} steps), seed {}\n", opt.agents,
+             steps, episodes_done, config.episode_steps, opt.seed);
+  fmt::print("policy: full hops, heading noise N(0, {:.3f}^2) rad\n", opt.heading_noise);
+  fmt::print("throughput: {:.1f}M agent-steps/s (env.step only, {:.3f} s)\n",
+             agent_steps / step_seconds / 1e6, step_seconds);
+  fmt::print("mean return: {:.4f} (optimal {:.4f}); faults: {}\n",
+             return_sum / static_cast<double>(episodes_done), config.optimal_return(),
+             toyhop.fault_count());
+  return 0;
+}
+
+}  // namespace mas

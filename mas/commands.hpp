@@ -1,0 +1,78 @@
+#pragma once
+// The work behind the `mas` command line (mas/main.cpp parses the options and calls these):
+//   train   a new run (--config, --set, --out) or a stopped one continued (--resume)
+//   eval    a run's checkpoint at chosen alphas, read-only
+//   sweep   variants x seeds, each a run directory, two or more at a time
+//   plot    scripts/plot.py on a run or sweep folder
+//   demo    a ToyHop batch under a scripted policy
+//
+// Bad input throws std::invalid_argument, failed I/O std::runtime_error, each naming the
+// value or file at fault, and neither leaves a run half-changed. While a StopSignals object
+// lives (mas/stop_signal.hpp), Ctrl-C or SIGTERM makes train and sweep checkpoint what runs
+// and return 128 + the signal.
+
+#include <cstddef>
+#include <cstdint>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+namespace mas {
+
+enum class Verbosity { kNormal, kQuiet };  // kQuiet: no progress and no evaluation lines
+
+struct TrainArgs {
+  std::filesystem::path config_file;  // a new run: its config, with the overrides
+  std::vector<std::string> sets;
+  std::filesystem::path out;
+  std::filesystem::path resume;  // or the run to continue
+};
+// 0 when the run is complete (also when it already was: then nothing is written), 128 + the
+// signal when stopped by one.
+int train(const TrainArgs& args, Verbosity verbosity = Verbosity::kNormal);
+
+struct EvalArgs {
+  std::filesystem::path run;
+  std::vector<float> alphas;       // none: the run's own
+  std::filesystem::path csv;       // optional: the table as CSV
+  std::filesystem::path trajectories;  // optional: every observation of every episode
+};
+int eval(const EvalArgs& args);
+
+struct SweepArgs {
+  std::filesystem::path config_dir;  // <variant>.toml files
+  std::vector<std::string> variants;  // none: every .toml of config_dir
+  int seeds = 1;
+  std::vector<std::string> sets;
+  std::filesystem::path out;
+  int jobs = 1;
+  std::size_t threads = 0;  // split between the jobs (0: every core)
+};
+// Finished runs are kept, stopped ones resumed. Refuses, before any run starts, a run folder
+// whose config.toml differs from what the configs and sets give now, naming the keys.
+int sweep(const SweepArgs& args);
+
+int plot(const std::filesystem::path& dir);
+int draw_map(const std::string& map, const std::filesystem::path& out);
+
+struct DemoArgs {
+  std::size_t agents = 4096;
+  std::size_t episodes = 200;
+  float heading_noise = 0.15f;
+  uint64_t seed = 1;
+};
+int demo(const DemoArgs& args);
+
+// "0,0.1,1" -> {0, 0.1, 1}. Throws std::invalid_argument naming an empty item, a word that
+// is not a number, or one that is negative or not finite.
+std::vector<float> parse_alpha_list(const std::string& text);
+
+// Runs program with args (no shell: nothing in them is interpreted) and waits; returns its
+// exit status, or 128 + the signal that ended it.
+int run_program(const std::string& program, const std::vector<std::string>& args);
+
+// scripts/plot.py: in a folder above the executable, else in the source tree the binary was
+// built from. Throws naming both places if neither has it.
+std::filesystem::path find_plot_script(const std::filesystem::path& executable = "/proc/self/exe");
+
+}  // namespace mas

@@ -1,0 +1,330 @@
+// The run lifecycle behind the `mas` command: what train, sweep, eval and plot promise about
+// the files of a run when they are run twice, at once, on the wrong input or stopped.
+
+#include "mas/commands.hpp"
+
+#include "io/files.hpp"
+#include "mas/config.hpp"
+#include "mas/run_dir.hpp"
+#include "mas/stop_signal.hpp"
+#include "tests/support/files.hpp"
+
+#include <doctest/doctest.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <csignal>
+#include <filesystem>
+#include <fstream>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+using namespace mas;
+namespace fs = std::filesystem;
+
+namespace {
+
+// A ToyHop MAS run of 8 agents, 800 transitions and 2 evaluations: about 0.1 s.
+const char* kTinyRun = R"toml(
+[run]
+num_agents = 8
+total_steps = 800
+warmup_steps = 200
+eval_every = 400
+eval_episodes = 8
+replay_capacity = 2000
+eval_alphas = [0.0, 0.5]
+[sac]
+algo = "mas"
+alpha_dist = "unif(0, 2)"
+hidden = [16, 16]
+batch = 32
+)toml";
+
+// A folder with the tiny run's config as tiny.toml (a sweep's variant folder too).
+struct Workspace {
+  test::TempDir dir;
+  fs::path config;
+  explicit Workspace(const std::string& name) : dir(name), config(dir.path / "configs" / "tiny.toml") {
+    fs::create_directories(config.parent_path());
+    io::write_file_atomic(config, kTinyRun);
+  }
+  TrainArgs new_run(const fs::path& out, std::vector<std::string> sets = {}) const {
+    TrainArgs a;
+    a.config_file = config;
+    a.sets = std::move(sets);
+    a.out = out;
+    return a;
+  }
+};
+
+TrainArgs resume(const fs::path& dir) {
+  TrainArgs a;
+  a.resume = dir;
+  return a;
+}
+
+// Every file of a folder (but .lock) with its bytes.
+std::vector<std::pair<std::string, std::string>> snapshot(const fs::path& dir) {
+  std::vector<std::pair<std::string, std::string>> files;
+  for (const auto& e : fs::recursive_directory_iterator(dir))
+    if (e.is_regular_file() && e.path().filename() != ".lock")
+      files.emplace_back(fs::relative(e.path(), dir).string(), test::read_text(e.path()));
+  std::sort(files.begin(), files.end());
+  return files;
+}
+
+}  // namespace
+
+TEST_CASE("a finished run resumed again is left exactly as it was") {
+  Workspace ws("mas_cmd_finished");
+  const fs::path run = ws.dir.path / "run";
+  REQUIRE(train(ws.new_run(run), Verbosity::kQuiet) == 0);
+  const auto before = snapshot(run);
+  CHECK(test::read_text(run / "summary.json").find("\"regular_return\"") != std::string::npos);
+  CHECK(train(resume(run), Verbosity::kQuiet) == 0);
+  CHECK(snapshot(run) == before);
+}
+
+TEST_CASE("a run folder has one owner; a second process or command is told who holds it") {
+  Workspace ws("mas_cmd_lock");
+  const fs::path run = ws.dir.path / "run";
+  REQUIRE(train(ws.new_run(run), Verbosity::kQuiet) == 0);
+  const auto before = snapshot(run);
+  {
+    const io::DirLock other(run, "another mas train");
+    CHECK_THROWS_WITH_AS(train(resume(run), Verbosity::kQuiet), doctest::Contains("in use by pid"),
+                         std::runtime_error);
+    CHECK_THROWS_WITH_AS(train(ws.new_run(run), Verbosity::kQuiet), doctest::Contains("another mas train"),
+                         std::runtime_error);
+  }
+  CHECK(snapshot(run) == before);
+
+  // Two processes creating the same new run: one trains it, the other is refused.
+  const fs::path fresh = ws.dir.path / "fresh";
+  const pid_t child = ::fork();
+  if (child == 0) {
+    int status = 3;
+    try {
+      status = train(ws.new_run(fresh), Verbosity::kQuiet);
+    } catch (const std::exception&) {
+      status = 1;
+    }
+    ::_exit(status);
+  }
+  int mine = 3;
+  try {
+    mine = train(ws.new_run(fresh), Verbosity::kQuiet);
+  } catch (const std::exception&) {
+    mine = 1;
+  }
+  int status = 0;
+  REQUIRE(::waitpid(child, &status, 0) == child);
+  REQUIRE(WIFEXITED(status));
+  CHECK(((mine == 0) != (WEXITSTATUS(status) == 0)));
+  CHECK(((mine == 1) != (WEXITSTATUS(status) == 1)));
+  const std::string metrics = test::read_text(fresh / "metrics.csv");
+  CHECK(std::count(metrics.begin(), metrics.end(), '\n') == 1 + 2 * 2);
+}
+
+TEST_CASE("a sweep folder has one owner") {
+  Workspace ws("mas_cmd_sweep_lock");
+  SweepArgs s;
+  s.config_dir = ws.config.parent_path();
+  s.out = ws.dir.path / "sweep";
+  fs::create_directories(s.out);
+  const io::DirLock other(s.out, "the first sweep");
+  CHECK_THROWS_WITH_AS(sweep(s), doctest::Contains("the first sweep"), std::runtime_error);
+  CHECK(!fs::exists(s.out / "tiny"));
+}
+
+TEST_CASE("--out refuses a folder of other files and leaves them alone") {
+  Workspace ws("mas_cmd_foreign");
+  const fs::path mine = ws.dir.path / "mine";
+  fs::create_directories(mine);
+  io::write_file_atomic(mine / "metrics.csv", "the user's own table\n");
+  CHECK_THROWS_WITH_AS(train(ws.new_run(mine), Verbosity::kQuiet), doctest::Contains("not empty (metrics.csv)"),
+                       std::invalid_argument);
+  CHECK(test::read_text(mine / "metrics.csv") == "the user's own table\n");
+  CHECK(!fs::exists(mine / "config.toml"));
+  io::write_file_atomic(ws.dir.path / "a_file", "x");
+  CHECK_THROWS_WITH_AS(train(ws.new_run(ws.dir.path / "a_file"), Verbosity::kQuiet),
+                       doctest::Contains("is a file"), std::invalid_argument);
+}
+
+TEST_CASE("a run stopped before its first checkpoint resumes from step 0") {
+  Workspace ws("mas_cmd_dead");
+  const fs::path whole = ws.dir.path / "whole", dead = ws.dir.path / "dead";
+  REQUIRE(train(ws.new_run(whole), Verbosity::kQuiet) == 0);
+  RunDirectory::create(dead, load_config(ws.config, {}));  // config.toml and header, then a crash
+  io::append_file(dead / "metrics.csv", "800,0.1,0,torn");   // and half a row
+  CHECK_THROWS_WITH_AS(train(ws.new_run(dead), Verbosity::kQuiet), doctest::Contains("--resume"),
+                       std::invalid_argument);
+  CHECK(train(resume(dead), Verbosity::kQuiet) == 0);
+  CHECK(test::without_timing(test::read_text(dead / "metrics.csv")) ==
+        test::without_timing(test::read_text(whole / "metrics.csv")));
+}
+
+TEST_CASE("a checkpoint of another run is refused and the run is left as it was") {
+  Workspace ws("mas_cmd_foreign_ckpt");
+  const fs::path a = ws.dir.path / "a", b = ws.dir.path / "b";
+  REQUIRE(train(ws.new_run(a, {"run.total_steps=400"}), Verbosity::kQuiet) == 0);
+  REQUIRE(train(ws.new_run(b, {"run.total_steps=400", "run.seed=2"}), Verbosity::kQuiet) == 0);
+  // The same shapes, so only the run's identity tells them apart.
+  fs::copy_file(b / "checkpoint.bin", a / "checkpoint.bin", fs::copy_options::overwrite_existing);
+  const auto before = snapshot(a);
+  CHECK_THROWS_WITH_AS(train(resume(a), Verbosity::kQuiet), doctest::Contains("belongs to another run"),
+                       std::runtime_error);
+  CHECK(snapshot(a) == before);
+  EvalArgs e;
+  e.run = a;
+  CHECK_THROWS_WITH_AS(eval(e), doctest::Contains("belongs to another run"), std::runtime_error);
+}
+
+TEST_CASE("a stopped run writes a checkpoint and resumes bitwise as if never stopped") {
+  Workspace ws("mas_cmd_stop");
+  const fs::path whole = ws.dir.path / "whole", split = ws.dir.path / "split";
+  REQUIRE(train(ws.new_run(whole), Verbosity::kQuiet) == 0);
+  request_stop(SIGINT);  // as Ctrl-C: stops after the first step, between two evaluations
+  CHECK(train(ws.new_run(split), Verbosity::kQuiet) == 128 + SIGINT);
+  clear_stop_request();
+  CHECK(fs::exists(split / "checkpoint.bin"));
+  CHECK(!fs::exists(split / "summary.json"));
+  request_stop(SIGTERM);  // and once more, from 8 steps in
+  CHECK(train(resume(split), Verbosity::kQuiet) == 128 + SIGTERM);
+  clear_stop_request();
+  CHECK(train(resume(split), Verbosity::kQuiet) == 0);
+  CHECK(test::without_timing(test::read_text(split / "metrics.csv")) ==
+        test::without_timing(test::read_text(whole / "metrics.csv")));
+  CHECK(fs::exists(split / "summary.json"));
+}
+
+TEST_CASE("the first Ctrl-C asks to stop; the second ends the process at once") {
+  const pid_t child = ::fork();
+  if (child == 0) {
+    const StopSignals signals;
+    ::raise(SIGINT);
+    if (stop_requested() != SIGINT) ::_exit(1);
+    ::raise(SIGINT);
+    ::_exit(2);  // not reached
+  }
+  int status = 0;
+  REQUIRE(::waitpid(child, &status, 0) == child);
+  REQUIRE(WIFEXITED(status));
+  CHECK(WEXITSTATUS(status) == 128 + SIGINT);
+}
+
+TEST_CASE("stale temporary files of a dead writer are removed when the run is next opened") {
+  Workspace ws("mas_cmd_stale");
+  const fs::path run = ws.dir.path / "run";
+  REQUIRE(train(ws.new_run(run, {"run.total_steps=400"}), Verbosity::kQuiet) == 0);
+  io::write_file_atomic(run / "checkpoint.bin.tmp.99999", std::string(1000, 'x'));
+  train(resume(run), Verbosity::kQuiet);
+  CHECK(!fs::exists(run / "checkpoint.bin.tmp.99999"));
+}
+
+TEST_CASE("a write that fails is an error naming the file, and the run can be started again") {
+  Workspace ws("mas_cmd_full");
+  const fs::path run = ws.dir.path / "run";
+  {
+    rlimit saved{};
+    ::getrlimit(RLIMIT_FSIZE, &saved);
+    auto old = std::signal(SIGXFSZ, SIG_IGN);
+    rlimit limit = saved;
+    limit.rlim_cur = 200;  // config.toml is larger: a disk that is full
+    REQUIRE(::setrlimit(RLIMIT_FSIZE, &limit) == 0);
+    CHECK_THROWS_WITH_AS(train(ws.new_run(run), Verbosity::kQuiet), doctest::Contains("config.toml"),
+                         std::runtime_error);
+    ::setrlimit(RLIMIT_FSIZE, &saved);
+    std::signal(SIGXFSZ, old);
+  }
+  CHECK(!fs::exists(run / "config.toml"));
+  CHECK(train(ws.new_run(run), Verbosity::kQuiet) == 0);
+}
+
+TEST_CASE("a sweep rerun with other settings refuses, naming the keys, and keeps its runs") {
+  Workspace ws("mas_cmd_sweep_diff");
+  SweepArgs s;
+  s.config_dir = ws.config.parent_path();
+  s.seeds = 2;
+  s.sets = {"run.total_steps=400"};
+  s.out = ws.dir.path / "sweep";
+  s.jobs = 2;
+  REQUIRE(sweep(s) == 0);
+  const auto before = snapshot(s.out);
+  CHECK(sweep(s) == 0);  // complete: nothing changes
+  CHECK(snapshot(s.out) == before);
+  s.sets = {"run.total_steps=400", "sac.precision=\"bf16\""};
+  CHECK_THROWS_WITH_AS(sweep(s), doctest::Contains("sac.precision: \"fp32\" -> \"bf16\""),
+                       std::invalid_argument);
+  CHECK(snapshot(s.out) == before);
+}
+
+TEST_CASE("eval reads a run without changing it") {
+  Workspace ws("mas_cmd_eval");
+  const fs::path run = ws.dir.path / "run";
+  REQUIRE(train(ws.new_run(run, {"run.total_steps=400"}), Verbosity::kQuiet) == 0);
+  io::append_file(run / "metrics.csv", "a row the checkpoint has not seen\n");
+  const auto before = snapshot(run);
+  EvalArgs e;
+  e.run = run;
+  e.alphas = {0.0f, 1.0f};
+  e.csv = ws.dir.path / "eval.csv";
+  CHECK(eval(e) == 0);
+  CHECK(snapshot(run) == before);
+  const std::string csv = test::read_text(e.csv);
+  CHECK(std::count(csv.begin(), csv.end(), '\n') == 3);
+}
+
+TEST_CASE("train refuses a config that is a folder or sets nothing") {
+  Workspace ws("mas_cmd_bad_config");
+  TrainArgs a = ws.new_run(ws.dir.path / "run");
+  a.config_file = ws.config.parent_path();
+  CHECK_THROWS_WITH_AS(train(a, Verbosity::kQuiet), doctest::Contains("is a folder"), std::invalid_argument);
+  io::write_file_atomic(ws.dir.path / "empty.toml", "# nothing\n");
+  a.config_file = ws.dir.path / "empty.toml";
+  CHECK_THROWS_WITH_AS(train(a, Verbosity::kQuiet), doctest::Contains("sets no key"), std::invalid_argument);
+  a.config_file = ws.dir.path / "missing.toml";
+  CHECK_THROWS_WITH_AS(train(a, Verbosity::kQuiet), doctest::Contains("No such file"), std::invalid_argument);
+  CHECK(!fs::exists(ws.dir.path / "run"));
+}
+
+TEST_CASE("--alpha lists name the item at fault") {
+  CHECK(parse_alpha_list("0, 0.5,1") == std::vector<float>{0.0f, 0.5f, 1.0f});
+  CHECK_THROWS_WITH_AS(parse_alpha_list("0,,1"), doctest::Contains("item 2 is empty"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_alpha_list("0,"), doctest::Contains("item 2 is empty"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_alpha_list("-1,0"), doctest::Contains("-1 is not an alpha"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_alpha_list("0,nan"), doctest::Contains("nan is not an alpha"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_alpha_list("inf"), doctest::Contains("inf is not an alpha"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_alpha_list("0.1x"), doctest::Contains("\"0.1x\" is not a number"), std::invalid_argument);
+}
+
+TEST_CASE("programs run without a shell: quotes and semicolons stay inside their argument") {
+  test::TempDir dir("mas_cmd_spawn");
+  const fs::path marker = dir.path / "pwned";
+  const std::string evil = "'; touch " + marker.string() + "; echo '";
+  CHECK(run_program("/bin/echo", {evil}) == 0);
+  CHECK(!fs::exists(marker));
+  CHECK(run_program("/bin/sh", {"-c", "exit 3"}) == 3);
+  CHECK_THROWS_WITH_AS(run_program("/nonexistent/python3", {}), doctest::Contains("/nonexistent/python3"),
+                       std::runtime_error);
+}
+
+TEST_CASE("plot finds its script from a build outside the source tree and refuses an empty folder") {
+  const fs::path script = find_plot_script("/nonexistent/build/mas");
+  CHECK(script.filename() == "plot.py");
+  CHECK(fs::exists(script));
+  test::TempDir dir("mas_cmd_plot");
+  CHECK_THROWS_WITH_AS(plot(dir.path), doctest::Contains("holds no run"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(plot(dir.path / "missing"), doctest::Contains("is not a folder"), std::invalid_argument);
+}
+
+TEST_CASE("demo refuses a heading noise that is not a number in range") {
+  DemoArgs d;
+  d.agents = 16;
+  d.episodes = 1;
+  d.heading_noise = std::nanf("");
+  CHECK_THROWS_WITH_AS(demo(d), doctest::Contains("--heading-noise"), std::invalid_argument);
+}

@@ -1,0 +1,55 @@
+#pragma once
+// Files for tests: a scratch folder, a file's text, and metrics.csv without its timing columns.
+
+#include <unistd.h>
+
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+
+namespace mas::test {
+
+// A scratch folder under the system's temp directory, unique to the test process (ctest runs
+// each suite on 1 and 2 threads at once), empty at the start and removed at the end.
+struct TempDir {
+  std::filesystem::path path;
+  explicit TempDir(const std::string& name)
+      : path(std::filesystem::temp_directory_path() / (name + "_" + std::to_string(::getpid()))) {
+    std::filesystem::remove_all(path);
+    std::filesystem::create_directories(path);
+  }
+  ~TempDir() {
+    std::error_code ignored;
+    std::filesystem::remove_all(path, ignored);
+  }
+  TempDir(const TempDir&) = delete;
+  TempDir& operator=(const TempDir&) = delete;
+};
+
+inline std::string read_text(const std::filesystem::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+// metrics.csv without the timing columns (wall_s, env_steps_per_s, updates_per_s), which
+// are the only ones allowed to differ between two runs of one config.
+inline std::string without_timing(const std::string& csv) {
+  std::stringstream in(csv), out;
+  std::string line;
+  while (std::getline(in, line)) {
+    std::stringstream fields(line);
+    std::string f;
+    int col = 0;
+    while (std::getline(fields, f, ',')) {
+      if (col != 1 && col != 14 && col != 15) out << f << ',';
+      ++col;
+    }
+    out << '\n';
+  }
+  return out.str();
+}
+
+}  // namespace mas::test
