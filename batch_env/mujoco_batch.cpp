@@ -59,6 +59,8 @@ MujocoModel MujocoModel::from_file(const std::filesystem::path& path) {
 }
 
 MujocoModel MujocoModel::from_string(std::string_view xml, const std::string& name) {
+  install_mujoco_handlers();  // before any MuJoCo call: the default handler exits
+  if (xml.empty()) throw MujocoError("MuJoCo model " + name + " (from memory) is empty");
   Vfs vfs;
   if (mj_makeEmptyFileVFS(vfs.vfs.get(), name.c_str(), static_cast<int>(xml.size())) != 0)
     throw MujocoError("MuJoCo's virtual file system refused " + name);

@@ -5,6 +5,7 @@
 #include <xmmintrin.h>
 
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <string>
 
@@ -87,7 +88,19 @@ CurbScene::~CurbScene() {
   rtcReleaseDevice(device_);
 }
 
+namespace {
+
+// Embree accepts a ray only with |origin| and |direction| <= 1.8e18 (and asserts on any
+// other in Debian's build): a car whose state went NaN must not reach it.
+bool castable(float x, float y, float dx, float dy) {
+  constexpr float kLarge = 1e18f;
+  return std::fabs(x) <= kLarge && std::fabs(y) <= kLarge && std::fabs(dx) <= kLarge && std::fabs(dy) <= kLarge;
+}
+
+}  // namespace
+
 float CurbScene::cast(float x, float y, float dx, float dy, float range) const {
+  if (!castable(x, y, dx, dy)) return std::numeric_limits<float>::quiet_NaN();
   RTCIntersectContext context;
   rtcInitIntersectContext(&context);
   RTCRayHit rh;
@@ -135,16 +148,20 @@ RayPacket16::RayPacket16(const CurbScene& scene, const int* valid, const float* 
 }
 
 void RayPacket16::cast(const float* dx, const float* dy, float* dist) {
+  alignas(64) int cast[16];
   for (int k = 0; k < 16; ++k) {
     rh_.ray.dir_x[k] = dx[k];
     rh_.ray.dir_y[k] = dy[k];
     rh_.ray.tfar[k] = range_;
     rh_.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
+    cast[k] = valid_[k] == -1 && castable(rh_.ray.org_x[k], rh_.ray.org_y[k], dx[k], dy[k]) ? -1 : 0;
   }
-  rtcIntersect16(valid_, scene_, &context_, &rh_);
+  rtcIntersect16(cast, scene_, &context_, &rh_);
   for (int k = 0; k < 16; ++k)
     if (valid_[k] == -1)
-      dist[k] = rh_.hit.geomID[k] == RTC_INVALID_GEOMETRY_ID ? range_ : rh_.ray.tfar[k];
+      dist[k] = cast[k] != -1                                ? std::numeric_limits<float>::quiet_NaN()
+                : rh_.hit.geomID[k] == RTC_INVALID_GEOMETRY_ID ? range_
+                                                               : rh_.ray.tfar[k];
 }
 
 }  // namespace mas::maps

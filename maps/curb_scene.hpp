@@ -41,6 +41,7 @@ class RayPacket16 {
   RayPacket16(const CurbScene& scene, const int* valid, const float* x, const float* y,
               float range);
   // dist[k] = distance to the first curb along (dx[k], dy[k]), or range; active lanes only.
+  // A ray whose origin or direction is not finite is not cast: its dist is NaN.
   void cast(const float* dx, const float* dy, float* dist);
 
  private:
@@ -63,7 +64,8 @@ class CurbScene {
   std::size_t quads() const { return quads_; }
 
   // Distance to the first curb along the unit direction (dx, dy) from (x, y), or range if
-  // none is nearer: one rtcIntersect1. The caller holds a DenormalsZeroScope.
+  // none is nearer: one rtcIntersect1 (NaN, uncast, for a non-finite origin or direction).
+  // The caller holds a DenormalsZeroScope.
   float cast(float x, float y, float dx, float dy, float range) const;
 
   // The same for a packet of 16 rays, lane k active where valid[k] == -1: one rtcIntersect16.

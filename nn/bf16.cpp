@@ -2,6 +2,7 @@
 
 #include "nn/blocking.hpp"
 
+#include <cpuid.h>
 #include <sys/syscall.h>
 #include <unistd.h>
 
@@ -50,7 +51,11 @@ bool amx_available() {
   static const bool available = [] {
     if constexpr (!kAmxCompiled) return false;
     __builtin_cpu_init();
-    if (!bf16_available() || !__builtin_cpu_supports("amx-bf16")) return false;
+    // CPUID.(EAX=7, ECX=0):EDX bit 22 is AMX-BF16 (asked directly: clang 14's
+    // __builtin_cpu_supports does not know the feature).
+    unsigned eax = 0, ebx = 0, ecx = 0, edx = 0;
+    const bool amx_bf16 = __get_cpuid_count(7, 0, &eax, &ebx, &ecx, &edx) != 0 && ((edx >> 22) & 1u) != 0;
+    if (!bf16_available() || !amx_bf16) return false;
     // Linux keeps AMX's 8 KB of tile data out of a process's state until it asks for it
     // (arch_prctl ARCH_REQ_XCOMP_PERM for XFEATURE_XTILEDATA); the grant is process-wide.
     constexpr int kReqXcompPerm = 0x1023, kXfeatureXtiledata = 18;
@@ -422,7 +427,7 @@ void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_
 
 void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
-               std::size_t ldy, bool accumulate, Bf16Unit unit) {
+               std::size_t ldy, bool accumulate, [[maybe_unused]] Bf16Unit unit) {
   assert(bf16_available());
   assert(!accumulate || (bias == nullptr && act == Act::kIdentity));
   if (m == 0 || n == 0) return;
@@ -439,7 +444,7 @@ void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
                 y + done * ldy, ldy, accumulate);
 #else
   (void)k, (void)a, (void)lda, (void)x, (void)ldx, (void)bias, (void)act, (void)y, (void)ldy,
-      (void)accumulate, (void)unit;
+      (void)accumulate;
 #endif
 }
 

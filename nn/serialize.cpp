@@ -15,6 +15,7 @@ namespace {
 
 constexpr char kMagic[8] = {'M', 'A', 'S', 'C', 'K', 'P', 'T', '\0'};
 constexpr uint8_t kFloat32 = 1, kUint64 = 2, kFloat64 = 3;
+constexpr uint32_t kMaxNameLength = 4096;
 
 [[noreturn]] void fail(const std::string& source, const std::string& what) {
   throw std::runtime_error("checkpoint " + source + ": " + what);
@@ -103,6 +104,9 @@ void load_records_from_bytes(std::string_view bytes, const std::string& path,
   for (uint32_t i = 0; i < count; ++i) {
     uint32_t len = 0;
     take(&len, sizeof(len));
+    // Checked before the name is allocated: a file's length field is no allocation size.
+    if (len > kMaxNameLength || len > bytes.size() - sizeof(uint64_t) - pos)
+      fail(path, "record " + std::to_string(i) + " has a name of " + std::to_string(len) + " bytes");
     std::string name(len, '\0');
     take(name.data(), len);
     Payload p{};

@@ -11,7 +11,9 @@
 // diagnostic state is attached to the header's lines, so it is silenced for them alone.
 #pragma GCC diagnostic push
 #pragma GCC diagnostic ignored "-Wuninitialized"
+#ifndef __clang__  // clang has no such warning (the fuzz preset builds with clang)
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
 #include <immintrin.h>
 #include <xsimd/xsimd.hpp>
 #pragma GCC diagnostic pop

@@ -167,6 +167,8 @@ TEST_CASE("a malformed MJCF raises with MuJoCo's message") {
                        doctest::Contains("typo"), MujocoError);
   CHECK_THROWS_WITH_AS(MujocoModel::from_file("/nonexistent/model.xml"), doctest::Contains("/nonexistent/model.xml"),
                        MujocoError);
+  // MuJoCo's own error handler exits the process on an empty file (found by fuzz_mjcf).
+  CHECK_THROWS_WITH_AS(MujocoModel::from_string(""), doctest::Contains("is empty"), MujocoError);
   const MujocoModel ok = MujocoModel::from_string("<mujoco><worldbody><geom size=\"1\"/></worldbody></mujoco>");
   CHECK(ok.get()->ngeom == 1);
   // A model with the wrong shape for the task is refused by the task, naming what it needs.

@@ -369,6 +369,37 @@ TEST_CASE("cast16 equals cast for every active lane and leaves inactive lanes un
                                  << ", largest difference " << worst << " m");
 }
 
+TEST_CASE("a ray from a non-finite origin or along a non-finite direction is not cast: NaN") {
+  // Embree asserts on such rays (found by fuzz_checkpoint through a car state gone NaN).
+  const CurbScene scene(curb_segments(town("town02")));
+  const DenormalsZeroScope denormals;
+  const float nan = std::nanf(""), inf = INFINITY;
+  CHECK(std::isnan(scene.cast(nan, 0.0f, 1.0f, 0.0f, 20.0f)));
+  CHECK(std::isnan(scene.cast(0.0f, 0.0f, inf, 0.0f, 20.0f)));
+  CHECK(std::isnan(scene.cast(1e30f, 0.0f, 1.0f, 0.0f, 20.0f)));
+  alignas(64) int valid[16];
+  alignas(64) float x[16], y[16], dx[16], dy[16], got[16], alone[16];
+  for (int k = 0; k < 16; ++k) {
+    valid[k] = -1;
+    x[k] = 10.0f * float(k);
+    y[k] = 5.0f;
+    dx[k] = 1.0f;
+    dy[k] = 0.0f;
+  }
+  x[3] = nan;
+  dy[7] = -inf;
+  scene.cast16(valid, x, y, dx, dy, 20.0f, got);
+  for (int k = 0; k < 16; ++k) {
+    CAPTURE(k);
+    if (k == 3 || k == 7) {
+      CHECK(std::isnan(got[k]));
+    } else {
+      alone[k] = scene.cast(x[k], y[k], dx[k], dy[k], 20.0f);
+      CHECK(got[k] == doctest::Approx(alone[k]).epsilon(1e-5));
+    }
+  }
+}
+
 TEST_CASE("casting from several threads gives the same distances as one thread") {
   const RoadMap m = town("town01");
   const CurbScene scene(curb_segments(m));

@@ -1,5 +1,8 @@
 #include "nn/serialize.hpp"
 
+#define XXH_INLINE_ALL
+#include <xxhash.h>
+
 #include "simd/random.hpp"
 #include "tests/support/files.hpp"
 
@@ -84,6 +87,28 @@ TEST_CASE("a truncated or corrupted checkpoint is refused and loads nothing") {
     CHECK(std::equal(before.begin(), before.end(), target.mlp.params().begin()));
     CHECK(target.adam.step_count() == 3);
   }
+}
+
+TEST_CASE("a checkpoint with a valid checksum but hostile lengths or duplicate names is refused") {
+  // magic, version 1, one record whose name claims 4 GiB, then a correct checksum
+  std::string bytes("MASCKPT\0", 8);
+  auto put32 = [&](uint32_t v) { bytes.append(reinterpret_cast<const char*>(&v), 4); };
+  put32(kCheckpointVersion);
+  put32(1);
+  put32(0xFFFFFFFFu);
+  bytes += "abc";
+  const uint64_t sum = XXH64(bytes.data(), bytes.size(), 0);
+  bytes.append(reinterpret_cast<const char*>(&sum), 8);
+  Trained a(kSpec, 1);
+  CHECK_THROWS_WITH_AS(load_records_from_bytes(bytes, "hostile", a.records()),
+                       doctest::Contains("a name of 4294967295 bytes"), std::runtime_error);
+
+  test::TempDir dir("mas_serialize_twice");
+  std::vector<Record> twice = a.records();
+  twice.push_back(twice.back());
+  save_records(dir.path / "twice.bin", twice);
+  CHECK_THROWS_WITH_AS(load_records(dir.path / "twice.bin", a.records()), doctest::Contains("appears twice"),
+                       std::runtime_error);
 }
 
 TEST_CASE("a checkpoint of another network shape is refused, naming the record") {
