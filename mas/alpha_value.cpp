@@ -2,8 +2,11 @@
 
 #include "mas/rng_purpose.hpp"
 
+#include <fmt/core.h>
+
 #include <algorithm>
 #include <cmath>
+#include <stdexcept>
 
 namespace mas {
 
@@ -81,6 +84,12 @@ void AlphaValueModel::append_records(std::vector<nn::Record>& records, const std
   records.push_back({prefix + ".pair_alpha", std::span<float>(pair_alpha_.data, pair_alpha_.ld)});
   records.push_back({prefix + ".pair_return", std::span<float>(pair_return_.data, pair_return_.ld)});
   records.push_back({prefix + ".counters", std::span<uint64_t>(counters_)});
+}
+
+void AlphaValueModel::check_loaded() const {
+  if (counters_[0] > capacity_ || counters_[1] >= capacity_ || (counters_[0] < capacity_ && counters_[1] != counters_[0]))
+    throw std::runtime_error(fmt::format("V(alpha) pairs: size {} and head {} do not fit the capacity {}",
+                                         counters_[0], counters_[1], capacity_));
 }
 
 }  // namespace mas

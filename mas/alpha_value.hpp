@@ -33,6 +33,9 @@ class AlphaValueModel {
   std::vector<double> values(const std::vector<float>& alphas);
 
   void append_records(std::vector<nn::Record>& records, const std::string& prefix);
+  // After a load into those records: throws std::runtime_error unless size and head fit
+  // the capacity.
+  void check_loaded() const;
 
  private:
   nn::AlphaConditioning conditioning_;

@@ -94,14 +94,16 @@ void ReplayBuffer::sample(const simd::Rng& rng, uint32_t update, Minibatch& out)
 void ReplayBuffer::append_records(std::vector<nn::Record>& records, const std::string& prefix) {
   const std::size_t filled = size();
   const std::size_t capacity = capacity_;
-  loaded_columns_ = {~uint64_t{0}, 0};
+  loaded_columns_ = {kNotLoaded, kNotLoaded};
   auto add_rows = [&](const std::string& name, simd::MatView v, bool numbered) {
     for (std::size_t r = 0; r < v.rows; ++r) {
       float* row = v.row(r);
       records.push_back({numbered ? name + "." + std::to_string(r) : name,
                          std::span<float>(row, filled), false,
                          [this, row, capacity](uint64_t count) {
-                           loaded_columns_ = {std::min(loaded_columns_[0], count), std::max(loaded_columns_[1], count)};
+                           const bool first = loaded_columns_[0] == kNotLoaded;
+                           loaded_columns_ = {first ? count : std::min(loaded_columns_[0], count),
+                                              first ? count : std::max(loaded_columns_[1], count)};
                            return count <= capacity ? std::span<float>(row, count) : std::span<float>();
                          }});
     }
@@ -119,7 +121,7 @@ void ReplayBuffer::check_loaded() const {
   if (size > capacity_ || head >= capacity_ || (size < capacity_ && head != size))
     throw std::runtime_error(fmt::format("replay buffer: size {} and head {} do not fit its capacity {}",
                                          size, head, capacity_));
-  if (loaded_columns_[0] != size || loaded_columns_[1] != size)
+  if (loaded_columns_[0] != kNotLoaded && (loaded_columns_[0] != size || loaded_columns_[1] != size))
     throw std::runtime_error(fmt::format("replay buffer: its rows hold {} to {} transitions, its size says {}",
                                          loaded_columns_[0], loaded_columns_[1], size));
 }

@@ -70,7 +70,9 @@ class ReplayBuffer {
   simd::MatView next_obs_;    // (obs_dim x capacity)
   simd::MatView terminated_;  // (1 x capacity)
   std::array<uint64_t, 2> counters_ = {0, 0};  // size, head (next column written)
-  std::array<uint64_t, 2> loaded_columns_ = {0, 0};  // fewest, most columns of a loaded row
+  // Fewest and most columns of a row loaded since append_records (kNotLoaded: none yet).
+  static constexpr uint64_t kNotLoaded = ~uint64_t{0};
+  std::array<uint64_t, 2> loaded_columns_ = {kNotLoaded, kNotLoaded};
 };
 
 }  // namespace mas

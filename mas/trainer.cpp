@@ -281,7 +281,15 @@ std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas, const E
 }
 
 void Trainer::checkpoint_loaded() {
+  // What a loaded file decides loops and indices with is checked before it is used.
+  // Between two steps the credit of updates owed is in [0, 1).
+  if (!(sums_[kCredit] >= 0.0 && sums_[kCredit] < 1.0))
+    throw std::runtime_error(fmt::format("checkpoint: the trainer's update credit {} is outside [0, 1)", sums_[kCredit]));
+  if (counters_[0] != counters_[2] * config_.num_agents)
+    throw std::runtime_error(fmt::format("checkpoint: {} transitions do not make {} steps of {} agents",
+                                         counters_[0], counters_[2], config_.num_agents));
   buffer_->check_loaded();
+  if (value_) value_->check_loaded();
   env_->state_loaded();
 }
 

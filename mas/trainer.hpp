@@ -123,6 +123,8 @@ class Trainer {
   // The whole state of the run: learner, replay buffer, environment, counters.
   std::vector<nn::Record> checkpoint_records();
   // Call after a checkpoint was loaded into the records of the last checkpoint_records().
+  // Throws std::runtime_error if the loaded state cannot be a run's (a hostile or damaged
+  // file whose checksum holds): counters, credit, buffer sizes, environment indices.
   void checkpoint_loaded();
   SacLearner& learner() { return *learner_; }
 

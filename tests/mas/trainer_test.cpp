@@ -227,6 +227,30 @@ TEST_CASE("a resumed run continues bitwise as if it had never stopped") {
   }
 }
 
+TEST_CASE("a loaded trainer state that no run can reach is refused before it is used") {
+  // As a file with a valid checksum but hostile contents would leave it.
+  Trainer trainer(parse_config(kSmallRun, {}));
+  for (int t = 0; t < 60; ++t) trainer.step();
+  auto record = [&](const std::string& name) {
+    for (nn::Record& r : trainer.checkpoint_records())
+      if (r.name == name) return r.data;
+    FAIL("no record " << name);
+    return decltype(nn::Record::data){};
+  };
+  CHECK_NOTHROW(trainer.checkpoint_loaded());
+  double& credit = std::get<std::span<double>>(record("trainer.sums"))[7];  // kCredit
+  const double kept = credit;
+  credit = 1e300;  // would run 1e300 updates in the next step
+  CHECK_THROWS_WITH_AS(trainer.checkpoint_loaded(), doctest::Contains("update credit"), std::runtime_error);
+  credit = kept;
+  uint64_t& steps = std::get<std::span<uint64_t>>(record("trainer.counters"))[0];
+  steps += 3;
+  CHECK_THROWS_WITH_AS(trainer.checkpoint_loaded(), doctest::Contains("transitions do not make"), std::runtime_error);
+  steps -= 3;
+  std::get<std::span<uint64_t>>(record("replay.counters"))[1] = 1u << 30;
+  CHECK_THROWS_WITH_AS(trainer.checkpoint_loaded(), doctest::Contains("replay buffer"), std::runtime_error);
+}
+
 TEST_CASE("a corrupted checkpoint is refused and leaves the run as it was") {
   const TrainConfig config = parse_config(kSmallRun, {});
   test::TempDir dir("mas_trainer_corrupt");
