@@ -25,7 +25,6 @@
 #include <csignal>
 #include <cstdlib>
 #include <cstring>
-#include <iterator>
 #include <memory>
 #include <mutex>
 #include <numbers>
@@ -158,9 +157,9 @@ TrainEnd train_run(const TrainArgs& a, Verbosity verbosity) {
   return TrainEnd::kTrained;
 }
 
-// Every file at most two folders below dir named metrics.csv: the runs a plot can draw.
+// Whether dir, or a folder at most two levels below it, holds a metrics.csv: a run a plot
+// can draw.
 bool holds_a_run(const fs::path& dir) {
-  if (fs::exists(dir / "metrics.csv")) return true;
   std::error_code ec;
   for (auto it = fs::recursive_directory_iterator(dir, ec); it != fs::recursive_directory_iterator(); it.increment(ec)) {
     if (ec) break;

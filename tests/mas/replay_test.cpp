@@ -1,12 +1,14 @@
 #include "mas/replay.hpp"
 
 #include "nn/serialize.hpp"
+#include "tests/support/files.hpp"
 
 #include <doctest/doctest.h>
 #include <unistd.h>
 
 #include <array>
 #include <filesystem>
+#include <memory>
 #include <set>
 #include <stdexcept>
 #include <vector>
@@ -154,32 +156,28 @@ TEST_CASE("a replay checkpoint holds the filled columns only and restores them w
 }
 
 TEST_CASE("a replay checkpoint whose counters do not fit its rows or capacity is refused") {
-  const auto path = std::filesystem::temp_directory_path() /
-                    ("mas_replay_counters_test_" + std::to_string(::getpid()) + ".bin");
+  test::TempDir dir("mas_replay_counters");
+  const auto path = dir.path / "replay.bin";
   ReplayBuffer buffer(2, 1, 64);
   Transitions t(17, 0.0f);
   buffer.add(t.obs, t.action, t.reward, t.next_obs, t.terminated, 17);
   std::vector<nn::Record> records;
   buffer.append_records(records, "replay");
-  // size, head as a hostile file could hold them (its checksum is the writer's to fix)
+  // Saves the buffer with these counters (size, head), as a hostile file with a valid
+  // checksum could hold them, and loads it into a new buffer.
+  auto reload = [&](std::array<uint64_t, 2> counters) {
+    records.back() = {"replay.counters", std::span<uint64_t>(counters)};
+    nn::save_records(path, records);
+    auto restored = std::make_unique<ReplayBuffer>(2, 1, 64);
+    std::vector<nn::Record> into;
+    restored->append_records(into, "replay");
+    nn::load_records(path, into);
+    return restored;
+  };
   for (std::array<uint64_t, 2> counters : {std::array<uint64_t, 2>{17, 99}, {17, 16}, {65, 1}, {16, 16}}) {
     CAPTURE(counters[0]);
     CAPTURE(counters[1]);
-    records.back() = {"replay.counters", std::span<uint64_t>(counters)};
-    nn::save_records(path, records);
-    ReplayBuffer restored(2, 1, 64);
-    std::vector<nn::Record> into;
-    restored.append_records(into, "replay");
-    nn::load_records(path, into);
-    CHECK_THROWS_WITH_AS(restored.check_loaded(), doctest::Contains("replay buffer"), std::runtime_error);
+    CHECK_THROWS_WITH_AS(reload(counters)->check_loaded(), doctest::Contains("replay buffer"), std::runtime_error);
   }
-  std::array<uint64_t, 2> fine = {17, 17};
-  records.back() = {"replay.counters", std::span<uint64_t>(fine)};
-  nn::save_records(path, records);
-  ReplayBuffer restored(2, 1, 64);
-  std::vector<nn::Record> into;
-  restored.append_records(into, "replay");
-  nn::load_records(path, into);
-  CHECK_NOTHROW(restored.check_loaded());
-  std::filesystem::remove(path);
+  CHECK_NOTHROW(reload({17, 17})->check_loaded());
 }
