@@ -94,7 +94,7 @@ void BM_dense_backward(benchmark::State& state, nn::Precision precision) {
   const double seconds = bench::in_arena(threads, [&] {
     bench::Stopwatch watch;
     for (auto _ : state) {
-      nn::backward(mlp, ctx, dy, true, true);
+      nn::backward(mlp, ctx, dy, nn::Gradients::kParamsAndInput);
       benchmark::ClobberMemory();
     }
     return watch.seconds();
@@ -269,7 +269,7 @@ void run_train_step(benchmark::State& state, nn::Precision precision, const nn::
     bench::Stopwatch watch;
     for (auto _ : state) {
       nn::forward(mlp, x, batch, ctx);
-      nn::backward(mlp, ctx, d, true, false);
+      nn::backward(mlp, ctx, d, nn::Gradients::kParams);
       adam.step(mlp);
     }
     return watch.seconds();

@@ -61,7 +61,7 @@ void AlphaValueModel::fit(const simd::Rng& rng, uint32_t refresh, std::size_t st
     nn::forward(net_, x_, batch_, ctx_);
     for (std::size_t j = 0; j < batch_; ++j)
       d_(0, j) = (ctx_.output()(0, j) - target[j]) / static_cast<float>(batch_);
-    nn::backward(net_, ctx_, d_, true, false);
+    nn::backward(net_, ctx_, d_, nn::Gradients::kParams);
     opt_.step(net_);
   }
 }

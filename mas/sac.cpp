@@ -1,7 +1,5 @@
 #include "mas/sac.hpp"
 
-#include "mas/rng_purpose.hpp"
-
 #include <fmt/core.h>
 
 #include <cmath>
@@ -62,6 +60,15 @@ void SacConfig::validate() const {
   alpha.validate();
 }
 
+SacLearner::PolicyPass::PolicyPass(const SacConfig& c, const nn::Mlp& actor, nn::Pass actor_pass,
+                                   const nn::Mlp& critic, nn::Pass critic_pass, simd::Arena& arena)
+    : actor_in(arena.alloc<float>(actor_inputs(c), c.batch)),
+      actor_ctx(actor, c.batch, actor_pass, c.precision),
+      eps(arena.alloc<float>(c.act_dim, c.batch)),
+      head(c.act_dim, c.batch, c.log_std),
+      critic_in(arena.alloc<float>(critic_inputs(c), c.batch)),
+      critic_ctx(critic, c.batch, critic_pass, c.precision) {}
+
 SacLearner::SacLearner(const SacConfig& config, uint64_t seed, std::size_t act_batch)
     : config_(validated(config)),
       rng_{seed},
@@ -71,27 +78,20 @@ SacLearner::SacLearner(const SacConfig& config, uint64_t seed, std::size_t act_b
       target_(critic_spec(config), 2),
       actor_opt_(actor_, adam_with_lr(config.actor_lr)),
       critic_opt_(critic_, adam_with_lr(config.critic_lr)),
-      actor_ctx_(actor_, config.batch, nn::Pass::kTraining, config.precision),
-      next_actor_ctx_(actor_, config.batch, nn::Pass::kInference, config.precision),
+      // The target pass only reads; the actor stage back-propagates through both networks
+      // (the critic for dQ/da~ only).
+      next_(config, actor_, nn::Pass::kInference, target_, nn::Pass::kInference, arena_),
+      pi_(config, actor_, nn::Pass::kTraining, critic_, nn::Pass::kTraining, arena_),
       critic_ctx_(critic_, config.batch, nn::Pass::kTraining, config.precision),
-      target_ctx_(target_, config.batch, nn::Pass::kInference, config.precision),
       act_ctx_(actor_, act_batch, nn::Pass::kInference),
-      head_(config.act_dim, config.batch, config.log_std),
-      next_head_(config.act_dim, config.batch, config.log_std),
       act_head_(config.act_dim, act_batch, config.log_std) {
   const std::size_t b = config_.batch, a = config_.act_dim;
   actor_.init(derive_seed(seed, 1));
   critic_.init(derive_seed(seed, 2));
   std::copy(critic_.params().begin(), critic_.params().end(), target_.params().begin());
-  actor_in_ = arena_.alloc<float>(actor_inputs(config_), b);
-  next_actor_in_ = arena_.alloc<float>(actor_inputs(config_), b);
   critic_in_ = arena_.alloc<float>(critic_inputs(config_), b);
-  next_critic_in_ = arena_.alloc<float>(critic_inputs(config_), b);
-  pi_critic_in_ = arena_.alloc<float>(critic_inputs(config_), b);
   act_in_ = arena_.alloc<float>(actor_inputs(config_), act_batch);
   alpha_ = arena_.alloc<float>(1, b);
-  eps_ = arena_.alloc<float>(a, b);
-  next_eps_ = arena_.alloc<float>(a, b);
   targets_ = arena_.alloc<float>(1, b);
   d_q_ = arena_.alloc<float>(2, b);
   d_head_ = arena_.alloc<float>(2 * a, b);
@@ -148,38 +148,49 @@ void SacLearner::begin_minibatch(const Minibatch& mb, uint32_t update_index) {
   }
 }
 
+void SacLearner::sample_policy_and_critics(simd::ConstMatView obs, Purpose noise,
+                                           const nn::Mlp& q, PolicyPass& pass) {
+  const std::size_t n = minibatch_->batch;
+  write_inputs(pass.actor_in, obs, {}, alpha_.data, n);
+  nn::forward(actor_, pass.actor_in, n, pass.actor_ctx);
+  simd::fill_normal(rng_, {purpose(noise), update_index_}, pass.eps);
+  pass.head.sample(pass.actor_ctx.output(), pass.eps, n);
+  write_inputs(pass.critic_in, obs, pass.head.action(), alpha_.data, n);
+  nn::forward(q, pass.critic_in, n, pass.critic_ctx);
+}
+
 double SacLearner::critic_stage(bool apply) {
   const Minibatch& mb = *minibatch_;
   const std::size_t n = mb.batch;
   const float* alpha = alpha_.data;
-  // a' ~ pi(.|s'; alpha)
-  write_inputs(next_actor_in_, mb.next_obs, {}, alpha, n);
-  nn::forward(actor_, next_actor_in_, n, next_actor_ctx_);
-  simd::fill_normal(rng_, {purpose(Purpose::kTargetNoise), update_index_}, next_eps_);
-  next_head_.sample(next_actor_ctx_.output(), next_eps_, n);
-  // y = r + gamma (1 - d) (min_k Qbar_k(s', a') - alpha log pi(a'|s'))
-  write_inputs(next_critic_in_, mb.next_obs, next_head_.action(), alpha, n);
-  nn::forward(target_, next_critic_in_, n, target_ctx_);
-  const simd::ConstMatView qbar = target_ctx_.output();
-  const simd::ConstMatView logp_next = next_head_.log_prob();
+  const float inv_n = 1.0f / static_cast<float>(n);
+
+  // a' ~ pi(.|s'; alpha) and Qbar_k(s', a'; alpha)
+  sample_policy_and_critics(mb.next_obs, Purpose::kTargetNoise, target_, next_);
+  const simd::ConstMatView qbar = next_.critic_ctx.output();
+  const simd::ConstMatView logp_next = next_.head.log_prob();
+  // y = r + gamma (1 - d) (min_k Qbar_k(s', a') - alpha log pi(a'|s'))        (eq. 6's target)
   for (std::size_t j = 0; j < n; ++j) {
     const float soft_next = std::min(qbar(0, j), qbar(1, j)) - alpha[j] * logp_next(0, j);
     targets_(0, j) = config_.reward_scale * mb.reward(0, j) +
                      config_.gamma * (1.0f - mb.terminated(0, j)) * soft_next;
   }
-  // J_Q = mean_j 1/2 sum_k (Q_k(s, a) - y)^2
+
+  // J_Q = mean_j sum_k 1/2 (Q_k(s, a; alpha) - y)^2                           (eq. 2, 6)
   write_inputs(critic_in_, mb.obs, mb.action, alpha, n);
   nn::forward(critic_, critic_in_, n, critic_ctx_);
   const simd::ConstMatView q = critic_ctx_.output();
   double loss = 0;
-  const float inv_n = 1.0f / static_cast<float>(n);
   for (std::size_t j = 0; j < n; ++j)
     for (std::size_t k = 0; k < 2; ++k) {
       const float err = q(k, j) - targets_(0, j);
       loss += 0.5 * double(err) * double(err);
-      d_q_(k, j) = err * inv_n;
     }
-  nn::backward(critic_, critic_ctx_, d_q_, true, false);
+
+  // dJ_Q/dQ_k = (Q_k - y) / n, y held fixed
+  for (std::size_t j = 0; j < n; ++j)
+    for (std::size_t k = 0; k < 2; ++k) d_q_(k, j) = (q(k, j) - targets_(0, j)) * inv_n;
+  nn::backward(critic_, critic_ctx_, d_q_, nn::Gradients::kParams);
   if (apply) critic_opt_.step(critic_);
   return loss / static_cast<double>(n);
 }
@@ -188,42 +199,46 @@ double SacLearner::actor_stage(bool apply) {
   const Minibatch& mb = *minibatch_;
   const std::size_t n = mb.batch, a = config_.act_dim;
   const float* alpha = alpha_.data;
-  // a~ ~ pi(.|s; alpha), reparameterised
-  write_inputs(actor_in_, mb.obs, {}, alpha, n);
-  nn::forward(actor_, actor_in_, n, actor_ctx_);
-  simd::fill_normal(rng_, {purpose(Purpose::kActorNoise), update_index_}, eps_);
-  head_.sample(actor_ctx_.output(), eps_, n);
-  // J_pi = mean_j (alpha log pi(a~|s) - min_k Q_k(s, a~))
-  write_inputs(pi_critic_in_, mb.obs, head_.action(), alpha, n);
-  nn::forward(critic_, pi_critic_in_, n, critic_ctx_);
-  const simd::ConstMatView q = critic_ctx_.output();
-  const simd::ConstMatView logp = head_.log_prob();
   const float inv_n = 1.0f / static_cast<float>(n);
+
+  // a~ ~ pi(.|s; alpha), reparameterised, and Q_k(s, a~; alpha)
+  sample_policy_and_critics(mb.obs, Purpose::kActorNoise, critic_, pi_);
+  const simd::ConstMatView q = pi_.critic_ctx.output();
+  const simd::ConstMatView logp = pi_.head.log_prob();
+  // J_pi = mean_j (alpha log pi(a~|s; alpha) - min_k Q_k(s, a~; alpha))       (eq. 3, 7)
   double loss = 0;
-  for (std::size_t j = 0; j < n; ++j) {
-    const bool first = q(0, j) <= q(1, j);
+  for (std::size_t j = 0; j < n; ++j)
     loss += double(alpha[j]) * logp(0, j) - std::min(q(0, j), q(1, j));
-    d_q_(0, j) = first ? -inv_n : 0.0f;
-    d_q_(1, j) = first ? 0.0f : -inv_n;
+
+  // dJ_pi/dlog pi = alpha / n. dJ_pi/dQ_k = -1/n for the smaller of the twins and 0 for the
+  // other: the gradient of min(Q_1, Q_2), with a tie going to Q_1.
+  for (std::size_t j = 0; j < n; ++j) {
+    const bool first_is_min = q(0, j) <= q(1, j);
+    d_q_(0, j) = first_is_min ? -inv_n : 0.0f;
+    d_q_(1, j) = first_is_min ? 0.0f : -inv_n;
     d_logp_(0, j) = alpha[j] * inv_n;
   }
-  // dJ/da~ through the critic (its parameters untouched), then through the head and actor.
-  nn::backward(critic_, critic_ctx_, d_q_, false, true);
-  const simd::ConstMatView dx = critic_ctx_.input_grad();
+  // dJ_pi/da~ through the critic (its parameter gradients left alone), then through the
+  // squashed Gaussian (a~ and log pi both depend on the actor's output) and the actor.
+  nn::backward(critic_, pi_.critic_ctx, d_q_, nn::Gradients::kInput);
+  const simd::ConstMatView dx = pi_.critic_ctx.input_grad();
   const simd::ConstMatView d_action{dx.row(config_.obs_dim), a, dx.cols, dx.ld};
-  head_.backward(d_action, d_logp_, d_head_);
-  nn::backward(actor_, actor_ctx_, d_head_, true, false);
+  pi_.head.backward(d_action, d_logp_, d_head_);
+  nn::backward(actor_, pi_.actor_ctx, d_head_, nn::Gradients::kParams);
   if (apply) actor_opt_.step(actor_);
   return loss / static_cast<double>(n);
 }
 
 double SacLearner::alpha_stage(bool apply) {
   if (config_.mode != AlphaMode::kLearned) return 0.0;
-  // J_alpha = -mean_j log_alpha (log pi(a~|s) + target), with log pi held fixed
+  // J_alpha = -mean_j log_alpha (log pi(a~|s) + target entropy), log pi held fixed
+  // (SACV1's temperature loss, in SB3's log-alpha form)
   const std::size_t n = minibatch_->batch;
   double mean = 0;
-  for (std::size_t j = 0; j < n; ++j) mean += head_.log_prob()(0, j) + config_.target_entropy();
+  for (std::size_t j = 0; j < n; ++j) mean += pi_.head.log_prob()(0, j) + config_.target_entropy();
   mean /= static_cast<double>(n);
+
+  // dJ_alpha/dlog_alpha = -mean_j (log pi + target entropy)
   log_alpha_grad_.data[0] = static_cast<float>(-mean);
   if (apply)
     nn::adam_step(adam_with_lr(config_.alpha_lr), ++alpha_steps_, log_alpha_buf_.ld,
@@ -249,7 +264,7 @@ UpdateStats SacLearner::update(const ReplayBuffer& buffer, uint32_t update_index
   double alpha = 0, entropy = 0;
   for (std::size_t j = 0; j < sampled_->batch; ++j) {
     alpha += alpha_(0, j);
-    entropy -= head_.log_prob()(0, j);
+    entropy -= pi_.head.log_prob()(0, j);
   }
   s.alpha = alpha / static_cast<double>(sampled_->batch);
   s.entropy = entropy / static_cast<double>(sampled_->batch);

@@ -17,6 +17,7 @@
 
 #include "mas/alpha_dist.hpp"
 #include "mas/replay.hpp"
+#include "mas/rng_purpose.hpp"
 #include "nn/adam.hpp"
 #include "nn/alpha.hpp"
 #include "nn/gaussian.hpp"
@@ -108,8 +109,25 @@ class SacLearner {
   void append_records(std::vector<nn::Record>& records);
 
  private:
+  // The buffers of one "a ~ pi(.|s; alpha), then Q_k(s, a; alpha)" pass, with a context per
+  // network so that each pass keeps what its backward() consumes.
+  struct PolicyPass {
+    PolicyPass(const SacConfig& c, const nn::Mlp& actor, nn::Pass actor_pass,
+               const nn::Mlp& critic, nn::Pass critic_pass, simd::Arena& arena);
+    simd::MatView actor_in;    // (actor in x ld) [s; alpha feature]
+    nn::MlpContext actor_ctx;  // actor(s; alpha) = (mu, raw log-std)
+    simd::MatView eps;         // (act x ld) the reparameterisation's N(0, 1) noise
+    nn::SquashedGaussian head; // a and log pi(a|s; alpha)
+    simd::MatView critic_in;   // (critic in x ld) [s; a; alpha feature]
+    nn::MlpContext critic_ctx; // (Q_1, Q_2)(s, a; alpha)
+  };
+
   void write_inputs(simd::MatView x, simd::ConstMatView obs, simd::ConstMatView action,
                     const float* alpha, std::size_t n) const;
+  // Samples a ~ pi(.|s; alpha) at the minibatch's obs (s or s') with noise drawn at
+  // (noise, update index) and evaluates the twin critic q at (s, a), into pass.
+  void sample_policy_and_critics(simd::ConstMatView obs, Purpose noise, const nn::Mlp& q,
+                                 PolicyPass& pass);
 
   SacConfig config_;
   simd::Rng rng_;
@@ -118,15 +136,21 @@ class SacLearner {
   nn::Mlp critic_;  // twin: [s; a; alpha feature] -> (Q_1, Q_2)
   nn::Mlp target_;  // twin, Polyak-averaged critic
   nn::Adam actor_opt_, critic_opt_;
-  nn::MlpContext actor_ctx_, next_actor_ctx_, critic_ctx_, target_ctx_, act_ctx_;
-  nn::SquashedGaussian head_, next_head_, act_head_;
   simd::Arena arena_;
-  simd::MatView actor_in_, next_actor_in_, critic_in_, next_critic_in_, pi_critic_in_;
-  simd::MatView act_in_;                  // (actor in x padded(act_batch))
-  simd::MatView alpha_, eps_, next_eps_;  // (1 | act x ld)
-  simd::MatView targets_, d_q_, d_head_, d_logp_;
-  simd::MatView act_eps_;                 // (act x padded(act_batch))
-  simd::MatView act_alpha_;               // (1 x padded(act_batch))
+  PolicyPass next_;  // critic stage: a' ~ pi(.|s'; alpha), Qbar_k(s', a')
+  PolicyPass pi_;    // actor stage:  a~ ~ pi(.|s; alpha),  Q_k(s, a~)
+  simd::MatView critic_in_;      // (critic in x ld) [s; a; alpha feature] of the replayed a
+  nn::MlpContext critic_ctx_;    // Q_k(s, a) of the critic stage
+  nn::MlpContext act_ctx_;
+  nn::SquashedGaussian act_head_;
+  simd::MatView act_in_;         // (actor in x padded(act_batch))
+  simd::MatView alpha_;          // (1 x ld) the minibatch's alphas
+  simd::MatView targets_;        // (1 x ld) y
+  simd::MatView d_q_;            // (2 x ld) dJ/dQ_k
+  simd::MatView d_head_;         // (2 act x ld) dJ_pi/d(actor output)
+  simd::MatView d_logp_;         // (1 x ld) dJ_pi/dlog pi
+  simd::MatView act_eps_;        // (act x padded(act_batch))
+  simd::MatView act_alpha_;      // (1 x padded(act_batch))
   std::vector<std::vector<uint64_t>> shapes_;
   // SACV1's log alpha and its Adam state, as 16-float buffers (element 0 is used).
   simd::MatView log_alpha_buf_, log_alpha_grad_, log_alpha_m_, log_alpha_v_;

@@ -242,8 +242,9 @@ void forward(const Mlp& mlp, simd::ConstMatView x, std::size_t batch, MlpContext
   }, parallel);
 }
 
-void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, bool param_grads,
-              bool input_grad) {
+void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients which) {
+  const bool param_grads = which != Gradients::kInput;
+  const bool input_grad = which != Gradients::kParams;
   assert(ctx.training_ && d_out.rows == mlp.members() * mlp.out_dim() &&
          d_out.ld == ctx.deltas_.back().ld);
   const std::size_t batch = ctx.batch_;

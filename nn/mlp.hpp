@@ -105,6 +105,10 @@ class Mlp {
 
 enum class Pass { kInference, kTraining };
 
+// What backward() writes: dL/dparams into mlp.grads() (overwriting them), dL/dX into
+// ctx.input_grad(), or both.
+enum class Gradients { kParams, kInput, kParamsAndInput };
+
 // What forward() keeps for backward(), and backward()'s scratch, for batches of up to
 // max_batch samples.
 class MlpContext {
@@ -119,12 +123,13 @@ class MlpContext {
   std::size_t batch() const { return batch_; }
   // (members out x ld) the network's output after forward().
   simd::ConstMatView output() const { return outputs_.back(); }
-  // (in x ld) d loss / d input after backward() with input_grad = true, summed over members.
+  // (in x ld) d loss / d input after backward() with Gradients::kInput or kParamsAndInput,
+  // summed over members.
   simd::ConstMatView input_grad() const { return input_grad_; }
 
  private:
   friend void forward(const Mlp&, simd::ConstMatView, std::size_t, MlpContext&);
-  friend void backward(Mlp&, MlpContext&, simd::ConstMatView, bool, bool);
+  friend void backward(Mlp&, MlpContext&, simd::ConstMatView, Gradients);
   friend struct LayerPasses;
   using Bf16View = simd::View2D<bf16>;
 
@@ -152,11 +157,9 @@ class MlpContext {
 // Y = f(X) for the first `batch` columns of x (in x ld, ld >= padded(batch)), every member.
 void forward(const Mlp& mlp, simd::ConstMatView x, std::size_t batch, MlpContext& ctx);
 
-// Back-propagates d_out = dL/dY (members out x ld) through the last forward():
-//   param_grads: overwrite mlp.grads() with dL/dparams of this batch;
-//   input_grad:  write dL/dX into ctx.input_grad().
-// Columns >= batch of d_out are ignored.
-void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, bool param_grads = true,
-              bool input_grad = false);
+// Back-propagates d_out = dL/dY (members out x ld) through the last forward(), writing the
+// gradients `which` names. Columns >= batch of d_out are ignored.
+void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out,
+              Gradients which = Gradients::kParams);
 
 }  // namespace mas::nn

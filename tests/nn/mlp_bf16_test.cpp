@@ -123,7 +123,7 @@ TEST_CASE("bf16 gradients equal the double reference and its finite differences 
   test::fill_signed(c, 91, 4);
   // L = sum_ij C_ij Y_ij, so dL/dY = C.
   forward(mlp, x, batch, ctx);
-  backward(mlp, ctx, c, true, true);
+  backward(mlp, ctx, c, nn::Gradients::kParamsAndInput);
   const ref::Matrix<double> xd = ref::to_matrix<double>(x, batch);
   const ref::Matrix<double> cd = ref::to_matrix<double>(c, batch);
   ref::EigenMlp<double> eig(mlp);
@@ -162,7 +162,7 @@ TEST_CASE("bf16 passes are bitwise the same on 1 and 2 threads") {
       test::fill_signed(x, 91, 5);
       test::fill_signed(d, 91, 6);
       forward(mlp, x, batch, ctx);
-      backward(mlp, ctx, d, true, true);
+      backward(mlp, ctx, d, nn::Gradients::kParamsAndInput);
       std::vector<float> out(mlp.grads().begin(), mlp.grads().end());
       out.insert(out.end(), ctx.output().data, ctx.output().data + members * ctx.output().ld);
       out.insert(out.end(), ctx.input_grad().data,

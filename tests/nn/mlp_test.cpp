@@ -55,7 +55,7 @@ TEST_CASE("fused forward and backward equal the Eigen reference across batch siz
       test::fill_signed(d_out, 77, 2);
 
       forward(mlp, x, batch, ctx);
-      backward(mlp, ctx, d_out, true, true);
+      backward(mlp, ctx, d_out, nn::Gradients::kParamsAndInput);
 
       ref::EigenMlp<double> eig(mlp);
       const auto y_ref = eig.forward(ref::to_matrix<double>(x, batch));
@@ -84,7 +84,7 @@ TEST_CASE("gradients match central finite differences of a double-precision refe
     test::fill_signed(c, 77, 4);
     // L = sum_ij C_ij Y_ij, so dL/dY = C.
     forward(mlp, x, batch, ctx);
-    backward(mlp, ctx, c, true, false);
+    backward(mlp, ctx, c, nn::Gradients::kParams);
 
     const ref::Matrix<double> xd = ref::to_matrix<double>(x, batch);
     const ref::Matrix<double> cd = ref::to_matrix<double>(c, batch);
@@ -123,7 +123,7 @@ TEST_CASE("forward and backward are bitwise the same on 1 and 2 threads") {
     test::fill_signed(x, 77, 5);
     test::fill_signed(d, 77, 6);
     forward(mlp, x, batch, ctx);
-    backward(mlp, ctx, d, true, true);
+    backward(mlp, ctx, d, nn::Gradients::kParamsAndInput);
     std::vector<float> out(mlp.grads().begin(), mlp.grads().end());
     out.insert(out.end(), ctx.output().data, ctx.output().data + ctx.output().ld);
     out.insert(out.end(), ctx.input_grad().data, ctx.input_grad().data + 23 * ctx.input_grad().ld);
@@ -184,7 +184,7 @@ TEST_CASE("a twin network evaluates both members in one pass, each equal to its 
     test::fill_signed(x, 77, 7);
     test::fill_signed(d_out, 77, 8);
     forward(twin, x, batch, ctx);
-    backward(twin, ctx, d_out, true, true);
+    backward(twin, ctx, d_out, nn::Gradients::kParamsAndInput);
 
     ref::Matrix<double> dx_sum = ref::Matrix<double>::Zero(23, batch);
     const ref::Matrix<double> xd = ref::to_matrix<double>(x, batch);
@@ -214,7 +214,7 @@ TEST_CASE("a twin network's gradients are bitwise the same on 1 and 2 threads") 
     test::fill_signed(x, 77, 9);
     test::fill_signed(d, 77, 10);
     forward(twin, x, batch, ctx);
-    backward(twin, ctx, d, true, true);
+    backward(twin, ctx, d, nn::Gradients::kParamsAndInput);
     std::vector<float> out(twin.grads().begin(), twin.grads().end());
     out.insert(out.end(), ctx.input_grad().data, ctx.input_grad().data + 23 * ctx.input_grad().ld);
     return out;
