@@ -330,8 +330,9 @@ void Car::reset(uint64_t seed, StepOutput& out) {
   faults_ = 0;
   const CarWorld& w = *world_;
   const std::size_t routes = w.routes.size();
-  for (simd::MatView v : {out.obs, out.final_obs, out.reward, out.terminated, out.truncated,
-                          out.faulted, out.success, out.episode_return, out.episode_length, out.metrics})
+  for (simd::MatView v :
+       {out.obs, out.final_obs, out.reward, out.terminated, out.truncated, out.faulted, out.success,
+        out.episode_return, out.episode_length, out.metrics})
     std::fill(v.data, v.data + v.rows * v.ld, 0.0f);
   for (std::size_t i = 0; i < s_.route.ld; ++i) {
     const float r = config_.order == RouteOrder::kCyclic ? static_cast<float>(i % routes)
@@ -625,14 +626,17 @@ void Car::state_loaded() {
   for (std::size_t i = 0; i < s_.route.ld; ++i) {
     const float route = s_.route(0, i), waypoint = s_.waypoint(0, i);
     if (!index(route, static_cast<float>(w.routes.size())))
-      throw std::runtime_error(fmt::format("car state: agent {} drives route {}, which the map's {} routes do not hold",
-                                           i, route, w.routes.size()));
+      throw std::runtime_error(
+          fmt::format("car state: agent {} drives route {}, which the map's {} routes do not hold",
+                      i, route, w.routes.size()));
     const float last = w.route_last[static_cast<std::size_t>(route)];
     if (!index(waypoint, last))
-      throw std::runtime_error(fmt::format("car state: agent {} is at waypoint {} of route {}, which has {} segments",
-                                           i, waypoint, route, last));
+      throw std::runtime_error(
+          fmt::format("car state: agent {} is at waypoint {} of route {}, which has {} segments", i,
+                      waypoint, route, last));
     if (!(s_.steps(0, i) >= 0.0f && std::isfinite(s_.steps(0, i))))
-      throw std::runtime_error(fmt::format("car state: agent {} has taken {} steps", i, s_.steps(0, i)));
+      throw std::runtime_error(
+          fmt::format("car state: agent {} has taken {} steps", i, s_.steps(0, i)));
   }
   rng_ = simd::Rng{seed_};
 }

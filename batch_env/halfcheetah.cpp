@@ -21,13 +21,15 @@ HalfCheetahTask::HalfCheetahTask(const HalfCheetahConfig& config, const mjModel*
       reset_noise_(config.reset_noise),
       dt_(model->opt.timestep * kFrameSkip) {
   if (model->nq != kNq || model->nv != kNv || model->nu != kNu)
-    throw std::invalid_argument("halfcheetah: the model must have nq = 9, nv = 9, nu = 6; got nq = " +
-                                std::to_string(model->nq) + ", nv = " + std::to_string(model->nv) +
-                                ", nu = " + std::to_string(model->nu));
+    throw std::invalid_argument(
+        "halfcheetah: the model must have nq = 9, nv = 9, nu = 6; got nq = " +
+        std::to_string(model->nq) + ", nv = " + std::to_string(model->nv) +
+        ", nu = " + std::to_string(model->nu));
   // Actions go to ctrl unmapped, as in Gym: every motor must take [-1, 1].
   for (int j = 0; j < kNu; ++j)
     if (model->actuator_ctrlrange[2 * j] != -1.0 || model->actuator_ctrlrange[2 * j + 1] != 1.0)
-      throw std::invalid_argument("halfcheetah: actuator " + std::to_string(j) + "'s ctrlrange must be [-1, 1]");
+      throw std::invalid_argument("halfcheetah: actuator " + std::to_string(j) +
+                                  "'s ctrlrange must be [-1, 1]");
 }
 
 EnvSpec HalfCheetahTask::spec() const {
@@ -39,15 +41,18 @@ EnvSpec HalfCheetahTask::spec() const {
   return s;
 }
 
-void HalfCheetahTask::reset(const simd::Rng& rng, std::size_t agent, uint32_t episode, mjData* d) const {
+void HalfCheetahTask::reset(const simd::Rng& rng, std::size_t agent, uint32_t episode,
+                            mjData* d) const {
   const auto stream = static_cast<uint32_t>(agent);
   mj_resetData(model_, d);
   for (int r = 0; r < kNq; ++r) {
-    const double u = simd::ref::uniform(rng, {kPurposeResetQpos, episode}, stream, static_cast<uint32_t>(r));
+    const double u =
+        simd::ref::uniform(rng, {kPurposeResetQpos, episode}, stream, static_cast<uint32_t>(r));
     d->qpos[r] = model_->qpos0[r] + reset_noise_ * (2.0 * u - 1.0);
   }
   for (int r = 0; r < kNv; ++r)
-    d->qvel[r] = reset_noise_ * simd::ref::normal(rng, {kPurposeResetQvel, episode}, stream, static_cast<uint32_t>(r));
+    d->qvel[r] = reset_noise_ * simd::ref::normal(rng, {kPurposeResetQvel, episode}, stream,
+                                                  static_cast<uint32_t>(r));
   mj_forward(model_, d);
 }
 
@@ -65,14 +70,17 @@ bool HalfCheetahTask::step(std::size_t, mjData* d, const float* action, const Mu
 }
 
 void HalfCheetahTask::observe(std::size_t, const mjData* d, float* obs, std::size_t ld) const {
-  for (int r = 1; r < kNq; ++r) obs[static_cast<std::size_t>(r - 1) * ld] = static_cast<float>(d->qpos[r]);
-  for (int r = 0; r < kNv; ++r) obs[static_cast<std::size_t>(kNq - 1 + r) * ld] = static_cast<float>(d->qvel[r]);
+  for (int r = 1; r < kNq; ++r)
+    obs[static_cast<std::size_t>(r - 1) * ld] = static_cast<float>(d->qpos[r]);
+  for (int r = 0; r < kNv; ++r)
+    obs[static_cast<std::size_t>(kNq - 1 + r) * ld] = static_cast<float>(d->qvel[r]);
 }
 
 std::unique_ptr<HalfCheetah> make_halfcheetah(const HalfCheetahConfig& config) {
   config.validate();
-  MujocoBatch batch(MujocoModel::from_file(config.model.empty() ? model_dir() / "halfcheetah.xml" : config.model),
-                    config.num_agents);
+  MujocoBatch batch(
+      MujocoModel::from_file(config.model.empty() ? model_dir() / "halfcheetah.xml" : config.model),
+      config.num_agents);
   HalfCheetahTask task(config, batch.model());
   return std::make_unique<HalfCheetah>(task, std::move(batch));
 }

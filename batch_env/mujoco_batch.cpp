@@ -7,7 +7,9 @@ namespace mas::env {
 
 namespace {
 
-void throw_mujoco_error(const char* message) { throw MujocoError(std::string("MuJoCo: ") + message); }
+void throw_mujoco_error(const char* message) {
+  throw MujocoError(std::string("MuJoCo: ") + message);
+}
 void ignore_mujoco_warning(const char*) {}
 
 // Owns an mjVFS (about 2 MB, so it lives on the heap).
@@ -92,7 +94,8 @@ bool MujocoBatch::advance(mjData* d, int substeps) const {
   const mjModel* m = model_.get();
   std::memset(d->warning, 0, sizeof d->warning);
   try {
-    for (int s = 0; s < substeps; ++s) mj_step(m, d);
+    for (int s = 0; s < substeps; ++s)
+      mj_step(m, d);
   } catch (const MujocoError&) {
     return false;
   }
@@ -128,9 +131,8 @@ std::vector<StateArray> MujocoBatch::state() {
   staging_.resize(num_agents() * width);
   for (std::size_t i = 0; i < num_agents(); ++i) {
     double* out = staging_.data() + i * width;
-    for_each_carried(model(), data(i), [&](const mjtNum* p, int count) {
-      out = std::copy(p, p + count, out);
-    });
+    for_each_carried(model(), data(i),
+                     [&](const mjtNum* p, int count) { out = std::copy(p, p + count, out); });
   }
   return {{"mujoco.carried", std::span<double>(staging_)}};
 }

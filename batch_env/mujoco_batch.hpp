@@ -117,16 +117,15 @@ class MujocoBatch {
   std::vector<double> staging_;  // (num_agents x state_width()) see state()
 };
 
-
 template <class Body>
 void MujocoBatch::for_each_agent(Body&& body) {
   const std::size_t n = num_agents();
   simd::parallel_tasks(simd::chunk_count(n, kChunk), [&](std::size_t chunk) {
     const std::size_t end = std::min(n, (chunk + 1) * kChunk);
-    for (std::size_t i = chunk * kChunk; i < end; ++i) body(i);
+    for (std::size_t i = chunk * kChunk; i < end; ++i)
+      body(i);
   });
 }
-
 
 // What an environment's task reports for one agent's step.
 struct TaskStep {
@@ -207,7 +206,8 @@ class MujocoEnv final : public BatchEnv {
       }
       steps_[i] += 1;
       returns_[i] += result.reward;
-      const bool truncated = !ok || (!result.terminated && static_cast<float>(steps_[i]) >= max_steps);
+      const bool truncated =
+          !ok || (!result.terminated && static_cast<float>(steps_[i]) >= max_steps);
       out.reward.data[i] = result.reward;
       out.terminated.data[i] = result.terminated ? 1.0f : 0.0f;
       out.truncated.data[i] = truncated ? 1.0f : 0.0f;
@@ -227,7 +227,8 @@ class MujocoEnv final : public BatchEnv {
       copy_column(obs_, out.obs, i);
       faulted_[i] = ok ? 0 : 1;
     });
-    for (uint8_t f : faulted_) faults_ += f;
+    for (uint8_t f : faulted_)
+      faults_ += f;
   }
 
   uint64_t fault_count() const override { return faults_; }
@@ -240,7 +241,8 @@ class MujocoEnv final : public BatchEnv {
     arrays.push_back({"return", std::span<float>(returns_)});
     arrays.push_back({"faults", std::span<uint64_t>(&faults_, 1)});
     arrays.push_back({"seed", std::span<uint64_t>(&rng_.seed, 1)});
-    for (StateArray& a : task_.state()) arrays.push_back(std::move(a));
+    for (StateArray& a : task_.state())
+      arrays.push_back(std::move(a));
     return arrays;
   }
   void state_loaded() override { batch_.state_loaded(); }
@@ -249,7 +251,8 @@ class MujocoEnv final : public BatchEnv {
 
  private:
   static void copy_column(simd::ConstMatView from, simd::MatView to, std::size_t i) {
-    for (std::size_t r = 0; r < from.rows; ++r) to.data[r * to.ld + i] = from.data[r * from.ld + i];
+    for (std::size_t r = 0; r < from.rows; ++r)
+      to.data[r * to.ld + i] = from.data[r * from.ld + i];
   }
 
   Task task_;
@@ -257,11 +260,11 @@ class MujocoEnv final : public BatchEnv {
   EnvSpec spec_;
   simd::Rng rng_;
   simd::Arena arena_;
-  simd::MatView obs_;              // (obs_dim x ld) what each agent observes now
-  std::vector<uint64_t> steps_;    // (num_agents) steps of the current episode
-  std::vector<uint64_t> episodes_; // (num_agents) episodes started since reset, minus one
-  std::vector<float> returns_;     // (num_agents) reward summed over the current episode
-  std::vector<uint8_t> faulted_;   // (num_agents) 1 where this step faulted
+  simd::MatView obs_;               // (obs_dim x ld) what each agent observes now
+  std::vector<uint64_t> steps_;     // (num_agents) steps of the current episode
+  std::vector<uint64_t> episodes_;  // (num_agents) episodes started since reset, minus one
+  std::vector<float> returns_;      // (num_agents) reward summed over the current episode
+  std::vector<uint8_t> faulted_;    // (num_agents) 1 where this step faulted
   uint64_t faults_ = 0;
 };
 

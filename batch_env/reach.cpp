@@ -11,7 +11,8 @@ namespace {
 
 double distance(const std::array<double, 3>& p, const std::array<float, 3>& g) {
   double s = 0.0;
-  for (int k = 0; k < 3; ++k) s += (p[k] - g[k]) * (p[k] - g[k]);
+  for (int k = 0; k < 3; ++k)
+    s += (p[k] - g[k]) * (p[k] - g[k]);
   return std::sqrt(s);
 }
 
@@ -22,7 +23,8 @@ std::array<double, 3> solve_spd3(const std::array<double, 9>& a, const std::arra
   const double l11 = std::sqrt(a[4] - l10 * l10);
   const double l21 = (a[7] - l20 * l10) / l11;
   const double l22 = std::sqrt(a[8] - l20 * l20 - l21 * l21);
-  const double y0 = b[0] / l00, y1 = (b[1] - l10 * y0) / l11, y2 = (b[2] - l20 * y0 - l21 * y1) / l22;
+  const double y0 = b[0] / l00, y1 = (b[1] - l10 * y0) / l11,
+               y2 = (b[2] - l20 * y0 - l21 * y1) / l22;
   const double x2 = y2 / l22, x1 = (y1 - l21 * x2) / l11, x0 = (y0 - l10 * x1 - l20 * x2) / l00;
   return {x0, x1, x2};
 }
@@ -31,7 +33,8 @@ std::array<double, 3> solve_spd3(const std::array<double, 9>& a, const std::arra
 
 void ReachConfig::validate() const {
   if (episode_steps == 0 || episode_steps > (std::size_t{1} << 24))
-    throw std::invalid_argument("reach: episode_steps must be in [1, 2^24], got " + std::to_string(episode_steps));
+    throw std::invalid_argument("reach: episode_steps must be in [1, 2^24], got " +
+                                std::to_string(episode_steps));
 }
 
 ReachReward parse_reach_reward(const std::string& name) {
@@ -48,8 +51,9 @@ ReachTask::ReachTask(const ReachConfig& config, const mjModel* model)
     ok = model->actuator_trntype[j] == mjTRN_JOINT && model->actuator_trnid[2 * j] == j &&
          model->jnt_type[j] == mjJNT_HINGE && model->jnt_limited[j];
   if (!ok)
-    throw std::invalid_argument("reach: the model must have 7 limited hinges, an actuator on each "
-                                "(in joint order; its ctrl is the joint's target) and a site named \"ee\"");
+    throw std::invalid_argument(
+        "reach: the model must have 7 limited hinges, an actuator on each "
+        "(in joint order; its ctrl is the joint's target) and a site named \"ee\"");
   goals_.assign(3 * config.num_agents, 0.0f);
 }
 
@@ -68,10 +72,12 @@ std::array<double, 3> ReachTask::ee_position(const mjData* d) const {
 
 void ReachTask::reset(const simd::Rng& rng, std::size_t agent, uint32_t episode, mjData* d) {
   mj_resetData(model_, d);
-  for (int j = 0; j < kNv; ++j) d->qpos[j] = d->ctrl[j] = kHome[static_cast<std::size_t>(j)];
+  for (int j = 0; j < kNv; ++j)
+    d->qpos[j] = d->ctrl[j] = kHome[static_cast<std::size_t>(j)];
   mj_forward(model_, d);
   for (uint32_t k = 0; k < 3; ++k) {
-    const double u = simd::ref::uniform(rng, {kPurposeGoal, episode}, static_cast<uint32_t>(agent), k);
+    const double u =
+        simd::ref::uniform(rng, {kPurposeGoal, episode}, static_cast<uint32_t>(agent), k);
     goals_[3 * agent + k] = static_cast<float>(kGoalLow[k] + (kGoalHigh[k] - kGoalLow[k]) * u);
   }
 }
@@ -93,20 +99,23 @@ bool ReachTask::step(std::size_t agent, mjData* d, const float* action, const Mu
   for (int r = 0; r < 3; ++r)
     for (int c = 0; c < 3; ++c) {
       double s = r == c ? kDamping * kDamping : 0.0;
-      for (int j = 0; j < kNv; ++j) s += jac[r * kNv + j] * jac[c * kNv + j];
+      for (int j = 0; j < kNv; ++j)
+        s += jac[r * kNv + j] * jac[c * kNv + j];
       jjt[r * 3 + c] = s;
     }
   const std::array<double, 3> y = solve_spd3(jjt, error);
   for (int j = 0; j < kNv; ++j) {
     const double dq = jac[j] * y[0] + jac[kNv + j] * y[1] + jac[2 * kNv + j] * y[2];
-    d->ctrl[j] = std::clamp(d->qpos[j] + dq, model_->jnt_range[2 * j], model_->jnt_range[2 * j + 1]);
+    d->ctrl[j] =
+        std::clamp(d->qpos[j] + dq, model_->jnt_range[2 * j], model_->jnt_range[2 * j + 1]);
   }
   if (!batch.advance(d, kSubsteps)) return false;
   mj_kinematics(model_, d);
   mj_comPos(model_, d);
   const double dist = distance(ee_position(d), goal(agent));
   result.success = dist < kSuccessDistance;
-  result.reward = static_cast<float>(reward_ == ReachReward::kDense ? -dist : (result.success ? 0.0 : -1.0));
+  result.reward =
+      static_cast<float>(reward_ == ReachReward::kDense ? -dist : (result.success ? 0.0 : -1.0));
   return true;
 }
 
@@ -117,7 +126,8 @@ void ReachTask::observe(std::size_t agent, const mjData* d, float* obs, std::siz
   const std::array<float, 3> g = goal(agent);
   for (std::size_t k = 0; k < 3; ++k) {
     double v = 0.0;
-    for (int j = 0; j < kNv; ++j) v += jac[k * kNv + static_cast<std::size_t>(j)] * d->qvel[j];
+    for (int j = 0; j < kNv; ++j)
+      v += jac[k * kNv + static_cast<std::size_t>(j)] * d->qvel[j];
     obs[k * ld] = static_cast<float>(ee[k]);
     obs[(3 + k) * ld] = static_cast<float>(v);
     obs[(6 + k) * ld] = g[k];
@@ -126,8 +136,9 @@ void ReachTask::observe(std::size_t agent, const mjData* d, float* obs, std::siz
 
 std::unique_ptr<Reach> make_reach(const ReachConfig& config) {
   config.validate();
-  MujocoBatch batch(MujocoModel::from_file(config.model.empty() ? model_dir() / "reach.xml" : config.model),
-                    config.num_agents);
+  MujocoBatch batch(
+      MujocoModel::from_file(config.model.empty() ? model_dir() / "reach.xml" : config.model),
+      config.num_agents);
   ReachTask task(config, batch.model());
   return std::make_unique<Reach>(std::move(task), std::move(batch));
 }

@@ -40,9 +40,9 @@ class ReachTask {
  public:
   static constexpr int kSubsteps = 20;
   static constexpr int kNv = 7;
-  static constexpr double kStep = 0.05;           // m of displacement per unit action
+  static constexpr double kStep = 0.05;  // m of displacement per unit action
   static constexpr double kSuccessDistance = 0.05;
-  static constexpr double kDamping = 0.05;        // lambda of the least-squares IK
+  static constexpr double kDamping = 0.05;  // lambda of the least-squares IK
   static constexpr std::array<double, 3> kGoalLow = {-0.15, -0.15, 0.0};
   static constexpr std::array<double, 3> kGoalHigh = {0.15, 0.15, 0.3};
   // panda-gym's neutral joint angles

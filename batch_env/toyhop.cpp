@@ -82,8 +82,8 @@ void ToyHop::reset(uint64_t /*seed: ToyHop has no randomness*/, StepOutput& out)
 // One step of every agent; lanes = agents.
 void ToyHop::step(simd::ConstMatView actions, StepOutput& out) {
   using simd::Batch;
-  using simd::Mask;
   using simd::load;
+  using simd::Mask;
   using simd::store;
   assert(actions.rows == 2 && actions.ld == agent_x_.ld && out.num_agents == config_.num_agents);
 
@@ -134,12 +134,14 @@ void ToyHop::step(simd::ConstMatView actions, StepOutput& out) {
       if (!xsimd::all(ok)) {
         alignas(simd::kAlignBytes) float bad[simd::kLanes];
         store(bad, xsimd::select(ok, zero, one));
-        for (std::size_t l = 0; l < simd::kLanes && i + l < n; ++l) faults += bad[l] != 0.0f;
+        for (std::size_t l = 0; l < simd::kLanes && i + l < n; ++l)
+          faults += bad[l] != 0.0f;
       }
     }
     chunk_faults_[chunk] = faults;
   });
-  for (uint64_t f : chunk_faults_) faults_ += f;
+  for (uint64_t f : chunk_faults_)
+    faults_ += f;
 }
 
 std::vector<StateArray> ToyHop::state() {
@@ -156,7 +158,9 @@ ToyHopReference::ToyHopReference(const ToyHopConfig& config) : config_(config) {
   agents_.resize(config_.num_agents);
 }
 
-void ToyHopReference::reset() { agents_.assign(config_.num_agents, Agent{}); }
+void ToyHopReference::reset() {
+  agents_.assign(config_.num_agents, Agent{});
+}
 
 void ToyHopReference::step(const std::vector<std::array<float, 2>>& actions,
                            std::vector<Step>& out) {

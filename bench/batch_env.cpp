@@ -55,11 +55,13 @@ struct Triad {
   }
   // a = b + s c; lanes = elements
   void run(float s) {
-    simd::parallel_chunks(kTriadElems, kTriadChunk, [&](std::size_t, std::size_t lo, std::size_t hi) {
-      const simd::Batch scale(s);
-      for (std::size_t i = lo; i < hi; i += simd::kLanes)
-        simd::store(a.data + i, simd::fma(scale, simd::load(c.data + i), simd::load(b.data + i)));
-    });
+    simd::parallel_chunks(
+        kTriadElems, kTriadChunk, [&](std::size_t, std::size_t lo, std::size_t hi) {
+          const simd::Batch scale(s);
+          for (std::size_t i = lo; i < hi; i += simd::kLanes)
+            simd::store(a.data + i,
+                        simd::fma(scale, simd::load(c.data + i), simd::load(b.data + i)));
+        });
   }
   static constexpr double kBytes = 3.0 * sizeof(float) * kTriadElems;
 };
@@ -81,9 +83,11 @@ void BM_triad(benchmark::State& state) {
   const int threads = static_cast<int>(state.range(0));
   Triad& t = triad();
   bench::in_arena(threads, [&] {
-    for (auto _ : state) t.run(3.0f);
+    for (auto _ : state)
+      t.run(3.0f);
   });
-  state.SetBytesProcessed(static_cast<int64_t>(Triad::kBytes * static_cast<double>(state.iterations())));
+  state.SetBytesProcessed(
+      static_cast<int64_t>(Triad::kBytes * static_cast<double>(state.iterations())));
 }
 BENCHMARK(BM_triad)->Arg(1)->Arg(2)->UseRealTime()->Unit(benchmark::kMillisecond);
 
@@ -138,7 +142,8 @@ BENCHMARK(BM_toyhop)
 void fill_actions(simd::MatView actions) {
   simd::fill_uniform(simd::Rng{5}, {1, 0}, actions);
   for (std::size_t r = 0; r < actions.rows; ++r)
-    for (std::size_t i = 0; i < actions.ld; ++i) actions(r, i) = 1.8f * actions(r, i) - 0.9f;
+    for (std::size_t i = 0; i < actions.ld; ++i)
+      actions(r, i) = 1.8f * actions(r, i) - 0.9f;
 }
 
 template <class Env>
@@ -189,7 +194,8 @@ MujocoRates mujoco_rates(const std::string& name, std::size_t agents) {
   if (auto it = cache.find(key); it != cache.end()) return it->second;
   MujocoSetup setup(name, agents);
   auto [e, out, actions] = setup.parts();  // references into setup
-  for (int t = 0; t < 20; ++t) e->step(actions, out);
+  for (int t = 0; t < 20; ++t)
+    e->step(actions, out);
   env::MujocoBatch& batch = mujoco_batch(name, *e);
   const mjModel* m = batch.model();
   const int n_sub = substeps(name);
@@ -198,30 +204,35 @@ MujocoRates mujoco_rates(const std::string& name, std::size_t agents) {
     for (std::size_t i = begin; i < end; ++i) {
       mjData* d = batch.data(i);
       if (set_ctrl)
-        for (int j = 0; j < m->nu; ++j) d->ctrl[j] = actions(static_cast<std::size_t>(j), i);
-      for (int s = 0; s < n_sub; ++s) mj_step(m, d);
+        for (int j = 0; j < m->nu; ++j)
+          d->ctrl[j] = actions(static_cast<std::size_t>(j), i);
+      for (int s = 0; s < n_sub; ++s)
+        mj_step(m, d);
     }
   };
   auto raw = [&] { raw_range(0, agents); };
   constexpr std::size_t chunk = env::MujocoBatch::kChunk;
   auto raw_parallel = [&] {
-    tbb::parallel_for(std::size_t{0}, (agents + chunk - 1) / chunk,
-                      [&](std::size_t c) { raw_range(c * chunk, std::min(agents, (c + 1) * chunk)); },
-                      tbb::simple_partitioner());
+    tbb::parallel_for(
+        std::size_t{0}, (agents + chunk - 1) / chunk,
+        [&](std::size_t c) { raw_range(c * chunk, std::min(agents, (c + 1) * chunk)); },
+        tbb::simple_partitioner());
   };
   const double min_seconds = 0.2;
   MujocoRates best;
   for (int round = 0; round < 3; ++round) {
-    best.raw = std::max(best.raw, static_cast<double>(agents) / bench::seconds_per_call(raw, min_seconds, 1));
-    best.raw_2t = std::max(best.raw_2t, static_cast<double>(agents) / bench::in_arena(2, [&] {
-      return bench::seconds_per_call(raw_parallel, min_seconds, 1);
-    }));
+    best.raw = std::max(best.raw,
+                        static_cast<double>(agents) / bench::seconds_per_call(raw, min_seconds, 1));
+    best.raw_2t =
+        std::max(best.raw_2t, static_cast<double>(agents) / bench::in_arena(2, [&] {
+                                return bench::seconds_per_call(raw_parallel, min_seconds, 1);
+                              }));
     for (int threads : {1, 2})
-      best.batched[threads - 1] = std::max(
-          best.batched[threads - 1],
-          static_cast<double>(agents) / bench::in_arena(threads, [&] {
-            return bench::seconds_per_call([&] { e->step(actions, out); }, min_seconds, 1);
-          }));
+      best.batched[threads - 1] =
+          std::max(best.batched[threads - 1],
+                   static_cast<double>(agents) / bench::in_arena(threads, [&] {
+                     return bench::seconds_per_call([&] { e->step(actions, out); }, min_seconds, 1);
+                   }));
   }
   return cache[key] = best;
 }
@@ -235,7 +246,8 @@ void BM_mujoco(benchmark::State& state, const std::string& name) {
   const double steps = static_cast<double>(agents) * static_cast<double>(state.iterations());
   state.SetItemsProcessed(static_cast<int64_t>(steps));
   state.counters["env_steps_per_s"] = steps / seconds;
-  state.counters["MB_per_agent"] = static_cast<double>(mujoco_batch(name, *e).bytes_per_agent()) / (1 << 20);
+  state.counters["MB_per_agent"] =
+      static_cast<double>(mujoco_batch(name, *e).bytes_per_agent()) / (1 << 20);
   const MujocoRates rates = mujoco_rates(name, agents);
   if (threads == 1)
     state.counters["vs_raw_1t"] = rates.batched[0] / rates.raw;
@@ -243,7 +255,8 @@ void BM_mujoco(benchmark::State& state, const std::string& name) {
     state.counters["scaling_2t"] = rates.batched[1] / rates.batched[0];
     state.counters["raw_scaling_2t"] = rates.raw_2t / rates.raw;
   }
-  if (e->fault_count() != 0) state.SkipWithError("an agent faulted: the measurement is not of plain stepping");
+  if (e->fault_count() != 0)
+    state.SkipWithError("an agent faulted: the measurement is not of plain stepping");
 }
 
 void mujoco_args(benchmark::internal::Benchmark* b) {
@@ -279,40 +292,42 @@ double bare_embree_rays_per_s(const env::Car& car, int threads) {
   }
   RTCScene scene = w.curbs->scene();
   auto cast_all = [&] {
-    simd::parallel_chunks(n, env::Car::kChunk, [&](std::size_t, std::size_t begin, std::size_t end) {
-      const maps::DenormalsZeroScope denormals_zero;
-      RTCIntersectContext context;
-      rtcInitIntersectContext(&context);
-      alignas(64) int valid[16];
-      alignas(64) RTCRayHit16 rh;
-      for (std::size_t g = begin; g < end; g += 16) {
-        for (std::size_t k = 0; k < 16; ++k) {
-          valid[k] = g + k < end ? -1 : 0;
-          rh.ray.org_x[k] = cx[g + k];
-          rh.ray.org_y[k] = cy[g + k];
-          rh.ray.org_z[k] = maps::kRayHeight;
-          rh.ray.dir_z[k] = 0.0f;
-          rh.ray.tnear[k] = 0.0f;
-          rh.ray.time[k] = 0.0f;
-          rh.ray.mask[k] = ~0u;
-          rh.ray.flags[k] = 0;
-          rh.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
-        }
-        for (std::size_t j = 0; j < rays; ++j) {
-          const float c = w.ray_cos[j], s = w.ray_sin[j];
-          for (std::size_t k = 0; k < 16; ++k) {
-            rh.ray.dir_x[k] = hx[g + k] * c - hy[g + k] * s;
-            rh.ray.dir_y[k] = hy[g + k] * c + hx[g + k] * s;
-            rh.ray.tfar[k] = range;
-            rh.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
-          }
-          rtcIntersect16(valid, scene, &context, &rh);
-          benchmark::DoNotOptimize(rh.ray.tfar[0]);
-        }
-      }
-    });
+    simd::parallel_chunks(n, env::Car::kChunk,
+                          [&](std::size_t, std::size_t begin, std::size_t end) {
+                            const maps::DenormalsZeroScope denormals_zero;
+                            RTCIntersectContext context;
+                            rtcInitIntersectContext(&context);
+                            alignas(64) int valid[16];
+                            alignas(64) RTCRayHit16 rh;
+                            for (std::size_t g = begin; g < end; g += 16) {
+                              for (std::size_t k = 0; k < 16; ++k) {
+                                valid[k] = g + k < end ? -1 : 0;
+                                rh.ray.org_x[k] = cx[g + k];
+                                rh.ray.org_y[k] = cy[g + k];
+                                rh.ray.org_z[k] = maps::kRayHeight;
+                                rh.ray.dir_z[k] = 0.0f;
+                                rh.ray.tnear[k] = 0.0f;
+                                rh.ray.time[k] = 0.0f;
+                                rh.ray.mask[k] = ~0u;
+                                rh.ray.flags[k] = 0;
+                                rh.hit.instID[0][k] = RTC_INVALID_GEOMETRY_ID;
+                              }
+                              for (std::size_t j = 0; j < rays; ++j) {
+                                const float c = w.ray_cos[j], s = w.ray_sin[j];
+                                for (std::size_t k = 0; k < 16; ++k) {
+                                  rh.ray.dir_x[k] = hx[g + k] * c - hy[g + k] * s;
+                                  rh.ray.dir_y[k] = hy[g + k] * c + hx[g + k] * s;
+                                  rh.ray.tfar[k] = range;
+                                  rh.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
+                                }
+                                rtcIntersect16(valid, scene, &context, &rh);
+                                benchmark::DoNotOptimize(rh.ray.tfar[0]);
+                              }
+                            }
+                          });
   };
-  const double seconds = bench::in_arena(threads, [&] { return bench::seconds_per_call(cast_all, 0.3, 1); });
+  const double seconds =
+      bench::in_arena(threads, [&] { return bench::seconds_per_call(cast_all, 0.3, 1); });
   return static_cast<double>(n * rays) / seconds;
 }
 
@@ -330,7 +345,8 @@ void BM_car(benchmark::State& state) {
   }
   car.reset(1, out);
   bench::in_arena(threads, [&] {
-    for (int t = 0; t < 20; ++t) car.step(actions, out);  // cars moving, some episodes ended
+    for (int t = 0; t < 20; ++t)
+      car.step(actions, out);  // cars moving, some episodes ended
   });
   const double seconds = timed_steps(state, threads, car, actions, out);
   const double steps = static_cast<double>(agents) * static_cast<double>(state.iterations());

@@ -19,7 +19,6 @@ using namespace mas;
 
 namespace {
 
-
 // Multiply-adds of one dense pass over a network, per sample.
 double macs(std::size_t in, const std::vector<std::size_t>& hidden, std::size_t out) {
   double m = 0;
@@ -63,7 +62,8 @@ void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
   uint32_t u = 0;
   const double seconds = bench::in_arena(threads, [&] {
     bench::Stopwatch watch;
-    for (auto _ : state) benchmark::DoNotOptimize(learner.update(buffer, u++));
+    for (auto _ : state)
+      benchmark::DoNotOptimize(learner.update(buffer, u++));
     return watch.seconds();
   });
   // Multiply-adds per sample, A = one actor pass, Q = one critic pass (x2 for the twins):
@@ -78,17 +78,33 @@ void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
   state.counters["ms_per_update"] = seconds / double(state.iterations()) * 1e3;
   state.counters["GFLOPs"] = flops / seconds / 1e9;
   const double peak = precision == nn::Precision::kBf16
-                         ? bench::bf16_peak_flops(threads, nn::best_bf16_unit())
-                         : bench::fma_peak_flops(threads);
+                          ? bench::bf16_peak_flops(threads, nn::best_bf16_unit())
+                          : bench::fma_peak_flops(threads);
   state.counters["peak_frac"] = flops / seconds / peak;
 }
 
-void BM_update_halfcheetah_mas(benchmark::State& s, nn::Precision p) { run_update(s, 17, 6, {256, 256}, AlphaMode::kSampled, p); }
-void BM_update_halfcheetah_sacv1(benchmark::State& s, nn::Precision p) { run_update(s, 17, 6, {256, 256}, AlphaMode::kLearned, p); }
-void BM_update_toyhop_mas(benchmark::State& s, nn::Precision p) { run_update(s, 2, 2, {64, 64}, AlphaMode::kSampled, p); }
-#define MAS_UPDATE_BENCH(name)                                                                       \
-  BENCHMARK_CAPTURE(name, fp32, nn::Precision::kFp32)->Arg(1)->Arg(2)->ArgName("threads")->UseRealTime()->Unit(benchmark::kMillisecond); \
-  BENCHMARK_CAPTURE(name, bf16, nn::Precision::kBf16)->Arg(1)->Arg(2)->ArgName("threads")->UseRealTime()->Unit(benchmark::kMillisecond)
+void BM_update_halfcheetah_mas(benchmark::State& s, nn::Precision p) {
+  run_update(s, 17, 6, {256, 256}, AlphaMode::kSampled, p);
+}
+void BM_update_halfcheetah_sacv1(benchmark::State& s, nn::Precision p) {
+  run_update(s, 17, 6, {256, 256}, AlphaMode::kLearned, p);
+}
+void BM_update_toyhop_mas(benchmark::State& s, nn::Precision p) {
+  run_update(s, 2, 2, {64, 64}, AlphaMode::kSampled, p);
+}
+#define MAS_UPDATE_BENCH(name)                        \
+  BENCHMARK_CAPTURE(name, fp32, nn::Precision::kFp32) \
+      ->Arg(1)                                        \
+      ->Arg(2)                                        \
+      ->ArgName("threads")                            \
+      ->UseRealTime()                                 \
+      ->Unit(benchmark::kMillisecond);                \
+  BENCHMARK_CAPTURE(name, bf16, nn::Precision::kBf16) \
+      ->Arg(1)                                        \
+      ->Arg(2)                                        \
+      ->ArgName("threads")                            \
+      ->UseRealTime()                                 \
+      ->Unit(benchmark::kMillisecond)
 MAS_UPDATE_BENCH(BM_update_halfcheetah_mas);
 MAS_UPDATE_BENCH(BM_update_halfcheetah_sacv1);
 MAS_UPDATE_BENCH(BM_update_toyhop_mas);
@@ -107,11 +123,13 @@ void BM_trainer_toyhop(benchmark::State& state) {
   c.sac.mode = AlphaMode::kSampled;
   c.sac.alpha = {AlphaKind::kUniform, 0.0f, 2.0f};
   Trainer trainer(c);
-  while (trainer.updates() == 0) trainer.step();
+  while (trainer.updates() == 0)
+    trainer.step();
   const uint64_t steps0 = trainer.env_steps(), updates0 = trainer.updates();
   const double seconds = bench::in_arena(threads, [&] {
     bench::Stopwatch watch;
-    for (auto _ : state) trainer.step();
+    for (auto _ : state)
+      trainer.step();
     return watch.seconds();
   });
   state.counters["env_steps_per_s"] = double(trainer.env_steps() - steps0) / seconds;

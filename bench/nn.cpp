@@ -25,7 +25,6 @@ using namespace mas;
 
 namespace {
 
-
 // The peak of the unit a pass at this precision runs on.
 double matching_peak(nn::Precision precision, int threads) {
   if (nn::effective_precision(precision) == nn::Precision::kFp32)
@@ -102,23 +101,22 @@ void BM_dense_backward(benchmark::State& state, nn::Precision precision) {
   const double iters = static_cast<double>(state.iterations());
   const double flops = 4.0 * out * in * batch * iters;
   const auto [o, i, b] = std::tuple{int64_t(out), int64_t(in), int64_t(batch)};
-  const double peer = bench::onednn_seconds(
-      {{o, b, i, false, true, false},   // dW = dZ X^T
-       {i, o, b, true, false, false}},  // dX = W^T dZ
-      peer_type(precision), threads);
+  const double peer = bench::onednn_seconds({{o, b, i, false, true, false},   // dW = dZ X^T
+                                             {i, o, b, true, false, false}},  // dX = W^T dZ
+                                            peer_type(precision), threads);
   state.counters["GFLOPs"] = flops / seconds / 1e9;
   state.counters["peak_frac"] = flops / seconds / matching_peak(precision, threads);
   state.counters["vs_onednn"] = peer * iters / seconds;
 }
 
-#define MAS_DENSE_BENCH(name)                                                                   \
-  BENCHMARK_CAPTURE(name, fp32, nn::Precision::kFp32)                                           \
-      ->ArgsProduct({{256}, {256}, {256, 1024}, {1, 2}})                                        \
-      ->ArgNames({"out", "in", "batch", "threads"})                                             \
-      ->UseRealTime();                                                                          \
-  BENCHMARK_CAPTURE(name, bf16, nn::Precision::kBf16)                                           \
-      ->ArgsProduct({{256}, {256}, {256, 1024}, {1, 2}})                                        \
-      ->ArgNames({"out", "in", "batch", "threads"})                                             \
+#define MAS_DENSE_BENCH(name)                            \
+  BENCHMARK_CAPTURE(name, fp32, nn::Precision::kFp32)    \
+      ->ArgsProduct({{256}, {256}, {256, 1024}, {1, 2}}) \
+      ->ArgNames({"out", "in", "batch", "threads"})      \
+      ->UseRealTime();                                   \
+  BENCHMARK_CAPTURE(name, bf16, nn::Precision::kBf16)    \
+      ->ArgsProduct({{256}, {256}, {256, 1024}, {1, 2}}) \
+      ->ArgNames({"out", "in", "batch", "threads"})      \
       ->UseRealTime()
 MAS_DENSE_BENCH(BM_dense_forward);
 MAS_DENSE_BENCH(BM_dense_backward);
@@ -135,8 +133,16 @@ void BM_peak(benchmark::State& state, int unit) {
   state.counters["vs_fma"] = flops / bench::fma_peak_flops(threads);
 }
 BENCHMARK_CAPTURE(BM_peak, fma_fp32, -1)->Arg(1)->Arg(2)->ArgName("threads")->Iterations(1);
-BENCHMARK_CAPTURE(BM_peak, avx512_bf16, int(nn::Bf16Unit::kAvx512))->Arg(1)->Arg(2)->ArgName("threads")->Iterations(1);
-BENCHMARK_CAPTURE(BM_peak, amx_bf16, int(nn::Bf16Unit::kAmx))->Arg(1)->Arg(2)->ArgName("threads")->Iterations(1);
+BENCHMARK_CAPTURE(BM_peak, avx512_bf16, int(nn::Bf16Unit::kAvx512))
+    ->Arg(1)
+    ->Arg(2)
+    ->ArgName("threads")
+    ->Iterations(1);
+BENCHMARK_CAPTURE(BM_peak, amx_bf16, int(nn::Bf16Unit::kAmx))
+    ->Arg(1)
+    ->Arg(2)
+    ->ArgName("threads")
+    ->Iterations(1);
 
 // Eigen's own float GEMM at the same shape, single-threaded (Eigen without OpenMP), for
 // the record: its speed is what vs_eigen's peer is made of.
@@ -177,10 +183,12 @@ void BM_adam(benchmark::State& state) {
   Vec ep = Vec::Zero(static_cast<Eigen::Index>(n)), eg = Vec::Ones(static_cast<Eigen::Index>(n)),
       em = ep, ev = ep;
   std::size_t te = 0;
-  const double eigen_s = bench::seconds_per_call([&] {
-    nn::ref::adam_step<float>({}, ++te, ep, eg, em, ev);
-    benchmark::DoNotOptimize(ep.data());
-  }, 0.05, 3);
+  const double eigen_s = bench::seconds_per_call(
+      [&] {
+        nn::ref::adam_step<float>({}, ++te, ep, eg, em, ev);
+        benchmark::DoNotOptimize(ep.data());
+      },
+      0.05, 3);
   const double iters = static_cast<double>(state.iterations());
   state.counters["GBps"] = 7.0 * sizeof(float) * n * iters / seconds / 1e9;
   state.counters["vs_eigen"] = eigen_s * iters / seconds;
@@ -235,17 +243,19 @@ double eigen_step_instance_seconds(const nn::MlpSpec& spec, std::size_t batch) {
     vb.push_back(Vec::Zero(eig.b[l].size()));
   }
   std::size_t t = 0;
-  return bench::seconds_per_call([&] {
-    eig.forward(x);
-    eig.backward(d);
-    ++t;
-    for (std::size_t l = 0; l < eig.w.size(); ++l) {
-      nn::ref::adam_step<float>({}, t, Map(eig.w[l].data(), eig.w[l].size()),
-                                Map(eig.dw[l].data(), eig.dw[l].size()), mw[l], vw[l]);
-      nn::ref::adam_step<float>({}, t, eig.b[l], eig.db[l], mb[l], vb[l]);
-    }
-    benchmark::DoNotOptimize(eig.w.back().data());
-  }, 0.2, 3);
+  return bench::seconds_per_call(
+      [&] {
+        eig.forward(x);
+        eig.backward(d);
+        ++t;
+        for (std::size_t l = 0; l < eig.w.size(); ++l) {
+          nn::ref::adam_step<float>({}, t, Map(eig.w[l].data(), eig.w[l].size()),
+                                    Map(eig.dw[l].data(), eig.dw[l].size()), mw[l], vw[l]);
+          nn::ref::adam_step<float>({}, t, eig.b[l], eig.db[l], mb[l], vb[l]);
+        }
+        benchmark::DoNotOptimize(eig.w.back().data());
+      },
+      0.2, 3);
 }
 
 // One training step of a network: forward, backward with parameter gradients, Adam. With
@@ -297,11 +307,15 @@ void BM_critic_step_toyhop(benchmark::State& state, nn::Precision p) {
 void BM_actor_step_toyhop(benchmark::State& state, nn::Precision p) {
   run_train_step(state, p, {2 + 1, {64, 64}, 4});
 }
-#define MAS_STEP_BENCH(name)                                                                  \
-  BENCHMARK_CAPTURE(name, fp32, nn::Precision::kFp32)                                         \
-      ->ArgsProduct({{256}, {1, 2}})->ArgNames({"batch", "threads"})->UseRealTime();          \
-  BENCHMARK_CAPTURE(name, bf16, nn::Precision::kBf16)                                         \
-      ->ArgsProduct({{256}, {1, 2}})->ArgNames({"batch", "threads"})->UseRealTime()
+#define MAS_STEP_BENCH(name)                          \
+  BENCHMARK_CAPTURE(name, fp32, nn::Precision::kFp32) \
+      ->ArgsProduct({{256}, {1, 2}})                  \
+      ->ArgNames({"batch", "threads"})                \
+      ->UseRealTime();                                \
+  BENCHMARK_CAPTURE(name, bf16, nn::Precision::kBf16) \
+      ->ArgsProduct({{256}, {1, 2}})                  \
+      ->ArgNames({"batch", "threads"})                \
+      ->UseRealTime()
 MAS_STEP_BENCH(BM_critic_step_halfcheetah);
 MAS_STEP_BENCH(BM_twin_critic_step_halfcheetah);
 MAS_STEP_BENCH(BM_actor_step_halfcheetah);

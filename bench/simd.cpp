@@ -24,13 +24,15 @@ constexpr uint32_t kPeerBlocks = 65536;
 // The scalar reference one block at a time, as a loop the compiler must not vectorise.
 __attribute__((optimize("no-tree-vectorize"))) uint32_t philox_ref_loop_scalar() {
   uint32_t acc = 0;
-  for (uint32_t i = 0; i < kPeerBlocks; ++i) acc ^= ref::philox4x32_10({i, 0, 7, 0}, kRng.key())[0];
+  for (uint32_t i = 0; i < kPeerBlocks; ++i)
+    acc ^= ref::philox4x32_10({i, 0, 7, 0}, kRng.key())[0];
   return acc;
 }
 // The same loop as GCC compiles it by default: it vectorises this easy case itself.
 uint32_t philox_ref_loop_autovec() {
   uint32_t acc = 0;
-  for (uint32_t i = 0; i < kPeerBlocks; ++i) acc ^= ref::philox4x32_10({i, 0, 7, 0}, kRng.key())[0];
+  for (uint32_t i = 0; i < kPeerBlocks; ++i)
+    acc ^= ref::philox4x32_10({i, 0, 7, 0}, kRng.key())[0];
   return acc;
 }
 double philox_ref_seconds_per_block(bool autovec) {
@@ -58,8 +60,10 @@ void BM_philox_blocks(benchmark::State& state) {
     }
     return watch.seconds();
   });
-  const double scalar_s = bench::cached("philox_scalar", [] { return philox_ref_seconds_per_block(false); });
-  const double autovec_s = bench::cached("philox_autovec", [] { return philox_ref_seconds_per_block(true); });
+  const double scalar_s =
+      bench::cached("philox_scalar", [] { return philox_ref_seconds_per_block(false); });
+  const double autovec_s =
+      bench::cached("philox_autovec", [] { return philox_ref_seconds_per_block(true); });
   const double blocks = static_cast<double>(lanes) * static_cast<double>(state.iterations());
   state.SetItemsProcessed(static_cast<int64_t>(blocks));
   state.counters["Gwords_per_s"] = 4.0 * blocks / seconds / 1e9;
@@ -75,9 +79,11 @@ double mt19937_seconds_per_float() {
     std::uniform_real_distribution<float> u(0.0f, 1.0f);
     std::vector<float> out(65536);
     return bench::seconds_per_call([&] {
-      for (float& x : out) x = u(gen);
-      benchmark::DoNotOptimize(out.data());
-    }) / 65536.0;
+             for (float& x : out)
+               x = u(gen);
+             benchmark::DoNotOptimize(out.data());
+           }) /
+           65536.0;
   });
 }
 
@@ -101,15 +107,16 @@ void BM_sampler(benchmark::State& state) {
   state.SetItemsProcessed(static_cast<int64_t>(draws));
   const double ref_s = bench::cached("sampler_ref" + std::to_string(Kind), [&] {
     return bench::seconds_per_call([&] {
-      float acc = 0;
-      for (uint32_t i = 0; i < 4096; ++i) {
-        if constexpr (Kind == 0) acc += ref::uniform(kRng, {0, 1}, i, i & 3);
-        if constexpr (Kind == 1) acc += ref::normal(kRng, {0, 1}, i, i & 3);
-        if constexpr (Kind == 2) acc += ref::gamma(kRng, {0, 1}, 1.0f, 0.17f, i, i & 3);
-        if constexpr (Kind == 3) acc += ref::gamma(kRng, {0, 1}, 0.3f, 1.0f, i, i & 3);
-      }
-      benchmark::DoNotOptimize(acc);
-    }) / 4096.0;
+             float acc = 0;
+             for (uint32_t i = 0; i < 4096; ++i) {
+               if constexpr (Kind == 0) acc += ref::uniform(kRng, {0, 1}, i, i & 3);
+               if constexpr (Kind == 1) acc += ref::normal(kRng, {0, 1}, i, i & 3);
+               if constexpr (Kind == 2) acc += ref::gamma(kRng, {0, 1}, 1.0f, 0.17f, i, i & 3);
+               if constexpr (Kind == 3) acc += ref::gamma(kRng, {0, 1}, 0.3f, 1.0f, i, i & 3);
+             }
+             benchmark::DoNotOptimize(acc);
+           }) /
+           4096.0;
   });
   state.counters["vs_scalar"] = ref_s * draws / seconds;
   state.counters["vs_mt19937"] = mt19937_seconds_per_float() * draws / seconds;
@@ -132,20 +139,23 @@ void run_vmath(benchmark::State& state, VecOp vec, ScalarOp scalar, float lo, fl
     benchmark::DoNotOptimize(y.data());
   }
   const double seconds = watch.seconds();
-  const double libm_s = bench::seconds_per_call([&] {
-    for (std::size_t i = 0; i < n; ++i) y[i] = scalar(x[i]);
-    benchmark::DoNotOptimize(y.data());
-  }, 0.05, 3);
+  const double libm_s = bench::seconds_per_call(
+      [&] {
+        for (std::size_t i = 0; i < n; ++i)
+          y[i] = scalar(x[i]);
+        benchmark::DoNotOptimize(y.data());
+      },
+      0.05, 3);
   const double values = static_cast<double>(n) * static_cast<double>(state.iterations());
   state.SetItemsProcessed(static_cast<int64_t>(values));
   state.counters["vs_libm"] = libm_s * static_cast<double>(state.iterations()) / seconds;
 }
 
-#define MAS_VMATH_BENCH(name, vec_expr, scalar_expr, lo, hi)                          \
-  void BM_##name(benchmark::State& state) {                                           \
-    run_vmath(state, [](Batch v) { return vec_expr; }, [](float s) { return scalar_expr; }, \
-              lo, hi);                                                                \
-  }                                                                                   \
+#define MAS_VMATH_BENCH(name, vec_expr, scalar_expr, lo, hi)                                   \
+  void BM_##name(benchmark::State& state) {                                                    \
+    run_vmath(                                                                                 \
+        state, [](Batch v) { return vec_expr; }, [](float s) { return scalar_expr; }, lo, hi); \
+  }                                                                                            \
   BENCHMARK(BM_##name)->Arg(1 << 14)->UseRealTime()
 
 MAS_VMATH_BENCH(exp, xsimd::exp(v), std::exp(s), -20.0f, 20.0f);

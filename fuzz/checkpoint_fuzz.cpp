@@ -52,7 +52,8 @@ struct Target {
 
   Target() {  // spans into its own members: never copied or moved
     trainer = std::make_unique<mas::Trainer>(mas::parse_config(kRun, {}));
-    for (int t = 0; t < 12; ++t) trainer->step();
+    for (int t = 0; t < 12; ++t)
+      trainer->step();
     records = trainer->checkpoint_records();
     records.push_back({"run.metrics_bytes", std::span<uint64_t>(&metrics_bytes, 1)});
     records.push_back({"run.identity", std::span<uint64_t>(identity), true});
@@ -94,6 +95,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, std::size_t size) {
   } catch (const std::runtime_error&) {
     return 0;
   }
-  for (int s = 0; s < 2; ++s) t.trainer->step();
+  for (int s = 0; s < 2; ++s)
+    t.trainer->step();
   return 0;
 }

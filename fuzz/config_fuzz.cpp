@@ -32,9 +32,11 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, std::size_t size) {
     return 0;
   }
   const std::string text = mas::to_toml(config);
-  const std::vector<std::string> diff = mas::config_differences(config, mas::parse_config(text, {}, "round trip"));
+  const std::vector<std::string> diff =
+      mas::config_differences(config, mas::parse_config(text, {}, "round trip"));
   if (!diff.empty()) {
-    std::fprintf(stderr, "config does not read back to itself: %s\n%s", diff.front().c_str(), text.c_str());
+    std::fprintf(stderr, "config does not read back to itself: %s\n%s", diff.front().c_str(),
+                 text.c_str());
     std::abort();
   }
   return 0;

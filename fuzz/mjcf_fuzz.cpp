@@ -33,7 +33,8 @@ bool try_env(mas::env::MujocoBatch& batch) {
   mas::simd::MatView actions = arena.alloc<float>(env->spec().act_dim, env->num_agents());
   env->reset(1, out);
   for (int t = 0; t < 4; ++t) {
-    for (std::size_t i = 0; i < actions.rows * actions.ld; ++i) actions.data[i] = (t % 2 == 0) ? 0.5f : -1.0f;
+    for (std::size_t i = 0; i < actions.rows * actions.ld; ++i)
+      actions.data[i] = (t % 2 == 0) ? 0.5f : -1.0f;
     env->step(actions, out);
   }
   return true;

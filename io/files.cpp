@@ -96,7 +96,8 @@ void AtomicFile::commit() {
   fd_ = -1;
   try {
     sync_and_close(fd, tmp_);
-    if (::rename(tmp_.c_str(), path_.c_str()) != 0) fail(path_, "rename " + tmp_.string() + " over", errno);
+    if (::rename(tmp_.c_str(), path_.c_str()) != 0)
+      fail(path_, "rename " + tmp_.string() + " over", errno);
   } catch (...) {
     ::unlink(tmp_.c_str());
     throw;
@@ -126,7 +127,10 @@ std::string read_file(const fs::path& path) {
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) fail(path, "read", errno);
   struct stat st {};
-  const int err = ::fstat(fd, &st) != 0 ? errno : S_ISDIR(st.st_mode) ? EISDIR : S_ISREG(st.st_mode) ? 0 : EINVAL;
+  const int err = ::fstat(fd, &st) != 0 ? errno
+                  : S_ISDIR(st.st_mode) ? EISDIR
+                  : S_ISREG(st.st_mode) ? 0
+                                        : EINVAL;
   if (err != 0) {
     ::close(fd);
     fail(path, "read", err);
@@ -167,7 +171,8 @@ DirLock::DirLock(const fs::path& dir, std::string_view what) : dir_(dir) {
     std::string holder(256, '\0');
     const ssize_t n = ::pread(fd_, holder.data(), holder.size(), 0);
     holder.resize(n > 0 ? static_cast<std::size_t>(n) : 0);
-    while (!holder.empty() && (holder.back() == '\n' || holder.back() == '\0')) holder.pop_back();
+    while (!holder.empty() && (holder.back() == '\n' || holder.back() == '\0'))
+      holder.pop_back();
     ::close(fd_);
     fd_ = -1;
     if (err != EWOULDBLOCK) fail(file, "lock", err);
@@ -176,7 +181,8 @@ DirLock::DirLock(const fs::path& dir, std::string_view what) : dir_(dir) {
                              "; wait for it to finish or stop it first");
   }
   const std::string me = "pid " + std::to_string(::getpid()) + " (" + std::string(what) + ")\n";
-  if (::ftruncate(fd_, 0) != 0 || ::pwrite(fd_, me.data(), me.size(), 0) != static_cast<ssize_t>(me.size())) {
+  if (::ftruncate(fd_, 0) != 0 ||
+      ::pwrite(fd_, me.data(), me.size(), 0) != static_cast<ssize_t>(me.size())) {
     const int err = errno;
     ::close(fd_);
     fd_ = -1;
@@ -191,7 +197,8 @@ std::string command_line() {
   } catch (const std::runtime_error&) {
     return "?";
   }
-  while (!words.empty() && words.back() == '\0') words.pop_back();
+  while (!words.empty() && words.back() == '\0')
+    words.pop_back();
   for (char& ch : words)
     if (ch == '\0' || ch == '\n') ch = ' ';
   return words.size() > 200 ? words.substr(0, 197) + "..." : words;

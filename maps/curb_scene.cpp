@@ -94,7 +94,8 @@ namespace {
 // other in Debian's build): a car whose state went NaN must not reach it.
 bool castable(float x, float y, float dx, float dy) {
   constexpr float kLarge = 1e18f;
-  return std::fabs(x) <= kLarge && std::fabs(y) <= kLarge && std::fabs(dx) <= kLarge && std::fabs(dy) <= kLarge;
+  return std::fabs(x) <= kLarge && std::fabs(y) <= kLarge && std::fabs(dx) <= kLarge &&
+         std::fabs(dy) <= kLarge;
 }
 
 }  // namespace
@@ -154,12 +155,13 @@ void RayPacket16::cast(const float* dx, const float* dy, float* dist) {
     rh_.ray.dir_y[k] = dy[k];
     rh_.ray.tfar[k] = range_;
     rh_.hit.geomID[k] = RTC_INVALID_GEOMETRY_ID;
-    cast[k] = valid_[k] == -1 && castable(rh_.ray.org_x[k], rh_.ray.org_y[k], dx[k], dy[k]) ? -1 : 0;
+    cast[k] =
+        valid_[k] == -1 && castable(rh_.ray.org_x[k], rh_.ray.org_y[k], dx[k], dy[k]) ? -1 : 0;
   }
   rtcIntersect16(cast, scene_, &context_, &rh_);
   for (int k = 0; k < 16; ++k)
     if (valid_[k] == -1)
-      dist[k] = cast[k] != -1                                ? std::numeric_limits<float>::quiet_NaN()
+      dist[k] = cast[k] != -1 ? std::numeric_limits<float>::quiet_NaN()
                 : rh_.hit.geomID[k] == RTC_INVALID_GEOMETRY_ID ? range_
                                                                : rh_.ray.tfar[k];
 }

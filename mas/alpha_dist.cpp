@@ -10,10 +10,13 @@
 namespace mas {
 
 void AlphaDistSpec::validate() const {
-  auto bad = [](const std::string& what) { throw std::invalid_argument("alpha distribution: " + what); };
+  auto bad = [](const std::string& what) {
+    throw std::invalid_argument("alpha distribution: " + what);
+  };
   switch (kind) {
     case AlphaKind::kFixed:
-      if (!(a >= 0.0f) || !std::isfinite(a)) bad(fmt::format("fixed alpha must be >= 0, got {}", a));
+      if (!(a >= 0.0f) || !std::isfinite(a))
+        bad(fmt::format("fixed alpha must be >= 0, got {}", a));
       break;
     case AlphaKind::kUniform:
       if (!(a >= 0.0f) || !(b > a) || !std::isfinite(b))
@@ -25,7 +28,8 @@ void AlphaDistSpec::validate() const {
       break;
     case AlphaKind::kProjection:
       if (!(b > 0.0f) || !std::isfinite(b)) bad(fmt::format("projection needs c > 0, got {}", b));
-      if (grid < 2 || grid > 100000) bad(fmt::format("projection grid M must be in [2, 100000], got {}", grid));
+      if (grid < 2 || grid > 100000)
+        bad(fmt::format("projection grid M must be in [2, 100000], got {}", grid));
       break;
   }
   if (!(zero_share >= 0.0f && zero_share < 1.0f))
@@ -39,10 +43,14 @@ std::string AlphaDistSpec::describe() const {
     return fmt::format("Mix({}, {})", zero_share, base.describe());
   }
   switch (kind) {
-    case AlphaKind::kFixed: return fmt::format("Fixed({})", a);
-    case AlphaKind::kUniform: return fmt::format("Unif([{}, {}])", a, b);
-    case AlphaKind::kGamma: return fmt::format("Gamma({}, {})", a, b);
-    case AlphaKind::kProjection: return fmt::format("Proj([0, {}])", b);
+    case AlphaKind::kFixed:
+      return fmt::format("Fixed({})", a);
+    case AlphaKind::kUniform:
+      return fmt::format("Unif([{}, {}])", a, b);
+    case AlphaKind::kGamma:
+      return fmt::format("Gamma({}, {})", a, b);
+    case AlphaKind::kProjection:
+      return fmt::format("Proj([0, {}])", b);
   }
   return "?";
 }
@@ -59,12 +67,16 @@ AlphaDistribution::AlphaDistribution(AlphaDistSpec spec) : spec_(spec) {
 float AlphaDistribution::mean() const {
   const float keep = 1.0f - spec_.zero_share;
   switch (spec_.kind) {
-    case AlphaKind::kFixed: return keep * spec_.a;
-    case AlphaKind::kUniform: return keep * 0.5f * (spec_.a + spec_.b);
-    case AlphaKind::kGamma: return keep * spec_.a * spec_.b;
+    case AlphaKind::kFixed:
+      return keep * spec_.a;
+    case AlphaKind::kUniform:
+      return keep * 0.5f * (spec_.a + spec_.b);
+    case AlphaKind::kGamma:
+      return keep * spec_.a * spec_.b;
     case AlphaKind::kProjection: {
       double m = 0;
-      for (std::size_t i = 0; i < grid_.size(); ++i) m += probs_[i] * grid_[i];
+      for (std::size_t i = 0; i < grid_.size(); ++i)
+        m += probs_[i] * grid_[i];
       return keep * static_cast<float>(m);
     }
   }
@@ -75,17 +87,19 @@ void AlphaDistribution::set_projection(const std::vector<double>& value) {
   if (spec_.kind != AlphaKind::kProjection)
     throw std::logic_error("set_projection on a " + spec_.describe() + " distribution");
   if (value.size() != grid_.size())
-    throw std::invalid_argument(fmt::format("projection: {} values for a grid of {}", value.size(),
-                                            grid_.size()));
+    throw std::invalid_argument(
+        fmt::format("projection: {} values for a grid of {}", value.size(), grid_.size()));
   const std::size_t m = spec_.grid;
   const double h = static_cast<double>(spec_.b) / static_cast<double>(m);
   std::vector<double> f(m + 1);
   f[0] = std::fabs(value[1] - value[0]) / h;
   f[m] = std::fabs(value[m] - value[m - 1]) / h;
-  for (std::size_t i = 1; i < m; ++i) f[i] = std::fabs(value[i + 1] - value[i - 1]) / (2 * h);
+  for (std::size_t i = 1; i < m; ++i)
+    f[i] = std::fabs(value[i + 1] - value[i - 1]) / (2 * h);
   const double mean = std::accumulate(f.begin(), f.end(), 0.0) / static_cast<double>(f.size());
   const double floor = mean > 0 && std::isfinite(mean) ? kProjFloor * mean : 1.0;
-  for (double& x : f) x = std::isfinite(x) ? std::max(x, floor) : floor;
+  for (double& x : f)
+    x = std::isfinite(x) ? std::max(x, floor) : floor;
   const double total = std::accumulate(f.begin(), f.end(), 0.0);
   probs_.resize(f.size());
   cdf_.resize(f.size());
@@ -100,11 +114,12 @@ void AlphaDistribution::set_projection(const std::vector<double>& value) {
 
 float AlphaDistribution::from_uniform(float u) const {
   const auto it = std::upper_bound(cdf_.begin(), cdf_.end(), static_cast<double>(u));
-  return grid_[std::min<std::size_t>(static_cast<std::size_t>(it - cdf_.begin()), grid_.size() - 1)];
+  return grid_[std::min<std::size_t>(static_cast<std::size_t>(it - cdf_.begin()),
+                                     grid_.size() - 1)];
 }
 
-void AlphaDistribution::sample(const simd::Rng& rng, simd::DrawSite site, float* out,
-                               std::size_t n, uint32_t first_stream) const {
+void AlphaDistribution::sample(const simd::Rng& rng, simd::DrawSite site, float* out, std::size_t n,
+                               uint32_t first_stream) const {
   sample_base(rng, site, out, n, first_stream);
   if (spec_.zero_share == 0.0f || n == 0) return;
   // Mix: a second draw per element, at the same site with the purpose's top bit set (no
@@ -130,14 +145,16 @@ void AlphaDistribution::sample_base(const simd::Rng& rng, simd::DrawSite site, f
       return;
     case AlphaKind::kUniform:
       simd::fill_uniform(rng, site, row, first_stream);
-      for (std::size_t i = 0; i < n; ++i) out[i] = spec_.a + (spec_.b - spec_.a) * out[i];
+      for (std::size_t i = 0; i < n; ++i)
+        out[i] = spec_.a + (spec_.b - spec_.a) * out[i];
       return;
     case AlphaKind::kGamma:
       simd::fill_gamma(rng, site, spec_.a, spec_.b, row, first_stream);
       return;
     case AlphaKind::kProjection:
       simd::fill_uniform(rng, site, row, first_stream);
-      for (std::size_t i = 0; i < n; ++i) out[i] = from_uniform(out[i]);
+      for (std::size_t i = 0; i < n; ++i)
+        out[i] = from_uniform(out[i]);
       return;
   }
 }

@@ -33,10 +33,10 @@ inline constexpr uint32_t kMixCoinBit = 1u << 31;
 
 struct AlphaDistSpec {
   AlphaKind kind = AlphaKind::kFixed;
-  float a = 0.2f;  // Fixed: the value; Uniform: lo; Gamma: shape k; Proj: unused (lo = 0)
-  float b = 0.0f;  // Uniform: hi; Gamma: scale theta; Proj: c
-  std::size_t grid = 100;  // Proj: M
-  float zero_share = 0.0f; // Mix(p, P): p, the probability of alpha = 0 exactly (0: plain P)
+  float a = 0.2f;           // Fixed: the value; Uniform: lo; Gamma: shape k; Proj: unused (lo = 0)
+  float b = 0.0f;           // Uniform: hi; Gamma: scale theta; Proj: c
+  std::size_t grid = 100;   // Proj: M
+  float zero_share = 0.0f;  // Mix(p, P): p, the probability of alpha = 0 exactly (0: plain P)
 
   // Throws std::invalid_argument naming the parameter and its value.
   void validate() const;

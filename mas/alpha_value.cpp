@@ -10,8 +10,9 @@
 
 namespace mas {
 
-AlphaValueModel::AlphaValueModel(nn::AlphaConditioning conditioning, std::vector<std::size_t> hidden,
-                                 std::size_t capacity, std::size_t batch, uint64_t seed)
+AlphaValueModel::AlphaValueModel(nn::AlphaConditioning conditioning,
+                                 std::vector<std::size_t> hidden, std::size_t capacity,
+                                 std::size_t batch, uint64_t seed)
     : conditioning_(conditioning),
       capacity_(capacity),
       batch_(batch),
@@ -38,9 +39,11 @@ void AlphaValueModel::fit(const simd::Rng& rng, uint32_t refresh, std::size_t st
   const std::size_t n = size();
   if (n == 0) return;
   double mean = 0, sq = 0;
-  for (std::size_t i = 0; i < n; ++i) mean += pair_return_(0, i);
+  for (std::size_t i = 0; i < n; ++i)
+    mean += pair_return_(0, i);
   mean /= double(n);
-  for (std::size_t i = 0; i < n; ++i) sq += (pair_return_(0, i) - mean) * (pair_return_(0, i) - mean);
+  for (std::size_t i = 0; i < n; ++i)
+    sq += (pair_return_(0, i) - mean) * (pair_return_(0, i) - mean);
   const double inv_std = 1.0 / std::max(1e-6, std::sqrt(sq / double(n)));
   alignas(simd::kAlignBytes) uint32_t words[simd::kLanes];
   std::vector<float> target(batch_);
@@ -74,7 +77,8 @@ std::vector<double> AlphaValueModel::values(const std::vector<float>& alphas) {
     std::copy_n(alphas.begin() + static_cast<std::ptrdiff_t>(first), n, alpha_.data);
     conditioning_.write(alpha_.data, x_.data, n);
     nn::forward(net_, x_, n, ctx_);
-    for (std::size_t i = 0; i < n; ++i) v[first + i] = ctx_.output()(0, i);
+    for (std::size_t i = 0; i < n; ++i)
+      v[first + i] = ctx_.output()(0, i);
   }
   return v;
 }
@@ -82,14 +86,17 @@ std::vector<double> AlphaValueModel::values(const std::vector<float>& alphas) {
 void AlphaValueModel::append_records(std::vector<nn::Record>& records, const std::string& prefix) {
   nn::append_records(records, prefix + ".net", net_, shape_, &opt_);
   records.push_back({prefix + ".pair_alpha", std::span<float>(pair_alpha_.data, pair_alpha_.ld)});
-  records.push_back({prefix + ".pair_return", std::span<float>(pair_return_.data, pair_return_.ld)});
+  records.push_back(
+      {prefix + ".pair_return", std::span<float>(pair_return_.data, pair_return_.ld)});
   records.push_back({prefix + ".counters", std::span<uint64_t>(counters_)});
 }
 
 void AlphaValueModel::check_loaded() const {
-  if (counters_[0] > capacity_ || counters_[1] >= capacity_ || (counters_[0] < capacity_ && counters_[1] != counters_[0]))
-    throw std::runtime_error(fmt::format("V(alpha) pairs: size {} and head {} do not fit the capacity {}",
-                                         counters_[0], counters_[1], capacity_));
+  if (counters_[0] > capacity_ || counters_[1] >= capacity_ ||
+      (counters_[0] < capacity_ && counters_[1] != counters_[0]))
+    throw std::runtime_error(
+        fmt::format("V(alpha) pairs: size {} and head {} do not fit the capacity {}", counters_[0],
+                    counters_[1], capacity_));
 }
 
 }  // namespace mas

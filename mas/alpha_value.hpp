@@ -44,8 +44,8 @@ class AlphaValueModel {
   nn::Adam opt_;
   nn::MlpContext ctx_;
   simd::Arena arena_;
-  simd::MatView pair_alpha_, pair_return_;  // (1 x capacity)
-  simd::MatView x_, alpha_, d_;             // (1 x batch)
+  simd::MatView pair_alpha_, pair_return_;     // (1 x capacity)
+  simd::MatView x_, alpha_, d_;                // (1 x batch)
   std::array<uint64_t, 2> counters_ = {0, 0};  // size, head
   std::vector<uint64_t> shape_;
 };

@@ -76,15 +76,19 @@ class Progress {
 
 void print_eval(const std::vector<EvalRow>& rows) {
   for (const EvalRow& r : rows)
-    fmt::print("eval  steps {:>9}  alpha {:<6} regular {:>9.4f}  stochastic {:>9.4f}  entropic {:>9.3f}  "
-               "{}train alpha {:.4f}  {:.0f} steps/s  {:.0f} updates/s\n",
-               r.env_steps, r.alpha_eval, r.regular_return, r.stochastic_return, r.entropic_value,
-               std::isnan(r.success_rate) ? std::string() : fmt::format("success {:.2f}  ", r.success_rate),
-               r.train_alpha, r.env_steps_per_s, r.updates_per_s);
+    fmt::print(
+        "eval  steps {:>9}  alpha {:<6} regular {:>9.4f}  stochastic {:>9.4f}  entropic {:>9.3f}  "
+        "{}train alpha {:.4f}  {:.0f} steps/s  {:.0f} updates/s\n",
+        r.env_steps, r.alpha_eval, r.regular_return, r.stochastic_return, r.entropic_value,
+        std::isnan(r.success_rate) ? std::string()
+                                   : fmt::format("success {:.2f}  ", r.success_rate),
+        r.train_alpha, r.env_steps_per_s, r.updates_per_s);
 }
 
 std::string signal_name(int signal_number) {
-  return signal_number == SIGINT ? "SIGINT" : signal_number == SIGTERM ? "SIGTERM" : fmt::format("signal {}", signal_number);
+  return signal_number == SIGINT    ? "SIGINT"
+         : signal_number == SIGTERM ? "SIGTERM"
+                                    : fmt::format("signal {}", signal_number);
 }
 
 enum class TrainEnd { kTrained, kAlreadyComplete, kStopped };
@@ -92,7 +96,8 @@ enum class TrainEnd { kTrained, kAlreadyComplete, kStopped };
 TrainEnd train_run(const TrainArgs& a, Verbosity verbosity) {
   const bool resuming = !a.resume.empty();
   if (resuming && (!a.config_file.empty() || !a.sets.empty()))
-    throw std::invalid_argument("--resume continues a run with its own config.toml; drop --config and --set");
+    throw std::invalid_argument(
+        "--resume continues a run with its own config.toml; drop --config and --set");
   if (!resuming && (a.config_file.empty() || a.out.empty()))
     throw std::invalid_argument("train needs --config FILE and --out DIR (or --resume DIR)");
   const bool quiet = verbosity == Verbosity::kQuiet;
@@ -114,7 +119,9 @@ TrainEnd train_run(const TrainArgs& a, Verbosity verbosity) {
                    trainer->updates());
     } else {
       run->start_over(*trainer);
-      if (!quiet) fmt::print("{} stopped before its first checkpoint; training it from step 0\n", a.resume.string());
+      if (!quiet)
+        fmt::print("{} stopped before its first checkpoint; training it from step 0\n",
+                   a.resume.string());
     }
   } else {
     const TrainConfig config = load_config(a.config_file, a.sets);
@@ -126,29 +133,34 @@ TrainEnd train_run(const TrainArgs& a, Verbosity verbosity) {
   const SacConfig& sac = trainer->config().sac;
   if (!quiet)
     fmt::print("training {} -> {}\n",
-               sac.mode == AlphaMode::kSampled  ? "MAS, alpha ~ " + format_alpha_dist(sac.alpha)
-               : sac.mode == AlphaMode::kLearned ? fmt::format("SACV1, initial alpha {}, target entropy {}", sac.alpha.a, sac.target_entropy())
-                                                 : fmt::format("SACV0, alpha {}", sac.alpha.a),
+               sac.mode == AlphaMode::kSampled ? "MAS, alpha ~ " + format_alpha_dist(sac.alpha)
+               : sac.mode == AlphaMode::kLearned
+                   ? fmt::format("SACV1, initial alpha {}, target entropy {}", sac.alpha.a,
+                                 sac.target_entropy())
+                   : fmt::format("SACV0, alpha {}", sac.alpha.a),
                run->path().string());
   Progress progress(trainer->env_steps());
   const bool tty = ::isatty(STDERR_FILENO) && !quiet;
   std::vector<EvalRow> last;
-  const Trainer::RunEnd end = trainer->run(
-      {[&](const std::vector<EvalRow>& rows) {
-         run->append_metrics(rows);
-         // The summary before the checkpoint: a checkpoint of a finished run implies one.
-         if (trainer->done()) run->write_summary(*trainer, rows);
-         run->save(*trainer);
-         last = rows;
-         if (!tty && !quiet) print_eval(rows);
-       },
-       [&](uint64_t steps, uint64_t total) {
-         if (!quiet) progress.update(steps, total);
-       },
-       [] { return stop_requested() != 0; }});
+  const Trainer::RunEnd end = trainer->run({[&](const std::vector<EvalRow>& rows) {
+                                              run->append_metrics(rows);
+                                              // The summary before the checkpoint: a checkpoint of
+                                              // a finished run implies one.
+                                              if (trainer->done())
+                                                run->write_summary(*trainer, rows);
+                                              run->save(*trainer);
+                                              last = rows;
+                                              if (!tty && !quiet) print_eval(rows);
+                                            },
+                                            [&](uint64_t steps, uint64_t total) {
+                                              if (!quiet) progress.update(steps, total);
+                                            },
+                                            [] { return stop_requested() != 0; }});
   if (end == Trainer::RunEnd::kStopped) {
     run->save(*trainer);
-    fmt::print(stderr, "\n{}: stopped by {} at {} of {} steps; checkpoint written. Continue with: mas train --resume {}\n",
+    fmt::print(stderr,
+               "\n{}: stopped by {} at {} of {} steps; checkpoint written. Continue with: mas "
+               "train --resume {}\n",
                run->path().string(), signal_name(stop_requested()), trainer->env_steps(),
                trainer->config().total_steps, run->path().string());
     return TrainEnd::kStopped;
@@ -161,7 +173,8 @@ TrainEnd train_run(const TrainArgs& a, Verbosity verbosity) {
 // can draw.
 bool holds_a_run(const fs::path& dir) {
   std::error_code ec;
-  for (auto it = fs::recursive_directory_iterator(dir, ec); it != fs::recursive_directory_iterator(); it.increment(ec)) {
+  for (auto it = fs::recursive_directory_iterator(dir, ec);
+       it != fs::recursive_directory_iterator(); it.increment(ec)) {
     if (ec) break;
     if (it.depth() >= 2) it.disable_recursion_pending();
     if (it->path().filename() == "metrics.csv") return true;
@@ -183,14 +196,17 @@ std::vector<float> parse_alpha_list(const std::string& text) {
     item.erase(0, item.find_first_not_of(" \t"));
     item.erase(item.find_last_not_of(" \t") + 1);
     if (item.empty())
-      throw std::invalid_argument(fmt::format("--alpha \"{}\": item {} is empty", text, alphas.size() + 1));
+      throw std::invalid_argument(
+          fmt::format("--alpha \"{}\": item {} is empty", text, alphas.size() + 1));
     char* stop = nullptr;
     errno = 0;
     const double v = std::strtod(item.c_str(), &stop);
     if (stop != item.c_str() + item.size())
-      throw std::invalid_argument(fmt::format("--alpha \"{}\": \"{}\" is not a number", text, item));
+      throw std::invalid_argument(
+          fmt::format("--alpha \"{}\": \"{}\" is not a number", text, item));
     if (!std::isfinite(v) || errno == ERANGE || v < 0.0 || v > 1e6)
-      throw std::invalid_argument(fmt::format("--alpha \"{}\": {} is not an alpha in [0, 1e6]", text, item));
+      throw std::invalid_argument(
+          fmt::format("--alpha \"{}\": {} is not an alpha in [0, 1e6]", text, item));
     alphas.push_back(static_cast<float>(v));
     if (end == text.size()) break;
     begin = end + 1;
@@ -200,7 +216,8 @@ std::vector<float> parse_alpha_list(const std::string& text) {
 
 int eval(const EvalArgs& a) {
   const RunDirectory run = RunDirectory::open(a.run, Access::kReader);
-  if (!run.has_checkpoint()) throw std::invalid_argument(a.run.string() + " has no checkpoint.bin to evaluate");
+  if (!run.has_checkpoint())
+    throw std::invalid_argument(a.run.string() + " has no checkpoint.bin to evaluate");
   Trainer trainer(run.config());
   run.load(trainer);
   if (!a.alphas.empty() && run.config().sac.mode != AlphaMode::kSampled)
@@ -217,7 +234,8 @@ int eval(const EvalArgs& a) {
     observe = [&](float alpha, bool deterministic, std::size_t t, simd::ConstMatView obs) {
       for (std::size_t i = 0; i < obs.cols; ++i) {
         traj->print("{},{},{},{}", alpha, deterministic ? "deterministic" : "stochastic", i, t);
-        for (std::size_t r = 0; r < obs.rows; ++r) traj->print(",{}", obs(r, i));
+        for (std::size_t r = 0; r < obs.rows; ++r)
+          traj->print(",{}", obs(r, i));
         traj->print("\n");
       }
     };
@@ -230,12 +248,14 @@ int eval(const EvalArgs& a) {
   if (!a.csv.empty()) {
     io::TextFile csv(a.csv);
     csv.print("alpha,regular_return,stochastic_return,entropic_value,success_rate");
-    for (const std::string& m : metrics) csv.print(",{}", m);
+    for (const std::string& m : metrics)
+      csv.print(",{}", m);
     csv.print("\n");
     for (const EvalRow& r : rows) {
       csv.print("{},{:.9g},{:.9g},{:.9g},{}", r.alpha_eval, r.regular_return, r.stochastic_return,
                 r.entropic_value, cell(r.success_rate, 6));
-      for (double v : r.env_metrics) csv.print(",{}", cell(v, 9));
+      for (double v : r.env_metrics)
+        csv.print(",{}", cell(v, 9));
       csv.print("\n");
     }
     csv.commit();
@@ -245,7 +265,8 @@ int eval(const EvalArgs& a) {
   const bool has_success = !rows.empty() && !std::isnan(rows.front().success_rate);
   fmt::print("{:>10} {:>15} {:>18} {:>15}{}", "alpha", "regular_return", "stochastic_return",
              "entropic_value", has_success ? "    success_rate" : "");
-  for (const std::string& m : metrics) fmt::print(" {:>15}", m);
+  for (const std::string& m : metrics)
+    fmt::print(" {:>15}", m);
   fmt::print("\n");
   for (const EvalRow& r : rows) {
     fmt::print("{:>10.4g} {:>15.4f} {:>18.4f} {:>15.3f}{}", r.alpha_eval, r.regular_return,
@@ -262,15 +283,18 @@ int eval(const EvalArgs& a) {
 // threads / jobs workers (results do not depend on it).
 int sweep(const SweepArgs& a) {
   if (!fs::is_directory(a.config_dir))
-    throw std::invalid_argument("sweep --config takes a folder of variant configs, got " + a.config_dir.string());
+    throw std::invalid_argument("sweep --config takes a folder of variant configs, got " +
+                                a.config_dir.string());
   if (a.seeds < 1 || a.jobs < 1)
-    throw std::invalid_argument(fmt::format("sweep: --seeds ({}) and --jobs ({}) must be >= 1", a.seeds, a.jobs));
+    throw std::invalid_argument(
+        fmt::format("sweep: --seeds ({}) and --jobs ({}) must be >= 1", a.seeds, a.jobs));
   std::vector<std::string> variants = a.variants;
   if (variants.empty()) {
     for (const auto& e : fs::directory_iterator(a.config_dir))
       if (e.path().extension() == ".toml") variants.push_back(e.path().stem().string());
     std::sort(variants.begin(), variants.end());
-    if (variants.empty()) throw std::invalid_argument("sweep: " + a.config_dir.string() + " holds no .toml configs");
+    if (variants.empty())
+      throw std::invalid_argument("sweep: " + a.config_dir.string() + " holds no .toml configs");
   }
   struct Run {
     std::string variant;
@@ -324,7 +348,8 @@ int sweep(const SweepArgs& a) {
     }
     const TrainEnd end = train_run(args, Verbosity::kQuiet);
     std::lock_guard guard(print);
-    const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    const double elapsed =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
     if (end == TrainEnd::kStopped) {
       stopped = true;
       fmt::print("  {} seed {} stopped; checkpoint written\n", r.variant, r.seed);
@@ -333,8 +358,10 @@ int sweep(const SweepArgs& a) {
                  end == TrainEnd::kAlreadyComplete ? "already complete" : "done", elapsed);
     }
   };
-  const std::size_t cores = a.threads > 0 ? a.threads : std::max(1u, std::thread::hardware_concurrency());
-  const int per_job = static_cast<int>(std::max<std::size_t>(1, cores / static_cast<std::size_t>(a.jobs)));
+  const std::size_t cores =
+      a.threads > 0 ? a.threads : std::max(1u, std::thread::hardware_concurrency());
+  const int per_job =
+      static_cast<int>(std::max<std::size_t>(1, cores / static_cast<std::size_t>(a.jobs)));
   auto worker = [&] {
     tbb::task_arena arena(per_job);
     for (std::size_t k = next++; k < runs.size() && stop_requested() == 0; k = next++) {
@@ -348,12 +375,15 @@ int sweep(const SweepArgs& a) {
     }
   };
   std::vector<std::thread> workers;
-  for (int j = 1; j < a.jobs; ++j) workers.emplace_back(worker);
+  for (int j = 1; j < a.jobs; ++j)
+    workers.emplace_back(worker);
   worker();
-  for (std::thread& t : workers) t.join();
+  for (std::thread& t : workers)
+    t.join();
   if (failure) std::rethrow_exception(failure);
   if (stopped || stop_requested() != 0) {
-    fmt::print(stderr, "sweep stopped by {}; rerun the same command to continue\n", signal_name(stop_requested()));
+    fmt::print(stderr, "sweep stopped by {}; rerun the same command to continue\n",
+               signal_name(stop_requested()));
     return 128 + stop_requested();
   }
   return 0;
@@ -363,14 +393,17 @@ int run_program(const std::string& program, const std::vector<std::string>& args
   std::vector<std::string> words = {program};
   words.insert(words.end(), args.begin(), args.end());
   std::vector<char*> argv;
-  for (std::string& w : words) argv.push_back(w.data());
+  for (std::string& w : words)
+    argv.push_back(w.data());
   argv.push_back(nullptr);
   pid_t pid = 0;
   const int rc = ::posix_spawn(&pid, program.c_str(), nullptr, nullptr, argv.data(), environ);
-  if (rc != 0) throw std::runtime_error(fmt::format("cannot run {}: {}", program, std::strerror(rc)));
+  if (rc != 0)
+    throw std::runtime_error(fmt::format("cannot run {}: {}", program, std::strerror(rc)));
   int status = 0;
   while (::waitpid(pid, &status, 0) < 0)
-    if (errno != EINTR) throw std::runtime_error(fmt::format("waiting for {}: {}", program, std::strerror(errno)));
+    if (errno != EINTR)
+      throw std::runtime_error(fmt::format("waiting for {}: {}", program, std::strerror(errno)));
   return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
 }
 
@@ -382,27 +415,34 @@ fs::path find_plot_script(const fs::path& executable) {
     if (fs::exists(p / "scripts" / "plot.py")) return p / "scripts" / "plot.py";
   const fs::path source = fs::path(MAS_SOURCE_DIR) / "scripts" / "plot.py";
   if (fs::exists(source)) return source;
-  throw std::runtime_error(fmt::format("cannot find scripts/plot.py above {} nor in the source tree {}",
-                                       self.string(), MAS_SOURCE_DIR));
+  throw std::runtime_error(
+      fmt::format("cannot find scripts/plot.py above {} nor in the source tree {}", self.string(),
+                  MAS_SOURCE_DIR));
 }
 
 int plot(const fs::path& dir) {
-  if (!fs::is_directory(dir)) throw std::invalid_argument(fmt::format("plot: {} is not a folder", dir.string()));
+  if (!fs::is_directory(dir))
+    throw std::invalid_argument(fmt::format("plot: {} is not a folder", dir.string()));
   if (!holds_a_run(dir))
-    throw std::invalid_argument(fmt::format("plot: {} holds no run (no metrics.csv in it or two levels below)", dir.string()));
+    throw std::invalid_argument(fmt::format(
+        "plot: {} holds no run (no metrics.csv in it or two levels below)", dir.string()));
   return run_program("/usr/bin/python3", {find_plot_script().string(), dir.string()}) == 0 ? 0 : 1;
 }
 
 int draw_map(const std::string& map, const fs::path& out) {
   const fs::path png = export_map(map, out);
-  return run_program("/usr/bin/python3", {find_plot_script().string(), "map", out.string(), png.stem().string()}) == 0 ? 0 : 1;
+  return run_program("/usr/bin/python3",
+                     {find_plot_script().string(), "map", out.string(), png.stem().string()}) == 0
+             ? 0
+             : 1;
 }
 
 // Every agent hops at full length with its heading perturbed by N(0, heading_noise^2)
 // radians: a scripted stand-in for a stochastic policy.
 int demo(const DemoArgs& opt) {
   if (!(opt.heading_noise >= 0.0f && opt.heading_noise <= 10.0f))
-    throw std::invalid_argument(fmt::format("demo: --heading-noise must be in [0, 10] rad, got {}", opt.heading_noise));
+    throw std::invalid_argument(
+        fmt::format("demo: --heading-noise must be in [0, 10] rad, got {}", opt.heading_noise));
   env::ToyHopConfig config;
   config.num_agents = opt.agents;
   env::ToyHop toyhop(config);
@@ -420,7 +460,8 @@ int demo(const DemoArgs& opt) {
     simd::MatView heading{actions.row(0), 1, opt.agents, actions.ld};
     simd::fill_normal(rng, {1, static_cast<uint32_t>(t)}, heading);
     const float to_action = opt.heading_noise / std::numbers::pi_v<float>;
-    for (std::size_t i = 0; i < opt.agents; ++i) heading(0, i) *= to_action;
+    for (std::size_t i = 0; i < opt.agents; ++i)
+      heading(0, i) *= to_action;
 
     const auto start = std::chrono::steady_clock::now();
     toyhop.step(actions, out);

@@ -33,14 +33,14 @@ int train(const TrainArgs& args, Verbosity verbosity = Verbosity::kNormal);
 
 struct EvalArgs {
   std::filesystem::path run;
-  std::vector<float> alphas;       // none: the run's own
-  std::filesystem::path csv;       // optional: the table as CSV
+  std::vector<float> alphas;           // none: the run's own
+  std::filesystem::path csv;           // optional: the table as CSV
   std::filesystem::path trajectories;  // optional: every observation of every episode
 };
 int eval(const EvalArgs& args);
 
 struct SweepArgs {
-  std::filesystem::path config_dir;  // <variant>.toml files
+  std::filesystem::path config_dir;   // <variant>.toml files
   std::vector<std::string> variants;  // none: every .toml of config_dir
   int seeds = 1;
   std::vector<std::string> sets;

@@ -50,7 +50,9 @@ template <class T>
 std::string num(T v) {
   if constexpr (std::is_floating_point_v<T>) {
     std::string s = fmt::format("{}", v);
-    return s.find_first_of(".e") == std::string::npos && s.find("inf") == std::string::npos ? s + ".0" : s;
+    return s.find_first_of(".e") == std::string::npos && s.find("inf") == std::string::npos
+               ? s + ".0"
+               : s;
   } else {
     return fmt::format("{}", v);
   }
@@ -73,7 +75,8 @@ Key number_key_at(std::string name, std::string doc, Access access, double lo, d
   return {name, type, doc,
           [=](TrainConfig& c, Pending&, const toml::node& n, const std::string& where) {
             const double v = as_number(n, where, integer);
-            if (!(v >= lo && v <= hi)) bad(where, fmt::format("must be in [{}, {}], got {}", lo, hi, v));
+            if (!(v >= lo && v <= hi))
+              bad(where, fmt::format("must be in [{}, {}], got {}", lo, hi, v));
             access(c) = static_cast<T>(v);
           },
           [=](const TrainConfig& c) { return num(access(const_cast<TrainConfig&>(c))); }};
@@ -81,7 +84,8 @@ Key number_key_at(std::string name, std::string doc, Access access, double lo, d
 
 template <class T>
 Key number_key(std::string name, std::string doc, T TrainConfig::*field, double lo, double hi) {
-  return number_key_at<T>(std::move(name), std::move(doc), [field](TrainConfig& c) -> T& { return c.*field; }, lo, hi);
+  return number_key_at<T>(
+      std::move(name), std::move(doc), [field](TrainConfig& c) -> T& { return c.*field; }, lo, hi);
 }
 
 Key string_key(std::string name, std::string doc, std::vector<std::string> allowed,
@@ -91,8 +95,10 @@ Key string_key(std::string name, std::string doc, std::vector<std::string> allow
           [=](TrainConfig& c, Pending&, const toml::node& n, const std::string& where) {
             const auto* s = n.as_string();
             if (!s) bad(where, "expected a string");
-            if (!allowed.empty() && std::find(allowed.begin(), allowed.end(), s->get()) == allowed.end())
-              bad(where, fmt::format("got \"{}\", allowed: {}", s->get(), fmt::join(allowed, ", ")));
+            if (!allowed.empty() &&
+                std::find(allowed.begin(), allowed.end(), s->get()) == allowed.end())
+              bad(where,
+                  fmt::format("got \"{}\", allowed: {}", s->get(), fmt::join(allowed, ", ")));
             set(c, s->get());
           },
           [=](const TrainConfig& c) { return "\"" + get(c) + "\""; }};
@@ -109,7 +115,8 @@ Key list_key(std::string name, std::string doc, std::function<std::vector<T>&(Tr
             if (arr->size() < min_len) bad(where, fmt::format("needs at least {} values", min_len));
             std::vector<T> values;
             for (std::size_t i = 0; i < arr->size(); ++i) {
-              const double v = as_number(*arr->get(i), where + "[" + std::to_string(i) + "]", integer);
+              const double v =
+                  as_number(*arr->get(i), where + "[" + std::to_string(i) + "]", integer);
               if (!(v >= lo && v <= hi))
                 bad(where, fmt::format("values must be in [{}, {}], got {}", lo, hi, v));
               values.push_back(static_cast<T>(v));
@@ -118,7 +125,8 @@ Key list_key(std::string name, std::string doc, std::function<std::vector<T>&(Tr
           },
           [=](const TrainConfig& c) {
             std::vector<std::string> parts;
-            for (T v : access(const_cast<TrainConfig&>(c))) parts.push_back(num(v));
+            for (T v : access(const_cast<TrainConfig&>(c)))
+              parts.push_back(num(v));
             return fmt::format("[{}]", fmt::join(parts, ", "));
           }};
 }
@@ -177,83 +185,129 @@ const std::vector<Key>& keys() {
         env::env_names(), [](TrainConfig& c, const std::string& v) { c.env = v; },
         [](const TrainConfig& c) { return c.env; }));
     k.push_back(number_key("run.seed", "random seed of everything", &TrainConfig::seed, 0, kMaxU));
-    k.push_back(number_key("run.num_agents", "agents stepped together", &TrainConfig::num_agents, 1, 1 << 20));
-    k.push_back(number_key("run.total_steps", "transitions (agent-steps) to collect", &TrainConfig::total_steps, 1, kMaxU));
-    k.push_back(number_key("run.warmup_steps", "transitions of uniform random actions first", &TrainConfig::warmup_steps, 0, kMaxU));
-    k.push_back(number_key("run.replay_ratio", "gradient updates per transition", &TrainConfig::replay_ratio, 1e-6, 1024));
-    k.push_back(number_key("run.replay_capacity", "transitions the replay buffer holds", &TrainConfig::replay_capacity, 1, 1e8));
-    k.push_back(number_key("run.eval_every", "transitions between evaluations", &TrainConfig::eval_every, 1, kMaxU));
-    k.push_back(number_key("run.eval_episodes", "episodes per evaluated alpha", &TrainConfig::eval_episodes, 1, 65536));
-    k.push_back(list_key<float>("run.eval_alphas", "alphas MAS is evaluated at ([] = 0 and the mean)",
-                                [](TrainConfig& c) -> std::vector<float>& { return c.eval_alphas; }, 0, 1e6, 0));
-    k.push_back(number_key("proj.refresh_every", "Proj: updates between refits of V(alpha)", &TrainConfig::proj_refresh_every, 1, kMaxU));
-    k.push_back(number_key("proj.fit_steps", "Proj: Adam steps per refit", &TrainConfig::proj_fit_steps, 0, 1e7));
-    k.push_back(number_key("proj.pairs", "Proj: (alpha, return) pairs kept for the fit", &TrainConfig::proj_pairs, 1, 1e8));
+    k.push_back(number_key("run.num_agents", "agents stepped together", &TrainConfig::num_agents, 1,
+                           1 << 20));
+    k.push_back(number_key("run.total_steps", "transitions (agent-steps) to collect",
+                           &TrainConfig::total_steps, 1, kMaxU));
+    k.push_back(number_key("run.warmup_steps", "transitions of uniform random actions first",
+                           &TrainConfig::warmup_steps, 0, kMaxU));
+    k.push_back(number_key("run.replay_ratio", "gradient updates per transition",
+                           &TrainConfig::replay_ratio, 1e-6, 1024));
+    k.push_back(number_key("run.replay_capacity", "transitions the replay buffer holds",
+                           &TrainConfig::replay_capacity, 1, 1e8));
+    k.push_back(number_key("run.eval_every", "transitions between evaluations",
+                           &TrainConfig::eval_every, 1, kMaxU));
+    k.push_back(number_key("run.eval_episodes", "episodes per evaluated alpha",
+                           &TrainConfig::eval_episodes, 1, 65536));
+    k.push_back(list_key<float>(
+        "run.eval_alphas", "alphas MAS is evaluated at ([] = 0 and the mean)",
+        [](TrainConfig& c) -> std::vector<float>& { return c.eval_alphas; }, 0, 1e6, 0));
+    k.push_back(number_key("proj.refresh_every", "Proj: updates between refits of V(alpha)",
+                           &TrainConfig::proj_refresh_every, 1, kMaxU));
+    k.push_back(number_key("proj.fit_steps", "Proj: Adam steps per refit",
+                           &TrainConfig::proj_fit_steps, 0, 1e7));
+    k.push_back(number_key("proj.pairs", "Proj: (alpha, return) pairs kept for the fit",
+                           &TrainConfig::proj_pairs, 1, 1e8));
     for (const env::EnvEntry& e : env::env_registry())
       for (const env::ParamSpec& p : e.params)
         k.push_back(env_key(e.name, p));
-    k.push_back(string_key("sac.algo", "sacv0 (fixed alpha), sacv1 (learned alpha) or mas", {"sacv0", "sacv1", "mas"},
-                           [](TrainConfig& c, const std::string& v) {
-                             c.sac.mode = v == "sacv0" ? AlphaMode::kFixed : v == "sacv1" ? AlphaMode::kLearned : AlphaMode::kSampled;
-                           },
-                           [](const TrainConfig& c) { return algo_name(c.sac.mode); }));
-    k.push_back(list_key<std::size_t>("sac.hidden", "hidden layer widths of every network",
-                                      [](TrainConfig& c) -> std::vector<std::size_t>& { return c.sac.hidden; }, 1, 65536, 1));
-    auto sac = [](auto field) { return [field](TrainConfig& c) -> auto& { return c.sac.*field; }; };
-    k.push_back(number_key_at<std::size_t>("sac.batch", "minibatch size", sac(&SacConfig::batch), 1, 1 << 20));
+    k.push_back(string_key(
+        "sac.algo", "sacv0 (fixed alpha), sacv1 (learned alpha) or mas", {"sacv0", "sacv1", "mas"},
+        [](TrainConfig& c, const std::string& v) {
+          c.sac.mode = v == "sacv0"   ? AlphaMode::kFixed
+                       : v == "sacv1" ? AlphaMode::kLearned
+                                      : AlphaMode::kSampled;
+        },
+        [](const TrainConfig& c) { return algo_name(c.sac.mode); }));
+    k.push_back(list_key<std::size_t>(
+        "sac.hidden", "hidden layer widths of every network",
+        [](TrainConfig& c) -> std::vector<std::size_t>& { return c.sac.hidden; }, 1, 65536, 1));
+    auto sac = [](auto field) {
+      return [field](TrainConfig & c) -> auto& {
+        return c.sac.*field;
+      };
+    };
+    k.push_back(number_key_at<std::size_t>("sac.batch", "minibatch size", sac(&SacConfig::batch), 1,
+                                           1 << 20));
     k.push_back(number_key_at<float>("sac.gamma", "discount", sac(&SacConfig::gamma), 0, 1));
-    k.push_back(number_key_at<float>("sac.tau", "Polyak rate of the target critics", sac(&SacConfig::tau), 1e-9, 1));
-    k.push_back(number_key_at<float>("sac.actor_lr", "Adam learning rate of the actor", sac(&SacConfig::actor_lr), 1e-12, 10));
-    k.push_back(number_key_at<float>("sac.critic_lr", "Adam learning rate of the critics", sac(&SacConfig::critic_lr), 1e-12, 10));
-    k.push_back(number_key_at<float>("sac.alpha_lr", "Adam learning rate of SACV1's log alpha", sac(&SacConfig::alpha_lr), 1e-12, 10));
-    k.push_back(number_key_at<float>("sac.reward_scale", "rewards are multiplied by this", sac(&SacConfig::reward_scale), 1e-9, 1e9));
-    k.push_back(number_key_at<float>("sac.target_entropy_offset", "SACV1 target entropy = -dim(A) + this",
+    k.push_back(number_key_at<float>("sac.tau", "Polyak rate of the target critics",
+                                     sac(&SacConfig::tau), 1e-9, 1));
+    k.push_back(number_key_at<float>("sac.actor_lr", "Adam learning rate of the actor",
+                                     sac(&SacConfig::actor_lr), 1e-12, 10));
+    k.push_back(number_key_at<float>("sac.critic_lr", "Adam learning rate of the critics",
+                                     sac(&SacConfig::critic_lr), 1e-12, 10));
+    k.push_back(number_key_at<float>("sac.alpha_lr", "Adam learning rate of SACV1's log alpha",
+                                     sac(&SacConfig::alpha_lr), 1e-12, 10));
+    k.push_back(number_key_at<float>("sac.reward_scale", "rewards are multiplied by this",
+                                     sac(&SacConfig::reward_scale), 1e-9, 1e9));
+    k.push_back(number_key_at<float>("sac.target_entropy_offset",
+                                     "SACV1 target entropy = -dim(A) + this",
                                      sac(&SacConfig::target_entropy_offset), -1e6, 1e6));
     k.push_back({"sac.alpha", "float", "SACV0's fixed alpha, SACV1's initial alpha",
                  [](TrainConfig&, Pending& pending, const toml::node& n, const std::string& where) {
                    const double v = as_number(n, where, false);
-                   if (!(v >= 0 && v <= kMaxAlpha)) bad(where, fmt::format("must be in [0, {}], got {}", kMaxAlpha, v));
+                   if (!(v >= 0 && v <= kMaxAlpha))
+                     bad(where, fmt::format("must be in [0, {}], got {}", kMaxAlpha, v));
                    pending.alpha = static_cast<float>(v);
                  },
-                 [](const TrainConfig& c) { return num(c.sac.mode == AlphaMode::kSampled ? 0.2f : c.sac.alpha.a); }});
-    k.push_back({"sac.alpha_dist", "string", "MAS's P: unif(lo, hi), gamma(k, theta), proj(c), fixed(a), or mix(p, one of those): alpha = 0 with probability p",
+                 [](const TrainConfig& c) {
+                   return num(c.sac.mode == AlphaMode::kSampled ? 0.2f : c.sac.alpha.a);
+                 }});
+    k.push_back({"sac.alpha_dist", "string",
+                 "MAS's P: unif(lo, hi), gamma(k, theta), proj(c), fixed(a), or mix(p, one of "
+                 "those): alpha = 0 with probability p",
                  [](TrainConfig&, Pending& pending, const toml::node& n, const std::string& where) {
                    const auto* s = n.as_string();
                    if (!s) bad(where, "expected a string such as \"unif(0, 2)\"");
                    pending.alpha_dist = s->get();
                  },
                  [](const TrainConfig& c) {
-                   return "\"" + (c.sac.mode == AlphaMode::kSampled ? format_alpha_dist(c.sac.alpha) : std::string("unif(0, 2)")) + "\"";
+                   return "\"" +
+                          (c.sac.mode == AlphaMode::kSampled ? format_alpha_dist(c.sac.alpha)
+                                                             : std::string("unif(0, 2)")) +
+                          "\"";
                  }});
-    k.push_back(number_key_at<std::size_t>("sac.proj_grid", "grid points M of Proj([0, c])",
-                                           [](TrainConfig& c) -> std::size_t& { return c.sac.alpha.grid; }, 2, 100000));
-    k.push_back({"sac.alpha_per_sample", "bool", "MAS: one alpha per sample instead of per minibatch",
+    k.push_back(number_key_at<std::size_t>(
+        "sac.proj_grid", "grid points M of Proj([0, c])",
+        [](TrainConfig& c) -> std::size_t& { return c.sac.alpha.grid; }, 2, 100000));
+    k.push_back({"sac.alpha_per_sample", "bool",
+                 "MAS: one alpha per sample instead of per minibatch",
                  [](TrainConfig& c, Pending&, const toml::node& n, const std::string& where) {
                    const auto* b = n.as_boolean();
                    if (!b) bad(where, "expected true or false");
                    c.sac.alpha_per_sample = b->get();
                  },
-                 [](const TrainConfig& c) { return std::string(c.sac.alpha_per_sample ? "true" : "false"); }});
-    k.push_back(string_key("sac.alpha_input", "MAS's alpha feature: log (log(alpha + 0.01)) or linear", {"log", "linear"},
-                           [](TrainConfig& c, const std::string& v) {
-                             c.sac.conditioning.input = v == "log" ? nn::AlphaInput::kLog : nn::AlphaInput::kLinear;
-                           },
-                           [](const TrainConfig& c) {
-                             return std::string(c.sac.conditioning.input == nn::AlphaInput::kLinear ? "linear" : "log");
-                           }));
-    k.push_back(string_key("sac.precision",
-                           "dense products: fp32, or bf16 (bf16 operands, fp32 accumulation; fp32 where the CPU lacks AVX512_BF16)",
-                           {"fp32", "bf16"},
-                           [](TrainConfig& c, const std::string& v) {
-                             c.sac.precision = v == "bf16" ? nn::Precision::kBf16 : nn::Precision::kFp32;
-                           },
-                           [](const TrainConfig& c) { return std::string(nn::precision_name(c.sac.precision)); }));
-    k.push_back(number_key_at<float>("sac.alpha_log_eps", "MAS's log feature: log(alpha + eps)",
-                                     [](TrainConfig& c) -> float& { return c.sac.conditioning.eps; }, 1e-6, 10));
-    k.push_back(number_key_at<float>("sac.log_std_min", "lower bound of the policy's log-std",
-                                     [](TrainConfig& c) -> float& { return c.sac.log_std.lo; }, -100, 100));
-    k.push_back(number_key_at<float>("sac.log_std_max", "upper bound of the policy's log-std",
-                                     [](TrainConfig& c) -> float& { return c.sac.log_std.hi; }, -100, 100));
+                 [](const TrainConfig& c) {
+                   return std::string(c.sac.alpha_per_sample ? "true" : "false");
+                 }});
+    k.push_back(string_key(
+        "sac.alpha_input", "MAS's alpha feature: log (log(alpha + 0.01)) or linear",
+        {"log", "linear"},
+        [](TrainConfig& c, const std::string& v) {
+          c.sac.conditioning.input = v == "log" ? nn::AlphaInput::kLog : nn::AlphaInput::kLinear;
+        },
+        [](const TrainConfig& c) {
+          return std::string(c.sac.conditioning.input == nn::AlphaInput::kLinear ? "linear"
+                                                                                 : "log");
+        }));
+    k.push_back(string_key(
+        "sac.precision",
+        "dense products: fp32, or bf16 (bf16 operands, fp32 accumulation; fp32 where the CPU lacks "
+        "AVX512_BF16)",
+        {"fp32", "bf16"},
+        [](TrainConfig& c, const std::string& v) {
+          c.sac.precision = v == "bf16" ? nn::Precision::kBf16 : nn::Precision::kFp32;
+        },
+        [](const TrainConfig& c) { return std::string(nn::precision_name(c.sac.precision)); }));
+    k.push_back(number_key_at<float>(
+        "sac.alpha_log_eps", "MAS's log feature: log(alpha + eps)",
+        [](TrainConfig& c) -> float& { return c.sac.conditioning.eps; }, 1e-6, 10));
+    k.push_back(number_key_at<float>(
+        "sac.log_std_min", "lower bound of the policy's log-std",
+        [](TrainConfig& c) -> float& { return c.sac.log_std.lo; }, -100, 100));
+    k.push_back(number_key_at<float>(
+        "sac.log_std_max", "upper bound of the policy's log-std",
+        [](TrainConfig& c) -> float& { return c.sac.log_std.hi; }, -100, 100));
     return k;
   }();
   return all;
@@ -280,12 +334,15 @@ void apply(TrainConfig& c, Pending& pending, const std::string& name, const toml
 void walk(TrainConfig& c, Pending& pending, const toml::table& t, const std::string& prefix,
           const std::string& source) {
   for (const auto& [k, v] : t) {
-    const std::string name = prefix.empty() ? std::string(k.str()) : prefix + "." + std::string(k.str());
+    const std::string name =
+        prefix.empty() ? std::string(k.str()) : prefix + "." + std::string(k.str());
     if (const auto* sub = v.as_table()) {
-      if (!prefix.empty()) bad(source, fmt::format("'{}': tables nest one level ([section] key = value)", name));
+      if (!prefix.empty())
+        bad(source, fmt::format("'{}': tables nest one level ([section] key = value)", name));
       walk(c, pending, *sub, name, source);
     } else {
-      if (prefix.empty()) bad(source, fmt::format("'{}' must sit in a section such as [run] or [sac]", name));
+      if (prefix.empty())
+        bad(source, fmt::format("'{}' must sit in a section such as [run] or [sac]", name));
       apply(c, pending, name, v, source + ": " + name);
     }
   }
@@ -296,15 +353,17 @@ void walk(TrainConfig& c, Pending& pending, const toml::table& t, const std::str
 namespace {
 
 // A parameter of sac.alpha_dist: a finite number in [lo, hi].
-float dist_param(const std::string& text, const std::string& word, const char* what, double lo, double hi) {
+float dist_param(const std::string& text, const std::string& word, const char* what, double lo,
+                 double hi) {
   char* stop = nullptr;
   errno = 0;
   const double v = std::strtod(word.c_str(), &stop);
   if (stop != word.c_str() + word.size() || word.empty())
-    throw std::invalid_argument(fmt::format("sac.alpha_dist: \"{}\": {} \"{}\" is not a number", text, what, word));
-  if (errno == ERANGE || !(v >= lo && v <= hi))
     throw std::invalid_argument(
-        fmt::format("sac.alpha_dist: \"{}\": {} must be in [{}, {}], got {}", text, what, lo, hi, word));
+        fmt::format("sac.alpha_dist: \"{}\": {} \"{}\" is not a number", text, what, word));
+  if (errno == ERANGE || !(v >= lo && v <= hi))
+    throw std::invalid_argument(fmt::format(
+        "sac.alpha_dist: \"{}\": {} must be in [{}, {}], got {}", text, what, lo, hi, word));
   return static_cast<float>(v);
 }
 
@@ -323,21 +382,28 @@ AlphaDistSpec parse_alpha_dist(const std::string& text, std::size_t proj_grid) {
     s.validate();
     return s;
   }
-  static const std::regex pattern(R"(\s*(unif|gamma|proj|fixed)\s*\(\s*([-+0-9.eE]+)\s*(?:,\s*([-+0-9.eE]+)\s*)?\)\s*)");
+  static const std::regex pattern(
+      R"(\s*(unif|gamma|proj|fixed)\s*\(\s*([-+0-9.eE]+)\s*(?:,\s*([-+0-9.eE]+)\s*)?\)\s*)");
   std::smatch m;
   if (!std::regex_match(text, m, pattern))
-    throw std::invalid_argument(fmt::format(
-        "sac.alpha_dist: cannot read \"{}\"; write unif(lo, hi), gamma(k, theta), proj(c), fixed(a) or mix(p, any of those)", text));
+    throw std::invalid_argument(
+        fmt::format("sac.alpha_dist: cannot read \"{}\"; write unif(lo, hi), gamma(k, theta), "
+                    "proj(c), fixed(a) or mix(p, any of those)",
+                    text));
   const std::string kind = m[1];
   const bool two = m[3].matched;
   if ((kind == "unif" || kind == "gamma") != two)
-    throw std::invalid_argument(fmt::format("sac.alpha_dist: \"{}\" has the wrong number of parameters", text));
+    throw std::invalid_argument(
+        fmt::format("sac.alpha_dist: \"{}\" has the wrong number of parameters", text));
   // Alphas as large as sac.alpha allows; gamma's shape (a count) to 1000.
   const bool gamma = kind == "gamma";
-  const float x = dist_param(text, m[2], gamma ? "the shape k" : "alpha", 0, gamma ? 1e3 : kMaxAlpha);
-  const float y = two ? dist_param(text, m[3], gamma ? "the scale theta" : "alpha", 0, kMaxAlpha) : 0.0f;
+  const float x =
+      dist_param(text, m[2], gamma ? "the shape k" : "alpha", 0, gamma ? 1e3 : kMaxAlpha);
+  const float y =
+      two ? dist_param(text, m[3], gamma ? "the scale theta" : "alpha", 0, kMaxAlpha) : 0.0f;
   if (gamma && double(x) * double(y) > kMaxAlpha)
-    throw std::invalid_argument(fmt::format("sac.alpha_dist: \"{}\": the mean k theta must be <= {}", text, kMaxAlpha));
+    throw std::invalid_argument(
+        fmt::format("sac.alpha_dist: \"{}\": the mean k theta must be <= {}", text, kMaxAlpha));
   AlphaDistSpec s;
   s.grid = proj_grid;
   if (kind == "unif") s = {AlphaKind::kUniform, x, y, proj_grid};
@@ -355,10 +421,14 @@ std::string format_alpha_dist(const AlphaDistSpec& s) {
     return fmt::format("mix({}, {})", s.zero_share, format_alpha_dist(base));
   }
   switch (s.kind) {
-    case AlphaKind::kFixed: return fmt::format("fixed({})", s.a);
-    case AlphaKind::kUniform: return fmt::format("unif({}, {})", s.a, s.b);
-    case AlphaKind::kGamma: return fmt::format("gamma({}, {})", s.a, s.b);
-    case AlphaKind::kProjection: return fmt::format("proj({})", s.b);
+    case AlphaKind::kFixed:
+      return fmt::format("fixed({})", s.a);
+    case AlphaKind::kUniform:
+      return fmt::format("unif({}, {})", s.a, s.b);
+    case AlphaKind::kGamma:
+      return fmt::format("gamma({}, {})", s.a, s.b);
+    case AlphaKind::kProjection:
+      return fmt::format("proj({})", s.b);
   }
   return "";
 }
@@ -387,7 +457,9 @@ TrainConfig parse_config(std::string_view text, const std::vector<std::string>& 
     } catch (const toml::parse_error& e) {
       // Bare text is a string (--set sac.algo=mas, --set sac.alpha_dist='unif(0, 1)'); what
       // starts like a number, a list or a quoted string was meant as one.
-      const bool bare = !value.empty() && std::string_view("+-.0123456789[{\"'").find(value.front()) == std::string_view::npos;
+      const bool bare =
+          !value.empty() &&
+          std::string_view("+-.0123456789[{\"'").find(value.front()) == std::string_view::npos;
       if (!bare) bad("--set " + name, fmt::format("cannot read {}: {}", value, e.description()));
       std::string quoted;
       for (char ch : value) {
@@ -397,7 +469,8 @@ TrainConfig parse_config(std::string_view text, const std::vector<std::string>& 
       try {
         one = toml::parse("v = \"" + quoted + "\"");
       } catch (const toml::parse_error& again) {
-        bad("--set " + name, fmt::format("cannot read {} as a string: {}", value, again.description()));
+        bad("--set " + name,
+            fmt::format("cannot read {} as a string: {}", value, again.description()));
       }
     }
     if (one.size() != 1) bad("--set " + name, "takes one value");
@@ -409,7 +482,8 @@ TrainConfig parse_config(std::string_view text, const std::vector<std::string>& 
     c.sac.alpha = {AlphaKind::kFixed, pending.alpha, 0.0f, c.sac.alpha.grid};
   }
   if (!(c.sac.log_std.lo < c.sac.log_std.hi))
-    bad(source, fmt::format("sac.log_std_min ({}) must be below sac.log_std_max ({})", c.sac.log_std.lo, c.sac.log_std.hi));
+    bad(source, fmt::format("sac.log_std_min ({}) must be below sac.log_std_max ({})",
+                            c.sac.log_std.lo, c.sac.log_std.hi));
   c.validate();
   SacConfig probe = c.sac;
   probe.obs_dim = probe.act_dim = 1;
@@ -417,10 +491,12 @@ TrainConfig parse_config(std::string_view text, const std::vector<std::string>& 
   return c;
 }
 
-TrainConfig load_config(const std::filesystem::path& file, const std::vector<std::string>& overrides) {
+TrainConfig load_config(const std::filesystem::path& file,
+                        const std::vector<std::string>& overrides) {
   if (std::filesystem::is_directory(file))
     throw std::invalid_argument(fmt::format(
-        "config {} is a folder; train takes one .toml file (sweep --config takes a folder)", file.string()));
+        "config {} is a folder; train takes one .toml file (sweep --config takes a folder)",
+        file.string()));
   std::string text;
   try {
     text = io::read_file(file);
@@ -429,7 +505,9 @@ TrainConfig load_config(const std::filesystem::path& file, const std::vector<std
   }
   try {
     if (toml::parse(text, file.string()).empty())
-      throw std::invalid_argument(fmt::format("config {} sets no key (an empty file?); a config names at least run.env", file.string()));
+      throw std::invalid_argument(
+          fmt::format("config {} sets no key (an empty file?); a config names at least run.env",
+                      file.string()));
   } catch (const toml::parse_error&) {
     // parse_config reports it with the line
   }

@@ -18,7 +18,8 @@ namespace mas {
 TrainConfig parse_config(std::string_view toml_text, const std::vector<std::string>& overrides,
                          const std::string& source = "config");
 // Also refuses a folder, an unreadable file and one that sets no key.
-TrainConfig load_config(const std::filesystem::path& file, const std::vector<std::string>& overrides);
+TrainConfig load_config(const std::filesystem::path& file,
+                        const std::vector<std::string>& overrides);
 
 // The resolved config with every key, as TOML that parse_config() reads back to the same.
 std::string to_toml(const TrainConfig& config);

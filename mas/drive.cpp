@@ -40,8 +40,8 @@ void drive(const std::filesystem::path& run_dir, const DriveOptions& o,
     const float yaw = car.yaw()(0, 0);
     const float x = car.rear_x()(0, 0) + 0.5f * env::CarModel::kWheelbase * std::cos(yaw);
     const float y = car.rear_y()(0, 0) + 0.5f * env::CarModel::kWheelbase * std::sin(yaw);
-    f.print("{},{:.4f},{:.4f},{:.5f},{:.4f},{:.5f},{},{}\n", t, x, y, yaw,
-               car.speed()(0, 0), reward, terminated, truncated);
+    f.print("{},{:.4f},{:.4f},{:.5f},{:.4f},{:.5f},{},{}\n", t, x, y, yaw, car.speed()(0, 0),
+            reward, terminated, truncated);
   };
   row(0, 0.0f, 0.0f, 0.0f);
   const simd::Rng rng{run.config().seed};
@@ -51,7 +51,7 @@ void drive(const std::filesystem::path& run_dir, const DriveOptions& o,
     const bool ended = out.terminated(0, 0) != 0.0f || out.truncated(0, 0) != 0.0f;
     if (ended) {
       f.print("{},,,,,{:.5f},{},{}\n", t, out.reward(0, 0), out.terminated(0, 0),
-                 out.truncated(0, 0));
+              out.truncated(0, 0));
       break;
     }
     row(t, out.reward(0, 0), 0.0f, 0.0f);

@@ -17,10 +17,10 @@
 #include "mas/map_commands.hpp"
 #include "mas/stop_signal.hpp"
 
-#include <CLI/CLI.hpp>
 #include <fmt/core.h>
 #include <fmt/ranges.h>
 #include <tbb/global_control.h>
+#include <CLI/CLI.hpp>
 
 #include <cmath>
 #include <cstdio>
@@ -86,7 +86,8 @@ int main(int argc, char** argv) {
   train_cmd->add_option("--config", config_file, "TOML config (configs/...)");
   train_cmd->add_option("--set", sets, "Override a key: section.key=value (repeatable)");
   train_cmd->add_option("--out", out, "New run directory");
-  train_cmd->add_option("--resume", resume, "Continue the run in this directory from its checkpoint");
+  train_cmd->add_option("--resume", resume,
+                        "Continue the run in this directory from its checkpoint");
 
   std::string eval_run, eval_alphas;
   auto* eval_cmd = app.add_subcommand("eval", "Evaluate a run's checkpoint at chosen alphas");
@@ -102,8 +103,10 @@ int main(int argc, char** argv) {
   int sweep_seeds = 1;
   int sweep_jobs = 1;
   auto* sweep_cmd = app.add_subcommand("sweep", "Train variants x seeds");
-  sweep_cmd->add_option("--config", sweep_dir, "Folder of variant configs (configs/toyhop)")->required();
-  sweep_cmd->add_option("--variants", sweep_variants, "Variant names, comma-separated (default: all)")
+  sweep_cmd->add_option("--config", sweep_dir, "Folder of variant configs (configs/toyhop)")
+      ->required();
+  sweep_cmd
+      ->add_option("--variants", sweep_variants, "Variant names, comma-separated (default: all)")
       ->delimiter(',');
   sweep_cmd->add_option("--seeds", sweep_seeds, "Seeds 1..N per variant")
       ->check(CLI::Range(1, 1000))
@@ -115,16 +118,19 @@ int main(int argc, char** argv) {
       ->capture_default_str();
 
   std::string plot_dir;
-  auto* plot_cmd = app.add_subcommand("plot", "Plot a run or a sweep into PNG files (scripts/plot.py)");
+  auto* plot_cmd =
+      app.add_subcommand("plot", "Plot a run or a sweep into PNG files (scripts/plot.py)");
   plot_cmd->add_option("dir", plot_dir, "Run or sweep directory")->required();
 
-  auto* keys_cmd = app.add_subcommand("keys", "List every config key with its type, default and meaning");
+  auto* keys_cmd =
+      app.add_subcommand("keys", "List every config key with its type, default and meaning");
 
   std::string routes_map, routes_split, routes_waypoints;
   auto* routes_cmd = app.add_subcommand("routes", "Print every route of a road map as CSV");
   routes_cmd->add_option("--map", routes_map, "Map name (maps/data) or map file")->required();
   routes_cmd->add_option("--split", routes_split, "Only the routes of this split (train, test)");
-  routes_cmd->add_option("--waypoints", routes_waypoints, "Also write every route's waypoints to this CSV file");
+  routes_cmd->add_option("--waypoints", routes_waypoints,
+                         "Also write every route's waypoints to this CSV file");
 
   std::string map_name, map_out;
   auto* map_cmd = app.add_subcommand("map", "Draw a road map with its lanes, curbs and routes");
@@ -133,19 +139,30 @@ int main(int argc, char** argv) {
 
   std::string drive_run, drive_csv;
   mas::DriveOptions drive;
-  auto* drive_cmd = app.add_subcommand("drive", "Drive one car of a car run's evaluation map from a common state");
+  auto* drive_cmd = app.add_subcommand(
+      "drive", "Drive one car of a car run's evaluation map from a common state");
   drive_cmd->add_option("--run", drive_run, "Run directory (a car run)")->required();
   drive_cmd->add_option("--route", drive.route, "Evaluation route id")->capture_default_str();
-  drive_cmd->add_option("--start", drive.start_m, "Metres along the route")->check(CLI::Range(0.0, 1e6))->capture_default_str();
-  drive_cmd->add_option("--speed", drive.speed, "Speed at the start (m/s)")->check(CLI::Range(0.0f, 11.1f))->capture_default_str();
-  drive_cmd->add_option("--alpha", drive.alpha, "MAS: the policy's alpha")->check(kFinite & CLI::Range(0.0f, 1e6f))->capture_default_str();
-  drive_cmd->add_option("--steps", drive.steps, "Steps of 0.1 s")->check(CLI::Range(std::size_t{1}, std::size_t{100000}))->capture_default_str();
+  drive_cmd->add_option("--start", drive.start_m, "Metres along the route")
+      ->check(CLI::Range(0.0, 1e6))
+      ->capture_default_str();
+  drive_cmd->add_option("--speed", drive.speed, "Speed at the start (m/s)")
+      ->check(CLI::Range(0.0f, 11.1f))
+      ->capture_default_str();
+  drive_cmd->add_option("--alpha", drive.alpha, "MAS: the policy's alpha")
+      ->check(kFinite & CLI::Range(0.0f, 1e6f))
+      ->capture_default_str();
+  drive_cmd->add_option("--steps", drive.steps, "Steps of 0.1 s")
+      ->check(CLI::Range(std::size_t{1}, std::size_t{100000}))
+      ->capture_default_str();
   drive_cmd->add_option("--csv", drive_csv, "Trajectory CSV to write")->required();
 
   if (const std::string word = unknown_command(app, argc, argv); !word.empty()) {
     std::vector<std::string> names;
-    for (const CLI::App* sub : app.get_subcommands({})) names.push_back(sub->get_name());
-    fmt::print(stderr, "mas: unknown command '{}'; the commands: {} (mas --help)\n", word, fmt::join(names, ", "));
+    for (const CLI::App* sub : app.get_subcommands({}))
+      names.push_back(sub->get_name());
+    fmt::print(stderr, "mas: unknown command '{}'; the commands: {} (mas --help)\n", word,
+               fmt::join(names, ", "));
     return 2;
   }
   CLI11_PARSE(app, argc, argv);
@@ -162,7 +179,9 @@ int main(int argc, char** argv) {
     if (*demo_cmd) return mas::demo(demo);
     if (*train_cmd) return mas::train({config_file, sets, out, resume});
     if (*eval_cmd)
-      return mas::eval({eval_run, eval_cmd->count("--alpha") > 0 ? mas::parse_alpha_list(eval_alphas) : std::vector<float>{},
+      return mas::eval({eval_run,
+                        eval_cmd->count("--alpha") > 0 ? mas::parse_alpha_list(eval_alphas)
+                                                       : std::vector<float>{},
                         eval_csv, eval_traj});
     if (*sweep_cmd)
       return mas::sweep({sweep_dir, sweep_variants, sweep_seeds, sweep_sets, sweep_out, sweep_jobs,
@@ -178,7 +197,8 @@ int main(int argc, char** argv) {
       return 0;
     }
     if (*keys_cmd) {
-      for (const std::string& line : mas::config_key_docs()) fmt::print("{}\n", line);
+      for (const std::string& line : mas::config_key_docs())
+        fmt::print("{}\n", line);
       return 0;
     }
   } catch (const std::exception& e) {

@@ -39,8 +39,8 @@ void print_routes(std::FILE* out, const std::string& map, const std::string& spl
                r.waypoints.size());
     if (wp)
       for (std::size_t k = 0; k < r.waypoints.size(); ++k)
-        wp->print("{},{},{:.3f},{:.3f},{:.3f}\n", r.name, k, r.waypoints[k].x,
-                   r.waypoints[k].y, r.waypoint_s[k]);
+        wp->print("{},{},{:.3f},{:.3f},{:.3f}\n", r.name, k, r.waypoints[k].x, r.waypoints[k].y,
+                  r.waypoint_s[k]);
   }
   if (wp) wp->commit();
 }
@@ -86,9 +86,9 @@ std::filesystem::path export_map(const std::string& map, const std::filesystem::
   routes.print("route,k,x,y\n");
   for (const maps::Route& r : graph.plan_routes(""))
     for (std::size_t k = 0; k < r.waypoints.size(); ++k)
-      routes.print("{},{},{:.3f},{:.3f}\n", r.name, k, r.waypoints[k].x,
-                 r.waypoints[k].y);
-  for (io::TextFile* f : {&lanes, &curbs, &spawns, &routes}) f->commit();
+      routes.print("{},{},{:.3f},{:.3f}\n", r.name, k, r.waypoints[k].x, r.waypoints[k].y);
+  for (io::TextFile* f : {&lanes, &curbs, &spawns, &routes})
+    f->commit();
   return dir / (name + ".png");
 }
 

@@ -21,9 +21,9 @@ Minibatch::Minibatch(std::size_t obs_dim, std::size_t act_dim, std::size_t n) : 
 ReplayBuffer::ReplayBuffer(std::size_t obs_dim, std::size_t act_dim, std::size_t capacity)
     : capacity_(capacity) {
   if (obs_dim == 0 || act_dim == 0 || capacity == 0)
-    throw std::invalid_argument(fmt::format(
-        "replay buffer needs positive sizes, got obs_dim {}, act_dim {}, capacity {}", obs_dim,
-        act_dim, capacity));
+    throw std::invalid_argument(
+        fmt::format("replay buffer needs positive sizes, got obs_dim {}, act_dim {}, capacity {}",
+                    obs_dim, act_dim, capacity));
   obs_ = arena_.alloc<float>(obs_dim, capacity);
   action_ = arena_.alloc<float>(act_dim, capacity);
   reward_ = arena_.alloc<float>(1, capacity);
@@ -31,21 +31,23 @@ ReplayBuffer::ReplayBuffer(std::size_t obs_dim, std::size_t act_dim, std::size_t
   terminated_ = arena_.alloc<float>(1, capacity);
 }
 
-void ReplayBuffer::add(simd::ConstMatView obs, simd::ConstMatView action,
-                       simd::ConstMatView reward, simd::ConstMatView next_obs,
-                       simd::ConstMatView terminated, std::size_t n, const float* drop) {
+void ReplayBuffer::add(simd::ConstMatView obs, simd::ConstMatView action, simd::ConstMatView reward,
+                       simd::ConstMatView next_obs, simd::ConstMatView terminated, std::size_t n,
+                       const float* drop) {
   if (n > capacity_)
-    throw std::invalid_argument(
-        fmt::format("replay buffer of capacity {} cannot take {} transitions at once", capacity_, n));
+    throw std::invalid_argument(fmt::format(
+        "replay buffer of capacity {} cannot take {} transitions at once", capacity_, n));
   assert(obs.rows == obs_.rows && action.rows == action_.rows && next_obs.rows == obs_.rows);
   if (drop && std::any_of(drop, drop + n, [](float d) { return d != 0.0f; })) {
     // Column by column, leaving the dropped ones out.
     for (std::size_t i = 0; i < n; ++i) {
       if (drop[i] != 0.0f) continue;
       const std::size_t slot = counters_[1];
-      for (auto [src, dst] : {std::pair{obs, obs_}, std::pair{action, action_}, std::pair{reward, reward_},
-                              std::pair{next_obs, next_obs_}, std::pair{terminated, terminated_}})
-        for (std::size_t r = 0; r < dst.rows; ++r) dst(r, slot) = src(r, i);
+      for (auto [src, dst] :
+           {std::pair{obs, obs_}, std::pair{action, action_}, std::pair{reward, reward_},
+            std::pair{next_obs, next_obs_}, std::pair{terminated, terminated_}})
+        for (std::size_t r = 0; r < dst.rows; ++r)
+          dst(r, slot) = src(r, i);
       counters_[1] = (slot + 1) % capacity_;
       counters_[0] = std::min<uint64_t>(capacity_, counters_[0] + 1);
     }
@@ -84,7 +86,8 @@ void ReplayBuffer::sample(const simd::Rng& rng, uint32_t update, Minibatch& out)
         out.obs(r, j) = obs_(r, src);
         out.next_obs(r, j) = next_obs_(r, src);
       }
-      for (std::size_t r = 0; r < action_.rows; ++r) out.action(r, j) = action_(r, src);
+      for (std::size_t r = 0; r < action_.rows; ++r)
+        out.action(r, j) = action_(r, src);
       out.reward(0, j) = reward_(0, src);
       out.terminated(0, j) = terminated_(0, src);
     }
@@ -98,14 +101,14 @@ void ReplayBuffer::append_records(std::vector<nn::Record>& records, const std::s
   auto add_rows = [&](const std::string& name, simd::MatView v, bool numbered) {
     for (std::size_t r = 0; r < v.rows; ++r) {
       float* row = v.row(r);
-      records.push_back({numbered ? name + "." + std::to_string(r) : name,
-                         std::span<float>(row, filled), false,
-                         [this, row, capacity](uint64_t count) {
-                           const bool first = loaded_columns_[0] == kNotLoaded;
-                           loaded_columns_ = {first ? count : std::min(loaded_columns_[0], count),
-                                              first ? count : std::max(loaded_columns_[1], count)};
-                           return count <= capacity ? std::span<float>(row, count) : std::span<float>();
-                         }});
+      records.push_back(
+          {numbered ? name + "." + std::to_string(r) : name, std::span<float>(row, filled), false,
+           [this, row, capacity](uint64_t count) {
+             const bool first = loaded_columns_[0] == kNotLoaded;
+             loaded_columns_ = {first ? count : std::min(loaded_columns_[0], count),
+                                first ? count : std::max(loaded_columns_[1], count)};
+             return count <= capacity ? std::span<float>(row, count) : std::span<float>();
+           }});
     }
   };
   add_rows(prefix + ".obs", obs_, true);
@@ -119,11 +122,13 @@ void ReplayBuffer::append_records(std::vector<nn::Record>& records, const std::s
 void ReplayBuffer::check_loaded() const {
   const uint64_t size = counters_[0], head = counters_[1];
   if (size > capacity_ || head >= capacity_ || (size < capacity_ && head != size))
-    throw std::runtime_error(fmt::format("replay buffer: size {} and head {} do not fit its capacity {}",
-                                         size, head, capacity_));
-  if (loaded_columns_[0] != kNotLoaded && (loaded_columns_[0] != size || loaded_columns_[1] != size))
-    throw std::runtime_error(fmt::format("replay buffer: its rows hold {} to {} transitions, its size says {}",
-                                         loaded_columns_[0], loaded_columns_[1], size));
+    throw std::runtime_error(fmt::format(
+        "replay buffer: size {} and head {} do not fit its capacity {}", size, head, capacity_));
+  if (loaded_columns_[0] != kNotLoaded &&
+      (loaded_columns_[0] != size || loaded_columns_[1] != size))
+    throw std::runtime_error(
+        fmt::format("replay buffer: its rows hold {} to {} transitions, its size says {}",
+                    loaded_columns_[0], loaded_columns_[1], size));
 }
 
 }  // namespace mas

@@ -64,11 +64,11 @@ class ReplayBuffer {
  private:
   std::size_t capacity_;
   simd::Arena arena_;
-  simd::MatView obs_;         // (obs_dim x capacity)
-  simd::MatView action_;      // (act_dim x capacity)
-  simd::MatView reward_;      // (1 x capacity)
-  simd::MatView next_obs_;    // (obs_dim x capacity)
-  simd::MatView terminated_;  // (1 x capacity)
+  simd::MatView obs_;                          // (obs_dim x capacity)
+  simd::MatView action_;                       // (act_dim x capacity)
+  simd::MatView reward_;                       // (1 x capacity)
+  simd::MatView next_obs_;                     // (obs_dim x capacity)
+  simd::MatView terminated_;                   // (1 x capacity)
   std::array<uint64_t, 2> counters_ = {0, 0};  // size, head (next column written)
   // Fewest and most columns of a row loaded since append_records (kNotLoaded: none yet).
   static constexpr uint64_t kNotLoaded = ~uint64_t{0};

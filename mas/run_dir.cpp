@@ -89,9 +89,9 @@ RunDirectory RunDirectory::create(const fs::path& dir, const TrainConfig& config
   RunDirectory run(dir, config);
   run.lock_ = std::make_unique<io::DirLock>(dir, io::command_line());
   if (fs::exists(dir / "config.toml"))
-    throw std::invalid_argument(fmt::format(
-        "{} already holds a run; continue it with --resume {} or choose another --out", dir.string(),
-        dir.string()));
+    throw std::invalid_argument(
+        fmt::format("{} already holds a run; continue it with --resume {} or choose another --out",
+                    dir.string(), dir.string()));
   io::remove_stale_temps(dir);
   std::vector<std::string> others;
   for (const fs::directory_entry& e : fs::directory_iterator(dir))
@@ -99,9 +99,9 @@ RunDirectory RunDirectory::create(const fs::path& dir, const TrainConfig& config
   if (!others.empty()) {
     std::sort(others.begin(), others.end());
     if (others.size() > 5) others.resize(5), others.push_back("...");
-    throw std::invalid_argument(fmt::format(
-        "{} is not empty ({}) and holds no run; --out takes a new or empty folder", dir.string(),
-        fmt::join(others, ", ")));
+    throw std::invalid_argument(
+        fmt::format("{} is not empty ({}) and holds no run; --out takes a new or empty folder",
+                    dir.string(), fmt::join(others, ", ")));
   }
   run.episode_metrics_ = metrics;
   const std::string toml = to_toml(config);
@@ -113,7 +113,8 @@ RunDirectory RunDirectory::create(const fs::path& dir, const TrainConfig& config
 }
 
 RunDirectory RunDirectory::open(const fs::path& dir, Access access) {
-  if (!fs::is_directory(dir)) throw std::invalid_argument(fmt::format("{} is not a folder", dir.string()));
+  if (!fs::is_directory(dir))
+    throw std::invalid_argument(fmt::format("{} is not a folder", dir.string()));
   std::unique_ptr<io::DirLock> lock;
   if (access == Access::kOwner) lock = std::make_unique<io::DirLock>(dir, io::command_line());
   if (!fs::exists(dir / "config.toml"))
@@ -128,10 +129,14 @@ RunDirectory RunDirectory::open(const fs::path& dir, Access access) {
   return run;
 }
 
-bool RunDirectory::has_checkpoint() const { return fs::exists(checkpoint()); }
+bool RunDirectory::has_checkpoint() const {
+  return fs::exists(checkpoint());
+}
 
 void RunDirectory::require_owner(const char* what) const {
-  if (!lock_) throw std::logic_error(fmt::format("RunDirectory::{} on {} opened read-only", what, dir_.string()));
+  if (!lock_)
+    throw std::logic_error(
+        fmt::format("RunDirectory::{} on {} opened read-only", what, dir_.string()));
 }
 
 void RunDirectory::append_metrics(const std::vector<EvalRow>& rows) {
@@ -162,7 +167,9 @@ void RunDirectory::append_metrics(const std::vector<EvalRow>& rows) {
 void RunDirectory::write_summary(const Trainer& trainer, const std::vector<EvalRow>& last) const {
   require_owner("write_summary");
   nlohmann::json j;
-  j["algo"] = config_.sac.mode == AlphaMode::kSampled ? "mas" : config_.sac.mode == AlphaMode::kLearned ? "sacv1" : "sacv0";
+  j["algo"] = config_.sac.mode == AlphaMode::kSampled   ? "mas"
+              : config_.sac.mode == AlphaMode::kLearned ? "sacv1"
+                                                        : "sacv0";
   j["alpha_dist"] = format_alpha_dist(config_.sac.alpha);
   j["env"] = config_.env;
   j["seed"] = config_.seed;
@@ -214,15 +221,18 @@ uint64_t RunDirectory::load_checked(Trainer& trainer) const {
     nn::load_records(checkpoint(), records);
   } catch (const std::runtime_error& e) {
     if (std::string(e.what()).find("'run.identity' differs") == std::string::npos) throw;
-    throw std::runtime_error(fmt::format(
-        "{} belongs to another run (its config.toml or seed differ from {}'s); refusing to resume from it",
-        checkpoint().string(), dir_.string()));
+    throw std::runtime_error(
+        fmt::format("{} belongs to another run (its config.toml or seed differ from {}'s); "
+                    "refusing to resume from it",
+                    checkpoint().string(), dir_.string()));
   }
   trainer.checkpoint_loaded();
   return bytes;
 }
 
-void RunDirectory::load(Trainer& trainer) const { load_checked(trainer); }
+void RunDirectory::load(Trainer& trainer) const {
+  load_checked(trainer);
+}
 
 void RunDirectory::restore(Trainer& trainer) {
   require_owner("restore");

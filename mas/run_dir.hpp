@@ -68,7 +68,7 @@ class RunDirectory {
 
   std::filesystem::path dir_;
   TrainConfig config_;
-  std::unique_ptr<io::DirLock> lock_;  // kOwner only
+  std::unique_ptr<io::DirLock> lock_;         // kOwner only
   std::vector<std::string> episode_metrics_;  // metrics.csv's columns after success_rate
   uint64_t metrics_bytes_ = 0;
   std::array<uint64_t, 2> identity_ = {0, 0};  // XXH64 of config.toml's text, seed

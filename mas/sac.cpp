@@ -23,8 +23,12 @@ std::size_t actor_inputs(const SacConfig& c) {
 std::size_t critic_inputs(const SacConfig& c) {
   return c.obs_dim + c.act_dim + (c.conditioned() ? c.conditioning.features() : 0);
 }
-nn::MlpSpec actor_spec(const SacConfig& c) { return {actor_inputs(c), c.hidden, 2 * c.act_dim}; }
-nn::MlpSpec critic_spec(const SacConfig& c) { return {critic_inputs(c), c.hidden, 1}; }
+nn::MlpSpec actor_spec(const SacConfig& c) {
+  return {actor_inputs(c), c.hidden, 2 * c.act_dim};
+}
+nn::MlpSpec critic_spec(const SacConfig& c) {
+  return {critic_inputs(c), c.hidden, 1};
+}
 
 nn::AdamConfig adam_with_lr(float lr) {
   nn::AdamConfig a;
@@ -46,15 +50,19 @@ void copy_rows(simd::ConstMatView src, simd::MatView dst, std::size_t dst_row, s
 
 void SacConfig::validate() const {
   auto bad = [](const std::string& what) { throw std::invalid_argument("sac: " + what); };
-  if (obs_dim == 0 || act_dim == 0) bad(fmt::format("obs_dim and act_dim must be >= 1, got {} and {}", obs_dim, act_dim));
-  if (batch == 0 || batch > (1u << 20)) bad(fmt::format("batch must be in [1, 2^20], got {}", batch));
+  if (obs_dim == 0 || act_dim == 0)
+    bad(fmt::format("obs_dim and act_dim must be >= 1, got {} and {}", obs_dim, act_dim));
+  if (batch == 0 || batch > (1u << 20))
+    bad(fmt::format("batch must be in [1, 2^20], got {}", batch));
   if (!(gamma >= 0.0f && gamma <= 1.0f)) bad(fmt::format("gamma must be in [0, 1], got {}", gamma));
   if (!(tau > 0.0f && tau <= 1.0f)) bad(fmt::format("tau must be in (0, 1], got {}", tau));
   for (float lr : {actor_lr, critic_lr, alpha_lr})
-    if (!(lr > 0.0f) || !std::isfinite(lr)) bad(fmt::format("learning rates must be > 0, got {}", lr));
+    if (!(lr > 0.0f) || !std::isfinite(lr))
+      bad(fmt::format("learning rates must be > 0, got {}", lr));
   if (!(reward_scale > 0.0f)) bad(fmt::format("reward_scale must be > 0, got {}", reward_scale));
   if (mode != AlphaMode::kSampled && alpha.kind != AlphaKind::kFixed)
-    bad("SACV0 and SACV1 take a Fixed(alpha) distribution (the initial alpha), got " + alpha.describe());
+    bad("SACV0 and SACV1 take a Fixed(alpha) distribution (the initial alpha), got " +
+        alpha.describe());
   if (mode == AlphaMode::kLearned && !(alpha.a > 0.0f))
     bad(fmt::format("SACV1's initial alpha must be > 0, got {}", alpha.a));
   alpha.validate();
@@ -109,9 +117,12 @@ SacLearner::SacLearner(const SacConfig& config, uint64_t seed, std::size_t act_b
 
 float SacLearner::current_alpha() const {
   switch (config_.mode) {
-    case AlphaMode::kFixed: return config_.alpha.a;
-    case AlphaMode::kLearned: return std::exp(log_alpha_[0]);
-    case AlphaMode::kSampled: return alpha_dist_.mean();
+    case AlphaMode::kFixed:
+      return config_.alpha.a;
+    case AlphaMode::kLearned:
+      return std::exp(log_alpha_[0]);
+    case AlphaMode::kSampled:
+      return alpha_dist_.mean();
   }
   return 0.0f;
 }
@@ -148,8 +159,8 @@ void SacLearner::begin_minibatch(const Minibatch& mb, uint32_t update_index) {
   }
 }
 
-void SacLearner::sample_policy_and_critics(simd::ConstMatView obs, Purpose noise,
-                                           const nn::Mlp& q, PolicyPass& pass) {
+void SacLearner::sample_policy_and_critics(simd::ConstMatView obs, Purpose noise, const nn::Mlp& q,
+                                           PolicyPass& pass) {
   const std::size_t n = minibatch_->batch;
   write_inputs(pass.actor_in, obs, {}, alpha_.data, n);
   nn::forward(actor_, pass.actor_in, n, pass.actor_ctx);
@@ -189,7 +200,8 @@ double SacLearner::critic_stage(bool apply) {
 
   // dJ_Q/dQ_k = (Q_k - y) / n, y held fixed
   for (std::size_t j = 0; j < n; ++j)
-    for (std::size_t k = 0; k < 2; ++k) d_q_(k, j) = (q(k, j) - targets_(0, j)) * inv_n;
+    for (std::size_t k = 0; k < 2; ++k)
+      d_q_(k, j) = (q(k, j) - targets_(0, j)) * inv_n;
   nn::backward(critic_, critic_ctx_, d_q_, nn::Gradients::kParams);
   if (apply) critic_opt_.step(critic_);
   return loss / static_cast<double>(n);
@@ -235,7 +247,8 @@ double SacLearner::alpha_stage(bool apply) {
   // (SACV1's temperature loss, in SB3's log-alpha form)
   const std::size_t n = minibatch_->batch;
   double mean = 0;
-  for (std::size_t j = 0; j < n; ++j) mean += pi_.head.log_prob()(0, j) + config_.target_entropy();
+  for (std::size_t j = 0; j < n; ++j)
+    mean += pi_.head.log_prob()(0, j) + config_.target_entropy();
   mean /= static_cast<double>(n);
 
   // dJ_alpha/dlog_alpha = -mean_j (log pi + target entropy)
@@ -256,7 +269,8 @@ UpdateStats SacLearner::update(const ReplayBuffer& buffer, uint32_t update_index
   UpdateStats s;
   s.critic_loss = critic_stage(true);
   double q = 0;
-  for (std::size_t j = 0; j < sampled_->batch; ++j) q += critic_ctx_.output()(0, j);
+  for (std::size_t j = 0; j < sampled_->batch; ++j)
+    q += critic_ctx_.output()(0, j);
   s.q = q / static_cast<double>(sampled_->batch);
   s.actor_loss = actor_stage(true);
   s.alpha_loss = alpha_stage(true);
@@ -271,9 +285,8 @@ UpdateStats SacLearner::update(const ReplayBuffer& buffer, uint32_t update_index
   return s;
 }
 
-void SacLearner::act(simd::ConstMatView obs, const float* alpha, std::size_t n,
-                     bool deterministic, const simd::Rng& rng, uint32_t step,
-                     simd::MatView actions) {
+void SacLearner::act(simd::ConstMatView obs, const float* alpha, std::size_t n, bool deterministic,
+                     const simd::Rng& rng, uint32_t step, simd::MatView actions) {
   assert(n <= act_ctx_.max_batch() && actions.rows == config_.act_dim);
   const float* a = alpha;
   if (config_.mode != AlphaMode::kSampled) {

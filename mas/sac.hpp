@@ -8,11 +8,11 @@
 //   MAS    (AlphaMode::kSampled)  alpha_j ~ P, one per minibatch (Algorithm 1) or one per
 //                                 sample; every network takes alpha as an input feature
 // and the same code computes, with s, a, r, s', d from the replay buffer:
-//   a' ~ pi(.|s'; alpha),  y = r + gamma (1 - d) (min_k Qbar_k(s', a'; alpha) - alpha log pi(a'|s'; alpha))
-//   J_Q = mean_j 1/2 sum_k (Q_k(s, a; alpha) - y)^2                               (eq. 6)
-//   a~ ~ pi(.|s; alpha),  J_pi = mean_j (alpha log pi(a~|s; alpha) - min_k Q_k(s, a~; alpha))   (eq. 7)
-//   J_alpha = -mean_j log_alpha (log pi(a~|s) + target_entropy)   (SACV1 only; SB3's form)
-//   Qbar <- tau Q + (1 - tau) Qbar
+//   a' ~ pi(.|s'; alpha),  y = r + gamma (1 - d) (min_k Qbar_k(s', a'; alpha) - alpha log pi(a'|s';
+//   alpha)) J_Q = mean_j 1/2 sum_k (Q_k(s, a; alpha) - y)^2                               (eq. 6)
+//   a~ ~ pi(.|s; alpha),  J_pi = mean_j (alpha log pi(a~|s; alpha) - min_k Q_k(s, a~; alpha)) (eq.
+//   7) J_alpha = -mean_j log_alpha (log pi(a~|s) + target_entropy)   (SACV1 only; SB3's form) Qbar
+//   <- tau Q + (1 - tau) Qbar
 // in that order (the actor sees the critic after its step, as CleanRL and SB3 do).
 
 #include "mas/alpha_dist.hpp"
@@ -46,10 +46,10 @@ struct SacConfig {
   float alpha_lr = 3e-4f;
   float reward_scale = 1.0f;
   AlphaMode mode = AlphaMode::kFixed;
-  AlphaDistSpec alpha;                // kFixed: Fixed(a); kLearned: initial Fixed(a); kSampled: P
-  float target_entropy_offset = 0.0f; // kLearned: target entropy = -act_dim + offset
-  bool alpha_per_sample = false;      // kSampled: one alpha per sample, not per minibatch
-  nn::AlphaConditioning conditioning; // used only with kSampled
+  AlphaDistSpec alpha;                 // kFixed: Fixed(a); kLearned: initial Fixed(a); kSampled: P
+  float target_entropy_offset = 0.0f;  // kLearned: target entropy = -act_dim + offset
+  bool alpha_per_sample = false;       // kSampled: one alpha per sample, not per minibatch
+  nn::AlphaConditioning conditioning;  // used only with kSampled
   nn::LogStdBounds log_std;
   nn::Precision precision = nn::Precision::kFp32;  // of the training passes (acting is fp32)
 
@@ -112,14 +112,14 @@ class SacLearner {
   // The buffers of one "a ~ pi(.|s; alpha), then Q_k(s, a; alpha)" pass, with a context per
   // network so that each pass keeps what its backward() consumes.
   struct PolicyPass {
-    PolicyPass(const SacConfig& c, const nn::Mlp& actor, nn::Pass actor_pass,
-               const nn::Mlp& critic, nn::Pass critic_pass, simd::Arena& arena);
-    simd::MatView actor_in;    // (actor in x ld) [s; alpha feature]
-    nn::MlpContext actor_ctx;  // actor(s; alpha) = (mu, raw log-std)
-    simd::MatView eps;         // (act x ld) the reparameterisation's N(0, 1) noise
-    nn::SquashedGaussian head; // a and log pi(a|s; alpha)
-    simd::MatView critic_in;   // (critic in x ld) [s; a; alpha feature]
-    nn::MlpContext critic_ctx; // (Q_1, Q_2)(s, a; alpha)
+    PolicyPass(const SacConfig& c, const nn::Mlp& actor, nn::Pass actor_pass, const nn::Mlp& critic,
+               nn::Pass critic_pass, simd::Arena& arena);
+    simd::MatView actor_in;     // (actor in x ld) [s; alpha feature]
+    nn::MlpContext actor_ctx;   // actor(s; alpha) = (mu, raw log-std)
+    simd::MatView eps;          // (act x ld) the reparameterisation's N(0, 1) noise
+    nn::SquashedGaussian head;  // a and log pi(a|s; alpha)
+    simd::MatView critic_in;    // (critic in x ld) [s; a; alpha feature]
+    nn::MlpContext critic_ctx;  // (Q_1, Q_2)(s, a; alpha)
   };
 
   void write_inputs(simd::MatView x, simd::ConstMatView obs, simd::ConstMatView action,
@@ -137,20 +137,20 @@ class SacLearner {
   nn::Mlp target_;  // twin, Polyak-averaged critic
   nn::Adam actor_opt_, critic_opt_;
   simd::Arena arena_;
-  PolicyPass next_;  // critic stage: a' ~ pi(.|s'; alpha), Qbar_k(s', a')
-  PolicyPass pi_;    // actor stage:  a~ ~ pi(.|s; alpha),  Q_k(s, a~)
-  simd::MatView critic_in_;      // (critic in x ld) [s; a; alpha feature] of the replayed a
-  nn::MlpContext critic_ctx_;    // Q_k(s, a) of the critic stage
+  PolicyPass next_;            // critic stage: a' ~ pi(.|s'; alpha), Qbar_k(s', a')
+  PolicyPass pi_;              // actor stage:  a~ ~ pi(.|s; alpha),  Q_k(s, a~)
+  simd::MatView critic_in_;    // (critic in x ld) [s; a; alpha feature] of the replayed a
+  nn::MlpContext critic_ctx_;  // Q_k(s, a) of the critic stage
   nn::MlpContext act_ctx_;
   nn::SquashedGaussian act_head_;
-  simd::MatView act_in_;         // (actor in x padded(act_batch))
-  simd::MatView alpha_;          // (1 x ld) the minibatch's alphas
-  simd::MatView targets_;        // (1 x ld) y
-  simd::MatView d_q_;            // (2 x ld) dJ/dQ_k
-  simd::MatView d_head_;         // (2 act x ld) dJ_pi/d(actor output)
-  simd::MatView d_logp_;         // (1 x ld) dJ_pi/dlog pi
-  simd::MatView act_eps_;        // (act x padded(act_batch))
-  simd::MatView act_alpha_;      // (1 x padded(act_batch))
+  simd::MatView act_in_;     // (actor in x padded(act_batch))
+  simd::MatView alpha_;      // (1 x ld) the minibatch's alphas
+  simd::MatView targets_;    // (1 x ld) y
+  simd::MatView d_q_;        // (2 x ld) dJ/dQ_k
+  simd::MatView d_head_;     // (2 act x ld) dJ_pi/d(actor output)
+  simd::MatView d_logp_;     // (1 x ld) dJ_pi/dlog pi
+  simd::MatView act_eps_;    // (act x padded(act_batch))
+  simd::MatView act_alpha_;  // (1 x padded(act_batch))
   std::vector<std::vector<uint64_t>> shapes_;
   // SACV1's log alpha and its Adam state, as 16-float buffers (element 0 is used).
   simd::MatView log_alpha_buf_, log_alpha_grad_, log_alpha_m_, log_alpha_v_;

@@ -29,7 +29,8 @@ StopSignals::StopSignals() {
   action.sa_flags = SA_RESTART;  // the interrupted write or fsync carries on
   sigemptyset(&action.sa_mask);
   // A process started with a signal ignored (a shell's background job) keeps ignoring it.
-  for (auto [signal_number, previous] : {std::pair{SIGINT, &previous_int}, {SIGTERM, &previous_term}}) {
+  for (auto [signal_number, previous] :
+       {std::pair{SIGINT, &previous_int}, {SIGTERM, &previous_term}}) {
     ::sigaction(signal_number, nullptr, previous);
     if (previous->sa_handler != SIG_IGN) ::sigaction(signal_number, &action, nullptr);
   }
@@ -40,11 +41,15 @@ StopSignals::~StopSignals() {
   ::sigaction(SIGTERM, &previous_term, nullptr);
 }
 
-int stop_requested() { return requested.load(std::memory_order_relaxed); }
+int stop_requested() {
+  return requested.load(std::memory_order_relaxed);
+}
 void request_stop(int signal_number) {
   int expected = 0;
   requested.compare_exchange_strong(expected, signal_number);
 }
-void clear_stop_request() { requested.store(0); }
+void clear_stop_request() {
+  requested.store(0);
+}
 
 }  // namespace mas

@@ -16,7 +16,8 @@ namespace mas {
 namespace {
 
 void copy_view(simd::ConstMatView src, simd::MatView dst) {
-  for (std::size_t r = 0; r < src.rows; ++r) std::memcpy(dst.row(r), src.row(r), src.ld * sizeof(float));
+  for (std::size_t r = 0; r < src.rows; ++r)
+    std::memcpy(dst.row(r), src.row(r), src.ld * sizeof(float));
 }
 
 }  // namespace
@@ -34,15 +35,22 @@ void TrainConfig::validate() const {
   if (std::find(envs.begin(), envs.end(), env) == envs.end())
     bad(fmt::format("env must be one of {}, got '{}'", fmt::join(envs, ", "), env));
   if (!env_params.contains(env)) bad(fmt::format("env_params holds no keys of env '{}'", env));
-  if (num_agents == 0 || num_agents > (1u << 20)) bad(fmt::format("num_agents must be in [1, 2^20], got {}", num_agents));
+  if (num_agents == 0 || num_agents > (1u << 20))
+    bad(fmt::format("num_agents must be in [1, 2^20], got {}", num_agents));
   if (total_steps == 0) bad("total_steps must be >= 1, got 0");
-  if (!(replay_ratio > 0.0) || replay_ratio > 1024.0) bad(fmt::format("replay_ratio must be in (0, 1024], got {}", replay_ratio));
-  if (replay_capacity < num_agents) bad(fmt::format("replay_capacity ({}) must hold one step of all {} agents", replay_capacity, num_agents));
+  if (!(replay_ratio > 0.0) || replay_ratio > 1024.0)
+    bad(fmt::format("replay_ratio must be in (0, 1024], got {}", replay_ratio));
+  if (replay_capacity < num_agents)
+    bad(fmt::format("replay_capacity ({}) must hold one step of all {} agents", replay_capacity,
+                    num_agents));
   if (eval_every == 0) bad("eval_every must be >= 1, got 0");
   if (sac.batch > replay_capacity)
-    bad(fmt::format("sac.batch ({}) must fit in the replay buffer (run.replay_capacity {}), or no update ever runs",
+    bad(
+        fmt::format("sac.batch ({}) must fit in the replay buffer (run.replay_capacity {}), or no "
+                    "update ever runs",
                     sac.batch, replay_capacity));
-  if (eval_episodes == 0 || eval_episodes > (1u << 16)) bad(fmt::format("eval_episodes must be in [1, 65536], got {}", eval_episodes));
+  if (eval_episodes == 0 || eval_episodes > (1u << 16))
+    bad(fmt::format("eval_episodes must be in [1, 65536], got {}", eval_episodes));
   for (float a : eval_alphas)
     if (!(a >= 0.0f) || !std::isfinite(a)) bad(fmt::format("eval_alphas must be >= 0, got {}", a));
   if (proj_refresh_every == 0) bad("proj_refresh_every must be >= 1, got 0");
@@ -91,14 +99,16 @@ void Trainer::init() {
   eval_alpha_ = arena_.alloc<float>(1, config_.eval_episodes);
   env_->reset(config_.seed, *out_);
   if (projection()) {
-    value_ = std::make_unique<AlphaValueModel>(config_.sac.conditioning, std::vector<std::size_t>{64, 64},
-                                               config_.proj_pairs, 256, config_.seed ^ 0xA1FAull);
+    value_ = std::make_unique<AlphaValueModel>(config_.sac.conditioning,
+                                               std::vector<std::size_t>{64, 64}, config_.proj_pairs,
+                                               256, config_.seed ^ 0xA1FAull);
     agent_return_ = arena_.alloc<float>(1, config_.num_agents);
     agent_discount_ = arena_.alloc<float>(1, config_.num_agents);
     next_alpha_ = arena_.alloc<float>(1, config_.num_agents);
     std::fill(agent_discount_.data, agent_discount_.data + agent_discount_.ld, 1.0f);
-    learner_->alpha_distribution().sample(simd::Rng{config_.seed}, {purpose(Purpose::kEpisodeAlpha), ~0u},
-                                          agent_alpha_.data, config_.num_agents);
+    learner_->alpha_distribution().sample(simd::Rng{config_.seed},
+                                          {purpose(Purpose::kEpisodeAlpha), ~0u}, agent_alpha_.data,
+                                          config_.num_agents);
   }
 }
 
@@ -125,7 +135,8 @@ void Trainer::collect_step() {
   if (env_steps() < config_.warmup_steps) {
     simd::fill_uniform(rng, {purpose(Purpose::kWarmupAction), step}, actions_);
     for (std::size_t r = 0; r < actions_.rows; ++r)
-      for (std::size_t i = 0; i < actions_.ld; ++i) actions_(r, i) = 2.0f * actions_(r, i) - 1.0f;
+      for (std::size_t i = 0; i < actions_.ld; ++i)
+        actions_(r, i) = 2.0f * actions_(r, i) - 1.0f;
   } else {
     if (!projection())
       learner_->alpha_distribution().sample(rng, {purpose(Purpose::kExploreAlpha), step},
@@ -177,11 +188,14 @@ Trainer::RunEnd Trainer::run(const Callbacks& callbacks) {
   auto start = Clock::now();
   uint64_t steps_at_eval = env_steps(), updates_at_eval = updates();
   double wall_at_eval = sums_[kWall];
-  auto wall = [&] { return sums_[kWall] + std::chrono::duration<double>(Clock::now() - start).count(); };
+  auto wall = [&] {
+    return sums_[kWall] + std::chrono::duration<double>(Clock::now() - start).count();
+  };
   while (!done()) {
     collect_step();
     if (callbacks.on_progress) callbacks.on_progress(env_steps(), config_.total_steps);
-    const bool eval_due = env_steps() / config_.eval_every > (env_steps() - config_.num_agents) / config_.eval_every;
+    const bool eval_due =
+        env_steps() / config_.eval_every > (env_steps() - config_.num_agents) / config_.eval_every;
     if (!eval_due && !done()) {
       if (callbacks.should_stop && callbacks.should_stop()) {
         sums_[kWall] = wall();
@@ -194,12 +208,13 @@ Trainer::RunEnd Trainer::run(const Callbacks& callbacks) {
     const double count = std::max(1.0, sums_[kCount]);
     for (EvalRow& row : rows) {
       row.wall_s = wall();
-      row.train = {sums_[kCritic] / count, sums_[kActor] / count, sums_[kAlphaLoss] / count,
-                   sums_[kAlpha] / count, sums_[kEntropy] / count, sums_[kQ] / count};
+      row.train = {sums_[kCritic] / count, sums_[kActor] / count,   sums_[kAlphaLoss] / count,
+                   sums_[kAlpha] / count,  sums_[kEntropy] / count, sums_[kQ] / count};
       row.env_steps_per_s = double(env_steps() - steps_at_eval) / std::max(1e-9, train_s);
       row.updates_per_s = double(updates() - updates_at_eval) / std::max(1e-9, train_s);
     }
-    for (int k = kCritic; k <= kCount; ++k) sums_[k] = 0;
+    for (int k = kCritic; k <= kCount; ++k)
+      sums_[k] = 0;
     counters_[3] += 1;
     sums_[kWall] = wall();
     steps_at_eval = env_steps();
@@ -212,9 +227,12 @@ Trainer::RunEnd Trainer::run(const Callbacks& callbacks) {
   return RunEnd::kDone;
 }
 
-std::vector<EvalRow> Trainer::evaluate() { return evaluate({}); }
+std::vector<EvalRow> Trainer::evaluate() {
+  return evaluate({});
+}
 
-std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas, const EvalObserver& observe) {
+std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas,
+                                       const EvalObserver& observe) {
   const std::size_t n = config_.eval_episodes;
   const std::size_t horizon = eval_env_->spec().max_episode_steps;
   const std::size_t num_metrics = eval_env_->spec().episode_metrics.size();
@@ -239,8 +257,8 @@ std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas, const E
       std::size_t ended = 0;
       for (std::size_t t = 0; t < horizon; ++t) {
         if (observe) observe(alpha, deterministic, t, eval_out_->obs);
-        learner_->act(eval_out_->obs, eval_alpha_.data, n, deterministic, rng, static_cast<uint32_t>(t),
-                      eval_actions_);
+        learner_->act(eval_out_->obs, eval_alpha_.data, n, deterministic, rng,
+                      static_cast<uint32_t>(t), eval_actions_);
         if (!deterministic)
           for (std::size_t i = 0; i < n; ++i)
             if (!finished[i]) entropic[i] -= discount * learner_->act_log_prob()(0, i);
@@ -270,7 +288,8 @@ std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas, const E
       } else {
         row.stochastic_return = mean;
         double e = 0;
-        for (double x : entropic) e += x;
+        for (double x : entropic)
+          e += x;
         row.entropic_value = e / double(n);
       }
     }
@@ -284,10 +303,12 @@ void Trainer::checkpoint_loaded() {
   // What a loaded file decides loops and indices with is checked before it is used.
   // Between two steps the credit of updates owed is in [0, 1).
   if (!(sums_[kCredit] >= 0.0 && sums_[kCredit] < 1.0))
-    throw std::runtime_error(fmt::format("checkpoint: the trainer's update credit {} is outside [0, 1)", sums_[kCredit]));
+    throw std::runtime_error(fmt::format(
+        "checkpoint: the trainer's update credit {} is outside [0, 1)", sums_[kCredit]));
   if (counters_[0] != counters_[2] * config_.num_agents)
-    throw std::runtime_error(fmt::format("checkpoint: {} transitions do not make {} steps of {} agents",
-                                         counters_[0], counters_[2], config_.num_agents));
+    throw std::runtime_error(
+        fmt::format("checkpoint: {} transitions do not make {} steps of {} agents", counters_[0],
+                    counters_[2], config_.num_agents));
   buffer_->check_loaded();
   if (value_) value_->check_loaded();
   env_->state_loaded();
@@ -300,8 +321,10 @@ std::vector<nn::Record> Trainer::checkpoint_records() {
   for (env::StateArray& a : env_->state())
     std::visit([&](auto span) { records.push_back({"env." + a.name, span}); }, a.data);
   auto whole = [](simd::MatView v) { return std::span<float>(v.data, v.rows * v.ld); };
-  for (auto [name, view] : {std::pair{"env.out.obs", out_->obs}, {"env.out.final_obs", out_->final_obs},
-                            {"env.out.reward", out_->reward}, {"env.out.terminated", out_->terminated},
+  for (auto [name, view] : {std::pair{"env.out.obs", out_->obs},
+                            {"env.out.final_obs", out_->final_obs},
+                            {"env.out.reward", out_->reward},
+                            {"env.out.terminated", out_->terminated},
                             {"env.out.truncated", out_->truncated},
                             {"env.out.episode_return", out_->episode_return},
                             {"env.out.episode_length", out_->episode_length}})

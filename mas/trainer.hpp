@@ -46,11 +46,11 @@ struct TrainConfig {
   // trainer builds env with env_params.at(env).
   std::map<std::string, env::EnvParams> env_params = default_env_params();
   uint64_t seed = 1;
-  uint64_t total_steps = 50000;   // transitions (agent-steps) to collect
-  uint64_t warmup_steps = 2000;   // transitions with uniform random actions
-  double replay_ratio = 1.0;      // gradient updates per transition collected
+  uint64_t total_steps = 50000;  // transitions (agent-steps) to collect
+  uint64_t warmup_steps = 2000;  // transitions with uniform random actions
+  double replay_ratio = 1.0;     // gradient updates per transition collected
   std::size_t replay_capacity = 1000000;
-  uint64_t eval_every = 5000;     // transitions between evaluations
+  uint64_t eval_every = 5000;  // transitions between evaluations
   std::size_t eval_episodes = 32;
   std::vector<float> eval_alphas;  // empty: MAS at 0 and its distribution's mean, SAC at its alpha
   SacConfig sac;                   // obs_dim and act_dim are taken from the environment
@@ -71,13 +71,13 @@ struct EvalRow {
   double regular_return = 0;     // deterministic policy, mean over episodes
   double stochastic_return = 0;  // stochastic policy
   double entropic_value = 0;     // stochastic policy, sum_t gamma^t (-log pi)
-  double success_rate = 0;       // deterministic policy: episodes ending at the goal (NaN without one)
+  double success_rate = 0;  // deterministic policy: episodes ending at the goal (NaN without one)
   // (spec.episode_metrics.size()), deterministic policy, mean over episodes (NaN over none)
   std::vector<double> env_metrics;
   // deterministic policy: episodes that ended within the horizon (what env_metrics average)
   std::size_t finished_episodes = 0;
-  UpdateStats train;             // averaged over the updates since the last evaluation
-  double train_alpha = 0;        // the learner's current alpha (SACV1: learned)
+  UpdateStats train;       // averaged over the updates since the last evaluation
+  double train_alpha = 0;  // the learner's current alpha (SACV1: learned)
   double env_steps_per_s = 0;
   double updates_per_s = 0;
   uint64_t updates = 0;
@@ -100,7 +100,8 @@ class Trainer {
   bool done() const { return env_steps() >= config_.total_steps; }
 
   struct Callbacks {
-    std::function<void(const std::vector<EvalRow>&)> on_eval = {};  // then a checkpoint may be taken
+    std::function<void(const std::vector<EvalRow>&)> on_eval =
+        {};  // then a checkpoint may be taken
     std::function<void(uint64_t steps, uint64_t total)> on_progress = {};
     std::function<bool()> should_stop = {};  // polled after every step
   };
@@ -113,8 +114,8 @@ class Trainer {
   void step() { collect_step(); }
 
   // Sees every evaluation step: the observations the policy acts on, (obs_dim x ld).
-  using EvalObserver = std::function<void(float alpha, bool deterministic, std::size_t t,
-                                          simd::ConstMatView obs)>;
+  using EvalObserver =
+      std::function<void(float alpha, bool deterministic, std::size_t t, simd::ConstMatView obs)>;
   // Evaluates the current policy at the given alphas (none: the configured ones). SACV0 and
   // SACV1 give one row at their own alpha, whatever alphas asks for.
   std::vector<EvalRow> evaluate();
@@ -133,7 +134,8 @@ class Trainer {
   void collect_step();
   void refresh_projection();
   bool projection() const {
-    return config_.sac.mode == AlphaMode::kSampled && config_.sac.alpha.kind == AlphaKind::kProjection;
+    return config_.sac.mode == AlphaMode::kSampled &&
+           config_.sac.alpha.kind == AlphaKind::kProjection;
   }
   std::vector<float> eval_alphas() const;
 
@@ -144,7 +146,7 @@ class Trainer {
   std::unique_ptr<ReplayBuffer> buffer_;
   simd::Arena arena_;
   simd::MatView obs_, actions_, agent_alpha_, eval_actions_, eval_alpha_;
-  std::unique_ptr<AlphaValueModel> value_;            // Proj only
+  std::unique_ptr<AlphaValueModel> value_;                    // Proj only
   simd::MatView agent_return_, agent_discount_, next_alpha_;  // Proj only, (1 x ld)
   // env steps, updates, batched steps, evaluations
   std::array<uint64_t, 4> counters_ = {0, 0, 0, 0};

@@ -54,7 +54,8 @@ bool amx_available() {
     // CPUID.(EAX=7, ECX=0):EDX bit 22 is AMX-BF16 (asked directly: clang 14's
     // __builtin_cpu_supports does not know the feature).
     unsigned eax = 0, ebx = 0, ecx = 0, edx = 0;
-    const bool amx_bf16 = __get_cpuid_count(7, 0, &eax, &ebx, &ecx, &edx) != 0 && ((edx >> 22) & 1u) != 0;
+    const bool amx_bf16 =
+        __get_cpuid_count(7, 0, &eax, &ebx, &ecx, &edx) != 0 && ((edx >> 22) & 1u) != 0;
     if (!bf16_available() || !amx_bf16) return false;
     // Linux keeps AMX's 8 KB of tile data out of a process's state until it asks for it
     // (arch_prctl ARCH_REQ_XCOMP_PERM for XFEATURE_XTILEDATA); the grant is process-wide.
@@ -333,9 +334,8 @@ void amx_gemm(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::s
       if (bias || act != Act::kIdentity) {
         const std::size_t rows = two_rows ? 32 : 16, cols = two_cols ? 32 : 16;
         const float* bb = bias ? bias + i0 : nullptr;
-        blocking::with_act(act, [&](auto a_) {
-          bias_act<decltype(a_)::value>(rows, cols, bb, yb, ldy);
-        });
+        blocking::with_act(
+            act, [&](auto a_) { bias_act<decltype(a_)::value>(rows, cols, bb, yb, ldy); });
       }
     }
   }

@@ -39,8 +39,8 @@ class SquashedGaussian {
   // action() = tanh(mu); log_prob() is left as it was.
   void deterministic(simd::ConstMatView head, std::size_t batch);
 
-  simd::ConstMatView action() const { return action_; }     // (A x ld)
-  simd::ConstMatView log_prob() const { return log_prob_; } // (1 x ld)
+  simd::ConstMatView action() const { return action_; }      // (A x ld)
+  simd::ConstMatView log_prob() const { return log_prob_; }  // (1 x ld)
 
   // d_action (A x ld), d_log_prob (1 x ld) -> d_head (2A x ld), for the last sample().
   void backward(simd::ConstMatView d_action, simd::ConstMatView d_log_prob,

@@ -59,7 +59,8 @@ void gemm_blocks(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, c
 // ToyHop-sized learner's update ran 25 % slower on 2 threads than on 1 before this).
 std::size_t chunk_for(std::size_t n) {
   constexpr std::size_t kParallelFloats = std::size_t{1} << 16;
-  return n < kParallelFloats ? std::max<std::size_t>(kLanes, (n + kLanes - 1) / kLanes * kLanes) : 8192;
+  return n < kParallelFloats ? std::max<std::size_t>(kLanes, (n + kLanes - 1) / kLanes * kLanes)
+                             : 8192;
 }
 
 Batch lane_index() {

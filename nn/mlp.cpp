@@ -21,7 +21,8 @@ void check_width(const char* what, std::size_t width) {
 
 void MlpSpec::validate() const {
   check_width("input", in);
-  for (std::size_t h : hidden) check_width("hidden", h);
+  for (std::size_t h : hidden)
+    check_width("hidden", h);
   check_width("output", out);
 }
 
@@ -63,7 +64,8 @@ void Mlp::init(uint64_t seed) {
           weights(l, k)[r * layer.ldw + c] = bound * (2.0f * u(r, c) - 1.0f);
       simd::MatView ub = scratch.alloc<float>(1, layer.out);
       simd::fill_uniform(simd::Rng{seed}, {purpose + 1, index}, ub);
-      for (std::size_t r = 0; r < layer.out; ++r) bias(l, k)[r] = bound * (2.0f * ub(0, r) - 1.0f);
+      for (std::size_t r = 0; r < layer.out; ++r)
+        bias(l, k)[r] = bound * (2.0f * ub(0, r) - 1.0f);
     }
   }
 }
@@ -125,9 +127,8 @@ T* member_rows(const simd::View2D<T>& v, std::size_t k, std::size_t rows) {
 // in either precision. Y, dZ and dX are (rows x ld) fp32 blocks at the chunk's first column.
 struct LayerPasses {
   // Y = act(W X + b); lanes = samples
-  static void forward(const Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k,
-                      std::size_t b, std::size_t n, const float* x, std::size_t ldx, float* y,
-                      std::size_t ldy) {
+  static void forward(const Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k, std::size_t b,
+                      std::size_t n, const float* x, std::size_t ldx, float* y, std::size_t ldy) {
     const DenseLayer& layer = mlp.layers()[l];
     if (ctx.precision_ == Precision::kFp32) {
       gemm_bias_act(layer.out, n, layer.in, {mlp.weights(l, k), layer.ldw, 1}, x, ldx,
@@ -138,8 +139,8 @@ struct LayerPasses {
     const auto& xp = ctx.x_pairs_[l];
     bf16* x_chunk = xp.row(k * packed_k(layer.in) / 2) + 2 * b;
     pack_pairs(layer.in, n, {x, ldx, 1}, simd::padded(n), x_chunk, xp.ld);
-    gemm_bf16(layer.out, n, layer.in, w.row(k * layer.out), w.ld, x_chunk, xp.ld,
-              mlp.bias(l, k), layer.act, y, ldy);
+    gemm_bf16(layer.out, n, layer.in, w.row(k * layer.out), w.ld, x_chunk, xp.ld, mlp.bias(l, k),
+              layer.act, y, ldy);
   }
 
   // dW = dZ X^T, as dZ (out x n) times X^T (n x in); lanes = input features
@@ -151,8 +152,8 @@ struct LayerPasses {
       simd::MatView xt = ctx.inputs_t_[l];
       float* xt_chunk = xt.data + (k * ctx.max_batch_ + chunk * kBatchChunk) * xt.ld;
       transpose(layer.in, n, x, ldx, xt_chunk, xt.ld);
-      gemm_bias_act(layer.out, layer.in, n, {dz, ldz, 1}, xt_chunk, xt.ld, nullptr,
-                    Act::kIdentity, dw, layer.ldw);
+      gemm_bias_act(layer.out, layer.in, n, {dz, ldz, 1}, xt_chunk, xt.ld, nullptr, Act::kIdentity,
+                    dw, layer.ldw);
       return;
     }
     const std::size_t slot = k * simd::chunk_count(ctx.max_batch_, kBatchChunk) + chunk;
@@ -162,14 +163,14 @@ struct LayerPasses {
     bf16* xt_chunk = xtp.row(slot * kBatchChunk / 2);
     pack_rows(layer.out, n, {dz, ldz, 1}, dz_chunk, dzr.ld);
     pack_pairs(n, layer.in, {x, 1, ldx}, layer.in, xt_chunk, xtp.ld);
-    gemm_bf16(layer.out, layer.in, n, dz_chunk, dzr.ld, xt_chunk, xtp.ld, nullptr,
-              Act::kIdentity, dw, layer.ldw);
+    gemm_bf16(layer.out, layer.in, n, dz_chunk, dzr.ld, xt_chunk, xtp.ld, nullptr, Act::kIdentity,
+              dw, layer.ldw);
   }
 
   // dX = W^T dZ; lanes = samples
-  static void input_grad(Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k,
-                         std::size_t b, std::size_t n, const float* dz, std::size_t ldz,
-                         float* dx, std::size_t ldx) {
+  static void input_grad(Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k, std::size_t b,
+                         std::size_t n, const float* dz, std::size_t ldz, float* dx,
+                         std::size_t ldx) {
     const DenseLayer& layer = mlp.layers()[l];
     if (ctx.precision_ == Precision::kFp32) {
       gemm_bias_act(layer.in, n, layer.out, {mlp.weights(l, k), 1, layer.ldw}, dz, ldz, nullptr,
@@ -189,8 +190,8 @@ struct LayerPasses {
   // member's layer, so that one wide layer still splits across threads.
   enum class Layout { kRows, kTransposedRows };
   static constexpr std::size_t kPackRows = 64;
-  static void pack_weights(const Mlp& mlp, MlpContext& ctx, Layout layout,
-                           std::size_t first_layer, bool parallel) {
+  static void pack_weights(const Mlp& mlp, MlpContext& ctx, Layout layout, std::size_t first_layer,
+                           bool parallel) {
     const auto& layers = mlp.layers();
     auto packed_rows = [&](const DenseLayer& layer) {
       return layout == Layout::kRows ? layer.out : layer.in;
@@ -198,24 +199,27 @@ struct LayerPasses {
     std::size_t blocks_per_member = 0;
     for (std::size_t l = first_layer; l < layers.size(); ++l)
       blocks_per_member += simd::chunk_count(packed_rows(layers[l]), kPackRows);
-    simd::parallel_tasks(mlp.members() * blocks_per_member, [&](std::size_t task) {
-      const std::size_t k = task / blocks_per_member;
-      std::size_t block = task % blocks_per_member, l = first_layer;
-      while (block >= simd::chunk_count(packed_rows(layers[l]), kPackRows))
-        block -= simd::chunk_count(packed_rows(layers[l++]), kPackRows);
-      const DenseLayer& layer = layers[l];
-      const std::size_t r0 = block * kPackRows;
-      const std::size_t rows = std::min(kPackRows, packed_rows(layer) - r0);
-      const float* w = mlp.weights(l, k);
-      if (layout == Layout::kTransposedRows) {
-        const auto& wt = ctx.wt_rows_[l];
-        pack_rows(rows, layer.out, {w + r0, 1, layer.ldw}, wt.row(k * layer.in + r0), wt.ld);
-      } else {
-        const auto& wr = ctx.w_rows_[l];
-        pack_rows(rows, layer.in, {w + r0 * layer.ldw, layer.ldw, 1}, wr.row(k * layer.out + r0),
-                  wr.ld);
-      }
-    }, parallel);
+    simd::parallel_tasks(
+        mlp.members() * blocks_per_member,
+        [&](std::size_t task) {
+          const std::size_t k = task / blocks_per_member;
+          std::size_t block = task % blocks_per_member, l = first_layer;
+          while (block >= simd::chunk_count(packed_rows(layers[l]), kPackRows))
+            block -= simd::chunk_count(packed_rows(layers[l++]), kPackRows);
+          const DenseLayer& layer = layers[l];
+          const std::size_t r0 = block * kPackRows;
+          const std::size_t rows = std::min(kPackRows, packed_rows(layer) - r0);
+          const float* w = mlp.weights(l, k);
+          if (layout == Layout::kTransposedRows) {
+            const auto& wt = ctx.wt_rows_[l];
+            pack_rows(rows, layer.out, {w + r0, 1, layer.ldw}, wt.row(k * layer.in + r0), wt.ld);
+          } else {
+            const auto& wr = ctx.w_rows_[l];
+            pack_rows(rows, layer.in, {w + r0 * layer.ldw, layer.ldw, 1},
+                      wr.row(k * layer.out + r0), wr.ld);
+          }
+        },
+        parallel);
   }
 };
 
@@ -227,19 +231,22 @@ void forward(const Mlp& mlp, simd::ConstMatView x, std::size_t batch, MlpContext
   const bool parallel = worth_parallel(mlp, batch);
   if (ctx.precision_ == Precision::kBf16)
     LayerPasses::pack_weights(mlp, ctx, LayerPasses::Layout::kRows, 0, parallel);
-  simd::parallel_tasks(mlp.members() * chunks, [&](std::size_t task) {
-    const std::size_t k = task / chunks, b = (task % chunks) * kBatchChunk;
-    const std::size_t n = std::min(batch, b + kBatchChunk) - b;
-    const float* in = x.data + b;
-    std::size_t ld_in = x.ld;
-    for (std::size_t l = 0; l < mlp.layers().size(); ++l) {
-      simd::MatView y = ctx.outputs_[l];
-      float* y_chunk = member_rows(y, k, mlp.layers()[l].out) + b;
-      LayerPasses::forward(mlp, ctx, l, k, b, n, in, ld_in, y_chunk, y.ld);
-      in = y_chunk;
-      ld_in = y.ld;
-    }
-  }, parallel);
+  simd::parallel_tasks(
+      mlp.members() * chunks,
+      [&](std::size_t task) {
+        const std::size_t k = task / chunks, b = (task % chunks) * kBatchChunk;
+        const std::size_t n = std::min(batch, b + kBatchChunk) - b;
+        const float* in = x.data + b;
+        std::size_t ld_in = x.ld;
+        for (std::size_t l = 0; l < mlp.layers().size(); ++l) {
+          simd::MatView y = ctx.outputs_[l];
+          float* y_chunk = member_rows(y, k, mlp.layers()[l].out) + b;
+          LayerPasses::forward(mlp, ctx, l, k, b, n, in, ld_in, y_chunk, y.ld);
+          in = y_chunk;
+          ld_in = y.ld;
+        }
+      },
+      parallel);
 }
 
 void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients which) {
@@ -255,44 +262,47 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
   if (ctx.precision_ == Precision::kBf16)
     LayerPasses::pack_weights(mlp, ctx, LayerPasses::Layout::kTransposedRows, input_grad ? 0 : 1,
                               parallel);
-  simd::parallel_tasks(members * chunks, [&](std::size_t task) {
-    const std::size_t k = task / chunks, chunk = task % chunks, b = chunk * kBatchChunk;
-    const std::size_t n = std::min(batch, b + kBatchChunk) - b;
-    float* grads = chunk == 0 ? mlp.grads().data() : ctx.chunk_grads_.row(chunk - 1);
-    const float* dy = member_rows(d_out, k, mlp.out_dim()) + b;
-    for (std::size_t l = layers; l-- > 0;) {
-      const DenseLayer& layer = mlp.layers()[l];
-      const std::size_t ld = ctx.deltas_[l].ld;
-      float* dz = member_rows(ctx.deltas_[l], k, layer.out) + b;
-      const float* y = member_rows(ctx.outputs_[l], k, layer.out) + b;
-      // dZ = dY * act'(Y); db = rowsum(dZ)
-      activation_backward(layer.out, n, layer.act, y, dy, dz, ld,
-                          param_grads ? grads + mlp.b_offset(l, k) : nullptr);
-      if (param_grads) {
-        const float* x = l == 0 ? ctx.input_.data + b
-                                : member_rows(ctx.outputs_[l - 1], k, layer.in) + b;
-        const std::size_t ldx = l == 0 ? ctx.input_.ld : ctx.outputs_[l - 1].ld;
-        LayerPasses::weight_grad(mlp, ctx, l, k, chunk, n, dz, ld, x, ldx,
-                                 grads + mlp.w_offset(l, k));
-      }
-      if (l > 0 || input_grad) {
-        float* dx;
-        std::size_t ldx;
-        if (l > 0) {
-          dx = member_rows(ctx.deltas_[l - 1], k, layer.in) + b;
-          ldx = ctx.deltas_[l - 1].ld;
-        } else if (members > 1) {
-          dx = member_rows(ctx.member_input_grads_, k, layer.in) + b;
-          ldx = ctx.member_input_grads_.ld;
-        } else {
-          dx = ctx.input_grad_.data + b;
-          ldx = ctx.input_grad_.ld;
+  simd::parallel_tasks(
+      members * chunks,
+      [&](std::size_t task) {
+        const std::size_t k = task / chunks, chunk = task % chunks, b = chunk * kBatchChunk;
+        const std::size_t n = std::min(batch, b + kBatchChunk) - b;
+        float* grads = chunk == 0 ? mlp.grads().data() : ctx.chunk_grads_.row(chunk - 1);
+        const float* dy = member_rows(d_out, k, mlp.out_dim()) + b;
+        for (std::size_t l = layers; l-- > 0;) {
+          const DenseLayer& layer = mlp.layers()[l];
+          const std::size_t ld = ctx.deltas_[l].ld;
+          float* dz = member_rows(ctx.deltas_[l], k, layer.out) + b;
+          const float* y = member_rows(ctx.outputs_[l], k, layer.out) + b;
+          // dZ = dY * act'(Y); db = rowsum(dZ)
+          activation_backward(layer.out, n, layer.act, y, dy, dz, ld,
+                              param_grads ? grads + mlp.b_offset(l, k) : nullptr);
+          if (param_grads) {
+            const float* x =
+                l == 0 ? ctx.input_.data + b : member_rows(ctx.outputs_[l - 1], k, layer.in) + b;
+            const std::size_t ldx = l == 0 ? ctx.input_.ld : ctx.outputs_[l - 1].ld;
+            LayerPasses::weight_grad(mlp, ctx, l, k, chunk, n, dz, ld, x, ldx,
+                                     grads + mlp.w_offset(l, k));
+          }
+          if (l > 0 || input_grad) {
+            float* dx;
+            std::size_t ldx;
+            if (l > 0) {
+              dx = member_rows(ctx.deltas_[l - 1], k, layer.in) + b;
+              ldx = ctx.deltas_[l - 1].ld;
+            } else if (members > 1) {
+              dx = member_rows(ctx.member_input_grads_, k, layer.in) + b;
+              ldx = ctx.member_input_grads_.ld;
+            } else {
+              dx = ctx.input_grad_.data + b;
+              ldx = ctx.input_grad_.ld;
+            }
+            LayerPasses::input_grad(mlp, ctx, l, k, b, n, dz, ld, dx, ldx);
+            dy = dx;
+          }
         }
-        LayerPasses::input_grad(mlp, ctx, l, k, b, n, dz, ld, dx, ldx);
-        dy = dx;
-      }
-    }
-  }, parallel);
+      },
+      parallel);
   if (input_grad && members > 1) {
     // dL/dX = sum over members, in member order.
     const std::size_t in = mlp.in_dim();

@@ -41,8 +41,8 @@ namespace mas::nn {
 inline constexpr std::size_t kBatchChunk = 128;
 
 struct MlpSpec {
-  std::size_t in = 0;                // input features (alpha conditioning included)
-  std::vector<std::size_t> hidden;   // hidden widths, e.g. {256, 256}
+  std::size_t in = 0;               // input features (alpha conditioning included)
+  std::vector<std::size_t> hidden;  // hidden widths, e.g. {256, 256}
   std::size_t out = 0;
   Act hidden_act = Act::kRelu;
   Act out_act = Act::kIdentity;
@@ -65,8 +65,8 @@ class Mlp {
   const std::vector<DenseLayer>& layers() const { return layers_; }
   std::size_t members() const { return members_; }
   std::size_t in_dim() const { return spec_.in; }
-  std::size_t out_dim() const { return spec_.out; }             // per member
-  std::size_t member_size() const { return member_size_; }      // floats per member
+  std::size_t out_dim() const { return spec_.out; }         // per member
+  std::size_t member_size() const { return member_size_; }  // floats per member
 
   // The flat buffers of all members: size() floats each, a multiple of simd::kLanes.
   std::span<float> params() { return {params_, size_}; }
@@ -135,7 +135,7 @@ class MlpContext {
 
   std::size_t max_batch_;
   std::size_t batch_ = 0;
-  simd::ConstMatView input_;             // (in x ld) as given to forward()
+  simd::ConstMatView input_;  // (in x ld) as given to forward()
   simd::Arena arena_;
   std::vector<simd::MatView> outputs_;   // per layer (members out_l x ld)
   std::vector<simd::MatView> deltas_;    // per layer (members out_l x ld): dL/dY, then dZ
@@ -151,7 +151,8 @@ class MlpContext {
   std::vector<Bf16View> wt_rows_;   // (K in_l x P(out_l)) rows of W^T: dX's A
   std::vector<Bf16View> dz_pairs_;  // (K P(out_l)/2 x 2 ld) pairs of dZ's rows: dX's X
   std::vector<Bf16View> dz_rows_;   // (K C out_l x kBatchChunk) rows of dZ per chunk: dW's A
-  std::vector<Bf16View> xt_pairs_;  // (K C kBatchChunk/2 x 2 padded(in_l)) pairs of samples: dW's X = X^T
+  std::vector<Bf16View>
+      xt_pairs_;  // (K C kBatchChunk/2 x 2 padded(in_l)) pairs of samples: dW's X = X^T
 };
 
 // Y = f(X) for the first `batch` columns of x (in x ld, ld >= padded(batch)), every member.

@@ -23,7 +23,8 @@ template <class S>
 Matrix<S> to_matrix(simd::ConstMatView v, std::size_t cols) {
   Matrix<S> m(v.rows, cols);
   for (std::size_t r = 0; r < v.rows; ++r)
-    for (std::size_t c = 0; c < cols; ++c) m(r, c) = static_cast<S>(v(r, c));
+    for (std::size_t c = 0; c < cols; ++c)
+      m(r, c) = static_cast<S>(v(r, c));
   return m;
 }
 

@@ -45,7 +45,9 @@ uint64_t element_size(uint8_t kind) {
 // The bytes of a record's array, whichever its kind.
 std::span<char> bytes_of(const Record& r) {
   return std::visit(
-      [](const auto& s) { return std::span<char>(reinterpret_cast<char*>(s.data()), s.size_bytes()); },
+      [](const auto& s) {
+        return std::span<char>(reinterpret_cast<char*>(s.data()), s.size_bytes());
+      },
       r.data);
 }
 
@@ -80,12 +82,14 @@ void load_records_from_bytes(std::string_view bytes, const std::string& path,
                              const std::vector<Record>& records) {
   const std::size_t header = sizeof(kMagic) + 2 * sizeof(uint32_t);
   if (bytes.size() < header + sizeof(uint64_t))
-    fail(path, "truncated: " + std::to_string(bytes.size()) + " bytes is smaller than any checkpoint");
+    fail(path,
+         "truncated: " + std::to_string(bytes.size()) + " bytes is smaller than any checkpoint");
   if (std::memcmp(bytes.data(), kMagic, sizeof(kMagic)) != 0) fail(path, "not a checkpoint file");
 
   std::size_t pos = sizeof(kMagic);
   auto take = [&](void* dst, std::size_t n) {
-    if (pos + n > bytes.size() - sizeof(uint64_t)) fail(path, "truncated or corrupted record table");
+    if (pos + n > bytes.size() - sizeof(uint64_t))
+      fail(path, "truncated or corrupted record table");
     std::memcpy(dst, bytes.data() + pos, n);
     pos += n;
   };
@@ -106,7 +110,8 @@ void load_records_from_bytes(std::string_view bytes, const std::string& path,
     take(&len, sizeof(len));
     // Checked before the name is allocated: a file's length field is no allocation size.
     if (len > kMaxNameLength || len > bytes.size() - sizeof(uint64_t) - pos)
-      fail(path, "record " + std::to_string(i) + " has a name of " + std::to_string(len) + " bytes");
+      fail(path,
+           "record " + std::to_string(i) + " has a name of " + std::to_string(len) + " bytes");
     std::string name(len, '\0');
     take(name.data(), len);
     Payload p{};
@@ -143,7 +148,8 @@ void load_records_from_bytes(std::string_view bytes, const std::string& path,
                      std::to_string(count_of(r)) + " of kind " + std::to_string(kind) +
                      " (a checkpoint of another configuration?)");
     if (r.must_match && std::memcmp(it->second.data, dst.data(), dst.size()) != 0)
-      fail(path, "record '" + r.name + "' differs from this configuration's (a checkpoint of another run?)");
+      fail(path, "record '" + r.name +
+                     "' differs from this configuration's (a checkpoint of another run?)");
   }
   if (found.size() != records.size())
     fail(path, "holds " + std::to_string(found.size()) + " records, expected " +
@@ -159,7 +165,8 @@ void load_records_from_bytes(std::string_view bytes, const std::string& path,
 void append_records(std::vector<Record>& records, const std::string& prefix, Mlp& mlp,
                     std::vector<uint64_t>& shape, Adam* adam) {
   shape.assign({mlp.spec().in});
-  for (std::size_t h : mlp.spec().hidden) shape.push_back(h);
+  for (std::size_t h : mlp.spec().hidden)
+    shape.push_back(h);
   shape.push_back(mlp.spec().out);
   shape.push_back(mlp.members());
   shape.push_back(static_cast<uint64_t>(mlp.spec().hidden_act));

@@ -3,8 +3,8 @@
 // checksummed file.
 //
 //   "MASCKPT\0" | u32 format version | u32 record count
-//   per record:  u32 name length | name | u8 kind (1 float32, 2 uint64, 3 float64) | u64 count | data
-//   u64 XXH64 (seed 0) of every byte before it
+//   per record:  u32 name length | name | u8 kind (1 float32, 2 uint64, 3 float64) | u64 count |
+//   data u64 XXH64 (seed 0) of every byte before it
 // Little-endian, as written by the machine that saved it.
 //
 // save() writes through io::write_file_atomic (a temporary file, fsynced, renamed over the

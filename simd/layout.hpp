@@ -40,8 +40,9 @@ inline constexpr std::size_t kAlignBytes = 64;      // cache line, and an AVX-51
 
 // Rows of T are padded to a multiple of this many elements: whole registers and whole lines.
 template <class T>
-inline constexpr std::size_t kPadElems =
-    (kAlignBytes / sizeof(T)) > Batch::size ? (kAlignBytes / sizeof(T)) : Batch::size;
+inline constexpr std::size_t kPadElems = (kAlignBytes / sizeof(T)) > Batch::size
+                                             ? (kAlignBytes / sizeof(T))
+                                             : Batch::size;
 
 template <class T = float>
 constexpr std::size_t padded(std::size_t n) {
@@ -78,7 +79,7 @@ using MatView = View2D<float>;
 using ConstMatView = View2D<const float>;
 
 struct AlignedFree {
-  void operator()(void* p) const { ::operator delete(p, std::align_val_t{kAlignBytes}); }
+  void operator()(void* p) const { ::operator delete (p, std::align_val_t{kAlignBytes}); }
 };
 
 // Owns the memory of one object (an environment, a network, a buffer). Every allocation is
@@ -99,7 +100,7 @@ class Arena {
     const std::size_t ld = padded<T>(cols);
     const std::size_t bytes = rows * ld * sizeof(T);
     if (bytes == 0) return {nullptr, rows, cols, ld};
-    void* p = ::operator new(bytes, std::align_val_t{kAlignBytes});
+    void* p = ::operator new (bytes, std::align_val_t{kAlignBytes});
     std::memset(p, 0, bytes);
     blocks_.emplace_back(p);
     bytes_ += bytes;
@@ -113,8 +114,12 @@ class Arena {
   std::size_t bytes_ = 0;
 };
 
-inline Batch load(const float* p) { return Batch::load_aligned(p); }
-inline void store(float* p, Batch v) { v.store_aligned(p); }
+inline Batch load(const float* p) {
+  return Batch::load_aligned(p);
+}
+inline void store(float* p, Batch v) {
+  v.store_aligned(p);
+}
 
 using BatchI32 = xsimd::batch<int32_t, Arch>;
 

@@ -20,7 +20,9 @@ namespace mas::simd {
 // cheapest environment), small enough that a 1k-agent batch still splits across 2 cores.
 inline constexpr std::size_t kDefaultChunk = 512;
 
-inline std::size_t chunk_count(std::size_t n, std::size_t chunk) { return (n + chunk - 1) / chunk; }
+inline std::size_t chunk_count(std::size_t n, std::size_t chunk) {
+  return (n + chunk - 1) / chunk;
+}
 
 // body(chunk_index, begin, end) for every chunk, in parallel; chunk must be a multiple of
 // kLanes so that every chunk but the last starts and ends on register boundaries.
@@ -44,13 +46,15 @@ void parallel_chunks(std::size_t n, std::size_t chunk, Body&& body) {
 template <class Body>
 void parallel_tasks(std::size_t tasks, Body&& body, bool parallel = true) {
   if (!parallel || tasks <= 1) {
-    for (std::size_t t = 0; t < tasks; ++t) body(t);
+    for (std::size_t t = 0; t < tasks; ++t)
+      body(t);
     return;
   }
   tbb::parallel_for(
       tbb::blocked_range<std::size_t>(0, tasks, 1),
       [&](const tbb::blocked_range<std::size_t>& r) {
-        for (std::size_t t = r.begin(); t != r.end(); ++t) body(t);
+        for (std::size_t t = r.begin(); t != r.end(); ++t)
+          body(t);
       },
       tbb::simple_partitioner());
 }

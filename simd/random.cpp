@@ -10,7 +10,8 @@ namespace {
 
 BatchU32 lane_iota() {
   alignas(kAlignBytes) uint32_t lanes[BatchU32::size];
-  for (uint32_t i = 0; i < BatchU32::size; ++i) lanes[i] = i;
+  for (uint32_t i = 0; i < BatchU32::size; ++i)
+    lanes[i] = i;
   return BatchU32::load_aligned(lanes);
 }
 
@@ -53,8 +54,8 @@ void fill_uniform(const Rng& rng, DrawSite site, MatView out, uint32_t first_str
   check_fill_target(out);
   for (std::size_t b = 0; b * 4 < out.rows; ++b) {
     for (std::size_t i = 0; i < out.cols; i += kLanes) {
-      const auto blk = draw_block(rng, first_stream + static_cast<uint32_t>(i), site,
-                                  static_cast<uint32_t>(b));
+      const auto blk =
+          draw_block(rng, first_stream + static_cast<uint32_t>(i), site, static_cast<uint32_t>(b));
       for (std::size_t w = 0; w < 4 && 4 * b + w < out.rows; ++w)
         store(out.row(4 * b + w) + i, unit_closed_open(blk.w[w]));
     }
@@ -65,10 +66,11 @@ void fill_normal(const Rng& rng, DrawSite site, MatView out, uint32_t first_stre
   check_fill_target(out);
   for (std::size_t b = 0; b * 4 < out.rows; ++b) {
     for (std::size_t i = 0; i < out.cols; i += kLanes) {
-      const auto blk = draw_block(rng, first_stream + static_cast<uint32_t>(i), site,
-                                  static_cast<uint32_t>(b));
+      const auto blk =
+          draw_block(rng, first_stream + static_cast<uint32_t>(i), site, static_cast<uint32_t>(b));
       for (std::size_t pair = 0; pair < 2; ++pair) {
-        const Batch radius = xsimd::sqrt(Batch(-2.0f) * xsimd::log(unit_open_closed(blk.w[2 * pair])));
+        const Batch radius =
+            xsimd::sqrt(Batch(-2.0f) * xsimd::log(unit_open_closed(blk.w[2 * pair])));
         const Batch angle = Batch(kTwoPi) * unit_closed_open(blk.w[2 * pair + 1]);
         const std::size_t r0 = 4 * b + 2 * pair;
         if (r0 < out.rows) store(out.row(r0) + i, radius * xsimd::cos(angle));
@@ -95,8 +97,8 @@ void fill_gamma(const Rng& rng, DrawSite site, float shape, float scale, MatView
         const Batch v3 = v * v * v;
         const Batch log_u = xsimd::log(unit_open_closed(blk.w[2]));
         const Mask accept =
-            (v > Batch(0.0f)) &
-            (log_u < Batch(0.5f) * x * x + Batch(g.d) - Batch(g.d) * v3 + Batch(g.d) * xsimd::log(v3));
+            (v > Batch(0.0f)) & (log_u < Batch(0.5f) * x * x + Batch(g.d) - Batch(g.d) * v3 +
+                                             Batch(g.d) * xsimd::log(v3));
         Batch candidate = Batch(g.d) * v3;
         if (g.boost)
           candidate *= xsimd::exp(xsimd::log(unit_open_closed(blk.w[3])) * Batch(g.inv_shape));
@@ -115,8 +117,12 @@ PhiloxCounter draw_block(const Rng& rng, uint32_t stream, DrawSite site, uint32_
   return philox4x32_10({stream, site.purpose, site.index, sub}, rng.key());
 }
 
-float unit_closed_open(uint32_t w) { return static_cast<float>(w >> 8) * kInv2Pow24; }
-float unit_open_closed(uint32_t w) { return (static_cast<float>(w >> 8) + 1.0f) * kInv2Pow24; }
+float unit_closed_open(uint32_t w) {
+  return static_cast<float>(w >> 8) * kInv2Pow24;
+}
+float unit_open_closed(uint32_t w) {
+  return (static_cast<float>(w >> 8) + 1.0f) * kInv2Pow24;
+}
 
 float uniform(const Rng& rng, DrawSite site, uint32_t stream, uint32_t row) {
   return unit_closed_open(ref::draw_block(rng, stream, site, row / 4)[row % 4]);

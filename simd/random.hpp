@@ -23,9 +23,7 @@ namespace mas::simd {
 
 struct Rng {
   uint64_t seed = 0;
-  PhiloxKey key() const {
-    return {static_cast<uint32_t>(seed), static_cast<uint32_t>(seed >> 32)};
-  }
+  PhiloxKey key() const { return {static_cast<uint32_t>(seed), static_cast<uint32_t>(seed >> 32)}; }
 };
 
 struct DrawSite {
@@ -69,8 +67,7 @@ float unit_closed_open(uint32_t w);
 float unit_open_closed(uint32_t w);
 float uniform(const Rng& rng, DrawSite site, uint32_t stream, uint32_t row);
 float normal(const Rng& rng, DrawSite site, uint32_t stream, uint32_t row);
-float gamma(const Rng& rng, DrawSite site, float shape, float scale, uint32_t stream,
-            uint32_t row);
+float gamma(const Rng& rng, DrawSite site, float shape, float scale, uint32_t stream, uint32_t row);
 }  // namespace ref
 
 }  // namespace mas::simd

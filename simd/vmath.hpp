@@ -18,7 +18,9 @@ xsimd::batch<float, A> softplus(xsimd::batch<float, A> x) {
 }
 
 namespace ref {
-inline float softplus(float x) { return std::fmax(x, 0.0f) + std::log1p(std::exp(-std::fabs(x))); }
+inline float softplus(float x) {
+  return std::fmax(x, 0.0f) + std::log1p(std::exp(-std::fabs(x)));
+}
 }  // namespace ref
 
 // y[i] = op(x[i]) for i in [0, n), x and y unaligned. Whole registers go through op(Batch);
@@ -27,12 +29,15 @@ inline float softplus(float x) { return std::fmax(x, 0.0f) + std::log1p(std::exp
 template <class Op>
 void transform(const float* x, float* y, std::size_t n, Op op) {
   std::size_t i = 0;
-  for (; i + kLanes <= n; i += kLanes) op(Batch::load_unaligned(x + i)).store_unaligned(y + i);
+  for (; i + kLanes <= n; i += kLanes)
+    op(Batch::load_unaligned(x + i)).store_unaligned(y + i);
   if (i < n) {
     alignas(kAlignBytes) float buf[kLanes] = {};
-    for (std::size_t j = i; j < n; ++j) buf[j - i] = x[j];
+    for (std::size_t j = i; j < n; ++j)
+      buf[j - i] = x[j];
     store(buf, op(load(buf)));
-    for (std::size_t j = i; j < n; ++j) y[j] = buf[j - i];
+    for (std::size_t j = i; j < n; ++j)
+      y[j] = buf[j - i];
   }
 }
 

@@ -84,12 +84,15 @@ inline double fma_peak_flops(int threads) {
     constexpr std::size_t kIters = 1 << 20;
     return register_loop_flops(threads, 2.0 * kChains * simd::kLanes * kIters, [] {
       simd::Batch acc[kChains];
-      for (int c = 0; c < kChains; ++c) acc[c] = simd::Batch(static_cast<float>(c));
+      for (int c = 0; c < kChains; ++c)
+        acc[c] = simd::Batch(static_cast<float>(c));
       const simd::Batch mul(0.999999f), add(1e-7f);
       for (std::size_t i = 0; i < kIters; ++i)
-        for (int c = 0; c < kChains; ++c) acc[c] = simd::fma(acc[c], mul, add);
+        for (int c = 0; c < kChains; ++c)
+          acc[c] = simd::fma(acc[c], mul, add);
       float s = 0;
-      for (int c = 0; c < kChains; ++c) s += xsimd::hadd(acc[c]);
+      for (int c = 0; c < kChains; ++c)
+        s += xsimd::hadd(acc[c]);
       benchmark::DoNotOptimize(s);
     });
   });

@@ -476,12 +476,14 @@ TEST_CASE("a loaded state with a route or waypoint the map lacks is refused, nam
   };
   const std::size_t routes = car.world().routes.size();
   field("route")[1] = static_cast<float>(routes);
-  CHECK_THROWS_WITH_AS(car.state_loaded(), doctest::Contains("agent 1 drives route"), std::runtime_error);
+  CHECK_THROWS_WITH_AS(car.state_loaded(), doctest::Contains("agent 1 drives route"),
+                       std::runtime_error);
   field("route")[1] = 0.5f;
   CHECK_THROWS_AS(car.state_loaded(), std::runtime_error);
   field("route")[1] = 0.0f;
   field("waypoint")[2] = 1e9f;
-  CHECK_THROWS_WITH_AS(car.state_loaded(), doctest::Contains("agent 2 is at waypoint"), std::runtime_error);
+  CHECK_THROWS_WITH_AS(car.state_loaded(), doctest::Contains("agent 2 is at waypoint"),
+                       std::runtime_error);
   field("waypoint")[2] = std::nanf("");
   CHECK_THROWS_AS(car.state_loaded(), std::runtime_error);
   field("waypoint")[2] = 0.0f;

@@ -20,7 +20,8 @@ namespace {
 void random_actions(simd::MatView actions, uint32_t step) {
   simd::fill_uniform(simd::Rng{7}, {1, step}, actions);
   for (std::size_t r = 0; r < actions.rows; ++r)
-    for (std::size_t i = 0; i < actions.ld; ++i) actions(r, i) = 2.5f * actions(r, i) - 1.25f;
+    for (std::size_t i = 0; i < actions.ld; ++i)
+      actions(r, i) = 2.5f * actions(r, i) - 1.25f;
 }
 
 std::unique_ptr<HalfCheetah> cheetah(std::size_t n) {
@@ -60,7 +61,8 @@ TEST_CASE("batched HalfCheetah is bitwise a serial loop of mj_step, on 1 and 2 t
     test::with_threads(threads, [&] { env->reset(3, out); });
 
     std::vector<DataPtr> serial;
-    for (std::size_t i = 0; i < n; ++i) serial.emplace_back(mj_copyData(nullptr, m, env->batch().data(i)));
+    for (std::size_t i = 0; i < n; ++i)
+      serial.emplace_back(mj_copyData(nullptr, m, env->batch().data(i)));
 
     for (uint32_t t = 0; t < steps; ++t) {
       random_actions(actions, t);
@@ -68,8 +70,10 @@ TEST_CASE("batched HalfCheetah is bitwise a serial loop of mj_step, on 1 and 2 t
       for (std::size_t i = 0; i < n; ++i) {
         mjData* d = serial[i].get();
         x_before[i] = d->qpos[0];
-        for (int j = 0; j < 6; ++j) d->ctrl[j] = std::clamp(actions(static_cast<std::size_t>(j), i), -1.0f, 1.0f);
-        for (int s = 0; s < 5; ++s) mj_step(m, d);
+        for (int j = 0; j < 6; ++j)
+          d->ctrl[j] = std::clamp(actions(static_cast<std::size_t>(j), i), -1.0f, 1.0f);
+        for (int s = 0; s < 5; ++s)
+          mj_step(m, d);
       }
       test::with_threads(threads, [&] { env->step(actions, out); });
       for (std::size_t i = 0; i < n; ++i) {
@@ -77,11 +81,14 @@ TEST_CASE("batched HalfCheetah is bitwise a serial loop of mj_step, on 1 and 2 t
         const mjData* b = env->batch().data(i);
         REQUIRE(same_doubles(d->qpos, b->qpos, m->nq));
         REQUIRE(same_doubles(d->qvel, b->qvel, m->nv));
-        for (int r = 1; r < 9; ++r) REQUIRE(out.obs(static_cast<std::size_t>(r - 1), i) == static_cast<float>(d->qpos[r]));
-        for (int r = 0; r < 9; ++r) REQUIRE(out.obs(static_cast<std::size_t>(8 + r), i) == static_cast<float>(d->qvel[r]));
+        for (int r = 1; r < 9; ++r)
+          REQUIRE(out.obs(static_cast<std::size_t>(r - 1), i) == static_cast<float>(d->qpos[r]));
+        for (int r = 0; r < 9; ++r)
+          REQUIRE(out.obs(static_cast<std::size_t>(8 + r), i) == static_cast<float>(d->qvel[r]));
         // reward = forward velocity - 0.1 |a|^2, from qpos before and after
         double ctrl_cost = 0;
-        for (int j = 0; j < 6; ++j) ctrl_cost += d->ctrl[j] * d->ctrl[j];
+        for (int j = 0; j < 6; ++j)
+          ctrl_cost += d->ctrl[j] * d->ctrl[j];
         const double expect = (d->qpos[0] - x_before[i]) / 0.05 - 0.1 * ctrl_cost;
         REQUIRE(out.reward(0, i) == doctest::Approx(expect).epsilon(1e-6));
         REQUIRE(out.truncated(0, i) == 0.0f);
@@ -100,7 +107,8 @@ TEST_CASE("batched HalfCheetah is bitwise a serial loop of mj_step, on 1 and 2 t
   }
 }
 
-TEST_CASE("HalfCheetah episodes are truncated at episode_steps and restart from fresh reset noise") {
+TEST_CASE(
+    "HalfCheetah episodes are truncated at episode_steps and restart from fresh reset noise") {
   HalfCheetahConfig c;
   c.num_agents = 3;
   c.episode_steps = 7;  // the same rule as 1000, checked quickly
@@ -146,7 +154,8 @@ TEST_CASE("HalfCheetah reset noise follows U(-0.1, 0.1) on qpos and 0.1 N(0, 1) 
   double qpos_max = 0, qvel_sum = 0, qvel_sq = 0;
   for (std::size_t i = 0; i < n; ++i) {
     const mjData* d = env->batch().data(i);
-    for (int r = 0; r < 9; ++r) qpos_max = std::max(qpos_max, std::abs(d->qpos[r] - env->batch().model()->qpos0[r]));
+    for (int r = 0; r < 9; ++r)
+      qpos_max = std::max(qpos_max, std::abs(d->qpos[r] - env->batch().model()->qpos0[r]));
     for (int r = 0; r < 9; ++r) {
       qvel_sum += d->qvel[r];
       qvel_sq += d->qvel[r] * d->qvel[r];
@@ -161,15 +170,17 @@ TEST_CASE("HalfCheetah reset noise follows U(-0.1, 0.1) on qpos and 0.1 N(0, 1) 
 }
 
 TEST_CASE("a malformed MJCF raises with MuJoCo's message") {
-  CHECK_THROWS_WITH_AS(MujocoModel::from_string("<mujoco><worldbody><body>"), doctest::Contains("XML"),
-                       MujocoError);
-  CHECK_THROWS_WITH_AS(MujocoModel::from_string("<mujoco><worldbody><geom typo=\"1\"/></worldbody></mujoco>"),
-                       doctest::Contains("typo"), MujocoError);
-  CHECK_THROWS_WITH_AS(MujocoModel::from_file("/nonexistent/model.xml"), doctest::Contains("/nonexistent/model.xml"),
-                       MujocoError);
+  CHECK_THROWS_WITH_AS(MujocoModel::from_string("<mujoco><worldbody><body>"),
+                       doctest::Contains("XML"), MujocoError);
+  CHECK_THROWS_WITH_AS(
+      MujocoModel::from_string("<mujoco><worldbody><geom typo=\"1\"/></worldbody></mujoco>"),
+      doctest::Contains("typo"), MujocoError);
+  CHECK_THROWS_WITH_AS(MujocoModel::from_file("/nonexistent/model.xml"),
+                       doctest::Contains("/nonexistent/model.xml"), MujocoError);
   // MuJoCo's own error handler exits the process on an empty file (found by fuzz_mjcf).
   CHECK_THROWS_WITH_AS(MujocoModel::from_string(""), doctest::Contains("is empty"), MujocoError);
-  const MujocoModel ok = MujocoModel::from_string("<mujoco><worldbody><geom size=\"1\"/></worldbody></mujoco>");
+  const MujocoModel ok =
+      MujocoModel::from_string("<mujoco><worldbody><geom size=\"1\"/></worldbody></mujoco>");
   CHECK(ok.get()->ngeom == 1);
   // A model with the wrong shape for the task is refused by the task, naming what it needs.
   CHECK_THROWS_WITH_AS(HalfCheetahTask(HalfCheetahConfig{}, ok.get()), doctest::Contains("nq = 9"),
@@ -206,7 +217,8 @@ TEST_CASE("a NaN action or a diverging state resets only that agent and is count
     reference->step(actions, ref_out);
   }
   std::vector<float> obs_before(17);
-  for (std::size_t r = 0; r < 17; ++r) obs_before[r] = out.obs(r, 2);
+  for (std::size_t r = 0; r < 17; ++r)
+    obs_before[r] = out.obs(r, 2);
 
   random_actions(actions, 10);
   reference->step(actions, ref_out);
@@ -214,12 +226,15 @@ TEST_CASE("a NaN action or a diverging state resets only that agent and is count
   env->step(actions, out);
   CHECK(env->fault_count() == 1);
   CHECK(out.truncated(0, 2) == 1.0f);
-  for (std::size_t i = 0; i < n; ++i) CHECK(out.faulted(0, i) == (i == 2 ? 1.0f : 0.0f));
+  for (std::size_t i = 0; i < n; ++i)
+    CHECK(out.faulted(0, i) == (i == 2 ? 1.0f : 0.0f));
   CHECK(out.reward(0, 2) == 0.0f);
   CHECK(out.episode_length(0, 2) == 11.0f);
-  for (std::size_t r = 0; r < 17; ++r) CHECK(out.final_obs(r, 2) == obs_before[r]);
+  for (std::size_t r = 0; r < 17; ++r)
+    CHECK(out.final_obs(r, 2) == obs_before[r]);
   for (std::size_t i : {0u, 1u, 3u, 4u})
-    for (std::size_t r = 0; r < 17; ++r) REQUIRE(out.obs(r, i) == ref_out.obs(r, i));
+    for (std::size_t r = 0; r < 17; ++r)
+      REQUIRE(out.obs(r, i) == ref_out.obs(r, i));
 
   // A huge velocity makes MuJoCo warn (and reset the data itself): a fault of agent 4 only.
   env->batch().data(4)->qvel[0] = 1e300;
@@ -230,8 +245,10 @@ TEST_CASE("a NaN action or a diverging state resets only that agent and is count
   CHECK(out.reward(0, 4) == 0.0f);
   CHECK(out.truncated(0, 2) == 0.0f);
   CHECK(out.episode_length(0, 2) == 1.0f);  // agent 2 is one step into its new episode
-  for (std::size_t r = 0; r < 17; ++r) CHECK(std::isfinite(out.obs(r, 4)));
-  for (std::size_t r = 0; r < 17; ++r) CHECK(std::isfinite(out.final_obs(r, 4)));
+  for (std::size_t r = 0; r < 17; ++r)
+    CHECK(std::isfinite(out.obs(r, 4)));
+  for (std::size_t r = 0; r < 17; ++r)
+    CHECK(std::isfinite(out.final_obs(r, 4)));
 }
 
 TEST_CASE("each agent's mjData stays under 1 MB") {
@@ -270,13 +287,16 @@ TEST_CASE("Reach goals are uniform in [-0.15, 0.15]^2 x [0, 0.3], fresh every ep
   auto again = make_reach(short_episodes);
   StepOutput out2(again->spec(), 64);
   again->reset(4, out2);
-  for (std::size_t i = 0; i < 64; ++i) REQUIRE(out2.obs(6, i) == out.obs(6, i));
+  for (std::size_t i = 0; i < 64; ++i)
+    REQUIRE(out2.obs(6, i) == out.obs(6, i));
   simd::Arena arena;
   simd::MatView actions = arena.alloc<float>(3, 64);
   std::fill(actions.data, actions.data + 3 * actions.ld, 0.0f);
-  for (int t = 0; t < 2; ++t) again->step(actions, out2);
+  for (int t = 0; t < 2; ++t)
+    again->step(actions, out2);
   CHECK(out2.truncated(0, 0) == 1.0f);
-  for (std::size_t i = 0; i < 64; ++i) REQUIRE(out2.obs(6, i) != out.obs(6, i));
+  for (std::size_t i = 0; i < 64; ++i)
+    REQUIRE(out2.obs(6, i) != out.obs(6, i));
 }
 
 TEST_CASE("Reach success is d < 0.05 and the reward is -d (dense) or -(d > 0.05) (sparse)") {
@@ -290,13 +310,16 @@ TEST_CASE("Reach success is d < 0.05 and the reward is -d (dense) or -(d > 0.05)
     std::size_t successes = 0;
     for (uint32_t t = 0; t < 3; ++t) {
       random_actions(actions, t);
-      for (std::size_t i = 0; i < actions.ld; ++i) actions(0, i) *= 0.2f;  // stay near the start
+      for (std::size_t i = 0; i < actions.ld; ++i)
+        actions(0, i) *= 0.2f;  // stay near the start
       env->step(actions, out);
       for (std::size_t i = 0; i < n; ++i) {
         double d2 = 0;
-        for (std::size_t k = 0; k < 3; ++k) d2 += std::pow(out.final_obs(k, i) - out.final_obs(6 + k, i), 2);
+        for (std::size_t k = 0; k < 3; ++k)
+          d2 += std::pow(out.final_obs(k, i) - out.final_obs(6 + k, i), 2);
         const double d = std::sqrt(d2);
-        if (std::abs(d - 0.05) < 1e-5) continue;  // too close to the boundary for float observations
+        if (std::abs(d - 0.05) < 1e-5)
+          continue;  // too close to the boundary for float observations
         REQUIRE(out.success(0, i) == (d < 0.05 ? 1.0f : 0.0f));
         if (kind == ReachReward::kDense)
           REQUIRE(out.reward(0, i) == doctest::Approx(-d).epsilon(1e-5));
@@ -305,7 +328,7 @@ TEST_CASE("Reach success is d < 0.05 and the reward is -d (dense) or -(d > 0.05)
         successes += out.success(0, i) != 0.0f;
       }
     }
-    CHECK(successes > 0);          // both branches were exercised
+    CHECK(successes > 0);  // both branches were exercised
     CHECK(successes < 3 * n / 2);
   }
 }
@@ -344,15 +367,20 @@ TEST_CASE("a Reach action moves the end effector about 0.05 m per unit, z never 
   CHECK(lowest > -0.02);
   CHECK(lowest < 0.02);
   std::fill(actions.data, actions.data + 3 * actions.ld, 0.0f);
-  for (int t = 0; t < 10; ++t) env->step(actions, out);
+  for (int t = 0; t < 10; ++t)
+    env->step(actions, out);
   CHECK(out.obs(2, 0) > -0.005);
   CHECK(out.obs(2, 0) < 0.01);
 }
 
-TEST_CASE_TEMPLATE("a MuJoCo environment restored from its state() steps on bitwise", Env, HalfCheetah, Reach) {
+TEST_CASE_TEMPLATE("a MuJoCo environment restored from its state() steps on bitwise", Env,
+                   HalfCheetah, Reach) {
   constexpr std::size_t n = 6;
   auto make = [] {
-    if constexpr (std::is_same_v<Env, HalfCheetah>) return cheetah(n); else return reach(n);
+    if constexpr (std::is_same_v<Env, HalfCheetah>)
+      return cheetah(n);
+    else
+      return reach(n);
   };
   auto env = make();
   StepOutput out(env->spec(), n);
@@ -365,10 +393,12 @@ TEST_CASE_TEMPLATE("a MuJoCo environment restored from its state() steps on bitw
   }
   std::vector<std::vector<char>> saved;
   for (StateArray& a : env->state())
-    std::visit([&](auto span) {
-      const char* p = reinterpret_cast<const char*>(span.data());
-      saved.emplace_back(p, p + span.size_bytes());
-    }, a.data);
+    std::visit(
+        [&](auto span) {
+          const char* p = reinterpret_cast<const char*>(span.data());
+          saved.emplace_back(p, p + span.size_bytes());
+        },
+        a.data);
 
   auto restored = make();
   StepOutput out2(restored->spec(), n);
@@ -376,10 +406,12 @@ TEST_CASE_TEMPLATE("a MuJoCo environment restored from its state() steps on bitw
   std::vector<StateArray> arrays = restored->state();
   REQUIRE(arrays.size() == saved.size());
   for (std::size_t k = 0; k < arrays.size(); ++k)
-    std::visit([&](auto span) {
-      REQUIRE(span.size_bytes() == saved[k].size());
-      std::memcpy(reinterpret_cast<char*>(span.data()), saved[k].data(), saved[k].size());
-    }, arrays[k].data);
+    std::visit(
+        [&](auto span) {
+          REQUIRE(span.size_bytes() == saved[k].size());
+          std::memcpy(reinterpret_cast<char*>(span.data()), saved[k].data(), saved[k].size());
+        },
+        arrays[k].data);
   restored->state_loaded();
 
   const mjModel* m = env->batch().model();
@@ -394,7 +426,8 @@ TEST_CASE_TEMPLATE("a MuJoCo environment restored from its state() steps on bitw
       REQUIRE(same_doubles(a->qvel, b->qvel, m->nv));
       REQUIRE(same_doubles(a->qacc_warmstart, b->qacc_warmstart, m->nv));
       REQUIRE(out.reward(0, i) == out2.reward(0, i));
-      for (std::size_t r = 0; r < env->spec().obs_dim; ++r) REQUIRE(out.obs(r, i) == out2.obs(r, i));
+      for (std::size_t r = 0; r < env->spec().obs_dim; ++r)
+        REQUIRE(out.obs(r, i) == out2.obs(r, i));
     }
   }
 }

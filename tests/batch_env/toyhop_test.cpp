@@ -24,12 +24,14 @@ ToyHopConfig config_for(std::size_t n) {
 void random_actions(simd::MatView actions, uint32_t step) {
   simd::fill_uniform(simd::Rng{99}, {1, step}, actions);
   for (std::size_t r = 0; r < actions.rows; ++r)
-    for (std::size_t i = 0; i < actions.ld; ++i) actions(r, i) = 2.5f * actions(r, i) - 1.25f;
+    for (std::size_t i = 0; i < actions.ld; ++i)
+      actions(r, i) = 2.5f * actions(r, i) - 1.25f;
 }
 
 std::vector<std::array<float, 2>> as_pairs(const simd::MatView& actions) {
   std::vector<std::array<float, 2>> pairs(actions.cols);
-  for (std::size_t i = 0; i < actions.cols; ++i) pairs[i] = {actions(0, i), actions(1, i)};
+  for (std::size_t i = 0; i < actions.cols; ++i)
+    pairs[i] = {actions(0, i), actions(1, i)};
   return pairs;
 }
 
@@ -54,8 +56,7 @@ TEST_CASE("batched ToyHop equals the scalar reference for 1, 15, 16, 17 and 4097
         const auto& e = expect[i];
         for (std::size_t k = 0; k < 2; ++k) {
           REQUIRE(out.obs(k, i) == doctest::Approx(e.obs[k]).epsilon(1e-5).scale(1.0));
-          REQUIRE(out.final_obs(k, i) ==
-                  doctest::Approx(e.final_obs[k]).epsilon(1e-5).scale(1.0));
+          REQUIRE(out.final_obs(k, i) == doctest::Approx(e.final_obs[k]).epsilon(1e-5).scale(1.0));
         }
         REQUIRE(out.reward(0, i) == doctest::Approx(e.reward).epsilon(1e-5).scale(1.0));
         REQUIRE(out.episode_return(0, i) ==
@@ -80,7 +81,8 @@ TEST_CASE("the optimal policy earns the analytic optimal return") {
     simd::MatView actions = arena.alloc<float>(2, c.num_agents);
     std::fill(actions.row(1), actions.row(1) + actions.ld, 1.0f);  // theta = 0, delta = max
     env.reset(0, out);
-    for (std::size_t t = 0; t < steps; ++t) env.step(actions, out);
+    for (std::size_t t = 0; t < steps; ++t)
+      env.step(actions, out);
     for (std::size_t i = 0; i < c.num_agents; ++i) {
       REQUIRE(out.truncated(0, i) == 1.0f);
       REQUIRE(out.episode_return(0, i) == doctest::Approx(c.optimal_return()).epsilon(1e-5));
@@ -169,7 +171,8 @@ TEST_CASE("invalid ToyHop settings throw with the value named") {
                        std::invalid_argument);
   c = ToyHopConfig{};
   c.delta_max = -0.5f;
-  CHECK_THROWS_WITH_AS(ToyHop{c}, doctest::Contains("delta_max must be positive and finite, got -0.5"),
+  CHECK_THROWS_WITH_AS(ToyHop{c},
+                       doctest::Contains("delta_max must be positive and finite, got -0.5"),
                        std::invalid_argument);
   c = ToyHopConfig{};
   c.episode_steps = 0;

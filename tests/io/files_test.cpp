@@ -21,7 +21,8 @@ namespace {
 
 std::vector<std::string> names_in(const fs::path& dir) {
   std::vector<std::string> names;
-  for (const auto& e : fs::directory_iterator(dir)) names.push_back(e.path().filename().string());
+  for (const auto& e : fs::directory_iterator(dir))
+    names.push_back(e.path().filename().string());
   std::sort(names.begin(), names.end());
   return names;
 }
@@ -60,7 +61,8 @@ TEST_CASE("an atomic write replaces the file whole and leaves no temporary file"
   CHECK(names_in(dir.path) == std::vector<std::string>{"config.toml"});
 }
 
-TEST_CASE("a write that fails part-way throws naming the file and the reason, and keeps the old file") {
+TEST_CASE(
+    "a write that fails part-way throws naming the file and the reason, and keeps the old file") {
   test::TempDir dir("mas_io_full");
   const fs::path file = dir.path / "summary.json";
   io::write_file_atomic(file, "old\n");
@@ -71,7 +73,8 @@ TEST_CASE("a write that fails part-way throws naming the file and the reason, an
     CHECK_THROWS_WITH_AS(io::write_file_atomic(file, std::string(4096, 'x')),
                          doctest::Contains("File too large"), std::runtime_error);
     io::AtomicFile streamed(file);
-    for (int i = 0; i < 64; ++i) streamed.write(std::string(1024, 'y'));
+    for (int i = 0; i < 64; ++i)
+      streamed.write(std::string(1024, 'y'));
     CHECK_THROWS_AS(streamed.commit(), std::runtime_error);
   }
   CHECK(test::read_text(file) == "old\n");
@@ -93,8 +96,8 @@ TEST_CASE("an atomic file that is never committed leaves the target untouched") 
 TEST_CASE("a failed append names the file and the reason") {
   test::TempDir dir("mas_io_append");
   const fs::path file = dir.path / "metrics.csv";
-  CHECK_THROWS_WITH_AS(io::append_file(file, "row\n"), doctest::Contains("metrics.csv: No such file"),
-                       std::runtime_error);
+  CHECK_THROWS_WITH_AS(io::append_file(file, "row\n"),
+                       doctest::Contains("metrics.csv: No such file"), std::runtime_error);
   io::write_file_atomic(file, "header\n");
   io::append_file(file, "row 1\n");
   io::append_file(file, "row 2\n");
@@ -110,7 +113,8 @@ TEST_CASE("a failed append names the file and the reason") {
 
 TEST_CASE("reading a folder or a missing file says so") {
   test::TempDir dir("mas_io_read");
-  CHECK_THROWS_WITH_AS(io::read_file(dir.path), doctest::Contains("Is a directory"), std::runtime_error);
+  CHECK_THROWS_WITH_AS(io::read_file(dir.path), doctest::Contains("Is a directory"),
+                       std::runtime_error);
   CHECK_THROWS_WITH_AS(io::read_file(dir.path / "none"), doctest::Contains("No such file"),
                        std::runtime_error);
   io::write_file_atomic(dir.path / "bytes", std::string("a\0b", 3));

@@ -63,12 +63,14 @@ TEST_CASE("Proj concentrates alpha where the value changes fastest, floored ever
   CHECK(proj.grid().front() == 0.0f);
   CHECK(proj.grid().back() == 1.0f);
   // Before any value is known: uniform over the grid.
-  for (double p : proj.probabilities()) CHECK(p == doctest::Approx(1.0 / 101));
+  for (double p : proj.probabilities())
+    CHECK(p == doctest::Approx(1.0 / 101));
 
   // V(alpha) = -alpha^2: |dV/dalpha| = 2 alpha, so P(alpha_i) is proportional to alpha_i
   // (alpha_0 gets the floor instead of 0), and P(alpha > 0.5) is close to 3/4.
   std::vector<double> v;
-  for (float a : proj.grid()) v.push_back(-double(a) * a);
+  for (float a : proj.grid())
+    v.push_back(-double(a) * a);
   proj.set_projection(v);
   const auto& p = proj.probabilities();
   double total = 0, upper = 0;
@@ -98,7 +100,8 @@ TEST_CASE("Proj concentrates alpha where the value changes fastest, floored ever
 TEST_CASE("a flat value leaves Proj uniform rather than undefined") {
   AlphaDistribution proj({AlphaKind::kProjection, 0.0f, 2.0f, 10});
   proj.set_projection(std::vector<double>(11, 5.0));
-  for (double p : proj.probabilities()) CHECK(p == doctest::Approx(1.0 / 11));
+  for (double p : proj.probabilities())
+    CHECK(p == doctest::Approx(1.0 / 11));
   CHECK_THROWS_AS(proj.set_projection(std::vector<double>(3, 0.0)), std::invalid_argument);
 }
 
@@ -143,7 +146,8 @@ TEST_CASE("mix(p, P) puts mass p on alpha = 0 exactly and draws P elsewhere") {
   // More than one block of coins (256): the streams continue across blocks.
   simd::MatView tail = arena.alloc<float>(1, 300);
   d.sample(simd::Rng{3}, {1, 0}, tail.data, 300);
-  for (std::size_t i = 0; i < 300; ++i) CHECK(tail(0, i) == v(0, i));
+  for (std::size_t i = 0; i < 300; ++i)
+    CHECK(tail(0, i) == v(0, i));
   spec.zero_share = 1.0f;
   CHECK_THROWS_WITH_AS(AlphaDistribution{spec}, doctest::Contains("got 1"), std::invalid_argument);
 }
@@ -151,12 +155,15 @@ TEST_CASE("mix(p, P) puts mass p on alpha = 0 exactly and draws P elsewhere") {
 TEST_CASE("V(alpha) evaluates grids larger than its batch, each point as it would alone") {
   // Proj's grid goes to 100001 points; the model's forward context holds 4096 samples.
   AlphaValueModel model({nn::AlphaInput::kLog}, {8, 8}, 64, 32, 7);
-  for (int i = 0; i < 64; ++i) model.add(0.03f * float(i), std::sin(0.1f * float(i)));
+  for (int i = 0; i < 64; ++i)
+    model.add(0.03f * float(i), std::sin(0.1f * float(i)));
   model.fit(simd::Rng{1}, 0, 5);
-  for (std::size_t n : {std::size_t{0}, std::size_t{1}, std::size_t{4096}, std::size_t{4097}, std::size_t{100001}}) {
+  for (std::size_t n : {std::size_t{0}, std::size_t{1}, std::size_t{4096}, std::size_t{4097},
+                        std::size_t{100001}}) {
     CAPTURE(n);
     std::vector<float> grid(n);
-    for (std::size_t i = 0; i < n; ++i) grid[i] = 2.0f * float(i) / float(std::max<std::size_t>(1, n - 1));
+    for (std::size_t i = 0; i < n; ++i)
+      grid[i] = 2.0f * float(i) / float(std::max<std::size_t>(1, n - 1));
     const std::vector<double> all = model.values(grid);
     REQUIRE(all.size() == n);
     for (std::size_t i : {std::size_t{0}, n / 2, n > 0 ? n - 1 : 0}) {

@@ -47,7 +47,8 @@ batch = 32
 struct Workspace {
   test::TempDir dir;
   fs::path config;
-  explicit Workspace(const std::string& name) : dir(name), config(dir.path / "configs" / "tiny.toml") {
+  explicit Workspace(const std::string& name)
+      : dir(name), config(dir.path / "configs" / "tiny.toml") {
     fs::create_directories(config.parent_path());
     io::write_file_atomic(config, kTinyRun);
   }
@@ -97,8 +98,8 @@ TEST_CASE("a run folder has one owner; a second process or command is told who h
     const io::DirLock other(run, "another mas train");
     CHECK_THROWS_WITH_AS(train(resume(run), Verbosity::kQuiet), doctest::Contains("in use by pid"),
                          std::runtime_error);
-    CHECK_THROWS_WITH_AS(train(ws.new_run(run), Verbosity::kQuiet), doctest::Contains("another mas train"),
-                         std::runtime_error);
+    CHECK_THROWS_WITH_AS(train(ws.new_run(run), Verbosity::kQuiet),
+                         doctest::Contains("another mas train"), std::runtime_error);
   }
   CHECK(snapshot(run) == before);
 
@@ -145,8 +146,8 @@ TEST_CASE("--out refuses a folder of other files and leaves them alone") {
   const fs::path mine = ws.dir.path / "mine";
   fs::create_directories(mine);
   io::write_file_atomic(mine / "metrics.csv", "the user's own table\n");
-  CHECK_THROWS_WITH_AS(train(ws.new_run(mine), Verbosity::kQuiet), doctest::Contains("not empty (metrics.csv)"),
-                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(train(ws.new_run(mine), Verbosity::kQuiet),
+                       doctest::Contains("not empty (metrics.csv)"), std::invalid_argument);
   CHECK(test::read_text(mine / "metrics.csv") == "the user's own table\n");
   CHECK(!fs::exists(mine / "config.toml"));
   io::write_file_atomic(ws.dir.path / "a_file", "x");
@@ -158,8 +159,8 @@ TEST_CASE("a run stopped before its first checkpoint resumes from step 0") {
   Workspace ws("mas_cmd_dead");
   const fs::path whole = ws.dir.path / "whole", dead = ws.dir.path / "dead";
   REQUIRE(train(ws.new_run(whole), Verbosity::kQuiet) == 0);
-  RunDirectory::create(dead, load_config(ws.config, {}));  // config.toml and header, then a crash
-  io::append_file(dead / "metrics.csv", "800,0.1,0,torn");   // and half a row
+  RunDirectory::create(dead, load_config(ws.config, {}));   // config.toml and header, then a crash
+  io::append_file(dead / "metrics.csv", "800,0.1,0,torn");  // and half a row
   CHECK_THROWS_WITH_AS(train(ws.new_run(dead), Verbosity::kQuiet), doctest::Contains("--resume"),
                        std::invalid_argument);
   CHECK(train(resume(dead), Verbosity::kQuiet) == 0);
@@ -175,8 +176,8 @@ TEST_CASE("a checkpoint of another run is refused and the run is left as it was"
   // The same shapes, so only the run's identity tells them apart.
   fs::copy_file(b / "checkpoint.bin", a / "checkpoint.bin", fs::copy_options::overwrite_existing);
   const auto before = snapshot(a);
-  CHECK_THROWS_WITH_AS(train(resume(a), Verbosity::kQuiet), doctest::Contains("belongs to another run"),
-                       std::runtime_error);
+  CHECK_THROWS_WITH_AS(train(resume(a), Verbosity::kQuiet),
+                       doctest::Contains("belongs to another run"), std::runtime_error);
   CHECK(snapshot(a) == before);
   EvalArgs e;
   e.run = a;
@@ -235,8 +236,8 @@ TEST_CASE("a write that fails is an error naming the file, and the run can be st
     rlimit limit = saved;
     limit.rlim_cur = 200;  // config.toml is larger: a disk that is full
     REQUIRE(::setrlimit(RLIMIT_FSIZE, &limit) == 0);
-    CHECK_THROWS_WITH_AS(train(ws.new_run(run), Verbosity::kQuiet), doctest::Contains("config.toml"),
-                         std::runtime_error);
+    CHECK_THROWS_WITH_AS(train(ws.new_run(run), Verbosity::kQuiet),
+                         doctest::Contains("config.toml"), std::runtime_error);
     ::setrlimit(RLIMIT_FSIZE, &saved);
     std::signal(SIGXFSZ, old);
   }
@@ -282,23 +283,32 @@ TEST_CASE("train refuses a config that is a folder or sets nothing") {
   Workspace ws("mas_cmd_bad_config");
   TrainArgs a = ws.new_run(ws.dir.path / "run");
   a.config_file = ws.config.parent_path();
-  CHECK_THROWS_WITH_AS(train(a, Verbosity::kQuiet), doctest::Contains("is a folder"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(train(a, Verbosity::kQuiet), doctest::Contains("is a folder"),
+                       std::invalid_argument);
   io::write_file_atomic(ws.dir.path / "empty.toml", "# nothing\n");
   a.config_file = ws.dir.path / "empty.toml";
-  CHECK_THROWS_WITH_AS(train(a, Verbosity::kQuiet), doctest::Contains("sets no key"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(train(a, Verbosity::kQuiet), doctest::Contains("sets no key"),
+                       std::invalid_argument);
   a.config_file = ws.dir.path / "missing.toml";
-  CHECK_THROWS_WITH_AS(train(a, Verbosity::kQuiet), doctest::Contains("No such file"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(train(a, Verbosity::kQuiet), doctest::Contains("No such file"),
+                       std::invalid_argument);
   CHECK(!fs::exists(ws.dir.path / "run"));
 }
 
 TEST_CASE("--alpha lists name the item at fault") {
   CHECK(parse_alpha_list("0, 0.5,1") == std::vector<float>{0.0f, 0.5f, 1.0f});
-  CHECK_THROWS_WITH_AS(parse_alpha_list("0,,1"), doctest::Contains("item 2 is empty"), std::invalid_argument);
-  CHECK_THROWS_WITH_AS(parse_alpha_list("0,"), doctest::Contains("item 2 is empty"), std::invalid_argument);
-  CHECK_THROWS_WITH_AS(parse_alpha_list("-1,0"), doctest::Contains("-1 is not an alpha"), std::invalid_argument);
-  CHECK_THROWS_WITH_AS(parse_alpha_list("0,nan"), doctest::Contains("nan is not an alpha"), std::invalid_argument);
-  CHECK_THROWS_WITH_AS(parse_alpha_list("inf"), doctest::Contains("inf is not an alpha"), std::invalid_argument);
-  CHECK_THROWS_WITH_AS(parse_alpha_list("0.1x"), doctest::Contains("\"0.1x\" is not a number"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_alpha_list("0,,1"), doctest::Contains("item 2 is empty"),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_alpha_list("0,"), doctest::Contains("item 2 is empty"),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_alpha_list("-1,0"), doctest::Contains("-1 is not an alpha"),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_alpha_list("0,nan"), doctest::Contains("nan is not an alpha"),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_alpha_list("inf"), doctest::Contains("inf is not an alpha"),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_alpha_list("0.1x"), doctest::Contains("\"0.1x\" is not a number"),
+                       std::invalid_argument);
 }
 
 TEST_CASE("programs run without a shell: quotes and semicolons stay inside their argument") {
@@ -308,17 +318,19 @@ TEST_CASE("programs run without a shell: quotes and semicolons stay inside their
   CHECK(run_program("/bin/echo", {evil}) == 0);
   CHECK(!fs::exists(marker));
   CHECK(run_program("/bin/sh", {"-c", "exit 3"}) == 3);
-  CHECK_THROWS_WITH_AS(run_program("/nonexistent/python3", {}), doctest::Contains("/nonexistent/python3"),
-                       std::runtime_error);
+  CHECK_THROWS_WITH_AS(run_program("/nonexistent/python3", {}),
+                       doctest::Contains("/nonexistent/python3"), std::runtime_error);
 }
 
-TEST_CASE("plot finds its script from a build outside the source tree and refuses an empty folder") {
+TEST_CASE(
+    "plot finds its script from a build outside the source tree and refuses an empty folder") {
   const fs::path script = find_plot_script("/nonexistent/build/mas");
   CHECK(script.filename() == "plot.py");
   CHECK(fs::exists(script));
   test::TempDir dir("mas_cmd_plot");
   CHECK_THROWS_WITH_AS(plot(dir.path), doctest::Contains("holds no run"), std::invalid_argument);
-  CHECK_THROWS_WITH_AS(plot(dir.path / "missing"), doctest::Contains("is not a folder"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(plot(dir.path / "missing"), doctest::Contains("is not a folder"),
+                       std::invalid_argument);
 }
 
 TEST_CASE("demo refuses a heading noise that is not a number in range") {

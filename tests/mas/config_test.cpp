@@ -22,7 +22,8 @@ delta_max = 0.2
 algo = "mas"
 alpha_dist = "gamma(1, 0.17)"
 hidden = [64, 32]
-)toml", {"sac.batch=128", "run.seed=9", "sac.alpha_input=linear"});
+)toml",
+                                     {"sac.batch=128", "run.seed=9", "sac.alpha_input=linear"});
   CHECK(c.seed == 9);
   CHECK(c.num_agents == 32);
   CHECK(c.eval_alphas == std::vector<float>{0.0f, 0.25f, 1.0f});
@@ -37,7 +38,8 @@ hidden = [64, 32]
 }
 
 TEST_CASE("the resolved config reads back to the same config") {
-  const TrainConfig a = parse_config("[sac]\nalgo = \"sacv1\"\nalpha = 0.5\ntarget_entropy_offset = -2\n", {});
+  const TrainConfig a =
+      parse_config("[sac]\nalgo = \"sacv1\"\nalpha = 0.5\ntarget_entropy_offset = -2\n", {});
   const std::string text = to_toml(a);
   const TrainConfig b = parse_config(text, {});
   CHECK(to_toml(b) == text);
@@ -56,20 +58,22 @@ TEST_CASE("mix() and the log feature's eps parse, and read back") {
   const std::string text = to_toml(a);
   CHECK(text.find("alpha_dist = \"mix(0.1, proj(1))\"") != std::string::npos);
   CHECK(to_toml(parse_config(text, {})) == text);
-  CHECK_THROWS_WITH_AS(parse_config("", {"sac.alpha_dist=\"mix(1.5, unif(0, 2))\"", "sac.algo=\"mas\""}),
-                       doctest::Contains("got 1.5"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(
+      parse_config("", {"sac.alpha_dist=\"mix(1.5, unif(0, 2))\"", "sac.algo=\"mas\""}),
+      doctest::Contains("got 1.5"), std::invalid_argument);
   CHECK_THROWS_WITH_AS(
       parse_config("", {"sac.alpha_dist=\"mix(0.1, mix(0.1, unif(0, 2)))\"", "sac.algo=\"mas\""}),
       doctest::Contains("nests mix()"), std::invalid_argument);
 }
 
 TEST_CASE("bad configs fail before any work, naming the key and what it allows") {
-  CHECK_THROWS_WITH_AS(parse_config("[run]\nsed = 3\n", {}), doctest::Contains("unknown key 'run.sed'"),
-                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_config("[run]\nsed = 3\n", {}),
+                       doctest::Contains("unknown key 'run.sed'"), std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("[run]\nseed = \"three\"\n", {}),
                        doctest::Contains("run.seed: expected an integer"), std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("[sac]\ngamma = 1.5\n", {}),
-                       doctest::Contains("sac.gamma: must be in [0, 1], got 1.5"), std::invalid_argument);
+                       doctest::Contains("sac.gamma: must be in [0, 1], got 1.5"),
+                       std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("[sac]\nalgo = \"ppo\"\n", {}),
                        doctest::Contains("allowed: sacv0, sacv1, mas"), std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("[sac]\nalgo = \"mas\"\nalpha_dist = \"beta(1, 2)\"\n", {}),
@@ -78,10 +82,10 @@ TEST_CASE("bad configs fail before any work, naming the key and what it allows")
                        std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("", {"sac.batch=0"}), doctest::Contains("sac.batch"),
                        std::invalid_argument);
-  CHECK_THROWS_WITH_AS(parse_config("[run]\nenv = \"carla\"\n", {}), doctest::Contains("allowed: toyhop"),
-                       std::invalid_argument);
-  CHECK_THROWS_WITH_AS(parse_config("[run\n", {}, "bad.toml"), doctest::Contains("bad.toml: line 1"),
-                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_config("[run]\nenv = \"carla\"\n", {}),
+                       doctest::Contains("allowed: toyhop"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_config("[run\n", {}, "bad.toml"),
+                       doctest::Contains("bad.toml: line 1"), std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("seed = 3\n", {}), doctest::Contains("section"),
                        std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("[proj]\nrefresh_every = 0\n", {}),
@@ -89,14 +93,19 @@ TEST_CASE("bad configs fail before any work, naming the key and what it allows")
 }
 
 TEST_CASE("alpha distributions take finite parameters in range, named when they are not") {
-  auto dist = [](const std::string& d) { return parse_config("", {"sac.algo=mas", "sac.alpha_dist=" + d}); };
-  CHECK_THROWS_WITH_AS(dist("fixed(3e38)"), doctest::Contains("alpha must be in [0, 1000000], got 3e38"),
+  auto dist = [](const std::string& d) {
+    return parse_config("", {"sac.algo=mas", "sac.alpha_dist=" + d});
+  };
+  CHECK_THROWS_WITH_AS(dist("fixed(3e38)"),
+                       doctest::Contains("alpha must be in [0, 1000000], got 3e38"),
                        std::invalid_argument);
   CHECK_THROWS_WITH_AS(dist("unif(0, 1e39)"), doctest::Contains("got 1e39"), std::invalid_argument);
-  CHECK_THROWS_WITH_AS(dist("unif(0, 1e999)"), doctest::Contains("got 1e999"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(dist("unif(0, 1e999)"), doctest::Contains("got 1e999"),
+                       std::invalid_argument);
   CHECK_THROWS_WITH_AS(dist("gamma(1e4, 1)"), doctest::Contains("the shape k must be in [0, 1000]"),
                        std::invalid_argument);
-  CHECK_THROWS_WITH_AS(dist("gamma(1000, 1e5)"), doctest::Contains("the mean k theta"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(dist("gamma(1000, 1e5)"), doctest::Contains("the mean k theta"),
+                       std::invalid_argument);
   CHECK_THROWS_WITH_AS(dist("mix(2, unif(0, 1))"), doctest::Contains("mix's share of zeros"),
                        std::invalid_argument);
   CHECK_THROWS_WITH_AS(dist("unif(0, 1.2.3)"), doctest::Contains("\"1.2.3\" is not a number"),
@@ -106,16 +115,18 @@ TEST_CASE("alpha distributions take finite parameters in range, named when they 
 
 TEST_CASE("a minibatch larger than the replay buffer is refused") {
   CHECK_THROWS_WITH_AS(parse_config("", {"sac.batch=512", "run.replay_capacity=256"}),
-                       doctest::Contains("sac.batch (512) must fit in the replay buffer"), std::invalid_argument);
+                       doctest::Contains("sac.batch (512) must fit in the replay buffer"),
+                       std::invalid_argument);
 }
 
 TEST_CASE("--set reads one value, and names a number it cannot read") {
   CHECK_THROWS_WITH_AS(parse_config("", {"run.seed=99999999999999999999"}),
-                       doctest::Contains("--set run.seed: cannot read 99999999999999999999"), std::invalid_argument);
-  CHECK_THROWS_WITH_AS(parse_config("", {"run.seed=3\nrun.env=\"car\""}), doctest::Contains("line break"),
+                       doctest::Contains("--set run.seed: cannot read 99999999999999999999"),
                        std::invalid_argument);
-  CHECK_THROWS_WITH_AS(parse_config("", {"run.eval_alphas=[0, 1"}), doctest::Contains("cannot read [0, 1"),
-                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_config("", {"run.seed=3\nrun.env=\"car\""}),
+                       doctest::Contains("line break"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_config("", {"run.eval_alphas=[0, 1"}),
+                       doctest::Contains("cannot read [0, 1"), std::invalid_argument);
   CHECK(parse_config("", {"run.seed=3 # a comment"}).seed == 3);
   CHECK_THROWS_WITH_AS(parse_config("", {"run.env=to\"y"}), doctest::Contains("allowed: toyhop"),
                        std::invalid_argument);
@@ -124,11 +135,12 @@ TEST_CASE("--set reads one value, and names a number it cannot read") {
 }
 
 TEST_CASE("every shipped ToyHop config parses") {
-  for (const char* name : {"mas1", "mas2", "mas3", "mas4", "mas5", "mas6", "mas7", "sacv0_low",
-                           "sacv0_reg", "sacv0_high", "sacv0_grid", "sacv1_reg", "sacv1_high",
-                           "sacv1_low", "sacv1_verylow"}) {
+  for (const char* name :
+       {"mas1", "mas2", "mas3", "mas4", "mas5", "mas6", "mas7", "sacv0_low", "sacv0_reg",
+        "sacv0_high", "sacv0_grid", "sacv1_reg", "sacv1_high", "sacv1_low", "sacv1_verylow"}) {
     CAPTURE(name);
-    CHECK_NOTHROW(load_config(std::string(MAS_SOURCE_DIR) + "/configs/toyhop/" + name + ".toml", {}));
+    CHECK_NOTHROW(
+        load_config(std::string(MAS_SOURCE_DIR) + "/configs/toyhop/" + name + ".toml", {}));
   }
 }
 

@@ -109,7 +109,8 @@ TEST_CASE("the same update index samples the same minibatch, another index anoth
 }
 
 TEST_CASE("a replay buffer refuses zero sizes and batches larger than itself") {
-  CHECK_THROWS_WITH_AS(ReplayBuffer(0, 1, 10), doctest::Contains("obs_dim 0"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(ReplayBuffer(0, 1, 10), doctest::Contains("obs_dim 0"),
+                       std::invalid_argument);
   ReplayBuffer small(2, 1, 10);
   Transitions t(17, 0.0f);
   CHECK_THROWS_WITH_AS(small.add(t.obs, t.action, t.reward, t.next_obs, t.terminated, 17),
@@ -150,7 +151,8 @@ TEST_CASE("a replay checkpoint holds the filled columns only and restores them w
   ReplayBuffer small(2, 1, 10);
   std::vector<nn::Record> small_records;
   small.append_records(small_records, "replay");
-  CHECK_THROWS_WITH_AS(nn::load_records(path, small_records), doctest::Contains("room"), std::runtime_error);
+  CHECK_THROWS_WITH_AS(nn::load_records(path, small_records), doctest::Contains("room"),
+                       std::runtime_error);
   CHECK(small.size() == 0);
   std::filesystem::remove(path);
 }
@@ -174,10 +176,12 @@ TEST_CASE("a replay checkpoint whose counters do not fit its rows or capacity is
     nn::load_records(path, into);
     return restored;
   };
-  for (std::array<uint64_t, 2> counters : {std::array<uint64_t, 2>{17, 99}, {17, 16}, {65, 1}, {16, 16}}) {
+  for (std::array<uint64_t, 2> counters :
+       {std::array<uint64_t, 2>{17, 99}, {17, 16}, {65, 1}, {16, 16}}) {
     CAPTURE(counters[0]);
     CAPTURE(counters[1]);
-    CHECK_THROWS_WITH_AS(reload(counters)->check_loaded(), doctest::Contains("replay buffer"), std::runtime_error);
+    CHECK_THROWS_WITH_AS(reload(counters)->check_loaded(), doctest::Contains("replay buffer"),
+                         std::runtime_error);
   }
   CHECK_NOTHROW(reload({17, 17})->check_loaded());
 }

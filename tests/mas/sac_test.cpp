@@ -57,7 +57,8 @@ Mat stack(const SacConfig& c, const Mat& a, const Mat& b, std::span<const float>
   x.topRows(a.rows()) = a;
   if (b.rows()) x.middleRows(a.rows(), b.rows()) = b;
   if (feat)
-    for (Eigen::Index j = 0; j < n; ++j) x(x.rows() - 1, j) = c.conditioning.feature(alpha[j]);
+    for (Eigen::Index j = 0; j < n; ++j)
+      x(x.rows() - 1, j) = c.conditioning.feature(alpha[j]);
   return x;
 }
 
@@ -66,7 +67,8 @@ struct PolicyOut {
   Mat action;
   Vec log_prob;
 };
-PolicyOut policy(nn::ref::EigenMlp<double>& actor, const SacConfig& c, const Mat& x, const Mat& eps) {
+PolicyOut policy(nn::ref::EigenMlp<double>& actor, const SacConfig& c, const Mat& x,
+                 const Mat& eps) {
   const Mat head = actor.forward(x);
   PolicyOut out{Mat(c.act_dim, x.cols()), Vec(x.cols())};
   for (Eigen::Index j = 0; j < x.cols(); ++j) {
@@ -88,16 +90,18 @@ double scaled_error(const Mat& a, const Mat& b) {
   return (a - b).cwiseAbs().maxCoeff() / std::max(1e-3, b.cwiseAbs().maxCoeff());
 }
 
-
 }  // namespace
 
-TEST_CASE("the critic target and loss equal a direct computation, bootstrapping only through truncation") {
+TEST_CASE(
+    "the critic target and loss equal a direct computation, bootstrapping only through "
+    "truncation") {
   for (AlphaMode mode : {AlphaMode::kFixed, AlphaMode::kSampled}) {
     CAPTURE(static_cast<int>(mode));
     const SacConfig c = small_config(mode);
     SacLearner learner(c, kSeed, 32);
     // Targets that differ from the critic, as after some training.
-    for (float& p : learner.target().params()) p *= 1.1f;
+    for (float& p : learner.target().params())
+      p *= 1.1f;
     Minibatch mb(c.obs_dim, c.act_dim, c.batch);
     fill_minibatch(mb);
     learner.begin_minibatch(mb, kUpdate);
@@ -105,15 +109,18 @@ TEST_CASE("the critic target and loss equal a direct computation, bootstrapping 
 
     const std::size_t n = c.batch;
     const auto alpha = learner.alpha();
-    const Mat s = nn::ref::to_matrix<double>(mb.obs, n), a = nn::ref::to_matrix<double>(mb.action, n);
+    const Mat s = nn::ref::to_matrix<double>(mb.obs, n),
+              a = nn::ref::to_matrix<double>(mb.action, n);
     const Mat s2 = nn::ref::to_matrix<double>(mb.next_obs, n);
     nn::ref::EigenMlp<double> actor(learner.actor());
-    const PolicyOut next = policy(actor, c, stack(c, s2, Mat(0, n), alpha), noise(Purpose::kTargetNoise, c.act_dim, n));
+    const PolicyOut next = policy(actor, c, stack(c, s2, Mat(0, n), alpha),
+                                  noise(Purpose::kTargetNoise, c.act_dim, n));
     Vec y(n);
     for (int k = 0; k < 2; ++k) {
       nn::ref::EigenMlp<double> target(learner.target(), k);
       const Mat qk = target.forward(stack(c, s2, next.action, alpha));
-      for (std::size_t j = 0; j < n; ++j) y(j) = k == 0 ? qk(0, j) : std::min(y(j), qk(0, j));
+      for (std::size_t j = 0; j < n; ++j)
+        y(j) = k == 0 ? qk(0, j) : std::min(y(j), qk(0, j));
     }
     for (std::size_t j = 0; j < n; ++j) {
       const double soft = y(j) - alpha[j] * next.log_prob(j);
@@ -158,7 +165,8 @@ TEST_CASE("the actor gradient equals finite differences of the actor loss") {
       const Mat xq = stack(c, s, pi.action, alpha);
       const Mat v1 = q1.forward(xq), v2 = q2.forward(xq);
       double l = 0;
-      for (std::size_t j = 0; j < n; ++j) l += alpha[j] * pi.log_prob(j) - std::min(v1(0, j), v2(0, j));
+      for (std::size_t j = 0; j < n; ++j)
+        l += alpha[j] * pi.log_prob(j) - std::min(v1(0, j), v2(0, j));
       return l / double(n);
     };
     CHECK(loss == doctest::Approx(actor_loss()).epsilon(1e-5));
@@ -167,7 +175,8 @@ TEST_CASE("the actor gradient equals finite differences of the actor loss") {
     for (std::size_t l = 0; l < actor.w.size(); ++l) {
       const Mat g = test::weight_grad(learner.actor(), l, 0);
       for (Eigen::Index i = 0; i < actor.w[l].size(); ++i)
-        worst = std::max(worst, std::fabs(g(i) - test::central_difference(actor.w[l](i), h, actor_loss)));
+        worst = std::max(worst,
+                         std::fabs(g(i) - test::central_difference(actor.w[l](i), h, actor_loss)));
     }
     CHECK(worst < 2e-4);
   }
@@ -190,7 +199,8 @@ TEST_CASE("SACV1 lowers alpha while the policy's entropy is above target, and ra
     CAPTURE(offset);
     if (offset < 0) CHECK(learner.current_alpha() < before);
     if (offset > 0) CHECK(learner.current_alpha() > before);
-    CHECK(learner.current_alpha() == doctest::Approx(before * std::exp((offset < 0 ? -5 : 5) * c.alpha_lr)).epsilon(1e-3));
+    CHECK(learner.current_alpha() ==
+          doctest::Approx(before * std::exp((offset < 0 ? -5 : 5) * c.alpha_lr)).epsilon(1e-3));
   }
 }
 
@@ -204,7 +214,8 @@ TEST_CASE("MAS draws one alpha per minibatch by default and conditions every net
   fill_minibatch(mb);
   learner.begin_minibatch(mb, 3);
   const auto a = learner.alpha();
-  for (float x : a) CHECK(x == a[0]);
+  for (float x : a)
+    CHECK(x == a[0]);
   CHECK(a[0] >= 0.0f);
   CHECK(a[0] < 2.0f);
   const float first = a[0];
@@ -222,5 +233,6 @@ TEST_CASE("a learner rejects inconsistent settings, naming them") {
   CHECK_THROWS_WITH_AS(SacLearner(c, 1, 16), doctest::Contains("gamma"), std::invalid_argument);
   c = small_config(AlphaMode::kLearned);
   c.alpha = {AlphaKind::kUniform, 0.0f, 1.0f};
-  CHECK_THROWS_WITH_AS(SacLearner(c, 1, 16), doctest::Contains("Unif([0, 1])"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(SacLearner(c, 1, 16), doctest::Contains("Unif([0, 1])"),
+                       std::invalid_argument);
 }

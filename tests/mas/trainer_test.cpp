@@ -187,13 +187,16 @@ TEST_CASE("a resumed run continues bitwise as if it had never stopped") {
   // ToyHop under Unif and under Proj, Reach (an environment whose state lives in MuJoCo,
   // stopped 40 steps into its 50-step episodes) and the car (mid-route, its next routes drawn
   // from the counter RNG).
-  for (auto [env, dist, every] : {std::tuple{"toyhop", "unif(0, 2)", 400}, {"toyhop", "proj(1)", 400},
-                                  {"reach", "unif(0, 2)", 360}, {"car", "unif(0, 2)", 400}}) {
+  for (auto [env, dist, every] : {std::tuple{"toyhop", "unif(0, 2)", 400},
+                                  {"toyhop", "proj(1)", 400},
+                                  {"reach", "unif(0, 2)", 360},
+                                  {"car", "unif(0, 2)", 400}}) {
     CAPTURE(env);
     CAPTURE(dist);
     const TrainConfig config = parse_config(
-        kSmallRun, {std::string("run.env=") + env, std::string("sac.alpha_dist=") + dist,
-                    "run.eval_every=" + std::to_string(every), "proj.refresh_every=150", "proj.fit_steps=20"});
+        kSmallRun,
+        {std::string("run.env=") + env, std::string("sac.alpha_dist=") + dist,
+         "run.eval_every=" + std::to_string(every), "proj.refresh_every=150", "proj.fit_steps=20"});
     test::TempDir whole("mas_trainer_whole"), split("mas_trainer_split");
     const std::string reference = train_to(whole.path, config);
 
@@ -223,14 +226,16 @@ TEST_CASE("a resumed run continues bitwise as if it had never stopped") {
                    run.save(trainer);
                  },
                  {}});
-    CHECK(test::without_timing(test::read_text(split.path / "metrics.csv")) == test::without_timing(reference));
+    CHECK(test::without_timing(test::read_text(split.path / "metrics.csv")) ==
+          test::without_timing(reference));
   }
 }
 
 TEST_CASE("a loaded trainer state that no run can reach is refused before it is used") {
   // As a file with a valid checksum but hostile contents would leave it.
   Trainer trainer(parse_config(kSmallRun, {}));
-  for (int t = 0; t < 60; ++t) trainer.step();
+  for (int t = 0; t < 60; ++t)
+    trainer.step();
   auto record = [&](const std::string& name) {
     for (nn::Record& r : trainer.checkpoint_records())
       if (r.name == name) return r.data;
@@ -241,14 +246,17 @@ TEST_CASE("a loaded trainer state that no run can reach is refused before it is 
   double& credit = std::get<std::span<double>>(record("trainer.sums"))[7];  // kCredit
   const double kept = credit;
   credit = 1e300;  // would run 1e300 updates in the next step
-  CHECK_THROWS_WITH_AS(trainer.checkpoint_loaded(), doctest::Contains("update credit"), std::runtime_error);
+  CHECK_THROWS_WITH_AS(trainer.checkpoint_loaded(), doctest::Contains("update credit"),
+                       std::runtime_error);
   credit = kept;
   uint64_t& steps = std::get<std::span<uint64_t>>(record("trainer.counters"))[0];
   steps += 3;
-  CHECK_THROWS_WITH_AS(trainer.checkpoint_loaded(), doctest::Contains("transitions do not make"), std::runtime_error);
+  CHECK_THROWS_WITH_AS(trainer.checkpoint_loaded(), doctest::Contains("transitions do not make"),
+                       std::runtime_error);
   steps -= 3;
   std::get<std::span<uint64_t>>(record("replay.counters"))[1] = 1u << 30;
-  CHECK_THROWS_WITH_AS(trainer.checkpoint_loaded(), doctest::Contains("replay buffer"), std::runtime_error);
+  CHECK_THROWS_WITH_AS(trainer.checkpoint_loaded(), doctest::Contains("replay buffer"),
+                       std::runtime_error);
 }
 
 TEST_CASE("a corrupted checkpoint is refused and leaves the run as it was") {
@@ -383,7 +391,8 @@ TEST_CASE("episode metrics reach metrics.csv and summary.json by name, and survi
                    run.save(trainer);
                  },
                  {}});
-    CHECK(test::without_timing(test::read_text(split.path / "metrics.csv")) == test::without_timing(reference));
+    CHECK(test::without_timing(test::read_text(split.path / "metrics.csv")) ==
+          test::without_timing(reference));
   }
 
   // A run whose metrics.csv has other metric columns than the environment reports is refused

@@ -137,9 +137,12 @@ TEST_CASE("the bf16 product equals the plain loops on the same operands across t
                   abs_sum += std::fabs(a(i, p) * x(p, j));
                 // Same operands: only the fp32 summation differs (k + 1 adds, the bias
                 // included). Activations are 1-Lipschitz, so the bounds hold after them.
-                REQUIRE(std::fabs(y(i, j) - y_ref(i, j)) <= (k + 2) * test::kFp32U * abs_sum + 1e-30);
+                REQUIRE(std::fabs(y(i, j) - y_ref(i, j)) <=
+                        (k + 2) * test::kFp32U * abs_sum + 1e-30);
                 // Against the exact fp32-operand product: the bound of nn/bf16.hpp.
-                const double bound = (2 * test::kBf16U + test::kBf16U * test::kBf16U + (k + 2) * test::kFp32U) * abs_sum;
+                const double bound =
+                    (2 * test::kBf16U + test::kBf16U * test::kBf16U + (k + 2) * test::kFp32U) *
+                    abs_sum;
                 REQUIRE(std::fabs(y(i, j) - y_exact(i, j)) <= bound + 1e-30);
               }
           }

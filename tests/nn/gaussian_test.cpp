@@ -50,7 +50,8 @@ struct Inputs {
   std::vector<double> column(const simd::MatView& v, std::size_t r0, std::size_t n,
                              std::size_t i) const {
     std::vector<double> c;
-    for (std::size_t r = r0; r < r0 + n; ++r) c.push_back(v(r, i));
+    for (std::size_t r = r0; r < r0 + n; ++r)
+      c.push_back(v(r, i));
     return c;
   }
 };
@@ -99,7 +100,8 @@ TEST_CASE("the log-std stays inside its bounds for any raw output") {
   h(1, 0) = -1e4f;
   h(1, 1) = 0.0f;
   h(1, 2) = 1e4f;
-  for (std::size_t i = 0; i < 3; ++i) eps(0, i) = 1.0f;
+  for (std::size_t i = 0; i < 3; ++i)
+    eps(0, i) = 1.0f;
   SquashedGaussian head(1, 3, {-5.0f, 2.0f});
   head.sample(h, eps, 3);
   // With mu = 0 and eps = 1: u = sigma, so the action reveals sigma = exp(log_std).
@@ -127,7 +129,8 @@ TEST_CASE("head gradients match finite differences of the double-precision defin
     auto loss = [&] {
       const HeadRef r = head_ref(mu, raw, eps, head.bounds());
       double l = g_lp(0, i) * r.log_prob;
-      for (std::size_t j = 0; j < act; ++j) l += g_a(j, i) * r.action[j];
+      for (std::size_t j = 0; j < act; ++j)
+        l += g_a(j, i) * r.action[j];
       return l;
     };
     for (std::size_t j = 0; j < 2 * act; ++j) {

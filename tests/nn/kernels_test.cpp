@@ -95,7 +95,8 @@ TEST_CASE("activation backward multiplies by the derivative, zeroes padding and 
           REQUIRE(dz(r, c) == doctest::Approx(dy(r, c) * d).epsilon(1e-6));
           sum += dz(r, c);
         }
-        for (std::size_t c = n; c < dz.ld; ++c) REQUIRE(dz(r, c) == 0.0f);
+        for (std::size_t c = n; c < dz.ld; ++c)
+          REQUIRE(dz(r, c) == 0.0f);
         CHECK(db(0, r) == doctest::Approx(sum).epsilon(1e-5).scale(1.0));
       }
       // In place: dz may alias dy.
@@ -114,8 +115,10 @@ TEST_CASE("transpose writes X^T and zeroes the padding columns") {
       std::fill(xt.data, xt.data + n * xt.ld, 7.0f);
       transpose(m, n, x.data, x.ld, xt.data, xt.ld);
       for (std::size_t j = 0; j < n; ++j) {
-        for (std::size_t i = 0; i < m; ++i) REQUIRE(xt(j, i) == x(i, j));
-        for (std::size_t i = m; i < xt.ld; ++i) REQUIRE(xt(j, i) == 0.0f);
+        for (std::size_t i = 0; i < m; ++i)
+          REQUIRE(xt(j, i) == x(i, j));
+        for (std::size_t i = m; i < xt.ld; ++i)
+          REQUIRE(xt(j, i) == 0.0f);
       }
     }
   }
@@ -148,7 +151,8 @@ TEST_CASE("the first Adam step moves every parameter by lr against its gradient'
   simd::Arena arena;
   simd::MatView p = arena.alloc<float>(1, 16), g = arena.alloc<float>(1, 16),
                 m = arena.alloc<float>(1, 16), v = arena.alloc<float>(1, 16);
-  for (std::size_t i = 0; i < 16; ++i) g.data[i] = (i % 2 ? 1.0f : -1.0f) * float(i + 1);
+  for (std::size_t i = 0; i < 16; ++i)
+    g.data[i] = (i % 2 ? 1.0f : -1.0f) * float(i + 1);
   AdamConfig cfg;
   adam_step(cfg, 1, 16, p.data, g.data, m.data, v.data);
   for (std::size_t i = 0; i < 16; ++i)

@@ -33,7 +33,8 @@ ref::Matrix<double> forward_error_bound(const Mlp& mlp, const ref::Matrix<double
     abs_net.w[l] = abs_net.w[l].cwiseAbs();
     abs_net.b[l] = abs_net.b[l].cwiseAbs();
     abs_net.act[l] = Act::kIdentity;
-    eps += 2 * test::kBf16U + test::kBf16U * test::kBf16U + double(mlp.layers()[l].in + 2) * test::kFp32U;
+    eps += 2 * test::kBf16U + test::kBf16U * test::kBf16U +
+           double(mlp.layers()[l].in + 2) * test::kFp32U;
   }
   return 1.01 * eps * abs_net.forward(x.cwiseAbs());
 }

@@ -98,13 +98,16 @@ TEST_CASE("gradients match central finite differences of a double-precision refe
       const ref::Matrix<double> dw_fused = test::weight_grad(mlp, l);
       for (Eigen::Index i = 0; i < eig.w[l].size(); ++i) {
         const double fd = test::central_difference(eig.w[l](i), h, loss);
-        worst_fused = std::max(worst_fused, std::fabs(dw_fused(i) - fd) / std::max(1.0, std::fabs(fd)));
-        worst_ref = std::max(worst_ref, std::fabs(eig.dw[l](i) - fd) / std::max(1.0, std::fabs(fd)));
+        worst_fused =
+            std::max(worst_fused, std::fabs(dw_fused(i) - fd) / std::max(1.0, std::fabs(fd)));
+        worst_ref =
+            std::max(worst_ref, std::fabs(eig.dw[l](i) - fd) / std::max(1.0, std::fabs(fd)));
       }
       const ref::Vector<double> db_fused = test::bias_grad(mlp, l);
       for (Eigen::Index i = 0; i < eig.b[l].size(); ++i) {
         const double fd = test::central_difference(eig.b[l](i), h, loss);
-        worst_fused = std::max(worst_fused, std::fabs(db_fused(i) - fd) / std::max(1.0, std::fabs(fd)));
+        worst_fused =
+            std::max(worst_fused, std::fabs(db_fused(i) - fd) / std::max(1.0, std::fabs(fd)));
       }
     }
     CHECK(worst_ref < 1e-7);
@@ -148,7 +151,8 @@ TEST_CASE("init draws weights and biases within 1/sqrt(fan_in), reproducibly") {
       largest = std::max(largest, std::fabs(w));
     }
   CHECK(largest > 0.8f * bound);
-  for (std::size_t col = 10; col < a.layers()[0].ldw; ++col) CHECK(a.weights(0)[col] == 0.0f);
+  for (std::size_t col = 10; col < a.layers()[0].ldw; ++col)
+    CHECK(a.weights(0)[col] == 0.0f);
 }
 
 TEST_CASE("the parameter buffer is one aligned block per tensor, padded to whole registers") {

@@ -44,7 +44,8 @@ std::vector<char> read_file(const fs::path& p) {
   return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
 }
 void write_file(const fs::path& p, const std::vector<char>& bytes) {
-  std::ofstream(p, std::ios::binary).write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+  std::ofstream(p, std::ios::binary)
+      .write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
 }
 
 const MlpSpec kSpec{7, {33, 17}, 1};
@@ -61,7 +62,8 @@ TEST_CASE("a checkpoint round-trips parameters, Adam moments and the step count 
   CHECK(std::equal(a.adam.v().begin(), a.adam.v().end(), b.adam.v().begin()));
   CHECK(b.adam.step_count() == 3);
   CHECK(fs::directory_iterator(dir.path) != fs::directory_iterator());
-  for (const auto& e : fs::directory_iterator(dir.path)) CHECK(e.path().filename() == "ckpt.bin");
+  for (const auto& e : fs::directory_iterator(dir.path))
+    CHECK(e.path().filename() == "ckpt.bin");
 }
 
 TEST_CASE("a truncated or corrupted checkpoint is refused and loads nothing") {
@@ -107,8 +109,8 @@ TEST_CASE("a checkpoint with a valid checksum but hostile lengths or duplicate n
   std::vector<Record> twice = a.records();
   twice.push_back(twice.back());
   save_records(dir.path / "twice.bin", twice);
-  CHECK_THROWS_WITH_AS(load_records(dir.path / "twice.bin", a.records()), doctest::Contains("appears twice"),
-                       std::runtime_error);
+  CHECK_THROWS_WITH_AS(load_records(dir.path / "twice.bin", a.records()),
+                       doctest::Contains("appears twice"), std::runtime_error);
 }
 
 TEST_CASE("a checkpoint of another network shape is refused, naming the record") {

@@ -27,7 +27,8 @@ TEST_CASE("an arena hands out zeroed, aligned, padded arrays that live as long a
     CHECK(reinterpret_cast<std::uintptr_t>(v.data) % kAlignBytes == 0);
     for (std::size_t r = 0; r < v.rows; ++r) {
       CHECK(reinterpret_cast<std::uintptr_t>(v.row(r)) % kAlignBytes == 0);
-      for (std::size_t i = 0; i < v.ld; ++i) CHECK(v(r, i) == 0.0f);
+      for (std::size_t i = 0; i < v.ld; ++i)
+        CHECK(v(r, i) == 0.0f);
     }
     v(2, n - 1) = 7.0f;
     CHECK(v.data[2 * v.ld + n - 1] == 7.0f);
@@ -40,7 +41,8 @@ TEST_CASE("a column range views a chunk of agents with the same leading dimensio
   Arena arena;
   MatView v = arena.alloc<float>(2, 40);
   for (std::size_t r = 0; r < 2; ++r)
-    for (std::size_t i = 0; i < 40; ++i) v(r, i) = static_cast<float>(100 * r + i);
+    for (std::size_t i = 0; i < 40; ++i)
+      v(r, i) = static_cast<float>(100 * r + i);
   MatView chunk = v.cols_range(16, 40);
   CHECK(chunk.cols == 24);
   CHECK(chunk.ld == v.ld);

@@ -52,17 +52,21 @@ TEST_CASE("the vector Philox4x32-10 is bitwise the scalar one in every lane") {
   for (uint64_t trial = 0; trial < 2000; ++trial) {
     alignas(64) uint32_t words[4][L];
     for (std::size_t j = 0; j < 4; ++j)
-      for (std::size_t l = 0; l < L; ++l) words[j][l] = test_word(trial * 4 * L + j * L + l);
+      for (std::size_t l = 0; l < L; ++l)
+        words[j][l] = test_word(trial * 4 * L + j * L + l);
     const PhiloxKey key = {test_word(~trial), test_word(trial ^ 0xABCDEFull)};
     PhiloxBlock<Arch> block;
-    for (std::size_t j = 0; j < 4; ++j) block.w[j] = BatchU32::load_aligned(words[j]);
+    for (std::size_t j = 0; j < 4; ++j)
+      block.w[j] = BatchU32::load_aligned(words[j]);
     const PhiloxBlock<Arch> out = philox4x32_10(block, key);
     alignas(64) uint32_t got[4][L];
-    for (std::size_t j = 0; j < 4; ++j) out.w[j].store_aligned(got[j]);
+    for (std::size_t j = 0; j < 4; ++j)
+      out.w[j].store_aligned(got[j]);
     for (std::size_t l = 0; l < L; ++l) {
       const PhiloxCounter expect =
           ref::philox4x32_10({words[0][l], words[1][l], words[2][l], words[3][l]}, key);
-      for (std::size_t j = 0; j < 4; ++j) REQUIRE(got[j][l] == expect[j]);
+      for (std::size_t j = 0; j < 4; ++j)
+        REQUIRE(got[j][l] == expect[j]);
     }
   }
 }

@@ -20,10 +20,12 @@ Moments moments(const MatView& v) {
   double sum = 0, sum2 = 0;
   const double n = static_cast<double>(v.rows * v.cols);
   for (std::size_t r = 0; r < v.rows; ++r)
-    for (std::size_t i = 0; i < v.cols; ++i) sum += v(r, i);
+    for (std::size_t i = 0; i < v.cols; ++i)
+      sum += v(r, i);
   const double mean = sum / n;
   for (std::size_t r = 0; r < v.rows; ++r)
-    for (std::size_t i = 0; i < v.cols; ++i) sum2 += (v(r, i) - mean) * (v(r, i) - mean);
+    for (std::size_t i = 0; i < v.cols; ++i)
+      sum2 += (v(r, i) - mean) * (v(r, i) - mean);
   return {mean, sum2 / (n - 1)};
 }
 
@@ -75,10 +77,10 @@ TEST_CASE("vector normals and gammas match the scalar reference to float roundin
       fill_gamma(kRng, kSite, shape, 0.5f, g);
       for (std::size_t r = 0; r < g.rows; ++r)
         for (std::size_t i = 0; i < n; ++i)
-          REQUIRE(g(r, i) == doctest::Approx(ref::gamma(kRng, kSite, shape, 0.5f,
-                                                        static_cast<uint32_t>(i),
-                                                        static_cast<uint32_t>(r)))
-                                 .epsilon(1e-4));
+          REQUIRE(g(r, i) ==
+                  doctest::Approx(ref::gamma(kRng, kSite, shape, 0.5f, static_cast<uint32_t>(i),
+                                             static_cast<uint32_t>(r)))
+                      .epsilon(1e-4));
     }
   }
 }
@@ -95,15 +97,20 @@ TEST_CASE("one million uniforms and normals have the right mean and variance") {
 
 TEST_CASE("one million gammas have mean k theta and variance k theta^2, for k above and below 1") {
   Arena arena;
-  for (auto [k, theta] : {std::pair{1.0f, 0.17f}, {1.0f, 0.67f}, {2.5f, 2.0f}, {0.3f, 1.0f},
-                          {0.05f, 3.0f}, {9.0f, 0.1f}}) {
+  for (auto [k, theta] : {std::pair{1.0f, 0.17f},
+                          {1.0f, 0.67f},
+                          {2.5f, 2.0f},
+                          {0.3f, 1.0f},
+                          {0.05f, 3.0f},
+                          {9.0f, 0.1f}}) {
     CAPTURE(k);
     CAPTURE(theta);
     MatView g = arena.alloc<float>(2, 500000);
     fill_gamma(kRng, kSite, k, theta, g);
     const double mean = double{k} * theta, var = double{k} * theta * theta;
     check_moments(g, mean, var, 6.0 / k);
-    for (std::size_t i = 0; i < g.cols; ++i) REQUIRE(g(0, i) >= 0.0f);
+    for (std::size_t i = 0; i < g.cols; ++i)
+      REQUIRE(g(0, i) >= 0.0f);
   }
 }
 
@@ -114,14 +121,15 @@ TEST_CASE("draws depend only on their coordinates, never on how lanes are chunke
   MatView pieces = arena.alloc<float>(5, n);
   using Filler = void (*)(const Rng&, DrawSite, MatView, uint32_t);
   for (Filler fill : {Filler{&fill_uniform}, Filler{&fill_normal},
-                      Filler{[](const Rng& rng, DrawSite site, MatView out, uint32_t first) {
+                      Filler{[](const Rng&rng, DrawSite site, MatView out, uint32_t first) {
                         fill_gamma(rng, site, 0.7f, 1.3f, out, first);
                       }}}) {
     fill(kRng, kSite, whole, 0);
     for (auto [b, e] : {std::pair<std::size_t, std::size_t>{0, 16}, {16, 48}, {48, 512}, {512, n}})
       fill(kRng, kSite, pieces.cols_range(b, e), static_cast<uint32_t>(b));
     for (std::size_t r = 0; r < whole.rows; ++r)
-      for (std::size_t i = 0; i < n; ++i) REQUIRE(whole(r, i) == pieces(r, i));
+      for (std::size_t i = 0; i < n; ++i)
+        REQUIRE(whole(r, i) == pieces(r, i));
     MatView again = arena.alloc<float>(5, n);
     fill(kRng, kSite, again, 0);
     CHECK(std::equal(whole.data, whole.data + 5 * whole.ld, again.data));

@@ -28,7 +28,9 @@ double max_error(F f_simd, double (*f_exact)(double), double lo, double hi, doub
   return worst;
 }
 
-double softplus_exact(double x) { return x > 0 ? x + std::log1p(std::exp(-x)) : std::log1p(std::exp(x)); }
+double softplus_exact(double x) {
+  return x > 0 ? x + std::log1p(std::exp(-x)) : std::log1p(std::exp(x));
+}
 
 }  // namespace
 
@@ -59,9 +61,11 @@ TEST_CASE("transform covers every element across SIMD tails and touches nothing 
   for (std::size_t n : {0u, 1u, 15u, 16u, 17u, 33u, 1000u}) {
     CAPTURE(n);
     std::vector<float> x(n + 1), y(n + 1, -1.0f);
-    for (std::size_t i = 0; i < n; ++i) x[i] = static_cast<float>(i);
+    for (std::size_t i = 0; i < n; ++i)
+      x[i] = static_cast<float>(i);
     transform(x.data(), y.data(), n, [](Batch v) { return v * Batch(2.0f) + Batch(1.0f); });
-    for (std::size_t i = 0; i < n; ++i) CHECK(y[i] == 2.0f * static_cast<float>(i) + 1.0f);
+    for (std::size_t i = 0; i < n; ++i)
+      CHECK(y[i] == 2.0f * static_cast<float>(i) + 1.0f);
     CHECK(y[n] == -1.0f);
   }
 }

@@ -11,13 +11,15 @@ inline nn::ref::Matrix<double> weight_grad(nn::Mlp& mlp, std::size_t l, std::siz
   const nn::DenseLayer& layer = mlp.layers()[l];
   nn::ref::Matrix<double> g(layer.out, layer.in);
   for (std::size_t r = 0; r < layer.out; ++r)
-    for (std::size_t c = 0; c < layer.in; ++c) g(r, c) = mlp.weight_grads(l, k)[r * layer.ldw + c];
+    for (std::size_t c = 0; c < layer.in; ++c)
+      g(r, c) = mlp.weight_grads(l, k)[r * layer.ldw + c];
   return g;
 }
 
 inline nn::ref::Vector<double> bias_grad(nn::Mlp& mlp, std::size_t l, std::size_t k = 0) {
   nn::ref::Vector<double> g(mlp.layers()[l].out);
-  for (Eigen::Index r = 0; r < g.size(); ++r) g(r) = mlp.bias_grads(l, k)[r];
+  for (Eigen::Index r = 0; r < g.size(); ++r)
+    g(r) = mlp.bias_grads(l, k)[r];
   return g;
 }
 
