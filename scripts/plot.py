@@ -3,11 +3,18 @@
 
     plot.py RUN_DIR     learning_curve.png: regular return against environment steps, one
                         line per evaluated alpha
-    plot.py SWEEP_DIR   learning_curves.png: each variant's regular return (MAS at its
-                        smallest evaluated alpha) as mean and spread over seeds, moving
-                        average of 5 evaluations, and beside it the success rate where
-                        the environment has one; final.md: the last evaluation (not
-                        smoothed) over seeds as a table
+    plot.py SWEEP_DIR [--reference VALUE[:LABEL]]
+                        learning_curves.png: each variant's regular return (MAS at its
+                        smallest evaluated alpha, named in the legend; SAC at its own) as
+                        mean and spread over seeds, moving average of 5 evaluations, and
+                        beside it the success rate where the environment has one. Up to 6
+                        variants share one axes per metric; more are drawn in panels, one
+                        per family by the variant's name (mas..., sacv0..., sacv1..., the
+                        rest as "other"), one row per metric, panels of a row sharing the
+                        y axis. --reference draws VALUE (e.g. 3.85:optimum) as a dashed
+                        grey line, named LABEL in the legend, on every regular-return
+                        panel. final.md: the last evaluation (not smoothed) over seeds as
+                        a table; final_by_alpha.md: that of the MAS variants per alpha
     plot.py values EVAL_CSV OUT_PNG
                         regular and entropic value against alpha (paper Fig. 2), from
                         `mas eval --csv`
@@ -32,6 +39,9 @@
                         trajectories from `mas drive` drawn on map NAME (the CSV files of
                         `mas map` in MAP_DIR), zoomed to them (paper Fig. 6)
 
+Every series of a figure gets its own colour and line style (series_styles), the same for
+a variant in each panel of that figure.
+
 Uses Debian's python3-matplotlib (hence /usr/bin/python3); scripts/install-deps installs it.
 """
 import csv
@@ -50,14 +60,62 @@ def read_metrics(path):
         return [{k: float(v) if v != "" else math.nan for k, v in row.items()} for row in csv.DictReader(f)]
 
 
+def curve_alpha(rows):
+    """The alpha curve() evaluates a run at: None for one row per evaluation (SAC, at its own
+    alpha), else (MAS, several alphas per evaluation) the smallest evaluated alpha."""
+    if len({r["env_steps"] for r in rows}) == len(rows):
+        return None
+    return min(r["alpha_eval"] for r in rows)
+
+
 def curve(rows, column="regular_return"):
     """(steps, values of column): SAC's one row per evaluation, or MAS at its smallest alpha."""
-    if len({r["env_steps"] for r in rows}) == len(rows):
-        sel = rows
-    else:
-        a = min(r["alpha_eval"] for r in rows)
-        sel = [r for r in rows if r["alpha_eval"] == a]
+    a = curve_alpha(rows)
+    sel = rows if a is None else [r for r in rows if r["alpha_eval"] == a]
     return [r["env_steps"] for r in sel], [r.get(column, math.nan) for r in sel]
+
+
+# Qualitative colours (tab10 without its grey, kept for reference lines) and line styles,
+# cycled together: 9 and 4 are coprime, so the first 36 series each get their own pair, and
+# neighbours differ in both; further series add a marker.
+SERIES_COLOURS = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
+                  "tab:olive", "tab:cyan"]
+SERIES_LINESTYLES = ["-", "--", "-.", ":"]
+SERIES_MARKERS = ["o", "s", "^", "v", "D", "x"]
+
+
+def series_styles(names):
+    """name -> dict(color=..., linestyle=...[, marker=...]) for plot's keywords, one distinct
+    style per name, in the order given; build it once per figure so that a name looks the
+    same in each of its panels."""
+    styles = {}
+    for k, name in enumerate(dict.fromkeys(names)):
+        style = dict(color=SERIES_COLOURS[k % len(SERIES_COLOURS)], linestyle=SERIES_LINESTYLES[k % len(SERIES_LINESTYLES)])
+        period = len(SERIES_COLOURS) * len(SERIES_LINESTYLES)
+        if k >= period:
+            style["marker"] = SERIES_MARKERS[(k // period - 1) % len(SERIES_MARKERS)]
+        styles[name] = style
+    return styles
+
+
+def draw_reference(ax, reference):
+    """reference: None or (value, label), a dashed grey horizontal line named in the legend."""
+    if reference is not None:
+        value, label = reference
+        ax.axhline(value, color="tab:gray", linestyle="--", linewidth=1.2, zorder=1.5,
+                   label=f"{label} = {value:g}" if label else f"reference = {value:g}")
+
+
+# Panels of a large sweep, one per family, by the variant folder's name: (prefix, title).
+FAMILIES = [("mas", "MAS"), ("sacv0", "SACV0"), ("sacv1", "SACV1")]
+LARGE_SWEEP = 6  # more variants than this are drawn in panels
+
+
+def family(name):
+    for prefix, title in FAMILIES:
+        if name.lower().startswith(prefix):
+            return title
+    return "other"
 
 
 def mean_std(values):
@@ -79,11 +137,13 @@ def plot_run(run_dir):
     alphas = sorted({r["alpha_eval"] for r in rows})
     per_eval = len({r["env_steps"] for r in rows}) == len(rows)
     if per_eval:
-        ax.plot([r["env_steps"] for r in rows], [r["regular_return"] for r in rows], label="own alpha")
+        styles = series_styles(["own alpha"])
+        ax.plot([r["env_steps"] for r in rows], [r["regular_return"] for r in rows], label="own alpha", **styles["own alpha"])
     else:
+        styles = series_styles(alphas)
         for a in alphas:
             sel = [r for r in rows if r["alpha_eval"] == a]
-            ax.plot([r["env_steps"] for r in sel], [r["regular_return"] for r in sel], label=f"alpha = {a:g}")
+            ax.plot([r["env_steps"] for r in sel], [r["regular_return"] for r in sel], label=f"alpha = {a:g}", **styles[a])
     ax.set_xlabel("environment steps")
     ax.set_ylabel("regular return (deterministic policy)")
     ax.set_title(os.path.basename(os.path.normpath(run_dir)))
@@ -95,7 +155,16 @@ def plot_run(run_dir):
     print(out)
 
 
-def plot_sweep(sweep_dir):
+def series_label(name, seed_rows):
+    """name, the alpha curve() evaluates its runs at (or their own) and the number of seeds."""
+    alphas = sorted({curve_alpha(rows) for rows in seed_rows}, key=lambda a: (a is not None, a))
+    if alphas == [None]:
+        return f"{name} (own alpha, {len(seed_rows)} seeds)"
+    at = " / ".join("own" if a is None else f"{a:g}" for a in alphas)
+    return f"{name} at alpha = {at} ({len(seed_rows)} seeds)"
+
+
+def plot_sweep(sweep_dir, reference=None):
     variants = sorted(d for d in os.listdir(sweep_dir) if os.path.isdir(os.path.join(sweep_dir, d)))
     runs = {}
     for v in variants:
@@ -107,27 +176,52 @@ def plot_sweep(sweep_dir):
                     runs.setdefault(v, []).append(rows)
     has_success = any(not math.isnan(r.get("success_rate", math.nan)) for rs in runs.values() for rows in rs for r in rows)
     columns = ["regular_return"] + (["success_rate"] if has_success else [])
-    fig, axes = plt.subplots(1, len(columns), figsize=(8 * len(columns), 5), squeeze=False)
+    # Panels: (title, variants). Up to LARGE_SWEEP variants share one axes per metric, side by
+    # side; more get one panel per family, one row per metric, sharing y along a row.
+    if len(runs) <= LARGE_SWEEP:
+        panels = [("", list(runs))]
+        fig, grid = plt.subplots(1, len(columns), figsize=(8 * len(columns), 5), squeeze=False)
+        axes = {(column, ""): grid[0][i] for i, column in enumerate(columns)}
+    else:
+        titles = [t for _, t in FAMILIES] + ["other"]
+        panels = [(t, [v for v in runs if family(v) == t]) for t in titles]
+        panels = [(t, vs) for t, vs in panels if vs]
+        fig, grid = plt.subplots(len(columns), len(panels), figsize=(6.5 * len(panels), 5 * len(columns)),
+                                 squeeze=False, sharex=True, sharey="row")
+        axes = {(column, t): grid[i][j] for i, column in enumerate(columns) for j, (t, _) in enumerate(panels)}
+    styles = series_styles(runs)
     table = []
     for v, seed_rows in runs.items():
         finals = {}
-        for ax, column in zip(axes[0], columns):
+        title = next(t for t, vs in panels if v in vs)
+        for column in columns:
+            ax = axes[(column, title)]
             curves = [curve(rows, column) for rows in seed_rows]
             n = min(len(c[1]) for c in curves)
             steps = curves[0][0][:n]
             smoothed = [smooth(c[1][:n]) for c in curves]
             stats = [mean_std([c[i] for c in smoothed]) for i in range(n)]
-            line, = ax.plot(steps, [m for m, _ in stats], label=f"{v} ({len(curves)} seeds)")
-            ax.fill_between(steps, [m - s for m, s in stats], [m + s for m, s in stats], color=line.get_color(), alpha=0.15)
+            ax.plot(steps, [m for m, _ in stats], label=series_label(v, seed_rows), **styles[v])
+            ax.fill_between(steps, [m - s for m, s in stats], [m + s for m, s in stats], color=styles[v]["color"], alpha=0.15)
             finals[column] = [c[1][n - 1] for c in curves]  # the last evaluation itself, not smoothed
             finals["steps"] = steps[-1]
         table.append((v, finals))
-    for ax, column in zip(axes[0], columns):
-        ax.set_xlabel("environment steps")
-        ax.set_ylabel(("regular return" if column == "regular_return" else "success rate (deterministic policy)")
-                      + " (moving average of 5 evaluations)")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+    for i, column in enumerate(columns):
+        for j, (title, vs) in enumerate(panels):
+            ax = axes[(column, title)]
+            if column == "regular_return":
+                draw_reference(ax, reference)
+            if title:
+                mas = any(curve_alpha(rows) is not None for v in vs for rows in runs[v])
+                ax.set_title(title + (" (at its smallest evaluated alpha)" if mas and title == "MAS" else ""))
+            if i == len(columns) - 1 or len(panels) == 1:
+                ax.set_xlabel("environment steps")
+            if j == 0:
+                ax.set_ylabel(("regular return" if column == "regular_return" else "success rate (deterministic policy)")
+                              + " (moving average of 5 evaluations)")
+            ax.grid(alpha=0.3)
+            if i == 0 or len(panels) == 1:  # in panels, the rows below draw the same series
+                ax.legend(fontsize=8)
     fig.tight_layout()
     out = os.path.join(sweep_dir, "learning_curves.png")
     fig.savefig(out, dpi=120)
@@ -212,12 +306,13 @@ def plot_grid(sweep_dir, name):
     columns = ["regular_return"] + (["success_rate"] if has_success else [])
     fig, axes = plt.subplots(1, len(columns), figsize=(7 * len(columns), 4.5), squeeze=False)
     lines = []
+    styles = series_styles(by_variant)
     for v, seed_rows in by_variant.items():
         alphas = sorted({r["alpha"] for rows in seed_rows for r in rows})
         stats = {c: [mean_std([r[c] for rows in seed_rows for r in rows if r["alpha"] == a]) for a in alphas] for c in columns}
         for ax, c in zip(axes[0], columns):
-            ax.errorbar(alphas, [m for m, _ in stats[c]], yerr=[s for _, s in stats[c]], marker="o", capsize=3,
-                        label=f"{v} ({len(seed_rows)} seeds)")
+            ax.errorbar(alphas, [m for m, _ in stats[c]], yerr=[s for _, s in stats[c]], capsize=3,
+                        label=f"{v} ({len(seed_rows)} seeds)", **{"marker": "o", **styles[v]})
         for k, a in enumerate(alphas):
             m, sd = stats["regular_return"][k]
             cells = [v, f"{a:g}", str(len(seed_rows)), f"{m:.3f}", f"{sd:.3f}"]
@@ -358,14 +453,15 @@ def plot_car(sweep_dir, out_dir):
     print(os.path.join(out_dir, "table2.md"))
 
     fig, axes = plt.subplots(1, 2, figsize=(15, 5))
+    styles = series_styles(order)
     for v in order:
         for ax, column in zip(axes, ["avg_speed", "success_rate"]):
             curves = [curve(rows, column) for _, rows in runs[v]]
             n = min(len(c[1]) for c in curves)
             steps = curves[0][0][:n]
             stats = [mean_std([c[1][i] for c in curves]) for i in range(n)]
-            line, = ax.plot(steps, [m for m, _ in stats], label=f"{v} ({len(curves)} seeds)")
-            ax.fill_between(steps, [m - sd for m, sd in stats], [m + sd for m, sd in stats], color=line.get_color(), alpha=0.12)
+            ax.plot(steps, [m for m, _ in stats], label=f"{v} ({len(curves)} seeds)", **styles[v])
+            ax.fill_between(steps, [m - sd for m, sd in stats], [m + sd for m, sd in stats], color=styles[v]["color"], alpha=0.12)
     axes[0].set_ylabel("average speed on the Town02 test routes (m/s)")
     axes[1].set_ylabel("success rate on the Town02 test routes")
     for ax in axes:
@@ -392,8 +488,8 @@ def plot_car(sweep_dir, out_dir):
             alphas = sorted({r["alpha"] for rows in seed_rows for r in rows})
             for ax, column in zip(axes, ["avg_speed", "success_rate"]):
                 stats = [mean_std([r[column] for rows in seed_rows for r in rows if r["alpha"] == a]) for a in alphas]
-                ax.errorbar(alphas, [m for m, _ in stats], yerr=[sd for _, sd in stats], marker="o", capsize=3,
-                            label=f"{v} ({len(seed_rows)} seeds)")
+                ax.errorbar(alphas, [m for m, _ in stats], yerr=[sd for _, sd in stats], capsize=3,
+                            label=f"{v} ({len(seed_rows)} seeds)", **{"marker": "o", **styles[v]})
             for a in alphas:
                 at = [r for rows in seed_rows for r in rows if r["alpha"] == a]
                 cells = [v, f"{a:g}", str(len(at))] + [fmt_stat([r[c] for r in at]) for c in ["avg_speed", "success_rate", "route_completion", "off_road"]]
@@ -458,13 +554,33 @@ def main():
         return plot_map(sys.argv[2], sys.argv[3])
     if len(sys.argv) == 4 and sys.argv[1] == "visitation":
         return plot_visitation(sys.argv[2], sys.argv[3])
-    if len(sys.argv) != 2:
-        sys.exit("usage: plot.py RUN_OR_SWEEP_DIR | values EVAL_CSV OUT_PNG | grid SWEEP_DIR NAME | visitation TRAJ_CSV OUT_PNG | map DIR NAME | car SWEEP_DIR OUT_DIR | drive MAP_DIR NAME OUT_PNG CSV:LABEL ...")
-    d = sys.argv[1]
+    usage = ("usage: plot.py RUN_DIR | SWEEP_DIR [--reference VALUE[:LABEL]] | values EVAL_CSV OUT_PNG | grid SWEEP_DIR NAME"
+             " | visitation TRAJ_CSV OUT_PNG | map DIR NAME | car SWEEP_DIR OUT_DIR | drive MAP_DIR NAME OUT_PNG CSV:LABEL ...")
+    args = sys.argv[1:]
+    reference = None
+    if len(args) == 3 and args[1] == "--reference":
+        spec = args[2]
+    elif len(args) == 2 and args[1].startswith("--reference="):
+        spec = args[1][len("--reference="):]
+    elif len(args) == 1:
+        spec = None
+    else:
+        sys.exit(usage)
+    if spec is not None:
+        value, _, label = spec.partition(":")
+        try:
+            reference = (float(value), label)
+            if not math.isfinite(reference[0]):
+                raise ValueError
+        except ValueError:
+            sys.exit(f"plot.py: --reference {spec}: VALUE[:LABEL] with a number VALUE, e.g. 3.85:optimum")
+    d = args[0]
     if os.path.exists(os.path.join(d, "metrics.csv")):
+        if reference is not None:
+            sys.exit("plot.py: --reference is for a sweep directory, and " + d + " is a run")
         plot_run(d)
     elif os.path.isdir(d):
-        plot_sweep(d)
+        plot_sweep(d, reference)
     else:
         sys.exit(f"plot.py: {d} is neither a run nor a sweep directory")
 
