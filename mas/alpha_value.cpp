@@ -25,7 +25,7 @@ AlphaValueModel::AlphaValueModel(nn::AlphaConditioning conditioning,
   pair_return_ = arena_.alloc<float>(1, capacity);
   x_ = arena_.alloc<float>(1, ctx_.max_batch());
   alpha_ = arena_.alloc<float>(1, ctx_.max_batch());
-  d_ = arena_.alloc<float>(1, batch);
+  d_ = arena_.alloc<float>(1, ctx_.max_batch());  // backward() takes the context's ld
 }
 
 void AlphaValueModel::add(float alpha, float discounted_return) {

@@ -45,7 +45,7 @@ class AlphaValueModel {
   nn::MlpContext ctx_;
   simd::Arena arena_;
   simd::MatView pair_alpha_, pair_return_;     // (1 x capacity)
-  simd::MatView x_, alpha_, d_;                // (1 x batch)
+  simd::MatView x_, alpha_, d_;                // (1 x ld of ctx_), the first batch columns used
   std::array<uint64_t, 2> counters_ = {0, 0};  // size, head
   std::vector<uint64_t> shape_;
 };
