@@ -222,8 +222,7 @@ int eval(const EvalArgs& a) {
   run.load(trainer);
   if (!a.alphas.empty() && run.config().sac.mode != AlphaMode::kSampled)
     fmt::print(stderr, "mas eval: {} acts at its own alpha ({}); --alpha is ignored\n",
-               run.config().sac.mode == AlphaMode::kLearned ? "SACV1" : "SACV0",
-               trainer.learner().current_alpha());
+               algo_name(run.config().sac.mode).display, trainer.learner().current_alpha());
   std::unique_ptr<io::TextFile> traj;
   if (!a.trajectories.empty()) {
     traj = std::make_unique<io::TextFile>(a.trajectories);

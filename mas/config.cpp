@@ -14,6 +14,7 @@
 #include <limits>
 #include <map>
 #include <regex>
+#include <sstream>
 #include <stdexcept>
 #include <variant>
 
@@ -58,14 +59,21 @@ std::string num(T v) {
   }
 }
 
+// toml++'s name of a node's type ("integer", "string", ...), through its public stream operator.
+std::string type_name(const toml::node& n) {
+  std::ostringstream out;
+  out << n.type();
+  return out.str();
+}
+
 double as_number(const toml::node& n, const std::string& where, bool integer) {
   if (const auto* i = n.as_integer()) return static_cast<double>(i->get());
   if (const auto* f = n.as_floating_point()) {
     if (integer) bad(where, fmt::format("expected an integer, got {}", f->get()));
     return f->get();
   }
-  bad(where, std::string("expected ") + (integer ? "an integer" : "a number") + ", got a " +
-                 std::string(toml::impl::node_type_friendly_names[static_cast<int>(n.type())]));
+  bad(where,
+      std::string("expected ") + (integer ? "an integer" : "a number") + ", got a " + type_name(n));
 }
 
 template <class T, class Access>
@@ -138,8 +146,7 @@ env::ParamValue param_value(const toml::node& n, const env::ParamSpec& p,
   if (const auto* f = n.as_floating_point()) return f->get();
   if (const auto* s = n.as_string()) return s->get();
   if (const auto* b = n.as_boolean()) return b->get();
-  bad(where, fmt::format("expected a {}, got a {}", env::param_type_name(p.type),
-                         toml::impl::node_type_friendly_names[static_cast<int>(n.type())]));
+  bad(where, fmt::format("expected a {}, got a {}", env::param_type_name(p.type), type_name(n)));
 }
 
 std::string format_param(const env::ParamValue& v) {
@@ -170,10 +177,6 @@ Key env_key(const std::string& env_name, const env::ParamSpec& p) {
         const auto it = c.env_params.find(env_name);
         return format_param(it != c.env_params.end() ? it->second.value(p.name) : p.default_value);
       }};
-}
-
-std::string algo_name(AlphaMode m) {
-  return m == AlphaMode::kFixed ? "sacv0" : m == AlphaMode::kLearned ? "sacv1" : "mas";
 }
 
 const std::vector<Key>& keys() {
@@ -212,13 +215,15 @@ const std::vector<Key>& keys() {
       for (const env::ParamSpec& p : e.params)
         k.push_back(env_key(e.name, p));
     k.push_back(string_key(
-        "sac.algo", "sacv0 (fixed alpha), sacv1 (learned alpha) or mas", {"sacv0", "sacv1", "mas"},
-        [](TrainConfig& c, const std::string& v) {
-          c.sac.mode = v == "sacv0"   ? AlphaMode::kFixed
-                       : v == "sacv1" ? AlphaMode::kLearned
-                                      : AlphaMode::kSampled;
-        },
-        [](const TrainConfig& c) { return algo_name(c.sac.mode); }));
+        "sac.algo", "sacv0 (fixed alpha), sacv1 (learned alpha) or mas",
+        [] {
+          std::vector<std::string> keys;
+          for (const AlgoName& a : kAlgoNames)
+            keys.emplace_back(a.key);
+          return keys;
+        }(),
+        [](TrainConfig& c, const std::string& v) { c.sac.mode = algo_from_key(v); },
+        [](const TrainConfig& c) { return std::string(algo_name(c.sac.mode).key); }));
     k.push_back(list_key<std::size_t>(
         "sac.hidden", "hidden layer widths of every network",
         [](TrainConfig& c) -> std::vector<std::size_t>& { return c.sac.hidden; }, 1, 65536, 1));

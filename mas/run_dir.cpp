@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include <algorithm>
+#include <array>
 #include <cctype>
 #include <cmath>
 #include <sstream>
@@ -21,19 +22,46 @@ namespace fs = std::filesystem;
 
 namespace {
 
-// metrics.csv's columns before the environment's episode metrics.
-const std::vector<std::string>& fixed_columns() {
-  static const std::vector<std::string> columns = {
-      "env_steps",       "wall_s",      "alpha_eval",  "regular_return", "stochastic_return",
-      "entropic_value",  "critic_loss", "actor_loss",  "alpha_loss",     "train_alpha",
-      "minibatch_alpha", "entropy",     "q",           "updates",        "env_steps_per_s",
-      "updates_per_s",   "faults",      "success_rate"};
-  return columns;
-}
-
 // A number, or an empty cell for NaN (a rate or mean over no episodes).
 std::string cell(double v, const char* format) {
   return std::isnan(v) ? std::string() : fmt::format(fmt::runtime(format), v);
+}
+std::string g9(double v) {
+  return fmt::format("{:.9g}", v);
+}
+
+// metrics.csv's columns before the environment's episode metrics (EnvSpec::episode_metrics,
+// which follow in the spec's order): the header's name and the cell of a row.
+struct MetricsColumn {
+  const char* name;
+  std::string (*cell)(const EvalRow&);
+};
+constexpr std::array<MetricsColumn, 18> kColumns = {{
+    {"env_steps", [](const EvalRow& r) { return fmt::format("{}", r.env_steps); }},
+    {"wall_s", [](const EvalRow& r) { return fmt::format("{:.3f}", r.wall_s); }},
+    {"alpha_eval", [](const EvalRow& r) { return fmt::format("{}", r.alpha_eval); }},
+    {"regular_return", [](const EvalRow& r) { return g9(r.regular_return); }},
+    {"stochastic_return", [](const EvalRow& r) { return g9(r.stochastic_return); }},
+    {"entropic_value", [](const EvalRow& r) { return g9(r.entropic_value); }},
+    {"critic_loss", [](const EvalRow& r) { return g9(r.train.critic_loss); }},
+    {"actor_loss", [](const EvalRow& r) { return g9(r.train.actor_loss); }},
+    {"alpha_loss", [](const EvalRow& r) { return g9(r.train.alpha_loss); }},
+    {"train_alpha", [](const EvalRow& r) { return g9(r.train_alpha); }},
+    {"minibatch_alpha", [](const EvalRow& r) { return g9(r.train.alpha); }},
+    {"entropy", [](const EvalRow& r) { return g9(r.train.entropy); }},
+    {"q", [](const EvalRow& r) { return g9(r.train.q); }},
+    {"updates", [](const EvalRow& r) { return fmt::format("{}", r.updates); }},
+    {"env_steps_per_s", [](const EvalRow& r) { return fmt::format("{:.1f}", r.env_steps_per_s); }},
+    {"updates_per_s", [](const EvalRow& r) { return fmt::format("{:.1f}", r.updates_per_s); }},
+    {"faults", [](const EvalRow& r) { return fmt::format("{}", r.faults); }},
+    {"success_rate", [](const EvalRow& r) { return cell(r.success_rate, "{:.6g}"); }},
+}};
+
+std::vector<std::string> fixed_columns() {
+  std::vector<std::string> names;
+  for (const MetricsColumn& c : kColumns)
+    names.emplace_back(c.name);
+  return names;
 }
 
 // The episode metrics named by metrics.csv's header (none if the file is missing or empty).
@@ -48,7 +76,7 @@ std::vector<std::string> header_metrics(const fs::path& metrics) {
     columns.push_back(line.substr(begin, end - begin));
     begin = end + 1;
   }
-  const std::vector<std::string>& fixed = fixed_columns();
+  const std::vector<std::string> fixed = fixed_columns();
   if (columns.size() < fixed.size() || !std::equal(fixed.begin(), fixed.end(), columns.begin()))
     throw std::runtime_error(
         fmt::format("{}'s header is not a metrics header: {}", metrics.string(), line));
@@ -149,13 +177,8 @@ void RunDirectory::append_metrics(const std::vector<EvalRow>& rows) {
                       fmt::join(episode_metrics_, ", "), r.env_metrics.size()));
   std::string lines;
   for (const EvalRow& r : rows) {
-    lines += fmt::format(
-        "{},{:.3f},{},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{:.9g},{},{:."
-        "1f},{:.1f},{},{}",
-        r.env_steps, r.wall_s, r.alpha_eval, r.regular_return, r.stochastic_return,
-        r.entropic_value, r.train.critic_loss, r.train.actor_loss, r.train.alpha_loss,
-        r.train_alpha, r.train.alpha, r.train.entropy, r.train.q, r.updates, r.env_steps_per_s,
-        r.updates_per_s, r.faults, cell(r.success_rate, "{:.6g}"));
+    for (std::size_t c = 0; c < kColumns.size(); ++c)
+      lines += (c ? "," : "") + kColumns[c].cell(r);
     for (double m : r.env_metrics)
       lines += "," + cell(m, "{:.9g}");
     lines += '\n';
@@ -167,9 +190,7 @@ void RunDirectory::append_metrics(const std::vector<EvalRow>& rows) {
 void RunDirectory::write_summary(const Trainer& trainer, const std::vector<EvalRow>& last) const {
   require_owner("write_summary");
   nlohmann::json j;
-  j["algo"] = config_.sac.mode == AlphaMode::kSampled   ? "mas"
-              : config_.sac.mode == AlphaMode::kLearned ? "sacv1"
-                                                        : "sacv0";
+  j["algo"] = algo_name(config_.sac.mode).key;
   j["alpha_dist"] = format_alpha_dist(config_.sac.alpha);
   j["env"] = config_.env;
   j["seed"] = config_.seed;

@@ -48,6 +48,19 @@ void copy_rows(simd::ConstMatView src, simd::MatView dst, std::size_t dst_row, s
 
 }  // namespace
 
+const AlgoName& algo_name(AlphaMode mode) {
+  for (const AlgoName& a : kAlgoNames)
+    if (a.mode == mode) return a;
+  throw std::logic_error("algo_name: an AlphaMode without a name");
+}
+
+AlphaMode algo_from_key(std::string_view key) {
+  for (const AlgoName& a : kAlgoNames)
+    if (key == a.key) return a.mode;
+  throw std::invalid_argument(
+      fmt::format("unknown algorithm '{}' (known: sacv0, sacv1, mas)", key));
+}
+
 void SacConfig::validate() const {
   auto bad = [](const std::string& what) { throw std::invalid_argument("sac: " + what); };
   if (obs_dim == 0 || act_dim == 0)

@@ -24,15 +24,32 @@
 #include "nn/mlp.hpp"
 #include "nn/serialize.hpp"
 
+#include <array>
 #include <cstddef>
 #include <cstdint>
 #include <memory>
 #include <span>
+#include <string_view>
 #include <vector>
 
 namespace mas {
 
 enum class AlphaMode { kFixed, kLearned, kSampled };
+
+// Every algorithm's name: in configs (sac.algo) and summaries, and for people.
+struct AlgoName {
+  AlphaMode mode;
+  const char* key;      // "sacv0", "sacv1", "mas"
+  const char* display;  // "SACV0", "SACV1", "MAS"
+};
+inline constexpr std::array<AlgoName, 3> kAlgoNames = {{
+    {AlphaMode::kFixed, "sacv0", "SACV0"},
+    {AlphaMode::kLearned, "sacv1", "SACV1"},
+    {AlphaMode::kSampled, "mas", "MAS"},
+}};
+const AlgoName& algo_name(AlphaMode mode);
+// Throws std::invalid_argument naming the key and the known ones.
+AlphaMode algo_from_key(std::string_view key);
 
 struct SacConfig {
   std::size_t obs_dim = 0;
