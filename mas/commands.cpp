@@ -1,6 +1,5 @@
 #include "mas/commands.hpp"
 
-#include "batch_env/toyhop.hpp"
 #include "io/files.hpp"
 #include "io/text_file.hpp"
 #include "mas/config.hpp"
@@ -8,17 +7,14 @@
 #include "mas/run_dir.hpp"
 #include "mas/stop_signal.hpp"
 #include "mas/trainer.hpp"
-#include "simd/random.hpp"
 
 #include <fmt/core.h>
 #include <fmt/ranges.h>
 #include <spawn.h>
 #include <sys/wait.h>
-#include <tbb/task_arena.h>
 #include <unistd.h>
 
 #include <algorithm>
-#include <atomic>
 #include <cerrno>
 #include <chrono>
 #include <cmath>
@@ -26,10 +22,7 @@
 #include <cstdlib>
 #include <cstring>
 #include <memory>
-#include <mutex>
-#include <numbers>
 #include <stdexcept>
-#include <thread>
 
 extern char** environ;
 
@@ -85,13 +78,20 @@ void print_eval(const std::vector<EvalRow>& rows) {
         r.train_alpha, r.env_steps_per_s, r.updates_per_s);
 }
 
-std::string signal_name(int signal_number) {
-  return signal_number == SIGINT    ? "SIGINT"
-         : signal_number == SIGTERM ? "SIGTERM"
-                                    : fmt::format("signal {}", signal_number);
+// Whether dir, or a folder at most two levels below it, holds a metrics.csv: a run a plot
+// can draw.
+bool holds_a_run(const fs::path& dir) {
+  std::error_code ec;
+  for (auto it = fs::recursive_directory_iterator(dir, ec);
+       it != fs::recursive_directory_iterator(); it.increment(ec)) {
+    if (ec) break;
+    if (it.depth() >= 2) it.disable_recursion_pending();
+    if (it->path().filename() == "metrics.csv") return true;
+  }
+  return false;
 }
 
-enum class TrainEnd { kTrained, kAlreadyComplete, kStopped };
+}  // namespace
 
 TrainEnd train_run(const TrainArgs& a, Verbosity verbosity) {
   const bool resuming = !a.resume.empty();
@@ -168,21 +168,6 @@ TrainEnd train_run(const TrainArgs& a, Verbosity verbosity) {
   if (tty && !quiet) print_eval(last);
   return TrainEnd::kTrained;
 }
-
-// Whether dir, or a folder at most two levels below it, holds a metrics.csv: a run a plot
-// can draw.
-bool holds_a_run(const fs::path& dir) {
-  std::error_code ec;
-  for (auto it = fs::recursive_directory_iterator(dir, ec);
-       it != fs::recursive_directory_iterator(); it.increment(ec)) {
-    if (ec) break;
-    if (it.depth() >= 2) it.disable_recursion_pending();
-    if (it->path().filename() == "metrics.csv") return true;
-  }
-  return false;
-}
-
-}  // namespace
 
 int train(const TrainArgs& args, Verbosity verbosity) {
   return train_run(args, verbosity) == TrainEnd::kStopped ? 128 + stop_requested() : 0;
@@ -280,114 +265,6 @@ int eval(const EvalArgs& a) {
 
 // With jobs > 1, that many runs train at once, each on its own thread in a TBB arena of
 // threads / jobs workers (results do not depend on it).
-int sweep(const SweepArgs& a) {
-  if (!fs::is_directory(a.config_dir))
-    throw std::invalid_argument("sweep --config takes a folder of variant configs, got " +
-                                a.config_dir.string());
-  if (a.seeds < 1 || a.jobs < 1)
-    throw std::invalid_argument(
-        fmt::format("sweep: --seeds ({}) and --jobs ({}) must be >= 1", a.seeds, a.jobs));
-  std::vector<std::string> variants = a.variants;
-  if (variants.empty()) {
-    for (const auto& e : fs::directory_iterator(a.config_dir))
-      if (e.path().extension() == ".toml") variants.push_back(e.path().stem().string());
-    std::sort(variants.begin(), variants.end());
-    if (variants.empty())
-      throw std::invalid_argument("sweep: " + a.config_dir.string() + " holds no .toml configs");
-  }
-  struct Run {
-    std::string variant;
-    int seed;
-    fs::path dir;
-    std::vector<std::string> sets;
-  };
-  std::vector<Run> runs;
-  for (const std::string& v : variants) {
-    const fs::path file = a.config_dir / (v + ".toml");
-    if (!fs::exists(file)) throw std::invalid_argument("sweep: no variant config " + file.string());
-    for (int seed = 1; seed <= a.seeds; ++seed) {
-      std::vector<std::string> sets = a.sets;
-      sets.push_back(fmt::format("run.seed={}", seed));
-      runs.push_back({v, seed, a.out / v / fmt::format("seed{}", seed), sets});
-    }
-  }
-  fs::create_directories(a.out);
-  const io::DirLock lock(a.out, io::command_line());
-  // Everything is checked before the first run starts: every config, and that every run
-  // already there was trained with what the configs and --set give now.
-  for (const Run& r : runs) {
-    const TrainConfig wanted = load_config(a.config_dir / (r.variant + ".toml"), r.sets);
-    const fs::path existing = r.dir / "config.toml";
-    if (!fs::exists(existing)) continue;
-    const TrainConfig had = parse_config(io::read_file(existing), {}, existing.string());
-    const std::vector<std::string> diff = config_differences(had, wanted);
-    if (!diff.empty())
-      throw std::invalid_argument(fmt::format(
-          "sweep: {} was trained with another config ({}); rerun with the settings it had, or "
-          "choose another --out",
-          r.dir.string(), fmt::join(diff, "; ")));
-  }
-  const auto start = std::chrono::steady_clock::now();
-  std::atomic<std::size_t> next{0};
-  std::mutex print;
-  std::exception_ptr failure;
-  bool stopped = false;
-  auto train_one = [&](const Run& r, std::size_t k) {
-    {
-      std::lock_guard guard(print);
-      fmt::print("[{}/{}] {} seed {}\n", k + 1, runs.size(), r.variant, r.seed);
-    }
-    TrainArgs args;
-    if (fs::exists(r.dir / "config.toml")) {
-      args.resume = r.dir;
-    } else {
-      args.config_file = a.config_dir / (r.variant + ".toml");
-      args.sets = r.sets;
-      args.out = r.dir;
-    }
-    const TrainEnd end = train_run(args, Verbosity::kQuiet);
-    std::lock_guard guard(print);
-    const double elapsed =
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    if (end == TrainEnd::kStopped) {
-      stopped = true;
-      fmt::print("  {} seed {} stopped; checkpoint written\n", r.variant, r.seed);
-    } else {
-      fmt::print("  {} seed {} {}; sweep: {:.0f} s elapsed\n", r.variant, r.seed,
-                 end == TrainEnd::kAlreadyComplete ? "already complete" : "done", elapsed);
-    }
-  };
-  const std::size_t cores =
-      a.threads > 0 ? a.threads : std::max(1u, std::thread::hardware_concurrency());
-  const int per_job =
-      static_cast<int>(std::max<std::size_t>(1, cores / static_cast<std::size_t>(a.jobs)));
-  auto worker = [&] {
-    tbb::task_arena arena(per_job);
-    for (std::size_t k = next++; k < runs.size() && stop_requested() == 0; k = next++) {
-      try {
-        arena.execute([&] { train_one(runs[k], k); });
-      } catch (...) {
-        std::lock_guard guard(print);
-        if (!failure) failure = std::current_exception();
-        next = runs.size();  // hand out no more runs; the others finish theirs
-      }
-    }
-  };
-  std::vector<std::thread> workers;
-  for (int j = 1; j < a.jobs; ++j)
-    workers.emplace_back(worker);
-  worker();
-  for (std::thread& t : workers)
-    t.join();
-  if (failure) std::rethrow_exception(failure);
-  if (stopped || stop_requested() != 0) {
-    fmt::print(stderr, "sweep stopped by {}; rerun the same command to continue\n",
-               signal_name(stop_requested()));
-    return 128 + stop_requested();
-  }
-  return 0;
-}
-
 int run_program(const std::string& program, const std::vector<std::string>& args) {
   std::vector<std::string> words = {program};
   words.insert(words.end(), args.begin(), args.end());
@@ -396,7 +273,7 @@ int run_program(const std::string& program, const std::vector<std::string>& args
     argv.push_back(w.data());
   argv.push_back(nullptr);
   pid_t pid = 0;
-  const int rc = ::posix_spawn(&pid, program.c_str(), nullptr, nullptr, argv.data(), environ);
+  const int rc = ::posix_spawnp(&pid, program.c_str(), nullptr, nullptr, argv.data(), environ);
   if (rc != 0)
     throw std::runtime_error(fmt::format("cannot run {}: {}", program, std::strerror(rc)));
   int status = 0;
@@ -425,63 +302,15 @@ int plot(const fs::path& dir) {
   if (!holds_a_run(dir))
     throw std::invalid_argument(fmt::format(
         "plot: {} holds no run (no metrics.csv in it or two levels below)", dir.string()));
-  return run_program("/usr/bin/python3", {find_plot_script().string(), dir.string()}) == 0 ? 0 : 1;
+  return run_program("python3", {find_plot_script().string(), dir.string()}) == 0 ? 0 : 1;
 }
 
 int draw_map(const std::string& map, const fs::path& out) {
   const fs::path png = export_map(map, out);
-  return run_program("/usr/bin/python3",
+  return run_program("python3",
                      {find_plot_script().string(), "map", out.string(), png.stem().string()}) == 0
              ? 0
              : 1;
-}
-
-// Every agent hops at full length with its heading perturbed by N(0, heading_noise^2)
-// radians: a scripted stand-in for a stochastic policy.
-int demo(const DemoArgs& opt) {
-  if (!(opt.heading_noise >= 0.0f && opt.heading_noise <= 10.0f))
-    throw std::invalid_argument(
-        fmt::format("demo: --heading-noise must be in [0, 10] rad, got {}", opt.heading_noise));
-  env::ToyHopConfig config;
-  config.num_agents = opt.agents;
-  env::ToyHop toyhop(config);
-  env::StepOutput out(toyhop.spec(), opt.agents);
-  simd::Arena arena;
-  simd::MatView actions = arena.alloc<float>(2, opt.agents);
-  std::fill(actions.row(1), actions.row(1) + actions.ld, 1.0f);
-
-  const std::size_t steps = opt.episodes * config.episode_steps;
-  double step_seconds = 0.0, return_sum = 0.0;
-  std::size_t episodes_done = 0;
-  const simd::Rng rng{opt.seed};
-  toyhop.reset(opt.seed, out);
-  for (std::size_t t = 0; t < steps; ++t) {
-    simd::MatView heading{actions.row(0), 1, opt.agents, actions.ld};
-    simd::fill_normal(rng, {1, static_cast<uint32_t>(t)}, heading);
-    const float to_action = opt.heading_noise / std::numbers::pi_v<float>;
-    for (std::size_t i = 0; i < opt.agents; ++i)
-      heading(0, i) *= to_action;
-
-    const auto start = std::chrono::steady_clock::now();
-    toyhop.step(actions, out);
-    step_seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-
-    for (std::size_t i = 0; i < opt.agents; ++i)
-      if (out.truncated(0, i) != 0.0f || out.terminated(0, i) != 0.0f) {
-        return_sum += out.episode_return(0, i);
-        ++episodes_done;
-      }
-  }
-  const double agent_steps = static_cast<double>(steps) * static_cast<double>(opt.agents);
-  fmt::print("ToyHop demo: {} agents x {} steps ({} episodes of {} steps), seed {}\n", opt.agents,
-             steps, episodes_done, config.episode_steps, opt.seed);
-  fmt::print("policy: full hops, heading noise N(0, {:.3f}^2) rad\n", opt.heading_noise);
-  fmt::print("throughput: {:.1f}M agent-steps/s (env.step only, {:.3f} s)\n",
-             agent_steps / step_seconds / 1e6, step_seconds);
-  fmt::print("mean return: {:.4f} (optimal {:.4f}); faults: {}\n",
-             return_sum / static_cast<double>(episodes_done), config.optimal_return(),
-             toyhop.fault_count());
-  return 0;
 }
 
 }  // namespace mas

@@ -2,9 +2,8 @@
 // The work behind the `mas` command line (mas/main.cpp parses the options and calls these):
 //   train   a new run (--config, --set, --out) or a stopped one continued (--resume)
 //   eval    a run's checkpoint at chosen alphas, read-only
-//   sweep   variants x seeds, each a run directory, two or more at a time
+//   (sweep  variants x seeds: mas/sweep.hpp; demo: mas/demo.hpp)
 //   plot    scripts/plot.py on a run or sweep folder
-//   demo    a ToyHop batch under a scripted policy
 //
 // Bad input throws std::invalid_argument, failed I/O std::runtime_error, each naming the
 // value or file at fault, and neither leaves a run half-changed. While a StopSignals object
@@ -12,7 +11,6 @@
 // and return 128 + the signal.
 
 #include <cstddef>
-#include <cstdint>
 #include <filesystem>
 #include <string>
 #include <vector>
@@ -30,6 +28,9 @@ struct TrainArgs {
 // 0 when the run is complete (also when it already was: then nothing is written), 128 + the
 // signal when stopped by one.
 int train(const TrainArgs& args, Verbosity verbosity = Verbosity::kNormal);
+// The same, telling how it ended (mas/sweep.cpp schedules runs with it).
+enum class TrainEnd { kTrained, kAlreadyComplete, kStopped };
+TrainEnd train_run(const TrainArgs& args, Verbosity verbosity);
 
 struct EvalArgs {
   std::filesystem::path run;
@@ -39,36 +40,16 @@ struct EvalArgs {
 };
 int eval(const EvalArgs& args);
 
-struct SweepArgs {
-  std::filesystem::path config_dir;   // <variant>.toml files
-  std::vector<std::string> variants;  // none: every .toml of config_dir
-  int seeds = 1;
-  std::vector<std::string> sets;
-  std::filesystem::path out;
-  int jobs = 1;
-  std::size_t threads = 0;  // split between the jobs (0: every core)
-};
-// Finished runs are kept, stopped ones resumed. Refuses, before any run starts, a run folder
-// whose config.toml differs from what the configs and sets give now, naming the keys.
-int sweep(const SweepArgs& args);
-
+// scripts/plot.py on a run or sweep folder, with PATH's python3 (it needs matplotlib).
 int plot(const std::filesystem::path& dir);
 int draw_map(const std::string& map, const std::filesystem::path& out);
-
-struct DemoArgs {
-  std::size_t agents = 4096;
-  std::size_t episodes = 200;
-  float heading_noise = 0.15f;
-  uint64_t seed = 1;
-};
-int demo(const DemoArgs& args);
 
 // "0,0.1,1" -> {0, 0.1, 1}. Throws std::invalid_argument naming an empty item, a word that
 // is not a number, or one that is negative or not finite.
 std::vector<float> parse_alpha_list(const std::string& text);
 
-// Runs program with args (no shell: nothing in them is interpreted) and waits; returns its
-// exit status, or 128 + the signal that ended it.
+// Runs program (a path, or a name looked up in PATH) with args (no shell: nothing in them is
+// interpreted) and waits; returns its exit status, or 128 + the signal that ended it.
 int run_program(const std::string& program, const std::vector<std::string>& args);
 
 // scripts/plot.py: in a folder above the executable, else in the source tree the binary was

@@ -13,9 +13,11 @@
 
 #include "mas/commands.hpp"
 #include "mas/config.hpp"
+#include "mas/demo.hpp"
 #include "mas/drive.hpp"
 #include "mas/map_commands.hpp"
 #include "mas/stop_signal.hpp"
+#include "mas/sweep.hpp"
 
 #include <fmt/core.h>
 #include <fmt/ranges.h>

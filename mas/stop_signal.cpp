@@ -1,5 +1,6 @@
 #include "mas/stop_signal.hpp"
 
+#include <fmt/core.h>
 #include <unistd.h>
 
 #include <atomic>
@@ -50,6 +51,12 @@ void request_stop(int signal_number) {
 }
 void clear_stop_request() {
   requested.store(0);
+}
+
+std::string signal_name(int signal_number) {
+  return signal_number == SIGINT    ? "SIGINT"
+         : signal_number == SIGTERM ? "SIGTERM"
+                                    : fmt::format("signal {}", signal_number);
 }
 
 }  // namespace mas

@@ -7,6 +7,8 @@
 // The request is the one process-wide state of the tool: a signal handler can reach nothing
 // else.
 
+#include <string>
+
 namespace mas {
 
 class StopSignals {
@@ -22,5 +24,8 @@ int stop_requested();
 // What the first signal does, for tests and for a sweep that stops its other runs.
 void request_stop(int signal_number);
 void clear_stop_request();
+
+// "SIGINT", "SIGTERM" or "signal N", for messages.
+std::string signal_name(int signal_number);
 
 }  // namespace mas

@@ -112,6 +112,36 @@ void Trainer::init() {
   }
 }
 
+void TrainerProgress::add(const UpdateStats& s) {
+  sums_[kCritic] += s.critic_loss;
+  sums_[kActor] += s.actor_loss;
+  sums_[kAlphaLoss] += s.alpha_loss;
+  sums_[kAlpha] += s.alpha;
+  sums_[kEntropy] += s.entropy;
+  sums_[kQ] += s.q;
+  sums_[kCount] += 1;
+}
+
+UpdateStats TrainerProgress::interval_mean() const {
+  const double count = std::max(1.0, sums_[kCount]);
+  return {sums_[kCritic] / count, sums_[kActor] / count,   sums_[kAlphaLoss] / count,
+          sums_[kAlpha] / count,  sums_[kEntropy] / count, sums_[kQ] / count};
+}
+
+void TrainerProgress::clear_interval() {
+  for (int k = kCritic; k <= kCount; ++k)
+    sums_[k] = 0;
+}
+
+void TrainerProgress::append_records(std::vector<nn::Record>& records) {
+  records.push_back({"trainer.counters", std::span<uint64_t>(counters_)});
+  records.push_back({"trainer.sums", std::span<double>(sums_)});
+}
+
+bool Trainer::evaluation_due() const {
+  return env_steps() / config_.eval_every > (env_steps() - config_.num_agents) / config_.eval_every;
+}
+
 // Proj: V(alpha) refitted on the pairs so far, and P reshaped by |dV/dalpha| on the grid.
 void Trainer::refresh_projection() {
   const uint64_t refresh = updates() / config_.proj_refresh_every;
@@ -130,7 +160,7 @@ std::vector<float> Trainer::eval_alphas() const {
 void Trainer::collect_step() {
   const std::size_t n = config_.num_agents;
   const simd::Rng rng{config_.seed};
-  const auto step = static_cast<uint32_t>(counters_[2]);
+  const auto step = static_cast<uint32_t>(progress_.batch_steps());
   copy_view(out_->obs, obs_);
   if (env_steps() < config_.warmup_steps) {
     simd::fill_uniform(rng, {purpose(Purpose::kWarmupAction), step}, actions_);
@@ -147,8 +177,8 @@ void Trainer::collect_step() {
   env_->step(actions_, *out_);
   buffer_->add(obs_, actions_, out_->reward, out_->final_obs, out_->terminated, n,
                out_->faulted.data);
-  counters_[0] += n;
-  counters_[2] += 1;
+  progress_.env_steps() += n;
+  progress_.batch_steps() += 1;
   if (projection()) {
     // Each finished episode is one (alpha, discounted return) pair; the agent then draws the
     // alpha of its next episode.
@@ -166,19 +196,12 @@ void Trainer::collect_step() {
     }
   }
   if (env_steps() < config_.warmup_steps || buffer_->size() < config_.sac.batch) return;
-  sums_[kCredit] += config_.replay_ratio * static_cast<double>(n);
-  while (sums_[kCredit] >= 1.0) {
-    const UpdateStats s = learner_->update(*buffer_, static_cast<uint32_t>(counters_[1]));
-    sums_[kCritic] += s.critic_loss;
-    sums_[kActor] += s.actor_loss;
-    sums_[kAlphaLoss] += s.alpha_loss;
-    sums_[kAlpha] += s.alpha;
-    sums_[kEntropy] += s.entropy;
-    sums_[kQ] += s.q;
-    sums_[kCount] += 1;
-    sums_[kCredit] -= 1.0;
-    counters_[1] += 1;
-    if (projection() && counters_[1] % config_.proj_refresh_every == 0 && value_->size() > 0)
+  progress_.credit() += config_.replay_ratio * static_cast<double>(n);
+  while (progress_.credit() >= 1.0) {
+    progress_.add(learner_->update(*buffer_, static_cast<uint32_t>(progress_.updates())));
+    progress_.credit() -= 1.0;
+    progress_.updates() += 1;
+    if (projection() && updates() % config_.proj_refresh_every == 0 && value_->size() > 0)
       refresh_projection();
   }
 }
@@ -187,39 +210,35 @@ Trainer::RunEnd Trainer::run(const Callbacks& callbacks) {
   using Clock = std::chrono::steady_clock;
   auto start = Clock::now();
   uint64_t steps_at_eval = env_steps(), updates_at_eval = updates();
-  double wall_at_eval = sums_[kWall];
+  double wall_at_eval = progress_.wall_s();
   auto wall = [&] {
-    return sums_[kWall] + std::chrono::duration<double>(Clock::now() - start).count();
+    return progress_.wall_s() + std::chrono::duration<double>(Clock::now() - start).count();
   };
   while (!done()) {
     collect_step();
     if (callbacks.on_progress) callbacks.on_progress(env_steps(), config_.total_steps);
-    const bool eval_due =
-        env_steps() / config_.eval_every > (env_steps() - config_.num_agents) / config_.eval_every;
-    if (!eval_due && !done()) {
+    if (!evaluation_due() && !done()) {
       if (callbacks.should_stop && callbacks.should_stop()) {
-        sums_[kWall] = wall();
+        progress_.wall_s() = wall();
         return RunEnd::kStopped;
       }
       continue;
     }
     const double train_s = wall() - wall_at_eval;
     std::vector<EvalRow> rows = evaluate();
-    const double count = std::max(1.0, sums_[kCount]);
+    const UpdateStats interval = progress_.interval_mean();
     for (EvalRow& row : rows) {
       row.wall_s = wall();
-      row.train = {sums_[kCritic] / count, sums_[kActor] / count,   sums_[kAlphaLoss] / count,
-                   sums_[kAlpha] / count,  sums_[kEntropy] / count, sums_[kQ] / count};
+      row.train = interval;
       row.env_steps_per_s = double(env_steps() - steps_at_eval) / std::max(1e-9, train_s);
       row.updates_per_s = double(updates() - updates_at_eval) / std::max(1e-9, train_s);
     }
-    for (int k = kCritic; k <= kCount; ++k)
-      sums_[k] = 0;
-    counters_[3] += 1;
-    sums_[kWall] = wall();
+    progress_.clear_interval();
+    progress_.evaluations() += 1;
+    progress_.wall_s() = wall();
     steps_at_eval = env_steps();
     updates_at_eval = updates();
-    wall_at_eval = sums_[kWall];
+    wall_at_eval = progress_.wall_s();
     if (callbacks.on_eval) callbacks.on_eval(rows);
     start = Clock::now();  // writing metrics and the checkpoint does not count as training
     if (!done() && callbacks.should_stop && callbacks.should_stop()) return RunEnd::kStopped;
@@ -248,8 +267,8 @@ std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas,
     row.updates = updates();
     std::fill(eval_alpha_.data, eval_alpha_.data + eval_alpha_.ld, alpha);
     for (bool deterministic : {true, false}) {
-      const simd::Rng rng{config_.seed ^ (0xE7A1ull << 32) ^ counters_[3]};
-      eval_env_->reset(config_.seed + counters_[3], *eval_out_);
+      const simd::Rng rng{config_.seed ^ (0xE7A1ull << 32) ^ progress_.evaluations()};
+      eval_env_->reset(config_.seed + progress_.evaluations(), *eval_out_);
       std::vector<char> finished(n, 0);
       std::vector<double> entropic(n, 0.0);
       double returns = 0, successes = 0, discount = 1;
@@ -302,13 +321,13 @@ std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas,
 void Trainer::checkpoint_loaded() {
   // What a loaded file decides loops and indices with is checked before it is used.
   // Between two steps the credit of updates owed is in [0, 1).
-  if (!(sums_[kCredit] >= 0.0 && sums_[kCredit] < 1.0))
+  if (!(progress_.credit() >= 0.0 && progress_.credit() < 1.0))
     throw std::runtime_error(fmt::format(
-        "checkpoint: the trainer's update credit {} is outside [0, 1)", sums_[kCredit]));
-  if (counters_[0] != counters_[2] * config_.num_agents)
+        "checkpoint: the trainer's update credit {} is outside [0, 1)", progress_.credit()));
+  if (env_steps() != progress_.batch_steps() * config_.num_agents)
     throw std::runtime_error(
-        fmt::format("checkpoint: {} transitions do not make {} steps of {} agents", counters_[0],
-                    counters_[2], config_.num_agents));
+        fmt::format("checkpoint: {} transitions do not make {} steps of {} agents", env_steps(),
+                    progress_.batch_steps(), config_.num_agents));
   buffer_->check_loaded();
   if (value_) value_->check_loaded();
   env_->state_loaded();
@@ -338,8 +357,7 @@ std::vector<nn::Record> Trainer::checkpoint_records() {
     records.push_back({"proj.agent_return", whole(agent_return_)});
     records.push_back({"proj.agent_discount", whole(agent_discount_)});
   }
-  records.push_back({"trainer.counters", std::span<uint64_t>(counters_)});
-  records.push_back({"trainer.sums", std::span<double>(sums_)});
+  progress_.append_records(records);
   return records;
 }
 

@@ -84,6 +84,42 @@ struct EvalRow {
   uint64_t faults = 0;
 };
 
+// The trainer's progress, which the checkpoint holds as two records: "trainer.counters" and
+// "trainer.sums", each one array (one span), read and written through the names below.
+class TrainerProgress {
+ public:
+  // Counted since the run began: transitions collected, gradient updates taken, steps of the
+  // whole batch, evaluations made.
+  uint64_t& env_steps() { return counters_[0]; }
+  uint64_t& updates() { return counters_[1]; }
+  uint64_t& batch_steps() { return counters_[2]; }
+  uint64_t& evaluations() { return counters_[3]; }
+  uint64_t env_steps() const { return counters_[0]; }
+  uint64_t updates() const { return counters_[1]; }
+  uint64_t batch_steps() const { return counters_[2]; }
+  uint64_t evaluations() const { return counters_[3]; }
+
+  // The updates since the last evaluation: add() each, interval_mean() their mean (zero with
+  // none), clear_interval() after an evaluation.
+  void add(const UpdateStats& s);
+  UpdateStats interval_mean() const;
+  void clear_interval();
+
+  // Carried across evaluations: the updates owed to the transitions collected (in [0, 1)
+  // between two steps) and the training time of this run's earlier processes.
+  double& credit() { return sums_[kCredit]; }
+  double& wall_s() { return sums_[kWall]; }
+  double credit() const { return sums_[kCredit]; }
+
+  void append_records(std::vector<nn::Record>& records);
+
+ private:
+  // UpdateStats' fields in its order, then the update count, the credit and the wall time.
+  enum Sum { kCritic, kActor, kAlphaLoss, kAlpha, kEntropy, kQ, kCount, kCredit, kWall, kSums };
+  std::array<uint64_t, 4> counters_ = {};
+  std::array<double, kSums> sums_ = {};
+};
+
 class Trainer {
  public:
   explicit Trainer(TrainConfig config);
@@ -95,8 +131,8 @@ class Trainer {
   const TrainConfig& config() const { return config_; }
   // The evaluation environment's spec (its episode_metrics are EvalRow::env_metrics).
   const env::EnvSpec& env_spec() const { return eval_env_->spec(); }
-  uint64_t env_steps() const { return counters_[0]; }
-  uint64_t updates() const { return counters_[1]; }
+  uint64_t env_steps() const { return progress_.env_steps(); }
+  uint64_t updates() const { return progress_.updates(); }
   bool done() const { return env_steps() >= config_.total_steps; }
 
   struct Callbacks {
@@ -138,6 +174,9 @@ class Trainer {
            config_.sac.alpha.kind == AlphaKind::kProjection;
   }
   std::vector<float> eval_alphas() const;
+  // After a step: whether it crossed a multiple of eval_every transitions (evaluations come
+  // every eval_every transitions, and once more at the end).
+  bool evaluation_due() const;
 
   TrainConfig config_;
   std::unique_ptr<env::BatchEnv> env_, eval_env_;
@@ -148,11 +187,7 @@ class Trainer {
   simd::MatView obs_, actions_, agent_alpha_, eval_actions_, eval_alpha_;
   std::unique_ptr<AlphaValueModel> value_;                    // Proj only
   simd::MatView agent_return_, agent_discount_, next_alpha_;  // Proj only, (1 x ld)
-  // env steps, updates, batched steps, evaluations
-  std::array<uint64_t, 4> counters_ = {0, 0, 0, 0};
-  // Running sums since the last evaluation, and what carries across evaluations.
-  enum Sum { kCritic, kActor, kAlphaLoss, kAlpha, kEntropy, kQ, kCount, kCredit, kWall, kSums };
-  std::array<double, kSums> sums_ = {};
+  TrainerProgress progress_;
 };
 
 }  // namespace mas

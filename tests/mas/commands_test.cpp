@@ -5,11 +5,14 @@
 
 #include "io/files.hpp"
 #include "mas/config.hpp"
+#include "mas/demo.hpp"
 #include "mas/run_dir.hpp"
 #include "mas/stop_signal.hpp"
+#include "mas/sweep.hpp"
 #include "tests/support/files.hpp"
 
 #include <doctest/doctest.h>
+#include <fmt/core.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -339,4 +342,74 @@ TEST_CASE("demo refuses a heading noise that is not a number in range") {
   d.episodes = 1;
   d.heading_noise = std::nanf("");
   CHECK_THROWS_WITH_AS(demo(d), doctest::Contains("--heading-noise"), std::invalid_argument);
+}
+
+TEST_CASE("a sweep plans variants x seeds, each in out/<variant>/seed<N> with run.seed set") {
+  Workspace ws("mas_cmd_sweep_plan");
+  io::write_file_atomic(ws.config.parent_path() / "other.toml", kTinyRun);
+  SweepArgs s;
+  s.config_dir = ws.config.parent_path();
+  s.seeds = 2;
+  s.sets = {"run.total_steps=400"};
+  s.out = ws.dir.path / "sweep";
+  const std::vector<SweepRun> plan = plan_sweep(s);
+  REQUIRE(plan.size() == 4);
+  CHECK(plan[0].variant == "other");  // every .toml, sorted
+  CHECK(plan[3].variant == "tiny");
+  CHECK(plan[3].seed == 2);
+  CHECK(plan[3].dir == s.out / "tiny" / "seed2");
+  CHECK(plan[3].sets == std::vector<std::string>{"run.total_steps=400", "run.seed=2"});
+  s.variants = {"tiny", "missing"};
+  CHECK_THROWS_WITH_AS(plan_sweep(s), doctest::Contains("missing.toml"), std::invalid_argument);
+  s.variants = {};
+  s.jobs = 0;
+  CHECK_THROWS_WITH_AS(plan_sweep(s), doctest::Contains("--jobs (0)"), std::invalid_argument);
+}
+
+TEST_CASE("--jobs 2 trains every run once, each as --jobs 1 does") {
+  Workspace ws("mas_cmd_sweep_jobs");
+  io::write_file_atomic(ws.config.parent_path() / "other.toml", kTinyRun);
+  SweepArgs s;
+  s.config_dir = ws.config.parent_path();
+  s.seeds = 2;
+  s.sets = {"run.total_steps=400"};
+  s.out = ws.dir.path / "one";
+  REQUIRE(sweep(s) == 0);
+  s.out = ws.dir.path / "two";
+  s.jobs = 2;
+  s.threads = 2;
+  REQUIRE(sweep(s) == 0);
+  for (const SweepRun& r : plan_sweep(s)) {
+    const fs::path one = ws.dir.path / "one" / r.variant / fmt::format("seed{}", r.seed);
+    CAPTURE(r.dir);
+    CHECK(fs::exists(r.dir / "summary.json"));
+    CHECK(test::without_timing(test::read_text(r.dir / "metrics.csv")) ==
+          test::without_timing(test::read_text(one / "metrics.csv")));
+  }
+}
+
+TEST_CASE("a sweep keeps its finished runs, resumes a stopped one and ends as if never stopped") {
+  Workspace ws("mas_cmd_sweep_resume");
+  SweepArgs s;
+  s.config_dir = ws.config.parent_path();
+  s.seeds = 2;
+  s.out = ws.dir.path / "whole";
+  REQUIRE(sweep(s) == 0);
+  const std::vector<SweepRun> whole = plan_sweep(s);
+
+  s.out = ws.dir.path / "split";
+  const std::vector<SweepRun> plan = plan_sweep(s);
+  TrainArgs finished = ws.new_run(plan[1].dir, plan[1].sets);
+  REQUIRE(train(finished, Verbosity::kQuiet) == 0);
+  const auto finished_files = snapshot(plan[1].dir);
+  request_stop(SIGINT);  // seed 1 stops after its first step, with a checkpoint
+  REQUIRE(train(ws.new_run(plan[0].dir, plan[0].sets), Verbosity::kQuiet) == 128 + SIGINT);
+  clear_stop_request();
+  REQUIRE(!fs::exists(plan[0].dir / "summary.json"));
+
+  REQUIRE(sweep(s) == 0);
+  CHECK(snapshot(plan[1].dir) == finished_files);
+  for (std::size_t k = 0; k < plan.size(); ++k)
+    CHECK(test::without_timing(test::read_text(plan[k].dir / "metrics.csv")) ==
+          test::without_timing(test::read_text(whole[k].dir / "metrics.csv")));
 }

@@ -1,0 +1,43 @@
+#pragma once
+// `mas sweep`: variants x seeds, each a run directory under out/<variant>/seed<N>, trained
+// `jobs` at a time with the threads split between them. A sweep's folder has one owner (its
+// .lock); rerunning the same sweep keeps the finished runs as they are, resumes the stopped
+// ones and starts the rest, so it continues wherever it was stopped.
+
+#include <cstddef>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+namespace mas {
+
+struct SweepArgs {
+  std::filesystem::path config_dir;   // <variant>.toml files
+  std::vector<std::string> variants;  // none: every .toml of config_dir
+  int seeds = 1;
+  std::vector<std::string> sets;
+  std::filesystem::path out;
+  int jobs = 1;
+  std::size_t threads = 0;  // split between the jobs (0: every core)
+};
+
+// One run of a sweep: its variant config, seed, folder and overrides (the sweep's --set, then
+// run.seed).
+struct SweepRun {
+  std::string variant;
+  int seed = 0;
+  std::filesystem::path config;
+  std::filesystem::path dir;
+  std::vector<std::string> sets;
+};
+// The runs of a sweep, variant by variant (sorted when args.variants is empty), seeds 1..N.
+// Throws std::invalid_argument naming a missing folder or config, or bad counts.
+std::vector<SweepRun> plan_sweep(const SweepArgs& args);
+
+// Trains the plan's runs. Refuses, before any run starts, a run folder whose config.toml
+// differs from what the configs and sets give now, naming the keys. Returns 0 when every run
+// is complete, 128 + the signal when stopped by one (mas/stop_signal.hpp): then the runs in
+// progress have written their checkpoints.
+int sweep(const SweepArgs& args);
+
+}  // namespace mas
