@@ -16,19 +16,6 @@ double distance(const std::array<double, 3>& p, const std::array<float, 3>& g) {
   return std::sqrt(s);
 }
 
-// x = A^-1 b for a symmetric positive definite 3x3 A (row-major), by Cholesky.
-std::array<double, 3> solve_spd3(const std::array<double, 9>& a, const std::array<double, 3>& b) {
-  const double l00 = std::sqrt(a[0]);
-  const double l10 = a[3] / l00, l20 = a[6] / l00;
-  const double l11 = std::sqrt(a[4] - l10 * l10);
-  const double l21 = (a[7] - l20 * l10) / l11;
-  const double l22 = std::sqrt(a[8] - l20 * l20 - l21 * l21);
-  const double y0 = b[0] / l00, y1 = (b[1] - l10 * y0) / l11,
-               y2 = (b[2] - l20 * y0 - l21 * y1) / l22;
-  const double x2 = y2 / l22, x1 = (y1 - l21 * x2) / l11, x0 = (y0 - l10 * x1 - l20 * x2) / l00;
-  return {x0, x1, x2};
-}
-
 }  // namespace
 
 void ReachConfig::validate() const {
@@ -103,7 +90,11 @@ bool ReachTask::step(std::size_t agent, mjData* d, const float* action, const Mu
         s += jac[r * kNv + j] * jac[c * kNv + j];
       jjt[r * 3 + c] = s;
     }
-  const std::array<double, 3> y = solve_spd3(jjt, error);
+  // y = (J J^T + lambda^2 I)^-1 error, by MuJoCo's Cholesky (the damping keeps it positive
+  // definite, so mindiag never applies).
+  std::array<mjtNum, 3> y;
+  mju_cholFactor(jjt.data(), 3, 0.0);
+  mju_cholSolve(y.data(), jjt.data(), error.data(), 3);
   for (int j = 0; j < kNv; ++j) {
     const double dq = jac[j] * y[0] + jac[kNv + j] * y[1] + jac[2 * kNv + j] * y[2];
     d->ctrl[j] =
