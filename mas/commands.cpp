@@ -8,6 +8,7 @@
 #include "mas/stop_signal.hpp"
 #include "mas/trainer.hpp"
 
+#include <fcntl.h>
 #include <fmt/core.h>
 #include <fmt/ranges.h>
 #include <spawn.h>
@@ -82,7 +83,9 @@ void print_eval(const std::vector<EvalRow>& rows) {
 // can draw.
 bool holds_a_run(const fs::path& dir) {
   std::error_code ec;
-  for (auto it = fs::recursive_directory_iterator(dir, ec);
+  // Sweeps assembled from links to other sweeps' variant folders count too.
+  for (auto it = fs::recursive_directory_iterator(
+           dir, fs::directory_options::follow_directory_symlink, ec);
        it != fs::recursive_directory_iterator(); it.increment(ec)) {
     if (ec) break;
     if (it.depth() >= 2) it.disable_recursion_pending();
@@ -265,15 +268,22 @@ int eval(const EvalArgs& a) {
 
 // With jobs > 1, that many runs train at once, each on its own thread in a TBB arena of
 // threads / jobs workers (results do not depend on it).
-int run_program(const std::string& program, const std::vector<std::string>& args) {
+int run_program(const std::string& program, const std::vector<std::string>& args, Output output) {
   std::vector<std::string> words = {program};
   words.insert(words.end(), args.begin(), args.end());
   std::vector<char*> argv;
   for (std::string& w : words)
     argv.push_back(w.data());
   argv.push_back(nullptr);
+  posix_spawn_file_actions_t actions;
+  ::posix_spawn_file_actions_init(&actions);
+  if (output == Output::kDiscard) {
+    ::posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, "/dev/null", O_WRONLY, 0);
+    ::posix_spawn_file_actions_adddup2(&actions, STDOUT_FILENO, STDERR_FILENO);
+  }
   pid_t pid = 0;
-  const int rc = ::posix_spawnp(&pid, program.c_str(), nullptr, nullptr, argv.data(), environ);
+  const int rc = ::posix_spawnp(&pid, program.c_str(), &actions, nullptr, argv.data(), environ);
+  ::posix_spawn_file_actions_destroy(&actions);
   if (rc != 0)
     throw std::runtime_error(fmt::format("cannot run {}: {}", program, std::strerror(rc)));
   int status = 0;
@@ -296,18 +306,33 @@ fs::path find_plot_script(const fs::path& executable) {
                   MAS_SOURCE_DIR));
 }
 
+std::string find_python() {
+  if (const char* chosen = std::getenv("MAS_PYTHON"); chosen && *chosen) return chosen;
+  for (const char* candidate : {"python3", "/usr/bin/python3"}) {
+    try {
+      if (run_program(candidate, {"-c", "import matplotlib"}, Output::kDiscard) == 0)
+        return candidate;
+    } catch (const std::runtime_error&) {
+      // not installed: try the next one
+    }
+  }
+  throw std::runtime_error(
+      "no python3 with matplotlib: neither PATH's python3 nor /usr/bin/python3 imports it; "
+      "install Debian's python3-matplotlib (scripts/install-deps) or set MAS_PYTHON");
+}
+
 int plot(const fs::path& dir) {
   if (!fs::is_directory(dir))
     throw std::invalid_argument(fmt::format("plot: {} is not a folder", dir.string()));
   if (!holds_a_run(dir))
     throw std::invalid_argument(fmt::format(
         "plot: {} holds no run (no metrics.csv in it or two levels below)", dir.string()));
-  return run_program("python3", {find_plot_script().string(), dir.string()}) == 0 ? 0 : 1;
+  return run_program(find_python(), {find_plot_script().string(), dir.string()}) == 0 ? 0 : 1;
 }
 
 int draw_map(const std::string& map, const fs::path& out) {
   const fs::path png = export_map(map, out);
-  return run_program("python3",
+  return run_program(find_python(),
                      {find_plot_script().string(), "map", out.string(), png.stem().string()}) == 0
              ? 0
              : 1;

@@ -18,6 +18,7 @@
 #include <unistd.h>
 
 #include <csignal>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <stdexcept>
@@ -334,6 +335,26 @@ TEST_CASE(
   CHECK_THROWS_WITH_AS(plot(dir.path), doctest::Contains("holds no run"), std::invalid_argument);
   CHECK_THROWS_WITH_AS(plot(dir.path / "missing"), doctest::Contains("is not a folder"),
                        std::invalid_argument);
+}
+
+TEST_CASE("plot uses MAS_PYTHON if set, else a python3 that imports matplotlib") {
+  ::setenv("MAS_PYTHON", "/usr/bin/env", 1);
+  CHECK(find_python() == "/usr/bin/env");
+  ::unsetenv("MAS_PYTHON");
+  const std::string python = find_python();
+  CHECK(run_program(python, {"-c", "import matplotlib"}, Output::kDiscard) == 0);
+  CHECK(run_program(python, {"-c", "import sys; sys.exit(4)"}, Output::kDiscard) == 4);
+}
+
+TEST_CASE("plot draws a sweep assembled from links to other sweeps' variant folders") {
+  Workspace ws("mas_cmd_plot_links");
+  REQUIRE(train(ws.new_run(ws.dir.path / "first" / "tiny" / "seed1"), Verbosity::kQuiet) == 0);
+  const fs::path linked = ws.dir.path / "linked";
+  fs::create_directories(linked);
+  fs::create_directory_symlink("../first/tiny", linked / "tiny_first");
+  CHECK(plot(linked) == 0);
+  CHECK(fs::exists(linked / "learning_curves.png"));
+  CHECK(fs::exists(linked / "final.md"));
 }
 
 TEST_CASE("demo refuses a heading noise that is not a number in range") {
