@@ -1,5 +1,6 @@
 #include "mas/alpha_value.hpp"
 
+#include "mas/replay.hpp"
 #include "mas/rng_purpose.hpp"
 
 #include <fmt/core.h>
@@ -92,8 +93,7 @@ void AlphaValueModel::append_records(std::vector<nn::Record>& records, const std
 }
 
 void AlphaValueModel::check_loaded() const {
-  if (counters_[0] > capacity_ || counters_[1] >= capacity_ ||
-      (counters_[0] < capacity_ && counters_[1] != counters_[0]))
+  if (!ring_counters_fit(counters_[0], counters_[1], capacity_))
     throw std::runtime_error(
         fmt::format("V(alpha) pairs: size {} and head {} do not fit the capacity {}", counters_[0],
                     counters_[1], capacity_));

@@ -121,7 +121,7 @@ void ReplayBuffer::append_records(std::vector<nn::Record>& records, const std::s
 
 void ReplayBuffer::check_loaded() const {
   const uint64_t size = counters_[0], head = counters_[1];
-  if (size > capacity_ || head >= capacity_ || (size < capacity_ && head != size))
+  if (!ring_counters_fit(size, head, capacity_))
     throw std::runtime_error(fmt::format(
         "replay buffer: size {} and head {} do not fit its capacity {}", size, head, capacity_));
   if (loaded_columns_[0] != kNotLoaded &&

@@ -31,6 +31,12 @@ struct Minibatch {
   simd::Arena arena_;
 };
 
+// Whether (size, head) can be the counters of a ring of `capacity` slots filled from slot 0:
+// until it is full the head is the size; then any slot. Checked after a checkpoint load.
+inline bool ring_counters_fit(uint64_t size, uint64_t head, uint64_t capacity) {
+  return size <= capacity && head < capacity && (size == capacity || head == size);
+}
+
 class ReplayBuffer {
  public:
   // Throws std::invalid_argument for a zero dimension or capacity.

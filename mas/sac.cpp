@@ -1,6 +1,7 @@
 #include "mas/sac.hpp"
 
 #include <fmt/core.h>
+#include <fmt/ranges.h>
 
 #include <cmath>
 #include <cstring>
@@ -57,8 +58,11 @@ const AlgoName& algo_name(AlphaMode mode) {
 AlphaMode algo_from_key(std::string_view key) {
   for (const AlgoName& a : kAlgoNames)
     if (key == a.key) return a.mode;
+  std::vector<std::string_view> known;
+  for (const AlgoName& a : kAlgoNames)
+    known.push_back(a.key);
   throw std::invalid_argument(
-      fmt::format("unknown algorithm '{}' (known: sacv0, sacv1, mas)", key));
+      fmt::format("unknown algorithm '{}' (known: {})", key, fmt::join(known, ", ")));
 }
 
 void SacConfig::validate() const {

@@ -56,6 +56,15 @@ struct Workspace {
     fs::create_directories(config.parent_path());
     io::write_file_atomic(config, kTinyRun);
   }
+  // A sweep of configs/ (tiny.toml and whatever else a test writes there) into out.
+  SweepArgs sweep_into(const fs::path& out, int seeds, std::vector<std::string> sets = {}) const {
+    SweepArgs s;
+    s.config_dir = config.parent_path();
+    s.seeds = seeds;
+    s.sets = std::move(sets);
+    s.out = out;
+    return s;
+  }
   TrainArgs new_run(const fs::path& out, std::vector<std::string> sets = {}) const {
     TrainArgs a;
     a.config_file = config;
@@ -368,11 +377,7 @@ TEST_CASE("demo refuses a heading noise that is not a number in range") {
 TEST_CASE("a sweep plans variants x seeds, each in out/<variant>/seed<N> with run.seed set") {
   Workspace ws("mas_cmd_sweep_plan");
   io::write_file_atomic(ws.config.parent_path() / "other.toml", kTinyRun);
-  SweepArgs s;
-  s.config_dir = ws.config.parent_path();
-  s.seeds = 2;
-  s.sets = {"run.total_steps=400"};
-  s.out = ws.dir.path / "sweep";
+  SweepArgs s = ws.sweep_into(ws.dir.path / "sweep", 2, {"run.total_steps=400"});
   const std::vector<SweepRun> plan = plan_sweep(s);
   REQUIRE(plan.size() == 4);
   CHECK(plan[0].variant == "other");  // every .toml, sorted
@@ -390,11 +395,7 @@ TEST_CASE("a sweep plans variants x seeds, each in out/<variant>/seed<N> with ru
 TEST_CASE("--jobs 2 trains every run once, each as --jobs 1 does") {
   Workspace ws("mas_cmd_sweep_jobs");
   io::write_file_atomic(ws.config.parent_path() / "other.toml", kTinyRun);
-  SweepArgs s;
-  s.config_dir = ws.config.parent_path();
-  s.seeds = 2;
-  s.sets = {"run.total_steps=400"};
-  s.out = ws.dir.path / "one";
+  SweepArgs s = ws.sweep_into(ws.dir.path / "one", 2, {"run.total_steps=400"});
   REQUIRE(sweep(s) == 0);
   s.out = ws.dir.path / "two";
   s.jobs = 2;
@@ -411,10 +412,7 @@ TEST_CASE("--jobs 2 trains every run once, each as --jobs 1 does") {
 
 TEST_CASE("a sweep keeps its finished runs, resumes a stopped one and ends as if never stopped") {
   Workspace ws("mas_cmd_sweep_resume");
-  SweepArgs s;
-  s.config_dir = ws.config.parent_path();
-  s.seeds = 2;
-  s.out = ws.dir.path / "whole";
+  SweepArgs s = ws.sweep_into(ws.dir.path / "whole", 2);
   REQUIRE(sweep(s) == 0);
   const std::vector<SweepRun> whole = plan_sweep(s);
 

@@ -236,3 +236,12 @@ TEST_CASE("a learner rejects inconsistent settings, naming them") {
   CHECK_THROWS_WITH_AS(SacLearner(c, 1, 16), doctest::Contains("Unif([0, 1])"),
                        std::invalid_argument);
 }
+
+TEST_CASE("every algorithm key maps to its mode and back; an unknown key is named with the known") {
+  for (const AlgoName& a : kAlgoNames) {
+    CHECK(algo_from_key(a.key) == a.mode);
+    CHECK(std::string_view(algo_name(a.mode).key) == a.key);
+  }
+  CHECK_THROWS_WITH_AS(algo_from_key("sac"), "unknown algorithm 'sac' (known: sacv0, sacv1, mas)",
+                       std::invalid_argument);
+}
