@@ -2,13 +2,15 @@ cmake_minimum_required(VERSION 3.25)
 project(mas_batch_sim VERSION 0.1.0 LANGUAGES CXX)
 
 # Multi-Alpha SAC on CPU: one library target per folder, linked as DESIGN.md's graph
-#   simd <- nn <- mas,  simd <- batch_env <- mas,  maps <- batch_env,  io <- nn, io <- mas
+#   simd <- nn <- mas,  simd <- batch_env <- mas,  maps <- batch_env,  io <- nn, io <- mas,
+#   mas <- python (the masbatch module)
 
 option(MAS_PORTABLE "Build for x86-64-v2 instead of -march=native" OFF)
 option(MAS_WERROR "Treat warnings of the project's own targets as errors" ON)
 option(MAS_BUILD_TESTS "Build the doctest suites" ON)
 option(MAS_BUILD_BENCH "Build the Google Benchmark binaries" ON)
 option(MAS_BUILD_FUZZ "Build the libFuzzer targets (clang; the fuzz preset)" OFF)
+option(MAS_BUILD_PYTHON "Build the masbatch Python module where pybind11 and numpy are found" ON)
 
 set(CMAKE_CXX_STANDARD 20)
 set(CMAKE_CXX_STANDARD_REQUIRED ON)
@@ -28,6 +30,9 @@ add_subdirectory(nn)
 add_subdirectory(maps)
 add_subdirectory(batch_env)
 add_subdirectory(mas)
+if(MAS_PYTHON_MODULE)
+  add_subdirectory(python)
+endif()
 
 if(MAS_BUILD_TESTS)
   enable_testing()

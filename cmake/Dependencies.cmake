@@ -49,3 +49,23 @@ if(MAS_BUILD_BENCH)
                                           INTERFACE_LINK_LIBRARIES ${DNNL_LIBRARY})
   find_package(OpenMP REQUIRED)
 endif()
+
+# The masbatch module: Debian's python3-dev, python3-numpy and pybind11-dev, for Debian's
+# python3 unless -DPython_EXECUTABLE names another (PATH may lead to a pyenv or venv python
+# that cannot import what Debian installs). Its libraries link the project's static ones into
+# a shared object, so those are built position-independent.
+set(MAS_PYTHON_MODULE OFF)
+if(MAS_BUILD_PYTHON)
+  if(NOT DEFINED Python_EXECUTABLE AND EXISTS /usr/bin/python3)
+    set(Python_EXECUTABLE /usr/bin/python3)
+  endif()
+  find_package(Python 3.9 COMPONENTS Interpreter Development.Module NumPy)
+  set(PYBIND11_FINDPYTHON ON)
+  find_package(pybind11 2.10 CONFIG QUIET)
+  if(Python_FOUND AND Python_NumPy_FOUND AND pybind11_FOUND)
+    set(MAS_PYTHON_MODULE ON)
+    set(CMAKE_POSITION_INDEPENDENT_CODE ON)
+  else()
+    message(STATUS "masbatch (Python) not built: needs python3-dev, python3-numpy and pybind11-dev")
+  endif()
+endif()

@@ -39,8 +39,9 @@ class Progress {
   void update(uint64_t steps, uint64_t total) {
     const double elapsed = std::chrono::duration<double>(Clock::now() - start_).count();
     const double rate = double(steps - start_steps_) / std::max(elapsed, 1e-9);
-    const double eta = double(total - steps) / std::max(rate, 1e-9);
-    const double frac = double(steps) / double(total);
+    // The last batched step may overshoot total by up to num_agents - 1 transitions.
+    const double eta = double(total - std::min(steps, total)) / std::max(rate, 1e-9);
+    const double frac = std::min(1.0, double(steps) / double(total));
     if (tty_) {
       if (elapsed - last_ < 0.2 && steps < total) return;
       last_ = elapsed;

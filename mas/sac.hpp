@@ -91,6 +91,8 @@ class SacLearner {
   SacLearner(const SacConfig& config, uint64_t seed, std::size_t act_batch);
 
   const SacConfig& config() const { return config_; }
+  // The most agents one act() call takes.
+  std::size_t act_batch() const { return act_ctx_.max_batch(); }
 
   // One gradient step of every network on a minibatch sampled from the buffer.
   UpdateStats update(const ReplayBuffer& buffer, uint32_t update_index);

@@ -37,3 +37,17 @@ add_test(NAME maps_data_regenerates COMMAND python3 ${PROJECT_SOURCE_DIR}/script
 if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
   add_test(NAME mas_crash_consistency COMMAND ${PROJECT_SOURCE_DIR}/tests/cli/crash_test.sh $<TARGET_FILE:mas> 5)
 endif()
+
+# The masbatch module under pytest, with env_trace (the C++ environment stepped directly) to
+# compare against. Not in the sanitizer builds: python3 cannot load a sanitized module
+# without preloading the runtime.
+if(MAS_PYTHON_MODULE)
+  add_executable(env_trace python/env_trace.cpp)
+  target_link_libraries(env_trace PRIVATE batch_env)
+  target_include_directories(env_trace PRIVATE ${PROJECT_SOURCE_DIR})
+  mas_target_defaults(env_trace)
+  add_test(NAME python_masbatch
+           COMMAND ${Python_EXECUTABLE} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/python)
+  set_tests_properties(python_masbatch PROPERTIES ENVIRONMENT
+    "PYTHONPATH=${PROJECT_BINARY_DIR}/python;MAS_ENV_TRACE=$<TARGET_FILE:env_trace>;MAS_SOURCE_DIR=${PROJECT_SOURCE_DIR};MAS_BUILD_DIR=${PROJECT_BINARY_DIR};MAS_THREADS=2")
+endif()

@@ -1,0 +1,416 @@
+// _masbatch: the extension module under the masbatch package (python/masbatch/). It owns every
+// buffer and every check; the package adds the Gymnasium-style API (spaces, info dicts) in
+// Python.
+//
+// Zero copy: the arrays views() returns are numpy views of the environment's own buffers,
+// made once and handed out again after every step, so their contents are valid until the
+// next reset() or step(). Observations and rewards are the feature-major StepOutput rows
+// themselves: an (num_envs, obs_dim) view has strides (4, 4 * ld). The flags are bool (and
+// the episode lengths int32) copies of the float rows, written by the step, because numpy
+// and Gymnasium expect those dtypes.
+
+#include "batch_env/batch_env.hpp"
+#include "mas/commands.hpp"
+#include "mas/run_dir.hpp"
+#include "mas/stop_signal.hpp"
+#include "mas/trainer.hpp"
+#include "simd/layout.hpp"
+#include "simd/parallel.hpp"
+
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+#include <pybind11/stl/filesystem.h>
+#include <tbb/global_control.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <filesystem>
+#include <memory>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+namespace py = pybind11;
+
+namespace mas::python {
+namespace {
+
+std::string shape_text(const py::array& a) {
+  std::string s = "(";
+  for (py::ssize_t d = 0; d < a.ndim(); ++d)
+    s += (d ? ", " : "") + std::to_string(a.shape(d));
+  return s + (a.ndim() == 1 ? ",)" : ")");
+}
+
+// A Python keyword argument as the environment's key takes it; bool before int, since
+// Python's bool is an int.
+env::ParamValue param_value(const std::string& where, const py::handle& v) {
+  if (py::isinstance<py::bool_>(v)) return v.cast<bool>();
+  if (py::isinstance<py::int_>(v)) return v.cast<int64_t>();
+  if (py::isinstance<py::float_>(v)) return v.cast<double>();
+  if (py::isinstance<py::str>(v)) return v.cast<std::string>();
+  throw py::type_error(where + ": expected an int, float, str or bool, got " +
+                       std::string(py::str(py::type::of(v).attr("__name__"))));
+}
+
+// A (rows x n) view of a feature-major array as numpy's (n, rows), or (n,) for one row.
+template <class T>
+py::array agent_major(T* data, std::size_t rows, std::size_t n, std::size_t ld,
+                      const py::object& owner, bool squeeze) {
+  const auto item = static_cast<py::ssize_t>(sizeof(T));
+  if (squeeze) return py::array_t<T>({n}, {item}, data, owner);
+  return py::array_t<T>({n, rows}, {item, static_cast<py::ssize_t>(ld) * item}, data, owner);
+}
+
+// One batched environment with its step buffers.
+class EnvCore {
+ public:
+  // role: "train" or "eval" (the car trains on Town01's routes, is evaluated on Town02's).
+  EnvCore(const std::string& name, std::size_t num_envs, const std::string& role,
+          const py::dict& config)
+      : name_(name) {
+    if (role != "train" && role != "eval")
+      throw std::invalid_argument("role: expected \"train\" or \"eval\", got \"" + role + "\"");
+    env::EnvParams params = env::default_params(name);
+    for (const auto& [key, value] : config) {
+      const std::string k = py::str(key);
+      const std::string where = name + "." + k;
+      try {
+        params.set(k, param_value(where, value));
+      } catch (const std::invalid_argument& e) {
+        // EnvParams names the key as "<key>: "; the TOML config names it "<env>.<key>: ".
+        const std::string message = e.what(), prefix = k + ": ";
+        throw std::invalid_argument(
+            where + ": " + (message.starts_with(prefix) ? message.substr(prefix.size()) : message));
+      }
+    }
+    env_ = env::make_env(name, num_envs, params,
+                         role == "eval" ? env::EnvRole::kEval : env::EnvRole::kTrain);
+    out_ = std::make_unique<env::StepOutput>(env_->spec(), num_envs);
+    const std::size_t n = num_envs;
+    actions_ = arena_.alloc<float>(env_->spec().act_dim, n);
+    terminated_ = arena_.alloc<bool>(1, n);
+    truncated_ = arena_.alloc<bool>(1, n);
+    done_ = arena_.alloc<bool>(1, n);
+    faulted_ = arena_.alloc<bool>(1, n);
+    success_ = arena_.alloc<bool>(1, n);
+    episode_length_ = arena_.alloc<int32_t>(1, n);
+  }
+
+  const env::EnvSpec& spec() const { return env_->spec(); }
+  std::size_t num_envs() const { return env_->num_agents(); }
+  uint64_t fault_count() const { return env_->fault_count(); }
+  bool needs_reset() const { return !reset_; }
+
+  void reset(uint64_t seed) {
+    py::gil_scoped_release unlocked;
+    env_->reset(seed, *out_);
+    write_flags();
+    reset_ = true;
+  }
+
+  void step(const py::array& actions) {
+    if (!reset_) throw std::logic_error("step() before the first reset()");
+    const std::size_t n = num_envs(), act_dim = spec().act_dim;
+    if (!actions.dtype().is(py::dtype::of<float>()))
+      throw py::type_error("actions: expected float32, got " +
+                           std::string(py::str(actions.dtype())) +
+                           "; convert with actions.astype(numpy.float32)");
+    if (actions.ndim() != 2 || static_cast<std::size_t>(actions.shape(0)) != n ||
+        static_cast<std::size_t>(actions.shape(1)) != act_dim)
+      throw std::invalid_argument("actions: expected shape (" + std::to_string(n) + ", " +
+                                  std::to_string(act_dim) + ") (num_envs, act_dim), got " +
+                                  shape_text(actions));
+    const bool in_place =
+        actions.data() == actions_.data && actions.strides(0) == sizeof(float) &&
+        actions.strides(1) == static_cast<py::ssize_t>(actions_.ld * sizeof(float));
+    py::gil_scoped_release unlocked;
+    if (!in_place) gather(actions);
+    env_->step(actions_, *out_);
+    write_flags();
+  }
+
+  // steps calls of the C++ step on the action buffer, without Python in between: the rate
+  // bench/python_step.py compares step() with.
+  void step_loop(std::size_t steps) {
+    if (!reset_) throw std::logic_error("step_loop() before the first reset()");
+    py::gil_scoped_release unlocked;
+    for (std::size_t t = 0; t < steps; ++t)
+      env_->step(actions_, *out_);
+  }
+
+  // The arrays a step writes, by name: views made once, each keeping this object alive.
+  py::dict views(const py::object& self) const {
+    const std::size_t n = num_envs();
+    const env::EnvSpec& s = spec();
+    auto floats = [&](const simd::MatView& m, bool squeeze) {
+      py::array a = agent_major(m.data, m.rows, n, m.ld, self, squeeze);
+      a.attr("flags").attr("writeable") = false;
+      return a;
+    };
+    auto flags = [&](const simd::View2D<bool>& m) {
+      py::array a = agent_major(m.data, 1, n, m.ld, self, true);
+      a.attr("flags").attr("writeable") = false;
+      return a;
+    };
+    py::dict v;
+    v["obs"] = floats(out_->obs, false);
+    v["final_obs"] = floats(out_->final_obs, false);
+    v["reward"] = floats(out_->reward, true);
+    v["terminated"] = flags(terminated_);
+    v["truncated"] = flags(truncated_);
+    v["done"] = flags(done_);
+    v["faulted"] = flags(faulted_);
+    v["success"] = flags(success_);
+    v["episode_return"] = floats(out_->episode_return, true);
+    py::array length = agent_major(episode_length_.data, 1, n, episode_length_.ld, self, true);
+    length.attr("flags").attr("writeable") = false;
+    v["episode_length"] = length;
+    py::dict metrics;
+    for (std::size_t k = 0; k < s.episode_metrics.size(); ++k) {
+      const simd::MatView row{out_->metrics.row(k), 1, n, out_->metrics.ld};
+      metrics[py::str(s.episode_metrics[k])] = floats(row, true);
+    }
+    v["metrics"] = metrics;
+    v["actions"] = agent_major(actions_.data, actions_.rows, n, actions_.ld, self, false);
+    return v;
+  }
+
+  // Where the C++ buffers are, for the tests that check the views do not copy.
+  py::dict addresses() const {
+    py::dict a;
+    a["obs"] = reinterpret_cast<uintptr_t>(out_->obs.data);
+    a["final_obs"] = reinterpret_cast<uintptr_t>(out_->final_obs.data);
+    a["reward"] = reinterpret_cast<uintptr_t>(out_->reward.data);
+    a["episode_return"] = reinterpret_cast<uintptr_t>(out_->episode_return.data);
+    a["actions"] = reinterpret_cast<uintptr_t>(actions_.data);
+    a["ld"] = out_->obs.ld;
+    return a;
+  }
+
+ private:
+  // actions (num_envs, act_dim), any strides -> actions_ (act_dim x ld).
+  void gather(const py::array& actions) {
+    const auto* base = static_cast<const char*>(actions.data());
+    const py::ssize_t s0 = actions.strides(0), s1 = actions.strides(1);
+    for (std::size_t j = 0; j < actions_.rows; ++j) {
+      float* dst = actions_.row(j);
+      const char* src = base + static_cast<py::ssize_t>(j) * s1;
+      for (std::size_t i = 0; i < actions_.cols; ++i)
+        dst[i] = *reinterpret_cast<const float*>(src + static_cast<py::ssize_t>(i) * s0);
+    }
+  }
+
+  // The float 0/1 rows of the step output as numpy's bool, the lengths as int32: one loop per
+  // array (each vectorises), over chunks of agents in parallel (what a step of 64k ToyHop
+  // agents, ~80 us, cannot hide on one thread).
+  void write_flags() {
+    simd::parallel_chunks(num_envs(), kFlagChunk,
+                          [&](std::size_t, std::size_t begin, std::size_t end) {
+                            as_bools(out_->terminated, terminated_, begin, end);
+                            as_bools(out_->truncated, truncated_, begin, end);
+                            as_bools(out_->faulted, faulted_, begin, end);
+                            as_bools(out_->success, success_, begin, end);
+                            const bool* t = terminated_.data;
+                            const bool* u = truncated_.data;
+                            bool* done = done_.data;
+                            for (std::size_t i = begin; i < end; ++i)
+                              done[i] = t[i] | u[i];
+                            const float* len = out_->episode_length.data;
+                            int32_t* length = episode_length_.data;
+                            for (std::size_t i = begin; i < end; ++i)
+                              length[i] = static_cast<int32_t>(len[i]);
+                          });
+  }
+  static void as_bools(const simd::MatView& from, const simd::View2D<bool>& to, std::size_t begin,
+                       std::size_t end) {
+    const float* f = from.data;
+    bool* b = to.data;
+    for (std::size_t i = begin; i < end; ++i)
+      b[i] = f[i] != 0.0f;
+  }
+  static constexpr std::size_t kFlagChunk = 16384;
+
+  std::string name_;
+  std::unique_ptr<env::BatchEnv> env_;
+  std::unique_ptr<env::StepOutput> out_;
+  simd::Arena arena_;
+  simd::MatView actions_;  // (act_dim x ld) what step() hands the environment
+  simd::View2D<bool> terminated_, truncated_, done_, faulted_, success_;  // (1 x ld)
+  simd::View2D<int32_t> episode_length_;                                  // (1 x ld)
+  bool reset_ = false;
+};
+
+// A trained run's deterministic policy tanh(mean), read from its checkpoint.
+class Policy {
+ public:
+  explicit Policy(const std::filesystem::path& run_dir) {
+    const RunDirectory run = RunDirectory::open(run_dir, Access::kReader);
+    if (!run.has_checkpoint())
+      throw std::invalid_argument(run_dir.string() +
+                                  " has no checkpoint.bin to load a policy from");
+    trainer_ = std::make_unique<Trainer>(run.config());
+    run.load(*trainer_);
+    const SacLearner& learner = trainer_->learner();
+    const std::size_t batch = learner.act_batch();
+    obs_ = arena_.alloc<float>(learner.config().obs_dim, batch);
+    alpha_ = arena_.alloc<float>(1, batch);
+    actions_ = arena_.alloc<float>(learner.config().act_dim, batch);
+  }
+
+  std::size_t obs_dim() const { return obs_.rows; }
+  std::size_t act_dim() const { return actions_.rows; }
+  const TrainConfig& config() const { return trainer_->config(); }
+  float own_alpha() { return trainer_->learner().current_alpha(); }
+  bool conditioned() const { return trainer_->config().sac.mode == AlphaMode::kSampled; }
+
+  // obs (n, obs_dim) float32, any strides; alpha one value or (n,) -> (n, act_dim) float32.
+  py::array_t<float> act(const py::array& obs, const py::object& alpha) {
+    if (!obs.dtype().is(py::dtype::of<float>()))
+      throw py::type_error("obs: expected float32, got " + std::string(py::str(obs.dtype())));
+    if (obs.ndim() != 2 || static_cast<std::size_t>(obs.shape(1)) != obs_dim())
+      throw std::invalid_argument("obs: expected shape (n, " + std::to_string(obs_dim()) +
+                                  "), got " + shape_text(obs));
+    const auto n = static_cast<std::size_t>(obs.shape(0));
+    std::vector<float> alphas(n);
+    if (py::isinstance<py::float_>(alpha) || py::isinstance<py::int_>(alpha)) {
+      std::fill(alphas.begin(), alphas.end(), alpha.cast<float>());
+    } else {
+      const auto a = py::array_t<float, py::array::forcecast>::ensure(alpha);
+      if (!a || a.ndim() != 1 || static_cast<std::size_t>(a.shape(0)) != n)
+        throw std::invalid_argument("alpha: expected a number or an array of shape (" +
+                                    std::to_string(n) + ",)");
+      for (std::size_t i = 0; i < n; ++i)
+        alphas[i] = a.at(static_cast<py::ssize_t>(i));
+    }
+    for (float a : alphas)
+      if (!(std::isfinite(a) && a >= 0.0f))
+        throw std::invalid_argument("alpha: " + std::to_string(a) + " is not an alpha >= 0");
+    py::array_t<float> result({n, act_dim()});
+    const auto* base = static_cast<const char*>(obs.data());
+    const py::ssize_t s0 = obs.strides(0), s1 = obs.strides(1);
+    float* dst = result.mutable_data();
+    const std::size_t batch = obs_.cols;
+    py::gil_scoped_release unlocked;
+    for (std::size_t begin = 0; begin < n; begin += batch) {
+      const std::size_t m = std::min(batch, n - begin);
+      for (std::size_t f = 0; f < obs_dim(); ++f)
+        for (std::size_t i = 0; i < m; ++i)
+          obs_(f, i) = *reinterpret_cast<const float*>(
+              base + static_cast<py::ssize_t>(begin + i) * s0 + static_cast<py::ssize_t>(f) * s1);
+      std::copy(alphas.begin() + static_cast<std::ptrdiff_t>(begin),
+                alphas.begin() + static_cast<std::ptrdiff_t>(begin + m), alpha_.data);
+      trainer_->learner().act(obs_, alpha_.data, m, /*deterministic=*/true, simd::Rng{}, 0,
+                              actions_);
+      for (std::size_t i = 0; i < m; ++i)
+        for (std::size_t j = 0; j < act_dim(); ++j)
+          dst[(begin + i) * act_dim() + j] = actions_(j, i);
+    }
+    return result;
+  }
+
+ private:
+  std::unique_ptr<Trainer> trainer_;
+  simd::Arena arena_;
+  simd::MatView obs_, alpha_, actions_;  // (obs_dim / 1 / act_dim x ld), act_batch columns
+};
+
+// mas::train_run with Ctrl-C turned into a checkpoint, as on the command line.
+// A new run (config, sets, out) or a stopped one continued (resume), as `mas train`.
+std::string train(const std::filesystem::path& config, const std::vector<std::string>& sets,
+                  const std::filesystem::path& out, const std::filesystem::path& resume,
+                  bool quiet) {
+  TrainEnd end;
+  {
+    py::gil_scoped_release unlocked;
+    const StopSignals signals;
+    end = train_run({config, sets, out, resume}, quiet ? Verbosity::kQuiet : Verbosity::kNormal);
+  }
+  switch (end) {
+    case TrainEnd::kTrained:
+      return "trained";
+    case TrainEnd::kAlreadyComplete:
+      return "already_complete";
+    case TrainEnd::kStopped:
+      return "stopped";
+  }
+  return "";
+}
+
+std::unique_ptr<tbb::global_control> thread_limit;
+
+}  // namespace
+}  // namespace mas::python
+
+PYBIND11_MODULE(_masbatch, m) {
+  using namespace mas::python;
+  namespace env = mas::env;
+  m.doc() = "The MAS batch simulator's environments and trainer (see the masbatch package)";
+
+  py::class_<env::EnvSpec>(m, "EnvSpec")
+      .def_readonly("name", &env::EnvSpec::name)
+      .def_readonly("obs_dim", &env::EnvSpec::obs_dim)
+      .def_readonly("act_dim", &env::EnvSpec::act_dim)
+      .def_readonly("max_episode_steps", &env::EnvSpec::max_episode_steps)
+      .def_readonly("action_low", &env::EnvSpec::action_low)
+      .def_readonly("action_high", &env::EnvSpec::action_high)
+      .def_readonly("has_success", &env::EnvSpec::has_success)
+      .def_readonly("episode_metrics", &env::EnvSpec::episode_metrics);
+
+  py::class_<EnvCore>(m, "EnvCore")
+      .def(py::init<const std::string&, std::size_t, const std::string&, const py::dict&>(),
+           py::arg("name"), py::arg("num_envs"), py::arg("role"), py::arg("config"))
+      .def_property_readonly("spec", &EnvCore::spec, py::return_value_policy::reference_internal)
+      .def_property_readonly("num_envs", &EnvCore::num_envs)
+      .def_property_readonly("fault_count", &EnvCore::fault_count)
+      .def_property_readonly("needs_reset", &EnvCore::needs_reset)
+      .def("reset", &EnvCore::reset, py::arg("seed"))
+      .def("step", &EnvCore::step, py::arg("actions"))
+      .def("step_loop", &EnvCore::step_loop, py::arg("steps"))
+      .def("views", [](const py::object& self) { return self.cast<const EnvCore&>().views(self); })
+      .def("addresses", &EnvCore::addresses);
+
+  py::class_<Policy>(m, "Policy")
+      .def(py::init<const std::filesystem::path&>(), py::arg("run_dir"))
+      .def_property_readonly("obs_dim", &Policy::obs_dim)
+      .def_property_readonly("act_dim", &Policy::act_dim)
+      .def_property_readonly("env", [](const Policy& p) { return p.config().env; })
+      .def_property_readonly(
+          "algo",
+          [](const Policy& p) { return std::string(mas::algo_name(p.config().sac.mode).display); })
+      .def_property_readonly("alpha", &Policy::own_alpha)
+      .def_property_readonly("alpha_conditioned", &Policy::conditioned)
+      .def("__call__", &Policy::act, py::arg("obs"), py::arg("alpha"));
+
+  m.def("env_names", &env::env_names);
+  m.def(
+      "env_params",
+      [](const std::string& name) {
+        py::list keys;
+        for (const env::ParamSpec& p : env::env_entry(name).params) {
+          py::dict k;
+          k["name"] = p.name;
+          k["type"] = env::param_type_name(p.type);
+          std::visit([&](const auto& v) { k["default"] = v; }, p.default_value);
+          k["doc"] = p.doc;
+          keys.append(k);
+        }
+        return keys;
+      },
+      py::arg("name"));
+  m.def("train", &train, py::arg("config"), py::arg("sets"), py::arg("out"), py::arg("resume"),
+        py::arg("quiet"));
+  m.def(
+      "set_num_threads",
+      [](std::size_t threads) {
+        thread_limit.reset();
+        if (threads > 0)
+          thread_limit = std::make_unique<tbb::global_control>(
+              tbb::global_control::max_allowed_parallelism, threads);
+      },
+      py::arg("threads"));
+  m.def("stop_signal_name", &mas::signal_name);
+  m.def("last_stop_signal", &mas::stop_requested);
+}

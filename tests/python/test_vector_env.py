@@ -1,0 +1,316 @@
+"""masbatch.VectorEnv: the Gymnasium 1.x vector API over every batched environment, its
+zero-copy views, its errors, and bitwise agreement with the C++ environment."""
+
+import subprocess
+import sys
+import types
+
+import numpy as np
+import pytest
+from conftest import SMALL_CONFIG
+
+import masbatch
+
+SIZES = [1, 15, 16, 17, 100]  # around one register of 16 lanes
+
+
+def make_small(name, num_envs, seed=7):
+    return masbatch.make(name, num_envs, seed=seed, **SMALL_CONFIG[name])
+
+
+def random_actions(rng, env, low=-1.0, high=1.0):
+    return rng.uniform(low, high, size=(env.num_envs, env.act_dim)).astype(np.float32)
+
+
+def test_every_registered_environment_is_tested():
+    assert sorted(masbatch.env_names()) == sorted(SMALL_CONFIG)
+
+
+@pytest.mark.parametrize("num_envs", SIZES)
+def test_spaces_shapes_and_dtypes(env_name, num_envs):
+    env = make_small(env_name, num_envs)
+    obs_dim, act_dim = env.obs_dim, env.act_dim
+    assert env.num_envs == num_envs
+    assert env.single_observation_space.shape == (obs_dim,)
+    assert env.single_action_space.shape == (act_dim,)
+    assert env.observation_space.shape == (num_envs, obs_dim)
+    assert env.action_space.shape == (num_envs, act_dim)
+    for space in (env.single_observation_space, env.single_action_space, env.observation_space, env.action_space):
+        assert space.dtype == np.float32
+    assert np.all(env.single_action_space.low == -1) and np.all(env.single_action_space.high == 1)
+    assert np.all(np.isneginf(env.single_observation_space.low))
+    assert env.metadata["autoreset_mode"].name == "SAME_STEP"
+    assert env.metadata["action_low"].shape == (act_dim,)
+
+    obs, info = env.reset()
+    assert info == {}
+    assert obs.shape == (num_envs, obs_dim) and obs.dtype == np.float32
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert obs.shape == (num_envs, obs_dim) and obs.dtype == np.float32
+    assert reward.shape == (num_envs,) and reward.dtype == np.float32
+    for flags in (terminated, truncated, info["_final_obs"], info["_episode"], info["faulted"]):
+        assert flags.shape == (num_envs,) and flags.dtype == np.bool_
+    assert info["final_obs"].shape == (num_envs, obs_dim)
+    assert info["episode"]["r"].dtype == np.float32 and info["episode"]["l"].dtype == np.int32
+    assert set(info["episode"]) == {"r", "l", *env.metadata["episode_metrics"]}
+    assert ("success" in info) == env.metadata["has_success"]
+    assert np.all(np.isfinite(obs)) and np.all(np.isfinite(reward))
+
+
+def test_same_step_autoreset_reports_the_finished_episodes(env_name):
+    """Where an episode ended, final_obs is the observation it reached and info["episode"]
+    its return and length, counted here step by step; obs already starts the next one."""
+    env = make_small(env_name, 33)
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset()
+    ret = np.zeros(env.num_envs, dtype=np.float32)
+    length = np.zeros(env.num_envs, dtype=np.int64)
+    ended = np.zeros(env.num_envs, dtype=bool)
+    limit = env.metadata["max_episode_steps"]
+    for _ in range(1000):
+        obs, reward, terminated, truncated, info = env.step(random_actions(rng, env))
+        ret += reward
+        length += 1
+        done = terminated | truncated
+        assert np.array_equal(info["_final_obs"], done) and np.array_equal(info["_episode"], done)
+        assert not np.any(terminated & truncated)
+        assert np.array_equal(info["episode"]["r"][done], ret[done])
+        assert np.array_equal(info["episode"]["l"][done], length[done])
+        assert np.all(length[truncated & ~info["faulted"]] <= limit)
+        # a step that ended nothing reached obs itself
+        assert np.array_equal(info["final_obs"][~done], obs[~done])
+        ended |= done
+        ret[done] = 0
+        length[done] = 0
+        assert np.all(length < limit)
+        if ended.all():
+            break
+    assert ended.all()  # every agent ended at least one episode
+
+
+def test_toyhop_truncates_at_its_episode_length():
+    env = masbatch.make("toyhop", 5, episode_steps=3)
+    env.reset()
+    zero = np.zeros((5, 2), dtype=np.float32)
+    for t in range(1, 7):
+        obs, _, terminated, truncated, info = env.step(zero)
+        assert not terminated.any()
+        assert truncated.all() == (t % 3 == 0)
+        if t % 3 == 0:
+            assert np.all(info["episode"]["l"] == 3)
+            assert np.all(obs == 0)  # the next episode starts at the origin
+
+
+@pytest.mark.parametrize("num_envs", [1, 17])
+def test_bitwise_equal_to_the_cxx_environment(env_name, num_envs, env_trace, tmp_path):
+    """The same seed and actions through Python and straight through the C++ API give the
+    same bits, with actions outside [-1, 1] (clipped) and a NaN (a fault) among them."""
+    steps, seed = 12, 12345
+    env = make_small(env_name, num_envs, seed=seed)
+    rng = np.random.default_rng(num_envs)
+    actions = rng.uniform(-1.5, 1.5, size=(steps, num_envs, env.act_dim)).astype(np.float32)
+    actions[5, num_envs - 1, 0] = np.nan
+    actions.tofile(tmp_path / "actions.bin")
+    cmd = [env_trace, env_name, str(num_envs), str(seed), str(tmp_path / "actions.bin"), str(tmp_path / "trace.bin")]
+    cmd += [f"{k}={str(v).lower() if isinstance(v, bool) else v}" for k, v in SMALL_CONFIG[env_name].items()]
+    subprocess.run(cmd, check=True)
+    trace = np.fromfile(tmp_path / "trace.bin", dtype=np.float32).view(np.uint32)
+
+    def take(count):
+        nonlocal trace
+        part, trace = trace[:count], trace[count:]
+        return part
+
+    bits = lambda a: np.ascontiguousarray(a, dtype=np.float32).view(np.uint32).ravel()  # noqa: E731
+    n, d = num_envs, env.obs_dim
+    obs, _ = env.reset()
+    assert np.array_equal(bits(obs), take(n * d))
+    for t in range(steps):
+        obs, reward, terminated, truncated, info = env.step(actions[t])
+        assert np.array_equal(bits(obs), take(n * d)), f"obs at step {t}"
+        assert np.array_equal(bits(info["final_obs"]), take(n * d)), f"final_obs at step {t}"
+        assert np.array_equal(bits(reward), take(n)), f"reward at step {t}"
+        assert np.array_equal(bits(terminated), take(n)), f"terminated at step {t}"
+        assert np.array_equal(bits(truncated), take(n)), f"truncated at step {t}"
+    assert trace.size == 0
+    assert env.fault_count == 1
+
+
+def test_views_are_the_cxx_buffers():
+    env = masbatch.make("halfcheetah", 17, episode_steps=5)
+    where = env._core.addresses()
+    ld = where["ld"]
+    assert ld == 32  # 17 agents padded to whole 64-byte lines of floats
+    obs, _ = env.reset()
+    address = lambda a: a.__array_interface__["data"][0]  # noqa: E731
+    assert address(obs) == where["obs"]
+    assert obs.strides == (4, 4 * ld)  # agent i, feature f at data[f * ld + i]
+    assert not obs.flags.writeable
+    obs2, reward, _, _, info = env.step(np.zeros((17, 6), dtype=np.float32))
+    assert obs2 is obs  # the same view, overwritten by every step
+    assert address(reward) == where["reward"]
+    assert address(info["final_obs"]) == where["final_obs"]
+    assert address(info["episode"]["r"]) == where["episode_return"]
+    buffer = env.action_buffer
+    assert address(buffer) == where["actions"] and buffer.strides == (4, 4 * ld)
+    assert buffer.flags.writeable
+
+
+def test_the_action_buffer_and_any_strides_act_alike():
+    """env.action_buffer (read in place), C order, Fortran order and reversed views of the
+    same actions give the same steps."""
+    rng = np.random.default_rng(3)
+    actions = rng.uniform(-1, 1, size=(8, 17, 6)).astype(np.float32)
+    layouts = {
+        "c": lambda a: np.ascontiguousarray(a),
+        "fortran": lambda a: np.asfortranarray(a),
+        "reversed": lambda a: np.ascontiguousarray(a[::-1, ::-1])[::-1, ::-1],
+        "every_other": lambda a: np.repeat(a, 2, axis=0)[::2],
+    }
+    results = {}
+    for label, layout in [*layouts.items(), ("buffer", None)]:
+        env = masbatch.make("halfcheetah", 17, seed=5, episode_steps=5)
+        env.reset()
+        seen = []
+        for a in actions:
+            if layout is None:
+                env.action_buffer[...] = a
+                step = env.step(env.action_buffer)
+            else:
+                step = env.step(layout(a))
+            seen.append((step[0].copy(), step[1].copy()))
+        results[label] = seen
+    for label, seen in results.items():
+        for (o, r), (o_ref, r_ref) in zip(seen, results["c"]):
+            assert np.array_equal(o, o_ref) and np.array_equal(r, r_ref), label
+
+
+def test_out_of_range_actions_are_clipped():
+    env_a, env_b = masbatch.make("reach", 4, seed=2), masbatch.make("reach", 4, seed=2)
+    env_a.reset()
+    env_b.reset()
+    big = np.array([[5, -7, 1.5]] * 4, dtype=np.float32)
+    obs_a = env_a.step(big)[0].copy()
+    obs_b = env_b.step(np.clip(big, -1, 1))[0]
+    assert np.array_equal(obs_a, obs_b)
+
+
+def test_a_nan_action_ends_only_that_agents_episode():
+    env, ref = masbatch.make("halfcheetah", 5, seed=4), masbatch.make("halfcheetah", 5, seed=4)
+    env.reset()
+    start = ref.reset()[0].copy()
+    actions = np.full((5, 6), 0.3, dtype=np.float32)
+    poisoned = actions.copy()
+    poisoned[2, 1] = np.nan
+    obs, reward, terminated, truncated, info = env.step(poisoned)
+    obs_ref, reward_ref, *_ = ref.step(actions)
+    assert truncated[2] and info["faulted"][2] and not terminated[2]
+    assert reward[2] == 0
+    assert np.array_equal(info["final_obs"][2], start[2])  # the observation it stepped from
+    assert env.fault_count == 1
+    others = [0, 1, 3, 4]
+    assert not truncated[others].any() and not info["faulted"][others].any()
+    assert np.array_equal(obs[others], obs_ref[others]) and np.array_equal(reward[others], reward_ref[others])
+
+
+def test_bad_actions_are_refused_naming_what_was_expected():
+    env = masbatch.make("toyhop", 3)
+    with pytest.raises(RuntimeError, match="before the first reset"):
+        env.step(np.zeros((3, 2), dtype=np.float32))
+    env.reset()
+    with pytest.raises(TypeError, match="expected float32, got float64"):
+        env.step(np.zeros((3, 2)))
+    with pytest.raises(ValueError, match=r"expected shape \(3, 2\) \(num_envs, act_dim\), got \(3, 3\)"):
+        env.step(np.zeros((3, 3), dtype=np.float32))
+    with pytest.raises(ValueError, match=r"got \(6,\)"):
+        env.step(np.zeros(6, dtype=np.float32))
+    with pytest.raises(TypeError, match="expected float32, got int64"):
+        env.step([[0, 0], [0, 0], [0, 0]])
+    env.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        env.step(np.zeros((3, 2), dtype=np.float32))
+
+
+def test_bad_config_is_refused_with_the_toml_configs_messages():
+    with pytest.raises(ValueError, match=r"toyhop.episode_steps: must be an integer in \[1, 16777216\], got 0"):
+        masbatch.make("toyhop", 4, episode_steps=0)
+    with pytest.raises(ValueError, match=r"toyhop.delta_max: expected a float in .*got \"far\""):
+        masbatch.make("toyhop", 4, delta_max="far")
+    with pytest.raises(ValueError, match="toyhop.speed: unknown key; known keys: episode_steps, delta_max"):
+        masbatch.make("toyhop", 4, speed=1)
+    with pytest.raises(ValueError, match="reach.reward: must be one of dense, sparse"):
+        masbatch.make("reach", 4, reward="shaped")
+    with pytest.raises(TypeError, match="toyhop.delta_max: expected an int, float, str or bool, got list"):
+        masbatch.make("toyhop", 4, delta_max=[0.1])
+    with pytest.raises(ValueError, match="'toyhoop'.*toyhop"):
+        masbatch.make("toyhoop", 4)
+    with pytest.raises(ValueError, match="role"):
+        masbatch.make("toyhop", 4, role="test")
+    # a float key takes an integer, numpy scalars act as Python's
+    assert masbatch.make("toyhop", 4, delta_max=1).metadata["action_high"][1] == 1.0
+    assert masbatch.make("toyhop", 4, episode_steps=np.int64(7)).metadata["max_episode_steps"] == 7
+
+
+def test_seeds():
+    with pytest.raises(TypeError, match="seed"):
+        masbatch.make("halfcheetah", 3, seed=1.5)
+    with pytest.raises(ValueError, match="seed"):
+        masbatch.make("halfcheetah", 3).reset(seed=-1)
+    a, b = masbatch.make("halfcheetah", 3, seed=9), masbatch.make("halfcheetah", 3)
+    first = a.reset()[0].copy()
+    assert np.array_equal(first, b.reset(seed=9)[0])
+    assert not np.array_equal(first, a.reset()[0])  # an unseeded reset moves on
+    assert np.array_equal(a.reset(seed=9)[0], first)
+
+
+def test_results_do_not_depend_on_the_thread_count():
+    """20,000 agents are several parallel chunks: one thread and two give the same bits."""
+    runs = []
+    for threads in (1, 2):
+        masbatch.set_num_threads(threads)
+        env = masbatch.make("toyhop", 20000, seed=11)
+        env.reset()
+        rng = np.random.default_rng(1)
+        out = []
+        for _ in range(12):
+            obs, reward, *_ = env.step(random_actions(rng, env))
+            out.append((obs.copy(), reward.copy()))
+        runs.append(out)
+    masbatch.set_num_threads(0)
+    for (o1, r1), (o2, r2) in zip(*runs):
+        assert np.array_equal(o1, o2) and np.array_equal(r1, r2)
+
+
+def test_gymnasium_spaces_and_autoreset_mode_when_gymnasium_is_importable(monkeypatch):
+    """With a gymnasium importable, the spaces are its Box and the mode its enum (a stand-in
+    module here: Debian 12 does not package gymnasium)."""
+    calls = []
+
+    class FakeBox:
+        def __init__(self, low, high, shape, dtype):
+            calls.append((low, high, shape, dtype))
+            self.shape = shape
+
+    class FakeMode:
+        SAME_STEP = "gymnasium.SAME_STEP"
+
+    gymnasium = types.ModuleType("gymnasium")
+    gymnasium.spaces = types.ModuleType("gymnasium.spaces")
+    gymnasium.spaces.Box = FakeBox
+    gymnasium.vector = types.ModuleType("gymnasium.vector")
+    gymnasium.vector.AutoresetMode = FakeMode
+    for name, module in [("gymnasium", gymnasium), ("gymnasium.spaces", gymnasium.spaces), ("gymnasium.vector", gymnasium.vector)]:
+        monkeypatch.setitem(sys.modules, name, module)
+    env = masbatch.make("reach", 3)
+    assert isinstance(env.single_action_space, FakeBox) and isinstance(env.observation_space, FakeBox)
+    assert (-1.0, 1.0, (3,), np.float32) in calls and (-np.inf, np.inf, (3, 9), np.float32) in calls
+    assert env.metadata["autoreset_mode"] == "gymnasium.SAME_STEP"
+
+
+def test_box_without_gymnasium():
+    box = masbatch.Box(-1.0, 1.0, (4, 2))
+    box.seed(0)
+    x = box.sample()
+    assert x.shape == (4, 2) and x.dtype == np.float32 and box.contains(x)
+    assert not box.contains(np.full((4, 2), 2.0, dtype=np.float32))
+    assert masbatch.Box(-np.inf, np.inf, (3,)).sample().shape == (3,)
