@@ -4,10 +4,10 @@
 //
 // Zero copy: the arrays views() returns are numpy views of the environment's own buffers,
 // made once and handed out again after every step, so their contents are valid until the
-// next reset() or step(). Observations and rewards are the feature-major StepOutput rows
-// themselves: an (num_envs, obs_dim) view has strides (4, 4 * ld). The flags are bool (and
-// the episode lengths int32) copies of the float rows, written by the step, because numpy
-// and Gymnasium expect those dtypes.
+// next reset() or step(). Observations, rewards, episode returns and lengths are the
+// feature-major StepOutput rows themselves: an (num_envs, obs_dim) view has strides
+// (4, 4 * ld). The flags are bool copies of the float rows, written by the step, because numpy
+// and Gymnasium expect that dtype.
 
 #include "batch_env/batch_env.hpp"
 #include "mas/commands.hpp"
@@ -96,7 +96,6 @@ class EnvCore {
     done_ = arena_.alloc<bool>(1, n);
     faulted_ = arena_.alloc<bool>(1, n);
     success_ = arena_.alloc<bool>(1, n);
-    episode_length_ = arena_.alloc<int32_t>(1, n);
   }
 
   const env::EnvSpec& spec() const { return env_->spec(); }
@@ -126,8 +125,10 @@ class EnvCore {
     const bool in_place =
         actions.data() == actions_.data && actions.strides(0) == sizeof(float) &&
         actions.strides(1) == static_cast<py::ssize_t>(actions_.ld * sizeof(float));
+    const auto* base = static_cast<const char*>(actions.data());
+    const py::ssize_t s0 = actions.strides(0), s1 = actions.strides(1);
     py::gil_scoped_release unlocked;
-    if (!in_place) gather(actions);
+    if (!in_place) gather(base, s0, s1);
     env_->step(actions_, *out_);
     write_flags();
   }
@@ -165,9 +166,7 @@ class EnvCore {
     v["faulted"] = flags(faulted_);
     v["success"] = flags(success_);
     v["episode_return"] = floats(out_->episode_return, true);
-    py::array length = agent_major(episode_length_.data, 1, n, episode_length_.ld, self, true);
-    length.attr("flags").attr("writeable") = false;
-    v["episode_length"] = length;
+    v["episode_length"] = floats(out_->episode_length, true);
     py::dict metrics;
     for (std::size_t k = 0; k < s.episode_metrics.size(); ++k) {
       const simd::MatView row{out_->metrics.row(k), 1, n, out_->metrics.ld};
@@ -185,53 +184,54 @@ class EnvCore {
     a["final_obs"] = reinterpret_cast<uintptr_t>(out_->final_obs.data);
     a["reward"] = reinterpret_cast<uintptr_t>(out_->reward.data);
     a["episode_return"] = reinterpret_cast<uintptr_t>(out_->episode_return.data);
+    a["episode_length"] = reinterpret_cast<uintptr_t>(out_->episode_length.data);
     a["actions"] = reinterpret_cast<uintptr_t>(actions_.data);
     a["ld"] = out_->obs.ld;
     return a;
   }
 
  private:
-  // actions (num_envs, act_dim), any strides -> actions_ (act_dim x ld).
-  void gather(const py::array& actions) {
-    const auto* base = static_cast<const char*>(actions.data());
-    const py::ssize_t s0 = actions.strides(0), s1 = actions.strides(1);
-    for (std::size_t j = 0; j < actions_.rows; ++j) {
-      float* dst = actions_.row(j);
-      const char* src = base + static_cast<py::ssize_t>(j) * s1;
-      for (std::size_t i = 0; i < actions_.cols; ++i)
-        dst[i] = *reinterpret_cast<const float*>(src + static_cast<py::ssize_t>(i) * s0);
-    }
+  // actions (num_envs, act_dim) at base with byte strides s0, s1 -> actions_ (act_dim x ld):
+  // each chunk of agents read in order, in parallel.
+  void gather(const char* base, py::ssize_t s0, py::ssize_t s1) {
+    simd::parallel_chunks(num_envs(), kChunk, [&](std::size_t, std::size_t begin, std::size_t end) {
+      for (std::size_t i = begin; i < end; ++i) {
+        const char* agent = base + static_cast<py::ssize_t>(i) * s0;
+        for (std::size_t j = 0; j < actions_.rows; ++j)
+          actions_(j, i) =
+              *reinterpret_cast<const float*>(agent + static_cast<py::ssize_t>(j) * s1);
+      }
+    });
   }
 
-  // The float 0/1 rows of the step output as numpy's bool, the lengths as int32: one loop per
-  // array (each vectorises), over chunks of agents in parallel (what a step of 64k ToyHop
-  // agents, ~80 us, cannot hide on one thread).
+  // The float 0/1 rows of the step output as numpy's bool, in one pass over chunks of agents
+  // in parallel: a step of 64k ToyHop agents takes ~90 us on two threads, and this pass must
+  // stay small beside it (which is why the episode lengths stay float32 views).
   void write_flags() {
-    simd::parallel_chunks(num_envs(), kFlagChunk,
-                          [&](std::size_t, std::size_t begin, std::size_t end) {
-                            as_bools(out_->terminated, terminated_, begin, end);
-                            as_bools(out_->truncated, truncated_, begin, end);
-                            as_bools(out_->faulted, faulted_, begin, end);
-                            as_bools(out_->success, success_, begin, end);
-                            const bool* t = terminated_.data;
-                            const bool* u = truncated_.data;
-                            bool* done = done_.data;
-                            for (std::size_t i = begin; i < end; ++i)
-                              done[i] = t[i] | u[i];
-                            const float* len = out_->episode_length.data;
-                            int32_t* length = episode_length_.data;
-                            for (std::size_t i = begin; i < end; ++i)
-                              length[i] = static_cast<int32_t>(len[i]);
-                          });
+    const bool has_success = spec().has_success;
+    simd::parallel_chunks(num_envs(), kChunk, [&](std::size_t, std::size_t begin, std::size_t end) {
+      const float* term = out_->terminated.data;
+      const float* trunc = out_->truncated.data;
+      const float* fault = out_->faulted.data;
+      bool* t = terminated_.data;
+      bool* u = truncated_.data;
+      bool* done = done_.data;
+      bool* f = faulted_.data;
+      for (std::size_t i = begin; i < end; ++i) {
+        t[i] = term[i] != 0.0f;
+        u[i] = trunc[i] != 0.0f;
+        done[i] = (term[i] != 0.0f) | (trunc[i] != 0.0f);
+        f[i] = fault[i] != 0.0f;
+      }
+      if (has_success) {
+        const float* succ = out_->success.data;
+        bool* g = success_.data;
+        for (std::size_t i = begin; i < end; ++i)
+          g[i] = succ[i] != 0.0f;
+      }
+    });
   }
-  static void as_bools(const simd::MatView& from, const simd::View2D<bool>& to, std::size_t begin,
-                       std::size_t end) {
-    const float* f = from.data;
-    bool* b = to.data;
-    for (std::size_t i = begin; i < end; ++i)
-      b[i] = f[i] != 0.0f;
-  }
-  static constexpr std::size_t kFlagChunk = 16384;
+  static constexpr std::size_t kChunk = 4096;  // agents per task of write_flags() and gather()
 
   std::string name_;
   std::unique_ptr<env::BatchEnv> env_;
@@ -239,7 +239,6 @@ class EnvCore {
   simd::Arena arena_;
   simd::MatView actions_;  // (act_dim x ld) what step() hands the environment
   simd::View2D<bool> terminated_, truncated_, done_, faulted_, success_;  // (1 x ld)
-  simd::View2D<int32_t> episode_length_;                                  // (1 x ld)
   bool reset_ = false;
 };
 

@@ -52,7 +52,8 @@ class VectorEnv:
     step(actions) -> (obs, reward, terminated, truncated, info)
 
     Arrays: obs (num_envs, obs_dim) float32, reward (num_envs,) float32, terminated and
-    truncated (num_envs,) bool. They are read-only numpy views of the simulator's buffers,
+    truncated (num_envs,) bool. They are read-only numpy views of the simulator's buffers
+    (the flags: of bool buffers the step fills from the simulator's float flags),
     the same array objects after every step, overwritten by the next step() or reset():
     ``obs.copy()`` what you keep (a replay buffer, a trajectory). Nothing is copied on the
     way out; obs has strides (4, 4 * ld), ld being num_envs rounded up to 16.
@@ -66,7 +67,7 @@ class VectorEnv:
       arrays is replaced by this one float array and its mask);
     - info["episode"]: {"r": return, "l": length} and the environment's own episode metrics
       (the car's speeds and distances), where info["_episode"] is set, as in Gymnasium's
-      RecordEpisodeStatistics;
+      RecordEpisodeStatistics (all float32 views; "l" holds whole numbers);
     - info["faulted"]: a numerical fault (a NaN action or state) ended the episode; it is
       also truncated, its reward is 0, and fault_count grows;
     - info["success"]: the step ended at the task's goal (environments that have one).

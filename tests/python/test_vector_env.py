@@ -51,7 +51,7 @@ def test_spaces_shapes_and_dtypes(env_name, num_envs):
     for flags in (terminated, truncated, info["_final_obs"], info["_episode"], info["faulted"]):
         assert flags.shape == (num_envs,) and flags.dtype == np.bool_
     assert info["final_obs"].shape == (num_envs, obs_dim)
-    assert info["episode"]["r"].dtype == np.float32 and info["episode"]["l"].dtype == np.int32
+    assert info["episode"]["r"].dtype == np.float32 and info["episode"]["l"].dtype == np.float32
     assert set(info["episode"]) == {"r", "l", *env.metadata["episode_metrics"]}
     assert ("success" in info) == env.metadata["has_success"]
     assert np.all(np.isfinite(obs)) and np.all(np.isfinite(reward))
@@ -151,6 +151,7 @@ def test_views_are_the_cxx_buffers():
     assert address(reward) == where["reward"]
     assert address(info["final_obs"]) == where["final_obs"]
     assert address(info["episode"]["r"]) == where["episode_return"]
+    assert address(info["episode"]["l"]) == where["episode_length"]
     buffer = env.action_buffer
     assert address(buffer) == where["actions"] and buffer.strides == (4, 4 * ld)
     assert buffer.flags.writeable
