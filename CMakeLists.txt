@@ -10,6 +10,7 @@ option(MAS_WERROR "Treat warnings of the project's own targets as errors" ON)
 option(MAS_BUILD_TESTS "Build the doctest suites" ON)
 option(MAS_BUILD_BENCH "Build the Google Benchmark binaries" ON)
 option(MAS_BUILD_FUZZ "Build the libFuzzer targets (clang; the fuzz preset)" OFF)
+option(MAS_WITH_MPI "Build `mas sweep` for mpirun where MPI (OpenMPI) is found" ON)
 option(MAS_BUILD_PYTHON "Build the masbatch Python module where pybind11 and numpy are found" ON)
 
 set(CMAKE_CXX_STANDARD 20)

@@ -69,3 +69,15 @@ if(MAS_BUILD_PYTHON)
     message(STATUS "masbatch (Python) not built: needs python3-dev, python3-numpy and pybind11-dev")
   endif()
 endif()
+
+# `mpirun mas sweep`: Debian's libopenmpi-dev (and openmpi-bin to launch it).
+set(MAS_MPI OFF)
+if(MAS_WITH_MPI)
+  enable_language(C)  # FindMPI checks the C bindings with the C compiler
+  find_package(MPI COMPONENTS C)
+  if(MPI_C_FOUND)
+    set(MAS_MPI ON)
+  else()
+    message(STATUS "mas sweep without MPI: needs libopenmpi-dev")
+  endif()
+endif()

@@ -162,8 +162,7 @@ std::size_t remove_stale_temps(const fs::path& dir) {
   return removed;
 }
 
-DirLock::DirLock(const fs::path& dir, std::string_view what) : dir_(dir) {
-  const fs::path file = dir / ".lock";
+FileLock::FileLock(const fs::path& file, std::string_view what, const std::string& what_is_locked) {
   fd_ = ::open(file.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   if (fd_ < 0) fail(file, "open the lock file", errno);
   if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
@@ -176,9 +175,9 @@ DirLock::DirLock(const fs::path& dir, std::string_view what) : dir_(dir) {
     ::close(fd_);
     fd_ = -1;
     if (err != EWOULDBLOCK) fail(file, "lock", err);
-    throw std::runtime_error(dir.string() + " is in use by " +
-                             (holder.empty() ? std::string("another process") : holder) +
-                             "; wait for it to finish or stop it first");
+    throw LockBusy(what_is_locked + " is in use by " +
+                   (holder.empty() ? std::string("another process") : holder) +
+                   "; wait for it to finish or stop it first");
   }
   const std::string me = "pid " + std::to_string(::getpid()) + " (" + std::string(what) + ")\n";
   if (::ftruncate(fd_, 0) != 0 ||
@@ -189,6 +188,13 @@ DirLock::DirLock(const fs::path& dir, std::string_view what) : dir_(dir) {
     fail(file, "write", err);
   }
 }
+
+FileLock::~FileLock() {
+  if (fd_ >= 0) ::close(fd_);
+}
+
+DirLock::DirLock(const fs::path& dir, std::string_view what)
+    : dir_(dir), lock_(dir / ".lock", what, dir.string()) {}
 
 std::string command_line() {
   std::string words;
@@ -202,10 +208,6 @@ std::string command_line() {
   for (char& ch : words)
     if (ch == '\0' || ch == '\n') ch = ' ';
   return words.size() > 200 ? words.substr(0, 197) + "..." : words;
-}
-
-DirLock::~DirLock() {
-  if (fd_ >= 0) ::close(fd_);
 }
 
 }  // namespace mas::io

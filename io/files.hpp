@@ -9,10 +9,13 @@
 //     temporary file that remove_stale_temps() deletes.
 //   append_file: appends, fsyncs and closes, each checked. A crash may leave a torn last
 //     line; the run directory cuts metrics.csv back to its checkpoint's length on resume.
-//   DirLock: an advisory flock on "<dir>/.lock" held for the life of the object. A second
-//     holder, in this process or another, is refused with the pid that holds it.
+//   FileLock: an advisory flock on one file held for the life of the object. A second
+//     holder, in this process or another, is refused (LockBusy) with the pid that holds it.
+//     The kernel drops the lock when its process dies, SIGKILL included, so a lock never
+//     outlives its holder. DirLock: the FileLock on "<dir>/.lock".
 
 #include <filesystem>
+#include <stdexcept>
 #include <string>
 #include <string_view>
 
@@ -49,19 +52,38 @@ std::string read_file(const std::filesystem::path& path);
 // Returns how many were removed.
 std::size_t remove_stale_temps(const std::filesystem::path& dir);
 
+// What FileLock throws when another holder has the lock.
+class LockBusy : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+class FileLock {
+ public:
+  // Takes the lock on file (created if missing; its folder must exist). Throws LockBusy
+  // "<name> is in use by pid N (<what>); ..." where name is what_is_locked, or
+  // std::runtime_error if the file cannot be opened or written. `what` names this holder to
+  // the next one.
+  FileLock(const std::filesystem::path& file, std::string_view what,
+           const std::string& what_is_locked);
+  ~FileLock();
+  FileLock(const FileLock&) = delete;
+  FileLock& operator=(const FileLock&) = delete;
+
+ private:
+  int fd_ = -1;
+};
+
 class DirLock {
  public:
-  // Takes the lock on dir (which must exist) or throws std::runtime_error
+  // Takes the lock on dir (which must exist) or throws LockBusy
   // "<dir> is in use by pid N (<what>)"; `what` names this holder to the next one.
   DirLock(const std::filesystem::path& dir, std::string_view what);
-  ~DirLock();
-  DirLock(const DirLock&) = delete;
-  DirLock& operator=(const DirLock&) = delete;
   const std::filesystem::path& dir() const { return dir_; }
 
  private:
   std::filesystem::path dir_;
-  int fd_ = -1;
+  FileLock lock_;
 };
 
 // This process's command line (/proc/self/cmdline, words joined by spaces, at most 200

@@ -18,6 +18,7 @@
 #include "mas/map_commands.hpp"
 #include "mas/stop_signal.hpp"
 #include "mas/sweep.hpp"
+#include "mas/sweep_team.hpp"
 
 #include <fmt/core.h>
 #include <fmt/ranges.h>
@@ -185,9 +186,12 @@ int main(int argc, char** argv) {
                         eval_cmd->count("--alpha") > 0 ? mas::parse_alpha_list(eval_alphas)
                                                        : std::vector<float>{},
                         eval_csv, eval_traj});
-    if (*sweep_cmd)
+    if (*sweep_cmd) {
+      const std::unique_ptr<mas::SweepTeam> team = mas::join_sweep_team();
       return mas::sweep({sweep_dir, sweep_variants, sweep_seeds, sweep_sets, sweep_out, sweep_jobs,
-                         static_cast<std::size_t>(threads)});
+                         static_cast<std::size_t>(threads)},
+                        *team);
+    }
     if (*plot_cmd) return mas::plot(plot_dir);
     if (*routes_cmd) {
       mas::print_routes(stdout, routes_map, routes_split, routes_waypoints);

@@ -4,6 +4,7 @@
 #include "mas/commands.hpp"
 #include "mas/config.hpp"
 #include "mas/stop_signal.hpp"
+#include "mas/sweep_team.hpp"
 
 #include <fmt/core.h>
 #include <fmt/ranges.h>
@@ -12,8 +13,11 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <condition_variable>
+#include <cstdio>
 #include <exception>
 #include <mutex>
+#include <optional>
 #include <stdexcept>
 #include <thread>
 
@@ -49,12 +53,17 @@ std::vector<SweepRun> plan_sweep(const SweepArgs& a) {
   return runs;
 }
 
-int sweep(const SweepArgs& a) {
-  const std::vector<SweepRun> runs = plan_sweep(a);
-  fs::create_directories(a.out);
-  const io::DirLock lock(a.out, io::command_line());
-  // Everything is checked before the first run starts: every config, and that every run
-  // already there was trained with what the configs and --set give now.
+namespace {
+
+// Run k's claim: "<out>/.claims/<variant>.seed<N>.lock", flocked by whichever thread of
+// whichever member trains it, for as long as it does.
+fs::path claim_file(const fs::path& out, const SweepRun& r) {
+  return out / ".claims" / fmt::format("{}.seed{}.lock", r.variant, r.seed);
+}
+
+// Refuses, before anything trains, a run folder whose config.toml is not what the configs
+// and sets give now.
+void check_existing_runs(const std::vector<SweepRun>& runs) {
   for (const SweepRun& r : runs) {
     const TrainConfig wanted = load_config(r.config, r.sets);
     const fs::path existing = r.dir / "config.toml";
@@ -67,35 +76,144 @@ int sweep(const SweepArgs& a) {
           "choose another --out",
           r.dir.string(), fmt::join(diff, "; ")));
   }
-  const auto start = std::chrono::steady_clock::now();
+}
+
+std::string duration_text(double seconds) {
+  if (seconds < 120) return fmt::format("{:.0f} s", seconds);
+  if (seconds < 7200) return fmt::format("{:.1f} min", seconds / 60);
+  return fmt::format("{:.1f} h", seconds / 3600);
+}
+
+// Rank 0's account of the sweep: one line per report, each run counted once however many
+// members report it (a finished run is "already complete" to every member that reaches it).
+class SweepLog {
+ public:
+  SweepLog(const std::vector<SweepRun>& runs, int members)
+      : runs_(runs), members_(members), finished_(runs.size(), 0) {}
+
+  void record(const RunReport& r) {
+    const SweepRun& run = runs_.at(r.run);
+    const std::string who = members_ > 1 ? fmt::format(" [rank {}]", r.member) : std::string();
+    switch (r.kind) {
+      case RunReport::Kind::kStarted:
+        if (finished_[r.run]) return;  // a member's check of a run another has finished
+        fmt::print("[{}/{}] {} seed {}{}\n", r.run + 1, runs_.size(), run.variant, run.seed, who);
+        break;
+      case RunReport::Kind::kTrained:
+      case RunReport::Kind::kAlreadyComplete: {
+        if (finished_[r.run]) return;
+        finished_[r.run] = 1;
+        ++finished;
+        if (r.kind == RunReport::Kind::kTrained) ++trained;
+        const double elapsed = seconds();
+        const std::string eta =
+            trained > 0 ? duration_text(elapsed / double(trained) * double(runs_.size() - finished))
+                        : std::string("unknown");
+        fmt::print("  {} seed {} {}{}; {}/{} runs finished, {} elapsed, ETA {}\n", run.variant,
+                   run.seed, r.kind == RunReport::Kind::kTrained ? "done" : "already complete", who,
+                   finished, runs_.size(), duration_text(elapsed), eta);
+        break;
+      }
+      case RunReport::Kind::kStopped:
+        fmt::print("  {} seed {} stopped{}; checkpoint written\n", run.variant, run.seed, who);
+        break;
+      case RunReport::Kind::kFailed:
+        fmt::print("  {} seed {} failed{}: {}\n", run.variant, run.seed, who, r.message);
+        break;
+      case RunReport::Kind::kMemberDone:
+        break;
+    }
+    std::fflush(stdout);
+  }
+
+  // "sweep: all N runs complete", or the runs that are not, by name.
+  void summary() const {
+    std::vector<std::string> incomplete;
+    for (std::size_t k = 0; k < runs_.size(); ++k)
+      if (!finished_[k])
+        incomplete.push_back(fmt::format("{} seed {}", runs_[k].variant, runs_[k].seed));
+    if (incomplete.empty())
+      fmt::print("sweep: all {} runs complete ({} trained now), {}\n", runs_.size(), trained,
+                 duration_text(seconds()));
+    else
+      fmt::print("sweep: {} of {} runs incomplete: {}\n", incomplete.size(), runs_.size(),
+                 fmt::join(incomplete, ", "));
+    std::fflush(stdout);
+  }
+
+  std::size_t finished = 0, trained = 0;
+
+ private:
+  double seconds() const {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  }
+  const std::vector<SweepRun>& runs_;
+  int members_;
+  std::vector<char> finished_;  // (runs) reported trained or already complete
+  std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
+};
+
+TrainArgs train_args(const SweepRun& r) {
+  TrainArgs args;
+  if (fs::exists(r.dir / "config.toml")) {
+    args.resume = r.dir;
+  } else {
+    args.config_file = r.config;
+    args.sets = r.sets;
+    args.out = r.dir;
+  }
+  return args;
+}
+
+}  // namespace
+
+int sweep(const SweepArgs& a) {
+  const std::unique_ptr<SweepTeam> team = solo_team();
+  return sweep(a, *team);
+}
+
+int sweep(const SweepArgs& a, SweepTeam& team) {
+  const std::vector<SweepRun> runs = plan_sweep(a);
+  const bool leader = team.rank() == 0;
+  // Rank 0 owns the sweep folder (its .lock: no second sweep, and no serial `mas sweep`, runs
+  // in it meanwhile) and checks every run already there; the others start when it has.
+  std::unique_ptr<io::DirLock> lock;
+  std::exception_ptr refused;
+  if (leader) {
+    try {
+      fs::create_directories(a.out / ".claims");
+      lock = std::make_unique<io::DirLock>(a.out, io::command_line());
+      check_existing_runs(runs);
+    } catch (...) {
+      refused = std::current_exception();
+    }
+  }
+  // Which runs were complete before anyone of this sweep trained: only those are reported as
+  // "already complete". A run another member finishes now is complete too when this one
+  // claims it next, and that member reports it as trained.
+  std::vector<char> complete_before(runs.size());
+  for (std::size_t k = 0; k < runs.size(); ++k)
+    complete_before[k] = fs::exists(runs[k].dir / "summary.json");
+  if (!team.agree(!refused)) {
+    if (refused) std::rethrow_exception(refused);
+    throw std::runtime_error("sweep: rank 0 refused " + a.out.string() + " (its message says why)");
+  }
+
+  // Worker threads claim runs in plan order and train them; the calling thread passes their
+  // reports on (rank 0: to its log; the others: to rank 0) and hears the other members'.
   std::atomic<std::size_t> next{0};
-  std::mutex print;
+  std::mutex mutex;
+  std::condition_variable wake;
+  std::vector<RunReport> outbox;
+  int workers_left = a.jobs;
   std::exception_ptr failure;
-  bool stopped = false;
-  auto train_one = [&](const SweepRun& r, std::size_t k) {
+  auto post = [&](RunReport report) {
+    report.member = team.rank();
     {
-      std::lock_guard guard(print);
-      fmt::print("[{}/{}] {} seed {}\n", k + 1, runs.size(), r.variant, r.seed);
+      std::lock_guard guard(mutex);
+      outbox.push_back(std::move(report));
     }
-    TrainArgs args;
-    if (fs::exists(r.dir / "config.toml")) {
-      args.resume = r.dir;
-    } else {
-      args.config_file = r.config;
-      args.sets = r.sets;
-      args.out = r.dir;
-    }
-    const TrainEnd end = train_run(args, Verbosity::kQuiet);
-    std::lock_guard guard(print);
-    const double elapsed =
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    if (end == TrainEnd::kStopped) {
-      stopped = true;
-      fmt::print("  {} seed {} stopped; checkpoint written\n", r.variant, r.seed);
-    } else {
-      fmt::print("  {} seed {} {}; sweep: {:.0f} s elapsed\n", r.variant, r.seed,
-                 end == TrainEnd::kAlreadyComplete ? "already complete" : "done", elapsed);
-    }
+    wake.notify_one();
   };
   const std::size_t cores =
       a.threads > 0 ? a.threads : std::max(1u, std::thread::hardware_concurrency());
@@ -104,28 +222,115 @@ int sweep(const SweepArgs& a) {
   auto worker = [&] {
     tbb::task_arena arena(per_job);
     for (std::size_t k = next++; k < runs.size() && stop_requested() == 0; k = next++) {
+      const SweepRun& r = runs[k];
+      const auto index = static_cast<uint32_t>(k);
+      std::unique_ptr<io::FileLock> claim;
       try {
-        arena.execute([&] { train_one(runs[k], k); });
-      } catch (...) {
-        std::lock_guard guard(print);
+        claim = std::make_unique<io::FileLock>(claim_file(a.out, r), io::command_line(),
+                                               r.dir.string());
+      } catch (const io::LockBusy&) {
+        continue;  // another member (or thread) trains it
+      }
+      try {
+        if (!fs::exists(r.dir / "summary.json")) post({RunReport::Kind::kStarted, index});
+        const TrainEnd end =
+            arena.execute([&] { return train_run(train_args(r), Verbosity::kQuiet); });
+        if (end == TrainEnd::kTrained)
+          post({RunReport::Kind::kTrained, index});
+        else if (end == TrainEnd::kStopped)
+          post({RunReport::Kind::kStopped, index});
+        else if (complete_before[k])
+          post({RunReport::Kind::kAlreadyComplete, index});
+      } catch (const std::exception& e) {
+        post({RunReport::Kind::kFailed, index, 0, 0, e.what()});
+        std::lock_guard guard(mutex);
         if (!failure) failure = std::current_exception();
-        next = runs.size();  // hand out no more runs; the others finish theirs
+        next = runs.size();  // claim no more runs; the other threads finish theirs
       }
     }
+    {
+      std::lock_guard guard(mutex);
+      --workers_left;
+    }
+    wake.notify_one();
   };
   std::vector<std::thread> workers;
-  for (int j = 1; j < a.jobs; ++j)
+  for (int j = 0; j < a.jobs; ++j)
     workers.emplace_back(worker);
-  worker();
+
+  SweepLog log(runs, team.size());
+  // Rank 0: each member's exit status once its kMemberDone has come (-1 before).
+  std::vector<int> member_status(static_cast<std::size_t>(team.size()), -1);
+  std::optional<std::chrono::steady_clock::time_point> stopped_at;
+  int own = 0;
+  for (;;) {
+    std::vector<RunReport> mine;
+    bool local_done = false;
+    {
+      std::unique_lock guard(mutex);
+      wake.wait_for(guard, std::chrono::milliseconds(50),
+                    [&] { return !outbox.empty() || workers_left == 0; });
+      mine.swap(outbox);
+      local_done = workers_left == 0;
+    }
+    for (const RunReport& r : mine)
+      if (leader)
+        log.record(r);
+      else
+        team.send(r);
+    if (leader)
+      for (const RunReport& r : team.receive()) {
+        if (r.kind == RunReport::Kind::kMemberDone)
+          member_status.at(static_cast<std::size_t>(r.member)) = r.status;
+        else
+          log.record(r);
+      }
+    if (!local_done) continue;
+    own = failure ? 1 : stop_requested() != 0 ? 128 + stop_requested() : 0;
+    if (!leader) {
+      team.send({RunReport::Kind::kMemberDone, 0, team.rank(), own});
+      break;
+    }
+    if (std::all_of(member_status.begin() + 1, member_status.end(), [](int m) { return m >= 0; }))
+      break;
+    // Stopped by a signal (mpirun's SIGTERM, which its SIGKILL follows soon), rank 0 waits a
+    // second for the others, not for one that died.
+    const auto now = std::chrono::steady_clock::now();
+    if (own >= 128 && !stopped_at) stopped_at = now;
+    if (stopped_at && now - *stopped_at > std::chrono::seconds(1)) break;
+  }
   for (std::thread& t : workers)
     t.join();
-  if (failure) std::rethrow_exception(failure);
-  if (stopped || stop_requested() != 0) {
-    fmt::print(stderr, "sweep stopped by {}; rerun the same command to continue\n",
-               signal_name(stop_requested()));
-    return 128 + stop_requested();
+
+  int status = own;
+  if (leader) {
+    bool everyone = true;
+    for (int m = 1; m < team.size(); ++m) {
+      const int s = member_status[static_cast<std::size_t>(m)];
+      everyone &= s >= 0;
+      status = std::max(status, s);
+    }
+    log.summary();
+    for (int m = 1; m < team.size(); ++m)
+      if (member_status[static_cast<std::size_t>(m)] >= 0) team.send_verdict(m, status);
+    if (!everyone) team.abandon();
+  } else {
+    // A stopped member hears rank 0 out for a few seconds at most: rank 0 may be gone.
+    const std::optional<int> verdict =
+        team.await_verdict(own >= 128 ? std::optional<double>(5.0) : std::nullopt);
+    if (verdict)
+      status = *verdict;
+    else
+      team.abandon();
   }
-  return 0;
+  if (failure) std::rethrow_exception(failure);
+  // Every member finished without a fault, yet a run was left: its claim was held by
+  // something outside this sweep.
+  if (leader && status == 0 && log.finished < runs.size()) status = 1;
+  if (status >= 128 && leader)
+    fmt::print(stderr, "sweep stopped by {}; rerun the same command to continue\n",
+               signal_name(status - 128));
+  return status;
 }
 
 }  // namespace mas

@@ -1,8 +1,16 @@
 #pragma once
 // `mas sweep`: variants x seeds, each a run directory under out/<variant>/seed<N>, trained
-// `jobs` at a time with the threads split between them. A sweep's folder has one owner (its
-// .lock); rerunning the same sweep keeps the finished runs as they are, resumes the stopped
-// ones and starts the rest, so it continues wherever it was stopped.
+// `jobs` at a time with the threads split between them, by one process or by every rank of
+// an MPI job (mas/sweep_team.hpp). A sweep's folder has one owner (its .lock, held by rank
+// 0); rerunning the same sweep keeps the finished runs as they are, resumes the stopped ones
+// and starts the rest, so it continues wherever it was stopped.
+//
+// Runs are claimed, not handed out: a thread that takes run k's claim, an flock on
+// out/.claims/<variant>.seed<N>.lock, trains it and lets go when done; a taken claim is
+// skipped. A member that dies (SIGKILL, a lost node) drops its claims with it, so a rerun
+// takes them again, and nothing but its runs' progress since their last checkpoint is lost.
+// No scheduler, no single process whose death stalls the others, no MPI traffic while runs
+// train, and a serial rerun continues an MPI sweep the same way.
 
 #include <cstddef>
 #include <filesystem>
@@ -10,6 +18,8 @@
 #include <vector>
 
 namespace mas {
+
+class SweepTeam;
 
 struct SweepArgs {
   std::filesystem::path config_dir;   // <variant>.toml files
@@ -37,7 +47,12 @@ std::vector<SweepRun> plan_sweep(const SweepArgs& args);
 // Trains the plan's runs. Refuses, before any run starts, a run folder whose config.toml
 // differs from what the configs and sets give now, naming the keys. Returns 0 when every run
 // is complete, 128 + the signal when stopped by one (mas/stop_signal.hpp): then the runs in
-// progress have written their checkpoints.
+// progress have written their checkpoints. Rank 0 prints a line per run started and per run
+// finished (with the sweep's progress and an ETA) and at the end which runs are incomplete;
+// with none failed or stopped and some incomplete (a claim held outside the sweep), it
+// returns 1.
 int sweep(const SweepArgs& args);
+// The same as one member of a team: every member calls it with the same args.
+int sweep(const SweepArgs& args, SweepTeam& team);
 
 }  // namespace mas

@@ -36,6 +36,14 @@ add_test(NAME maps_data_regenerates COMMAND python3 ${PROJECT_SOURCE_DIR}/script
 # mas/commands_test.cpp take the same paths there.
 if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
   add_test(NAME mas_crash_consistency COMMAND ${PROJECT_SOURCE_DIR}/tests/cli/crash_test.sh $<TARGET_FILE:mas> 5)
+  # `mpirun mas sweep`: 2 ranks against the serial sweep, and a rank killed mid-sweep. As root,
+  # OpenMPI wants both variables.
+  if(MAS_MPI)
+    add_test(NAME mas_mpi_sweep
+             COMMAND ${PROJECT_SOURCE_DIR}/tests/cli/mpi_sweep_test.sh $<TARGET_FILE:mas> ${MPIEXEC_EXECUTABLE})
+    set_tests_properties(mas_mpi_sweep PROPERTIES ENVIRONMENT
+      "OMPI_ALLOW_RUN_AS_ROOT=1;OMPI_ALLOW_RUN_AS_ROOT_CONFIRM=1")
+  endif()
 endif()
 
 # The masbatch module under pytest, with env_trace (the C++ environment stepped directly) to

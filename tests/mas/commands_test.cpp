@@ -9,6 +9,7 @@
 #include "mas/run_dir.hpp"
 #include "mas/stop_signal.hpp"
 #include "mas/sweep.hpp"
+#include "mas/sweep_team.hpp"
 #include "tests/support/files.hpp"
 
 #include <doctest/doctest.h>
@@ -431,4 +432,57 @@ TEST_CASE("a sweep keeps its finished runs, resumes a stopped one and ends as if
   for (std::size_t k = 0; k < plan.size(); ++k)
     CHECK(test::without_timing(test::read_text(plan[k].dir / "metrics.csv")) ==
           test::without_timing(test::read_text(whole[k].dir / "metrics.csv")));
+}
+
+TEST_CASE("a run whose claim is held elsewhere is left, named incomplete, and trained on rerun") {
+  Workspace ws("mas_cmd_sweep_claim");
+  SweepArgs s = ws.sweep_into(ws.dir.path / "sweep", 2, {"run.total_steps=400"});
+  const std::vector<SweepRun> plan = plan_sweep(s);
+  fs::create_directories(s.out / ".claims");
+  {
+    const io::FileLock held(s.out / ".claims" / "tiny.seed2.lock", "a test", "tiny seed 2");
+    CHECK(sweep(s) == 1);
+    CHECK(fs::exists(plan[0].dir / "summary.json"));
+    CHECK(!fs::exists(plan[1].dir));
+  }
+  CHECK(sweep(s) == 0);
+  CHECK(fs::exists(plan[1].dir / "summary.json"));
+}
+
+TEST_CASE("a claim is one holder's at a time, in this process or another") {
+  test::TempDir dir("mas_cmd_claim");
+  const fs::path file = dir.path / "run.lock";
+  {
+    const io::FileLock first(file, "the first", "run");
+    CHECK_THROWS_WITH_AS(io::FileLock(file, "the second", "run"),
+                         doctest::Contains("run is in use by pid"), io::LockBusy);
+  }
+  CHECK_NOTHROW(io::FileLock(file, "the second", "run"));
+}
+
+TEST_CASE("sweep reports travel as bytes and back; other bytes are refused") {
+  const RunReport r{RunReport::Kind::kFailed, 41, 3, 0, "tiny seed 2: no such file\nsecond line"};
+  const RunReport back = decode_report(encode_report(r));
+  CHECK(back.kind == r.kind);
+  CHECK(back.run == 41);
+  CHECK(back.member == 3);
+  CHECK(back.message == r.message);
+  const RunReport done = decode_report(encode_report({RunReport::Kind::kMemberDone, 0, 1, 143}));
+  CHECK(done.status == 143);
+  for (const char* bad : {"", "1 2 3 4", "9 0 0 0\n", "1 2 -1 0\n", "1 2 3 4 5\n", "x 2 3 4\n"})
+    CHECK_THROWS_AS(decode_report(bad), std::invalid_argument);
+}
+
+TEST_CASE("an MPI launch is told by the launcher's variables") {
+  for (const char* name : {"OMPI_COMM_WORLD_SIZE", "PMIX_RANK", "PMI_SIZE"})
+    ::unsetenv(name);
+  CHECK_FALSE(launched_by_mpi());
+  ::setenv("PMIX_RANK", "1", 1);
+  CHECK(launched_by_mpi());
+  ::unsetenv("PMIX_RANK");
+  const auto team = solo_team();
+  CHECK(team->rank() == 0);
+  CHECK(team->size() == 1);
+  CHECK(team->agree(true));
+  CHECK_FALSE(team->agree(false));
 }

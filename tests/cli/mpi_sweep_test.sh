@@ -1,0 +1,94 @@
+#!/usr/bin/env bash
+# `mpirun mas sweep` on a small ToyHop sweep (2 variants x 3 seeds, about a second a run):
+#   1. 2 ranks give every run folder what the serial sweep gives (metrics.csv without its
+#      timing columns, summary.json without wall_s, config.toml byte for byte);
+#   2. 2 ranks with --jobs 2 each, likewise;
+#   3. rank 1 killed with SIGKILL mid-sweep: mpirun ends the job, some runs are left
+#      incomplete, and the same command rerun finishes every run as the uninterrupted sweep
+#      did, keeping the finished ones, and says that all are complete;
+#   4. SIGTERM to mpirun: the ranks checkpoint and rank 0's summary names the incomplete runs.
+#   mpi_sweep_test.sh MAS_EXECUTABLE MPIEXEC
+set -euo pipefail
+mas=$(realpath "$1")
+mpiexec=$2
+work=$(mktemp -d)
+trap 'kill -9 $(jobs -p) 2>/dev/null || true; rm -rf "$work"' EXIT
+cd "$work"
+mkdir variants
+for v in a b; do
+  cat > variants/$v.toml <<'TOML'
+[run]
+num_agents = 8
+total_steps = 12000
+warmup_steps = 400
+eval_every = 800
+eval_episodes = 8
+replay_capacity = 12000
+eval_alphas = [0.0, 0.5]
+[sac]
+algo = "mas"
+alpha_dist = "unif(0, 2)"
+hidden = [32, 32]
+batch = 64
+TOML
+done
+sed -i 's/unif(0, 2)/unif(0, 1)/' variants/b.toml
+
+fail() { echo "FAIL: $*" >&2; exit 1; }
+# metrics.csv without wall_s, env_steps_per_s and updates_per_s (columns 2, 15, 16)
+untimed() { cut -d, -f1,3-14,17- "$1"; }
+same_sweep() {
+  for run in a/seed1 a/seed2 a/seed3 b/seed1 b/seed2 b/seed3; do
+    [ -s "$1/$run/summary.json" ] || fail "$1/$run is not complete"
+    diff <(untimed "$1/$run/metrics.csv") <(untimed serial/$run/metrics.csv) > /dev/null || fail "$1/$run: metrics.csv differs from the serial sweep's"
+    diff <(grep -v wall_s "$1/$run/summary.json") <(grep -v wall_s serial/$run/summary.json) > /dev/null || fail "$1/$run: summary.json differs"
+    cmp -s "$1/$run/config.toml" serial/$run/config.toml || fail "$1/$run: config.toml differs"
+  done
+}
+ranks() { "$mpiexec" --oversubscribe -np 2 "$mas" --threads 1 sweep --config variants --seeds 3 "$@"; }
+
+"$mas" --threads 1 sweep --config variants --seeds 3 --out serial > serial.log 2>&1 || fail "serial sweep: $(cat serial.log)"
+
+echo "1. 2 ranks"
+ranks --out two > two.log 2>&1 || fail "2-rank sweep: $(cat two.log)"
+same_sweep two
+grep -q "\[rank 1\]" two.log || fail "rank 1 trained nothing: $(cat two.log)"
+grep -q "sweep: all 6 runs complete (6 trained now)" two.log || fail "no summary: $(cat two.log)"
+grep -q "6/6 runs finished, .* ETA" two.log || fail "no progress line: $(cat two.log)"
+
+echo "2. 2 ranks x --jobs 2"
+ranks --jobs 2 --out jobs > jobs.log 2>&1 || fail "2 ranks x 2 jobs: $(cat jobs.log)"
+same_sweep jobs
+
+echo "3. rank 1 killed with SIGKILL, then the command rerun"
+ranks --out killed > killed.log 2>&1 &
+until compgen -G "killed/*/seed*/summary.json" > /dev/null; do sleep 0.05; done
+rank1=""
+for pid in $(pgrep -f -- "--out killed"); do
+  tr '\0' '\n' < /proc/$pid/environ 2>/dev/null | grep -qx "OMPI_COMM_WORLD_RANK=1" && rank1=$pid
+done
+[ -n "$rank1" ] || fail "no rank 1 to kill"
+kill -9 "$rank1"
+wait %1 && fail "mpirun exited 0 after a rank was killed"
+finished=$(compgen -G "killed/*/seed*/summary.json" | wc -l)
+[ "$finished" -lt 6 ] || fail "every run had finished before the kill: the test tested nothing"
+declare -A before
+for f in killed/*/seed*/summary.json; do before[$f]=$(md5sum < "$f"); done
+ranks --out killed > rerun.log 2>&1 || fail "rerun: $(cat rerun.log)"
+same_sweep killed
+for f in "${!before[@]}"; do
+  [ "$(md5sum < "$f")" = "${before[$f]}" ] || fail "$f: a finished run was trained again"
+done
+grep -q "already complete" rerun.log || fail "the rerun did not skip the finished runs: $(cat rerun.log)"
+grep -q "sweep: all 6 runs complete ($((6 - finished)) trained now)" rerun.log || fail "rerun summary: $(cat rerun.log)"
+echo "   $finished of 6 runs had finished when rank 1 was killed; the rerun finished the rest"
+
+echo "4. SIGTERM to mpirun"
+ranks --out stopped > stopped.log 2>&1 &
+until compgen -G "stopped/*/seed*/summary.json" > /dev/null; do sleep 0.05; done
+kill -TERM "$(pgrep -f -- "--oversubscribe -np 2 .*--out stopped")"
+wait %1 && fail "mpirun exited 0 after SIGTERM"
+grep -q "runs incomplete: " stopped.log || fail "no summary of the incomplete runs: $(cat stopped.log)"
+ranks --out stopped > stopped_rerun.log 2>&1 || fail "rerun after SIGTERM: $(cat stopped_rerun.log)"
+same_sweep stopped
+echo "mpi_sweep_test: all passed"
