@@ -84,6 +84,19 @@ std::string duration_text(double seconds) {
   return fmt::format("{:.1f} h", seconds / 3600);
 }
 
+// {1, 2, 3, 5} -> "1-3, 5"
+std::string seed_ranges(const std::vector<int>& seeds) {
+  std::vector<std::string> parts;
+  for (std::size_t i = 0; i < seeds.size();) {
+    std::size_t j = i;
+    while (j + 1 < seeds.size() && seeds[j + 1] == seeds[j] + 1)
+      ++j;
+    parts.push_back(j == i ? std::to_string(seeds[i]) : fmt::format("{}-{}", seeds[i], seeds[j]));
+    i = j + 1;
+  }
+  return fmt::format("{}", fmt::join(parts, ", "));
+}
+
 // Rank 0's account of the sweep: one line per report, each run counted once however many
 // members report it (a finished run is "already complete" to every member that reaches it).
 class SweepLog {
@@ -126,17 +139,26 @@ class SweepLog {
     std::fflush(stdout);
   }
 
-  // "sweep: all N runs complete", or the runs that are not, by name.
+  // "sweep: all N runs complete", or the runs that are not, by variant ("b seeds 1-3, 5").
   void summary() const {
     std::vector<std::string> incomplete;
-    for (std::size_t k = 0; k < runs_.size(); ++k)
-      if (!finished_[k])
-        incomplete.push_back(fmt::format("{} seed {}", runs_[k].variant, runs_[k].seed));
+    std::size_t missing = 0;
+    for (std::size_t k = 0; k < runs_.size();) {
+      std::size_t end = k;
+      std::vector<int> seeds;
+      for (; end < runs_.size() && runs_[end].variant == runs_[k].variant; ++end)
+        if (!finished_[end]) seeds.push_back(runs_[end].seed);
+      if (!seeds.empty())
+        incomplete.push_back(runs_[k].variant + (seeds.size() == 1 ? " seed " : " seeds ") +
+                             seed_ranges(seeds));
+      missing += seeds.size();
+      k = end;
+    }
     if (incomplete.empty())
       fmt::print("sweep: all {} runs complete ({} trained now), {}\n", runs_.size(), trained,
                  duration_text(seconds()));
     else
-      fmt::print("sweep: {} of {} runs incomplete: {}\n", incomplete.size(), runs_.size(),
+      fmt::print("sweep: {} of {} runs incomplete: {}\n", missing, runs_.size(),
                  fmt::join(incomplete, ", "));
     std::fflush(stdout);
   }
