@@ -24,6 +24,7 @@
 #include <tbb/global_control.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdint>
 #include <filesystem>
@@ -69,8 +70,7 @@ class EnvCore {
  public:
   // role: "train" or "eval" (the car trains on Town01's routes, is evaluated on Town02's).
   EnvCore(const std::string& name, std::size_t num_envs, const std::string& role,
-          const py::dict& config)
-      : name_(name) {
+          const py::dict& config) {
     if (role != "train" && role != "eval")
       throw std::invalid_argument("role: expected \"train\" or \"eval\", got \"" + role + "\"");
     env::EnvParams params = env::default_params(name);
@@ -104,6 +104,7 @@ class EnvCore {
   bool needs_reset() const { return !reset_; }
 
   void reset(uint64_t seed) {
+    const Busy busy(busy_);
     py::gil_scoped_release unlocked;
     env_->reset(seed, *out_);
     write_flags();
@@ -127,6 +128,7 @@ class EnvCore {
         actions.strides(1) == static_cast<py::ssize_t>(actions_.ld * sizeof(float));
     const auto* base = static_cast<const char*>(actions.data());
     const py::ssize_t s0 = actions.strides(0), s1 = actions.strides(1);
+    const Busy busy(busy_);
     py::gil_scoped_release unlocked;
     if (!in_place) gather(base, s0, s1);
     env_->step(actions_, *out_);
@@ -137,6 +139,7 @@ class EnvCore {
   // bench/python_step.py compares step() with.
   void step_loop(std::size_t steps) {
     if (!reset_) throw std::logic_error("step_loop() before the first reset()");
+    const Busy busy(busy_);
     py::gil_scoped_release unlocked;
     for (std::size_t t = 0; t < steps; ++t)
       env_->step(actions_, *out_);
@@ -233,13 +236,23 @@ class EnvCore {
   }
   static constexpr std::size_t kChunk = 4096;  // agents per task of write_flags() and gather()
 
-  std::string name_;
   std::unique_ptr<env::BatchEnv> env_;
   std::unique_ptr<env::StepOutput> out_;
   simd::Arena arena_;
   simd::MatView actions_;  // (act_dim x ld) what step() hands the environment
   simd::View2D<bool> terminated_, truncated_, done_, faulted_, success_;  // (1 x ld)
   bool reset_ = false;
+  // The GIL is released while the environment steps: a second Python thread calling reset()
+  // or step() meanwhile is refused instead of racing on the buffers.
+  std::atomic<bool> busy_{false};
+  struct Busy {
+    explicit Busy(std::atomic<bool>& flag) : flag_(flag) {
+      if (flag_.exchange(true))
+        throw std::logic_error("reset() or step() while another thread steps this environment");
+    }
+    ~Busy() { flag_ = false; }
+    std::atomic<bool>& flag_;
+  };
 };
 
 // A trained run's deterministic policy tanh(mean), read from its checkpoint.

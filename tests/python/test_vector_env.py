@@ -3,6 +3,8 @@ zero-copy views, its errors, and bitwise agreement with the C++ environment."""
 
 import subprocess
 import sys
+import threading
+import time
 import types
 
 import numpy as np
@@ -315,3 +317,19 @@ def test_box_without_gymnasium():
     assert x.shape == (4, 2) and x.dtype == np.float32 and box.contains(x)
     assert not box.contains(np.full((4, 2), 2.0, dtype=np.float32))
     assert masbatch.Box(-np.inf, np.inf, (3,)).sample().shape == (3,)
+
+
+def test_a_second_thread_cannot_step_an_environment_that_is_stepping():
+    """step() releases the GIL while the C++ step runs; another thread's step() meanwhile is
+    refused rather than racing on the buffers."""
+    env = masbatch.make("toyhop", 65536)
+    env.reset()
+    loop = threading.Thread(target=env._core.step_loop, args=(20000,))  # 2-4 s
+    loop.start()
+    try:
+        time.sleep(0.2)
+        with pytest.raises(RuntimeError, match="another thread"):
+            env.step(np.zeros((65536, 2), dtype=np.float32))
+    finally:
+        loop.join()
+    env.step(np.zeros((65536, 2), dtype=np.float32))  # free again
