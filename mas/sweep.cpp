@@ -14,6 +14,7 @@
 #include <atomic>
 #include <chrono>
 #include <condition_variable>
+#include <csignal>
 #include <cstdio>
 #include <exception>
 #include <mutex>
@@ -139,6 +140,15 @@ class SweepLog {
     std::fflush(stdout);
   }
 
+  // Runs neither reported finished nor holding a summary.json (one that the members never
+  // reached, after a stop or a failure, may be complete from an earlier sweep).
+  std::size_t incomplete() const {
+    std::size_t n = 0;
+    for (std::size_t k = 0; k < runs_.size(); ++k)
+      n += !complete(k);
+    return n;
+  }
+
   // "sweep: all N runs complete", or the runs that are not, by variant ("b seeds 1-3, 5").
   void summary() const {
     std::vector<std::string> incomplete;
@@ -147,7 +157,7 @@ class SweepLog {
       std::size_t end = k;
       std::vector<int> seeds;
       for (; end < runs_.size() && runs_[end].variant == runs_[k].variant; ++end)
-        if (!finished_[end]) seeds.push_back(runs_[end].seed);
+        if (!complete(end)) seeds.push_back(runs_[end].seed);
       if (!seeds.empty())
         incomplete.push_back(runs_[k].variant + (seeds.size() == 1 ? " seed " : " seeds ") +
                              seed_ranges(seeds));
@@ -168,6 +178,9 @@ class SweepLog {
  private:
   double seconds() const {
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  }
+  bool complete(std::size_t k) const {
+    return finished_[k] || fs::exists(runs_[k].dir / "summary.json");
   }
   const std::vector<SweepRun>& runs_;
   int members_;
@@ -195,30 +208,33 @@ int sweep(const SweepArgs& a) {
 }
 
 int sweep(const SweepArgs& a, SweepTeam& team) {
-  const std::vector<SweepRun> runs = plan_sweep(a);
   const bool leader = team.rank() == 0;
-  // Rank 0 owns the sweep folder (its .lock: no second sweep, and no serial `mas sweep`, runs
-  // in it meanwhile) and checks every run already there; the others start when it has.
+  // Everything that can fail before training ends in one agreement of all members, so that
+  // all go on or all stop, and none waits in a collective for one that threw. Rank 0 owns
+  // the sweep folder (its .lock: no second sweep, and no serial `mas sweep`, runs in it
+  // meanwhile) and checks every run already there.
+  std::vector<SweepRun> runs;
+  std::vector<char> complete_before;  // (runs) complete before anyone of this sweep trained
   std::unique_ptr<io::DirLock> lock;
   std::exception_ptr refused;
-  if (leader) {
-    try {
+  try {
+    runs = plan_sweep(a);
+    if (leader) {
       fs::create_directories(a.out / ".claims");
       lock = std::make_unique<io::DirLock>(a.out, io::command_line());
       check_existing_runs(runs);
-    } catch (...) {
-      refused = std::current_exception();
     }
+    // Only those are reported as "already complete": a run another member finishes now is
+    // complete too when this one claims it next, and that member reports it as trained.
+    for (const SweepRun& r : runs)
+      complete_before.push_back(fs::exists(r.dir / "summary.json"));
+  } catch (...) {
+    refused = std::current_exception();
   }
-  // Which runs were complete before anyone of this sweep trained: only those are reported as
-  // "already complete". A run another member finishes now is complete too when this one
-  // claims it next, and that member reports it as trained.
-  std::vector<char> complete_before(runs.size());
-  for (std::size_t k = 0; k < runs.size(); ++k)
-    complete_before[k] = fs::exists(runs[k].dir / "summary.json");
   if (!team.agree(!refused)) {
     if (refused) std::rethrow_exception(refused);
-    throw std::runtime_error("sweep: rank 0 refused " + a.out.string() + " (its message says why)");
+    throw std::runtime_error("sweep: another member of the MPI job refused " + a.out.string() +
+                             " (its message says why)");
   }
 
   // Worker threads claim runs in plan order and train them; the calling thread passes their
@@ -248,12 +264,12 @@ int sweep(const SweepArgs& a, SweepTeam& team) {
       const auto index = static_cast<uint32_t>(k);
       std::unique_ptr<io::FileLock> claim;
       try {
-        claim = std::make_unique<io::FileLock>(claim_file(a.out, r), io::command_line(),
-                                               r.dir.string());
-      } catch (const io::LockBusy&) {
-        continue;  // another member (or thread) trains it
-      }
-      try {
+        try {
+          claim = std::make_unique<io::FileLock>(claim_file(a.out, r), io::command_line(),
+                                                 r.dir.string());
+        } catch (const io::LockBusy&) {
+          continue;  // another member (or thread) trains it
+        }
         if (!fs::exists(r.dir / "summary.json")) post({RunReport::Kind::kStarted, index});
         const TrainEnd end =
             arena.execute([&] { return train_run(train_args(r), Verbosity::kQuiet); });
@@ -283,43 +299,56 @@ int sweep(const SweepArgs& a, SweepTeam& team) {
   SweepLog log(runs, team.size());
   // Rank 0: each member's exit status once its kMemberDone has come (-1 before).
   std::vector<int> member_status(static_cast<std::size_t>(team.size()), -1);
-  std::optional<std::chrono::steady_clock::time_point> stopped_at;
   int own = 0;
-  for (;;) {
-    std::vector<RunReport> mine;
-    bool local_done = false;
-    {
-      std::unique_lock guard(mutex);
-      wake.wait_for(guard, std::chrono::milliseconds(50),
-                    [&] { return !outbox.empty() || workers_left == 0; });
-      mine.swap(outbox);
-      local_done = workers_left == 0;
-    }
-    for (const RunReport& r : mine)
-      if (leader)
-        log.record(r);
-      else
-        team.send(r);
-    if (leader)
-      for (const RunReport& r : team.receive()) {
-        if (r.kind == RunReport::Kind::kMemberDone)
-          member_status.at(static_cast<std::size_t>(r.member)) = r.status;
-        else
-          log.record(r);
+  auto relay = [&] {
+    std::optional<std::chrono::steady_clock::time_point> stopped_at;
+    for (bool local_done = false;;) {
+      std::vector<RunReport> mine;
+      {
+        std::unique_lock guard(mutex);
+        // Once its workers are done, rank 0 only listens to the others: every 50 ms.
+        wake.wait_for(guard, std::chrono::milliseconds(50),
+                      [&] { return !outbox.empty() || (workers_left == 0 && !local_done); });
+        mine.swap(outbox);
+        local_done = workers_left == 0;
       }
-    if (!local_done) continue;
-    own = failure ? 1 : stop_requested() != 0 ? 128 + stop_requested() : 0;
-    if (!leader) {
-      team.send({RunReport::Kind::kMemberDone, 0, team.rank(), own});
-      break;
+      for (const RunReport& r : mine)
+        if (leader)
+          log.record(r);
+        else
+          team.send(r);
+      if (leader)
+        for (const RunReport& r : team.receive()) {
+          if (r.kind == RunReport::Kind::kMemberDone)
+            member_status.at(static_cast<std::size_t>(r.member)) = r.status;
+          else
+            log.record(r);
+        }
+      if (!local_done) continue;
+      own = failure ? 1 : stop_requested() != 0 ? 128 + stop_requested() : 0;
+      if (!leader) {
+        team.send({RunReport::Kind::kMemberDone, 0, team.rank(), own});
+        return;
+      }
+      if (std::all_of(member_status.begin() + 1, member_status.end(), [](int m) { return m >= 0; }))
+        return;
+      // Stopped by a signal (mpirun's SIGTERM, which its SIGKILL follows soon), rank 0 waits
+      // a second for the others, not for one that died.
+      const auto now = std::chrono::steady_clock::now();
+      if (own >= 128 && !stopped_at) stopped_at = now;
+      if (stopped_at && now - *stopped_at > std::chrono::seconds(1)) return;
     }
-    if (std::all_of(member_status.begin() + 1, member_status.end(), [](int m) { return m >= 0; }))
-      break;
-    // Stopped by a signal (mpirun's SIGTERM, which its SIGKILL follows soon), rank 0 waits a
-    // second for the others, not for one that died.
-    const auto now = std::chrono::steady_clock::now();
-    if (own >= 128 && !stopped_at) stopped_at = now;
-    if (stopped_at && now - *stopped_at > std::chrono::seconds(1)) break;
+  };
+  try {
+    relay();
+  } catch (...) {
+    // A fault of the relay itself (a report it cannot read): the runs checkpoint and stop,
+    // and this member leaves the team without waiting for anyone.
+    request_stop(SIGTERM);
+    for (std::thread& t : workers)
+      t.join();
+    team.abandon();
+    throw;
   }
   for (std::thread& t : workers)
     t.join();
@@ -333,8 +362,10 @@ int sweep(const SweepArgs& a, SweepTeam& team) {
       status = std::max(status, s);
     }
     log.summary();
+    // Every member gets the verdict, also one that has not answered yet (it may still be
+    // training: it reads the verdict when done instead of waiting for a rank 0 that left).
     for (int m = 1; m < team.size(); ++m)
-      if (member_status[static_cast<std::size_t>(m)] >= 0) team.send_verdict(m, status);
+      team.send_verdict(m, status);
     if (!everyone) team.abandon();
   } else {
     // A stopped member hears rank 0 out for a few seconds at most: rank 0 may be gone.
@@ -348,7 +379,7 @@ int sweep(const SweepArgs& a, SweepTeam& team) {
   if (failure) std::rethrow_exception(failure);
   // Every member finished without a fault, yet a run was left: its claim was held by
   // something outside this sweep.
-  if (leader && status == 0 && log.finished < runs.size()) status = 1;
+  if (leader && status == 0 && log.incomplete() > 0) status = 1;
   if (status >= 128 && leader)
     fmt::print(stderr, "sweep stopped by {}; rerun the same command to continue\n",
                signal_name(status - 128));

@@ -8,8 +8,9 @@
 // The end: every member but rank 0 sends kMemberDone with its exit status; rank 0, once it
 // has them all, sends each the verdict (the largest status). A member stopped by a signal
 // waits for nothing and abandons the team (no MPI_Finalize: the others may be gone), and so
-// does rank 0 when it was stopped and a member does not answer within seconds; mpirun then
-// ends the job, as it does anyway after a signal. Nothing waits on a member that died.
+// does rank 0 when it was stopped and a member does not answer within a second (it sends
+// every member the verdict first). A member that dies is the launcher's to handle: mpirun
+// (and srun --kill-on-bad-exit) then ends the job, so nothing waits on it for long.
 //
 // Only the thread that made the team calls it (MPI_THREAD_FUNNELED).
 

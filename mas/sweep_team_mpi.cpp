@@ -20,6 +20,12 @@ class MpiTeam final : public SweepTeam {
     int provided = 0;
     if (MPI_Init_thread(nullptr, nullptr, MPI_THREAD_FUNNELED, &provided) != MPI_SUCCESS)
       throw std::runtime_error("sweep: MPI_Init_thread failed");
+    // The runs train on other threads, which never call MPI: FUNNELED is all it takes.
+    if (provided < MPI_THREAD_FUNNELED) {
+      MPI_Finalize();
+      throw std::runtime_error(
+          "sweep: this MPI library gives no thread support (MPI_THREAD_FUNNELED)");
+    }
     MPI_Comm_rank(MPI_COMM_WORLD, &rank_);
     MPI_Comm_size(MPI_COMM_WORLD, &size_);
   }
@@ -74,8 +80,13 @@ class MpiTeam final : public SweepTeam {
       MPI_Test(&request, &arrived, MPI_STATUS_IGNORE);
       if (arrived) return status;
       if (std::chrono::steady_clock::now() > deadline) {
+        // A receive that matched meanwhile completes instead of cancelling; then it counts.
+        MPI_Status cancelled;
         MPI_Cancel(&request);
-        MPI_Request_free(&request);
+        MPI_Wait(&request, &cancelled);
+        int was_cancelled = 0;
+        MPI_Test_cancelled(&cancelled, &was_cancelled);
+        if (!was_cancelled) return status;
         return std::nullopt;
       }
       std::this_thread::sleep_for(std::chrono::milliseconds(10));

@@ -27,6 +27,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <filesystem>
 #include <memory>
 #include <stdexcept>
@@ -43,6 +44,12 @@ std::string shape_text(const py::array& a) {
   for (py::ssize_t d = 0; d < a.ndim(); ++d)
     s += (d ? ", " : "") + std::to_string(a.shape(d));
   return s + (a.ndim() == 1 ? ",)" : ")");
+}
+
+// numpy's float32 in native byte order (by equivalence: two float32 dtype objects need not be
+// the same object, after unpickling say).
+bool is_float32(const py::array& a) {
+  return py::array_t<float>::check_(a);
 }
 
 // A Python keyword argument as the environment's key takes it; bool before int, since
@@ -91,6 +98,7 @@ class EnvCore {
     out_ = std::make_unique<env::StepOutput>(env_->spec(), num_envs);
     const std::size_t n = num_envs;
     actions_ = arena_.alloc<float>(env_->spec().act_dim, n);
+    scratch_ = arena_.alloc<float>(env_->spec().act_dim, n);
     terminated_ = arena_.alloc<bool>(1, n);
     truncated_ = arena_.alloc<bool>(1, n);
     done_ = arena_.alloc<bool>(1, n);
@@ -105,16 +113,18 @@ class EnvCore {
 
   void reset(uint64_t seed) {
     const Busy busy(busy_);
-    py::gil_scoped_release unlocked;
-    env_->reset(seed, *out_);
-    write_flags();
+    {
+      py::gil_scoped_release unlocked;
+      env_->reset(seed, *out_);
+      write_flags();
+    }
     reset_ = true;
   }
 
   void step(const py::array& actions) {
     if (!reset_) throw std::logic_error("step() before the first reset()");
     const std::size_t n = num_envs(), act_dim = spec().act_dim;
-    if (!actions.dtype().is(py::dtype::of<float>()))
+    if (!is_float32(actions))
       throw py::type_error("actions: expected float32, got " +
                            std::string(py::str(actions.dtype())) +
                            "; convert with actions.astype(numpy.float32)");
@@ -128,9 +138,17 @@ class EnvCore {
         actions.strides(1) == static_cast<py::ssize_t>(actions_.ld * sizeof(float));
     const auto* base = static_cast<const char*>(actions.data());
     const py::ssize_t s0 = actions.strides(0), s1 = actions.strides(1);
+    // Another view of the action buffer (reversed, say) would be read while it is written:
+    // such actions are gathered through a copy.
+    const bool overlaps = !in_place && overlaps_buffer(actions);
     const Busy busy(busy_);
     py::gil_scoped_release unlocked;
-    if (!in_place) gather(base, s0, s1);
+    if (overlaps) {
+      gather(base, s0, s1, scratch_);
+      std::memcpy(actions_.data, scratch_.data, actions_.rows * actions_.ld * sizeof(float));
+    } else if (!in_place) {
+      gather(base, s0, s1, actions_);
+    }
     env_->step(actions_, *out_);
     write_flags();
   }
@@ -196,15 +214,27 @@ class EnvCore {
  private:
   // actions (num_envs, act_dim) at base with byte strides s0, s1 -> actions_ (act_dim x ld):
   // each chunk of agents read in order, in parallel.
-  void gather(const char* base, py::ssize_t s0, py::ssize_t s1) {
+  void gather(const char* base, py::ssize_t s0, py::ssize_t s1, const simd::MatView& to) {
     simd::parallel_chunks(num_envs(), kChunk, [&](std::size_t, std::size_t begin, std::size_t end) {
       for (std::size_t i = begin; i < end; ++i) {
         const char* agent = base + static_cast<py::ssize_t>(i) * s0;
-        for (std::size_t j = 0; j < actions_.rows; ++j)
-          actions_(j, i) =
-              *reinterpret_cast<const float*>(agent + static_cast<py::ssize_t>(j) * s1);
+        for (std::size_t j = 0; j < to.rows; ++j)
+          to(j, i) = *reinterpret_cast<const float*>(agent + static_cast<py::ssize_t>(j) * s1);
       }
     });
+  }
+
+  // Whether any element of a (num_envs, act_dim) array lies in the action buffer.
+  bool overlaps_buffer(const py::array& a) const {
+    const auto* base = static_cast<const char*>(a.data());
+    const char *lo = base, *hi = base;
+    for (py::ssize_t d = 0; d < 2; ++d) {
+      const py::ssize_t extent = (a.shape(d) - 1) * a.strides(d);
+      (extent < 0 ? lo : hi) += extent;
+    }
+    const auto* begin = reinterpret_cast<const char*>(actions_.data);
+    const char* end = begin + actions_.rows * actions_.ld * sizeof(float);
+    return lo < end && hi + sizeof(float) > begin;
   }
 
   // The float 0/1 rows of the step output as numpy's bool, in one pass over chunks of agents
@@ -240,6 +270,7 @@ class EnvCore {
   std::unique_ptr<env::StepOutput> out_;
   simd::Arena arena_;
   simd::MatView actions_;  // (act_dim x ld) what step() hands the environment
+  simd::MatView scratch_;  // (act_dim x ld) where actions that overlap actions_ are gathered
   simd::View2D<bool> terminated_, truncated_, done_, faulted_, success_;  // (1 x ld)
   bool reset_ = false;
   // The GIL is released while the environment steps: a second Python thread calling reset()
@@ -280,7 +311,7 @@ class Policy {
 
   // obs (n, obs_dim) float32, any strides; alpha one value or (n,) -> (n, act_dim) float32.
   py::array_t<float> act(const py::array& obs, const py::object& alpha) {
-    if (!obs.dtype().is(py::dtype::of<float>()))
+    if (!is_float32(obs))
       throw py::type_error("obs: expected float32, got " + std::string(py::str(obs.dtype())));
     if (obs.ndim() != 2 || static_cast<std::size_t>(obs.shape(1)) != obs_dim())
       throw std::invalid_argument("obs: expected shape (n, " + std::to_string(obs_dim()) +
@@ -305,6 +336,12 @@ class Policy {
     const py::ssize_t s0 = obs.strides(0), s1 = obs.strides(1);
     float* dst = result.mutable_data();
     const std::size_t batch = obs_.cols;
+    if (busy_.exchange(true))
+      throw std::logic_error("a policy called while another thread runs it");
+    const struct Release {
+      std::atomic<bool>& flag;
+      ~Release() { flag = false; }
+    } release{busy_};
     py::gil_scoped_release unlocked;
     for (std::size_t begin = 0; begin < n; begin += batch) {
       const std::size_t m = std::min(batch, n - begin);
@@ -327,6 +364,7 @@ class Policy {
   std::unique_ptr<Trainer> trainer_;
   simd::Arena arena_;
   simd::MatView obs_, alpha_, actions_;  // (obs_dim / 1 / act_dim x ld), act_batch columns
+  std::atomic<bool> busy_{false};        // the GIL is released while it acts: one caller at once
 };
 
 // mas::train_run with Ctrl-C turned into a checkpoint, as on the command line.

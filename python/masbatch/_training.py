@@ -23,7 +23,9 @@ def _toml_value(key, value):
             return "inf" if v > 0 else "-inf"
         return repr(v)
     if isinstance(value, str):
-        return json.dumps(value)  # a TOML basic string: JSON's escapes are TOML's
+        # A TOML basic string: JSON's escapes are TOML's, but TOML wants characters beyond
+        # the BMP as themselves (not surrogate pairs) and DEL escaped.
+        return json.dumps(value, ensure_ascii=False).replace("\x7f", "\\u007f")
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml_value(key, v) for v in value) + "]"
     raise TypeError(f"overrides[{key!r}]: expected a bool, int, float, str or list, got {type(value).__name__}")
@@ -90,6 +92,8 @@ class Policy:
                     f"{self.run_dir} is a MAS run, a family of policies: pass the alpha to act at"
                 )
             alpha = self._core.alpha
+        if np.ndim(alpha) == 0:
+            alpha = float(alpha)  # numpy scalars and 0-d arrays alike
         obs = np.asarray(obs)
         single = obs.ndim == 1
         actions = self._core(obs[None, :] if single else obs, alpha)

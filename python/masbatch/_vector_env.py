@@ -66,8 +66,10 @@ class VectorEnv:
       where info["_final_obs"] (the done mask) is set (Gymnasium's object array of None and
       arrays is replaced by this one float array and its mask);
     - info["episode"]: {"r": return, "l": length} and the environment's own episode metrics
-      (the car's speeds and distances), where info["_episode"] is set, as in Gymnasium's
-      RecordEpisodeStatistics (all float32 views; "l" holds whole numbers);
+      (the car's speeds and distances), meaningful where info["_episode"] is set (elsewhere
+      "r" and "l" hold the running episode's totals so far): Gymnasium's
+      RecordEpisodeStatistics keys without its "t", all float32 views ("l" holds whole
+      numbers);
     - info["faulted"]: a numerical fault (a NaN action or state) ended the episode; it is
       also truncated, its reward is 0, and fault_count grows;
     - info["success"]: the step ended at the task's goal (environments that have one).

@@ -46,6 +46,16 @@ same_sweep() {
   done
 }
 ranks() { "$mpiexec" --oversubscribe -np 2 "$mas" --threads 1 sweep --config variants --seeds 3 "$@"; }
+# Waits until the background sweep (job %1) has finished a first run; fails if it ends
+# first or takes more than a minute.
+first_run_done() {
+  local deadline=$((SECONDS + 60))
+  until compgen -G "$1/*/seed*/summary.json" > /dev/null; do
+    kill -0 %1 2> /dev/null || fail "the sweep into $1 ended before a run finished: $(cat "$1.log")"
+    [ $SECONDS -lt $deadline ] || fail "no run of $1 finished within a minute"
+    sleep 0.05
+  done
+}
 
 "$mas" --threads 1 sweep --config variants --seeds 3 --out serial > serial.log 2>&1 || fail "serial sweep: $(cat serial.log)"
 
@@ -62,7 +72,7 @@ same_sweep jobs
 
 echo "3. rank 1 killed with SIGKILL, then the command rerun"
 ranks --out killed > killed.log 2>&1 &
-until compgen -G "killed/*/seed*/summary.json" > /dev/null; do sleep 0.05; done
+first_run_done killed
 rank1=""
 for pid in $(pgrep -f -- "--out killed"); do
   tr '\0' '\n' < /proc/$pid/environ 2>/dev/null | grep -qx "OMPI_COMM_WORLD_RANK=1" && rank1=$pid
@@ -85,10 +95,14 @@ echo "   $finished of 6 runs had finished when rank 1 was killed; the rerun fini
 
 echo "4. SIGTERM to mpirun"
 ranks --out stopped > stopped.log 2>&1 &
-until compgen -G "stopped/*/seed*/summary.json" > /dev/null; do sleep 0.05; done
+first_run_done stopped
 kill -TERM "$(pgrep -f -- "--oversubscribe -np 2 .*--out stopped")"
 wait %1 && fail "mpirun exited 0 after SIGTERM"
 grep -q "runs incomplete: " stopped.log || fail "no summary of the incomplete runs: $(cat stopped.log)"
+# every run that was stopped wrote a checkpoint to resume from
+for dir in stopped/*/seed*; do
+  [ -f "$dir/summary.json" ] || [ -f "$dir/checkpoint.bin" ] || fail "$dir stopped without a checkpoint"
+done
 ranks --out stopped > stopped_rerun.log 2>&1 || fail "rerun after SIGTERM: $(cat stopped_rerun.log)"
 same_sweep stopped
 echo "mpi_sweep_test: all passed"

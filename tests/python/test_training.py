@@ -62,6 +62,8 @@ def test_policy_batches_alphas_and_single_observations(mas_run):
     assert np.array_equal(mixed[::2], policy(obs[::2], 0.0))
     assert np.array_equal(mixed[1::2], policy(obs[1::2], 1.0))
     assert not np.array_equal(policy(obs, 0.0), policy(obs, 1.0))  # alpha conditions the policy
+    assert np.array_equal(policy(obs, np.float32(0.5)), actions)  # numpy scalars are numbers
+    assert np.array_equal(policy(obs, np.array(0.5)), actions)
 
 
 def test_policy_refuses_bad_input(mas_run):
@@ -114,3 +116,14 @@ def test_overrides_of_every_type_reach_the_config(tmp_path):
     config = (out / "config.toml").read_text()
     for line in ("hidden = [16, 16]", 'alpha_dist = "unif(0, 1)"', "delta_max = 0.05", "seed = 3"):
         assert line in config
+
+
+def test_override_values_are_toml_that_reads_back():
+    import tomllib
+
+    from masbatch._training import _toml_value
+
+    for value in ["unif(0, 1)", 'quote " and \\ backslash', "tab\tnewline\n", "beyond the BMP \U0001F600", "del \x7f",
+                  3, -2.5e-7, True, [16, 16], float("inf")]:
+        text = f"x = {_toml_value('x', value)}"
+        assert tomllib.loads(text)["x"] == value, text

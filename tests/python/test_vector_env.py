@@ -325,11 +325,43 @@ def test_a_second_thread_cannot_step_an_environment_that_is_stepping():
     env = masbatch.make("toyhop", 65536)
     env.reset()
     loop = threading.Thread(target=env._core.step_loop, args=(20000,))  # 2-4 s
+    zeros = np.zeros((65536, 2), dtype=np.float32)
+    refused = False
     loop.start()
     try:
-        time.sleep(0.2)
-        with pytest.raises(RuntimeError, match="another thread"):
-            env.step(np.zeros((65536, 2), dtype=np.float32))
+        while loop.is_alive() and not refused:
+            try:
+                env.step(zeros)  # before the loop has the environment: an ordinary step
+            except RuntimeError as e:
+                assert "another thread" in str(e)
+                refused = True
+            time.sleep(0.01)
     finally:
         loop.join()
-    env.step(np.zeros((65536, 2), dtype=np.float32))  # free again
+    assert refused
+    env.step(zeros)  # free again
+
+
+def test_views_of_the_action_buffer_other_than_itself_are_copied_first():
+    """A reversed view of env.action_buffer is read while step() would write the buffer:
+    it must act as the same actions passed as a separate array."""
+    rng = np.random.default_rng(2)
+    actions = rng.uniform(-1, 1, size=(17, 6)).astype(np.float32)
+    env, ref = masbatch.make("halfcheetah", 17, seed=3), masbatch.make("halfcheetah", 17, seed=3)
+    env.reset()
+    ref.reset()
+    env.action_buffer[...] = actions[::-1]
+    obs = env.step(env.action_buffer[::-1])[0].copy()
+    assert np.array_equal(obs, ref.step(np.ascontiguousarray(actions))[0])
+
+
+def test_float32_arrays_made_elsewhere_are_float32():
+    """An unpickled array's dtype is an equal float32, not numpy's same object."""
+    import pickle
+
+    env = masbatch.make("toyhop", 3)
+    env.reset()
+    actions = pickle.loads(pickle.dumps(np.zeros((3, 2), dtype=np.float32)))
+    env.step(actions)
+    with pytest.raises(TypeError, match="expected float32"):
+        env.step(np.zeros((3, 2), dtype=">f4"))  # float32, but not in this machine's byte order
