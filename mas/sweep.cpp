@@ -117,15 +117,16 @@ class SweepLog {
       case RunReport::Kind::kAlreadyComplete: {
         if (finished_[r.run]) return;
         finished_[r.run] = 1;
-        ++finished;
-        if (r.kind == RunReport::Kind::kTrained) ++trained;
+        ++finished_runs_;
+        if (r.kind == RunReport::Kind::kTrained) ++trained_runs_;
         const double elapsed = seconds();
-        const std::string eta =
-            trained > 0 ? duration_text(elapsed / double(trained) * double(runs_.size() - finished))
-                        : std::string("unknown");
+        const std::string eta = trained_runs_ > 0
+                                    ? duration_text(elapsed / double(trained_runs_) *
+                                                    double(runs_.size() - finished_runs_))
+                                    : std::string("unknown");
         fmt::print("  {} seed {} {}{}; {}/{} runs finished, {} elapsed, ETA {}\n", run.variant,
                    run.seed, r.kind == RunReport::Kind::kTrained ? "done" : "already complete", who,
-                   finished, runs_.size(), duration_text(elapsed), eta);
+                   finished_runs_, runs_.size(), duration_text(elapsed), eta);
         break;
       }
       case RunReport::Kind::kStopped:
@@ -165,15 +166,13 @@ class SweepLog {
       k = end;
     }
     if (incomplete.empty())
-      fmt::print("sweep: all {} runs complete ({} trained now), {}\n", runs_.size(), trained,
+      fmt::print("sweep: all {} runs complete ({} trained now), {}\n", runs_.size(), trained_runs_,
                  duration_text(seconds()));
     else
       fmt::print("sweep: {} of {} runs incomplete: {}\n", missing, runs_.size(),
                  fmt::join(incomplete, ", "));
     std::fflush(stdout);
   }
-
-  std::size_t finished = 0, trained = 0;
 
  private:
   double seconds() const {
@@ -184,7 +183,9 @@ class SweepLog {
   }
   const std::vector<SweepRun>& runs_;
   int members_;
-  std::vector<char> finished_;  // (runs) reported trained or already complete
+  std::vector<char> finished_;     // (runs) reported trained or already complete
+  std::size_t finished_runs_ = 0;  // of them
+  std::size_t trained_runs_ = 0;   // of them, trained by this sweep
   std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
 };
 

@@ -27,7 +27,6 @@
 #include <atomic>
 #include <cmath>
 #include <cstdint>
-#include <cstring>
 #include <filesystem>
 #include <memory>
 #include <stdexcept>
@@ -51,6 +50,21 @@ std::string shape_text(const py::array& a) {
 bool is_float32(const py::array& a) {
   return py::array_t<float>::check_(a);
 }
+
+// The GIL is released while C++ works, so a second Python thread could enter an object that
+// is busy: held for the length of a call, this refuses it (RuntimeError) instead of racing.
+class OneCaller {
+ public:
+  OneCaller(std::atomic<bool>& busy, const char* refusal) : busy_(busy) {
+    if (busy_.exchange(true)) throw std::logic_error(refusal);
+  }
+  ~OneCaller() { busy_ = false; }
+  OneCaller(const OneCaller&) = delete;
+  OneCaller& operator=(const OneCaller&) = delete;
+
+ private:
+  std::atomic<bool>& busy_;
+};
 
 // A Python keyword argument as the environment's key takes it; bool before int, since
 // Python's bool is an int.
@@ -98,7 +112,7 @@ class EnvCore {
     out_ = std::make_unique<env::StepOutput>(env_->spec(), num_envs);
     const std::size_t n = num_envs;
     actions_ = arena_.alloc<float>(env_->spec().act_dim, n);
-    scratch_ = arena_.alloc<float>(env_->spec().act_dim, n);
+    gathered_ = arena_.alloc<float>(env_->spec().act_dim, n);
     terminated_ = arena_.alloc<bool>(1, n);
     truncated_ = arena_.alloc<bool>(1, n);
     done_ = arena_.alloc<bool>(1, n);
@@ -112,7 +126,7 @@ class EnvCore {
   bool needs_reset() const { return !reset_; }
 
   void reset(uint64_t seed) {
-    const Busy busy(busy_);
+    const OneCaller guard(busy_, kBusy);
     {
       py::gil_scoped_release unlocked;
       env_->reset(seed, *out_);
@@ -138,18 +152,12 @@ class EnvCore {
         actions.strides(1) == static_cast<py::ssize_t>(actions_.ld * sizeof(float));
     const auto* base = static_cast<const char*>(actions.data());
     const py::ssize_t s0 = actions.strides(0), s1 = actions.strides(1);
-    // Another view of the action buffer (reversed, say) would be read while it is written:
-    // such actions are gathered through a copy.
-    const bool overlaps = !in_place && overlaps_buffer(actions);
-    const Busy busy(busy_);
+    const OneCaller guard(busy_, kBusy);
     py::gil_scoped_release unlocked;
-    if (overlaps) {
-      gather(base, s0, s1, scratch_);
-      std::memcpy(actions_.data, scratch_.data, actions_.rows * actions_.ld * sizeof(float));
-    } else if (!in_place) {
-      gather(base, s0, s1, actions_);
-    }
-    env_->step(actions_, *out_);
+    // Any other array, a view of the action buffer included, is gathered into a buffer
+    // of its own, which nothing outside can alias.
+    if (!in_place) gather(base, s0, s1, gathered_);
+    env_->step(in_place ? actions_ : gathered_, *out_);
     write_flags();
   }
 
@@ -157,7 +165,7 @@ class EnvCore {
   // bench/python_step.py compares step() with.
   void step_loop(std::size_t steps) {
     if (!reset_) throw std::logic_error("step_loop() before the first reset()");
-    const Busy busy(busy_);
+    const OneCaller guard(busy_, kBusy);
     py::gil_scoped_release unlocked;
     for (std::size_t t = 0; t < steps; ++t)
       env_->step(actions_, *out_);
@@ -167,31 +175,26 @@ class EnvCore {
   py::dict views(const py::object& self) const {
     const std::size_t n = num_envs();
     const env::EnvSpec& s = spec();
-    auto floats = [&](const simd::MatView& m, bool squeeze) {
+    auto read_only = [&](const auto& m, bool squeeze) {
       py::array a = agent_major(m.data, m.rows, n, m.ld, self, squeeze);
       a.attr("flags").attr("writeable") = false;
       return a;
     };
-    auto flags = [&](const simd::View2D<bool>& m) {
-      py::array a = agent_major(m.data, 1, n, m.ld, self, true);
-      a.attr("flags").attr("writeable") = false;
-      return a;
-    };
     py::dict v;
-    v["obs"] = floats(out_->obs, false);
-    v["final_obs"] = floats(out_->final_obs, false);
-    v["reward"] = floats(out_->reward, true);
-    v["terminated"] = flags(terminated_);
-    v["truncated"] = flags(truncated_);
-    v["done"] = flags(done_);
-    v["faulted"] = flags(faulted_);
-    v["success"] = flags(success_);
-    v["episode_return"] = floats(out_->episode_return, true);
-    v["episode_length"] = floats(out_->episode_length, true);
+    v["obs"] = read_only(out_->obs, false);
+    v["final_obs"] = read_only(out_->final_obs, false);
+    v["reward"] = read_only(out_->reward, true);
+    v["terminated"] = read_only(terminated_, true);
+    v["truncated"] = read_only(truncated_, true);
+    v["done"] = read_only(done_, true);
+    v["faulted"] = read_only(faulted_, true);
+    v["success"] = read_only(success_, true);
+    v["episode_return"] = read_only(out_->episode_return, true);
+    v["episode_length"] = read_only(out_->episode_length, true);
     py::dict metrics;
     for (std::size_t k = 0; k < s.episode_metrics.size(); ++k) {
       const simd::MatView row{out_->metrics.row(k), 1, n, out_->metrics.ld};
-      metrics[py::str(s.episode_metrics[k])] = floats(row, true);
+      metrics[py::str(s.episode_metrics[k])] = read_only(row, true);
     }
     v["metrics"] = metrics;
     v["actions"] = agent_major(actions_.data, actions_.rows, n, actions_.ld, self, false);
@@ -212,7 +215,7 @@ class EnvCore {
   }
 
  private:
-  // actions (num_envs, act_dim) at base with byte strides s0, s1 -> actions_ (act_dim x ld):
+  // actions (num_envs, act_dim) at base with byte strides s0, s1 -> to (act_dim x ld):
   // each chunk of agents read in order, in parallel.
   void gather(const char* base, py::ssize_t s0, py::ssize_t s1, const simd::MatView& to) {
     simd::parallel_chunks(num_envs(), kChunk, [&](std::size_t, std::size_t begin, std::size_t end) {
@@ -222,19 +225,6 @@ class EnvCore {
           to(j, i) = *reinterpret_cast<const float*>(agent + static_cast<py::ssize_t>(j) * s1);
       }
     });
-  }
-
-  // Whether any element of a (num_envs, act_dim) array lies in the action buffer.
-  bool overlaps_buffer(const py::array& a) const {
-    const auto* base = static_cast<const char*>(a.data());
-    const char *lo = base, *hi = base;
-    for (py::ssize_t d = 0; d < 2; ++d) {
-      const py::ssize_t extent = (a.shape(d) - 1) * a.strides(d);
-      (extent < 0 ? lo : hi) += extent;
-    }
-    const auto* begin = reinterpret_cast<const char*>(actions_.data);
-    const char* end = begin + actions_.rows * actions_.ld * sizeof(float);
-    return lo < end && hi + sizeof(float) > begin;
   }
 
   // The float 0/1 rows of the step output as numpy's bool, in one pass over chunks of agents
@@ -269,21 +259,13 @@ class EnvCore {
   std::unique_ptr<env::BatchEnv> env_;
   std::unique_ptr<env::StepOutput> out_;
   simd::Arena arena_;
-  simd::MatView actions_;  // (act_dim x ld) what step() hands the environment
-  simd::MatView scratch_;  // (act_dim x ld) where actions that overlap actions_ are gathered
+  simd::MatView actions_;   // (act_dim x ld) the action buffer, stepped from in place
+  simd::MatView gathered_;  // (act_dim x ld) any other actions, gathered
   simd::View2D<bool> terminated_, truncated_, done_, faulted_, success_;  // (1 x ld)
   bool reset_ = false;
-  // The GIL is released while the environment steps: a second Python thread calling reset()
-  // or step() meanwhile is refused instead of racing on the buffers.
-  std::atomic<bool> busy_{false};
-  struct Busy {
-    explicit Busy(std::atomic<bool>& flag) : flag_(flag) {
-      if (flag_.exchange(true))
-        throw std::logic_error("reset() or step() while another thread steps this environment");
-    }
-    ~Busy() { flag_ = false; }
-    std::atomic<bool>& flag_;
-  };
+  std::atomic<bool> busy_{false};  // a reset() or step() runs
+  static constexpr const char* kBusy =
+      "reset() or step() while another thread steps this environment";
 };
 
 // A trained run's deterministic policy tanh(mean), read from its checkpoint.
@@ -336,12 +318,7 @@ class Policy {
     const py::ssize_t s0 = obs.strides(0), s1 = obs.strides(1);
     float* dst = result.mutable_data();
     const std::size_t batch = obs_.cols;
-    if (busy_.exchange(true))
-      throw std::logic_error("a policy called while another thread runs it");
-    const struct Release {
-      std::atomic<bool>& flag;
-      ~Release() { flag = false; }
-    } release{busy_};
+    const OneCaller guard(busy_, "a policy called while another thread runs it");
     py::gil_scoped_release unlocked;
     for (std::size_t begin = 0; begin < n; begin += batch) {
       const std::size_t m = std::min(batch, n - begin);
@@ -364,11 +341,11 @@ class Policy {
   std::unique_ptr<Trainer> trainer_;
   simd::Arena arena_;
   simd::MatView obs_, alpha_, actions_;  // (obs_dim / 1 / act_dim x ld), act_batch columns
-  std::atomic<bool> busy_{false};        // the GIL is released while it acts: one caller at once
+  std::atomic<bool> busy_{false};        // an act() runs
 };
 
-// mas::train_run with Ctrl-C turned into a checkpoint, as on the command line.
-// A new run (config, sets, out) or a stopped one continued (resume), as `mas train`.
+// A new run (config, sets, out) or a stopped one continued (resume), as `mas train`, with
+// Ctrl-C turned into a checkpoint as on the command line.
 std::string train(const std::filesystem::path& config, const std::vector<std::string>& sets,
                   const std::filesystem::path& out, const std::filesystem::path& resume,
                   bool quiet) {
