@@ -47,6 +47,9 @@ struct EnvSpec {
   bool has_success = false;        // whether StepOutput::success means anything
   // names of per-episode metrics this environment reports (StepOutput::metrics' rows)
   std::vector<std::string> episode_metrics{};
+  // those of episode_metrics that evaluation also averages over the successful episodes
+  // alone (a speed means more over the episodes that arrived); has_success only
+  std::vector<std::string> success_metrics{};
 };
 
 // What reset and step write, one column per agent, ld = simd::padded(num_agents).
@@ -54,14 +57,15 @@ struct StepOutput {
   StepOutput(const EnvSpec& spec, std::size_t num_agents);
 
   std::size_t num_agents = 0;
-  simd::MatView obs;         // (obs_dim x ld) observation to act on next
-  simd::MatView final_obs;   // (obs_dim x ld) observation this step reached, before reset
-  simd::MatView reward;      // (1 x ld)
-  simd::MatView terminated;  // (1 x ld) 1 where the episode reached a terminal state
-  simd::MatView truncated;   // (1 x ld) 1 where it hit the time limit or a fault
-  simd::MatView faulted;     // (1 x ld) 1 where a numerical fault ended it (truncated too):
-                             //   not a transition of the MDP, learners drop it
-  simd::MatView success;     // (1 x ld) 1 where the step ended at the task's goal (0 without one)
+  simd::MatView obs;             // (obs_dim x ld) observation to act on next
+  simd::MatView final_obs;       // (obs_dim x ld) observation this step reached, before reset
+  simd::MatView reward;          // (1 x ld)
+  simd::MatView terminated;      // (1 x ld) 1 where the episode reached a terminal state
+  simd::MatView truncated;       // (1 x ld) 1 where it hit the time limit or a fault
+  simd::MatView faulted;         // (1 x ld) 1 where a numerical fault ended it (truncated too):
+                                 //   not a transition of the MDP, learners drop it
+  simd::MatView success;         // (1 x ld) 1 where the episode ended at the task's goal without
+                                 //   failing on that step (0 without a goal)
   simd::MatView episode_return;  // (1 x ld) sum of the episode's rewards through this step
   simd::MatView episode_length;  // (1 x ld) steps of the episode through this step
   // (episode_metrics.size() x ld) an episode's metrics, written where it ended this step

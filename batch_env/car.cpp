@@ -307,6 +307,7 @@ EnvSpec car_spec(const CarConfig& c, const CarWorld& w) {
   s.action_high = {M::kSteerMax, M::kSpeedMax};
   s.has_success = true;
   s.episode_metrics = {"avg_speed", "speed_std", "route_completion", "off_road", "off_route"};
+  s.success_metrics = {"avg_speed", "speed_std"};
   return s;
 }
 
@@ -369,7 +370,8 @@ void Car::observe_range(StepOutput& out, std::size_t begin, std::size_t end) {
   if (config_.rays > 0) cast_rays(now_, out.obs, begin, end);
 }
 
-void Car::place(std::size_t agent, std::size_t route, double s, float speed, StepOutput& out) {
+void Car::place(std::size_t agent, std::size_t route, double s, float speed, StepOutput& out,
+                double lateral) {
   const CarWorld& w = *world_;
   if (agent >= config_.num_agents || route >= w.routes.size())
     throw std::invalid_argument(fmt::format("car: place: car {} of {}, route {} of {}", agent,
@@ -382,7 +384,8 @@ void Car::place(std::size_t agent, std::size_t route, double s, float speed, Ste
   const double f =
       std::clamp((s - r.waypoint_s[k]) / (r.waypoint_s[k + 1] - r.waypoint_s[k]), 0.0, 1.0);
   const double yaw = std::atan2(b.y - a.y, b.x - a.x);
-  const double cx = a.x + f * (b.x - a.x), cy = a.y + f * (b.y - a.y);
+  const double cx = a.x + f * (b.x - a.x) - lateral * std::sin(yaw);
+  const double cy = a.y + f * (b.y - a.y) + lateral * std::cos(yaw);
   s_.rear_x(0, agent) = static_cast<float>(cx - kHalfWheelbase * std::cos(yaw));
   s_.rear_y(0, agent) = static_cast<float>(cy - kHalfWheelbase * std::sin(yaw));
   s_.yaw(0, agent) = static_cast<float>(yaw);
@@ -493,7 +496,9 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
     simd::store(out.terminated.data + i, xsimd::select(terminated, one, zero));
     simd::store(out.truncated.data + i, xsimd::select(truncated, one, zero));
     simd::store(out.faulted.data + i, xsimd::select(faulted, one, zero));
-    simd::store(out.success.data + i, xsimd::select(ok & t.at_goal, one, zero));
+    // NoCrash: a collision fails the episode, also on the step that reaches the goal.
+    const Mask success = ok & t.at_goal & ~t.off_road & ~off_route;
+    simd::store(out.success.data + i, xsimd::select(success, one, zero));
     simd::store(out.episode_return.data + i, ret);
     simd::store(out.episode_length.data + i, steps);
     const Batch mean = speed_sum / steps;
@@ -782,7 +787,7 @@ void CarReference::step(const std::vector<std::array<float, 2>>& actions, std::v
     const auto r = static_cast<std::size_t>(a.route);
     s.terminated = ok && (off_road || off_route || at_goal);
     s.truncated = !ok || (!s.terminated && a.steps >= world_.route_timeout_steps[r]);
-    s.success = ok && at_goal;
+    s.success = ok && at_goal && !off_road && !off_route;
     s.episode_return = a.ret;
     s.episode_length = a.steps;
     const float mean = a.speed_sum / a.steps;

@@ -24,13 +24,16 @@
 //   episodes     terminated when the body touches a curb (any of its corners or side
 //                midpoints off the road: off_road), when it strays max_deviation from its
 //                route (off_route), or at the goal (the body centre within 2 m of the route's
-//                end: success); truncated at NoCrash's timeout (0.72 s per metre + 20 s)
+//                end); truncated at NoCrash's timeout (0.72 s per metre + 20 s); success: the
+//                goal reached with no collision on that step (NoCrash: any collision fails)
 //   routes       each episode drives one route of the map's `routes` split ("train", "test")
 //                or of a pool of random spawn pairs ("random"); in random order, drawn from the
 //                counter RNG keyed by (seed, agent, steps so far), or cyclic (agent i drives
 //                route i, then i + 1, ...: one episode per route for evaluation)
 //   metrics      per episode: avg_speed (m/s, mean over steps), speed_std (m/s),
-//                route_completion (fraction of the route's length), off_road, off_route
+//                route_completion (fraction of the route's length), off_road, off_route;
+//                evaluation also averages avg_speed and speed_std over the successful
+//                episodes alone (EnvSpec::success_metrics)
 //
 // A numerical fault (a NaN action, a non-finite state) keeps the car where it was, ends the
 // episode as truncated with reward 0 and is counted.
@@ -149,10 +152,12 @@ class Car final : public BatchEnv {
   // one of the map's (a hostile or mismatched checkpoint): step() indexes with them.
   void state_loaded() override;
 
-  // Puts car `agent` on `route`, `s` metres from its start, on the lane centre and heading
-  // along it, at `speed` m/s with straight steering, as at the start of an episode (figures
-  // start policies from such a common state), and writes its observation into out.obs.
-  void place(std::size_t agent, std::size_t route, double s, float speed, StepOutput& out);
+  // Puts car `agent` on `route`, `s` metres from its start, `lateral` metres left of the
+  // lane centre (negative: right) and heading along it, at `speed` m/s with straight
+  // steering, as at the start of an episode (figures start policies from such a common
+  // state), and writes its observation into out.obs.
+  void place(std::size_t agent, std::size_t route, double s, float speed, StepOutput& out,
+             double lateral = 0.0);
 
   const CarConfig& config() const { return config_; }
   const CarWorld& world() const { return *world_; }

@@ -1,6 +1,6 @@
 # mas: alpha distributions, replay buffer, the SACV0 / SACV1 / MAS learner, and the `mas`
 # command. The only folder that knows both the networks and the environments.
-add_library(mas_core alpha_dist.cpp alpha_value.cpp replay.cpp sac.cpp trainer.cpp config.cpp run_dir.cpp
+add_library(mas_core alpha_dist.cpp alpha_value.cpp replay.cpp sac.cpp evaluation.cpp trainer.cpp config.cpp run_dir.cpp
                      map_commands.cpp drive.cpp commands.cpp sweep.cpp sweep_team.cpp demo.cpp stop_signal.cpp)
 target_link_libraries(mas_core PUBLIC nn batch_env io fmt::fmt PRIVATE tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json)
 # Where `mas plot` looks for scripts/plot.py when the build folder is outside the source tree.

@@ -73,9 +73,12 @@ void print_eval(const std::vector<EvalRow>& rows) {
     fmt::print(
         "eval  steps {:>9}  alpha {:<6} regular {:>9.4f}  stochastic {:>9.4f}  entropic {:>9.3f}  "
         "{}train alpha {:.4f}  {:.0f} steps/s  {:.0f} updates/s\n",
-        r.env_steps, r.alpha_eval, r.regular_return, r.stochastic_return, r.entropic_value,
-        std::isnan(r.success_rate) ? std::string()
-                                   : fmt::format("success {:.2f}  ", r.success_rate),
+        r.env_steps, r.alpha_eval, r.deterministic.mean_return, r.stochastic.mean_return,
+        r.entropic_value,
+        std::isnan(r.deterministic.success_rate)
+            ? std::string()
+            : fmt::format("success {:.2f} / {:.2f}  ", r.deterministic.success_rate,
+                          r.stochastic.success_rate),
         r.train_alpha, r.env_steps_per_s, r.updates_per_s);
 }
 
@@ -228,41 +231,56 @@ int eval(const EvalArgs& a) {
     };
   const std::vector<EvalRow> rows = trainer.evaluate(a.alphas, observe);
   if (traj) traj->commit();
-  const std::vector<std::string>& metrics = trainer.env_spec().episode_metrics;
+  const env::EnvSpec& spec = trainer.env_spec();
   auto cell = [](double v, int digits) {
     return std::isnan(v) ? std::string() : fmt::format("{:.{}g}", v, digits);
   };
   if (!a.csv.empty()) {
     io::TextFile csv(a.csv);
-    csv.print("alpha,regular_return,stochastic_return,entropic_value,success_rate");
-    for (const std::string& m : metrics)
-      csv.print(",{}", m);
+    csv.print(
+        "alpha,regular_return,stochastic_return,entropic_value,success_rate,"
+        "stochastic_success_rate");
+    for (const std::string& c :
+         RunDirectory::episode_columns(spec.episode_metrics, spec.success_metrics))
+      csv.print(",{}", c);
     csv.print("\n");
     for (const EvalRow& r : rows) {
-      csv.print("{},{:.9g},{:.9g},{:.9g},{}", r.alpha_eval, r.regular_return, r.stochastic_return,
-                r.entropic_value, cell(r.success_rate, 6));
-      for (double v : r.env_metrics)
+      csv.print("{},{:.9g},{:.9g},{:.9g},{},{}", r.alpha_eval, r.deterministic.mean_return,
+                r.stochastic.mean_return, r.entropic_value, cell(r.deterministic.success_rate, 6),
+                cell(r.stochastic.success_rate, 6));
+      for (double v : RunDirectory::episode_cells(r))
         csv.print(",{}", cell(v, 9));
       csv.print("\n");
     }
     csv.commit();
   }
-  fmt::print("{} at {} steps ({} episodes per alpha):\n", a.run.string(), trainer.env_steps(),
-             run.config().eval_episodes);
-  const bool has_success = !rows.empty() && !std::isnan(rows.front().success_rate);
-  fmt::print("{:>10} {:>15} {:>18} {:>15}{}", "alpha", "regular_return", "stochastic_return",
-             "entropic_value", has_success ? "    success_rate" : "");
-  for (const std::string& m : metrics)
-    fmt::print(" {:>15}", m);
+  // One line per alpha and policy: the regular return, the success rate and every episode
+  // metric; the entropic value on the stochastic policy's line.
+  fmt::print("{} at {} steps ({} episodes per alpha and policy):\n", a.run.string(),
+             trainer.env_steps(), run.config().eval_episodes);
+  std::vector<std::string> names = {"regular_return", "entropic_value"};
+  if (spec.has_success) names.push_back("success_rate");
+  names.insert(names.end(), spec.episode_metrics.begin(), spec.episode_metrics.end());
+  for (const std::string& m : spec.success_metrics)
+    names.push_back(m + "_successful");
+  fmt::print("{:>10} {:>13}", "alpha", "policy");
+  for (const std::string& n : names)
+    fmt::print(" {:>15}", n);
   fmt::print("\n");
-  for (const EvalRow& r : rows) {
-    fmt::print("{:>10.4g} {:>15.4f} {:>18.4f} {:>15.3f}{}", r.alpha_eval, r.regular_return,
-               r.stochastic_return, r.entropic_value,
-               has_success ? fmt::format(" {:>15.3f}", r.success_rate) : std::string());
-    for (std::size_t m = 0; m < r.env_metrics.size() && m < metrics.size(); ++m)
-      fmt::print(" {:>{}.4g}", r.env_metrics[m], std::max<std::size_t>(15, metrics[m].size()));
-    fmt::print("\n");
-  }
+  for (const EvalRow& r : rows)
+    for (const EvalPass* pass : {&r.deterministic, &r.stochastic}) {
+      const bool stochastic = pass == &r.stochastic;
+      std::vector<double> values = {pass->mean_return,
+                                    stochastic ? r.entropic_value : std::nan("")};
+      if (spec.has_success) values.push_back(pass->success_rate);
+      values.insert(values.end(), pass->env_metrics.begin(), pass->env_metrics.end());
+      values.insert(values.end(), pass->success_metrics.begin(), pass->success_metrics.end());
+      fmt::print("{:>10.4g} {:>13}", r.alpha_eval, stochastic ? "stochastic" : "deterministic");
+      for (std::size_t k = 0; k < values.size(); ++k)
+        fmt::print(" {:>{}}", std::isnan(values[k]) ? "-" : fmt::format("{:.4f}", values[k]),
+                   std::max<std::size_t>(15, names[k].size()));
+      fmt::print("\n");
+    }
   return 0;
 }
 

@@ -6,11 +6,14 @@
 #include "mas/trainer.hpp"
 
 #include <fmt/core.h>
+#include <fmt/ranges.h>
 
 #include <cmath>
 #include <cstdio>
 #include <memory>
 #include <stdexcept>
+#include <string>
+#include <vector>
 
 namespace mas {
 
@@ -57,6 +60,61 @@ void drive(const std::filesystem::path& run_dir, const DriveOptions& o,
     row(t, out.reward(0, 0), 0.0f, 0.0f);
   }
   f.commit();
+}
+
+EvalPass evaluate_expert(const TrainConfig& config, const env::CarExpertConfig& expert) {
+  if (config.env != "car")
+    throw std::invalid_argument(
+        fmt::format("expert: the config trains on {}; the expert drives the car only", config.env));
+  const env::CarConfig car_config =
+      env::car_config(config.eval_episodes, config.env_params.at("car"), env::EnvRole::kEval);
+  env::Car car(car_config);
+  const env::CarExpert driver(car.world(), expert);
+  env::StepOutput out(car.spec(), car.num_agents());
+  simd::Arena arena;
+  simd::MatView actions = arena.alloc<float>(car.spec().act_dim, car.num_agents());
+  return run_episodes(car, out, config.seed, actions,
+                      [&](std::size_t, const std::vector<char>&, const env::StepOutput&,
+                          simd::MatView a) { driver.act(car, a); });
+}
+
+int expert(const TrainConfig& config, const env::CarExpertConfig& e,
+           const std::filesystem::path& csv) {
+  const EvalPass pass = evaluate_expert(config, e);
+  const env::EnvSpec spec =
+      env::make_env("car", 1, config.env_params.at("car"), env::EnvRole::kEval)->spec();
+  std::vector<std::string> names = {"regular_return", "success_rate"};
+  std::vector<double> values = {pass.mean_return, pass.success_rate};
+  for (std::size_t m = 0; m < spec.episode_metrics.size(); ++m) {
+    names.push_back(spec.episode_metrics[m]);
+    values.push_back(pass.env_metrics[m]);
+  }
+  for (std::size_t m = 0; m < spec.success_metrics.size(); ++m) {
+    names.push_back(spec.success_metrics[m] + "_successful");
+    values.push_back(pass.success_metrics[m]);
+  }
+  auto cell = [](double v) { return std::isnan(v) ? std::string() : fmt::format("{:.9g}", v); };
+  if (!csv.empty()) {
+    io::TextFile f(csv);
+    f.print("lateral_accel,decel,lookahead_min,lookahead_time,speed_lead,episodes,{}\n",
+            fmt::join(names, ","));
+    f.print("{},{},{},{},{},{}", e.lateral_accel, e.decel, e.lookahead_min, e.lookahead_time,
+            e.speed_lead, config.eval_episodes);
+    for (double v : values)
+      f.print(",{}", cell(v));
+    f.print("\n");
+    f.commit();
+  }
+  fmt::print(
+      "car expert (lateral_accel {} m/s^2, decel {} m/s^2, lookahead max({} m, {} s), speed "
+      "lead {} s) on {} {} routes, {} episodes:\n",
+      e.lateral_accel, e.decel, e.lookahead_min, e.lookahead_time, e.speed_lead,
+      config.env_params.at("car").text("eval_map"), config.env_params.at("car").text("eval_routes"),
+      config.eval_episodes);
+  for (std::size_t k = 0; k < names.size(); ++k)
+    fmt::print("  {:<22} {}\n", names[k],
+               std::isnan(values[k]) ? "-" : fmt::format("{:.4f}", values[k]));
+  return 0;
 }
 
 }  // namespace mas

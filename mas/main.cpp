@@ -7,6 +7,7 @@
 //   mas routes --map M          every route of a road map as CSV
 //   mas map --map M --out DIR   a road map's geometry as CSV files and a PNG
 //   mas drive --run DIR ...     one car from a common state under a run's policy, as CSV
+//   mas expert --config F       the car's scripted expert on the config's evaluation routes
 //   mas demo                    steps a ToyHop batch under a scripted policy
 // Exit status: 0 done, 1 an error (its message on stderr), 2 bad options, 130 / 143 stopped
 // by Ctrl-C / SIGTERM after writing a checkpoint.
@@ -160,6 +161,30 @@ int main(int argc, char** argv) {
       ->capture_default_str();
   drive_cmd->add_option("--csv", drive_csv, "Trajectory CSV to write")->required();
 
+  std::string expert_config, expert_csv;
+  std::vector<std::string> expert_sets;
+  mas::env::CarExpertConfig expert;
+  auto* expert_cmd = app.add_subcommand(
+      "expert", "Evaluate the car's scripted expert on a car config's evaluation routes");
+  expert_cmd->add_option("--config", expert_config, "A car config (TOML)")->required();
+  expert_cmd->add_option("--set", expert_sets, "Override a config key: section.key=value");
+  expert_cmd->add_option("--lateral-accel", expert.lateral_accel, "m/s^2 planned in curves")
+      ->check(kFinite)
+      ->capture_default_str();
+  expert_cmd->add_option("--decel", expert.decel, "m/s^2 planned before curves")
+      ->check(kFinite)
+      ->capture_default_str();
+  expert_cmd->add_option("--lookahead", expert.lookahead_min, "Pure pursuit's least lookahead (m)")
+      ->check(kFinite)
+      ->capture_default_str();
+  expert_cmd->add_option("--lookahead-time", expert.lookahead_time, "Lookahead per m/s (s)")
+      ->check(kFinite)
+      ->capture_default_str();
+  expert_cmd->add_option("--speed-lead", expert.speed_lead, "Seconds of road the speed plans for")
+      ->check(kFinite)
+      ->capture_default_str();
+  expert_cmd->add_option("--csv", expert_csv, "Write the result as a CSV row");
+
   if (const std::string word = unknown_command(app, argc, argv); !word.empty()) {
     std::vector<std::string> names;
     for (const CLI::App* sub : app.get_subcommands({}))
@@ -202,6 +227,8 @@ int main(int argc, char** argv) {
       mas::drive(drive_run, drive, drive_csv);
       return 0;
     }
+    if (*expert_cmd)
+      return mas::expert(mas::load_config(expert_config, expert_sets), expert, expert_csv);
     if (*keys_cmd) {
       for (const std::string& line : mas::config_key_docs())
         fmt::print("{}\n", line);

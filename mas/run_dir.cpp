@@ -36,12 +36,12 @@ struct MetricsColumn {
   const char* name;
   std::string (*cell)(const EvalRow&);
 };
-constexpr std::array<MetricsColumn, 18> kColumns = {{
+constexpr std::array<MetricsColumn, 19> kColumns = {{
     {"env_steps", [](const EvalRow& r) { return fmt::format("{}", r.env_steps); }},
     {"wall_s", [](const EvalRow& r) { return fmt::format("{:.3f}", r.wall_s); }},
     {"alpha_eval", [](const EvalRow& r) { return fmt::format("{}", r.alpha_eval); }},
-    {"regular_return", [](const EvalRow& r) { return g9(r.regular_return); }},
-    {"stochastic_return", [](const EvalRow& r) { return g9(r.stochastic_return); }},
+    {"regular_return", [](const EvalRow& r) { return g9(r.deterministic.mean_return); }},
+    {"stochastic_return", [](const EvalRow& r) { return g9(r.stochastic.mean_return); }},
     {"entropic_value", [](const EvalRow& r) { return g9(r.entropic_value); }},
     {"critic_loss", [](const EvalRow& r) { return g9(r.train.critic_loss); }},
     {"actor_loss", [](const EvalRow& r) { return g9(r.train.actor_loss); }},
@@ -54,7 +54,9 @@ constexpr std::array<MetricsColumn, 18> kColumns = {{
     {"env_steps_per_s", [](const EvalRow& r) { return fmt::format("{:.1f}", r.env_steps_per_s); }},
     {"updates_per_s", [](const EvalRow& r) { return fmt::format("{:.1f}", r.updates_per_s); }},
     {"faults", [](const EvalRow& r) { return fmt::format("{}", r.faults); }},
-    {"success_rate", [](const EvalRow& r) { return cell(r.success_rate, "{:.6g}"); }},
+    {"success_rate", [](const EvalRow& r) { return cell(r.deterministic.success_rate, "{:.6g}"); }},
+    {"stochastic_success_rate",
+     [](const EvalRow& r) { return cell(r.stochastic.success_rate, "{:.6g}"); }},
 }};
 
 std::vector<std::string> fixed_columns() {
@@ -64,8 +66,9 @@ std::vector<std::string> fixed_columns() {
   return names;
 }
 
-// The episode metrics named by metrics.csv's header (none if the file is missing or empty).
-std::vector<std::string> header_metrics(const fs::path& metrics) {
+// The columns after the fixed ones that metrics.csv's header names (none if the file is
+// missing or empty).
+std::vector<std::string> header_episode_columns(const fs::path& metrics) {
   if (!fs::exists(metrics)) return {};
   std::istringstream in(io::read_file(metrics));
   std::string line;
@@ -79,7 +82,9 @@ std::vector<std::string> header_metrics(const fs::path& metrics) {
   const std::vector<std::string> fixed = fixed_columns();
   if (columns.size() < fixed.size() || !std::equal(fixed.begin(), fixed.end(), columns.begin()))
     throw std::runtime_error(
-        fmt::format("{}'s header is not a metrics header: {}", metrics.string(), line));
+        fmt::format("{}'s header is not this version's metrics header (a run made by an "
+                    "older mas, or not a metrics file): {}",
+                    metrics.string(), line));
   return {columns.begin() + static_cast<std::ptrdiff_t>(fixed.size()), columns.end()};
 }
 
@@ -88,16 +93,44 @@ std::vector<std::string> header_metrics(const fs::path& metrics) {
 RunDirectory::RunDirectory(fs::path dir, TrainConfig config)
     : dir_(std::move(dir)), config_(std::move(config)) {}
 
-std::string RunDirectory::csv_header(const std::vector<std::string>& episode_metrics) {
+std::vector<std::string> RunDirectory::episode_columns(
+    const std::vector<std::string>& episode_metrics,
+    const std::vector<std::string>& success_metrics) {
+  std::vector<std::string> pass;
+  for (const std::string& name : episode_metrics)
+    pass.push_back(name);
+  for (const std::string& name : success_metrics)
+    pass.push_back(name + "_successful");
+  std::vector<std::string> columns = pass;
+  for (const std::string& name : pass)
+    columns.push_back("stochastic_" + name);
+  return columns;
+}
+
+std::vector<double> RunDirectory::episode_cells(const EvalRow& r) {
+  std::vector<double> cells;
+  for (const EvalPass* pass : {&r.deterministic, &r.stochastic}) {
+    cells.insert(cells.end(), pass->env_metrics.begin(), pass->env_metrics.end());
+    cells.insert(cells.end(), pass->success_metrics.begin(), pass->success_metrics.end());
+  }
+  return cells;
+}
+
+std::string RunDirectory::csv_header(const std::vector<std::string>& episode_metrics,
+                                     const std::vector<std::string>& success_metrics) {
   std::vector<std::string> columns = fixed_columns();
-  for (const std::string& name : episode_metrics) {
-    const bool word = !name.empty() && std::all_of(name.begin(), name.end(), [](unsigned char ch) {
-      return std::isalnum(ch) || ch == '_';
-    });
-    if (!word || std::find(columns.begin(), columns.end(), name) != columns.end())
+  for (const std::vector<std::string>* names : {&episode_metrics, &success_metrics})
+    for (const std::string& name : *names)
+      if (name.empty() || !std::all_of(name.begin(), name.end(), [](unsigned char ch) {
+            return std::isalnum(ch) || ch == '_';
+          }))
+        throw std::invalid_argument(fmt::format(
+            "episode metric '{}': a metrics.csv column needs a name of letters, digits and _",
+            name));
+  for (const std::string& name : episode_columns(episode_metrics, success_metrics)) {
+    if (std::find(columns.begin(), columns.end(), name) != columns.end())
       throw std::invalid_argument(fmt::format(
-          "episode metric '{}': a metrics.csv column needs a new name of letters, digits and _",
-          name));
+          "episode metric column '{}' repeats a column of metrics.csv; it needs a new name", name));
     columns.push_back(name);
   }
   return fmt::format("{}\n", fmt::join(columns, ","));
@@ -106,11 +139,9 @@ std::string RunDirectory::csv_header(const std::vector<std::string>& episode_met
 RunDirectory RunDirectory::create(const fs::path& dir, const TrainConfig& config) {
   config.validate();
   // The evaluation environment's metrics name the extra columns; one agent tells them.
-  const std::vector<std::string> metrics =
-      env::make_env(config.env, 1, config.env_params.at(config.env), env::EnvRole::kEval)
-          ->spec()
-          .episode_metrics;
-  const std::string header = csv_header(metrics);
+  const env::EnvSpec spec =
+      env::make_env(config.env, 1, config.env_params.at(config.env), env::EnvRole::kEval)->spec();
+  const std::string header = csv_header(spec.episode_metrics, spec.success_metrics);
   if (fs::exists(dir) && !fs::is_directory(dir))
     throw std::invalid_argument(fmt::format("--out {} is a file, not a folder", dir.string()));
   fs::create_directories(dir);
@@ -131,7 +162,7 @@ RunDirectory RunDirectory::create(const fs::path& dir, const TrainConfig& config
         fmt::format("{} is not empty ({}) and holds no run; --out takes a new or empty folder",
                     dir.string(), fmt::join(others, ", ")));
   }
-  run.episode_metrics_ = metrics;
+  run.episode_columns_ = episode_columns(spec.episode_metrics, spec.success_metrics);
   const std::string toml = to_toml(config);
   io::write_file_atomic(dir / "config.toml", toml);
   io::write_file_atomic(dir / "metrics.csv", header);
@@ -152,7 +183,8 @@ RunDirectory RunDirectory::open(const fs::path& dir, Access access) {
   run.lock_ = std::move(lock);
   if (run.lock_) io::remove_stale_temps(dir);
   run.metrics_bytes_ = fs::exists(dir / "metrics.csv") ? fs::file_size(dir / "metrics.csv") : 0;
-  run.episode_metrics_ = header_metrics(dir / "metrics.csv");
+  // Only an owner appends rows; a reader evaluates runs of older versions too.
+  if (run.lock_) run.episode_columns_ = header_episode_columns(dir / "metrics.csv");
   run.identity_ = {XXH64(toml.data(), toml.size(), 0), run.config_.seed};
   return run;
 }
@@ -169,17 +201,17 @@ void RunDirectory::require_owner(const char* what) const {
 
 void RunDirectory::append_metrics(const std::vector<EvalRow>& rows) {
   require_owner("append_metrics");
-  for (const EvalRow& r : rows)
-    if (r.env_metrics.size() != episode_metrics_.size())
-      throw std::invalid_argument(
-          fmt::format("{} has columns for {} episode metrics ({}), a row has {}",
-                      (dir_ / "metrics.csv").string(), episode_metrics_.size(),
-                      fmt::join(episode_metrics_, ", "), r.env_metrics.size()));
   std::string lines;
   for (const EvalRow& r : rows) {
+    const std::vector<double> cells = episode_cells(r);
+    if (cells.size() != episode_columns_.size())
+      throw std::invalid_argument(
+          fmt::format("{} has {} columns after the fixed ones ({}), a row has {} cells",
+                      (dir_ / "metrics.csv").string(), episode_columns_.size(),
+                      fmt::join(episode_columns_, ", "), cells.size()));
     for (std::size_t c = 0; c < kColumns.size(); ++c)
       lines += (c ? "," : "") + kColumns[c].cell(r);
-    for (double m : r.env_metrics)
+    for (double m : cells)
       lines += "," + cell(m, "{:.9g}");
     lines += '\n';
   }
@@ -198,18 +230,25 @@ void RunDirectory::write_summary(const Trainer& trainer, const std::vector<EvalR
   j["updates"] = trainer.updates();
   nlohmann::json evals = nlohmann::json::array();
   auto number = [](double v) { return std::isnan(v) ? nlohmann::json() : nlohmann::json(v); };
-  const std::vector<std::string>& names = trainer.env_spec().episode_metrics;
-  for (const EvalRow& r : last) {
-    nlohmann::json metrics = nlohmann::json::object();
-    for (std::size_t m = 0; m < std::min(names.size(), r.env_metrics.size()); ++m)
-      metrics[names[m]] = number(r.env_metrics[m]);
+  const env::EnvSpec& spec = trainer.env_spec();
+  auto metrics = [&](const EvalPass& pass) {
+    nlohmann::json m = nlohmann::json::object();
+    for (std::size_t k = 0; k < std::min(spec.episode_metrics.size(), pass.env_metrics.size()); ++k)
+      m[spec.episode_metrics[k]] = number(pass.env_metrics[k]);
+    for (std::size_t k = 0; k < std::min(spec.success_metrics.size(), pass.success_metrics.size());
+         ++k)
+      m[spec.success_metrics[k] + "_successful"] = number(pass.success_metrics[k]);
+    return m;
+  };
+  for (const EvalRow& r : last)
     evals.push_back({{"alpha", r.alpha_eval},
-                     {"regular_return", r.regular_return},
-                     {"stochastic_return", r.stochastic_return},
+                     {"regular_return", r.deterministic.mean_return},
+                     {"stochastic_return", r.stochastic.mean_return},
                      {"entropic_value", r.entropic_value},
-                     {"success_rate", number(r.success_rate)},
-                     {"env_metrics", metrics}});
-  }
+                     {"success_rate", number(r.deterministic.success_rate)},
+                     {"stochastic_success_rate", number(r.stochastic.success_rate)},
+                     {"env_metrics", metrics(r.deterministic)},
+                     {"stochastic_env_metrics", metrics(r.stochastic)}});
   j["final_eval"] = evals;
   if (!last.empty()) {
     j["wall_s"] = last.front().wall_s;
@@ -227,12 +266,6 @@ void RunDirectory::save(Trainer& trainer) {
 }
 
 uint64_t RunDirectory::load_checked(Trainer& trainer) const {
-  const std::vector<std::string>& metrics_now = trainer.env_spec().episode_metrics;
-  if (episode_metrics_ != metrics_now)
-    throw std::invalid_argument(fmt::format(
-        "{} has columns for the episode metrics ({}), but {} now reports ({}); start a new run",
-        (dir_ / "metrics.csv").string(), fmt::join(episode_metrics_, ", "), config_.env,
-        fmt::join(metrics_now, ", ")));
   std::vector<nn::Record> records = trainer.checkpoint_records();
   uint64_t bytes = 0;
   std::array<uint64_t, 2> identity = identity_;
@@ -259,6 +292,15 @@ void RunDirectory::restore(Trainer& trainer) {
   require_owner("restore");
   const fs::path metrics = dir_ / "metrics.csv";
   const uint64_t size = fs::exists(metrics) ? fs::file_size(metrics) : 0;
+  const env::EnvSpec& spec = trainer.env_spec();
+  const std::vector<std::string> columns_now =
+      episode_columns(spec.episode_metrics, spec.success_metrics);
+  if (episode_columns_ != columns_now)
+    throw std::invalid_argument(
+        fmt::format("{} has the columns ({}) after the fixed ones, but {} now reports ({}); "
+                    "start a new run",
+                    metrics.string(), fmt::join(episode_columns_, ", "), config_.env,
+                    fmt::join(columns_now, ", ")));
   const uint64_t bytes = load_checked(trainer);
   if (size < bytes)
     throw std::runtime_error(fmt::format("{} is shorter than its checkpoint expects ({} bytes)",
@@ -269,8 +311,9 @@ void RunDirectory::restore(Trainer& trainer) {
 
 void RunDirectory::start_over(const Trainer& trainer) {
   require_owner("start_over");
-  episode_metrics_ = trainer.env_spec().episode_metrics;
-  const std::string header = csv_header(episode_metrics_);
+  const env::EnvSpec& spec = trainer.env_spec();
+  episode_columns_ = episode_columns(spec.episode_metrics, spec.success_metrics);
+  const std::string header = csv_header(spec.episode_metrics, spec.success_metrics);
   io::write_file_atomic(dir_ / "metrics.csv", header);
   metrics_bytes_ = header.size();
 }

@@ -1,8 +1,9 @@
 #pragma once
 // A run directory:
 //   config.toml     the resolved config, every key (what `mas train --resume` reads)
-//   metrics.csv     one row per evaluation and evaluated alpha; after success_rate one
-//                   column per episode metric of the environment (EnvSpec::episode_metrics)
+//   metrics.csv     one row per evaluation and evaluated alpha: the fixed columns (both
+//                   policies' return and success rate, the training statistics), then the
+//                   episode_columns() of the environment's metrics, for both policies
 //   summary.json    the final evaluation, totals and throughput
 //   checkpoint.bin  the whole training state, rewritten atomically after every evaluation
 //   .lock           the owner's pid and command line, flock()ed while it runs
@@ -47,7 +48,7 @@ class RunDirectory {
   void save(Trainer& trainer);
   // Owner only. Restores the trainer and cuts metrics.csv back to the rows the checkpoint
   // had seen. Throws, changing nothing, if the checkpoint belongs to another run or
-  // metrics.csv's metric columns are not the environment's.
+  // metrics.csv's columns are not the ones this version writes for the environment.
   void restore(Trainer& trainer);
   // Owner only, for a run without a checkpoint (it stopped before its first evaluation):
   // rewrites metrics.csv as the trainer's environment's header alone, so that the run starts
@@ -56,20 +57,31 @@ class RunDirectory {
   // Loads the checkpoint into the trainer and changes no file (either access).
   void load(Trainer& trainer) const;
 
-  // metrics.csv's first line: the fixed columns, then one per episode metric. Throws
-  // std::invalid_argument on a metric name that is not [A-Za-z0-9_]+ or repeats a column.
-  static std::string csv_header(const std::vector<std::string>& episode_metrics);
+  // metrics.csv's columns after the fixed ones, for an environment with these episode and
+  // success metrics (EnvSpec): the deterministic policy's episode metrics, then its success
+  // metrics as <name>_successful (mean over the successful episodes), then the same for the
+  // stochastic policy, each prefixed stochastic_.
+  static std::vector<std::string> episode_columns(
+      const std::vector<std::string>& episode_metrics,
+      const std::vector<std::string>& success_metrics = {});
+  // A row's values for episode_columns(), in their order (NaN: an empty cell).
+  static std::vector<double> episode_cells(const EvalRow& row);
+  // metrics.csv's first line: the fixed columns, then episode_columns(). Throws
+  // std::invalid_argument on a metric name that is not [A-Za-z0-9_]+ or a column that
+  // repeats another.
+  static std::string csv_header(const std::vector<std::string>& episode_metrics,
+                                const std::vector<std::string>& success_metrics = {});
 
  private:
   RunDirectory(std::filesystem::path dir, TrainConfig config);
   void require_owner(const char* what) const;
-  // The checkpoint's bytes of metrics.csv, after checking identity and metric columns.
+  // The checkpoint's bytes of metrics.csv, after checking the run's identity.
   uint64_t load_checked(Trainer& trainer) const;
 
   std::filesystem::path dir_;
   TrainConfig config_;
   std::unique_ptr<io::DirLock> lock_;         // kOwner only
-  std::vector<std::string> episode_metrics_;  // metrics.csv's columns after success_rate
+  std::vector<std::string> episode_columns_;  // metrics.csv's columns after the fixed ones
   uint64_t metrics_bytes_ = 0;
   std::array<uint64_t, 2> identity_ = {0, 0};  // XXH64 of config.toml's text, seed
 };

@@ -250,12 +250,27 @@ std::vector<EvalRow> Trainer::evaluate() {
   return evaluate({});
 }
 
+EvalPass Trainer::evaluate_pass(float alpha, bool deterministic, const EvalObserver& observe,
+                                std::vector<double>* entropic) {
+  const simd::Rng rng{config_.seed ^ (0xE7A1ull << 32) ^ progress_.evaluations()};
+  const float gamma = config_.sac.gamma;
+  double discount = 1;
+  auto policy = [&](std::size_t t, const std::vector<char>& finished, const env::StepOutput& out,
+                    simd::MatView actions) {
+    if (observe) observe(alpha, deterministic, t, out.obs);
+    learner_->act(out.obs, eval_alpha_.data, config_.eval_episodes, deterministic, rng,
+                  static_cast<uint32_t>(t), actions);
+    if (entropic)
+      for (std::size_t i = 0; i < config_.eval_episodes; ++i)
+        if (!finished[i]) (*entropic)[i] -= discount * learner_->act_log_prob()(0, i);
+    discount *= gamma;
+  };
+  return run_episodes(*eval_env_, *eval_out_, config_.seed + progress_.evaluations(), eval_actions_,
+                      policy);
+}
+
 std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas,
                                        const EvalObserver& observe) {
-  const std::size_t n = config_.eval_episodes;
-  const std::size_t horizon = eval_env_->spec().max_episode_steps;
-  const std::size_t num_metrics = eval_env_->spec().episode_metrics.size();
-  const float gamma = config_.sac.gamma;
   std::vector<EvalRow> rows;
   // SACV0 and SACV1 act at their own alpha whatever is asked: one row, labelled with it.
   const bool conditioned = config_.sac.mode == AlphaMode::kSampled;
@@ -266,52 +281,13 @@ std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas,
     row.train_alpha = learner_->current_alpha();
     row.updates = updates();
     std::fill(eval_alpha_.data, eval_alpha_.data + eval_alpha_.ld, alpha);
-    for (bool deterministic : {true, false}) {
-      const simd::Rng rng{config_.seed ^ (0xE7A1ull << 32) ^ progress_.evaluations()};
-      eval_env_->reset(config_.seed + progress_.evaluations(), *eval_out_);
-      std::vector<char> finished(n, 0);
-      std::vector<double> entropic(n, 0.0);
-      double returns = 0, successes = 0, discount = 1;
-      std::vector<double> metrics(num_metrics, 0.0);
-      std::size_t ended = 0;
-      for (std::size_t t = 0; t < horizon; ++t) {
-        if (observe) observe(alpha, deterministic, t, eval_out_->obs);
-        learner_->act(eval_out_->obs, eval_alpha_.data, n, deterministic, rng,
-                      static_cast<uint32_t>(t), eval_actions_);
-        if (!deterministic)
-          for (std::size_t i = 0; i < n; ++i)
-            if (!finished[i]) entropic[i] -= discount * learner_->act_log_prob()(0, i);
-        discount *= gamma;
-        eval_env_->step(eval_actions_, *eval_out_);
-        for (std::size_t i = 0; i < n; ++i) {
-          if (finished[i]) continue;
-          if (eval_out_->terminated(0, i) != 0.0f || eval_out_->truncated(0, i) != 0.0f) {
-            finished[i] = 1;
-            ++ended;
-            returns += eval_out_->episode_return(0, i);
-            successes += eval_out_->success(0, i);
-            for (std::size_t m = 0; m < num_metrics; ++m)
-              metrics[m] += eval_out_->metrics(m, i);
-          }
-        }
-        if (ended == n) break;  // every evaluation episode is over
-      }
-      const double mean = returns / double(n);
-      if (deterministic) {
-        row.regular_return = mean;
-        row.success_rate = eval_env_->spec().has_success ? successes / double(n) : std::nan("");
-        row.finished_episodes = ended;
-        for (double& m : metrics)
-          m = ended > 0 ? m / double(ended) : std::nan("");
-        row.env_metrics = metrics;
-      } else {
-        row.stochastic_return = mean;
-        double e = 0;
-        for (double x : entropic)
-          e += x;
-        row.entropic_value = e / double(n);
-      }
-    }
+    row.deterministic = evaluate_pass(alpha, true, observe, nullptr);
+    std::vector<double> entropic(config_.eval_episodes, 0.0);
+    row.stochastic = evaluate_pass(alpha, false, observe, &entropic);
+    double e = 0;
+    for (double x : entropic)
+      e += x;
+    row.entropic_value = e / double(entropic.size());
     row.faults = env_->fault_count();
     rows.push_back(row);
   }

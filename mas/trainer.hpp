@@ -10,10 +10,10 @@
 // (alpha, discounted regular return) pairs for the V(alpha) fit (mas/alpha_value.hpp).
 //
 // Evaluation at each alpha: eval_episodes agents run one episode each with the
-// deterministic policy tanh(mean) (regular_return, and the environment's success metric
-// and episode metrics where it has them) and one with the stochastic policy
-// (stochastic_return, and the entropic value sum_t gamma^t H_t with H_t estimated by
-// -log pi(a_t|s_t)). The training environment is built with EnvRole::kTrain and
+// deterministic policy tanh(mean) and one with the stochastic policy; each pass records the
+// regular return, the environment's success rate and episode metrics where it has them
+// (EvalPass), and the stochastic pass also the entropic value sum_t gamma^t H_t, with H_t
+// estimated by -log pi(a_t|s_t). The training environment is built with EnvRole::kTrain and
 // num_agents agents, the evaluation one with EnvRole::kEval and eval_episodes agents.
 //
 // Every random draw is keyed by the seed, so a run is bitwise the same on any number of
@@ -22,6 +22,7 @@
 
 #include "batch_env/batch_env.hpp"
 #include "mas/alpha_value.hpp"
+#include "mas/evaluation.hpp"
 #include "mas/replay.hpp"
 #include "mas/sac.hpp"
 #include "nn/serialize.hpp"
@@ -68,16 +69,11 @@ struct EvalRow {
   uint64_t env_steps = 0;
   double wall_s = 0;
   float alpha_eval = 0;
-  double regular_return = 0;     // deterministic policy, mean over episodes
-  double stochastic_return = 0;  // stochastic policy
-  double entropic_value = 0;     // stochastic policy, sum_t gamma^t (-log pi)
-  double success_rate = 0;  // deterministic policy: episodes ending at the goal (NaN without one)
-  // (spec.episode_metrics.size()), deterministic policy, mean over episodes (NaN over none)
-  std::vector<double> env_metrics;
-  // deterministic policy: episodes that ended within the horizon (what env_metrics average)
-  std::size_t finished_episodes = 0;
-  UpdateStats train;       // averaged over the updates since the last evaluation
-  double train_alpha = 0;  // the learner's current alpha (SACV1: learned)
+  EvalPass deterministic;     // tanh(mean): metrics.csv's regular_return, success_rate, ...
+  EvalPass stochastic;        // a ~ pi(.|s; alpha): stochastic_return, stochastic_* columns
+  double entropic_value = 0;  // stochastic policy, sum_t gamma^t (-log pi), mean over episodes
+  UpdateStats train;          // averaged over the updates since the last evaluation
+  double train_alpha = 0;     // the learner's current alpha (SACV1: learned)
   double env_steps_per_s = 0;
   double updates_per_s = 0;
   uint64_t updates = 0;
@@ -174,6 +170,10 @@ class Trainer {
            config_.sac.alpha.kind == AlphaKind::kProjection;
   }
   std::vector<float> eval_alphas() const;
+  // One evaluation pass at alpha (run_episodes). The stochastic pass also adds each
+  // episode's sum_t gamma^t (-log pi) to *entropic (eval_episodes entries).
+  EvalPass evaluate_pass(float alpha, bool deterministic, const EvalObserver& observe,
+                         std::vector<double>* entropic);
   // After a step: whether it crossed a multiple of eval_every transitions (evaluations come
   // every eval_every transitions, and once more at the end).
   bool evaluation_due() const;

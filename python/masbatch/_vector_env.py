@@ -72,7 +72,8 @@ class VectorEnv:
       numbers);
     - info["faulted"]: a numerical fault (a NaN action or state) ended the episode; it is
       also truncated, its reward is 0, and fault_count grows;
-    - info["success"]: the step ended at the task's goal (environments that have one).
+    - info["success"]: the episode ended at the task's goal without failing on that step
+      (environments that have one).
 
     Actions are (num_envs, act_dim) float32 in [-1, 1] (the tanh policy's range; each
     environment maps them to its native bounds, metadata["action_low" / "action_high"], and

@@ -535,6 +535,32 @@ TEST_CASE(
   CHECK_THROWS_AS(car.place(3, 0, 0.0, 1.0f, out), std::invalid_argument);
 }
 
+TEST_CASE("a car that touches a curb on the step it reaches the goal has failed (NoCrash)") {
+  // Both cars start 0.5 m before route 4's goal, at rest: car 0 on the lane centre, car 1
+  // 1.6 m to its right, where its body (2.13 m wide) reaches over the curb 2.25 m from the
+  // lane centre while its centre (1.68 m from the goal) is within the goal's 2 m.
+  Car car(town02(2));
+  StepOutput out(car.spec(), 2);
+  car.reset(1, out);
+  const double s = car.world().routes[4].length - 0.5;
+  car.place(0, 4, s, 0.0f, out);
+  car.place(1, 4, s, 0.0f, out, -1.6);
+  CHECK(out.obs(3, 1) == doctest::Approx(-1.6 / 2.0).epsilon(0.01));  // d / lane_offset
+  simd::Arena arena;
+  simd::MatView actions = arena.alloc<float>(2, 2);
+  actions(1, 0) = actions(1, 1) = -1.0f;
+  car.step(actions, out);
+  for (std::size_t i = 0; i < 2; ++i) {
+    CAPTURE(i);
+    CHECK(out.terminated(0, i) == 1.0f);
+    CHECK(out.metrics(2, i) > 0.99f);  // route_completion: both are at the goal
+  }
+  CHECK(out.success(0, 0) == 1.0f);
+  CHECK(out.metrics(3, 0) == 0.0f);  // off_road
+  CHECK(out.success(0, 1) == 0.0f);
+  CHECK(out.metrics(3, 1) == 1.0f);
+}
+
 namespace {
 
 // A map file in the test's temporary folder: the square loop of tests/maps, with a spur to

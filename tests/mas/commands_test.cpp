@@ -6,6 +6,7 @@
 #include "io/files.hpp"
 #include "mas/config.hpp"
 #include "mas/demo.hpp"
+#include "mas/drive.hpp"
 #include "mas/run_dir.hpp"
 #include "mas/stop_signal.hpp"
 #include "mas/sweep.hpp"
@@ -291,6 +292,29 @@ TEST_CASE("eval reads a run without changing it") {
   CHECK(snapshot(run) == before);
   const std::string csv = test::read_text(e.csv);
   CHECK(std::count(csv.begin(), csv.end(), '\n') == 3);
+}
+
+TEST_CASE("the expert is evaluated as a policy is, on the car config's evaluation routes") {
+  const TrainConfig car =
+      load_config(std::string(MAS_SOURCE_DIR) + "/configs/car/sacv1_reg.toml", {});
+  const EvalPass pass = evaluate_expert(car, env::CarExpertConfig{});
+  CHECK(pass.finished_episodes == car.eval_episodes);
+  CHECK(pass.successful_episodes == car.eval_episodes);
+  CHECK(pass.success_rate == 1.0);
+  REQUIRE(pass.env_metrics.size() == 5);
+  REQUIRE(pass.success_metrics.size() == 2);
+  CHECK(pass.success_metrics[0] == pass.env_metrics[0]);  // every episode succeeded
+  CHECK(pass.env_metrics[0] > 8.0);                       // avg_speed, m/s
+  CHECK(pass.env_metrics[3] == 0.0);                      // off_road
+  Workspace ws("mas_cmd_expert");
+  CHECK(expert(car, env::CarExpertConfig{}, ws.dir.path / "expert.csv") == 0);
+  const std::string csv = test::read_text(ws.dir.path / "expert.csv");
+  CHECK(
+      csv.starts_with("lateral_accel,decel,lookahead_min,lookahead_time,speed_lead,episodes,"
+                      "regular_return,success_rate,avg_speed,"));
+  CHECK(std::count(csv.begin(), csv.end(), '\n') == 2);
+  CHECK_THROWS_WITH_AS(evaluate_expert(parse_config(kTinyRun, {}), env::CarExpertConfig{}),
+                       doctest::Contains("toyhop"), std::invalid_argument);
 }
 
 TEST_CASE("train refuses a config that is a folder or sets nothing") {

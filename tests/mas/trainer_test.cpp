@@ -43,13 +43,16 @@ batch = 64
 )toml";
 
 // Agent i's episodes last first_length + i steps with a reward of 1 per step; each ended
-// episode reports its length and its number (0: the agent's first) as episode metrics.
+// episode reports its length and its number (0: the agent's first) as episode metrics, and
+// the episodes of even agents are successes (their length a success metric).
 class EpisodeCounter final : public env::BatchEnv {
  public:
   EpisodeCounter(std::size_t num_agents, std::size_t first_length, std::size_t horizon)
       : first_length_(first_length), agent_step_(num_agents), agent_episode_(num_agents) {
     spec_ = {"counter", 1, 1, horizon, {-1.0f}, {1.0f}};
+    spec_.has_success = true;
     spec_.episode_metrics = {"length", "episode"};
+    spec_.success_metrics = {"length"};
   }
   const env::EnvSpec& spec() const override { return spec_; }
   std::size_t num_agents() const override { return agent_step_.size(); }
@@ -69,6 +72,7 @@ class EpisodeCounter final : public env::BatchEnv {
       out.episode_length(0, i) = steps;
       out.final_obs(0, i) = steps;
       out.truncated(0, i) = done ? 1.0f : 0.0f;
+      out.success(0, i) = done && i % 2 == 0 ? 1.0f : 0.0f;
       if (done) {
         out.metrics(0, i) = steps;
         out.metrics(1, i) = static_cast<float>(agent_episode_[i]++);
@@ -284,51 +288,69 @@ TEST_CASE("a new run refuses a directory that already holds one") {
                        std::invalid_argument);
 }
 
-TEST_CASE("evaluation averages each episode metric over the first finished episode of each agent") {
+TEST_CASE(
+    "both policies average each episode metric over the first finished episode of each "
+    "agent, and the success metrics over the successful ones") {
   // Horizon 6: agents 0..5 end their first episodes after 1..6 steps (agent 0 ends six), and
-  // agents 6 and 7 end none.
+  // agents 6 and 7 end none; agents 0, 2 and 4 succeed.
   Trainer trainer = counter_trainer(1, 6);
   const std::vector<EvalRow> rows = trainer.evaluate();
   REQUIRE(rows.size() == 2);
-  for (const EvalRow& row : rows) {
-    CHECK(row.finished_episodes == 6);
-    REQUIRE(row.env_metrics.size() == 2);
-    CHECK(row.env_metrics[0] == doctest::Approx(3.5));  // mean length (1 + ... + 6) / 6
-    CHECK(row.env_metrics[1] == 0.0);                   // every agent's first episode
-    CHECK(row.regular_return == doctest::Approx(21.0 / 8));
-  }
+  for (const EvalRow& row : rows)
+    for (const EvalPass* pass : {&row.deterministic, &row.stochastic}) {
+      CHECK(pass->finished_episodes == 6);
+      CHECK(pass->successful_episodes == 3);
+      CHECK(pass->success_rate == doctest::Approx(3.0 / 8));
+      REQUIRE(pass->env_metrics.size() == 2);
+      CHECK(pass->env_metrics[0] == doctest::Approx(3.5));  // mean length (1 + ... + 6) / 6
+      CHECK(pass->env_metrics[1] == 0.0);                   // every agent's first episode
+      REQUIRE(pass->success_metrics.size() == 1);
+      CHECK(pass->success_metrics[0] == doctest::Approx(3.0));  // (1 + 3 + 5) / 3
+      CHECK(pass->mean_return == doctest::Approx(21.0 / 8));
+    }
 }
 
 TEST_CASE("an episode metric over no finished episode is NaN and an empty metrics.csv cell") {
   Trainer trainer = counter_trainer(7, 6);
   const std::vector<EvalRow> rows = trainer.evaluate();
   REQUIRE(rows.size() == 2);
-  CHECK(rows[0].finished_episodes == 0);
-  REQUIRE(rows[0].env_metrics.size() == 2);
-  CHECK(std::isnan(rows[0].env_metrics[0]));
-  CHECK(std::isnan(rows[0].env_metrics[1]));
+  CHECK(rows[0].deterministic.finished_episodes == 0);
+  REQUIRE(rows[0].deterministic.env_metrics.size() == 2);
+  CHECK(std::isnan(rows[0].deterministic.env_metrics[0]));
+  CHECK(std::isnan(rows[0].deterministic.env_metrics[1]));
+  CHECK(std::isnan(rows[0].stochastic.success_metrics.at(0)));
+  CHECK(rows[0].stochastic.success_rate == 0.0);
 
   test::TempDir dir("mas_trainer_nan_metric");
   RunDirectory::create(dir.path, trainer.config());
   std::ofstream(dir.path / "metrics.csv", std::ios::trunc)
-      << RunDirectory::csv_header({"length", "episode"});
+      << RunDirectory::csv_header({"length", "episode"}, {"length"});
   RunDirectory run = RunDirectory::open(dir.path, Access::kOwner);
   run.append_metrics(rows);
   std::stringstream csv(test::read_text(dir.path / "metrics.csv"));
   std::string header, line;
   std::getline(csv, header);
   std::getline(csv, line);
-  CHECK(header.ends_with(",success_rate,length,episode"));
-  CHECK(line.ends_with(",0,,,"));  // faults, then empty success_rate, length and episode
+  CHECK(
+      header.ends_with(",success_rate,stochastic_success_rate,length,episode,length_successful,"
+                       "stochastic_length,stochastic_episode,stochastic_length_successful"));
+  CHECK(line.ends_with(",0,0,0,,,,,,"));  // faults, both success rates, then six empty cells
 }
 
 TEST_CASE("metrics.csv's header is the fixed columns, then one per episode metric") {
   const std::string fixed =
       "env_steps,wall_s,alpha_eval,regular_return,stochastic_return,entropic_value,"
       "critic_loss,actor_loss,alpha_loss,train_alpha,minibatch_alpha,entropy,q,updates,"
-      "env_steps_per_s,updates_per_s,faults,success_rate";
+      "env_steps_per_s,updates_per_s,faults,success_rate,stochastic_success_rate";
   CHECK(RunDirectory::csv_header({}) == fixed + "\n");
-  CHECK(RunDirectory::csv_header({"avg_speed", "collisions"}) == fixed + ",avg_speed,collisions\n");
+  CHECK(RunDirectory::csv_header({"avg_speed", "collisions"}) ==
+        fixed + ",avg_speed,collisions,stochastic_avg_speed,stochastic_collisions\n");
+  CHECK(RunDirectory::csv_header({"avg_speed", "collisions"}, {"avg_speed"}) ==
+        fixed +
+            ",avg_speed,collisions,avg_speed_successful,stochastic_avg_speed,"
+            "stochastic_collisions,stochastic_avg_speed_successful\n");
+  CHECK_THROWS_WITH_AS(RunDirectory::csv_header({"speed", "stochastic_speed"}),
+                       doctest::Contains("'stochastic_speed'"), std::invalid_argument);
   CHECK_THROWS_WITH_AS(RunDirectory::csv_header({"q"}), doctest::Contains("'q'"),
                        std::invalid_argument);
   CHECK_THROWS_WITH_AS(RunDirectory::csv_header({"a,b"}), doctest::Contains("'a,b'"),
@@ -344,7 +366,7 @@ TEST_CASE("episode metrics reach metrics.csv and summary.json by name, and survi
   auto open_with_metrics = [](const fs::path& dir) {
     RunDirectory::create(dir, counter_config());
     std::ofstream(dir / "metrics.csv", std::ios::trunc)
-        << RunDirectory::csv_header({"length", "episode"});
+        << RunDirectory::csv_header({"length", "episode"}, {"length"});
     return RunDirectory::open(dir, Access::kOwner);
   };
   std::vector<EvalRow> last;
@@ -361,10 +383,14 @@ TEST_CASE("episode metrics reach metrics.csv and summary.json by name, and survi
   }
   const std::string reference = test::read_text(whole.path / "metrics.csv");
   CHECK(std::count(reference.begin(), reference.end(), '\n') == 1 + 2 * 2);
-  CHECK(reference.find(",,3.5,0\n") != std::string::npos);  // empty success_rate, length, episode
+  // Both success rates, then length, episode and the successful episodes' length, for each
+  // policy.
+  CHECK(reference.find(",0.375,0.375,3.5,0,3,3.5,0,3\n") != std::string::npos);
   const std::string summary = test::read_text(whole.path / "summary.json");
   CHECK(summary.find("\"length\": 3.5") != std::string::npos);
   CHECK(summary.find("\"episode\": 0.0") != std::string::npos);
+  CHECK(summary.find("\"length_successful\": 3.0") != std::string::npos);
+  CHECK(summary.find("\"stochastic_env_metrics\"") != std::string::npos);
 
   {  // Stop after the first evaluation and its checkpoint.
     RunDirectory run = open_with_metrics(split.path);

@@ -1,0 +1,64 @@
+#include "mas/evaluation.hpp"
+
+#include <fmt/core.h>
+#include <fmt/ranges.h>
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+namespace mas {
+
+EvalPass run_episodes(env::BatchEnv& env, env::StepOutput& out, uint64_t seed,
+                      simd::MatView actions, const EvalPolicy& policy) {
+  const env::EnvSpec& spec = env.spec();
+  const std::size_t n = env.num_agents();
+  // Where each success metric sits among the episode metrics.
+  std::vector<std::size_t> success_index;
+  for (const std::string& name : spec.success_metrics) {
+    const auto at = std::find(spec.episode_metrics.begin(), spec.episode_metrics.end(), name);
+    if (at == spec.episode_metrics.end())
+      throw std::invalid_argument(
+          fmt::format("evaluation: {}'s success metric '{}' is none of its episode metrics ({})",
+                      spec.name, name, fmt::join(spec.episode_metrics, ", ")));
+    success_index.push_back(static_cast<std::size_t>(at - spec.episode_metrics.begin()));
+  }
+  env.reset(seed, out);
+  EvalPass pass;
+  pass.env_metrics.assign(spec.episode_metrics.size(), 0.0);
+  pass.success_metrics.assign(success_index.size(), 0.0);
+  std::vector<char> finished(n, 0);
+  double returns = 0;
+  for (std::size_t t = 0; t < spec.max_episode_steps && pass.finished_episodes < n; ++t) {
+    policy(t, finished, out, actions);
+    env.step(actions, out);
+    for (std::size_t i = 0; i < n; ++i) {
+      if (finished[i]) continue;
+      if (out.terminated(0, i) == 0.0f && out.truncated(0, i) == 0.0f) continue;
+      finished[i] = 1;
+      ++pass.finished_episodes;
+      returns += out.episode_return(0, i);
+      for (std::size_t m = 0; m < pass.env_metrics.size(); ++m)
+        pass.env_metrics[m] += out.metrics(m, i);
+      if (out.success(0, i) != 0.0f) {
+        ++pass.successful_episodes;
+        for (std::size_t k = 0; k < success_index.size(); ++k)
+          pass.success_metrics[k] += out.metrics(success_index[k], i);
+      }
+    }
+  }
+  auto mean_over = [](double sum, std::size_t count) {
+    return count > 0 ? sum / double(count) : std::nan("");
+  };
+  pass.mean_return = returns / double(n);
+  pass.success_rate =
+      spec.has_success ? double(pass.successful_episodes) / double(n) : std::nan("");
+  for (double& m : pass.env_metrics)
+    m = mean_over(m, pass.finished_episodes);
+  for (double& m : pass.success_metrics)
+    m = mean_over(m, pass.successful_episodes);
+  return pass;
+}
+
+}  // namespace mas
