@@ -3,18 +3,24 @@
 
     plot.py RUN_DIR     learning_curve.png: regular return against environment steps, one
                         line per evaluated alpha
-    plot.py SWEEP_DIR [--reference VALUE[:LABEL]]
-                        learning_curves.png: each variant's regular return (MAS at its
-                        smallest evaluated alpha, named in the legend; SAC at its own) as
-                        mean and spread over seeds, moving average of 5 evaluations, and
-                        beside it the success rate where the environment has one. Up to 6
+    plot.py SWEEP_DIR [--reference VALUE[:LABEL]] [--baseline VARIANT]
+                        learning_curves.png: each variant's regular return of the
+                        deterministic and of the stochastic policy (MAS at its smallest
+                        evaluated alpha, named in the legend; SAC at its own) as mean and
+                        sample std over seeds, moving average of 5 evaluations, and beside
+                        them the success rates where the environment has one. Up to 6
                         variants share one axes per metric; more are drawn in panels, one
                         per family by the variant's name (mas..., sacv0..., sacv1..., the
                         rest as "other"), one row per metric, panels of a row sharing the
                         y axis. --reference draws VALUE (e.g. 3.85:optimum) as a dashed
                         grey line, named LABEL in the legend, on every regular-return
-                        panel. final.md: the last evaluation (not smoothed) over seeds as
-                        a table; final_by_alpha.md: that of the MAS variants per alpha
+                        panel. final.md: per variant over seeds (mean +- sample std) the
+                        last evaluation's deterministic and stochastic return and success
+                        rates, the best evaluation's deterministic return, and two-sided
+                        Welch and Mann-Whitney p-values of the last deterministic return
+                        against --baseline (default: the SAC variant with the highest
+                        mean); final_by_alpha.md: the last evaluation of the MAS variants
+                        per alpha
     plot.py values EVAL_CSV OUT_PNG
                         regular and entropic value against alpha (paper Fig. 2), from
                         `mas eval --csv`
@@ -30,11 +36,23 @@
                         the CSV files `mas map --map NAME --out DIR` wrote
     plot.py car SWEEP_DIR OUT_DIR
                         the car's Table II (table2.md: the paper's average speed next to the
-                        sweep's last evaluation, with success, route completion and off-road
-                        rates, mean and spread over seeds), curves.png (average speed and
+                        sweep's last evaluation, over all and over successful episodes, with
+                        success, route completion and off-road rates, the stochastic
+                        policy's speed and success, mean +- sample std over seeds, and the
+                        Welch p-value of the average speed against the fastest SACV1), curves.png (average speed and
                         success on the evaluation routes against environment steps) and, where
                         the runs hold a family.csv from `mas eval --csv`, family.md/.png (each
                         MAS network's average speed and success across alpha)
+    plot.py scales ROOT [OUT_DIR]
+                        a reward-scale grid (ROOT/scale_<S>/<variant>/seed<N>, from
+                        scripts/reward_scale): scales.md (per scale the last and best
+                        deterministic return, the stochastic return, success rates, the
+                        learned alpha and entropy against SACV1's target, when the target
+                        binds and when the return settles) and scales.png (return, entropy
+                        and alpha against environment steps)
+    plot.py expert CSV OUT_MD
+                        the rows of `mas expert --csv` (the car's scripted expert) as a
+                        Markdown table
     plot.py drive MAP_DIR NAME OUT_PNG CSV:LABEL ...
                         trajectories from `mas drive` drawn on map NAME (the CSV files of
                         `mas map` in MAP_DIR), zoomed to them (paper Fig. 6)
@@ -118,9 +136,42 @@ def family(name):
     return "other"
 
 
+# Statistics. Every spread in the tables and figures is the sample standard deviation over
+# seeds (divisor n - 1; 0 for one seed), every test two-sided over the seeds' values.
 def mean_std(values):
+    """(mean, sample standard deviation) of the finite values; (nan, nan) over none."""
+    values = [x for x in values if not math.isnan(x)]
+    if not values:
+        return math.nan, math.nan
     m = sum(values) / len(values)
-    return m, math.sqrt(sum((x - m) ** 2 for x in values) / len(values))
+    if len(values) < 2:
+        return m, 0.0
+    return m, math.sqrt(sum((x - m) ** 2 for x in values) / (len(values) - 1))
+
+
+def welch_p(a, b):
+    """Two-sided Welch t-test p-value of a against b (nan with fewer than 2 values in either, or
+    none varying)."""
+    from scipy import stats
+    a = [x for x in a if not math.isnan(x)]
+    b = [x for x in b if not math.isnan(x)]
+    if len(a) < 2 or len(b) < 2 or (max(a) == min(a) and max(b) == min(b)):
+        return math.nan
+    return float(stats.ttest_ind(a, b, equal_var=False).pvalue)
+
+
+def mann_whitney_p(a, b):
+    """Two-sided Mann-Whitney U test p-value of a against b (nan if either is empty)."""
+    from scipy import stats
+    a = [x for x in a if not math.isnan(x)]
+    b = [x for x in b if not math.isnan(x)]
+    if not a or not b:
+        return math.nan
+    return float(stats.mannwhitneyu(a, b, alternative="two-sided").pvalue)
+
+
+def fmt_p(p):
+    return "-" if math.isnan(p) else (f"{p:.2g}" if p >= 1e-4 else "< 1e-4")
 
 
 def smooth(values, window=5):
@@ -164,7 +215,13 @@ def series_label(name, seed_rows):
     return f"{name} at alpha = {at} ({len(seed_rows)} seeds)"
 
 
-def plot_sweep(sweep_dir, reference=None):
+CURVE_LABELS = {"regular_return": "regular return, deterministic policy",
+                "stochastic_return": "regular return, stochastic policy",
+                "success_rate": "success rate, deterministic policy",
+                "stochastic_success_rate": "success rate, stochastic policy"}
+
+
+def plot_sweep(sweep_dir, reference=None, baseline=None):
     variants = sorted(d for d in os.listdir(sweep_dir) if os.path.isdir(os.path.join(sweep_dir, d)))
     runs = {}
     for v in variants:
@@ -175,13 +232,14 @@ def plot_sweep(sweep_dir, reference=None):
                 if rows:
                     runs.setdefault(v, []).append(rows)
     has_success = any(not math.isnan(r.get("success_rate", math.nan)) for rs in runs.values() for rows in rs for r in rows)
-    columns = ["regular_return"] + (["success_rate"] if has_success else [])
+    columns = ["regular_return", "stochastic_return"] + (["success_rate", "stochastic_success_rate"] if has_success else [])
     # Panels: (title, variants). Up to LARGE_SWEEP variants share one axes per metric, side by
     # side; more get one panel per family, one row per metric, sharing y along a row.
     if len(runs) <= LARGE_SWEEP:
+        # The deterministic policy above, the stochastic one below; return, then success.
         panels = [("", list(runs))]
-        fig, grid = plt.subplots(1, len(columns), figsize=(8 * len(columns), 5), squeeze=False)
-        axes = {(column, ""): grid[0][i] for i, column in enumerate(columns)}
+        fig, grid = plt.subplots(2, len(columns) // 2, figsize=(8 * len(columns) // 2, 9), squeeze=False, sharex=True)
+        axes = {(column, ""): grid[k % 2][k // 2] for k, column in enumerate(columns)}
     else:
         titles = [t for _, t in FAMILIES] + ["other"]
         panels = [(t, [v for v in runs if family(v) == t]) for t in titles]
@@ -190,9 +248,7 @@ def plot_sweep(sweep_dir, reference=None):
                                  squeeze=False, sharex=True, sharey="row")
         axes = {(column, t): grid[i][j] for i, column in enumerate(columns) for j, (t, _) in enumerate(panels)}
     styles = series_styles(runs)
-    table = []
     for v, seed_rows in runs.items():
-        finals = {}
         title = next(t for t, vs in panels if v in vs)
         for column in columns:
             ax = axes[(column, title)]
@@ -203,13 +259,10 @@ def plot_sweep(sweep_dir, reference=None):
             stats = [mean_std([c[i] for c in smoothed]) for i in range(n)]
             ax.plot(steps, [m for m, _ in stats], label=series_label(v, seed_rows), **styles[v])
             ax.fill_between(steps, [m - s for m, s in stats], [m + s for m, s in stats], color=styles[v]["color"], alpha=0.15)
-            finals[column] = [c[1][n - 1] for c in curves]  # the last evaluation itself, not smoothed
-            finals["steps"] = steps[-1]
-        table.append((v, finals))
     for i, column in enumerate(columns):
         for j, (title, vs) in enumerate(panels):
             ax = axes[(column, title)]
-            if column == "regular_return":
+            if column in ("regular_return", "stochastic_return"):
                 draw_reference(ax, reference)
             if title:
                 mas = any(curve_alpha(rows) is not None for v in vs for rows in runs[v])
@@ -217,8 +270,7 @@ def plot_sweep(sweep_dir, reference=None):
             if i == len(columns) - 1 or len(panels) == 1:
                 ax.set_xlabel("environment steps")
             if j == 0:
-                ax.set_ylabel(("regular return" if column == "regular_return" else "success rate (deterministic policy)")
-                              + " (moving average of 5 evaluations)")
+                ax.set_ylabel(CURVE_LABELS[column] + " (moving average of 5 evaluations)")
             ax.grid(alpha=0.3)
             if i == 0 or len(panels) == 1:  # in panels, the rows below draw the same series
                 ax.legend(fontsize=8)
@@ -226,19 +278,57 @@ def plot_sweep(sweep_dir, reference=None):
     out = os.path.join(sweep_dir, "learning_curves.png")
     fig.savefig(out, dpi=120)
     print(out)
-    with open(os.path.join(sweep_dir, "final.md"), "w") as f:
-        f.write("| variant | seeds | final regular return, mean | std | min | max |" + (" success rate, mean |" if has_success else "") + " at steps |\n")
-        f.write("|---|---|---|---|---|---|" + ("---|" if has_success else "") + "---|\n")
-        for v, finals in table:
-            regular = finals["regular_return"]
-            m, sd = mean_std(regular)
-            cells = [v, str(len(regular)), f"{m:.3f}", f"{sd:.3f}", f"{min(regular):.3f}", f"{max(regular):.3f}"]
-            if has_success:
-                cells.append(f"{mean_std(finals['success_rate'])[0]:.2f}")
-            cells.append(f"{finals['steps']:.0f}")
-            f.write("| " + " | ".join(cells) + " |\n")
-    print(os.path.join(sweep_dir, "final.md"))
+    write_final(sweep_dir, runs, has_success, baseline)
     write_final_by_alpha(sweep_dir, runs, has_success)
+
+
+def is_sac(variant):
+    return family(variant) in ("SACV0", "SACV1")
+
+
+def final_values(rows, column):
+    """(last, best) of a run's curve in column: its last evaluation and its best one (MAS at its
+    smallest evaluated alpha, SAC at its own); nan where the column is missing."""
+    _, values = curve(rows, column)
+    finite = [v for v in values if not math.isnan(v)]
+    return (values[-1] if values else math.nan), (max(finite) if finite else math.nan)
+
+
+def write_final(sweep_dir, runs, has_success, baseline=None):
+    """final.md: per variant over seeds, the deterministic and the stochastic policy's return
+    (and success rate) at the last evaluation, the deterministic policy's best evaluation, and
+    two-sided tests of the last deterministic return against the baseline variant's (by
+    default the SAC variant with the highest mean)."""
+    last = {v: [final_values(rows, "regular_return")[0] for rows in rs] for v, rs in runs.items()}
+    if baseline is None:
+        sac = [v for v in runs if is_sac(v)]
+        baseline = max(sac, key=lambda v: mean_std(last[v])[0]) if sac else None
+    elif baseline not in runs:
+        sys.exit(f"plot.py: --baseline {baseline} is not a variant of {sweep_dir} ({', '.join(runs)})")
+    head = ["variant", "seeds", "at steps", "deterministic return, last", "best", "stochastic return, last"]
+    if has_success:
+        head += ["success, deterministic", "success, stochastic"]
+    if baseline:
+        head += [f"p vs {baseline} (Welch)", "p (Mann-Whitney)"]
+    out = os.path.join(sweep_dir, "final.md")
+    with open(out, "w") as f:
+        f.write("Mean +- sample std (divisor n - 1) over seeds; MAS at its smallest evaluated alpha, SAC at its own; "
+                "p: two-sided tests of the last deterministic return against the baseline's.\n\n")
+        f.write("| " + " | ".join(head) + " |\n")
+        f.write("|" + "---|" * len(head) + "\n")
+        for v, seed_rows in runs.items():
+            steps = min(curve(rows)[0][-1] for rows in seed_rows)
+            cells = [v, str(len(seed_rows)), f"{steps:.0f}", fmt_stat(last[v], 3),
+                     fmt_stat([final_values(rows, "regular_return")[1] for rows in seed_rows], 3),
+                     fmt_stat([final_values(rows, "stochastic_return")[0] for rows in seed_rows], 3)]
+            if has_success:
+                cells += [fmt_stat([final_values(rows, c)[0] for rows in seed_rows])
+                          for c in ("success_rate", "stochastic_success_rate")]
+            if baseline:
+                cells += ["-", "-"] if v == baseline else [fmt_p(welch_p(last[v], last[baseline])),
+                                                            fmt_p(mann_whitney_p(last[v], last[baseline]))]
+            f.write("| " + " | ".join(cells) + " |\n")
+    print(out)
 
 
 def write_final_by_alpha(sweep_dir, runs, has_success):
@@ -409,24 +499,44 @@ def plot_map(d, name):
 # routes x 5 seeds.
 PAPER_TABLE2 = {"sacv1_high": (3.01, 0.85), "sacv1_reg": (3.34, 1.34), "sacv1_low": (4.70, 1.36),
                 "mas1": (6.30, 1.32), "mas5": (3.74, 1.56), "mas6": (2.82, 1.54), "mas7": (3.19, 1.23)}
-CAR_COLUMNS = ["avg_speed", "speed_std", "success_rate", "route_completion", "off_road"]
+# Table II's columns: (metrics.csv column, header). The deterministic policy's (MAS at alpha 0),
+# then the stochastic policy's; "-" where the runs predate a column.
+CAR_TABLE_COLUMNS = [("avg_speed", "avg speed (m/s)"), ("avg_speed_successful", "avg speed, successful episodes"),
+                     ("speed_std", "speed std (m/s)"), ("success_rate", "success"),
+                     ("route_completion", "route completion"), ("off_road", "off-road"),
+                     ("stochastic_avg_speed", "stochastic: avg speed"),
+                     ("stochastic_success_rate", "stochastic: success")]
+
+
+def finished(run_dir, rows):
+    """Whether a run is complete: it wrote its summary.json, or (a page's committed copy
+    without one) its metrics reach the config's run.total_steps."""
+    if os.path.exists(os.path.join(run_dir, "summary.json")):
+        return True
+    total = read_config_value(run_dir, "run", "total_steps") if os.path.exists(os.path.join(run_dir, "config.toml")) else None
+    return bool(rows) and total is not None and rows[-1]["env_steps"] >= float(total)
 
 
 def sweep_runs(sweep_dir):
+    """variant -> [(run_dir, metrics rows)] of the finished runs of DIR/<variant>/<seed>/."""
     runs = {}
     for v in sorted(os.listdir(sweep_dir)):
         vdir = os.path.join(sweep_dir, v)
         if not os.path.isdir(vdir):
             continue
-        for seed in sorted(os.listdir(vdir)):
+        for seed in sorted(os.listdir(vdir), key=lambda d: (len(d), d)):
             path = os.path.join(vdir, seed, "metrics.csv")
-            if os.path.exists(path) and os.path.exists(os.path.join(vdir, seed, "summary.json")):
-                runs.setdefault(v, []).append((os.path.join(vdir, seed), read_metrics(path)))
+            if os.path.exists(path):
+                rows = read_metrics(path)
+                if finished(os.path.join(vdir, seed), rows):
+                    runs.setdefault(v, []).append((os.path.join(vdir, seed), rows))
     return runs
 
 
 def fmt_stat(values, digits=2):
     m, sd = mean_std(values)
+    if math.isnan(m):
+        return "-"
     return f"{m:.{digits}f} +- {sd:.{digits}f}"
 
 
@@ -436,19 +546,30 @@ def plot_car(sweep_dir, out_dir):
         sys.exit(f"plot.py: no finished runs in {sweep_dir}")
     os.makedirs(out_dir, exist_ok=True)
     order = [v for v in PAPER_TABLE2 if v in runs] + [v for v in runs if v not in PAPER_TABLE2]
+    finals = {}
+    for v in order:
+        finals[v] = []
+        for _, rows in runs[v]:
+            steps, _ = curve(rows)
+            last = [r for r in rows if r["env_steps"] == steps[-1]]
+            finals[v].append(min(last, key=lambda r: r["alpha_eval"]))  # MAS at alpha 0
+    speeds = {v: [r["avg_speed"] for r in finals[v]] for v in order}
+    sacv1 = [v for v in order if v.startswith("sacv1")]
+    baseline = max(sacv1, key=lambda v: mean_std(speeds[v])[0]) if sacv1 else None
     with open(os.path.join(out_dir, "table2.md"), "w") as f:
-        f.write("| variant | paper avg speed | paper std | avg speed (m/s) | speed std (m/s) | success | route completion | off-road | seeds | env-steps |\n")
-        f.write("|---|---|---|---|---|---|---|---|---|---|\n")
+        head = ["variant", "paper avg speed", "paper std"] + [label for _, label in CAR_TABLE_COLUMNS]
+        if baseline:
+            head += [f"p avg speed vs {baseline} (Welch)"]
+        head += ["seeds", "env-steps"]
+        f.write("| " + " | ".join(head) + " |\n")
+        f.write("|" + "---|" * len(head) + "\n")
         for v in order:
-            finals = []
-            for _, rows in runs[v]:
-                steps, _ = curve(rows)
-                last = [r for r in rows if r["env_steps"] == steps[-1]]
-                finals.append(min(last, key=lambda r: r["alpha_eval"]))  # MAS at alpha 0
             paper = PAPER_TABLE2.get(v)
             cells = [v, f"{paper[0]:.2f}" if paper else "", f"{paper[1]:.2f}" if paper else ""]
-            cells += [fmt_stat([r[c] for r in finals]) for c in CAR_COLUMNS]
-            cells += [str(len(finals)), f"{finals[0]['env_steps']:.0f}"]
+            cells += [fmt_stat([r.get(c, math.nan) for r in finals[v]]) for c, _ in CAR_TABLE_COLUMNS]
+            if baseline:
+                cells.append("-" if v == baseline else fmt_p(welch_p(speeds[v], speeds[baseline])))
+            cells += [str(len(finals[v])), f"{finals[v][0]['env_steps']:.0f}"]
             f.write("| " + " | ".join(cells) + " |\n")
     print(os.path.join(out_dir, "table2.md"))
 
@@ -505,6 +626,142 @@ def plot_car(sweep_dir, out_dir):
     print(os.path.join(out_dir, "family.md"))
 
 
+# Action dimensions of the environments (SACV1's target entropy is -dim(A) + offset).
+ACT_DIM = {"toyhop": 2, "halfcheetah": 6, "reach": 3, "car": 2}
+
+
+def read_config_value(run_dir, section, key):
+    """A value of a run's config.toml, as text with quotes stripped (None if absent)."""
+    current = None
+    with open(os.path.join(run_dir, "config.toml")) as f:
+        for line in f:
+            line = line.strip()
+            if line.startswith("["):
+                current = line.strip("[]")
+            elif current == section and line.split("=")[0].strip() == key:
+                return line.split("=", 1)[1].strip().strip('"')
+    return None
+
+
+def settles_at(steps, values, fraction=0.1):
+    """The first step from which values stay within fraction of their range of the last value
+    (nan for fewer than 2 values)."""
+    if len(values) < 2:
+        return math.nan
+    tol = fraction * (max(values) - min(values))
+    at = steps[-1]
+    for t, v in zip(reversed(steps), reversed(values)):
+        if abs(v - values[-1]) > tol:
+            break
+        at = t
+    return at
+
+
+def binds_at(steps, entropy, target, tol=0.25):
+    """The first step from which the entropy stays within tol nats of the target (nan if its
+    last value is not)."""
+    at = math.nan
+    for t, h in zip(reversed(steps), reversed(entropy)):
+        if math.isnan(h) or abs(h - target) > tol:
+            break
+        at = t
+    return at
+
+
+def plot_scales(root, out_dir=None):
+    """OUT_DIR (default ROOT)/scales.md and scales.png: SACV1-RegEnt's reward-scale grid
+    (ROOT/scale_<S>/<variant>/seed<N>):
+    per scale the last and best deterministic return, the stochastic return and success rates,
+    the learned alpha and entropy at the end, when the entropy target binds and when the
+    deterministic return settles."""
+    grid = []
+    for d in os.listdir(root):
+        if d.startswith("scale_") and os.path.isdir(os.path.join(root, d)):
+            runs = sweep_runs(os.path.join(root, d))
+            for v, seed_runs in runs.items():
+                grid.append((float(d[len("scale_"):]), v, seed_runs))
+    if not grid:
+        sys.exit(f"plot.py: no finished runs under {root}/scale_*/")
+    grid.sort(key=lambda g: (g[1], g[0]))
+    fig, axes = plt.subplots(1, 3, figsize=(20, 5))
+    styles = series_styles([f"{v} x{scale:g}" for scale, v, _ in grid])
+    has_success = any(not math.isnan(r.get("success_rate", math.nan)) for _, _, rs in grid for _, rows in rs for r in rows)
+    head = ["variant", "reward scale", "seeds", "at steps", "deterministic return, last", "best", "stochastic return, last"]
+    if has_success:
+        head += ["success, deterministic", "success, stochastic"]
+    head += ["alpha, last", "entropy, last", "target", "target binds at (seeds)", "return settles at"]
+    lines = []
+    for scale, v, seed_runs in grid:
+        rows_of = [rows for _, rows in seed_runs]
+        env = read_config_value(seed_runs[0][0], "run", "env")
+        offset = float(read_config_value(seed_runs[0][0], "sac", "target_entropy_offset") or 0)
+        target = -ACT_DIM[env] + offset
+        n = min(len(rows) for rows in rows_of)
+        steps = [r["env_steps"] for r in rows_of[0][:n]]
+        mean_curve = {c: [mean_std([rows[i][c] for rows in rows_of])[0] for i in range(n)]
+                      for c in ("regular_return", "entropy", "train_alpha")}
+        label = f"{v} x{scale:g}"
+        axes[0].plot(steps, smooth(mean_curve["regular_return"]), label=label, **styles[label])
+        axes[1].plot(steps, mean_curve["entropy"], label=label, **styles[label])
+        axes[2].plot(steps, mean_curve["train_alpha"], label=label, **styles[label])
+        binds = [binds_at([r["env_steps"] for r in rows], [r["entropy"] for r in rows], target) for rows in rows_of]
+        bound = [b for b in binds if not math.isnan(b)]
+        cells = [v, f"{scale:g}", str(len(rows_of)), f"{min(rows[-1]['env_steps'] for rows in rows_of):.0f}",
+                 fmt_stat([rows[-1]["regular_return"] for rows in rows_of], 3),
+                 fmt_stat([max(r["regular_return"] for r in rows) for rows in rows_of], 3),
+                 fmt_stat([rows[-1]["stochastic_return"] for rows in rows_of], 3)]
+        if has_success:
+            cells += [fmt_stat([rows[-1].get(c, math.nan) for rows in rows_of]) for c in ("success_rate", "stochastic_success_rate")]
+        cells += [fmt_stat([rows[-1]["train_alpha"] for rows in rows_of], 4),
+                  fmt_stat([rows[-1]["entropy"] for rows in rows_of]), f"{target:g}",
+                  (f"{mean_std(bound)[0]:.0f} ({len(bound)} of {len(binds)})" if bound else f"never (0 of {len(binds)})"),
+                  f"{settles_at(steps, smooth(mean_curve['regular_return'])):.0f}"]
+        lines.append("| " + " | ".join(cells) + " |\n")
+        axes[1].axhline(target, color="tab:gray", linestyle="--", linewidth=1)
+    axes[0].set_ylabel("deterministic return (seed mean, moving average of 5)")
+    axes[1].set_ylabel("policy entropy in training (nats; dashed: the target)")
+    axes[2].set_ylabel("learned alpha")
+    axes[2].set_yscale("log")
+    for ax in axes:
+        ax.set_xlabel("environment steps")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    out_dir = out_dir or root
+    os.makedirs(out_dir, exist_ok=True)
+    fig.savefig(os.path.join(out_dir, "scales.png"), dpi=110)
+    print(os.path.join(out_dir, "scales.png"))
+    out = os.path.join(out_dir, "scales.md")
+    with open(out, "w") as f:
+        f.write("Mean +- sample std (divisor n - 1) over seeds. Target binds at: the first evaluation from which "
+                "the training entropy stays within 0.25 nats of the target, mean over the seeds where it does. "
+                "Return settles at: the first evaluation from which the seed-mean deterministic return "
+                "(moving average of 5) stays within 10 % of its range of its last value.\n\n")
+        f.write("| " + " | ".join(head) + " |\n")
+        f.write("|" + "---|" * len(head) + "\n")
+        f.writelines(lines)
+    print(out)
+
+
+def expert_table(csv_path, out):
+    """OUT (Markdown): the rows of `mas expert --csv` files (CSV_PATH), one per setting."""
+    rows = read_metrics(csv_path)
+    columns = [("avg_speed", "avg speed (m/s)"), ("avg_speed_successful", "avg speed, successful episodes"),
+               ("speed_std", "speed std (m/s)"), ("success_rate", "success"), ("route_completion", "route completion"),
+               ("off_road", "off-road")]
+    with open(out, "w") as f:
+        f.write("| lateral accel (m/s^2) | decel (m/s^2) | lookahead | speed lead (s) | episodes | "
+                + " | ".join(label for _, label in columns) + " |\n")
+        f.write("|" + "---|" * (5 + len(columns)) + "\n")
+        for r in rows:
+            cells = [f"{r['lateral_accel']:g}", f"{r['decel']:g}",
+                     f"max({r['lookahead_min']:g} m, {r['lookahead_time']:g} s)", f"{r['speed_lead']:g}",
+                     f"{r['episodes']:.0f}"]
+            cells += ["-" if math.isnan(r[c]) else f"{r[c]:.2f}" for c, _ in columns]
+            f.write("| " + " | ".join(cells) + " |\n")
+    print(out)
+
+
 def plot_drive(map_dir, name, out, traces):
     curbs = read_rows(os.path.join(map_dir, f"{name}_curbs.csv"))
     lanes = read_rows(os.path.join(map_dir, f"{name}_lanes.csv"))
@@ -546,6 +803,10 @@ def main():
         return plot_values(sys.argv[2], sys.argv[3])
     if len(sys.argv) == 4 and sys.argv[1] == "grid":
         return plot_grid(sys.argv[2], sys.argv[3])
+    if len(sys.argv) == 4 and sys.argv[1] == "expert":
+        return expert_table(sys.argv[2], sys.argv[3])
+    if len(sys.argv) in (3, 4) and sys.argv[1] == "scales":
+        return plot_scales(*sys.argv[2:])
     if len(sys.argv) == 4 and sys.argv[1] == "car":
         return plot_car(sys.argv[2], sys.argv[3])
     if len(sys.argv) >= 6 and sys.argv[1] == "drive":
@@ -554,18 +815,27 @@ def main():
         return plot_map(sys.argv[2], sys.argv[3])
     if len(sys.argv) == 4 and sys.argv[1] == "visitation":
         return plot_visitation(sys.argv[2], sys.argv[3])
-    usage = ("usage: plot.py RUN_DIR | SWEEP_DIR [--reference VALUE[:LABEL]] | values EVAL_CSV OUT_PNG | grid SWEEP_DIR NAME"
-             " | visitation TRAJ_CSV OUT_PNG | map DIR NAME | car SWEEP_DIR OUT_DIR | drive MAP_DIR NAME OUT_PNG CSV:LABEL ...")
+    usage = ("usage: plot.py RUN_DIR | SWEEP_DIR [--reference VALUE[:LABEL]] [--baseline VARIANT] | values EVAL_CSV OUT_PNG | grid SWEEP_DIR NAME"
+             " | visitation TRAJ_CSV OUT_PNG | map DIR NAME | car SWEEP_DIR OUT_DIR | scales ROOT [OUT_DIR] | expert CSV OUT_MD | drive MAP_DIR NAME OUT_PNG CSV:LABEL ...")
     args = sys.argv[1:]
-    reference = None
-    if len(args) == 3 and args[1] == "--reference":
-        spec = args[2]
-    elif len(args) == 2 and args[1].startswith("--reference="):
-        spec = args[1][len("--reference="):]
-    elif len(args) == 1:
-        spec = None
-    else:
+    reference = baseline = None
+    options = {}
+    rest = []
+    while args:
+        a = args.pop(0)
+        name, eq, value = a.partition("=")
+        if name in ("--reference", "--baseline"):
+            if not eq:
+                if not args:
+                    sys.exit(usage)
+                value = args.pop(0)
+            options[name] = value
+        else:
+            rest.append(a)
+    if len(rest) != 1:
         sys.exit(usage)
+    spec = options.get("--reference")
+    baseline = options.get("--baseline")
     if spec is not None:
         value, _, label = spec.partition(":")
         try:
@@ -574,13 +844,13 @@ def main():
                 raise ValueError
         except ValueError:
             sys.exit(f"plot.py: --reference {spec}: VALUE[:LABEL] with a number VALUE, e.g. 3.85:optimum")
-    d = args[0]
+    d = rest[0]
     if os.path.exists(os.path.join(d, "metrics.csv")):
-        if reference is not None:
-            sys.exit("plot.py: --reference is for a sweep directory, and " + d + " is a run")
+        if options:
+            sys.exit("plot.py: --reference and --baseline are for a sweep directory, and " + d + " is a run")
         plot_run(d)
     elif os.path.isdir(d):
-        plot_sweep(d, reference)
+        plot_sweep(d, reference, baseline)
     else:
         sys.exit(f"plot.py: {d} is neither a run nor a sweep directory")
 

@@ -60,3 +60,13 @@ if(MAS_PYTHON_MODULE)
     "PYTHONPATH=${PROJECT_BINARY_DIR}/python;MAS_ENV_TRACE=$<TARGET_FILE:env_trace>;MAS_SOURCE_DIR=${PROJECT_SOURCE_DIR};MAS_BUILD_DIR=${PROJECT_BINARY_DIR};MAS_THREADS=2")
 endif()
 
+# The results pages (scripts/check_results): every table remade from the runs committed beside
+# it, and every page's sample run retrained with this build; and the pytest suite of the
+# scripts behind them. Only in the -march=native Release build, the kind that made the pages'
+# runs (another build orders its float sums differently).
+if(CMAKE_BUILD_TYPE STREQUAL "Release" AND NOT MAS_PORTABLE AND NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
+  add_test(NAME results_pages
+           COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/scripts/check_results --mas $<TARGET_FILE:mas>)
+  add_test(NAME scripts_pytest
+           COMMAND /usr/bin/python3 -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/scripts)
+endif()

@@ -1,0 +1,137 @@
+"""scripts/plot.py's statistics and tables, and scripts/check_results, on small run folders
+made here. ctest runs them with Debian's python3 (matplotlib, scipy)."""
+
+import importlib.util
+import math
+import pathlib
+import subprocess
+import sys
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+spec = importlib.util.spec_from_file_location("plot", ROOT / "scripts" / "plot.py")
+plot = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(plot)
+
+HEADER = ("env_steps,wall_s,alpha_eval,regular_return,stochastic_return,entropic_value,critic_loss,actor_loss,"
+          "alpha_loss,train_alpha,minibatch_alpha,entropy,q,updates,env_steps_per_s,updates_per_s,faults,"
+          "success_rate,stochastic_success_rate")
+
+
+def write_run(path, returns, stochastic=None, entropy=None, env="reach", offset=0.0, total=None, summary=True):
+    """A run folder: one SAC evaluation row per entry of returns, every 1000 steps."""
+    path.mkdir(parents=True)
+    lines = [HEADER]
+    for k, r in enumerate(returns):
+        s = stochastic[k] if stochastic else r - 1
+        h = entropy[k] if entropy else 0.0
+        lines.append(f"{1000 * (k + 1)},1.0,0.5,{r},{s},-1,0,0,0,0.5,0.5,{h},0,{k},1,1,0,1,0.5")
+    (path / "metrics.csv").write_text("\n".join(lines) + "\n")
+    (path / "config.toml").write_text(
+        f'[run]\nenv = "{env}"\ntotal_steps = {total or 1000 * len(returns)}\n[sac]\ntarget_entropy_offset = {offset}\n')
+    if summary:
+        (path / "summary.json").write_text("{}\n")
+
+
+def test_mean_and_sample_std_divide_by_n_minus_1():
+    assert plot.mean_std([1.0, 2.0, 3.0, 4.0]) == (2.5, pytest.approx(math.sqrt(5.0 / 3.0)))
+    assert plot.mean_std([7.0]) == (7.0, 0.0)
+    m, sd = plot.mean_std([math.nan])
+    assert math.isnan(m) and math.isnan(sd)
+    assert plot.mean_std([1.0, math.nan, 3.0]) == (2.0, pytest.approx(math.sqrt(2.0)))
+
+
+def test_welch_matches_its_formula_and_mann_whitney_its_exact_value():
+    a, b = [1.0, 2.0, 3.0, 4.0], [2.0, 4.0, 6.0, 8.0, 10.0]
+    ma, va = sum(a) / 4, sum((x - 2.5) ** 2 for x in a) / 3
+    mb, vb = sum(b) / 5, sum((x - 6.0) ** 2 for x in b) / 4
+    t = (ma - mb) / math.sqrt(va / 4 + vb / 5)
+    dof = (va / 4 + vb / 5) ** 2 / ((va / 4) ** 2 / 3 + (vb / 5) ** 2 / 4)
+    from scipy import stats
+    assert plot.welch_p(a, b) == pytest.approx(2 * stats.t.sf(abs(t), dof), rel=1e-12)
+    # Every value of one sample below every value of the other: U = 0, p = 2 / C(6, 3).
+    assert plot.mann_whitney_p([1.0, 2.0, 3.0], [4.0, 5.0, 6.0]) == pytest.approx(0.1)
+    assert math.isnan(plot.welch_p([1.0], [2.0, 3.0]))
+    assert math.isnan(plot.welch_p([1.0, 1.0], [2.0, 2.0]))
+    assert plot.fmt_p(math.nan) == "-" and plot.fmt_p(1e-9) == "< 1e-4" and plot.fmt_p(0.0123) == "0.012"
+
+
+def test_final_table_has_both_policies_the_best_evaluation_and_p_values(tmp_path):
+    for seed, (last, best) in enumerate([(-1.0, -0.5), (-2.0, -1.0), (-1.5, -1.5)], start=1):
+        write_run(tmp_path / "mas1" / f"seed{seed}", [-3.0, best, last])
+        write_run(tmp_path / "sacv1_reg" / f"seed{seed}", [-3.0, -0.2, -0.1 * seed])
+    runs = {v: [plot.read_metrics(tmp_path / v / f"seed{k}" / "metrics.csv") for k in (1, 2, 3)]
+            for v in ("mas1", "sacv1_reg")}
+    plot.write_final(str(tmp_path), runs, has_success=True)
+    table = (tmp_path / "final.md").read_text()
+    assert "p vs sacv1_reg (Welch)" in table
+    mas = next(line for line in table.splitlines() if line.startswith("| mas1 "))
+    cells = [c.strip() for c in mas.strip("|").split("|")]
+    assert cells[:6] == ["mas1", "3", "3000", "-1.500 +- 0.500", "-1.000 +- 0.500", "-2.500 +- 0.500"]
+    assert cells[6:8] == ["1.00 +- 0.00", "0.50 +- 0.00"]
+    assert cells[8] == plot.fmt_p(plot.welch_p([-1.0, -2.0, -1.5], [-0.1, -0.2, -0.3]))
+    sac = next(line for line in table.splitlines() if line.startswith("| sacv1_reg "))
+    assert sac.rstrip().endswith("| - | - |")
+    with pytest.raises(SystemExit):
+        plot.write_final(str(tmp_path), runs, has_success=True, baseline="sacv1_high")
+
+
+def test_entropy_target_binding_and_settling_are_read_off_the_curves():
+    steps = [1000, 2000, 3000, 4000, 5000]
+    assert plot.binds_at(steps, [2.0, 0.0, -2.9, -3.1, -3.0], -3.0) == 3000
+    assert math.isnan(plot.binds_at(steps, [2.0, 1.0, 0.0, -1.0, -2.0], -3.0))
+    assert plot.settles_at(steps, [0.0, 5.0, 9.5, 10.0, 10.0]) == 3000
+
+
+def test_scales_table_lists_each_scale_with_its_target(tmp_path):
+    for scale, h in (("0.1", -3.0), ("10", 1.0)):
+        for seed in (1, 2):
+            write_run(tmp_path / f"scale_{scale}" / "sacv1_reg" / f"seed{seed}", [-5.0, -1.0, -0.5],
+                      entropy=[2.0, h, h])
+    plot.plot_scales(str(tmp_path), str(tmp_path / "out"))
+    rows = [line for line in (tmp_path / "out" / "scales.md").read_text().splitlines() if line.startswith("| sacv1")]
+    assert [r.split("|")[2].strip() for r in rows] == ["0.1", "10"]
+    assert "| -3 | 2000 (2 of 2) |" in rows[0]
+    assert "| -3 | never (0 of 2) |" in rows[1]
+
+
+def test_a_committed_run_without_summary_counts_when_it_reached_its_total_steps(tmp_path):
+    write_run(tmp_path / "v" / "seed1", [1.0, 2.0], summary=False)
+    write_run(tmp_path / "v" / "seed2", [1.0, 2.0], summary=False, total=5000)
+    runs = plot.sweep_runs(str(tmp_path))
+    assert [pathlib.Path(d).name for d, _ in runs["v"]] == ["seed1"]
+
+
+def check_results(results, *args):
+    return subprocess.run([sys.executable, str(ROOT / "scripts" / "check_results"), "--results", str(results),
+                           "--tables-only", *args], capture_output=True, text=True)
+
+
+def test_check_results_fails_on_a_table_its_runs_do_not_give_or_a_page_that_does_not_show_it(tmp_path):
+    for seed in (1, 2):
+        write_run(tmp_path / "grid" / "scale_1" / "sacv1_reg" / f"seed{seed}", [-5.0, -1.0, -0.5 * seed],
+                  entropy=[2.0, -3.0, -3.0])
+    plot.plot_scales(str(tmp_path / "grid"))
+    table = (tmp_path / "grid" / "scales.md").read_text()
+    (tmp_path / "page.md").write_text("# A page\n\nRuns of commit abc1234.\n\n" + table)
+    (tmp_path / "checks.toml").write_text(
+        '[[page]]\npage = "page.md"\ncommit = "abc1234"\n'
+        '[[page.table]]\nmake = ["scales", "grid", "{out}"]\ndir = "grid"\nfiles = ["scales.md"]\n')
+    done = check_results(tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "0 problems" in done.stdout
+
+    (tmp_path / "page.md").write_text("# A page\n\nRuns of commit abc1234.\n\n" + table.replace("-0.750", "-0.700"))
+    done = check_results(tmp_path)
+    assert done.returncode == 1 and "does not show" in done.stderr
+
+    (tmp_path / "page.md").write_text("# A page\n\n" + table)
+    done = check_results(tmp_path)
+    assert done.returncode == 1 and "does not name the commit" in done.stderr
+
+    (tmp_path / "page.md").write_text("# A page\n\nRuns of commit abc1234.\n\n" + table)
+    write_run(tmp_path / "grid" / "scale_1" / "sacv1_reg" / "seed3", [-5.0, -1.0, -9.0], entropy=[2.0, -3.0, -3.0])
+    done = check_results(tmp_path)
+    assert done.returncode == 1 and "differs from what its runs give" in done.stderr
+    assert check_results(tmp_path, "nopage.md").returncode != 0
