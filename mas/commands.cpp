@@ -328,15 +328,16 @@ std::string find_python() {
   if (const char* chosen = std::getenv("MAS_PYTHON"); chosen && *chosen) return chosen;
   for (const char* candidate : {"python3", "/usr/bin/python3"}) {
     try {
-      if (run_program(candidate, {"-c", "import matplotlib"}, Output::kDiscard) == 0)
+      if (run_program(candidate, {"-c", "import matplotlib, scipy"}, Output::kDiscard) == 0)
         return candidate;
     } catch (const std::runtime_error&) {
       // not installed: try the next one
     }
   }
   throw std::runtime_error(
-      "no python3 with matplotlib: neither PATH's python3 nor /usr/bin/python3 imports it; "
-      "install Debian's python3-matplotlib (scripts/install-deps) or set MAS_PYTHON");
+      "no python3 with matplotlib and scipy: neither PATH's python3 nor /usr/bin/python3 imports "
+      "them; install Debian's python3-matplotlib and python3-scipy (scripts/install-deps) or set "
+      "MAS_PYTHON");
 }
 
 int plot(const fs::path& dir) {

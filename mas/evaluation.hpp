@@ -34,7 +34,7 @@ using EvalPolicy = std::function<void(std::size_t t, const std::vector<char>& fi
 
 // Resets env with seed, then steps it under policy until every agent's first episode ended
 // or the horizon (spec.max_episode_steps) passed. An episode that did not end within the
-// horizon counts in mean_return with its return so far and in no metric. Throws
+// horizon counts 0 in mean_return and in no metric. Throws
 // std::invalid_argument if the spec's success metrics are not episode metrics.
 EvalPass run_episodes(env::BatchEnv& env, env::StepOutput& out, uint64_t seed,
                       simd::MatView actions, const EvalPolicy& policy);

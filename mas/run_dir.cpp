@@ -13,6 +13,7 @@
 #include <array>
 #include <cctype>
 #include <cmath>
+#include <optional>
 #include <sstream>
 #include <stdexcept>
 
@@ -30,8 +31,8 @@ std::string g9(double v) {
   return fmt::format("{:.9g}", v);
 }
 
-// metrics.csv's columns before the environment's episode metrics (EnvSpec::episode_metrics,
-// which follow in the spec's order): the header's name and the cell of a row.
+// metrics.csv's fixed columns, before RunDirectory::episode_columns(): the header's name and
+// the cell of a row.
 struct MetricsColumn {
   const char* name;
   std::string (*cell)(const EvalRow&);
@@ -67,8 +68,9 @@ std::vector<std::string> fixed_columns() {
 }
 
 // The columns after the fixed ones that metrics.csv's header names (none if the file is
-// missing or empty).
-std::vector<std::string> header_episode_columns(const fs::path& metrics) {
+// missing or empty); nullopt if the header's fixed columns are not this version's (a run
+// made by an older mas).
+std::optional<std::vector<std::string>> header_episode_columns(const fs::path& metrics) {
   if (!fs::exists(metrics)) return {};
   std::istringstream in(io::read_file(metrics));
   std::string line;
@@ -81,11 +83,9 @@ std::vector<std::string> header_episode_columns(const fs::path& metrics) {
   }
   const std::vector<std::string> fixed = fixed_columns();
   if (columns.size() < fixed.size() || !std::equal(fixed.begin(), fixed.end(), columns.begin()))
-    throw std::runtime_error(
-        fmt::format("{}'s header is not this version's metrics header (a run made by an "
-                    "older mas, or not a metrics file): {}",
-                    metrics.string(), line));
-  return {columns.begin() + static_cast<std::ptrdiff_t>(fixed.size()), columns.end()};
+    return std::nullopt;
+  return std::vector<std::string>(columns.begin() + static_cast<std::ptrdiff_t>(fixed.size()),
+                                  columns.end());
 }
 
 }  // namespace
@@ -118,6 +118,11 @@ std::vector<double> RunDirectory::episode_cells(const EvalRow& r) {
 
 std::string RunDirectory::csv_header(const std::vector<std::string>& episode_metrics,
                                      const std::vector<std::string>& success_metrics) {
+  for (const std::string& name : success_metrics)
+    if (std::find(episode_metrics.begin(), episode_metrics.end(), name) == episode_metrics.end())
+      throw std::invalid_argument(
+          fmt::format("success metric '{}' is none of the episode metrics ({})", name,
+                      fmt::join(episode_metrics, ", ")));
   std::vector<std::string> columns = fixed_columns();
   for (const std::vector<std::string>* names : {&episode_metrics, &success_metrics})
     for (const std::string& name : *names)
@@ -201,14 +206,19 @@ void RunDirectory::require_owner(const char* what) const {
 
 void RunDirectory::append_metrics(const std::vector<EvalRow>& rows) {
   require_owner("append_metrics");
+  if (!episode_columns_)
+    throw std::invalid_argument(
+        fmt::format("{}'s header is not the one this version writes (a run made by an older mas); "
+                    "start a new run",
+                    (dir_ / "metrics.csv").string()));
   std::string lines;
   for (const EvalRow& r : rows) {
     const std::vector<double> cells = episode_cells(r);
-    if (cells.size() != episode_columns_.size())
+    if (cells.size() != episode_columns_->size())
       throw std::invalid_argument(
           fmt::format("{} has {} columns after the fixed ones ({}), a row has {} cells",
-                      (dir_ / "metrics.csv").string(), episode_columns_.size(),
-                      fmt::join(episode_columns_, ", "), cells.size()));
+                      (dir_ / "metrics.csv").string(), episode_columns_->size(),
+                      fmt::join(*episode_columns_, ", "), cells.size()));
     for (std::size_t c = 0; c < kColumns.size(); ++c)
       lines += (c ? "," : "") + kColumns[c].cell(r);
     for (double m : cells)
@@ -295,13 +305,20 @@ void RunDirectory::restore(Trainer& trainer) {
   const env::EnvSpec& spec = trainer.env_spec();
   const std::vector<std::string> columns_now =
       episode_columns(spec.episode_metrics, spec.success_metrics);
-  if (episode_columns_ != columns_now)
+  if (episode_columns_ && *episode_columns_ != columns_now)
     throw std::invalid_argument(
         fmt::format("{} has the columns ({}) after the fixed ones, but {} now reports ({}); "
                     "start a new run",
-                    metrics.string(), fmt::join(episode_columns_, ", "), config_.env,
+                    metrics.string(), fmt::join(*episode_columns_, ", "), config_.env,
                     fmt::join(columns_now, ", ")));
   const uint64_t bytes = load_checked(trainer);
+  // An older version's header: a finished run gains no rows and restores; an unfinished one
+  // would append rows under another header.
+  if (!episode_columns_ && !trainer.done())
+    throw std::invalid_argument(
+        fmt::format("{}'s header is not the one this version writes for {} ({}): the run was "
+                    "made by another version of mas; start a new run",
+                    metrics.string(), config_.env, fmt::join(columns_now, ", ")));
   if (size < bytes)
     throw std::runtime_error(fmt::format("{} is shorter than its checkpoint expects ({} bytes)",
                                          metrics.string(), bytes));

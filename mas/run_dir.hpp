@@ -15,6 +15,7 @@
 #include <array>
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -31,7 +32,7 @@ class RunDirectory {
   // run or anything else, then writes config.toml and metrics.csv's header with the episode
   // metrics of the environment config.env builds. Stale temporary files are removed.
   static RunDirectory create(const std::filesystem::path& dir, const TrainConfig& config);
-  // An existing run: reads its config.toml and metrics.csv's header.
+  // An existing run: reads its config.toml and, as owner, metrics.csv's header.
   static RunDirectory open(const std::filesystem::path& dir, Access access);
 
   const std::filesystem::path& path() const { return dir_; }
@@ -47,8 +48,9 @@ class RunDirectory {
   // the seed) and the length of metrics.csv it matches.
   void save(Trainer& trainer);
   // Owner only. Restores the trainer and cuts metrics.csv back to the rows the checkpoint
-  // had seen. Throws, changing nothing, if the checkpoint belongs to another run or
-  // metrics.csv's columns are not the ones this version writes for the environment.
+  // had seen. Throws, changing no file, if the checkpoint belongs to another run or, for a
+  // run not yet finished, metrics.csv's columns are not the ones this version writes for
+  // the environment (a finished run of an older version restores: it gains no rows).
   void restore(Trainer& trainer);
   // Owner only, for a run without a checkpoint (it stopped before its first evaluation):
   // rewrites metrics.csv as the trainer's environment's header alone, so that the run starts
@@ -80,8 +82,10 @@ class RunDirectory {
 
   std::filesystem::path dir_;
   TrainConfig config_;
-  std::unique_ptr<io::DirLock> lock_;         // kOwner only
-  std::vector<std::string> episode_columns_;  // metrics.csv's columns after the fixed ones
+  std::unique_ptr<io::DirLock> lock_;  // kOwner only
+  // metrics.csv's columns after the fixed ones (owner only); nullopt where its header is an
+  // older version's (a finished run still opens, restores and is reported complete)
+  std::optional<std::vector<std::string>> episode_columns_;
   uint64_t metrics_bytes_ = 0;
   std::array<uint64_t, 2> identity_ = {0, 0};  // XXH64 of config.toml's text, seed
 };

@@ -125,7 +125,8 @@ class Trainer {
           std::unique_ptr<env::BatchEnv> eval_env);
 
   const TrainConfig& config() const { return config_; }
-  // The evaluation environment's spec (its episode_metrics are EvalRow::env_metrics).
+  // The evaluation environment's spec (its episode_metrics and success_metrics are each
+  // EvalPass's env_metrics and success_metrics).
   const env::EnvSpec& env_spec() const { return eval_env_->spec(); }
   uint64_t env_steps() const { return progress_.env_steps(); }
   uint64_t updates() const { return progress_.updates(); }

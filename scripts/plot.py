@@ -161,11 +161,12 @@ def welch_p(a, b):
 
 
 def mann_whitney_p(a, b):
-    """Two-sided Mann-Whitney U test p-value of a against b (nan if either is empty)."""
+    """Two-sided Mann-Whitney U test p-value of a against b (nan with fewer than 2 values in
+    either)."""
     from scipy import stats
     a = [x for x in a if not math.isnan(x)]
     b = [x for x in b if not math.isnan(x)]
-    if not a or not b:
+    if len(a) < 2 or len(b) < 2:
         return math.nan
     return float(stats.mannwhitneyu(a, b, alternative="two-sided").pvalue)
 
@@ -534,10 +535,14 @@ def sweep_runs(sweep_dir):
 
 
 def fmt_stat(values, digits=2):
-    m, sd = mean_std(values)
-    if math.isnan(m):
+    """mean +- sample std; a single value alone; "(k of n)" after it where only k of the n
+    values are numbers (a seed without a successful episode, say); "-" where none is."""
+    finite = [x for x in values if not math.isnan(x)]
+    if not finite:
         return "-"
-    return f"{m:.{digits}f} +- {sd:.{digits}f}"
+    m, sd = mean_std(finite)
+    text = f"{m:.{digits}f}" if len(finite) == 1 else f"{m:.{digits}f} +- {sd:.{digits}f}"
+    return text if len(finite) == len(values) else f"{text} ({len(finite)} of {len(values)})"
 
 
 def plot_car(sweep_dir, out_dir):

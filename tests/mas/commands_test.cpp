@@ -104,6 +104,52 @@ TEST_CASE("a finished run resumed again is left exactly as it was") {
   CHECK(snapshot(run) == before);
 }
 
+namespace {
+
+// Gives metrics.csv a header of another version, of the same length (the checkpoint records
+// the file's length): one fixed column renamed.
+void age_header(const fs::path& run) {
+  std::string text = test::read_text(run / "metrics.csv");
+  const std::size_t at = text.find(",stochastic_success_rate");
+  REQUIRE(at != std::string::npos);
+  text.replace(at, 24, ",stochastic_success_rat_");
+  io::write_file_atomic(run / "metrics.csv", text);
+}
+
+}  // namespace
+
+TEST_CASE("a finished run of an older version is complete; an unfinished one is refused as it is") {
+  Workspace ws("mas_cmd_older");
+  const fs::path sweep = ws.dir.path / "sweep", run = sweep / "tiny" / "seed1";
+  REQUIRE(mas::sweep(ws.sweep_into(sweep, 1)) == 0);
+  age_header(run);
+  const auto finished = snapshot(run);
+  CHECK(train_run(resume(run), Verbosity::kQuiet) == TrainEnd::kAlreadyComplete);
+  CHECK(mas::sweep(ws.sweep_into(sweep, 1)) == 0);
+  CHECK(snapshot(run) == finished);
+
+  const fs::path stopped = ws.dir.path / "stopped";
+  {
+    RunDirectory dir = RunDirectory::create(stopped, load_config(ws.config, {}));
+    Trainer trainer(dir.config());
+    struct Stop {};
+    try {
+      trainer.run({[&](const std::vector<EvalRow>& rows) {
+                     dir.append_metrics(rows);
+                     dir.save(trainer);
+                     throw Stop{};
+                   },
+                   {}});
+    } catch (const Stop&) {
+    }
+  }
+  age_header(stopped);
+  const auto before = snapshot(stopped);
+  CHECK_THROWS_WITH_AS(train(resume(stopped), Verbosity::kQuiet),
+                       doctest::Contains("another version of mas"), std::invalid_argument);
+  CHECK(snapshot(stopped) == before);
+}
+
 TEST_CASE("a run folder has one owner; a second process or command is told who holds it") {
   Workspace ws("mas_cmd_lock");
   const fs::path run = ws.dir.path / "run";
@@ -371,12 +417,12 @@ TEST_CASE(
                        std::invalid_argument);
 }
 
-TEST_CASE("plot uses MAS_PYTHON if set, else a python3 that imports matplotlib") {
+TEST_CASE("plot uses MAS_PYTHON if set, else a python3 that imports matplotlib and scipy") {
   ::setenv("MAS_PYTHON", "/usr/bin/env", 1);
   CHECK(find_python() == "/usr/bin/env");
   ::unsetenv("MAS_PYTHON");
   const std::string python = find_python();
-  CHECK(run_program(python, {"-c", "import matplotlib"}, Output::kDiscard) == 0);
+  CHECK(run_program(python, {"-c", "import matplotlib, scipy"}, Output::kDiscard) == 0);
   CHECK(run_program(python, {"-c", "import sys; sys.exit(4)"}, Output::kDiscard) == 4);
 }
 

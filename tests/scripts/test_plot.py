@@ -42,6 +42,13 @@ def test_mean_and_sample_std_divide_by_n_minus_1():
     assert plot.mean_std([1.0, math.nan, 3.0]) == (2.0, pytest.approx(math.sqrt(2.0)))
 
 
+def test_a_statistic_says_how_many_seeds_it_stands_on():
+    assert plot.fmt_stat([1.0, 3.0]) == "2.00 +- 1.41"
+    assert plot.fmt_stat([2.0]) == "2.00"
+    assert plot.fmt_stat([1.0, math.nan, 3.0]) == "2.00 +- 1.41 (2 of 3)"
+    assert plot.fmt_stat([math.nan, math.nan]) == "-"
+
+
 def test_welch_matches_its_formula_and_mann_whitney_its_exact_value():
     a, b = [1.0, 2.0, 3.0, 4.0], [2.0, 4.0, 6.0, 8.0, 10.0]
     ma, va = sum(a) / 4, sum((x - 2.5) ** 2 for x in a) / 3
@@ -53,6 +60,7 @@ def test_welch_matches_its_formula_and_mann_whitney_its_exact_value():
     # Every value of one sample below every value of the other: U = 0, p = 2 / C(6, 3).
     assert plot.mann_whitney_p([1.0, 2.0, 3.0], [4.0, 5.0, 6.0]) == pytest.approx(0.1)
     assert math.isnan(plot.welch_p([1.0], [2.0, 3.0]))
+    assert math.isnan(plot.mann_whitney_p([1.0, 2.0], [3.0]))
     assert math.isnan(plot.welch_p([1.0, 1.0], [2.0, 2.0]))
     assert plot.fmt_p(math.nan) == "-" and plot.fmt_p(1e-9) == "< 1e-4" and plot.fmt_p(0.0123) == "0.012"
 
