@@ -694,7 +694,19 @@ def plot_scales(root, out_dir=None):
     head = ["variant", "reward scale", "seeds", "at steps", "deterministic return, last", "best", "stochastic return, last"]
     if has_success:
         head += ["success, deterministic", "success, stochastic"]
+    # The car's speeds, where the runs have them.
+    speeds = [(c, label) for c, label in (("avg_speed", "avg speed"), ("avg_speed_successful", "avg speed, successful"),
+                                          ("stochastic_avg_speed", "stochastic: avg speed"))
+              if any(c in rows[-1] for _, _, rs in grid for _, rows in rs)]
+    head += [label for _, label in speeds]
     head += ["alpha, last", "entropy, last", "target", "target binds at (seeds)", "return settles at"]
+    # Tests against the scale with the highest mean last deterministic return, per variant.
+    last = {(scale, v): [rows[-1]["regular_return"] for _, rows in seed_runs] for scale, v, seed_runs in grid}
+    best = {}
+    for (scale, v), values in last.items():
+        if v not in best or mean_std(values)[0] > mean_std(last[(best[v], v)])[0]:
+            best[v] = scale
+    head += ["p vs the best scale (Welch)"]
     lines = []
     for scale, v, seed_runs in grid:
         rows_of = [rows for _, rows in seed_runs]
@@ -717,10 +729,12 @@ def plot_scales(root, out_dir=None):
                  fmt_stat([rows[-1]["stochastic_return"] for rows in rows_of], 3)]
         if has_success:
             cells += [fmt_stat([rows[-1].get(c, math.nan) for rows in rows_of]) for c in ("success_rate", "stochastic_success_rate")]
+        cells += [fmt_stat([rows[-1].get(c, math.nan) for rows in rows_of]) for c, _ in speeds]
         cells += [fmt_stat([rows[-1]["train_alpha"] for rows in rows_of], 4),
                   fmt_stat([rows[-1]["entropy"] for rows in rows_of]), f"{target:g}",
                   (f"{mean_std(bound)[0]:.0f} ({len(bound)} of {len(binds)})" if bound else f"never (0 of {len(binds)})"),
-                  f"{settles_at(steps, smooth(mean_curve['regular_return'])):.0f}"]
+                  f"{settles_at(steps, smooth(mean_curve['regular_return'])):.0f}",
+                  "best" if scale == best[v] else fmt_p(welch_p(last[(scale, v)], last[(best[v], v)]))]
         lines.append("| " + " | ".join(cells) + " |\n")
         axes[1].axhline(target, color="tab:gray", linestyle="--", linewidth=1)
     axes[0].set_ylabel("deterministic return (seed mean, moving average of 5)")
@@ -741,7 +755,8 @@ def plot_scales(root, out_dir=None):
         f.write("Mean +- sample std (divisor n - 1) over seeds. Target binds at: the first evaluation from which "
                 "the training entropy stays within 0.25 nats of the target, mean over the seeds where it does. "
                 "Return settles at: the first evaluation from which the seed-mean deterministic return "
-                "(moving average of 5) stays within 10 % of its range of its last value.\n\n")
+                "(moving average of 5) stays within 10 % of its range of its last value. p: Welch's two-sided test of "
+                "the last deterministic return against the best scale's.\n\n")
         f.write("| " + " | ".join(head) + " |\n")
         f.write("|" + "---|" * len(head) + "\n")
         f.writelines(lines)
