@@ -1,19 +1,26 @@
-// bench_mas: one full learner update (twin critics and their targets, actor, alpha, Polyak)
-// at HalfCheetah shapes (obs 17, act 6, 2 x 256, batch 256) and ToyHop shapes, against the
-// machine's FMA peak measured in the same run (counter peak_frac), on 1 and 2 threads; and
-// the ToyHop trainer loop's transitions and updates per second.
+// bench_mas_core: one full learner update (twin critics and their targets, actor, alpha,
+// Polyak) at the network shapes of every environment's configs (ToyHop 64 x 64, the car
+// 128 x 128, Reach and HalfCheetah 256 x 256; batch 256), MAS and SACV1, fp32 and bf16, on 1
+// and 2 threads, against the matching peak measured in the same run (counters GFLOPs,
+// peak_frac); and one trainer step of each environment's MAS config (transitions and
+// updates per second). bench/torch_update.py runs the same updates in eager PyTorch and
+// reports vs_torch from this binary's JSON output.
 
 #include "bench/support/bf16_peaks.hpp"
 #include "bench/support/measure.hpp"
 #include "mas/replay.hpp"
 #include "mas/sac.hpp"
+#include "mas/config.hpp"
 #include "mas/trainer.hpp"
 #include "simd/random.hpp"
 
 #include <benchmark/benchmark.h>
+#include <fmt/core.h>
 #include <tbb/parallel_for.h>
 
 #include <string>
+#include <utility>
+#include <vector>
 
 using namespace mas;
 
@@ -83,45 +90,34 @@ void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
   state.counters["peak_frac"] = flops / seconds / peak;
 }
 
-void BM_update_halfcheetah_mas(benchmark::State& s, nn::Precision p) {
-  run_update(s, 17, 6, {256, 256}, AlphaMode::kSampled, p);
+// The networks of every environment's configs (configs/<env>/*.toml): observation and action
+// sizes, hidden widths; batch 256 everywhere.
+struct Shape {
+  const char* env;
+  std::size_t obs, act;
+  std::vector<std::size_t> hidden;
+};
+const std::vector<Shape>& shapes() {
+  static const std::vector<Shape> all = {{"toyhop", 2, 2, {64, 64}},
+                                         {"car", 5, 2, {128, 128}},
+                                         {"reach", 9, 3, {256, 256}},
+                                         {"halfcheetah", 17, 6, {256, 256}}};
+  return all;
 }
-void BM_update_halfcheetah_sacv1(benchmark::State& s, nn::Precision p) {
-  run_update(s, 17, 6, {256, 256}, AlphaMode::kLearned, p);
-}
-void BM_update_toyhop_mas(benchmark::State& s, nn::Precision p) {
-  run_update(s, 2, 2, {64, 64}, AlphaMode::kSampled, p);
-}
-#define MAS_UPDATE_BENCH(name)                        \
-  BENCHMARK_CAPTURE(name, fp32, nn::Precision::kFp32) \
-      ->Arg(1)                                        \
-      ->Arg(2)                                        \
-      ->ArgName("threads")                            \
-      ->UseRealTime()                                 \
-      ->Unit(benchmark::kMillisecond);                \
-  BENCHMARK_CAPTURE(name, bf16, nn::Precision::kBf16) \
-      ->Arg(1)                                        \
-      ->Arg(2)                                        \
-      ->ArgName("threads")                            \
-      ->UseRealTime()                                 \
-      ->Unit(benchmark::kMillisecond)
-MAS_UPDATE_BENCH(BM_update_halfcheetah_mas);
-MAS_UPDATE_BENCH(BM_update_halfcheetah_sacv1);
-MAS_UPDATE_BENCH(BM_update_toyhop_mas);
 
-// The ToyHop trainer loop as configs/toyhop runs it (16 agents, replay ratio 1, 64 x 64
-// networks): batched environment steps with their gradient updates, evaluation excluded.
-void BM_trainer_toyhop(benchmark::State& state) {
+// One trainer step as configs/<env>/mas1.toml runs it: a batched environment step of every
+// agent and the gradient updates it pays for (evaluation excluded), from a replay buffer
+// that holds the warm-up's transitions.
+void run_trainer(benchmark::State& state, const std::string& env, nn::Precision precision) {
   const int threads = static_cast<int>(state.range(0));
-  TrainConfig c;
-  c.num_agents = 16;
-  c.total_steps = uint64_t{1} << 40;
-  c.warmup_steps = 512;
-  c.eval_every = uint64_t{1} << 40;
-  c.replay_capacity = 100000;
-  c.sac.hidden = {64, 64};
-  c.sac.mode = AlphaMode::kSampled;
-  c.sac.alpha = {AlphaKind::kUniform, 0.0f, 2.0f};
+  if (nn::effective_precision(precision) != precision) {
+    state.SkipWithError("bf16 is not available on this build or CPU");
+    return;
+  }
+  TrainConfig c = load_config(std::string(MAS_SOURCE_DIR) + "/configs/" + env + "/mas1.toml",
+                              {"run.total_steps=1099511627776", "run.eval_every=1099511627776",
+                               "run.warmup_steps=1024", "run.replay_capacity=100000"});
+  c.sac.precision = precision;
   Trainer trainer(c);
   while (trainer.updates() == 0)
     trainer.step();
@@ -132,11 +128,50 @@ void BM_trainer_toyhop(benchmark::State& state) {
       trainer.step();
     return watch.seconds();
   });
+  state.counters["ms_per_step"] = seconds / double(state.iterations()) * 1e3;
   state.counters["env_steps_per_s"] = double(trainer.env_steps() - steps0) / seconds;
   state.counters["updates_per_s"] = double(trainer.updates() - updates0) / seconds;
 }
-BENCHMARK(BM_trainer_toyhop)->Arg(1)->Arg(2)->ArgName("threads")->UseRealTime();
+
+// Registers update/<env>/<algo>/<precision>/threads:N for every shape, and
+// trainer/<env>/<precision>/threads:N.
+void register_benchmarks() {
+  const std::pair<const char*, nn::Precision> precisions[] = {{"fp32", nn::Precision::kFp32},
+                                                              {"bf16", nn::Precision::kBf16}};
+  const std::pair<const char*, AlphaMode> algos[] = {{"mas", AlphaMode::kSampled},
+                                                     {"sacv1", AlphaMode::kLearned}};
+  for (const Shape& shape : shapes())
+    for (const auto& [algo, mode] : algos)
+      for (const auto& [pname, precision] : precisions)
+        benchmark::RegisterBenchmark(
+            fmt::format("update/{}/{}/{}", shape.env, algo, pname).c_str(),
+            [shape, mode = mode, precision = precision](benchmark::State& s) {
+              run_update(s, shape.obs, shape.act, shape.hidden, mode, precision);
+            })
+            ->Arg(1)
+            ->Arg(2)
+            ->ArgName("threads")
+            ->UseRealTime()
+            ->Unit(benchmark::kMillisecond);
+  for (const Shape& shape : shapes())
+    for (const auto& [pname, precision] : precisions)
+      benchmark::RegisterBenchmark(fmt::format("trainer/{}/{}", shape.env, pname).c_str(),
+                                   [env = std::string(shape.env), precision = precision](
+                                       benchmark::State& s) { run_trainer(s, env, precision); })
+          ->Arg(1)
+          ->Arg(2)
+          ->ArgName("threads")
+          ->UseRealTime()
+          ->Unit(benchmark::kMillisecond);
+}
 
 }  // namespace
 
-BENCHMARK_MAIN();
+int main(int argc, char** argv) {
+  register_benchmarks();
+  benchmark::Initialize(&argc, argv);
+  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  return 0;
+}
