@@ -8,9 +8,9 @@
 
 #include "bench/support/bf16_peaks.hpp"
 #include "bench/support/measure.hpp"
+#include "mas/config.hpp"
 #include "mas/replay.hpp"
 #include "mas/sac.hpp"
-#include "mas/config.hpp"
 #include "mas/trainer.hpp"
 #include "simd/random.hpp"
 

@@ -130,6 +130,8 @@ SacLearner::SacLearner(const SacConfig& config, uint64_t seed, std::size_t act_b
   log_alpha_ = log_alpha_buf_.data;
   log_alpha_[0] = std::log(std::max(config_.alpha.a, 1e-30f));
   sampled_ = std::make_unique<Minibatch>(config_.obs_dim, config_.act_dim, b);
+  if (!nn::worth_parallel(actor_, b) && !nn::worth_parallel(critic_, b))
+    serial_ = std::make_unique<tbb::task_arena>(1);
 }
 
 float SacLearner::current_alpha() const {
@@ -281,6 +283,15 @@ void SacLearner::target_stage() {
 }
 
 UpdateStats SacLearner::update(const ReplayBuffer& buffer, uint32_t update_index) {
+  if (serial_) {
+    UpdateStats s;
+    serial_->execute([&] { s = update_on_this_thread(buffer, update_index); });
+    return s;
+  }
+  return update_on_this_thread(buffer, update_index);
+}
+
+UpdateStats SacLearner::update_on_this_thread(const ReplayBuffer& buffer, uint32_t update_index) {
   buffer.sample(rng_, update_index, *sampled_);
   begin_minibatch(*sampled_, update_index);
   UpdateStats s;

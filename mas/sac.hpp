@@ -24,6 +24,8 @@
 #include "nn/mlp.hpp"
 #include "nn/serialize.hpp"
 
+#include <tbb/task_arena.h>
+
 #include <array>
 #include <cstddef>
 #include <cstdint>
@@ -141,6 +143,8 @@ class SacLearner {
     nn::MlpContext critic_ctx;  // (Q_1, Q_2)(s, a; alpha)
   };
 
+  // update()'s work, on whatever threads the calling arena has.
+  UpdateStats update_on_this_thread(const ReplayBuffer& buffer, uint32_t update_index);
   void write_inputs(simd::MatView x, simd::ConstMatView obs, simd::ConstMatView action,
                     const float* alpha, std::size_t n) const;
   // Samples a ~ pi(.|s; alpha) at the minibatch's obs (s or s') with noise drawn at
@@ -178,6 +182,10 @@ class SacLearner {
   const Minibatch* minibatch_ = nullptr;
   std::unique_ptr<Minibatch> sampled_;
   uint32_t update_index_ = 0;
+  // Networks too small for a second thread (nn::worth_parallel): update() runs in this
+  // one-thread arena, so that its remaining parallel loops (the head, the gradient sums,
+  // Adam) do not wake one either. Null otherwise.
+  std::unique_ptr<tbb::task_arena> serial_;
 };
 
 }  // namespace mas

@@ -111,10 +111,13 @@ namespace {
 // brings (measured with bench_mas_core's ToyHop-sized learner, whose twin critic at batch
 // 256 is 2.7M multiply-adds a pass, and bench_nn).
 constexpr double kParallelMacs = 8e6;
+}  // namespace
 
 bool worth_parallel(const Mlp& mlp, std::size_t batch) {
   return double(mlp.size()) * double(batch) >= kParallelMacs;
 }
+
+namespace {
 
 // Rows [k rows, (k + 1) rows) of v: member k's block.
 template <class T>

@@ -155,6 +155,10 @@ class MlpContext {
       xt_pairs_;  // (K C kBatchChunk/2 x 2 padded(in_l)) pairs of samples: dW's X = X^T
 };
 
+// Whether a pass of mlp over batch samples is worth a second thread: below about 8M
+// multiply-adds its chunks run on the calling thread, since waking another costs more.
+bool worth_parallel(const Mlp& mlp, std::size_t batch);
+
 // Y = f(X) for the first `batch` columns of x (in x ld, ld >= padded(batch)), every member.
 void forward(const Mlp& mlp, simd::ConstMatView x, std::size_t batch, MlpContext& ctx);
 
