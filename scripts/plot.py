@@ -545,6 +545,10 @@ def fmt_stat(values, digits=2):
     return text if len(finite) == len(values) else f"{text} ({len(finite)} of {len(values)})"
 
 
+FAMILY_COLUMNS = ["avg_speed", "success_rate", "route_completion", "off_road", "stochastic_avg_speed",
+                  "stochastic_success_rate"]
+
+
 def plot_car(sweep_dir, out_dir):
     runs = sweep_runs(sweep_dir)
     if not runs:
@@ -609,7 +613,8 @@ def plot_car(sweep_dir, out_dir):
         return
     fig, axes = plt.subplots(1, 2, figsize=(13, 4.5))
     with open(os.path.join(out_dir, "family.md"), "w") as f:
-        f.write("| variant | alpha | seeds | avg speed (m/s) | success | route completion | off-road |\n|---|---|---|---|---|---|---|\n")
+        f.write("| variant | alpha | seeds | avg speed (m/s) | success | route completion | off-road | stochastic: avg speed | stochastic: success |\n"
+                "|---|---|---|---|---|---|---|---|---|\n")
         for v, seed_rows in family.items():
             alphas = sorted({r["alpha"] for rows in seed_rows for r in rows})
             for ax, column in zip(axes, ["avg_speed", "success_rate"]):
@@ -618,7 +623,7 @@ def plot_car(sweep_dir, out_dir):
                             label=f"{v} ({len(seed_rows)} seeds)", **{"marker": "o", **styles[v]})
             for a in alphas:
                 at = [r for rows in seed_rows for r in rows if r["alpha"] == a]
-                cells = [v, f"{a:g}", str(len(at))] + [fmt_stat([r[c] for r in at]) for c in ["avg_speed", "success_rate", "route_completion", "off_road"]]
+                cells = [v, f"{a:g}", str(len(at))] + [fmt_stat([r.get(c, math.nan) for r in at]) for c in FAMILY_COLUMNS]
                 f.write("| " + " | ".join(cells) + " |\n")
     for ax, label in zip(axes, ["average speed (m/s)", "success rate"]):
         ax.set_xscale("symlog", linthresh=0.05)
