@@ -12,12 +12,16 @@ separate modules, one Adam per network group, batch 256; the target (actor on s'
 minimum), the critic loss and step, the actor loss and step (twin minimum at the
 reparameterised action), SACV1's temperature loss and step, Polyak averaging of the
 targets. MAS conditions every network on log(alpha + 0.01) with one alpha per minibatch from
-Unif(0, 2). Each shape's time is the best round of --rounds (each of at least --seconds) on
---threads PyTorch threads (1: eager PyTorch as a first try runs on a sweep's core).
+Unif(0, 2). The critics' weights take no gradient from the actor's loss, and each update
+draws its minibatch from a buffer, as the C++ learner does. Each shape's time is the median
+round of --rounds (each of at least --seconds) on --threads PyTorch threads (1: eager
+PyTorch as a first try runs on a sweep's core).
 
 With --bench, the binary's update/<env>/<algo>/<precision>/threads:N benchmarks run too
-(JSON), and every line gets vs_torch against PyTorch's time for the same shape and
-algorithm. Prints which BLAS PyTorch's products ran on (Debian's torch takes the system's
+(JSON), and every line gets vs_torch against PyTorch's time for the same shape and algorithm
+on --threads threads in fp32, whatever the line's own precision and threads (issue 23's goal
+compares the fastest precision on 2 threads with PyTorch on 1); the fp32 lines on as many
+threads as PyTorch had are the like-for-like ratio. Prints which BLAS PyTorch's products ran on (Debian's torch takes the system's
 libblas.so.3: OpenBLAS where libopenblas0-pthread is installed, scripts/install-deps, else
 the reference BLAS).
 """
@@ -107,11 +111,15 @@ class Learner:
         self.q_opt.step()
         a_pi, logp = self.sample(s)
         x_pi = torch.cat([s[:, :s.shape[1] - len(cond)], a_pi] + cond, 1)
+        # The critics' weights get no gradient from the actor's loss (the C++ learner
+        # back-propagates it to the action only).
+        self.q.requires_grad_(False)
         q_pi = torch.min(self.q[0](x_pi), self.q[1](x_pi)).squeeze(-1)
         actor_loss = (alpha * logp - q_pi).mean()
         self.actor_opt.zero_grad()
         actor_loss.backward()
         self.actor_opt.step()
+        self.q.requires_grad_(True)
         if not self.mas:
             alpha_loss = -(self.log_alpha * (logp.detach() + self.target_entropy)).mean()
             self.alpha_opt.zero_grad()
@@ -123,21 +131,29 @@ class Learner:
 
 
 def time_update(env, algo, rounds, seconds):
+    """Median over rounds of ms per update (bench_mas_core reports medians too), each update
+    on a minibatch drawn from a replay buffer of 4096 transitions, as the C++ one is."""
     obs, act, hidden = SHAPES[env]
     torch.manual_seed(1)
     learner = Learner(obs, act, hidden, algo)
-    s, s2 = torch.randn(BATCH, obs), torch.randn(BATCH, obs)
-    a, r, d = torch.rand(BATCH, act) * 2 - 1, torch.randn(BATCH), torch.zeros(BATCH)
+    n_buf = 4096
+    buf = (torch.randn(n_buf, obs), torch.rand(n_buf, act) * 2 - 1, torch.randn(n_buf), torch.randn(n_buf, obs),
+           torch.zeros(n_buf))
+
+    def update():
+        i = torch.randint(0, n_buf, (BATCH,))
+        learner.update(*(x[i] for x in buf))
+
     for _ in range(10):
-        learner.update(s, a, r, s2, d)
-    best = math.inf
+        update()
+    times = []
     for _ in range(rounds):
         n, start = 0, time.perf_counter()
         while time.perf_counter() - start < seconds:
-            learner.update(s, a, r, s2, d)
+            update()
             n += 1
-        best = min(best, (time.perf_counter() - start) / n)
-    return best * 1e3
+        times.append((time.perf_counter() - start) / n)
+    return sorted(times)[len(times) // 2] * 1e3
 
 
 def blas_libraries():

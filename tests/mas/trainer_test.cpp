@@ -119,14 +119,22 @@ std::string train_to(const fs::path& dir, const TrainConfig& config) {
 }  // namespace
 
 TEST_CASE("the same config and seed give the same metrics on 1 and 2 threads") {
-  const TrainConfig config = parse_config(kSmallRun, {});
-  test::TempDir one("mas_trainer_1t"), two("mas_trainer_2t");
-  const std::string a = test::with_threads(1, [&] { return train_to(one.path, config); });
-  const std::string b = test::with_threads(2, [&] { return train_to(two.path, config); });
-  CHECK(std::count(a.begin(), a.end(), '\n') == 1 + 4 * 2);
-  CHECK(test::without_timing(a) == test::without_timing(b));
-  const std::string c = test::without_timing(a);
-  CHECK(c.find("nan") == std::string::npos);
+  // 16 x 16 networks update in the learner's one-thread arena; 128 x 128 ones at batch 256
+  // split the twin critics' passes across threads (nn::worth_parallel).
+  for (const std::vector<std::string>& sets :
+       {std::vector<std::string>{},
+        std::vector<std::string>{"sac.hidden=[128, 128]", "sac.batch=256", "run.total_steps=600",
+                                 "run.eval_every=200"}}) {
+    const TrainConfig config = parse_config(kSmallRun, sets);
+    CAPTURE(config.sac.hidden[0]);
+    test::TempDir one("mas_trainer_1t"), two("mas_trainer_2t");
+    const std::string a = test::with_threads(1, [&] { return train_to(one.path, config); });
+    const std::string b = test::with_threads(2, [&] { return train_to(two.path, config); });
+    CHECK(std::count(a.begin(), a.end(), '\n') == 1 + (sets.empty() ? 4 : 3) * 2);
+    CHECK(test::without_timing(a) == test::without_timing(b));
+    const std::string c = test::without_timing(a);
+    CHECK(c.find("nan") == std::string::npos);
+  }
 }
 
 TEST_CASE("bf16 training gives the same metrics on 1 and 2 threads, and not fp32's") {
