@@ -260,9 +260,8 @@ int eval(const EvalArgs& a) {
              trainer.env_steps(), run.config().eval_episodes);
   std::vector<std::string> names = {"regular_return", "entropic_value"};
   if (spec.has_success) names.push_back("success_rate");
-  names.insert(names.end(), spec.episode_metrics.begin(), spec.episode_metrics.end());
-  for (const std::string& m : spec.success_metrics)
-    names.push_back(m + "_successful");
+  for (const std::string& m : pass_metric_names(spec.episode_metrics, spec.success_metrics))
+    names.push_back(m);
   fmt::print("{:>10} {:>13}", "alpha", "policy");
   for (const std::string& n : names)
     fmt::print(" {:>15}", n);
@@ -273,8 +272,8 @@ int eval(const EvalArgs& a) {
       std::vector<double> values = {pass->mean_return,
                                     stochastic ? r.entropic_value : std::nan("")};
       if (spec.has_success) values.push_back(pass->success_rate);
-      values.insert(values.end(), pass->env_metrics.begin(), pass->env_metrics.end());
-      values.insert(values.end(), pass->success_metrics.begin(), pass->success_metrics.end());
+      for (double v : pass_metric_values(*pass))
+        values.push_back(v);
       fmt::print("{:>10.4g} {:>13}", r.alpha_eval, stochastic ? "stochastic" : "deterministic");
       for (std::size_t k = 0; k < values.size(); ++k)
         fmt::print(" {:>{}}", std::isnan(values[k]) ? "-" : fmt::format("{:.4f}", values[k]),

@@ -62,7 +62,7 @@ void drive(const std::filesystem::path& run_dir, const DriveOptions& o,
   f.commit();
 }
 
-EvalPass evaluate_expert(const TrainConfig& config, const env::CarExpertConfig& expert) {
+ExpertEvaluation evaluate_expert(const TrainConfig& config, const env::CarExpertConfig& expert) {
   if (config.env != "car")
     throw std::invalid_argument(
         fmt::format("expert: the config trains on {}; the expert drives the car only", config.env));
@@ -73,26 +73,21 @@ EvalPass evaluate_expert(const TrainConfig& config, const env::CarExpertConfig& 
   env::StepOutput out(car.spec(), car.num_agents());
   simd::Arena arena;
   simd::MatView actions = arena.alloc<float>(car.spec().act_dim, car.num_agents());
-  return run_episodes(car, out, config.seed, actions,
-                      [&](std::size_t, const std::vector<char>&, const env::StepOutput&,
-                          simd::MatView a) { driver.act(car, a); });
+  return {car.spec(),
+          run_episodes(car, out, config.seed, actions,
+                       [&](std::size_t, const std::vector<char>&, const env::StepOutput&,
+                           simd::MatView a) { driver.act(car, a); })};
 }
 
 int expert(const TrainConfig& config, const env::CarExpertConfig& e,
            const std::filesystem::path& csv) {
-  const EvalPass pass = evaluate_expert(config, e);
-  const env::EnvSpec spec =
-      env::make_env("car", 1, config.env_params.at("car"), env::EnvRole::kEval)->spec();
+  const auto [spec, pass] = evaluate_expert(config, e);
   std::vector<std::string> names = {"regular_return", "success_rate"};
   std::vector<double> values = {pass.mean_return, pass.success_rate};
-  for (std::size_t m = 0; m < spec.episode_metrics.size(); ++m) {
-    names.push_back(spec.episode_metrics[m]);
-    values.push_back(pass.env_metrics[m]);
-  }
-  for (std::size_t m = 0; m < spec.success_metrics.size(); ++m) {
-    names.push_back(spec.success_metrics[m] + "_successful");
-    values.push_back(pass.success_metrics[m]);
-  }
+  for (const std::string& name : pass_metric_names(spec.episode_metrics, spec.success_metrics))
+    names.push_back(name);
+  for (double v : pass_metric_values(pass))
+    values.push_back(v);
   auto cell = [](double v) { return std::isnan(v) ? std::string() : fmt::format("{:.9g}", v); };
   if (!csv.empty()) {
     io::TextFile f(csv);

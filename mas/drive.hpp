@@ -29,9 +29,14 @@ void drive(const std::filesystem::path& run_dir, const DriveOptions& options,
 
 // The scripted expert (env::CarExpert) on the evaluation routes of a car config:
 // eval_episodes cars, one episode each, counted as the trainer counts a policy's
-// (run_episodes), the evaluation environment reset with the config's seed. Throws
-// std::invalid_argument for a config that is not the car's.
-EvalPass evaluate_expert(const TrainConfig& config, const env::CarExpertConfig& expert);
+// (run_episodes), the evaluation environment reset with the config's seed; with the spec of
+// the car it drove (whose metrics the pass holds). Throws std::invalid_argument for a config
+// that is not the car's.
+struct ExpertEvaluation {
+  env::EnvSpec spec;
+  EvalPass pass;
+};
+ExpertEvaluation evaluate_expert(const TrainConfig& config, const env::CarExpertConfig& expert);
 
 // `mas expert`: evaluate_expert, printed as a table of the pass's metrics and, with a csv
 // path, written as one CSV row under a header (the expert's settings, then the metrics).

@@ -10,20 +10,41 @@
 
 namespace mas {
 
+std::vector<std::size_t> success_metric_rows(const std::vector<std::string>& episode_metrics,
+                                             const std::vector<std::string>& success_metrics) {
+  std::vector<std::size_t> rows;
+  for (const std::string& name : success_metrics) {
+    const auto at = std::find(episode_metrics.begin(), episode_metrics.end(), name);
+    if (at == episode_metrics.end())
+      throw std::invalid_argument(
+          fmt::format("success metric '{}' is none of the episode metrics ({})", name,
+                      fmt::join(episode_metrics, ", ")));
+    rows.push_back(static_cast<std::size_t>(at - episode_metrics.begin()));
+  }
+  return rows;
+}
+
+std::vector<std::string> pass_metric_names(const std::vector<std::string>& episode_metrics,
+                                           const std::vector<std::string>& success_metrics) {
+  success_metric_rows(episode_metrics, success_metrics);
+  std::vector<std::string> names = episode_metrics;
+  for (const std::string& name : success_metrics)
+    names.push_back(name + "_successful");
+  return names;
+}
+
+std::vector<double> pass_metric_values(const EvalPass& pass) {
+  std::vector<double> values = pass.env_metrics;
+  values.insert(values.end(), pass.success_metrics.begin(), pass.success_metrics.end());
+  return values;
+}
+
 EvalPass run_episodes(env::BatchEnv& env, env::StepOutput& out, uint64_t seed,
                       simd::MatView actions, const EvalPolicy& policy) {
   const env::EnvSpec& spec = env.spec();
   const std::size_t n = env.num_agents();
-  // Where each success metric sits among the episode metrics.
-  std::vector<std::size_t> success_index;
-  for (const std::string& name : spec.success_metrics) {
-    const auto at = std::find(spec.episode_metrics.begin(), spec.episode_metrics.end(), name);
-    if (at == spec.episode_metrics.end())
-      throw std::invalid_argument(
-          fmt::format("evaluation: {}'s success metric '{}' is none of its episode metrics ({})",
-                      spec.name, name, fmt::join(spec.episode_metrics, ", ")));
-    success_index.push_back(static_cast<std::size_t>(at - spec.episode_metrics.begin()));
-  }
+  const std::vector<std::size_t> success_index =
+      success_metric_rows(spec.episode_metrics, spec.success_metrics);
   env.reset(seed, out);
   EvalPass pass;
   pass.env_metrics.assign(spec.episode_metrics.size(), 0.0);

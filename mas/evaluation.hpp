@@ -9,6 +9,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <functional>
+#include <string>
 #include <vector>
 
 namespace mas {
@@ -26,6 +27,18 @@ struct EvalPass {
   std::size_t finished_episodes = 0;  // episodes that ended within the horizon
   std::size_t successful_episodes = 0;
 };
+
+// Where each success metric sits among the episode metrics (EnvSpec's two lists). Throws
+// std::invalid_argument naming a success metric that is none of the episode metrics.
+std::vector<std::size_t> success_metric_rows(const std::vector<std::string>& episode_metrics,
+                                             const std::vector<std::string>& success_metrics);
+
+// The names of a pass's metrics, as metrics.csv, summary.json, `mas eval` and `mas expert`
+// give them: the episode metrics, then the success metrics as <name>_successful (checked as
+// success_metric_rows() checks them). pass_metric_values() gives a pass's values in this order.
+std::vector<std::string> pass_metric_names(const std::vector<std::string>& episode_metrics,
+                                           const std::vector<std::string>& success_metrics);
+std::vector<double> pass_metric_values(const EvalPass& pass);
 
 // Writes the actions (act_dim x ld) for step t from out.obs; finished[i] != 0 where agent i's
 // episode is over (its action no longer counts).

@@ -96,42 +96,29 @@ RunDirectory::RunDirectory(fs::path dir, TrainConfig config)
 std::vector<std::string> RunDirectory::episode_columns(
     const std::vector<std::string>& episode_metrics,
     const std::vector<std::string>& success_metrics) {
-  std::vector<std::string> pass;
-  for (const std::string& name : episode_metrics)
-    pass.push_back(name);
-  for (const std::string& name : success_metrics)
-    pass.push_back(name + "_successful");
-  std::vector<std::string> columns = pass;
-  for (const std::string& name : pass)
-    columns.push_back("stochastic_" + name);
+  std::vector<std::string> columns = pass_metric_names(episode_metrics, success_metrics);
+  const std::size_t per_pass = columns.size();
+  for (std::size_t k = 0; k < per_pass; ++k)
+    columns.push_back("stochastic_" + columns[k]);
   return columns;
 }
 
 std::vector<double> RunDirectory::episode_cells(const EvalRow& r) {
-  std::vector<double> cells;
-  for (const EvalPass* pass : {&r.deterministic, &r.stochastic}) {
-    cells.insert(cells.end(), pass->env_metrics.begin(), pass->env_metrics.end());
-    cells.insert(cells.end(), pass->success_metrics.begin(), pass->success_metrics.end());
-  }
+  std::vector<double> cells = pass_metric_values(r.deterministic);
+  const std::vector<double> stochastic = pass_metric_values(r.stochastic);
+  cells.insert(cells.end(), stochastic.begin(), stochastic.end());
   return cells;
 }
 
 std::string RunDirectory::csv_header(const std::vector<std::string>& episode_metrics,
                                      const std::vector<std::string>& success_metrics) {
-  for (const std::string& name : success_metrics)
-    if (std::find(episode_metrics.begin(), episode_metrics.end(), name) == episode_metrics.end())
-      throw std::invalid_argument(
-          fmt::format("success metric '{}' is none of the episode metrics ({})", name,
-                      fmt::join(episode_metrics, ", ")));
   std::vector<std::string> columns = fixed_columns();
-  for (const std::vector<std::string>* names : {&episode_metrics, &success_metrics})
-    for (const std::string& name : *names)
-      if (name.empty() || !std::all_of(name.begin(), name.end(), [](unsigned char ch) {
-            return std::isalnum(ch) || ch == '_';
-          }))
-        throw std::invalid_argument(fmt::format(
-            "episode metric '{}': a metrics.csv column needs a name of letters, digits and _",
-            name));
+  for (const std::string& name : episode_metrics)
+    if (name.empty() || !std::all_of(name.begin(), name.end(), [](unsigned char ch) {
+          return std::isalnum(ch) || ch == '_';
+        }))
+      throw std::invalid_argument(fmt::format(
+          "episode metric '{}': a metrics.csv column needs a name of letters, digits and _", name));
   for (const std::string& name : episode_columns(episode_metrics, success_metrics)) {
     if (std::find(columns.begin(), columns.end(), name) != columns.end())
       throw std::invalid_argument(fmt::format(
@@ -241,13 +228,13 @@ void RunDirectory::write_summary(const Trainer& trainer, const std::vector<EvalR
   nlohmann::json evals = nlohmann::json::array();
   auto number = [](double v) { return std::isnan(v) ? nlohmann::json() : nlohmann::json(v); };
   const env::EnvSpec& spec = trainer.env_spec();
+  const std::vector<std::string> names =
+      pass_metric_names(spec.episode_metrics, spec.success_metrics);
   auto metrics = [&](const EvalPass& pass) {
     nlohmann::json m = nlohmann::json::object();
-    for (std::size_t k = 0; k < std::min(spec.episode_metrics.size(), pass.env_metrics.size()); ++k)
-      m[spec.episode_metrics[k]] = number(pass.env_metrics[k]);
-    for (std::size_t k = 0; k < std::min(spec.success_metrics.size(), pass.success_metrics.size());
-         ++k)
-      m[spec.success_metrics[k] + "_successful"] = number(pass.success_metrics[k]);
+    const std::vector<double> values = pass_metric_values(pass);
+    for (std::size_t k = 0; k < std::min(names.size(), values.size()); ++k)
+      m[names[k]] = number(values[k]);
     return m;
   };
   for (const EvalRow& r : last)

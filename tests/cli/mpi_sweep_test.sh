@@ -48,12 +48,16 @@ same_sweep() {
 ranks() { "$mpiexec" --oversubscribe -np 2 "$mas" --threads 1 sweep --config variants --seeds 3 "$@"; }
 # Waits until the background sweep (job %1) has finished a first run; fails if it ends
 # first or takes more than a minute.
-first_run_done() {
+first_run_done() { first_file "$1" summary.json finished; }
+# The same for a first checkpoint: a run is then under way (runs of this size take a fraction
+# of a second each, so waiting for a finished one can leave nothing to stop).
+first_checkpoint() { first_file "$1" checkpoint.bin "wrote a checkpoint"; }
+first_file() {  # dir file what
   local deadline=$((SECONDS + 60))
-  until compgen -G "$1/*/seed*/summary.json" > /dev/null; do
-    kill -0 %1 2> /dev/null || fail "the sweep into $1 ended before a run finished: $(cat "$1.log")"
-    [ $SECONDS -lt $deadline ] || fail "no run of $1 finished within a minute"
-    sleep 0.05
+  until compgen -G "$1/*/seed*/$2" > /dev/null; do
+    kill -0 %1 2> /dev/null || fail "the sweep into $1 ended before a run $3: $(cat "$1.log")"
+    [ $SECONDS -lt $deadline ] || fail "no run of $1 $3 within a minute"
+    sleep 0.01
   done
 }
 
@@ -95,7 +99,7 @@ echo "   $finished of 6 runs had finished when rank 1 was killed; the rerun fini
 
 echo "4. SIGTERM to mpirun"
 ranks --out stopped > stopped.log 2>&1 &
-first_run_done stopped
+first_checkpoint stopped
 kill -TERM "$(pgrep -f -- "--oversubscribe -np 2 .*--out stopped")"
 wait %1 && fail "mpirun exited 0 after SIGTERM"
 grep -q "runs incomplete: " stopped.log || fail "no summary of the incomplete runs: $(cat stopped.log)"

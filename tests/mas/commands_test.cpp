@@ -343,7 +343,7 @@ TEST_CASE("eval reads a run without changing it") {
 TEST_CASE("the expert is evaluated as a policy is, on the car config's evaluation routes") {
   const TrainConfig car =
       load_config(std::string(MAS_SOURCE_DIR) + "/configs/car/sacv1_reg.toml", {});
-  const EvalPass pass = evaluate_expert(car, env::CarExpertConfig{});
+  const EvalPass pass = evaluate_expert(car, env::CarExpertConfig{}).pass;
   CHECK(pass.finished_episodes == car.eval_episodes);
   CHECK(pass.successful_episodes == car.eval_episodes);
   CHECK(pass.success_rate == 1.0);

@@ -359,6 +359,8 @@ TEST_CASE("metrics.csv's header is the fixed columns, then one per episode metri
             "stochastic_collisions,stochastic_avg_speed_successful\n");
   CHECK_THROWS_WITH_AS(RunDirectory::csv_header({"speed", "stochastic_speed"}),
                        doctest::Contains("'stochastic_speed'"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(RunDirectory::csv_header({"speed"}, {"speed", "length"}),
+                       doctest::Contains("success metric 'length'"), std::invalid_argument);
   CHECK_THROWS_WITH_AS(RunDirectory::csv_header({"q"}), doctest::Contains("'q'"),
                        std::invalid_argument);
   CHECK_THROWS_WITH_AS(RunDirectory::csv_header({"a,b"}), doctest::Contains("'a,b'"),
