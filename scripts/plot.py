@@ -3,7 +3,7 @@
 
     plot.py RUN_DIR     learning_curve.png: regular return against environment steps, one
                         line per evaluated alpha
-    plot.py SWEEP_DIR [--reference VALUE[:LABEL]] [--baseline VARIANT]
+    plot.py SWEEP_DIR [--reference VALUE[:LABEL]] [--baseline VARIANT] [--out OUT_DIR]
                         learning_curves.png: each variant's regular return of the
                         deterministic and of the stochastic policy (MAS at its smallest
                         evaluated alpha, named in the legend; SAC at its own) as mean and
@@ -16,11 +16,13 @@
                         grey line, named LABEL in the legend, on every regular-return
                         panel. final.md: per variant over seeds (mean +- sample std) the
                         last evaluation's deterministic and stochastic return and success
-                        rates, the best evaluation's deterministic return, and two-sided
+                        rates, the best evaluation's deterministic return, with a positive
+                        --reference how many seeds end within 1 % of it in each mode,
+                        and two-sided
                         Welch and Mann-Whitney p-values of the last deterministic return
                         against --baseline (default: the SAC variant with the highest
                         mean); final_by_alpha.md: the last evaluation of the MAS variants
-                        per alpha
+                        per alpha. The files go to OUT_DIR (default SWEEP_DIR)
     plot.py values EVAL_CSV OUT_PNG
                         regular and entropic value against alpha (paper Fig. 2), from
                         `mas eval --csv`
@@ -222,7 +224,7 @@ CURVE_LABELS = {"regular_return": "regular return, deterministic policy",
                 "stochastic_success_rate": "success rate, stochastic policy"}
 
 
-def plot_sweep(sweep_dir, reference=None, baseline=None):
+def plot_sweep(sweep_dir, reference=None, baseline=None, out_dir=None):
     variants = sorted(d for d in os.listdir(sweep_dir) if os.path.isdir(os.path.join(sweep_dir, d)))
     runs = {}
     for v in variants:
@@ -276,11 +278,13 @@ def plot_sweep(sweep_dir, reference=None, baseline=None):
             if i == 0 or len(panels) == 1:  # in panels, the rows below draw the same series
                 ax.legend(fontsize=8)
     fig.tight_layout()
-    out = os.path.join(sweep_dir, "learning_curves.png")
+    out_dir = out_dir or sweep_dir
+    os.makedirs(out_dir, exist_ok=True)
+    out = os.path.join(out_dir, "learning_curves.png")
     fig.savefig(out, dpi=120)
     print(out)
-    write_final(sweep_dir, runs, has_success, baseline)
-    write_final_by_alpha(sweep_dir, runs, has_success)
+    write_final(out_dir, runs, has_success, baseline, reference)
+    write_final_by_alpha(out_dir, runs, has_success)
 
 
 def is_sac(variant):
@@ -295,11 +299,19 @@ def final_values(rows, column):
     return (values[-1] if values else math.nan), (max(finite) if finite else math.nan)
 
 
-def write_final(sweep_dir, runs, has_success, baseline=None):
+def near_reference(values, reference):
+    """'k of n': how many of values lie within 1 % of a positive reference value (below it or
+    above)."""
+    near = sum(1 for v in values if abs(v - reference) <= 0.01 * reference)
+    return f"{near} of {len(values)}"
+
+
+def write_final(sweep_dir, runs, has_success, baseline=None, reference=None):
     """final.md: per variant over seeds, the deterministic and the stochastic policy's return
-    (and success rate) at the last evaluation, the deterministic policy's best evaluation, and
-    two-sided tests of the last deterministic return against the baseline variant's (by
-    default the SAC variant with the highest mean)."""
+    (and success rate) at the last evaluation, the deterministic policy's best evaluation,
+    with a positive reference (value, label) the seeds whose last return lies within 1 % of
+    it in each mode, and two-sided tests of the last deterministic return against the
+    baseline variant's (by default the SAC variant with the highest mean)."""
     last = {v: [final_values(rows, "regular_return")[0] for rows in rs] for v, rs in runs.items()}
     if baseline is None:
         sac = [v for v in runs if is_sac(v)]
@@ -307,6 +319,10 @@ def write_final(sweep_dir, runs, has_success, baseline=None):
     elif baseline not in runs:
         sys.exit(f"plot.py: --baseline {baseline} is not a variant of {sweep_dir} ({', '.join(runs)})")
     head = ["variant", "seeds", "at steps", "deterministic return, last", "best", "stochastic return, last"]
+    near = reference is not None and reference[0] > 0
+    if near:
+        name = reference[1] or f"{reference[0]:g}"
+        head += [f"within 1 % of {name}, deterministic", "stochastic"]
     if has_success:
         head += ["success, deterministic", "success, stochastic"]
     if baseline:
@@ -322,6 +338,9 @@ def write_final(sweep_dir, runs, has_success, baseline=None):
             cells = [v, str(len(seed_rows)), f"{steps:.0f}", fmt_stat(last[v], 3),
                      fmt_stat([final_values(rows, "regular_return")[1] for rows in seed_rows], 3),
                      fmt_stat([final_values(rows, "stochastic_return")[0] for rows in seed_rows], 3)]
+            if near:
+                cells += [near_reference([final_values(rows, c)[0] for rows in seed_rows], reference[0])
+                          for c in ("regular_return", "stochastic_return")]
             if has_success:
                 cells += [fmt_stat([final_values(rows, c)[0] for rows in seed_rows])
                           for c in ("success_rate", "stochastic_success_rate")]
@@ -840,7 +859,7 @@ def main():
         return plot_map(sys.argv[2], sys.argv[3])
     if len(sys.argv) == 4 and sys.argv[1] == "visitation":
         return plot_visitation(sys.argv[2], sys.argv[3])
-    usage = ("usage: plot.py RUN_DIR | SWEEP_DIR [--reference VALUE[:LABEL]] [--baseline VARIANT] | values EVAL_CSV OUT_PNG | grid SWEEP_DIR NAME"
+    usage = ("usage: plot.py RUN_DIR | SWEEP_DIR [--reference VALUE[:LABEL]] [--baseline VARIANT] [--out OUT_DIR] | values EVAL_CSV OUT_PNG | grid SWEEP_DIR NAME"
              " | visitation TRAJ_CSV OUT_PNG | map DIR NAME | car SWEEP_DIR OUT_DIR | scales ROOT [OUT_DIR] | expert CSV OUT_MD | drive MAP_DIR NAME OUT_PNG CSV:LABEL ...")
     args = sys.argv[1:]
     reference = baseline = None
@@ -849,7 +868,7 @@ def main():
     while args:
         a = args.pop(0)
         name, eq, value = a.partition("=")
-        if name in ("--reference", "--baseline"):
+        if name in ("--reference", "--baseline", "--out"):
             if not eq:
                 if not args:
                     sys.exit(usage)
@@ -872,10 +891,10 @@ def main():
     d = rest[0]
     if os.path.exists(os.path.join(d, "metrics.csv")):
         if options:
-            sys.exit("plot.py: --reference and --baseline are for a sweep directory, and " + d + " is a run")
+            sys.exit("plot.py: --reference, --baseline and --out are for a sweep directory, and " + d + " is a run")
         plot_run(d)
     elif os.path.isdir(d):
-        plot_sweep(d, reference, baseline)
+        plot_sweep(d, reference, baseline, options.get("--out"))
     else:
         sys.exit(f"plot.py: {d} is neither a run nor a sweep directory")
 

@@ -85,6 +85,21 @@ def test_final_table_has_both_policies_the_best_evaluation_and_p_values(tmp_path
         plot.write_final(str(tmp_path), runs, has_success=True, baseline="sacv1_high")
 
 
+def test_with_a_reference_the_final_table_counts_the_seeds_within_one_percent_of_it(tmp_path):
+    # Deterministic last returns 3.85, 3.82 (within 1 % of 3.85, i.e. >= 3.8115) and 3.70;
+    # stochastic ones 1 lower, none near; written to another folder than the runs'.
+    for seed, last in enumerate([3.85, 3.82, 3.70], start=1):
+        write_run(tmp_path / "runs" / "mas5" / f"seed{seed}", [0.0, last])
+    plot.plot_sweep(str(tmp_path / "runs"), reference=(3.85, "optimum"), out_dir=str(tmp_path / "page"))
+    assert not (tmp_path / "runs" / "final.md").exists()
+    table = (tmp_path / "page" / "final.md").read_text()
+    assert "within 1 % of optimum, deterministic" in table
+    mas = next(line for line in table.splitlines() if line.startswith("| mas5 "))
+    cells = [c.strip() for c in mas.strip("|").split("|")]
+    assert cells[6:8] == ["2 of 3", "0 of 3"]
+    assert (tmp_path / "page" / "learning_curves.png").exists()
+
+
 def test_entropy_target_binding_and_settling_are_read_off_the_curves():
     steps = [1000, 2000, 3000, 4000, 5000]
     assert plot.binds_at(steps, [2.0, 0.0, -2.9, -3.1, -3.0], -3.0) == 3000
