@@ -12,3 +12,5 @@ mas_add_bench(nn nn.cpp)
 target_link_libraries(bench_nn PRIVATE nn_reference onednn OpenMP::OpenMP_CXX)
 mas_add_bench(mas_core mas.cpp)
 target_compile_definitions(bench_mas_core PRIVATE MAS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+# The trainer benchmarks load configs/<env>/mas1.toml.
+target_link_libraries(bench_mas_core PRIVATE mas_app)

@@ -6,9 +6,9 @@
 // updates per second). bench/torch_update.py runs the same updates in eager PyTorch and
 // reports vs_torch from this binary's JSON output.
 
+#include "app/config.hpp"
 #include "bench/support/bf16_peaks.hpp"
 #include "bench/support/measure.hpp"
-#include "mas/config.hpp"
 #include "mas/replay.hpp"
 #include "mas/sac.hpp"
 #include "mas/trainer.hpp"

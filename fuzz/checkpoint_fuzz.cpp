@@ -6,7 +6,7 @@
 // checks or be refused there, and one that passes must train on without a crash.
 //   MAS_FUZZ_WRITE_SEED=file fuzz_checkpoint   writes a valid checkpoint (the seed corpus)
 
-#include "mas/config.hpp"
+#include "app/config.hpp"
 #include "mas/trainer.hpp"
 #include "nn/serialize.hpp"
 

@@ -2,7 +2,7 @@
 // "%%" and one override per line. parse_config must return a config or throw
 // std::invalid_argument; a config it returns must read back from to_toml() to itself.
 
-#include "mas/config.hpp"
+#include "app/config.hpp"
 
 #include <cstdint>
 #include <cstdio>

@@ -1,21 +1,6 @@
-# mas: alpha distributions, replay buffer, the SACV0 / SACV1 / MAS learner, and the `mas`
-# command. The only folder that knows both the networks and the environments.
-add_library(mas_core alpha_dist.cpp alpha_value.cpp replay.cpp sac.cpp evaluation.cpp trainer.cpp config.cpp run_dir.cpp
-                     map_commands.cpp drive.cpp commands.cpp sweep.cpp sweep_team.cpp demo.cpp stop_signal.cpp)
-target_link_libraries(mas_core PUBLIC nn batch_env io fmt::fmt PRIVATE tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json)
-# Where `mas plot` looks for scripts/plot.py when the build folder is outside the source tree.
-target_compile_definitions(mas_core PRIVATE MAS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+# mas: alpha distributions, replay buffer, the SACV0 / SACV1 / MAS learner, the trainer and
+# its evaluation passes. The only folder that knows both the networks and the environments;
+# it knows nothing of files, command lines or sweeps (app/ does).
+add_library(mas_core alpha_dist.cpp alpha_value.cpp replay.cpp sac.cpp evaluation.cpp trainer.cpp)
+target_link_libraries(mas_core PUBLIC nn batch_env fmt::fmt)
 mas_target_defaults(mas_core)
-
-# The command's sweep team: MPI ranks where MPI was found (only the executable links it), else
-# a team of one.
-if(MAS_MPI)
-  add_executable(mas main.cpp sweep_team_mpi.cpp)
-  target_link_libraries(mas PRIVATE MPI::MPI_C)
-  # The C API from C++, without the deprecated C++ bindings mpi.h would otherwise pull in.
-  target_compile_definitions(mas PRIVATE OMPI_SKIP_MPICXX MPICH_SKIP_MPICXX)
-else()
-  add_executable(mas main.cpp sweep_team_solo.cpp)
-endif()
-target_link_libraries(mas PRIVATE mas_core CLI11::CLI11)
-mas_target_defaults(mas)

@@ -5,7 +5,7 @@ set(MAS_PYTHON_PACKAGE_DIR ${CMAKE_CURRENT_BINARY_DIR}/masbatch)
 
 # NO_EXTRAS: no LTO (the libraries it links are not built for it) and no stripping.
 pybind11_add_module(_masbatch MODULE NO_EXTRAS bindings.cpp)
-target_link_libraries(_masbatch PRIVATE mas_core)
+target_link_libraries(_masbatch PRIVATE mas_app)
 target_include_directories(_masbatch PRIVATE ${PROJECT_SOURCE_DIR})
 set_target_properties(_masbatch PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${MAS_PYTHON_PACKAGE_DIR})
 mas_target_defaults(_masbatch)

@@ -9,10 +9,10 @@
 // (4, 4 * ld). The flags are bool copies of the float rows, written by the step, because numpy
 // and Gymnasium expect that dtype.
 
+#include "app/commands.hpp"
+#include "app/run_dir.hpp"
+#include "app/stop_signal.hpp"
 #include "batch_env/batch_env.hpp"
-#include "mas/commands.hpp"
-#include "mas/run_dir.hpp"
-#include "mas/stop_signal.hpp"
 #include "mas/trainer.hpp"
 #include "simd/layout.hpp"
 #include "simd/parallel.hpp"

@@ -24,16 +24,20 @@ target_link_libraries(nn_tests PRIVATE nn_reference)
 mas_add_test_suite(batch_env batch_env/batch_env_test.cpp batch_env/toyhop_test.cpp
                    batch_env/mujoco_test.cpp batch_env/car_test.cpp batch_env/car_expert_test.cpp)
 mas_add_test_suite(mas_core mas/alpha_dist_test.cpp mas/replay_test.cpp mas/sac_test.cpp
-                   mas/trainer_test.cpp mas/config_test.cpp mas/commands_test.cpp)
+                   mas/trainer_test.cpp)
 target_compile_definitions(mas_core_tests PRIVATE MAS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-target_link_libraries(mas_core_tests PRIVATE nn_reference)
+# The trainer's tests write their small runs as the application does (parse_config, run
+# directories); the learner itself does not link the application.
+target_link_libraries(mas_core_tests PRIVATE nn_reference mas_app)
+mas_add_test_suite(mas_app app/config_test.cpp app/commands_test.cpp)
+target_compile_definitions(mas_app_tests PRIVATE MAS_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 mas_add_test_suite(maps maps/road_map_test.cpp maps/lane_graph_test.cpp maps/road_geometry_test.cpp
                    maps/curb_scene_test.cpp)
 add_test(NAME maps_data_regenerates COMMAND python3 ${PROJECT_SOURCE_DIR}/scripts/make_maps.py --check)
 
 # The mas command under SIGINT, SIGKILL and its own errors: real runs of a few seconds. Not in
 # the sanitizer build, where a run takes ~50x longer; the in-process tests of
-# mas/commands_test.cpp take the same paths there.
+# app/commands_test.cpp take the same paths there.
 if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
   add_test(NAME mas_crash_consistency COMMAND ${PROJECT_SOURCE_DIR}/tests/cli/crash_test.sh $<TARGET_FILE:mas> 5)
   # `mpirun mas sweep`: 2 ranks against the serial sweep, and a rank killed mid-sweep. As root,

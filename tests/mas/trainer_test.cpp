@@ -1,7 +1,7 @@
 #include "mas/trainer.hpp"
 
-#include "mas/config.hpp"
-#include "mas/run_dir.hpp"
+#include "app/config.hpp"
+#include "app/run_dir.hpp"
 #include "tests/support/files.hpp"
 #include "tests/support/thread_counts.hpp"
 

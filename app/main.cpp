@@ -1,4 +1,4 @@
-// The `mas` command: option parsing; the work is in mas/commands.hpp.
+// The `mas` command: option parsing; the work is in app/commands.hpp.
 //   mas train --config F [--set key=value ...] --out DIR | --resume DIR
 //   mas eval --run DIR [--alpha a,b,c]
 //   mas sweep --config DIR [--variants a,b] --seeds N [--set key=value ...] --out DIR
@@ -12,14 +12,14 @@
 // Exit status: 0 done, 1 an error (its message on stderr), 2 bad options, 130 / 143 stopped
 // by Ctrl-C / SIGTERM after writing a checkpoint.
 
-#include "mas/commands.hpp"
-#include "mas/config.hpp"
-#include "mas/demo.hpp"
-#include "mas/drive.hpp"
-#include "mas/map_commands.hpp"
-#include "mas/stop_signal.hpp"
-#include "mas/sweep.hpp"
-#include "mas/sweep_team.hpp"
+#include "app/commands.hpp"
+#include "app/config.hpp"
+#include "app/demo.hpp"
+#include "app/drive.hpp"
+#include "app/map_commands.hpp"
+#include "app/stop_signal.hpp"
+#include "app/sweep.hpp"
+#include "app/sweep_team.hpp"
 
 #include <fmt/core.h>
 #include <fmt/ranges.h>

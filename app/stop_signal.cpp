@@ -1,4 +1,4 @@
-#include "mas/stop_signal.hpp"
+#include "app/stop_signal.hpp"
 
 #include <fmt/core.h>
 #include <unistd.h>

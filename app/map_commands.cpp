@@ -1,4 +1,4 @@
-#include "mas/map_commands.hpp"
+#include "app/map_commands.hpp"
 
 #include "io/text_file.hpp"
 #include "maps/lane_graph.hpp"

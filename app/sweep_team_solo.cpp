@@ -1,5 +1,5 @@
 // join_sweep_team() of a build without MPI (MAS_WITH_MPI off, or no MPI found).
-#include "mas/sweep_team.hpp"
+#include "app/sweep_team.hpp"
 
 #include <stdexcept>
 

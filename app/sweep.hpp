@@ -1,7 +1,7 @@
 #pragma once
 // `mas sweep`: variants x seeds, each a run directory under out/<variant>/seed<N>, trained
 // `jobs` at a time with the threads split between them, by one process or by every rank of
-// an MPI job (mas/sweep_team.hpp). A sweep's folder has one owner (its .lock, held by rank
+// an MPI job (app/sweep_team.hpp). A sweep's folder has one owner (its .lock, held by rank
 // 0); rerunning the same sweep keeps the finished runs as they are, resumes the stopped ones
 // and starts the rest, so it continues wherever it was stopped.
 //
@@ -46,7 +46,7 @@ std::vector<SweepRun> plan_sweep(const SweepArgs& args);
 
 // Trains the plan's runs. Refuses, before any run starts, a run folder whose config.toml
 // differs from what the configs and sets give now, naming the keys. Returns 0 when every run
-// is complete, 128 + the signal when stopped by one (mas/stop_signal.hpp): then the runs in
+// is complete, 128 + the signal when stopped by one (app/stop_signal.hpp): then the runs in
 // progress have written their checkpoints. Rank 0 prints a line per run started and per run
 // finished (with the sweep's progress and an ETA) and at the end which runs are incomplete;
 // with none failed or stopped and some incomplete (a claim held outside the sweep), it

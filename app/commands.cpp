@@ -1,11 +1,11 @@
-#include "mas/commands.hpp"
+#include "app/commands.hpp"
 
+#include "app/config.hpp"
+#include "app/map_commands.hpp"
+#include "app/run_dir.hpp"
+#include "app/stop_signal.hpp"
 #include "io/files.hpp"
 #include "io/text_file.hpp"
-#include "mas/config.hpp"
-#include "mas/map_commands.hpp"
-#include "mas/run_dir.hpp"
-#include "mas/stop_signal.hpp"
 #include "mas/trainer.hpp"
 
 #include <fcntl.h>

@@ -1,10 +1,10 @@
-#include "mas/sweep.hpp"
+#include "app/sweep.hpp"
 
+#include "app/commands.hpp"
+#include "app/config.hpp"
+#include "app/stop_signal.hpp"
+#include "app/sweep_team.hpp"
 #include "io/files.hpp"
-#include "mas/commands.hpp"
-#include "mas/config.hpp"
-#include "mas/stop_signal.hpp"
-#include "mas/sweep_team.hpp"
 
 #include <fmt/core.h>
 #include <fmt/ranges.h>

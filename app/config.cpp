@@ -1,4 +1,4 @@
-#include "mas/config.hpp"
+#include "app/config.hpp"
 
 #include "io/files.hpp"
 

@@ -2,7 +2,7 @@
 // The processes that train one sweep together. Under mpirun (or srun) every rank of
 // MPI_COMM_WORLD is a member; otherwise the process is a team of one, and `mas sweep` is
 // what it always was. Members do not ask anyone for work: each claims runs through lock files
-// in the sweep folder (mas/sweep.cpp). The team only carries rank 0's go-ahead, the members'
+// in the sweep folder (app/sweep.cpp). The team only carries rank 0's go-ahead, the members'
 // reports to rank 0 (which prints the progress) and their exit statuses.
 //
 // The end: every member but rank 0 sends kMemberDone with its exit status; rank 0, once it

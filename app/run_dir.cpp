@@ -1,6 +1,6 @@
-#include "mas/run_dir.hpp"
+#include "app/run_dir.hpp"
 
-#include "mas/config.hpp"
+#include "app/config.hpp"
 
 #define XXH_INLINE_ALL
 #include <xxhash.h>

@@ -1,4 +1,4 @@
-#include "mas/demo.hpp"
+#include "app/demo.hpp"
 
 #include "batch_env/toyhop.hpp"
 #include "simd/random.hpp"

@@ -1,16 +1,16 @@
 // The run lifecycle behind the `mas` command: what train, sweep, eval and plot promise about
 // the files of a run when they are run twice, at once, on the wrong input or stopped.
 
-#include "mas/commands.hpp"
+#include "app/commands.hpp"
 
+#include "app/config.hpp"
+#include "app/demo.hpp"
+#include "app/drive.hpp"
+#include "app/run_dir.hpp"
+#include "app/stop_signal.hpp"
+#include "app/sweep.hpp"
+#include "app/sweep_team.hpp"
 #include "io/files.hpp"
-#include "mas/config.hpp"
-#include "mas/demo.hpp"
-#include "mas/drive.hpp"
-#include "mas/run_dir.hpp"
-#include "mas/stop_signal.hpp"
-#include "mas/sweep.hpp"
-#include "mas/sweep_team.hpp"
 #include "tests/support/files.hpp"
 
 #include <doctest/doctest.h>

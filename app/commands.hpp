@@ -1,13 +1,13 @@
 #pragma once
-// The work behind the `mas` command line (mas/main.cpp parses the options and calls these):
+// The work behind the `mas` command line (app/main.cpp parses the options and calls these):
 //   train   a new run (--config, --set, --out) or a stopped one continued (--resume)
 //   eval    a run's checkpoint at chosen alphas, read-only
-//   (sweep  variants x seeds: mas/sweep.hpp; demo: mas/demo.hpp)
+//   (sweep  variants x seeds: app/sweep.hpp; demo: app/demo.hpp)
 //   plot    scripts/plot.py on a run or sweep folder
 //
 // Bad input throws std::invalid_argument, failed I/O std::runtime_error, each naming the
 // value or file at fault, and neither leaves a run half-changed. While a StopSignals object
-// lives (mas/stop_signal.hpp), Ctrl-C or SIGTERM makes train and sweep checkpoint what runs
+// lives (app/stop_signal.hpp), Ctrl-C or SIGTERM makes train and sweep checkpoint what runs
 // and return 128 + the signal.
 
 #include <cstddef>
@@ -28,7 +28,7 @@ struct TrainArgs {
 // 0 when the run is complete (also when it already was: then nothing is written), 128 + the
 // signal when stopped by one.
 int train(const TrainArgs& args, Verbosity verbosity = Verbosity::kNormal);
-// The same, telling how it ended (mas/sweep.cpp schedules runs with it).
+// The same, telling how it ended (app/sweep.cpp schedules runs with it).
 enum class TrainEnd { kTrained, kAlreadyComplete, kStopped };
 TrainEnd train_run(const TrainArgs& args, Verbosity verbosity);
 

@@ -1,5 +1,5 @@
 // join_sweep_team() of a build with MPI: the ranks of MPI_COMM_WORLD as one team.
-#include "mas/sweep_team.hpp"
+#include "app/sweep_team.hpp"
 
 #include <mpi.h>
 

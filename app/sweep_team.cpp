@@ -1,4 +1,4 @@
-#include "mas/sweep_team.hpp"
+#include "app/sweep_team.hpp"
 
 #include <fmt/core.h>
 

@@ -1,8 +1,8 @@
-#include "mas/drive.hpp"
+#include "app/drive.hpp"
 
+#include "app/run_dir.hpp"
 #include "batch_env/car.hpp"
 #include "io/text_file.hpp"
-#include "mas/run_dir.hpp"
 #include "mas/trainer.hpp"
 
 #include <fmt/core.h>
