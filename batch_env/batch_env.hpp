@@ -20,12 +20,9 @@
 
 #include <cstddef>
 #include <cstdint>
-#include <functional>
 #include <memory>
 #include <span>
 #include <string>
-#include <string_view>
-#include <utility>
 #include <variant>
 #include <vector>
 
@@ -95,73 +92,5 @@ class BatchEnv {
   virtual std::vector<StateArray> state() = 0;
   virtual void state_loaded() {}
 };
-
-// ---- The registry: every environment by name, with the config keys it owns ----
-
-using ParamValue = std::variant<int64_t, double, std::string, bool>;
-enum class ParamType { kInteger, kFloat, kString, kBool };
-
-// One config key of an environment: `<env name>.<name>` in a TOML config.
-struct ParamSpec {
-  std::string name;  // e.g. "episode_steps"
-  ParamType type;
-  ParamValue default_value;
-  std::string doc;                     // one line, for `mas keys`
-  double lo = -1e300, hi = 1e300;      // numeric range, inclusive (integers and floats)
-  std::vector<std::string> choices{};  // strings: the allowed values (empty: any)
-};
-
-// "integer", "float", "string" or "bool".
-std::string param_type_name(ParamType type);
-
-// The values of an environment's keys; a key never set reads as its default.
-class EnvParams {
- public:
-  EnvParams() = default;
-  // Throws std::invalid_argument on two specs of one name or a default its spec refuses.
-  explicit EnvParams(std::vector<ParamSpec> specs);
-  // Throws std::invalid_argument "<name>: <problem>" naming the value and what the key
-  // allows (type, range, choices), or an unknown key with the known ones. A float key takes
-  // an integer too (stored as a float).
-  void set(const std::string& name, ParamValue value);
-  // The typed readers throw std::invalid_argument on an unknown name or a key of another type.
-  int64_t integer(const std::string& name) const;
-  double real(const std::string& name) const;  // integers and floats
-  const std::string& text(const std::string& name) const;
-  bool flag(const std::string& name) const;
-  const std::vector<ParamSpec>& specs() const { return specs_; }
-  const ParamValue& value(const std::string& name) const;
-
- private:
-  std::size_t index(const std::string& name) const;
-  const ParamSpec& typed(const std::string& name, ParamType type) const;
-
-  std::vector<ParamSpec> specs_;
-  std::vector<ParamValue> values_;  // (specs_.size())
-};
-
-// Whether an environment is built to train on or to evaluate the policy
-// (the car trains on Town01's routes and is evaluated on Town02's).
-enum class EnvRole { kTrain, kEval };
-
-// One registered environment. Each environment's file supplies its own (toyhop_entry(), ...);
-// make gets params with exactly the entry's keys.
-struct EnvEntry {
-  std::string name;
-  std::vector<ParamSpec> params;
-  std::function<std::unique_ptr<BatchEnv>(std::size_t num_agents, const EnvParams&, EnvRole)> make;
-};
-
-// Every environment, in the order `mas keys` lists them.
-const std::vector<EnvEntry>& env_registry();
-// Throws std::invalid_argument naming the unknown environment and the known ones.
-const EnvEntry& env_entry(std::string_view name);
-std::vector<std::string> env_names();
-EnvParams default_params(std::string_view env_name);
-// params default-constructed: the entry's defaults. Throws std::invalid_argument naming an
-// unknown environment and the known ones, params with another environment's keys, or an
-// out-of-range agent count.
-std::unique_ptr<BatchEnv> make_env(std::string_view name, std::size_t num_agents,
-                                   const EnvParams& params = {}, EnvRole role = EnvRole::kTrain);
 
 }  // namespace mas::env

@@ -39,6 +39,7 @@
 // episode as truncated with reward 0 and is counted.
 
 #include "batch_env/batch_env.hpp"
+#include "batch_env/registry.hpp"
 #include "maps/curb_scene.hpp"
 #include "maps/lane_graph.hpp"
 #include "maps/road_geometry.hpp"

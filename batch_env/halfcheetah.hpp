@@ -9,6 +9,7 @@
 //   reset             qpos = qpos0 + U(-0.1, 0.1), qvel = 0.1 * N(0, 1), per coordinate
 
 #include "batch_env/mujoco_batch.hpp"
+#include "batch_env/registry.hpp"
 
 #include <filesystem>
 #include <memory>

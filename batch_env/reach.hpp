@@ -17,6 +17,7 @@
 //                    effector at about (0.04, 0, 0.20); no noise, as in panda-gym
 
 #include "batch_env/mujoco_batch.hpp"
+#include "batch_env/registry.hpp"
 
 #include <array>
 #include <filesystem>

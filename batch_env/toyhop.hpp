@@ -17,6 +17,7 @@
 // paper's range [0, 2] competes with what a shorter or crooked hop costs.
 
 #include "batch_env/batch_env.hpp"
+#include "batch_env/registry.hpp"
 #include "simd/layout.hpp"
 
 #include <array>

@@ -21,6 +21,7 @@
 // bitwise as if never stopped.
 
 #include "batch_env/batch_env.hpp"
+#include "batch_env/registry.hpp"
 #include "mas/alpha_value.hpp"
 #include "mas/evaluation.hpp"
 #include "mas/replay.hpp"

@@ -13,6 +13,7 @@
 #include "app/run_dir.hpp"
 #include "app/stop_signal.hpp"
 #include "batch_env/batch_env.hpp"
+#include "batch_env/registry.hpp"
 #include "mas/trainer.hpp"
 #include "simd/layout.hpp"
 #include "simd/parallel.hpp"

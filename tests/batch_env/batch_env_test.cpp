@@ -1,4 +1,5 @@
 #include "batch_env/batch_env.hpp"
+#include "batch_env/registry.hpp"
 
 #include "batch_env/halfcheetah.hpp"
 #include "batch_env/toyhop.hpp"

@@ -8,6 +8,7 @@
 // ((NUM_ENVS, dim) or (NUM_ENVS,)).
 
 #include "batch_env/batch_env.hpp"
+#include "batch_env/registry.hpp"
 
 #include <cstdint>
 #include <cstdio>

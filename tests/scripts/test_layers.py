@@ -43,3 +43,14 @@ def test_the_check_sees_the_includes_it_checks():
     # The learner does include the networks and the environments: a pattern that matched
     # nothing would pass every folder.
     assert {target for _, target in includes("mas")} == {"mas", "nn", "batch_env", "simd"}
+
+
+def test_the_environment_contract_includes_no_environment():
+    # batch_env.hpp (the contract) and params.hpp (typed keys) know no environment; the
+    # registry is the one file that includes them all.
+    for name in ("batch_env.hpp", "batch_env.cpp", "params.hpp", "params.cpp"):
+        text = (ROOT / "batch_env" / name).read_text()
+        own = re.findall(r'^\s*#\s*include\s+"batch_env/([a-z_0-9]+)\.hpp"', text, re.M)
+        assert set(own) <= {"batch_env", "params"}, f"batch_env/{name} includes {own}"
+    registry = (ROOT / "batch_env" / "registry.cpp").read_text()
+    assert all(f'"batch_env/{env}.hpp"' in registry for env in ("toyhop", "halfcheetah", "reach", "car"))
