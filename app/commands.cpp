@@ -221,9 +221,10 @@ int eval(const EvalArgs& a) {
   }
   Trainer::EvalObserver observe;
   if (traj)
-    observe = [&](float alpha, bool deterministic, std::size_t t, simd::ConstMatView obs) {
+    observe = [&](float alpha, ActionChoice choice, std::size_t t, simd::ConstMatView obs) {
+      const char* policy = choice == ActionChoice::kDeterministic ? "deterministic" : "stochastic";
       for (std::size_t i = 0; i < obs.cols; ++i) {
-        traj->print("{},{},{},{}", alpha, deterministic ? "deterministic" : "stochastic", i, t);
+        traj->print("{},{},{},{}", alpha, policy, i, t);
         for (std::size_t r = 0; r < obs.rows; ++r)
           traj->print(",{}", obs(r, i));
         traj->print("\n");

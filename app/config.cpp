@@ -167,10 +167,8 @@ Key env_key(const std::string& env_name, const env::ParamSpec& p) {
         auto [it, _] = c.env_params.try_emplace(env_name, env::default_params(env_name));
         try {
           it->second.set(p.name, param_value(n, p, where));
-        } catch (const std::invalid_argument& e) {
-          // EnvParams names the key as "<name>: "; where already does.
-          const std::string message = e.what(), prefix = p.name + ": ";
-          bad(where, message.starts_with(prefix) ? message.substr(prefix.size()) : message);
+        } catch (const env::ParamError& e) {
+          bad(where, e.problem());  // where names the key already
         }
       },
       [=](const TrainConfig& c) {

@@ -49,7 +49,8 @@ void drive(const std::filesystem::path& run_dir, const DriveOptions& o,
   row(0, 0.0f, 0.0f, 0.0f);
   const simd::Rng rng{run.config().seed};
   for (std::size_t t = 1; t <= o.steps; ++t) {
-    trainer.learner().act(out.obs, alpha.data, 1, true, rng, static_cast<uint32_t>(t), actions);
+    trainer.learner().act(out.obs, alpha.data, 1, ActionChoice::kDeterministic, rng,
+                          static_cast<uint32_t>(t), actions);
     car.step(actions, out);
     const bool ended = out.terminated(0, 0) != 0.0f || out.truncated(0, 0) != 0.0f;
     if (ended) {

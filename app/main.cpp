@@ -20,6 +20,7 @@
 #include "app/stop_signal.hpp"
 #include "app/sweep.hpp"
 #include "app/sweep_team.hpp"
+#include "batch_env/car.hpp"
 
 #include <fmt/core.h>
 #include <fmt/ranges.h>
@@ -151,7 +152,7 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(0.0, 1e6))
       ->capture_default_str();
   drive_cmd->add_option("--speed", drive.speed, "Speed at the start (m/s)")
-      ->check(CLI::Range(0.0f, 11.1f))
+      ->check(CLI::Range(0.0f, mas::env::CarModel::kSpeedMax))
       ->capture_default_str();
   drive_cmd->add_option("--alpha", drive.alpha, "MAS: the policy's alpha")
       ->check(kFinite & CLI::Range(0.0f, 1e6f))

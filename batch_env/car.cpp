@@ -152,8 +152,9 @@ void write_obs(simd::MatView obs, std::size_t i, const Track& t, Batch speed, Ba
 
 float route_draw(const simd::Rng& rng, std::size_t agent, uint64_t steps_taken,
                  std::size_t routes) {
-  const auto block = simd::ref::draw_block(
-      rng, static_cast<uint32_t>(agent), {kPurposeCarRoute, static_cast<uint32_t>(steps_taken)}, 0);
+  const auto block =
+      simd::ref::draw_block(rng, static_cast<uint32_t>(agent),
+                            {purpose(Purpose::kCarRoute), static_cast<uint32_t>(steps_taken)}, 0);
   const float r = std::floor(simd::ref::unit_closed_open(block[0]) * static_cast<float>(routes));
   return std::min(r, static_cast<float>(routes - 1));
 }
@@ -230,7 +231,8 @@ CarWorld::CarWorld(const CarConfig& c) {
         throw std::invalid_argument(
             fmt::format("car: {} has too few plannable spawn pairs for {} random routes", map.name,
                         c.random_routes));
-      const auto block = simd::ref::draw_block(pool, k, {kPurposeCarRoute, 0xFFFFFFFFu}, 0);
+      const auto block =
+          simd::ref::draw_block(pool, k, {purpose(Purpose::kCarRoute), 0xFFFFFFFFu}, 0);
       const auto start =
           static_cast<std::size_t>(simd::ref::unit_closed_open(block[0]) * float(spawns));
       const auto goal =
@@ -539,8 +541,8 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
         next_route = route + one;
         next_route = xsimd::select(next_route >= Batch(routes), zero, next_route);
       } else {
-        const auto block =
-            simd::draw_block(rng_, static_cast<uint32_t>(i), {kPurposeCarRoute, next_steps}, 0);
+        const auto block = simd::draw_block(rng_, static_cast<uint32_t>(i),
+                                            {purpose(Purpose::kCarRoute), next_steps}, 0);
         next_route = xsimd::min(xsimd::floor(simd::unit_closed_open(block.w[0]) * Batch(routes)),
                                 Batch(routes - 1.0f));
       }
@@ -665,15 +667,16 @@ CarReference::CarReference(const CarConfig& config) : config_(config), world_(co
   agents_.resize(config_.num_agents);
 }
 
-void CarReference::begin_episode(std::size_t i, bool first) {
+void CarReference::begin_episode(std::size_t i, EpisodeStart start) {
   const std::size_t routes = world_.routes.size();
   Agent& a = agents_[i];
   float route;
   if (config_.order == RouteOrder::kCyclic)
-    route = first ? static_cast<float>(i % routes)
-                  : (a.route + 1.0f >= static_cast<float>(routes) ? 0.0f : a.route + 1.0f);
+    route = start == EpisodeStart::kFirst
+                ? static_cast<float>(i % routes)
+                : (a.route + 1.0f >= static_cast<float>(routes) ? 0.0f : a.route + 1.0f);
   else
-    route = route_draw(rng_, i, first ? 0 : steps_taken_ + 1, routes);
+    route = route_draw(rng_, i, start == EpisodeStart::kFirst ? 0 : steps_taken_ + 1, routes);
   const auto k = static_cast<std::size_t>(route);
   a = Agent{};
   a.route = route;
@@ -737,7 +740,7 @@ void CarReference::reset(uint64_t seed, std::vector<Step>& out) {
   const std::size_t obs_dim = kObsBase + config_.rays;
   out.assign(agents_.size(), Step{});
   for (std::size_t i = 0; i < agents_.size(); ++i) {
-    begin_episode(i, true);
+    begin_episode(i, EpisodeStart::kFirst);
     Step& s = out[i];
     s.obs.assign(obs_dim, 0.0f);
     s.final_obs.assign(obs_dim, 0.0f);
@@ -797,7 +800,7 @@ void CarReference::step(const std::vector<std::array<float, 2>>& actions, std::v
     s.metrics[kOffRoad] = ok && off_road ? 1.0f : 0.0f;
     s.metrics[kOffRoute] = ok && off_route ? 1.0f : 0.0f;
     if (s.terminated || s.truncated) {
-      begin_episode(i, false);
+      begin_episode(i, EpisodeStart::kNext);
       observe(a, s.obs.data(), lateral, progress, off_road, at_goal);
     } else {
       s.obs = s.final_obs;
@@ -854,7 +857,7 @@ EnvEntry car_entry() {
       number("lateral_cost", ParamType::kFloat, double{d.lateral_cost}, "c in the reward v - c |d|",
              0, 1000),
       number("speed_at_zero", ParamType::kFloat, double{d.speed_at_zero},
-             "speed (m/s) that the speed action 0 asks for", 0, 11.1),
+             "speed (m/s) that the speed action 0 asks for", 0, CarModel::kSpeedMax),
       number("max_deviation", ParamType::kFloat, double{d.max_deviation},
              "distance from the route (m) that ends an episode", 1e-3, 1000),
   };

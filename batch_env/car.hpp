@@ -261,7 +261,9 @@ class CarReference {
   const CarWorld& world() const { return world_; }
 
  private:
-  void begin_episode(std::size_t i, bool first);
+  // kFirst: the agent's first episode after reset; kNext: the one after an episode ended.
+  enum class EpisodeStart { kFirst, kNext };
+  void begin_episode(std::size_t i, EpisodeStart start);
   void observe(Agent& a, float* obs, float& lateral, float& progress, bool& off_road,
                bool& at_goal);
 

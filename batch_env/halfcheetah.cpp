@@ -46,13 +46,13 @@ void HalfCheetahTask::reset(const simd::Rng& rng, std::size_t agent, uint32_t ep
   const auto stream = static_cast<uint32_t>(agent);
   mj_resetData(model_, d);
   for (int r = 0; r < kNq; ++r) {
-    const double u =
-        simd::ref::uniform(rng, {kPurposeResetQpos, episode}, stream, static_cast<uint32_t>(r));
+    const double u = simd::ref::uniform(rng, {purpose(Purpose::kResetQpos), episode}, stream,
+                                        static_cast<uint32_t>(r));
     d->qpos[r] = model_->qpos0[r] + reset_noise_ * (2.0 * u - 1.0);
   }
   for (int r = 0; r < kNv; ++r)
-    d->qvel[r] = reset_noise_ * simd::ref::normal(rng, {kPurposeResetQvel, episode}, stream,
-                                                  static_cast<uint32_t>(r));
+    d->qvel[r] = reset_noise_ * simd::ref::normal(rng, {purpose(Purpose::kResetQvel), episode},
+                                                  stream, static_cast<uint32_t>(r));
   mj_forward(model_, d);
 }
 

@@ -129,7 +129,7 @@ EnvParams::EnvParams(std::vector<ParamSpec> specs) : specs_(std::move(specs)) {
 std::size_t EnvParams::index(const std::string& name) const {
   for (std::size_t k = 0; k < specs_.size(); ++k)
     if (specs_[k].name == name) return k;
-  throw std::invalid_argument(name + ": unknown key; known keys: " + join_names(key_names(specs_)));
+  throw ParamError(name, "unknown key; known keys: " + join_names(key_names(specs_)));
 }
 
 const ParamSpec& EnvParams::typed(const std::string& name, ParamType type) const {
@@ -143,8 +143,7 @@ const ParamSpec& EnvParams::typed(const std::string& name, ParamType type) const
 void EnvParams::set(const std::string& name, ParamValue value) {
   const std::size_t k = index(name);
   auto v = checked(specs_[k], value);
-  if (auto* problem = std::get_if<std::string>(&v))
-    throw std::invalid_argument(name + ": " + *problem);
+  if (auto* problem = std::get_if<std::string>(&v)) throw ParamError(name, *problem);
   values_[k] = std::get<ParamValue>(std::move(v));
 }
 

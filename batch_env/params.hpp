@@ -4,6 +4,7 @@
 // against their spec wherever they are set.
 
 #include <cstdint>
+#include <stdexcept>
 #include <string>
 #include <variant>
 #include <vector>
@@ -26,15 +27,27 @@ struct ParamSpec {
 // "integer", "float", "string" or "bool".
 std::string param_type_name(ParamType type);
 
+// What EnvParams throws about one key: what() is "<name>: <problem>", and problem() the
+// problem alone, for callers that name the key their own way ("<env>.<name>" in a TOML file).
+class ParamError : public std::invalid_argument {
+ public:
+  ParamError(const std::string& name, const std::string& problem)
+      : std::invalid_argument(name + ": " + problem), problem_(problem) {}
+  const std::string& problem() const { return problem_; }
+
+ private:
+  std::string problem_;
+};
+
 // The values of an environment's keys; a key never set reads as its default.
 class EnvParams {
  public:
   EnvParams() = default;
   // Throws std::invalid_argument on two specs of one name or a default its spec refuses.
   explicit EnvParams(std::vector<ParamSpec> specs);
-  // Throws std::invalid_argument "<name>: <problem>" naming the value and what the key
-  // allows (type, range, choices), or an unknown key with the known ones. A float key takes
-  // an integer too (stored as a float).
+  // Throws ParamError "<name>: <problem>" naming the value and what the key allows (type,
+  // range, choices), or an unknown key with the known ones. A float key takes an integer
+  // too (stored as a float).
   void set(const std::string& name, ParamValue value);
   // The typed readers throw std::invalid_argument on an unknown name or a key of another type.
   int64_t integer(const std::string& name) const;

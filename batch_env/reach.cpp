@@ -63,8 +63,8 @@ void ReachTask::reset(const simd::Rng& rng, std::size_t agent, uint32_t episode,
     d->qpos[j] = d->ctrl[j] = kHome[static_cast<std::size_t>(j)];
   mj_forward(model_, d);
   for (uint32_t k = 0; k < 3; ++k) {
-    const double u =
-        simd::ref::uniform(rng, {kPurposeGoal, episode}, static_cast<uint32_t>(agent), k);
+    const double u = simd::ref::uniform(rng, {purpose(Purpose::kGoal), episode},
+                                        static_cast<uint32_t>(agent), k);
     goals_[3 * agent + k] = static_cast<float>(kGoalLow[k] + (kGoalHigh[k] - kGoalLow[k]) * u);
   }
 }

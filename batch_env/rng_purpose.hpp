@@ -1,16 +1,21 @@
 #pragma once
-// The purpose word of the environments' random draws (see simd/random.hpp). The learner's
-// purposes (mas/rng_purpose.hpp) start at 100, so the two never share a counter.
+// The purpose word of the environments' random draws (the second Philox counter word, see
+// simd/random.hpp). The learner's purposes (mas/rng_purpose.hpp, the same style) start at
+// 100, so the two never share a counter.
 
 #include <cstdint>
 
 namespace mas::env {
 
-enum : uint32_t {
-  kPurposeResetQpos = 1,  // row = qpos coordinate, index = episode
-  kPurposeResetQvel = 2,  // row = qvel coordinate, index = episode
-  kPurposeGoal = 3,       // row = goal coordinate, index = episode
-  kPurposeCarRoute = 4,   // the car's next route, index = steps taken when it starts
+enum class Purpose : uint32_t {
+  kResetQpos = 1,  // row = qpos coordinate, index = episode
+  kResetQvel = 2,  // row = qvel coordinate, index = episode
+  kGoal = 3,       // row = goal coordinate, index = episode
+  kCarRoute = 4,   // the car's next route, index = steps taken when it starts
 };
+
+inline uint32_t purpose(Purpose p) {
+  return static_cast<uint32_t>(p);
+}
 
 }  // namespace mas::env

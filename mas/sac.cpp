@@ -189,7 +189,7 @@ void SacLearner::sample_policy_and_critics(simd::ConstMatView obs, Purpose noise
   nn::forward(q, pass.critic_in, n, pass.critic_ctx);
 }
 
-double SacLearner::critic_stage(bool apply) {
+double SacLearner::critic_stage(StageStep step) {
   const Minibatch& mb = *minibatch_;
   const std::size_t n = mb.batch;
   const float* alpha = alpha_.data;
@@ -222,11 +222,11 @@ double SacLearner::critic_stage(bool apply) {
     for (std::size_t k = 0; k < 2; ++k)
       d_q_(k, j) = (q(k, j) - targets_(0, j)) * inv_n;
   nn::backward(critic_, critic_ctx_, d_q_, nn::Gradients::kParams);
-  if (apply) critic_opt_.step(critic_);
+  if (step == StageStep::kApply) critic_opt_.step(critic_);
   return loss / static_cast<double>(n);
 }
 
-double SacLearner::actor_stage(bool apply) {
+double SacLearner::actor_stage(StageStep step) {
   const Minibatch& mb = *minibatch_;
   const std::size_t n = mb.batch, a = config_.act_dim;
   const float* alpha = alpha_.data;
@@ -256,11 +256,11 @@ double SacLearner::actor_stage(bool apply) {
   const simd::ConstMatView d_action{dx.row(config_.obs_dim), a, dx.cols, dx.ld};
   pi_.head.backward(d_action, d_logp_, d_head_);
   nn::backward(actor_, pi_.actor_ctx, d_head_, nn::Gradients::kParams);
-  if (apply) actor_opt_.step(actor_);
+  if (step == StageStep::kApply) actor_opt_.step(actor_);
   return loss / static_cast<double>(n);
 }
 
-double SacLearner::alpha_stage(bool apply) {
+double SacLearner::alpha_stage(StageStep step) {
   if (config_.mode != AlphaMode::kLearned) return 0.0;
   // J_alpha = -mean_j log_alpha (log pi(a~|s) + target entropy), log pi held fixed
   // (SACV1's temperature loss, in SB3's log-alpha form)
@@ -272,7 +272,7 @@ double SacLearner::alpha_stage(bool apply) {
 
   // dJ_alpha/dlog_alpha = -mean_j (log pi + target entropy)
   log_alpha_grad_.data[0] = static_cast<float>(-mean);
-  if (apply)
+  if (step == StageStep::kApply)
     nn::adam_step(adam_with_lr(config_.alpha_lr), ++alpha_steps_, log_alpha_buf_.ld,
                   log_alpha_buf_.data, log_alpha_grad_.data, log_alpha_m_.data, log_alpha_v_.data);
   return -static_cast<double>(log_alpha_[0]) * mean;
@@ -295,13 +295,13 @@ UpdateStats SacLearner::update_on_this_thread(const ReplayBuffer& buffer, uint32
   buffer.sample(rng_, update_index, *sampled_);
   begin_minibatch(*sampled_, update_index);
   UpdateStats s;
-  s.critic_loss = critic_stage(true);
+  s.critic_loss = critic_stage(StageStep::kApply);
   double q = 0;
   for (std::size_t j = 0; j < sampled_->batch; ++j)
     q += critic_ctx_.output()(0, j);
   s.q = q / static_cast<double>(sampled_->batch);
-  s.actor_loss = actor_stage(true);
-  s.alpha_loss = alpha_stage(true);
+  s.actor_loss = actor_stage(StageStep::kApply);
+  s.alpha_loss = alpha_stage(StageStep::kApply);
   target_stage();
   double alpha = 0, entropy = 0;
   for (std::size_t j = 0; j < sampled_->batch; ++j) {
@@ -313,7 +313,7 @@ UpdateStats SacLearner::update_on_this_thread(const ReplayBuffer& buffer, uint32
   return s;
 }
 
-void SacLearner::act(simd::ConstMatView obs, const float* alpha, std::size_t n, bool deterministic,
+void SacLearner::act(simd::ConstMatView obs, const float* alpha, std::size_t n, ActionChoice choice,
                      const simd::Rng& rng, uint32_t step, simd::MatView actions) {
   assert(n <= act_ctx_.max_batch() && actions.rows == config_.act_dim);
   const float* a = alpha;
@@ -323,7 +323,7 @@ void SacLearner::act(simd::ConstMatView obs, const float* alpha, std::size_t n, 
   }
   write_inputs(act_in_, obs, {}, a, n);
   nn::forward(actor_, act_in_, n, act_ctx_);
-  if (deterministic) {
+  if (choice == ActionChoice::kDeterministic) {
     act_head_.deterministic(act_ctx_.output(), n);
   } else {
     simd::fill_normal(rng, {purpose(Purpose::kExploreNoise), step}, act_eps_.cols_range(0, n));

@@ -8,11 +8,15 @@
 //   MAS    (AlphaMode::kSampled)  alpha_j ~ P, one per minibatch (Algorithm 1) or one per
 //                                 sample; every network takes alpha as an input feature
 // and the same code computes, with s, a, r, s', d from the replay buffer:
-//   a' ~ pi(.|s'; alpha),  y = r + gamma (1 - d) (min_k Qbar_k(s', a'; alpha) - alpha log pi(a'|s';
-//   alpha)) J_Q = mean_j 1/2 sum_k (Q_k(s, a; alpha) - y)^2                               (eq. 6)
-//   a~ ~ pi(.|s; alpha),  J_pi = mean_j (alpha log pi(a~|s; alpha) - min_k Q_k(s, a~; alpha)) (eq.
-//   7) J_alpha = -mean_j log_alpha (log pi(a~|s) + target_entropy)   (SACV1 only; SB3's form) Qbar
-//   <- tau Q + (1 - tau) Qbar
+// clang-format off
+//   a' ~ pi(.|s'; alpha)
+//   y  = r + gamma (1 - d) (min_k Qbar_k(s', a'; alpha) - alpha log pi(a'|s'; alpha))
+//   J_Q     = mean_j 1/2 sum_k (Q_k(s, a; alpha) - y)^2                              (eq. 6)
+//   a~ ~ pi(.|s; alpha)
+//   J_pi    = mean_j (alpha log pi(a~|s; alpha) - min_k Q_k(s, a~; alpha))          (eq. 7)
+//   J_alpha = -mean_j log_alpha (log pi(a~|s) + target_entropy)     (SACV1 only; SB3's form)
+//   Qbar   <- tau Q + (1 - tau) Qbar
+// clang-format on
 // in that order (the actor sees the critic after its step, as CleanRL and SB3 do).
 
 #include "mas/alpha_dist.hpp"
@@ -37,6 +41,13 @@
 namespace mas {
 
 enum class AlphaMode { kFixed, kLearned, kSampled };
+
+// How act() picks an action: a draw from the squashed Gaussian, or its mode tanh(mean)
+// (MakeDeterministic, the paper's evaluation policy).
+enum class ActionChoice { kSample, kDeterministic };
+
+// Whether a stage of update() takes its optimiser step after computing its gradients.
+enum class StageStep { kApply, kGradientsOnly };
 
 // Every algorithm's name: in configs (sac.algo) and summaries, and for people.
 struct AlgoName {
@@ -100,19 +111,19 @@ class SacLearner {
   UpdateStats update(const ReplayBuffer& buffer, uint32_t update_index);
 
   // The stages of update() on a given minibatch, for tests: each computes its gradients
-  // and, if apply, takes its optimiser step. alpha(): this minibatch's alphas.
+  // and, with StageStep::kApply, takes its optimiser step. alpha(): this minibatch's alphas.
   void begin_minibatch(const Minibatch& mb, uint32_t update_index);
-  double critic_stage(bool apply);
-  double actor_stage(bool apply);
-  double alpha_stage(bool apply);
+  double critic_stage(StageStep step);
+  double actor_stage(StageStep step);
+  double alpha_stage(StageStep step);
   void target_stage();
   std::span<const float> alpha() const { return {alpha_.data, minibatch_->batch}; }
   simd::ConstMatView critic_targets() const { return targets_; }  // (1 x ld) y of the minibatch
 
   // Actions in [-1, 1] for the first n agents: obs (obs_dim x ld), alpha per agent (used by
-  // MAS; SACV0 / SACV1 act with their own alpha), stochastic with noise from
+  // MAS; SACV0 / SACV1 act with their own alpha), sampled with noise from
   // (agent, Purpose::kExploreNoise, step) or deterministic tanh(mean).
-  void act(simd::ConstMatView obs, const float* alpha, std::size_t n, bool deterministic,
+  void act(simd::ConstMatView obs, const float* alpha, std::size_t n, ActionChoice choice,
            const simd::Rng& rng, uint32_t step, simd::MatView actions);
   // The log-probabilities of the last stochastic act(), (1 x ld).
   simd::ConstMatView act_log_prob() const { return act_head_.log_prob(); }

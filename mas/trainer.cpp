@@ -171,7 +171,7 @@ void Trainer::collect_step() {
     if (!projection())
       learner_->alpha_distribution().sample(rng, {purpose(Purpose::kExploreAlpha), step},
                                             agent_alpha_.data, n);
-    learner_->act(obs_, agent_alpha_.data, n, false, rng, step, actions_);
+    learner_->act(obs_, agent_alpha_.data, n, ActionChoice::kSample, rng, step, actions_);
   }
   const bool policy_acted = env_steps() >= config_.warmup_steps;
   env_->step(actions_, *out_);
@@ -250,15 +250,15 @@ std::vector<EvalRow> Trainer::evaluate() {
   return evaluate({});
 }
 
-EvalPass Trainer::evaluate_pass(float alpha, bool deterministic, const EvalObserver& observe,
+EvalPass Trainer::evaluate_pass(float alpha, ActionChoice choice, const EvalObserver& observe,
                                 std::vector<double>* entropic) {
   const simd::Rng rng{config_.seed ^ (0xE7A1ull << 32) ^ progress_.evaluations()};
   const float gamma = config_.sac.gamma;
   double discount = 1;
   auto policy = [&](std::size_t t, const std::vector<char>& finished, const env::StepOutput& out,
                     simd::MatView actions) {
-    if (observe) observe(alpha, deterministic, t, out.obs);
-    learner_->act(out.obs, eval_alpha_.data, config_.eval_episodes, deterministic, rng,
+    if (observe) observe(alpha, choice, t, out.obs);
+    learner_->act(out.obs, eval_alpha_.data, config_.eval_episodes, choice, rng,
                   static_cast<uint32_t>(t), actions);
     if (entropic)
       for (std::size_t i = 0; i < config_.eval_episodes; ++i)
@@ -281,9 +281,9 @@ std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas,
     row.train_alpha = learner_->current_alpha();
     row.updates = updates();
     std::fill(eval_alpha_.data, eval_alpha_.data + eval_alpha_.ld, alpha);
-    row.deterministic = evaluate_pass(alpha, true, observe, nullptr);
+    row.deterministic = evaluate_pass(alpha, ActionChoice::kDeterministic, observe, nullptr);
     std::vector<double> entropic(config_.eval_episodes, 0.0);
-    row.stochastic = evaluate_pass(alpha, false, observe, &entropic);
+    row.stochastic = evaluate_pass(alpha, ActionChoice::kSample, observe, &entropic);
     double e = 0;
     for (double x : entropic)
       e += x;

@@ -149,7 +149,7 @@ class Trainer {
 
   // Sees every evaluation step: the observations the policy acts on, (obs_dim x ld).
   using EvalObserver =
-      std::function<void(float alpha, bool deterministic, std::size_t t, simd::ConstMatView obs)>;
+      std::function<void(float alpha, ActionChoice choice, std::size_t t, simd::ConstMatView obs)>;
   // Evaluates the current policy at the given alphas (none: the configured ones). SACV0 and
   // SACV1 give one row at their own alpha, whatever alphas asks for.
   std::vector<EvalRow> evaluate();
@@ -174,7 +174,7 @@ class Trainer {
   std::vector<float> eval_alphas() const;
   // One evaluation pass at alpha (run_episodes). The stochastic pass also adds each
   // episode's sum_t gamma^t (-log pi) to *entropic (eval_episodes entries).
-  EvalPass evaluate_pass(float alpha, bool deterministic, const EvalObserver& observe,
+  EvalPass evaluate_pass(float alpha, ActionChoice choice, const EvalObserver& observe,
                          std::vector<double>* entropic);
   // After a step: whether it crossed a multiple of eval_every transitions (evaluations come
   // every eval_every transitions, and once more at the end).

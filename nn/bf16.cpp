@@ -108,10 +108,10 @@ void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_
 
 void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
-               std::size_t ldy, bool accumulate) {
+               std::size_t ldy, Store store) {
   for (std::size_t i = 0; i < m; ++i)
     for (std::size_t j = 0; j < n; ++j) {
-      double z = accumulate ? y[i * ldy + j] : (bias ? bias[i] : 0.0);
+      double z = store == Store::kAccumulate ? y[i * ldy + j] : (bias ? bias[i] : 0.0);
       for (std::size_t p = 0; p < k; ++p)
         z += double{from_bf16(a[i * lda + p])} * from_bf16(x[p / 2 * ldx + 2 * j + p % 2]);
       if (act == Act::kRelu) z = std::max(z, 0.0);
@@ -427,8 +427,9 @@ void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_
 
 void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
-               std::size_t ldy, bool accumulate, [[maybe_unused]] Bf16Unit unit) {
+               std::size_t ldy, Store store, [[maybe_unused]] Bf16Unit unit) {
   assert(bf16_available());
+  const bool accumulate = store == Store::kAccumulate;
   assert(!accumulate || (bias == nullptr && act == Act::kIdentity));
   if (m == 0 || n == 0) return;
 #if defined(__AVX512BF16__)

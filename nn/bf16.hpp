@@ -95,13 +95,13 @@ void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_
 // multiples of 32). Only where bf16_available().
 void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
-               std::size_t ldy, bool accumulate = false, Bf16Unit unit = best_bf16_unit());
+               std::size_t ldy, Store store = Store::kAssign, Bf16Unit unit = best_bf16_unit());
 
 namespace ref {
 // The plain loops over the same packed operands, accumulated in double.
 void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
-               std::size_t ldy, bool accumulate = false);
+               std::size_t ldy, Store store = Store::kAssign);
 // pack_rows and pack_pairs element by element with to_bf16 (the vector versions agree
 // except that they flush denormal inputs to zero, as both units do when multiplying).
 void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::size_t ldo);

@@ -74,7 +74,8 @@ Batch lane_index() {
 
 void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, const float* x,
                    std::size_t ldx, const float* bias, Act act, float* y, std::size_t ldy,
-                   bool accumulate) {
+                   Store store) {
+  const bool accumulate = store == Store::kAccumulate;
   assert(!accumulate || (bias == nullptr && act == Act::kIdentity));
   if (m == 0 || n == 0) return;
   blocking::with_act(act, [&](auto a_) {
@@ -152,10 +153,10 @@ namespace ref {
 
 void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, const float* x,
                    std::size_t ldx, const float* bias, Act act, float* y, std::size_t ldy,
-                   bool accumulate) {
+                   Store store) {
   for (std::size_t i = 0; i < m; ++i)
     for (std::size_t j = 0; j < n; ++j) {
-      double z = accumulate ? y[i * ldy + j] : (bias ? bias[i] : 0.0);
+      double z = store == Store::kAccumulate ? y[i * ldy + j] : (bias ? bias[i] : 0.0);
       for (std::size_t p = 0; p < k; ++p)
         z += double{a.data[i * a.row_stride + p * a.col_stride]} * x[p * ldx + j];
       if (act == Act::kRelu) z = std::max(z, 0.0);

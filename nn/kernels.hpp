@@ -22,14 +22,17 @@ struct StridedMatrix {
   std::size_t col_stride;
 };
 
-// Y = act(A X + b)          (accumulate = false)
-// Y = Y + A X               (accumulate = true; bias must be null and act kIdentity)
+// Where a product goes: Y = act(A X + b), or Y += A X.
+enum class Store { kAssign, kAccumulate };
+
+// Y = act(A X + b)          (Store::kAssign)
+// Y = Y + A X               (Store::kAccumulate; bias must be null and act kIdentity)
 //   A (m x k) strided, X (k x n) with leading dimension ldx, b (m) or null, Y (m x n) with ldy.
 //   Lanes = columns: columns [n, round_up(n, kLanes)) are computed too, so ldx and ldy must
 //   cover them (every Arena view does).
 void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, const float* x,
                    std::size_t ldx, const float* bias, Act act, float* y, std::size_t ldy,
-                   bool accumulate = false);
+                   Store store = Store::kAssign);
 
 // dZ = dY * act'(Y) where the derivative is taken from the layer's output Y (relu: Y > 0,
 // tanh: 1 - Y^2), columns [n, padded(n)) set to 0; db = rowsum(dZ) over columns [0, n) when
@@ -62,7 +65,7 @@ namespace ref {
 // The plain loops the kernels are held against.
 void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, const float* x,
                    std::size_t ldx, const float* bias, Act act, float* y, std::size_t ldy,
-                   bool accumulate = false);
+                   Store store = Store::kAssign);
 void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, const float* g,
                float* m, float* v);
 }  // namespace ref

@@ -78,12 +78,15 @@ env::ParamValue param_value(const std::string& where, const py::handle& v) {
                        std::string(py::str(py::type::of(v).attr("__name__"))));
 }
 
-// A (rows x n) view of a feature-major array as numpy's (n, rows), or (n,) for one row.
+// The numpy shape of an agent-major view: (n, rows), or (n,) for an array of one row.
+enum class ViewShape { kPerAgentRows, kPerAgentScalar };
+
+// A (rows x n) view of a feature-major array as numpy's (n, rows), or (n,).
 template <class T>
 py::array agent_major(T* data, std::size_t rows, std::size_t n, std::size_t ld,
-                      const py::object& owner, bool squeeze) {
+                      const py::object& owner, ViewShape shape) {
   const auto item = static_cast<py::ssize_t>(sizeof(T));
-  if (squeeze) return py::array_t<T>({n}, {item}, data, owner);
+  if (shape == ViewShape::kPerAgentScalar) return py::array_t<T>({n}, {item}, data, owner);
   return py::array_t<T>({n, rows}, {item, static_cast<py::ssize_t>(ld) * item}, data, owner);
 }
 
@@ -101,11 +104,9 @@ class EnvCore {
       const std::string where = name + "." + k;
       try {
         params.set(k, param_value(where, value));
-      } catch (const std::invalid_argument& e) {
-        // EnvParams names the key as "<key>: "; the TOML config names it "<env>.<key>: ".
-        const std::string message = e.what(), prefix = k + ": ";
-        throw std::invalid_argument(
-            where + ": " + (message.starts_with(prefix) ? message.substr(prefix.size()) : message));
+      } catch (const env::ParamError& e) {
+        // Named as the TOML config names it, "<env>.<key>: ".
+        throw std::invalid_argument(where + ": " + e.problem());
       }
     }
     env_ = env::make_env(name, num_envs, params,
@@ -176,29 +177,30 @@ class EnvCore {
   py::dict views(const py::object& self) const {
     const std::size_t n = num_envs();
     const env::EnvSpec& s = spec();
-    auto read_only = [&](const auto& m, bool squeeze) {
-      py::array a = agent_major(m.data, m.rows, n, m.ld, self, squeeze);
+    auto read_only = [&](const auto& m, ViewShape shape) {
+      py::array a = agent_major(m.data, m.rows, n, m.ld, self, shape);
       a.attr("flags").attr("writeable") = false;
       return a;
     };
     py::dict v;
-    v["obs"] = read_only(out_->obs, false);
-    v["final_obs"] = read_only(out_->final_obs, false);
-    v["reward"] = read_only(out_->reward, true);
-    v["terminated"] = read_only(terminated_, true);
-    v["truncated"] = read_only(truncated_, true);
-    v["done"] = read_only(done_, true);
-    v["faulted"] = read_only(faulted_, true);
-    v["success"] = read_only(success_, true);
-    v["episode_return"] = read_only(out_->episode_return, true);
-    v["episode_length"] = read_only(out_->episode_length, true);
+    v["obs"] = read_only(out_->obs, ViewShape::kPerAgentRows);
+    v["final_obs"] = read_only(out_->final_obs, ViewShape::kPerAgentRows);
+    v["reward"] = read_only(out_->reward, ViewShape::kPerAgentScalar);
+    v["terminated"] = read_only(terminated_, ViewShape::kPerAgentScalar);
+    v["truncated"] = read_only(truncated_, ViewShape::kPerAgentScalar);
+    v["done"] = read_only(done_, ViewShape::kPerAgentScalar);
+    v["faulted"] = read_only(faulted_, ViewShape::kPerAgentScalar);
+    v["success"] = read_only(success_, ViewShape::kPerAgentScalar);
+    v["episode_return"] = read_only(out_->episode_return, ViewShape::kPerAgentScalar);
+    v["episode_length"] = read_only(out_->episode_length, ViewShape::kPerAgentScalar);
     py::dict metrics;
     for (std::size_t k = 0; k < s.episode_metrics.size(); ++k) {
       const simd::MatView row{out_->metrics.row(k), 1, n, out_->metrics.ld};
-      metrics[py::str(s.episode_metrics[k])] = read_only(row, true);
+      metrics[py::str(s.episode_metrics[k])] = read_only(row, ViewShape::kPerAgentScalar);
     }
     v["metrics"] = metrics;
-    v["actions"] = agent_major(actions_.data, actions_.rows, n, actions_.ld, self, false);
+    v["actions"] =
+        agent_major(actions_.data, actions_.rows, n, actions_.ld, self, ViewShape::kPerAgentRows);
     return v;
   }
 
@@ -329,7 +331,7 @@ class Policy {
               base + static_cast<py::ssize_t>(begin + i) * s0 + static_cast<py::ssize_t>(f) * s1);
       std::copy(alphas.begin() + static_cast<std::ptrdiff_t>(begin),
                 alphas.begin() + static_cast<std::ptrdiff_t>(begin + m), alpha_.data);
-      trainer_->learner().act(obs_, alpha_.data, m, /*deterministic=*/true, simd::Rng{}, 0,
+      trainer_->learner().act(obs_, alpha_.data, m, ActionChoice::kDeterministic, simd::Rng{}, 0,
                               actions_);
       for (std::size_t i = 0; i < m; ++i)
         for (std::size_t j = 0; j < act_dim(); ++j)

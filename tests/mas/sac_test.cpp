@@ -105,7 +105,7 @@ TEST_CASE(
     Minibatch mb(c.obs_dim, c.act_dim, c.batch);
     fill_minibatch(mb);
     learner.begin_minibatch(mb, kUpdate);
-    const double loss = learner.critic_stage(false);
+    const double loss = learner.critic_stage(StageStep::kGradientsOnly);
 
     const std::size_t n = c.batch;
     const auto alpha = learner.alpha();
@@ -151,7 +151,7 @@ TEST_CASE("the actor gradient equals finite differences of the actor loss") {
     Minibatch mb(c.obs_dim, c.act_dim, c.batch);
     fill_minibatch(mb);
     learner.begin_minibatch(mb, kUpdate);
-    const double loss = learner.actor_stage(false);
+    const double loss = learner.actor_stage(StageStep::kGradientsOnly);
 
     const std::size_t n = c.batch;
     const auto alpha = learner.alpha();
@@ -192,9 +192,9 @@ TEST_CASE("SACV1 lowers alpha while the policy's entropy is above target, and ra
     const float before = learner.current_alpha();
     for (uint32_t u = 0; u < 5; ++u) {
       learner.begin_minibatch(mb, u);
-      learner.critic_stage(true);
-      learner.actor_stage(true);
-      learner.alpha_stage(true);
+      learner.critic_stage(StageStep::kApply);
+      learner.actor_stage(StageStep::kApply);
+      learner.alpha_stage(StageStep::kApply);
     }
     CAPTURE(offset);
     if (offset < 0) CHECK(learner.current_alpha() < before);

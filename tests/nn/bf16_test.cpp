@@ -128,8 +128,8 @@ TEST_CASE("the bf16 product equals the plain loops on the same operands across t
                              y_exact.ld);
           for (Bf16Unit unit : units()) {
             CAPTURE(unit_name(unit));
-            gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, b.data, act, y.data, y.ld, false,
-                      unit);
+            gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, b.data, act, y.data, y.ld,
+                      Store::kAssign, unit);
             for (std::size_t i = 0; i < m; ++i)
               for (std::size_t j = 0; j < n; ++j) {
                 double abs_sum = std::fabs(b(0, i));
@@ -171,12 +171,12 @@ TEST_CASE("the bf16 product reads A packed from A^T and accumulates into Y") {
     pack_pairs(k, n, {x.data, x.ld, 1}, n, xv.data, xv.ld);
     std::copy(y0.data, y0.data + m * y0.ld, y_ref.data);
     ref::gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, nullptr, Act::kIdentity, y_ref.data,
-                   y_ref.ld, true);
+                   y_ref.ld, Store::kAccumulate);
     for (Bf16Unit unit : units()) {
       CAPTURE(unit_name(unit));
       std::copy(y0.data, y0.data + m * y0.ld, y.data);
       gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, nullptr, Act::kIdentity, y.data, y.ld,
-                true, unit);
+                Store::kAccumulate, unit);
       for (std::size_t i = 0; i < m; ++i)
         for (std::size_t j = 0; j < n; ++j) {
           double abs_sum = std::fabs(y0(i, j));

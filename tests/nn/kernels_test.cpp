@@ -67,9 +67,9 @@ TEST_CASE("the fused product reads a transposed A and accumulates into Y") {
       test::fill_signed(y, 2024, 6);
       std::copy(y.data, y.data + m * y.ld, y_ref.data);
       gemm_bias_act(m, n, k, {at.data, 1, at.ld}, x.data, x.ld, nullptr, Act::kIdentity, y.data,
-                    y.ld, true);
+                    y.ld, Store::kAccumulate);
       ref::gemm_bias_act(m, n, k, {at.data, 1, at.ld}, x.data, x.ld, nullptr, Act::kIdentity,
-                         y_ref.data, y_ref.ld, true);
+                         y_ref.data, y_ref.ld, Store::kAccumulate);
       CHECK(scaled_error(y.data, y_ref.data, m, n, y.ld) < 1e-5);
     }
   }
