@@ -1,7 +1,7 @@
 # app: the application around the learner: TOML configs and --set, run directories, the
 # commands (train, eval, sweep and its MPI team, drive, map, expert, demo), signals, and the
 # `mas` executable.
-add_library(mas_app config.cpp run_dir.cpp map_commands.cpp drive.cpp commands.cpp sweep.cpp sweep_team.cpp
+add_library(mas_app config.cpp run_dir.cpp map_commands.cpp drive.cpp commands.cpp programs.cpp progress.cpp sweep.cpp sweep_team.cpp
                     demo.cpp stop_signal.cpp)
 target_link_libraries(mas_app PUBLIC mas_core io PRIVATE maps tomlplusplus::tomlplusplus nlohmann_json::nlohmann_json)
 # Where `mas plot` looks for scripts/plot.py when the build folder is outside the source tree.

@@ -2,71 +2,29 @@
 
 #include "app/config.hpp"
 #include "app/map_commands.hpp"
+#include "app/programs.hpp"
+#include "app/progress.hpp"
 #include "app/run_dir.hpp"
 #include "app/stop_signal.hpp"
 #include "io/files.hpp"
 #include "io/text_file.hpp"
 #include "mas/trainer.hpp"
 
-#include <fcntl.h>
 #include <fmt/core.h>
 #include <fmt/ranges.h>
-#include <spawn.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
-#include <cerrno>
-#include <chrono>
 #include <cmath>
 #include <cstdlib>
-#include <cstring>
 #include <memory>
 #include <stdexcept>
-
-extern char** environ;
 
 namespace mas {
 
 namespace fs = std::filesystem;
 
 namespace {
-
-// A progress bar with steps/s and ETA on a terminal; a plain line every 10 % otherwise.
-class Progress {
- public:
-  explicit Progress(uint64_t start) : tty_(::isatty(STDERR_FILENO)), start_steps_(start) {}
-  void update(uint64_t steps, uint64_t total) {
-    const double elapsed = std::chrono::duration<double>(Clock::now() - start_).count();
-    const double rate = double(steps - start_steps_) / std::max(elapsed, 1e-9);
-    // The last batched step may overshoot total by up to num_agents - 1 transitions.
-    const double eta = double(total - std::min(steps, total)) / std::max(rate, 1e-9);
-    const double frac = std::min(1.0, double(steps) / double(total));
-    if (tty_) {
-      if (elapsed - last_ < 0.2 && steps < total) return;
-      last_ = elapsed;
-      const int width = 30, fill = static_cast<int>(frac * width);
-      fmt::print(stderr, "\r[{}{}] {:5.1f}%  {}/{} steps  {:.0f} steps/s  ETA {:.0f} s ",
-                 std::string(fill, '#'), std::string(width - fill, ' '), 100 * frac, steps, total,
-                 rate, eta);
-      if (steps >= total) fmt::print(stderr, "\n");
-    } else {
-      const int decile = static_cast<int>(frac * 10);
-      if (decile <= last_decile_) return;
-      last_decile_ = decile;
-      fmt::print(stderr, "progress: {}/{} steps ({:.0f}%), {:.0f} steps/s, ETA {:.0f} s\n", steps,
-                 total, 100 * frac, rate, eta);
-    }
-  }
-
- private:
-  using Clock = std::chrono::steady_clock;
-  bool tty_;
-  uint64_t start_steps_;
-  Clock::time_point start_ = Clock::now();
-  double last_ = -1;
-  int last_decile_ = -1;
-};
 
 void print_eval(const std::vector<EvalRow>& rows) {
   for (const EvalRow& r : rows)
@@ -282,62 +240,6 @@ int eval(const EvalArgs& a) {
       fmt::print("\n");
     }
   return 0;
-}
-
-// With jobs > 1, that many runs train at once, each on its own thread in a TBB arena of
-// threads / jobs workers (results do not depend on it).
-int run_program(const std::string& program, const std::vector<std::string>& args, Output output) {
-  std::vector<std::string> words = {program};
-  words.insert(words.end(), args.begin(), args.end());
-  std::vector<char*> argv;
-  for (std::string& w : words)
-    argv.push_back(w.data());
-  argv.push_back(nullptr);
-  posix_spawn_file_actions_t actions;
-  ::posix_spawn_file_actions_init(&actions);
-  if (output == Output::kDiscard) {
-    ::posix_spawn_file_actions_addopen(&actions, STDOUT_FILENO, "/dev/null", O_WRONLY, 0);
-    ::posix_spawn_file_actions_adddup2(&actions, STDOUT_FILENO, STDERR_FILENO);
-  }
-  pid_t pid = 0;
-  const int rc = ::posix_spawnp(&pid, program.c_str(), &actions, nullptr, argv.data(), environ);
-  ::posix_spawn_file_actions_destroy(&actions);
-  if (rc != 0)
-    throw std::runtime_error(fmt::format("cannot run {}: {}", program, std::strerror(rc)));
-  int status = 0;
-  while (::waitpid(pid, &status, 0) < 0)
-    if (errno != EINTR)
-      throw std::runtime_error(fmt::format("waiting for {}: {}", program, std::strerror(errno)));
-  return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-}
-
-fs::path find_plot_script(const fs::path& executable) {
-  std::error_code ec;
-  fs::path self = fs::canonical(executable, ec);
-  if (ec) self = executable;
-  for (fs::path p = self.parent_path(); !p.empty() && p != p.root_path(); p = p.parent_path())
-    if (fs::exists(p / "scripts" / "plot.py")) return p / "scripts" / "plot.py";
-  const fs::path source = fs::path(MAS_SOURCE_DIR) / "scripts" / "plot.py";
-  if (fs::exists(source)) return source;
-  throw std::runtime_error(
-      fmt::format("cannot find scripts/plot.py above {} nor in the source tree {}", self.string(),
-                  MAS_SOURCE_DIR));
-}
-
-std::string find_python() {
-  if (const char* chosen = std::getenv("MAS_PYTHON"); chosen && *chosen) return chosen;
-  for (const char* candidate : {"python3", "/usr/bin/python3"}) {
-    try {
-      if (run_program(candidate, {"-c", "import matplotlib, scipy"}, Output::kDiscard) == 0)
-        return candidate;
-    } catch (const std::runtime_error&) {
-      // not installed: try the next one
-    }
-  }
-  throw std::runtime_error(
-      "no python3 with matplotlib and scipy: neither PATH's python3 nor /usr/bin/python3 imports "
-      "them; install Debian's python3-matplotlib and python3-scipy (scripts/install-deps) or set "
-      "MAS_PYTHON");
 }
 
 int plot(const fs::path& dir) {

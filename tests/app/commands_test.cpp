@@ -2,6 +2,7 @@
 // the files of a run when they are run twice, at once, on the wrong input or stopped.
 
 #include "app/commands.hpp"
+#include "app/programs.hpp"
 
 #include "app/config.hpp"
 #include "app/demo.hpp"
