@@ -208,183 +208,229 @@ int sweep(const SweepArgs& a) {
   return sweep(a, *team);
 }
 
-int sweep(const SweepArgs& a, SweepTeam& team) {
-  const bool leader = team.rank() == 0;
+namespace {
+
+// One member's part of a sweep: the runs planned and agreed on (prepare), worker threads that
+// claim and train them (start_workers, train_claimed), the calling thread relaying their
+// reports (relay: rank 0 to its log, the others to rank 0), and the exit status all members
+// agree on (finish).
+class SweepMember {
+ public:
+  SweepMember(const SweepArgs& args, SweepTeam& team)
+      : a_(args), team_(team), leader_(team.rank() == 0) {}
+
+  int run() {
+    prepare();
+    start_workers();
+    try {
+      relay();
+    } catch (...) {
+      // A fault of the relay itself (a report it cannot read): the runs checkpoint and stop,
+      // and this member leaves the team without waiting for anyone.
+      request_stop(SIGTERM);
+      join_workers();
+      team_.abandon();
+      throw;
+    }
+    join_workers();
+    return finish();
+  }
+
+ private:
   // Everything that can fail before training ends in one agreement of all members, so that
   // all go on or all stop, and none waits in a collective for one that threw. Rank 0 owns
   // the sweep folder (its .lock: no second sweep, and no serial `mas sweep`, runs in it
   // meanwhile) and checks every run already there.
-  std::vector<SweepRun> runs;
-  std::vector<char> complete_before;  // (runs) complete before anyone of this sweep trained
-  std::unique_ptr<io::DirLock> lock;
-  std::exception_ptr refused;
-  try {
-    runs = plan_sweep(a);
-    if (leader) {
-      fs::create_directories(a.out / ".claims");
-      lock = std::make_unique<io::DirLock>(a.out, io::command_line());
-      check_existing_runs(runs);
-    }
-    // Only those are reported as "already complete": a run another member finishes now is
-    // complete too when this one claims it next, and that member reports it as trained.
-    for (const SweepRun& r : runs)
-      complete_before.push_back(fs::exists(r.dir / "summary.json"));
-  } catch (...) {
-    refused = std::current_exception();
-  }
-  if (!team.agree(!refused)) {
-    if (refused) std::rethrow_exception(refused);
-    throw std::runtime_error("sweep: another member of the MPI job refused " + a.out.string() +
-                             " (its message says why)");
-  }
-
-  // Worker threads claim runs in plan order and train them; the calling thread passes their
-  // reports on (rank 0: to its log; the others: to rank 0) and hears the other members'.
-  std::atomic<std::size_t> next{0};
-  std::mutex mutex;
-  std::condition_variable wake;
-  std::vector<RunReport> outbox;
-  int workers_left = a.jobs;
-  std::exception_ptr failure;
-  auto post = [&](RunReport report) {
-    report.member = team.rank();
-    {
-      std::lock_guard guard(mutex);
-      outbox.push_back(std::move(report));
-    }
-    wake.notify_one();
-  };
-  const std::size_t cores =
-      a.threads > 0 ? a.threads : std::max(1u, std::thread::hardware_concurrency());
-  const int per_job =
-      static_cast<int>(std::max<std::size_t>(1, cores / static_cast<std::size_t>(a.jobs)));
-  auto worker = [&] {
-    tbb::task_arena arena(per_job);
-    for (std::size_t k = next++; k < runs.size() && stop_requested() == 0; k = next++) {
-      const SweepRun& r = runs[k];
-      const auto index = static_cast<uint32_t>(k);
-      std::unique_ptr<io::FileLock> claim;
-      try {
-        try {
-          claim = std::make_unique<io::FileLock>(claim_file(a.out, r), io::command_line(),
-                                                 r.dir.string());
-        } catch (const io::LockBusy&) {
-          continue;  // another member (or thread) trains it
-        }
-        if (!fs::exists(r.dir / "summary.json")) post({RunReport::Kind::kStarted, index});
-        const TrainEnd end =
-            arena.execute([&] { return train_run(train_args(r), Verbosity::kQuiet); });
-        if (end == TrainEnd::kTrained)
-          post({RunReport::Kind::kTrained, index});
-        else if (end == TrainEnd::kStopped)
-          post({RunReport::Kind::kStopped, index});
-        else if (complete_before[k])
-          post({RunReport::Kind::kAlreadyComplete, index});
-      } catch (const std::exception& e) {
-        post({RunReport::Kind::kFailed, index, 0, 0, e.what()});
-        std::lock_guard guard(mutex);
-        if (!failure) failure = std::current_exception();
-        next = runs.size();  // claim no more runs; the other threads finish theirs
+  void prepare() {
+    std::exception_ptr refused;
+    try {
+      runs_ = plan_sweep(a_);
+      if (leader_) {
+        fs::create_directories(a_.out / ".claims");
+        lock_ = std::make_unique<io::DirLock>(a_.out, io::command_line());
+        check_existing_runs(runs_);
       }
+      // Only those are reported as "already complete": a run another member finishes now is
+      // complete too when this one claims it next, and that member reports it as trained.
+      for (const SweepRun& r : runs_)
+        complete_before_.push_back(fs::exists(r.dir / "summary.json"));
+    } catch (...) {
+      refused = std::current_exception();
     }
-    {
-      std::lock_guard guard(mutex);
-      --workers_left;
+    if (!team_.agree(!refused)) {
+      if (refused) std::rethrow_exception(refused);
+      throw std::runtime_error("sweep: another member of the MPI job refused " + a_.out.string() +
+                               " (its message says why)");
     }
-    wake.notify_one();
-  };
-  std::vector<std::thread> workers;
-  for (int j = 0; j < a.jobs; ++j)
-    workers.emplace_back(worker);
+    log_ = std::make_unique<SweepLog>(runs_, team_.size());
+    member_status_.assign(static_cast<std::size_t>(team_.size()), -1);
+  }
 
-  SweepLog log(runs, team.size());
-  // Rank 0: each member's exit status once its kMemberDone has come (-1 before).
-  std::vector<int> member_status(static_cast<std::size_t>(team.size()), -1);
-  int own = 0;
-  auto relay = [&] {
+  // a_.jobs threads claim runs in plan order, each training in a TBB arena of its share of
+  // the cores (results do not depend on it).
+  void start_workers() {
+    workers_left_ = a_.jobs;
+    const std::size_t cores =
+        a_.threads > 0 ? a_.threads : std::max(1u, std::thread::hardware_concurrency());
+    const int per_job =
+        static_cast<int>(std::max<std::size_t>(1, cores / static_cast<std::size_t>(a_.jobs)));
+    for (int j = 0; j < a_.jobs; ++j)
+      workers_.emplace_back([this, per_job] {
+        tbb::task_arena arena(per_job);
+        for (std::size_t k = next_++; k < runs_.size() && stop_requested() == 0; k = next_++)
+          train_claimed(k, arena);
+        {
+          std::lock_guard guard(mutex_);
+          --workers_left_;
+        }
+        wake_.notify_one();
+      });
+  }
+
+  void join_workers() {
+    for (std::thread& t : workers_)
+      t.join();
+    workers_.clear();
+  }
+
+  // Trains run k unless another thread or member holds its claim; reports what happened.
+  void train_claimed(std::size_t k, tbb::task_arena& arena) {
+    const SweepRun& r = runs_[k];
+    const auto index = static_cast<uint32_t>(k);
+    std::unique_ptr<io::FileLock> claim;
+    try {
+      try {
+        claim = std::make_unique<io::FileLock>(claim_file(a_.out, r), io::command_line(),
+                                               r.dir.string());
+      } catch (const io::LockBusy&) {
+        return;  // another member (or thread) trains it
+      }
+      if (!fs::exists(r.dir / "summary.json")) post({RunReport::Kind::kStarted, index});
+      const TrainEnd end =
+          arena.execute([&] { return train_run(train_args(r), Verbosity::kQuiet); });
+      if (end == TrainEnd::kTrained)
+        post({RunReport::Kind::kTrained, index});
+      else if (end == TrainEnd::kStopped)
+        post({RunReport::Kind::kStopped, index});
+      else if (complete_before_[k])
+        post({RunReport::Kind::kAlreadyComplete, index});
+    } catch (const std::exception& e) {
+      post({RunReport::Kind::kFailed, index, 0, 0, e.what()});
+      std::lock_guard guard(mutex_);
+      if (!failure_) failure_ = std::current_exception();
+      next_ = runs_.size();  // claim no more runs; the other threads finish theirs
+    }
+  }
+
+  void post(RunReport report) {
+    report.member = team_.rank();
+    {
+      std::lock_guard guard(mutex_);
+      outbox_.push_back(std::move(report));
+    }
+    wake_.notify_one();
+  }
+
+  // Until this member's workers are done (rank 0: and every member has said so, or a stop
+  // has waited a second for them), passes reports on and hears the other members'.
+  void relay() {
     std::optional<std::chrono::steady_clock::time_point> stopped_at;
     for (bool local_done = false;;) {
       std::vector<RunReport> mine;
       {
-        std::unique_lock guard(mutex);
+        std::unique_lock guard(mutex_);
         // Once its workers are done, rank 0 only listens to the others: every 50 ms.
-        wake.wait_for(guard, std::chrono::milliseconds(50),
-                      [&] { return !outbox.empty() || (workers_left == 0 && !local_done); });
-        mine.swap(outbox);
-        local_done = workers_left == 0;
+        wake_.wait_for(guard, std::chrono::milliseconds(50),
+                       [&] { return !outbox_.empty() || (workers_left_ == 0 && !local_done); });
+        mine.swap(outbox_);
+        local_done = workers_left_ == 0;
       }
       for (const RunReport& r : mine)
-        if (leader)
-          log.record(r);
+        if (leader_)
+          log_->record(r);
         else
-          team.send(r);
-      if (leader)
-        for (const RunReport& r : team.receive()) {
+          team_.send(r);
+      if (leader_)
+        for (const RunReport& r : team_.receive()) {
           if (r.kind == RunReport::Kind::kMemberDone)
-            member_status.at(static_cast<std::size_t>(r.member)) = r.status;
+            member_status_.at(static_cast<std::size_t>(r.member)) = r.status;
           else
-            log.record(r);
+            log_->record(r);
         }
       if (!local_done) continue;
-      own = failure ? 1 : stop_requested() != 0 ? 128 + stop_requested() : 0;
-      if (!leader) {
-        team.send({RunReport::Kind::kMemberDone, 0, team.rank(), own});
+      own_ = failure_ ? 1 : stop_requested() != 0 ? 128 + stop_requested() : 0;
+      if (!leader_) {
+        team_.send({RunReport::Kind::kMemberDone, 0, team_.rank(), own_});
         return;
       }
-      if (std::all_of(member_status.begin() + 1, member_status.end(), [](int m) { return m >= 0; }))
+      if (std::all_of(member_status_.begin() + 1, member_status_.end(),
+                      [](int m) { return m >= 0; }))
         return;
       // Stopped by a signal (mpirun's SIGTERM, which its SIGKILL follows soon), rank 0 waits
       // a second for the others, not for one that died.
       const auto now = std::chrono::steady_clock::now();
-      if (own >= 128 && !stopped_at) stopped_at = now;
+      if (own_ >= 128 && !stopped_at) stopped_at = now;
       if (stopped_at && now - *stopped_at > std::chrono::seconds(1)) return;
     }
-  };
-  try {
-    relay();
-  } catch (...) {
-    // A fault of the relay itself (a report it cannot read): the runs checkpoint and stop,
-    // and this member leaves the team without waiting for anyone.
-    request_stop(SIGTERM);
-    for (std::thread& t : workers)
-      t.join();
-    team.abandon();
-    throw;
   }
-  for (std::thread& t : workers)
-    t.join();
 
-  int status = own;
-  if (leader) {
-    bool everyone = true;
-    for (int m = 1; m < team.size(); ++m) {
-      const int s = member_status[static_cast<std::size_t>(m)];
-      everyone &= s >= 0;
-      status = std::max(status, s);
+  // The sweep's exit status: the worst of every member's (rank 0 tells them all).
+  int finish() {
+    int status = own_;
+    if (leader_) {
+      bool everyone = true;
+      for (int m = 1; m < team_.size(); ++m) {
+        const int s = member_status_[static_cast<std::size_t>(m)];
+        everyone &= s >= 0;
+        status = std::max(status, s);
+      }
+      log_->summary();
+      // Every member gets the verdict, also one that has not answered yet (it may still be
+      // training: it reads the verdict when done instead of waiting for a rank 0 that left).
+      for (int m = 1; m < team_.size(); ++m)
+        team_.send_verdict(m, status);
+      if (!everyone) team_.abandon();
+    } else {
+      // A stopped member hears rank 0 out for a few seconds at most: rank 0 may be gone.
+      const std::optional<int> verdict =
+          team_.await_verdict(own_ >= 128 ? std::optional<double>(5.0) : std::nullopt);
+      if (verdict)
+        status = *verdict;
+      else
+        team_.abandon();
     }
-    log.summary();
-    // Every member gets the verdict, also one that has not answered yet (it may still be
-    // training: it reads the verdict when done instead of waiting for a rank 0 that left).
-    for (int m = 1; m < team.size(); ++m)
-      team.send_verdict(m, status);
-    if (!everyone) team.abandon();
-  } else {
-    // A stopped member hears rank 0 out for a few seconds at most: rank 0 may be gone.
-    const std::optional<int> verdict =
-        team.await_verdict(own >= 128 ? std::optional<double>(5.0) : std::nullopt);
-    if (verdict)
-      status = *verdict;
-    else
-      team.abandon();
+    if (failure_) std::rethrow_exception(failure_);
+    // Every member finished without a fault, yet a run was left: its claim was held by
+    // something outside this sweep.
+    if (leader_ && status == 0 && log_->incomplete() > 0) status = 1;
+    if (status >= 128 && leader_)
+      fmt::print(stderr, "sweep stopped by {}; rerun the same command to continue\n",
+                 signal_name(status - 128));
+    return status;
   }
-  if (failure) std::rethrow_exception(failure);
-  // Every member finished without a fault, yet a run was left: its claim was held by
-  // something outside this sweep.
-  if (leader && status == 0 && log.incomplete() > 0) status = 1;
-  if (status >= 128 && leader)
-    fmt::print(stderr, "sweep stopped by {}; rerun the same command to continue\n",
-               signal_name(status - 128));
-  return status;
+
+  const SweepArgs& a_;
+  SweepTeam& team_;
+  const bool leader_;
+  std::vector<SweepRun> runs_;
+  std::vector<char> complete_before_;  // (runs) complete before anyone of this sweep trained
+  std::unique_ptr<io::DirLock> lock_;
+  std::unique_ptr<SweepLog> log_;     // rank 0's
+  std::vector<int> member_status_;    // rank 0: each member's exit status, -1 until it is done
+  int own_ = 0;                       // this member's exit status
+  std::atomic<std::size_t> next_{0};  // the next run a worker claims
+  std::mutex mutex_;                  // guards outbox_, workers_left_, failure_
+  std::condition_variable wake_;
+  std::vector<RunReport> outbox_;
+  int workers_left_ = 0;
+  std::exception_ptr failure_;
+  std::vector<std::thread> workers_;
+};
+
+}  // namespace
+
+int sweep(const SweepArgs& a, SweepTeam& team) {
+  return SweepMember(a, team).run();
 }
 
 }  // namespace mas
