@@ -29,6 +29,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -61,6 +62,189 @@ const auto kFinite = CLI::Validator(
     },
     "FINITE");
 
+// One subcommand: its options, bound to arguments it owns, and the work it runs once parsed.
+struct Command {
+  CLI::App* cli;
+  std::function<int()> run;
+  // Training stops cleanly on the first Ctrl-C (a checkpoint, then 130); everything else
+  // writes atomically and may end at once.
+  enum class OnSignal { kEnd, kCheckpoint } on_signal = OnSignal::kEnd;
+};
+
+Command demo_command(CLI::App& app) {
+  auto demo = std::make_shared<mas::DemoArgs>();
+  auto* cmd = app.add_subcommand("demo", "Step a ToyHop batch under a scripted policy");
+  cmd->add_option("--agents", demo->agents, "Agents stepped together")
+      ->check(CLI::Range(std::size_t{1}, std::size_t{1} << 30))
+      ->capture_default_str();
+  cmd->add_option("--episodes", demo->episodes, "Episodes per agent")
+      ->check(CLI::Range(std::size_t{1}, std::size_t{1} << 20))
+      ->capture_default_str();
+  cmd->add_option("--heading-noise", demo->heading_noise, "Std-dev of the heading (rad)")
+      ->check(kFinite & CLI::Range(0.0f, 10.0f))
+      ->capture_default_str();
+  cmd->add_option("--seed", demo->seed, "Random seed")->capture_default_str();
+  return {cmd, [demo] { return mas::demo(*demo); }};
+}
+
+Command train_command(CLI::App& app) {
+  auto train = std::make_shared<mas::TrainArgs>();
+  auto* cmd = app.add_subcommand("train", "Train SACV0, SACV1 or MAS from a TOML config");
+  cmd->add_option("--config", train->config_file, "TOML config (configs/...)");
+  cmd->add_option("--set", train->sets, "Override a key: section.key=value (repeatable)");
+  cmd->add_option("--out", train->out, "New run directory");
+  cmd->add_option("--resume", train->resume,
+                  "Continue the run in this directory from its checkpoint");
+  return {cmd, [train] { return mas::train(*train); }, Command::OnSignal::kCheckpoint};
+}
+
+Command eval_command(CLI::App& app) {
+  struct Options {
+    mas::EvalArgs eval;
+    std::string alphas;
+  };
+  auto o = std::make_shared<Options>();
+  auto* cmd = app.add_subcommand("eval", "Evaluate a run's checkpoint at chosen alphas");
+  cmd->add_option("--run", o->eval.run, "Run directory")->required();
+  cmd->add_option("--alpha", o->alphas, "Alphas, comma-separated (default: the run's own)");
+  cmd->add_option("--csv", o->eval.csv, "Also write the table to this CSV file");
+  cmd->add_option("--trajectories", o->eval.trajectories,
+                  "Write every evaluation step's observations to this CSV file");
+  return {cmd, [o, cmd] {
+            if (cmd->count("--alpha") > 0) o->eval.alphas = mas::parse_alpha_list(o->alphas);
+            return mas::eval(o->eval);
+          }};
+}
+
+// threads: the --threads every subcommand takes, read when the sweep runs.
+Command sweep_command(CLI::App& app, const int& threads) {
+  auto sweep = std::make_shared<mas::SweepArgs>();
+  auto* cmd = app.add_subcommand("sweep", "Train variants x seeds");
+  cmd->add_option("--config", sweep->config_dir, "Folder of variant configs (configs/toyhop)")
+      ->required();
+  cmd->add_option("--variants", sweep->variants, "Variant names, comma-separated (default: all)")
+      ->delimiter(',');
+  cmd->add_option("--seeds", sweep->seeds, "Seeds 1..N per variant")
+      ->check(CLI::Range(1, 1000))
+      ->capture_default_str();
+  cmd->add_option("--set", sweep->sets, "Override a key in every run (repeatable)");
+  cmd->add_option("--out", sweep->out, "Sweep directory")->required();
+  cmd->add_option("--jobs", sweep->jobs, "Runs trained at once, sharing the --threads")
+      ->check(CLI::Range(1, 64))
+      ->capture_default_str();
+  return {cmd,
+          [sweep, &threads] {
+            sweep->threads = static_cast<std::size_t>(threads);
+            const std::unique_ptr<mas::SweepTeam> team = mas::join_sweep_team();
+            return mas::sweep(*sweep, *team);
+          },
+          Command::OnSignal::kCheckpoint};
+}
+
+Command plot_command(CLI::App& app) {
+  auto dir = std::make_shared<std::string>();
+  auto* cmd = app.add_subcommand("plot", "Plot a run or a sweep into PNG files (scripts/plot.py)");
+  cmd->add_option("dir", *dir, "Run or sweep directory")->required();
+  return {cmd, [dir] { return mas::plot(*dir); }};
+}
+
+Command keys_command(CLI::App& app) {
+  auto* cmd =
+      app.add_subcommand("keys", "List every config key with its type, default and meaning");
+  return {cmd, [] {
+            for (const std::string& line : mas::config_key_docs())
+              fmt::print("{}\n", line);
+            return 0;
+          }};
+}
+
+Command routes_command(CLI::App& app) {
+  struct Options {
+    std::string map, split, waypoints;
+  };
+  auto o = std::make_shared<Options>();
+  auto* cmd = app.add_subcommand("routes", "Print every route of a road map as CSV");
+  cmd->add_option("--map", o->map, "Map name (maps/data) or map file")->required();
+  cmd->add_option("--split", o->split, "Only the routes of this split (train, test)");
+  cmd->add_option("--waypoints", o->waypoints,
+                  "Also write every route's waypoints to this CSV file");
+  return {cmd, [o] {
+            mas::print_routes(stdout, o->map, o->split, o->waypoints);
+            return 0;
+          }};
+}
+
+Command map_command(CLI::App& app) {
+  struct Options {
+    std::string map, out;
+  };
+  auto o = std::make_shared<Options>();
+  auto* cmd = app.add_subcommand("map", "Draw a road map with its lanes, curbs and routes");
+  cmd->add_option("--map", o->map, "Map name (maps/data) or map file")->required();
+  cmd->add_option("--out", o->out, "Folder for the CSV files and <map>.png")->required();
+  return {cmd, [o] { return mas::draw_map(o->map, o->out); }};
+}
+
+Command drive_command(CLI::App& app) {
+  struct Options {
+    std::string run, csv;
+    mas::DriveOptions drive;
+  };
+  auto o = std::make_shared<Options>();
+  auto* cmd = app.add_subcommand("drive",
+                                 "Drive one car of a car run's evaluation map from a common state");
+  cmd->add_option("--run", o->run, "Run directory (a car run)")->required();
+  cmd->add_option("--route", o->drive.route, "Evaluation route id")->capture_default_str();
+  cmd->add_option("--start", o->drive.start_m, "Metres along the route")
+      ->check(CLI::Range(0.0, 1e6))
+      ->capture_default_str();
+  cmd->add_option("--speed", o->drive.speed, "Speed at the start (m/s)")
+      ->check(CLI::Range(0.0f, mas::env::CarModel::kSpeedMax))
+      ->capture_default_str();
+  cmd->add_option("--alpha", o->drive.alpha, "MAS: the policy's alpha")
+      ->check(kFinite & CLI::Range(0.0f, 1e6f))
+      ->capture_default_str();
+  cmd->add_option("--steps", o->drive.steps, "Steps of 0.1 s")
+      ->check(CLI::Range(std::size_t{1}, std::size_t{100000}))
+      ->capture_default_str();
+  cmd->add_option("--csv", o->csv, "Trajectory CSV to write")->required();
+  return {cmd, [o] {
+            mas::drive(o->run, o->drive, o->csv);
+            return 0;
+          }};
+}
+
+Command expert_command(CLI::App& app) {
+  struct Options {
+    std::string config, csv;
+    std::vector<std::string> sets;
+    mas::env::CarExpertConfig expert;
+  };
+  auto o = std::make_shared<Options>();
+  auto* cmd = app.add_subcommand(
+      "expert", "Evaluate the car's scripted expert on a car config's evaluation routes");
+  cmd->add_option("--config", o->config, "A car config (TOML)")->required();
+  cmd->add_option("--set", o->sets, "Override a config key: section.key=value");
+  cmd->add_option("--lateral-accel", o->expert.lateral_accel, "m/s^2 planned in curves")
+      ->check(kFinite)
+      ->capture_default_str();
+  cmd->add_option("--decel", o->expert.decel, "m/s^2 planned before curves")
+      ->check(kFinite)
+      ->capture_default_str();
+  cmd->add_option("--lookahead", o->expert.lookahead_min, "Pure pursuit's least lookahead (m)")
+      ->check(kFinite)
+      ->capture_default_str();
+  cmd->add_option("--lookahead-time", o->expert.lookahead_time, "Lookahead per m/s (s)")
+      ->check(kFinite)
+      ->capture_default_str();
+  cmd->add_option("--speed-lead", o->expert.speed_lead, "Seconds of road the speed plans for")
+      ->check(kFinite)
+      ->capture_default_str();
+  cmd->add_option("--csv", o->csv, "Write the result as a CSV row");
+  return {cmd,
+          [o] { return mas::expert(mas::load_config(o->config, o->sets), o->expert, o->csv); }};
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -71,120 +255,10 @@ int main(int argc, char** argv) {
   app.add_option("--threads", threads, "TBB threads (0: all cores)")
       ->check(CLI::Range(0, 4096))
       ->capture_default_str();
-
-  mas::DemoArgs demo;
-  auto* demo_cmd = app.add_subcommand("demo", "Step a ToyHop batch under a scripted policy");
-  demo_cmd->add_option("--agents", demo.agents, "Agents stepped together")
-      ->check(CLI::Range(std::size_t{1}, std::size_t{1} << 30))
-      ->capture_default_str();
-  demo_cmd->add_option("--episodes", demo.episodes, "Episodes per agent")
-      ->check(CLI::Range(std::size_t{1}, std::size_t{1} << 20))
-      ->capture_default_str();
-  demo_cmd->add_option("--heading-noise", demo.heading_noise, "Std-dev of the heading (rad)")
-      ->check(kFinite & CLI::Range(0.0f, 10.0f))
-      ->capture_default_str();
-  demo_cmd->add_option("--seed", demo.seed, "Random seed")->capture_default_str();
-
-  std::string config_file, out, resume;
-  std::vector<std::string> sets;
-  auto* train_cmd = app.add_subcommand("train", "Train SACV0, SACV1 or MAS from a TOML config");
-  train_cmd->add_option("--config", config_file, "TOML config (configs/...)");
-  train_cmd->add_option("--set", sets, "Override a key: section.key=value (repeatable)");
-  train_cmd->add_option("--out", out, "New run directory");
-  train_cmd->add_option("--resume", resume,
-                        "Continue the run in this directory from its checkpoint");
-
-  std::string eval_run, eval_alphas;
-  auto* eval_cmd = app.add_subcommand("eval", "Evaluate a run's checkpoint at chosen alphas");
-  eval_cmd->add_option("--run", eval_run, "Run directory")->required();
-  eval_cmd->add_option("--alpha", eval_alphas, "Alphas, comma-separated (default: the run's own)");
-  std::string eval_csv, eval_traj;
-  eval_cmd->add_option("--csv", eval_csv, "Also write the table to this CSV file");
-  eval_cmd->add_option("--trajectories", eval_traj,
-                       "Write every evaluation step's observations to this CSV file");
-
-  std::string sweep_dir, sweep_out;
-  std::vector<std::string> sweep_variants, sweep_sets;
-  int sweep_seeds = 1;
-  int sweep_jobs = 1;
-  auto* sweep_cmd = app.add_subcommand("sweep", "Train variants x seeds");
-  sweep_cmd->add_option("--config", sweep_dir, "Folder of variant configs (configs/toyhop)")
-      ->required();
-  sweep_cmd
-      ->add_option("--variants", sweep_variants, "Variant names, comma-separated (default: all)")
-      ->delimiter(',');
-  sweep_cmd->add_option("--seeds", sweep_seeds, "Seeds 1..N per variant")
-      ->check(CLI::Range(1, 1000))
-      ->capture_default_str();
-  sweep_cmd->add_option("--set", sweep_sets, "Override a key in every run (repeatable)");
-  sweep_cmd->add_option("--out", sweep_out, "Sweep directory")->required();
-  sweep_cmd->add_option("--jobs", sweep_jobs, "Runs trained at once, sharing the --threads")
-      ->check(CLI::Range(1, 64))
-      ->capture_default_str();
-
-  std::string plot_dir;
-  auto* plot_cmd =
-      app.add_subcommand("plot", "Plot a run or a sweep into PNG files (scripts/plot.py)");
-  plot_cmd->add_option("dir", plot_dir, "Run or sweep directory")->required();
-
-  auto* keys_cmd =
-      app.add_subcommand("keys", "List every config key with its type, default and meaning");
-
-  std::string routes_map, routes_split, routes_waypoints;
-  auto* routes_cmd = app.add_subcommand("routes", "Print every route of a road map as CSV");
-  routes_cmd->add_option("--map", routes_map, "Map name (maps/data) or map file")->required();
-  routes_cmd->add_option("--split", routes_split, "Only the routes of this split (train, test)");
-  routes_cmd->add_option("--waypoints", routes_waypoints,
-                         "Also write every route's waypoints to this CSV file");
-
-  std::string map_name, map_out;
-  auto* map_cmd = app.add_subcommand("map", "Draw a road map with its lanes, curbs and routes");
-  map_cmd->add_option("--map", map_name, "Map name (maps/data) or map file")->required();
-  map_cmd->add_option("--out", map_out, "Folder for the CSV files and <map>.png")->required();
-
-  std::string drive_run, drive_csv;
-  mas::DriveOptions drive;
-  auto* drive_cmd = app.add_subcommand(
-      "drive", "Drive one car of a car run's evaluation map from a common state");
-  drive_cmd->add_option("--run", drive_run, "Run directory (a car run)")->required();
-  drive_cmd->add_option("--route", drive.route, "Evaluation route id")->capture_default_str();
-  drive_cmd->add_option("--start", drive.start_m, "Metres along the route")
-      ->check(CLI::Range(0.0, 1e6))
-      ->capture_default_str();
-  drive_cmd->add_option("--speed", drive.speed, "Speed at the start (m/s)")
-      ->check(CLI::Range(0.0f, mas::env::CarModel::kSpeedMax))
-      ->capture_default_str();
-  drive_cmd->add_option("--alpha", drive.alpha, "MAS: the policy's alpha")
-      ->check(kFinite & CLI::Range(0.0f, 1e6f))
-      ->capture_default_str();
-  drive_cmd->add_option("--steps", drive.steps, "Steps of 0.1 s")
-      ->check(CLI::Range(std::size_t{1}, std::size_t{100000}))
-      ->capture_default_str();
-  drive_cmd->add_option("--csv", drive_csv, "Trajectory CSV to write")->required();
-
-  std::string expert_config, expert_csv;
-  std::vector<std::string> expert_sets;
-  mas::env::CarExpertConfig expert;
-  auto* expert_cmd = app.add_subcommand(
-      "expert", "Evaluate the car's scripted expert on a car config's evaluation routes");
-  expert_cmd->add_option("--config", expert_config, "A car config (TOML)")->required();
-  expert_cmd->add_option("--set", expert_sets, "Override a config key: section.key=value");
-  expert_cmd->add_option("--lateral-accel", expert.lateral_accel, "m/s^2 planned in curves")
-      ->check(kFinite)
-      ->capture_default_str();
-  expert_cmd->add_option("--decel", expert.decel, "m/s^2 planned before curves")
-      ->check(kFinite)
-      ->capture_default_str();
-  expert_cmd->add_option("--lookahead", expert.lookahead_min, "Pure pursuit's least lookahead (m)")
-      ->check(kFinite)
-      ->capture_default_str();
-  expert_cmd->add_option("--lookahead-time", expert.lookahead_time, "Lookahead per m/s (s)")
-      ->check(kFinite)
-      ->capture_default_str();
-  expert_cmd->add_option("--speed-lead", expert.speed_lead, "Seconds of road the speed plans for")
-      ->check(kFinite)
-      ->capture_default_str();
-  expert_cmd->add_option("--csv", expert_csv, "Write the result as a CSV row");
+  const std::vector<Command> commands = {
+      demo_command(app),  train_command(app), eval_command(app),   sweep_command(app, threads),
+      plot_command(app),  keys_command(app),  routes_command(app), map_command(app),
+      drive_command(app), expert_command(app)};
 
   if (const std::string word = unknown_command(app, argc, argv); !word.empty()) {
     std::vector<std::string> names;
@@ -200,40 +274,12 @@ int main(int argc, char** argv) {
   if (threads > 0)
     limit = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism,
                                                   static_cast<std::size_t>(threads));
-  // Training stops cleanly on the first Ctrl-C; everything else writes atomically and may
-  // end at once.
   std::optional<mas::StopSignals> stop_signals;
-  if (*train_cmd || *sweep_cmd) stop_signals.emplace();
   try {
-    if (*demo_cmd) return mas::demo(demo);
-    if (*train_cmd) return mas::train({config_file, sets, out, resume});
-    if (*eval_cmd)
-      return mas::eval({eval_run,
-                        eval_cmd->count("--alpha") > 0 ? mas::parse_alpha_list(eval_alphas)
-                                                       : std::vector<float>{},
-                        eval_csv, eval_traj});
-    if (*sweep_cmd) {
-      const std::unique_ptr<mas::SweepTeam> team = mas::join_sweep_team();
-      return mas::sweep({sweep_dir, sweep_variants, sweep_seeds, sweep_sets, sweep_out, sweep_jobs,
-                         static_cast<std::size_t>(threads)},
-                        *team);
-    }
-    if (*plot_cmd) return mas::plot(plot_dir);
-    if (*routes_cmd) {
-      mas::print_routes(stdout, routes_map, routes_split, routes_waypoints);
-      return 0;
-    }
-    if (*map_cmd) return mas::draw_map(map_name, map_out);
-    if (*drive_cmd) {
-      mas::drive(drive_run, drive, drive_csv);
-      return 0;
-    }
-    if (*expert_cmd)
-      return mas::expert(mas::load_config(expert_config, expert_sets), expert, expert_csv);
-    if (*keys_cmd) {
-      for (const std::string& line : mas::config_key_docs())
-        fmt::print("{}\n", line);
-      return 0;
+    for (const Command& c : commands) {
+      if (!*c.cli) continue;
+      if (c.on_signal == Command::OnSignal::kCheckpoint) stop_signals.emplace();
+      return c.run();
     }
   } catch (const std::exception& e) {
     fmt::print(stderr, "mas: {}\n", e.what());
