@@ -141,6 +141,64 @@ Track track(const CarWorld& w, Batch x, Batch y, Batch yaw, Batch route, Batch& 
   return t;
 }
 
+// The vehicle over one step of kDt, per lane: the controls (steering rate-limited toward
+// its target, a PID on the speed error with the derivative on the measurement) and the
+// motion along the arc of constant steer for the step's mean speed; past the tyres' grip
+// the car runs wide, on the arc whose lateral acceleration is the grip limit.
+struct VehicleStep {
+  Batch steer, integral, speed;  // the controls' state after the step
+  Batch x, y, yaw;               // the rear axle and heading (in [-pi, pi)) after it
+};
+
+VehicleStep vehicle_step(Batch x, Batch y, Batch yaw, Batch v, Batch v_prev, Batch steer,
+                         Batch integral, Batch a0, Batch a1, float v0) {
+  const Batch zero(0.0f), one(1.0f);
+  VehicleStep next;
+  const Batch steer_target = xsimd::clip(a0, -one, one) * Batch(M::kSteerMax);
+  next.steer = steer + xsimd::clip(steer_target - steer, Batch(-kSteerStep), Batch(kSteerStep));
+  const Batch error = desired_speed(xsimd::clip(a1, -one, one), v0) - v;
+  const Batch resistance =
+      xsimd::select(v > zero, Batch(M::kRolling) + Batch(M::kDrag) * v * v, zero);
+  const Batch u_raw = Batch(M::kKp) * error + Batch(M::kKi) * integral -
+                      Batch(M::kKd) * ((v - v_prev) * Batch(kInvDt)) +
+                      resistance * Batch(kInvAccelMax);
+  const Batch u = xsimd::clip(u_raw, -one, one);
+  next.integral =
+      xsimd::select((xsimd::abs(u_raw) < one) & (xsimd::abs(error) < Batch(M::kIntegralBand)),
+                    integral + error * Batch(M::kDt), integral);
+  const Batch accel =
+      xsimd::select(u > zero, u * Batch(M::kAccelMax), u * Batch(M::kBrakeMax)) - resistance;
+  next.speed = xsimd::max(zero, v + accel * Batch(M::kDt));
+
+  const Batch ds = (v + next.speed) * Batch(0.5f * M::kDt);
+  const Batch v_mean = (v + next.speed) * Batch(0.5f);
+  const Batch grip = Batch(M::kLateralAccelMax) / xsimd::max(v_mean * v_mean, Batch(1e-6f));
+  const Batch curvature = xsimd::clip(xsimd::tan(next.steer) * Batch(kInvWheelbase), -grip, grip);
+  const Batch half = (ds * curvature) * Batch(0.5f);
+  const Batch sinc = xsimd::select(xsimd::abs(half) < Batch(1e-3f),
+                                   one - half * half * Batch(1.0f / 6.0f), xsimd::sin(half) / half);
+  const Batch chord = ds * sinc, dir = yaw + half;
+  next.x = x + chord * xsimd::cos(dir);
+  next.y = y + chord * xsimd::sin(dir);
+  const Batch yaw_new = yaw + (half + half);
+  next.yaw = yaw_new - Batch(kTwoPi) * xsimd::floor(yaw_new * Batch(kInvTwoPi) + Batch(0.5f));
+  return next;
+}
+
+// RouteOrder::kCyclic: the route after `route`, back to 0 after the last of `routes`.
+Batch next_route_in_order(Batch route, float routes) {
+  const Batch next = route + Batch(1.0f);
+  return xsimd::select(next >= Batch(routes), Batch(0.0f), next);
+}
+
+// RouteOrder::kRandom: a route drawn uniformly from `routes` for the lanes of agent block
+// `first_agent`, at (first_agent, kCarRoute, steps).
+Batch drawn_route(const simd::Rng& rng, uint32_t first_agent, uint32_t steps, float routes) {
+  const auto block = simd::draw_block(rng, first_agent, {purpose(Purpose::kCarRoute), steps}, 0);
+  return xsimd::min(xsimd::floor(simd::unit_closed_open(block.w[0]) * Batch(routes)),
+                    Batch(routes - 1.0f));
+}
+
 void write_obs(simd::MatView obs, std::size_t i, const Track& t, Batch speed, Batch steer,
                float inv_lane_offset) {
   simd::store(obs.row(0) + i, t.phi_near);
@@ -431,49 +489,18 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
     const Batch integral = simd::load(s_.pid_integral.data + i);
     const Batch a0 = simd::load(actions.row(0) + i), a1 = simd::load(actions.row(1) + i);
 
-    // Controls: rate-limited steering, PID on the speed error (derivative on the measurement).
-    const Batch steer_target = xsimd::clip(a0, -one, one) * Batch(M::kSteerMax);
-    const Batch steer_new =
-        steer + xsimd::clip(steer_target - steer, Batch(-kSteerStep), Batch(kSteerStep));
-    const Batch error = desired_speed(xsimd::clip(a1, -one, one), v0) - v;
-    const Batch resistance =
-        xsimd::select(v > zero, Batch(M::kRolling) + Batch(M::kDrag) * v * v, zero);
-    const Batch u_raw = Batch(M::kKp) * error + Batch(M::kKi) * integral -
-                        Batch(M::kKd) * ((v - v_prev) * Batch(kInvDt)) +
-                        resistance * Batch(kInvAccelMax);
-    const Batch u = xsimd::clip(u_raw, -one, one);
-    const Batch integral_new =
-        xsimd::select((xsimd::abs(u_raw) < one) & (xsimd::abs(error) < Batch(M::kIntegralBand)),
-                      integral + error * Batch(M::kDt), integral);
-    const Batch accel =
-        xsimd::select(u > zero, u * Batch(M::kAccelMax), u * Batch(M::kBrakeMax)) - resistance;
-    const Batch v_new = xsimd::max(zero, v + accel * Batch(M::kDt));
-
-    // Motion along the arc of constant steer for the step's mean speed; past the tyres' grip
-    // the car runs wide, on the arc whose lateral acceleration is the grip limit.
-    const Batch ds = (v + v_new) * Batch(0.5f * M::kDt);
-    const Batch v_mean = (v + v_new) * Batch(0.5f);
-    const Batch grip = Batch(M::kLateralAccelMax) / xsimd::max(v_mean * v_mean, Batch(1e-6f));
-    const Batch curvature = xsimd::clip(xsimd::tan(steer_new) * Batch(kInvWheelbase), -grip, grip);
-    const Batch half = (ds * curvature) * Batch(0.5f);
-    const Batch sinc =
-        xsimd::select(xsimd::abs(half) < Batch(1e-3f), one - half * half * Batch(1.0f / 6.0f),
-                      xsimd::sin(half) / half);
-    const Batch chord = ds * sinc, dir = yaw + half;
-    Batch x_new = x + chord * xsimd::cos(dir), y_new = y + chord * xsimd::sin(dir);
-    Batch yaw_new = yaw + (half + half);
-    yaw_new = yaw_new - Batch(kTwoPi) * xsimd::floor(yaw_new * Batch(kInvTwoPi) + Batch(0.5f));
+    const VehicleStep next = vehicle_step(x, y, yaw, v, v_prev, steer, integral, a0, a1, v0);
 
     // A NaN action or a non-finite result keeps the car where it was.
     const Batch big(1e30f);
-    const Mask ok = (a0 == a0) & (a1 == a1) & (xsimd::abs(x_new) < big) &
-                    (xsimd::abs(y_new) < big) & (xsimd::abs(yaw_new) < big) & (v_new < big) &
-                    (xsimd::abs(integral_new) < big) & (xsimd::abs(steer_new) < big);
-    x_new = xsimd::select(ok, x_new, x);
-    y_new = xsimd::select(ok, y_new, y);
-    yaw_new = xsimd::select(ok, yaw_new, yaw);
-    const Batch speed = xsimd::select(ok, v_new, v);
-    const Batch steer_out = xsimd::select(ok, steer_new, steer);
+    const Mask ok = (a0 == a0) & (a1 == a1) & (xsimd::abs(next.x) < big) &
+                    (xsimd::abs(next.y) < big) & (xsimd::abs(next.yaw) < big) & (next.speed < big) &
+                    (xsimd::abs(next.integral) < big) & (xsimd::abs(next.steer) < big);
+    const Batch x_new = xsimd::select(ok, next.x, x);
+    const Batch y_new = xsimd::select(ok, next.y, y);
+    const Batch yaw_new = xsimd::select(ok, next.yaw, yaw);
+    const Batch speed = xsimd::select(ok, next.speed, v);
+    const Batch steer_out = xsimd::select(ok, next.steer, steer);
     const Batch route = simd::load(s_.route.data + i);
     Batch waypoint = simd::load(s_.waypoint.data + i);
     const Track t = track(w, x_new, y_new, yaw_new, route, waypoint);
@@ -520,7 +547,7 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
     state[F::kSpeed] = speed;
     state[F::kPrevSpeed] = xsimd::select(ok, v, v_prev);
     state[F::kSteer] = steer_out;
-    state[F::kIntegral] = xsimd::select(ok, integral_new, integral);
+    state[F::kIntegral] = xsimd::select(ok, next.integral, integral);
     state[F::kRoute] = route;
     state[F::kWaypoint] = waypoint;
     state[F::kSteps] = steps;
@@ -536,16 +563,10 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
       simd::store(ended_.hx.data + i, t.hx);
       simd::store(ended_.hy.data + i, t.hy);
       // Next episodes: a new route, the car at its start, at rest.
-      Batch next_route;
-      if (config_.order == RouteOrder::kCyclic) {
-        next_route = route + one;
-        next_route = xsimd::select(next_route >= Batch(routes), zero, next_route);
-      } else {
-        const auto block = simd::draw_block(rng_, static_cast<uint32_t>(i),
-                                            {purpose(Purpose::kCarRoute), next_steps}, 0);
-        next_route = xsimd::min(xsimd::floor(simd::unit_closed_open(block.w[0]) * Batch(routes)),
-                                Batch(routes - 1.0f));
-      }
+      const Batch next_route =
+          config_.order == RouteOrder::kCyclic
+              ? next_route_in_order(route, routes)
+              : drawn_route(rng_, static_cast<uint32_t>(i), next_steps, routes);
       const BatchI r = to_index(next_route);
       Batch fresh[F::kFields];
       for (Batch& f : fresh)
