@@ -1,5 +1,7 @@
 #include "batch_env/car.hpp"
 
+#include "batch_env/car_internal.hpp"
+
 #include "batch_env/rng_purpose.hpp"
 #include "simd/parallel.hpp"
 
@@ -19,41 +21,7 @@ using simd::Mask;
 using BatchI = simd::BatchI32;
 using simd::BatchU32;
 using M = CarModel;
-
-constexpr std::size_t kMaxAgents = std::size_t{1} << 24;
-constexpr float kTwoPi = 6.28318530717958647f;
-constexpr float kInvTwoPi = 1.0f / kTwoPi;
-constexpr float kHalfWheelbase = 0.5f * M::kWheelbase;
-constexpr float kInvWheelbase = 1.0f / M::kWheelbase;
-constexpr float kInvDt = 1.0f / M::kDt;
-constexpr float kInvAccelMax = 1.0f / M::kAccelMax;
-constexpr float kSteerStep = M::kSteerRate * M::kDt;
-constexpr float kGoalRadius2 = M::kGoalRadius * M::kGoalRadius;
-constexpr int kObsBase = 5;  // phi_near, phi_far, v, d, steer; the rays follow
-// The body's check points, (along, across) from its centre: corners and side midpoints.
-constexpr float kHalfLength = 0.5f * M::kLength, kHalfWidth = 0.5f * M::kWidth;
-constexpr std::array<std::array<float, 2>, 6> kBodyPoints = {{{kHalfLength, kHalfWidth},
-                                                              {kHalfLength, -kHalfWidth},
-                                                              {-kHalfLength, kHalfWidth},
-                                                              {-kHalfLength, -kHalfWidth},
-                                                              {0.0f, kHalfWidth},
-                                                              {0.0f, -kHalfWidth}}};
-enum Metric { kAvgSpeed, kSpeedStd, kCompletion, kOffRoad, kOffRoute, kMetrics };
-
-// The scalar reference evaluates the transcendental functions through the same vector code,
-// lane 0 of a broadcast register, so that both implementations agree bitwise.
-float vsin(float x) {
-  return xsimd::sin(Batch(x)).get(0);
-}
-float vcos(float x) {
-  return xsimd::cos(Batch(x)).get(0);
-}
-float vtan(float x) {
-  return xsimd::tan(Batch(x)).get(0);
-}
-float vatan2(float y, float x) {
-  return xsimd::atan2(Batch(y), Batch(x)).get(0);
-}
+using namespace car_internal;
 
 // The desired speed of action a in [-1, 1]: 0 at -1, v0 at 0, v_max at +1, linear between.
 Batch desired_speed(Batch a, float v0) {
@@ -208,51 +176,7 @@ void write_obs(simd::MatView obs, std::size_t i, const Track& t, Batch speed, Ba
   simd::store(obs.row(4) + i, steer * Batch(1.0f / M::kSteerMax));
 }
 
-float route_draw(const simd::Rng& rng, std::size_t agent, uint64_t steps_taken,
-                 std::size_t routes) {
-  const auto block =
-      simd::ref::draw_block(rng, static_cast<uint32_t>(agent),
-                            {purpose(Purpose::kCarRoute), static_cast<uint32_t>(steps_taken)}, 0);
-  const float r = std::floor(simd::ref::unit_closed_open(block[0]) * static_cast<float>(routes));
-  return std::min(r, static_cast<float>(routes - 1));
-}
-
 }  // namespace
-
-float desired_speed(float a, float v0) {
-  return a < 0.0f ? (a + 1.0f) * v0 : v0 + a * (M::kSpeedMax - v0);
-}
-
-VehicleState vehicle_step(const VehicleState& s, float a0, float a1, float speed_at_zero) {
-  const float steer_target = std::clamp(a0, -1.0f, 1.0f) * M::kSteerMax;
-  const float steer_new = s.steer + std::clamp(steer_target - s.steer, -kSteerStep, kSteerStep);
-  const float error = desired_speed(std::clamp(a1, -1.0f, 1.0f), speed_at_zero) - s.speed;
-  const float resistance = s.speed > 0.0f ? M::kRolling + M::kDrag * s.speed * s.speed : 0.0f;
-  const float u_raw = M::kKp * error + M::kKi * s.pid_integral -
-                      M::kKd * ((s.speed - s.prev_speed) * kInvDt) + resistance * kInvAccelMax;
-  const float u = std::clamp(u_raw, -1.0f, 1.0f);
-  const float accel = (u > 0.0f ? u * M::kAccelMax : u * M::kBrakeMax) - resistance;
-  VehicleState n;
-  n.speed = std::max(0.0f, s.speed + accel * M::kDt);
-  n.prev_speed = s.speed;
-  n.steer = steer_new;
-  n.pid_integral = std::abs(u_raw) < 1.0f && std::abs(error) < M::kIntegralBand
-                       ? s.pid_integral + error * M::kDt
-                       : s.pid_integral;
-  const float ds = (s.speed + n.speed) * (0.5f * M::kDt);
-  const float v_mean = (s.speed + n.speed) * 0.5f;
-  const float grip = M::kLateralAccelMax / std::max(v_mean * v_mean, 1e-6f);
-  const float curvature = std::clamp(vtan(steer_new) * kInvWheelbase, -grip, grip);
-  const float half = (ds * curvature) * 0.5f;
-  const float sinc =
-      std::abs(half) < 1e-3f ? 1.0f - half * half * (1.0f / 6.0f) : vsin(half) / half;
-  const float chord = ds * sinc, dir = s.yaw + half;
-  n.rear_x = s.rear_x + chord * vcos(dir);
-  n.rear_y = s.rear_y + chord * vsin(dir);
-  const float yaw = s.yaw + (half + half);
-  n.yaw = yaw - kTwoPi * std::floor(yaw * kInvTwoPi + 0.5f);
-  return n;
-}
 
 void CarConfig::validate() const {
   auto bad = [](const std::string& what) { throw std::invalid_argument("car: " + what); };
@@ -679,155 +603,6 @@ std::vector<StateArray> Car::state() {
   arrays.push_back({"seed", std::span<uint64_t>(&seed_, 1)});
   arrays.push_back({"faults", std::span<uint64_t>(&faults_, 1)});
   return arrays;
-}
-
-// ---------------------------------------------------------------------------------------
-// The scalar reference.
-
-CarReference::CarReference(const CarConfig& config) : config_(config), world_(config) {
-  agents_.resize(config_.num_agents);
-}
-
-void CarReference::begin_episode(std::size_t i, EpisodeStart start) {
-  const std::size_t routes = world_.routes.size();
-  Agent& a = agents_[i];
-  float route;
-  if (config_.order == RouteOrder::kCyclic)
-    route = start == EpisodeStart::kFirst
-                ? static_cast<float>(i % routes)
-                : (a.route + 1.0f >= static_cast<float>(routes) ? 0.0f : a.route + 1.0f);
-  else
-    route = route_draw(rng_, i, start == EpisodeStart::kFirst ? 0 : steps_taken_ + 1, routes);
-  const auto k = static_cast<std::size_t>(route);
-  a = Agent{};
-  a.route = route;
-  a.rear_x = world_.route_rear_x[k];
-  a.rear_y = world_.route_rear_y[k];
-  a.yaw = world_.route_yaw[k];
-}
-
-void CarReference::observe(Agent& a, float* obs, float& lateral, float& progress, bool& off_road,
-                           bool& at_goal) {
-  const CarWorld& w = world_;
-  const auto r = static_cast<std::size_t>(a.route);
-  const float hx = vcos(a.yaw), hy = vsin(a.yaw);
-  const float cx = a.rear_x + kHalfWheelbase * hx, cy = a.rear_y + kHalfWheelbase * hy;
-  const float begin = w.route_begin[r], last = w.route_last[r];
-  float ax, ay, ex, ey, along, len2;
-  for (int k = 0;; ++k) {
-    const auto ia = static_cast<std::size_t>(begin + a.waypoint);
-    ax = w.waypoint_x[ia];
-    ay = w.waypoint_y[ia];
-    ex = w.waypoint_x[ia + 1] - ax;
-    ey = w.waypoint_y[ia + 1] - ay;
-    along = (cx - ax) * ex + (cy - ay) * ey;
-    len2 = ex * ex + ey * ey;
-    if (k == M::kMaxAdvance || !(along > len2 && a.waypoint + 1.0f < last)) break;
-    a.waypoint += 1.0f;
-  }
-  const float seg = std::sqrt(len2);
-  lateral = (ex * (cy - ay) - ey * (cx - ax)) / seg;
-  progress = w.waypoint_s[static_cast<std::size_t>(begin + a.waypoint)] +
-             std::clamp(along / len2, 0.0f, 1.0f) * seg;
-  float sum_near = 0.0f, sum_far = 0.0f;
-  for (int j = 1; j <= 10; ++j) {
-    const auto iw =
-        static_cast<std::size_t>(begin + std::min(a.waypoint + static_cast<float>(j), last));
-    const float dx = w.waypoint_x[iw] - cx, dy = w.waypoint_y[iw] - cy;
-    (j <= 5 ? sum_near : sum_far) += vatan2(hx * dy - hy * dx, hx * dx + hy * dy);
-  }
-  const float gx = w.route_goal_x[r] - cx, gy = w.route_goal_y[r] - cy;
-  at_goal = gx * gx + gy * gy < kGoalRadius2;
-  off_road = false;
-  for (const auto& [p, q] : kBodyPoints)
-    off_road = off_road || !w.mask.on_road(cx + p * hx - q * hy, cy + p * hy + q * hx);
-  obs[0] = sum_near * 0.2f;
-  obs[1] = sum_far * 0.2f;
-  obs[2] = a.speed * (1.0f / M::kSpeedMax);
-  obs[3] = lateral * (1.0f / static_cast<float>(w.map.lane_offset));
-  obs[4] = a.steer * (1.0f / M::kSteerMax);
-  const maps::DenormalsZeroScope denormals_zero;
-  for (std::size_t j = 0; j < config_.rays; ++j) {
-    const float dx = hx * w.ray_cos[j] - hy * w.ray_sin[j],
-                dy = hy * w.ray_cos[j] + hx * w.ray_sin[j];
-    obs[kObsBase + j] =
-        w.curbs->cast(cx, cy, dx, dy, config_.ray_range) * (1.0f / config_.ray_range);
-  }
-}
-
-void CarReference::reset(uint64_t seed, std::vector<Step>& out) {
-  rng_ = simd::Rng{seed};
-  steps_taken_ = 0;
-  const std::size_t obs_dim = kObsBase + config_.rays;
-  out.assign(agents_.size(), Step{});
-  for (std::size_t i = 0; i < agents_.size(); ++i) {
-    begin_episode(i, EpisodeStart::kFirst);
-    Step& s = out[i];
-    s.obs.assign(obs_dim, 0.0f);
-    s.final_obs.assign(obs_dim, 0.0f);
-    s.metrics.assign(kMetrics, 0.0f);
-    float lateral, progress;
-    bool off_road, at_goal;
-    observe(agents_[i], s.obs.data(), lateral, progress, off_road, at_goal);
-  }
-}
-
-void CarReference::step(const std::vector<std::array<float, 2>>& actions, std::vector<Step>& out) {
-  const std::size_t obs_dim = kObsBase + config_.rays;
-  out.resize(agents_.size());
-  for (std::size_t i = 0; i < agents_.size(); ++i) {
-    Agent& a = agents_[i];
-    Step& s = out[i];
-    s.obs.assign(obs_dim, 0.0f);
-    s.final_obs.assign(obs_dim, 0.0f);
-    s.metrics.assign(kMetrics, 0.0f);
-    const float a0 = actions[i][0], a1 = actions[i][1];
-    const VehicleState n =
-        vehicle_step({a.rear_x, a.rear_y, a.yaw, a.speed, a.prev_speed, a.steer, a.pid_integral},
-                     a0, a1, config_.speed_at_zero);
-    const bool ok = !std::isnan(a0) && !std::isnan(a1) && std::abs(n.rear_x) < 1e30f &&
-                    std::abs(n.rear_y) < 1e30f && std::abs(n.yaw) < 1e30f && n.speed < 1e30f &&
-                    std::abs(n.pid_integral) < 1e30f && std::abs(n.steer) < 1e30f;
-    if (ok) {
-      a.rear_x = n.rear_x;
-      a.rear_y = n.rear_y;
-      a.yaw = n.yaw;
-      a.speed = n.speed;
-      a.prev_speed = n.prev_speed;
-      a.steer = n.steer;
-      a.pid_integral = n.pid_integral;
-    }
-    float lateral, progress;
-    bool off_road, at_goal;
-    observe(a, s.final_obs.data(), lateral, progress, off_road, at_goal);
-    a.steps += 1.0f;
-    s.reward = ok ? a.speed - config_.lateral_cost * std::abs(lateral) : 0.0f;
-    a.ret += s.reward;
-    if (ok) {
-      a.speed_sum += a.speed;
-      a.speed_sq += a.speed * a.speed;
-    }
-    const bool off_route = std::abs(lateral) > config_.max_deviation;
-    const auto r = static_cast<std::size_t>(a.route);
-    s.terminated = ok && (off_road || off_route || at_goal);
-    s.truncated = !ok || (!s.terminated && a.steps >= world_.route_timeout_steps[r]);
-    s.success = ok && at_goal && !off_road && !off_route;
-    s.episode_return = a.ret;
-    s.episode_length = a.steps;
-    const float mean = a.speed_sum / a.steps;
-    s.metrics[kAvgSpeed] = mean;
-    s.metrics[kSpeedStd] = std::sqrt(std::max(0.0f, a.speed_sq / a.steps - mean * mean));
-    s.metrics[kCompletion] = std::clamp(progress / world_.route_length[r], 0.0f, 1.0f);
-    s.metrics[kOffRoad] = ok && off_road ? 1.0f : 0.0f;
-    s.metrics[kOffRoute] = ok && off_route ? 1.0f : 0.0f;
-    if (s.terminated || s.truncated) {
-      begin_episode(i, EpisodeStart::kNext);
-      observe(a, s.obs.data(), lateral, progress, off_road, at_goal);
-    } else {
-      s.obs = s.final_obs;
-    }
-  }
-  ++steps_taken_;
 }
 
 // ---------------------------------------------------------------------------------------

@@ -1,0 +1,69 @@
+#pragma once
+// What the batched car (car.cpp) and its scalar reference (car_reference.cpp) share: the
+// constants derived from CarModel, the lane-0 transcendental functions that keep the two
+// bitwise equal, and the route draw. Included by those two files only.
+
+#include "batch_env/car.hpp"
+#include "batch_env/rng_purpose.hpp"
+#include "simd/layout.hpp"
+#include "simd/random.hpp"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <cstddef>
+#include <cstdint>
+
+namespace mas::env::car_internal {
+
+using M = CarModel;
+
+inline constexpr std::size_t kMaxAgents = std::size_t{1} << 24;
+inline constexpr float kTwoPi = 6.28318530717958647f;
+inline constexpr float kInvTwoPi = 1.0f / kTwoPi;
+inline constexpr float kHalfWheelbase = 0.5f * M::kWheelbase;
+inline constexpr float kInvWheelbase = 1.0f / M::kWheelbase;
+inline constexpr float kInvDt = 1.0f / M::kDt;
+inline constexpr float kInvAccelMax = 1.0f / M::kAccelMax;
+inline constexpr float kSteerStep = M::kSteerRate * M::kDt;
+inline constexpr float kGoalRadius2 = M::kGoalRadius * M::kGoalRadius;
+inline constexpr int kObsBase = 5;  // phi_near, phi_far, v, d, steer; the rays follow
+// The body's check points, (along, across) from its centre: corners and side midpoints.
+inline constexpr float kHalfLength = 0.5f * M::kLength, kHalfWidth = 0.5f * M::kWidth;
+inline constexpr std::array<std::array<float, 2>, 6> kBodyPoints = {{{kHalfLength, kHalfWidth},
+                                                                     {kHalfLength, -kHalfWidth},
+                                                                     {-kHalfLength, kHalfWidth},
+                                                                     {-kHalfLength, -kHalfWidth},
+                                                                     {0.0f, kHalfWidth},
+                                                                     {0.0f, -kHalfWidth}}};
+
+// The rows of StepOutput::metrics, as EnvSpec::episode_metrics names them.
+enum Metric { kAvgSpeed, kSpeedStd, kCompletion, kOffRoad, kOffRoute, kMetrics };
+
+// The scalar reference evaluates the transcendental functions through the same vector code,
+// lane 0 of a broadcast register, so that both implementations agree bitwise.
+inline float vsin(float x) {
+  return xsimd::sin(simd::Batch(x)).get(0);
+}
+inline float vcos(float x) {
+  return xsimd::cos(simd::Batch(x)).get(0);
+}
+inline float vtan(float x) {
+  return xsimd::tan(simd::Batch(x)).get(0);
+}
+inline float vatan2(float y, float x) {
+  return xsimd::atan2(simd::Batch(y), simd::Batch(x)).get(0);
+}
+
+// The route an agent's episode takes under RouteOrder::kRandom, drawn at (agent, kCarRoute,
+// steps taken when it starts): the scalar form of the batched draw.
+inline float route_draw(const simd::Rng& rng, std::size_t agent, uint64_t steps_taken,
+                        std::size_t routes) {
+  const auto block =
+      simd::ref::draw_block(rng, static_cast<uint32_t>(agent),
+                            {purpose(Purpose::kCarRoute), static_cast<uint32_t>(steps_taken)}, 0);
+  const float r = std::floor(simd::ref::unit_closed_open(block[0]) * static_cast<float>(routes));
+  return std::min(r, static_cast<float>(routes - 1));
+}
+
+}  // namespace mas::env::car_internal
