@@ -165,6 +165,8 @@ std::vector<float> parse_alpha_list(const std::string& text) {
 
 int eval(const EvalArgs& a) {
   const RunDirectory run = RunDirectory::open(a.run, Access::kReader);
+  if (!a.csv.empty()) run.refuse_own_file(a.csv, "--csv");
+  if (!a.trajectories.empty()) run.refuse_own_file(a.trajectories, "--trajectories");
   if (!run.has_checkpoint())
     throw std::invalid_argument(a.run.string() + " has no checkpoint.bin to evaluate");
   Trainer trainer(run.config());

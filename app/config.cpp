@@ -22,6 +22,7 @@ namespace mas {
 
 namespace {
 
+constexpr std::size_t kMaxConfigBytes = std::size_t{16} << 20;  // a TOML config's cap
 constexpr double kMaxAlpha = 1e6;  // sac.alpha's bound, and every alpha distribution's
 
 // The alpha distribution and the algorithm depend on each other: parse_config resolves
@@ -502,7 +503,7 @@ TrainConfig load_config(const std::filesystem::path& file,
         file.string()));
   std::string text;
   try {
-    text = io::read_file(file);
+    text = io::read_file(file, kMaxConfigBytes);
   } catch (const std::runtime_error& e) {
     throw std::invalid_argument(fmt::format("config: {}", e.what()));
   }

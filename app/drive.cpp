@@ -20,6 +20,7 @@ namespace mas {
 void drive(const std::filesystem::path& run_dir, const DriveOptions& o,
            const std::filesystem::path& csv) {
   const RunDirectory run = RunDirectory::open(run_dir, Access::kReader);
+  run.refuse_own_file(csv, "--csv");
   if (run.config().env != "car")
     throw std::invalid_argument(
         fmt::format("drive: {} trains on {}, not the car", run_dir.string(), run.config().env));

@@ -322,4 +322,15 @@ void RunDirectory::start_over(const Trainer& trainer) {
   metrics_bytes_ = header.size();
 }
 
+void RunDirectory::refuse_own_file(const fs::path& output, std::string_view option) const {
+  std::error_code ec;
+  const fs::path target = fs::weakly_canonical(output, ec);
+  const fs::path dir = fs::weakly_canonical(dir_, ec);
+  for (const char* name : {"config.toml", "metrics.csv", "summary.json", "checkpoint.bin", ".lock"})
+    if (target == dir / name)
+      throw std::invalid_argument(fmt::format(
+          "{} {} is the run's own {}: eval and drive only read the run; write elsewhere", option,
+          output.string(), name));
+}
+
 }  // namespace mas

@@ -17,6 +17,7 @@
 #include <memory>
 #include <optional>
 #include <string>
+#include <string_view>
 #include <vector>
 
 namespace mas {
@@ -58,6 +59,10 @@ class RunDirectory {
   void start_over(const Trainer& trainer);
   // Loads the checkpoint into the trainer and changes no file (either access).
   void load(Trainer& trainer) const;
+  // Throws std::invalid_argument if output, given as `option` (e.g. "--csv"), names one of
+  // the files the run itself writes (config.toml, metrics.csv, summary.json,
+  // checkpoint.bin, .lock), through any path or link: eval and drive only read the run.
+  void refuse_own_file(const std::filesystem::path& output, std::string_view option) const;
 
   // metrics.csv's columns after the fixed ones, for an environment with these episode and
   // success metrics (EnvSpec): the deterministic policy's episode metrics, then its success

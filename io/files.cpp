@@ -58,9 +58,24 @@ bool is_temp_name(const std::string& name) {
 
 }  // namespace
 
-AtomicFile::AtomicFile(fs::path path)
-    : path_(std::move(path)), tmp_(path_.string() + ".tmp." + std::to_string(::getpid())) {
-  if (fs::is_directory(path_)) fail(path_, "write", EISDIR);
+AtomicFile::AtomicFile(fs::path path) : path_(std::move(path)) {
+  struct stat link {
+  }, target{};
+  const bool exists = ::lstat(path_.c_str(), &link) == 0;
+  if (!exists && errno != ENOENT) fail(path_, "write", errno);
+  if (exists && ::stat(path_.c_str(), &target) != 0)
+    throw std::runtime_error("cannot write " + path_.string() +
+                             ": it is a symbolic link to nothing (" +
+                             fs::read_symlink(path_).string() + ")");
+  if (exists && S_ISDIR(target.st_mode)) fail(path_, "write", EISDIR);
+  if (exists && !S_ISREG(target.st_mode)) {
+    // A device, FIFO or socket: written through, never replaced.
+    fd_ = ::open(path_.c_str(), O_WRONLY | O_CLOEXEC);
+    if (fd_ < 0) fail(path_, "write", errno);
+    return;
+  }
+  if (exists && S_ISLNK(link.st_mode)) path_ = fs::canonical(path_);
+  tmp_ = path_.string() + ".tmp." + std::to_string(::getpid());
   fd_ = ::open(tmp_.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_CLOEXEC, 0644);
   if (fd_ < 0) fail(tmp_, "create", errno);
 }
@@ -68,7 +83,7 @@ AtomicFile::AtomicFile(fs::path path)
 AtomicFile::~AtomicFile() {
   if (fd_ < 0) return;
   ::close(fd_);
-  ::unlink(tmp_.c_str());
+  if (!tmp_.empty()) ::unlink(tmp_.c_str());
 }
 
 void AtomicFile::write(std::string_view bytes) {
@@ -79,11 +94,11 @@ void AtomicFile::write(std::string_view bytes) {
 
 void AtomicFile::flush() {
   try {
-    write_all(fd_, buffer_, tmp_);
+    write_all(fd_, buffer_, tmp_.empty() ? path_ : tmp_);
   } catch (...) {
     ::close(fd_);
     fd_ = -1;
-    ::unlink(tmp_.c_str());
+    if (!tmp_.empty()) ::unlink(tmp_.c_str());
     throw;
   }
   buffer_.clear();
@@ -94,6 +109,10 @@ void AtomicFile::commit() {
   flush();
   const int fd = fd_;
   fd_ = -1;
+  if (tmp_.empty()) {  // written through: nothing to sync or rename (devices refuse fsync)
+    if (::close(fd) != 0) fail(path_, "close", errno);
+    return;
+  }
   try {
     sync_and_close(fd, tmp_);
     if (::rename(tmp_.c_str(), path_.c_str()) != 0)
@@ -123,14 +142,11 @@ void append_file(const fs::path& path, std::string_view bytes) {
   sync_and_close(fd, path);
 }
 
-std::string read_file(const fs::path& path) {
+std::string read_file(const fs::path& path, std::size_t max_bytes) {
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) fail(path, "read", errno);
   struct stat st {};
-  const int err = ::fstat(fd, &st) != 0 ? errno
-                  : S_ISDIR(st.st_mode) ? EISDIR
-                  : S_ISREG(st.st_mode) ? 0
-                                        : EINVAL;
+  const int err = ::fstat(fd, &st) != 0 ? errno : S_ISDIR(st.st_mode) ? EISDIR : 0;
   if (err != 0) {
     ::close(fd);
     fail(path, "read", err);
@@ -146,6 +162,11 @@ std::string read_file(const fs::path& path) {
       fail(path, "read", read_err);
     }
     if (n == 0) break;
+    if (static_cast<std::size_t>(n) > max_bytes - bytes.size()) {
+      ::close(fd);
+      throw std::runtime_error("cannot read " + path.string() + ": longer than the " +
+                               std::to_string(max_bytes) + " bytes such a file may have");
+    }
     bytes.append(chunk, static_cast<std::size_t>(n));
   }
   ::close(fd);
@@ -163,8 +184,18 @@ std::size_t remove_stale_temps(const fs::path& dir) {
 }
 
 FileLock::FileLock(const fs::path& file, std::string_view what, const std::string& what_is_locked) {
-  fd_ = ::open(file.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  fd_ = ::open(file.c_str(), O_RDWR | O_CREAT | O_NOFOLLOW | O_CLOEXEC, 0644);
+  if (fd_ < 0 && errno == ELOOP)
+    throw std::runtime_error("cannot use " + file.string() +
+                             " as a lock file: it is a symbolic link (a lock never follows one)");
   if (fd_ < 0) fail(file, "open the lock file", errno);
+  struct stat st {};
+  if (::fstat(fd_, &st) != 0 || !S_ISREG(st.st_mode)) {
+    ::close(fd_);
+    fd_ = -1;
+    throw std::runtime_error("cannot use " + file.string() +
+                             " as a lock file: it is not a regular file");
+  }
   if (::flock(fd_, LOCK_EX | LOCK_NB) != 0) {
     const int err = errno;
     std::string holder(256, '\0');

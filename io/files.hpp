@@ -6,14 +6,24 @@
 //   AtomicFile / write_file_atomic: the bytes go to "<path>.tmp.<pid>", which is flushed,
 //     fsynced and closed (each checked), then renamed over <path>, and the folder is
 //     fsynced. A crash at any moment leaves the old file or the new one, and at most a
-//     temporary file that remove_stale_temps() deletes.
+//     temporary file that remove_stale_temps() deletes. What the path names decides how:
+//       a regular file or a new name   replaced atomically, as above;
+//       a symbolic link                its target (which must exist) is replaced atomically
+//                                      in the target's folder; the link stays;
+//       a device, FIFO or socket       (/dev/null, /dev/full, /dev/stdout, a pipe) written
+//                                      through directly, never replaced, every write checked
+//                                      (/dev/full's ENOSPC is an error);
+//       a folder, or a link to nothing refused.
 //   append_file: appends, fsyncs and closes, each checked. A crash may leave a torn last
 //     line; the run directory cuts metrics.csv back to its checkpoint's length on resume.
 //   FileLock: an advisory flock on one file held for the life of the object. A second
 //     holder, in this process or another, is refused (LockBusy) with the pid that holds it.
+//     The lock file is opened without following a symbolic link and must be a regular file,
+//     so a planted link cannot make the lock truncate another file.
 //     The kernel drops the lock when its process dies, SIGKILL included, so a lock never
 //     outlives its holder. DirLock: the FileLock on "<dir>/.lock".
 
+#include <cstddef>
 #include <filesystem>
 #include <stdexcept>
 #include <string>
@@ -36,7 +46,8 @@ class AtomicFile {
 
  private:
   void flush();
-  std::filesystem::path path_, tmp_;
+  std::filesystem::path path_;  // what is replaced: the given path, or its link's target
+  std::filesystem::path tmp_;   // empty when writing through to a device, FIFO or socket
   int fd_ = -1;
   std::string buffer_;
 };
@@ -44,8 +55,11 @@ class AtomicFile {
 void write_file_atomic(const std::filesystem::path& path, std::string_view bytes);
 void append_file(const std::filesystem::path& path, std::string_view bytes);
 
-// The whole file; throws naming the path if it is missing, a folder or unreadable.
-std::string read_file(const std::filesystem::path& path);
+// The whole file, of any kind but a folder (a FIFO and a device are read to their end), read
+// in bounded chunks: throws naming the path if it is missing, a folder, unreadable or longer
+// than max_bytes (the cap counts the bytes read, so /dev/zero stops there).
+inline constexpr std::size_t kUnbounded = ~std::size_t{0};
+std::string read_file(const std::filesystem::path& path, std::size_t max_bytes = kUnbounded);
 
 // Deletes "<name>.tmp.<digits>" files in dir, the leftovers of a writer that died. Call it
 // only while holding the folder's DirLock (a live writer's temporary file looks the same).

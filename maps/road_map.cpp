@@ -1,5 +1,7 @@
 #include "maps/road_map.hpp"
 
+#include "io/files.hpp"
+
 #include <fmt/core.h>
 #include <nlohmann/json.hpp>
 
@@ -7,10 +9,8 @@
 #include <cctype>
 #include <cmath>
 #include <cstdlib>
-#include <fstream>
 #include <numbers>
 #include <set>
-#include <sstream>
 #include <stdexcept>
 
 namespace mas::maps {
@@ -213,16 +213,13 @@ RoadMap parse_road_map(std::string_view text, const std::string& source) {
 }
 
 RoadMap load_road_map(const std::filesystem::path& file) {
-  std::ifstream in(file, std::ios::binary);
-  if (!in) throw std::invalid_argument(fmt::format("cannot read map file {}", file.string()));
-  std::error_code ec;
-  const auto size = std::filesystem::file_size(file, ec);
-  if (!ec && size > kMaxFileBytes)
-    throw std::invalid_argument(fmt::format("{}: file: {} bytes, more than the {} a map may have",
-                                            file.string(), size, kMaxFileBytes));
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return parse_road_map(ss.str(), file.string());
+  std::string text;
+  try {
+    text = io::read_file(file, kMaxFileBytes);
+  } catch (const std::runtime_error& e) {
+    throw std::invalid_argument(fmt::format("map file: {}", e.what()));
+  }
+  return parse_road_map(text, file.string());
 }
 
 std::filesystem::path map_dir() {

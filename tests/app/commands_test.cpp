@@ -341,6 +341,34 @@ TEST_CASE("eval reads a run without changing it") {
   CHECK(std::count(csv.begin(), csv.end(), '\n') == 3);
 }
 
+TEST_CASE("eval and drive refuse an output that is one of the run's own files, by any path") {
+  Workspace ws("mas_cmd_eval_own");
+  const fs::path run = ws.dir.path / "run";
+  REQUIRE(train(ws.new_run(run, {"run.total_steps=400"}), Verbosity::kQuiet) == 0);
+  fs::create_symlink(run / "checkpoint.bin", ws.dir.path / "ckpt_link");
+  const auto before = snapshot(run);
+  for (const fs::path& out :
+       {run / "checkpoint.bin", run / "." / "metrics.csv",
+        ws.dir.path / "run" / ".." / "run" / "config.toml", ws.dir.path / "ckpt_link"}) {
+    CAPTURE(out);
+    EvalArgs e;
+    e.run = run;
+    e.csv = out;
+    CHECK_THROWS_WITH_AS(eval(e), doctest::Contains("is the run's own"), std::invalid_argument);
+    e.csv.clear();
+    e.trajectories = out;
+    CHECK_THROWS_WITH_AS(eval(e), doctest::Contains("--trajectories"), std::invalid_argument);
+    // drive refuses before it looks at the run's environment (a ToyHop run here).
+    CHECK_THROWS_WITH_AS(drive(run, DriveOptions{}, out), doctest::Contains("is the run's own"),
+                         std::invalid_argument);
+  }
+  CHECK(snapshot(run) == before);
+  EvalArgs beside;  // a file of another name in the run's folder is the user's to choose
+  beside.run = run;
+  beside.csv = run / "family.csv";
+  CHECK(eval(beside) == 0);
+}
+
 TEST_CASE("the expert is evaluated as a policy is, on the car config's evaluation routes") {
   const TrainConfig car =
       load_config(std::string(MAS_SOURCE_DIR) + "/configs/car/sacv1_reg.toml", {});

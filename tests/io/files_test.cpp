@@ -3,7 +3,9 @@
 #include "tests/support/files.hpp"
 
 #include <doctest/doctest.h>
+#include <fcntl.h>
 #include <sys/resource.h>
+#include <sys/stat.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -119,6 +121,69 @@ TEST_CASE("reading a folder or a missing file says so") {
                        std::runtime_error);
   io::write_file_atomic(dir.path / "bytes", std::string("a\0b", 3));
   CHECK(io::read_file(dir.path / "bytes") == std::string("a\0b", 3));
+}
+
+TEST_CASE("reads are bounded by their cap whatever the file is, and FIFOs and devices are read") {
+  test::TempDir dir("mas_io_bounded");
+  io::write_file_atomic(dir.path / "ten", "0123456789");
+  CHECK(io::read_file(dir.path / "ten", 10) == "0123456789");
+  CHECK_THROWS_WITH_AS(io::read_file(dir.path / "ten", 9),
+                       doctest::Contains("longer than the 9 bytes"), std::runtime_error);
+  // /dev/zero never ends: the cap is on the bytes read, not on a size the file reports.
+  CHECK_THROWS_WITH_AS(io::read_file("/dev/zero", 1 << 20),
+                       doctest::Contains("/dev/zero: longer than the 1048576 bytes"),
+                       std::runtime_error);
+  CHECK(io::read_file("/dev/null", 16).empty());
+  const fs::path fifo = dir.path / "fifo";
+  REQUIRE(::mkfifo(fifo.c_str(), 0600) == 0);
+  const pid_t writer = ::fork();
+  REQUIRE(writer >= 0);
+  if (writer == 0) {
+    const int fd = ::open(fifo.c_str(), O_WRONLY);
+    const ssize_t n = ::write(fd, "piped", 5);
+    ::_exit(fd >= 0 && n == 5 ? 0 : 1);
+  }
+  CHECK(io::read_file(fifo, 64) == "piped");
+  int status = 0;
+  ::waitpid(writer, &status, 0);
+  CHECK(WIFEXITED(status));
+}
+
+TEST_CASE("an output path that is a link, a device or a link to nothing is written as documented") {
+  test::TempDir dir("mas_io_targets");
+  // A link: its target is replaced atomically, the link stays a link.
+  io::write_file_atomic(dir.path / "target.csv", "old\n");
+  fs::create_symlink("target.csv", dir.path / "link.csv");
+  io::write_file_atomic(dir.path / "link.csv", "new\n");
+  CHECK(fs::is_symlink(dir.path / "link.csv"));
+  CHECK(test::read_text(dir.path / "target.csv") == "new\n");
+  CHECK(names_in(dir.path) == std::vector<std::string>{"link.csv", "target.csv"});
+  // Devices are written through, never replaced: /dev/null takes anything, /dev/full fails
+  // with its ENOSPC, and both stay character devices.
+  io::write_file_atomic("/dev/null", "discarded\n");
+  CHECK_THROWS_WITH_AS(io::write_file_atomic("/dev/full", "row\n"),
+                       doctest::Contains("No space left on device"), std::runtime_error);
+  CHECK(fs::is_character_file("/dev/null"));
+  CHECK(fs::is_character_file("/dev/full"));
+  // A link to nothing is refused, naming what it points at; nothing is created.
+  fs::create_symlink("missing/file.csv", dir.path / "dangling.csv");
+  CHECK_THROWS_WITH_AS(io::write_file_atomic(dir.path / "dangling.csv", "x"),
+                       doctest::Contains("a symbolic link to nothing (missing/file.csv)"),
+                       std::runtime_error);
+  CHECK_FALSE(fs::exists(dir.path / "missing"));
+}
+
+TEST_CASE("a lock file that is a symbolic link or not a regular file is refused, untouched") {
+  test::TempDir dir("mas_io_lock_link");
+  io::write_file_atomic(dir.path / "precious", "keep me\n");
+  fs::create_symlink(dir.path / "precious", dir.path / ".lock");
+  CHECK_THROWS_WITH_AS(io::DirLock(dir.path, "test"), doctest::Contains("is a symbolic link"),
+                       std::runtime_error);
+  CHECK(test::read_text(dir.path / "precious") == "keep me\n");
+  fs::remove(dir.path / ".lock");
+  REQUIRE(::mkfifo((dir.path / ".lock").c_str(), 0600) == 0);
+  CHECK_THROWS_WITH_AS(io::DirLock(dir.path, "test"), doctest::Contains("not a regular file"),
+                       std::runtime_error);
 }
 
 TEST_CASE("stale temporary files are removed, nothing else") {

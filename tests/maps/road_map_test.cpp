@@ -233,6 +233,12 @@ TEST_CASE("a file over the 64 MiB limit is refused before it is parsed") {
                        std::invalid_argument);
 }
 
+TEST_CASE("a map read from a file of no known size stops at the limit (/dev/zero)") {
+  CHECK_THROWS_WITH_AS(load_road_map("/dev/zero"),
+                       doctest::Contains("/dev/zero: longer than the 67108864 bytes"),
+                       std::invalid_argument);
+}
+
 TEST_CASE("both shipped towns load with the counts of the CARLA data") {
   struct Town {
     std::string name;

@@ -14,7 +14,7 @@ ALLOWED = {
     "simd": {"simd"},
     "io": {"io"},
     "nn": {"nn", "simd", "io"},
-    "maps": {"maps", "simd"},
+    "maps": {"maps", "simd", "io"},
     "batch_env": {"batch_env", "maps", "simd"},
     "mas": {"mas", "nn", "batch_env", "simd"},
     "app": {"app", "mas", "nn", "batch_env", "maps", "simd", "io"},
