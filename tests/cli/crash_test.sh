@@ -58,7 +58,7 @@ grep -q "mas train --resume interrupted" interrupted.err || fail "no resume hint
 same_as_reference interrupted
 
 echo "2. SIGKILL at $trials random moments and during 2 checkpoint writes"
-mid_write=0
+mid_write=0 not_started=0
 for k in $(seq 1 $((trials + 2))); do
   dir=killed$k
   "$mas" --threads 1 train --config run.toml --out $dir > /dev/null 2>&1 &
@@ -71,11 +71,19 @@ for k in $(seq 1 $((trials + 2))); do
   kill -9 $pid 2>/dev/null || true
   wait $pid 2>/dev/null || true
   if compgen -G "$dir/*.tmp.*" > /dev/null; then mid_write=$((mid_write + 1)); fi
-  "$mas" --threads 1 train --resume $dir > /dev/null 2>&1
+  # Killed before its config.toml was in place (a loaded machine can take longer than the
+  # shortest sleep to start), the run does not exist yet: it is started again, as a user
+  # would, in the same folder (which create() accepts with only a .lock or temporary files).
+  if [ -f $dir/config.toml ]; then
+    "$mas" --threads 1 train --resume $dir > /dev/null 2>&1
+  else
+    not_started=$((not_started + 1))
+    "$mas" --threads 1 train --config run.toml --out $dir > /dev/null 2>&1
+  fi
   compgen -G "$dir/*.tmp.*" > /dev/null && fail "$dir: a temporary file outlived the resume"
   same_as_reference $dir
 done
-echo "   $mid_write of $((trials + 2)) kills left a checkpoint half-written; every run resumed to the reference"
+echo "   $mid_write of $((trials + 2)) kills left a checkpoint half-written, $not_started came before the run existed; every run resumed to the reference"
 
 echo "3. a 2-job sweep, killed and rerun"
 "$mas" --threads 2 sweep --config variants --seeds 3 --jobs 2 --out sweep_reference > /dev/null 2>&1
