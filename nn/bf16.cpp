@@ -1,12 +1,12 @@
 #include "nn/bf16.hpp"
 
+#include "nn/avx512_blocks.hpp"
 #include "nn/blocking.hpp"
 
 #include <cpuid.h>
 #include <sys/syscall.h>
 #include <unistd.h>
 
-#include <array>
 #include <atomic>
 #include <cassert>
 #include <cmath>
@@ -106,6 +106,32 @@ void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_
     }
 }
 
+void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
+                                const float* dy, std::size_t ld, float* db, bf16* rows,
+                                std::size_t ldr, bf16* pairs, std::size_t ldp) {
+  auto dz = [&](std::size_t i, std::size_t j) -> float {
+    if (i >= m || j >= n) return 0.0f;
+    const float yv = y[i * ld + j], dyv = dy[i * ld + j];
+    if (act == Act::kRelu) return yv > 0.0f ? dyv : 0.0f;
+    if (act == Act::kTanh) return dyv * (1.0f - yv * yv);
+    return dyv;
+  };
+  for (std::size_t i = 0; i < m; ++i) {
+    double sum = 0.0;
+    for (std::size_t j = 0; j < n; ++j)
+      sum += dz(i, j);
+    if (db) db[i] = static_cast<float>(sum);
+    if (rows)
+      for (std::size_t p = 0; p < packed_k(n); ++p)
+        rows[i * ldr + p] = to_bf16(dz(i, p));
+  }
+  if (pairs)
+    for (std::size_t q = 0; q < packed_k(m) / 2; ++q)
+      for (std::size_t j = 0; j < simd::padded(n); ++j)
+        for (std::size_t s = 0; s < 2; ++s)
+          pairs[q * ldp + 2 * j + s] = to_bf16(dz(2 * q + s, j));
+}
+
 void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
                std::size_t ldy, Store store) {
@@ -125,14 +151,11 @@ void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
 #if defined(__AVX512BF16__)
 namespace {
 
+using avx512::first_lanes;
+using avx512::load_transposed;
 using simd::Batch;
 using simd::kLanes;
 static_assert(kLanes == 16, "AVX512_BF16 builds use 16-float registers");
-
-// Lanes l < count of 16.
-__mmask16 first_lanes(std::size_t count) {
-  return count >= 16 ? __mmask16(0xffff) : static_cast<__mmask16>((1u << count) - 1u);
-}
 
 // 16 floats to 16 bf16 (vcvtneps2bf16: round to nearest even, denormals flushed).
 __m256i to_bf16x16(__m512 v) {
@@ -147,49 +170,6 @@ __m512i to_pairs(__m512 lo, __m512 hi) {
       _mm512_set_epi16(31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24, 8, 23, 7, 22, 6,
                        21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
   return _mm512_permutexvar_epi16(interleave, both);
-}
-
-// Stage S of transposing a 16 x 16 block in registers (rows[i][j] becomes rows[j][i] after
-// stages 0-3). At scale d = 8 >> S, rows i and i + d (bit d of i clear) swap their
-// off-diagonal d x d blocks:
-//   new_i[j]     = bit d of j ? old_{i+d}[j - d] : old_i[j]
-//   new_{i+d}[j] = bit d of j ? old_{i+d}[j]     : old_i[j + d]
-// as two two-source permutes per row pair (index >= 16 picks the second source).
-template <int S>
-[[gnu::always_inline]] inline void transpose_stage(__m512 rows[16]) {
-  constexpr int d = 8 >> S;
-  alignas(64) static constexpr auto indices = [] {
-    std::array<std::array<int, 16>, 2> lo_hi{};
-    for (int j = 0; j < 16; ++j) {
-      lo_hi[0][j] = (j & d) ? 16 + j - d : j;
-      lo_hi[1][j] = (j & d) ? 16 + j : j + d;
-    }
-    return lo_hi;
-  }();
-  const __m512i lo = _mm512_load_si512(indices[0].data()),
-                hi = _mm512_load_si512(indices[1].data());
-#pragma GCC unroll 16
-  for (int i = 0; i < 16; ++i) {
-    if (i & d) continue;
-    const __m512 a = rows[i], b = rows[i + d];
-    rows[i] = _mm512_permutex2var_ps(a, lo, b);
-    rows[i + d] = _mm512_permutex2var_ps(a, hi, b);
-  }
-}
-
-// The 16 x 16 block v(t, l) = src[t * stride + l] for t < rows, l < lanes (zeros elsewhere),
-// transposed: block[l] holds v(0..15, l).
-[[gnu::always_inline]] inline void load_transposed(const float* src, std::size_t stride,
-                                                   std::size_t rows, std::size_t lanes,
-                                                   __m512 block[16]) {
-  const __mmask16 valid = first_lanes(lanes);
-#pragma GCC unroll 16
-  for (std::size_t t = 0; t < 16; ++t)
-    block[t] = t < rows ? _mm512_maskz_loadu_ps(valid, src + t * stride) : _mm512_setzero_ps();
-  transpose_stage<0>(block);
-  transpose_stage<1>(block);
-  transpose_stage<2>(block);
-  transpose_stage<3>(block);
 }
 
 // y[0:R, 0:16 C] = act(a[0:R, :] x[:, 0:16 C] + bias), or += when accumulating. Per step q,
@@ -394,22 +374,98 @@ void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_
       }
     }
   } else if (x.row_stride == 1) {
-    // x(p, j) = data[p + j cs]: 16 x 16 blocks read along p, transposed in registers, then
-    // paired as in the contiguous case.
+    // x(p, j) = data[p + j cs]: terms 2q and 2q + 1 of column j are adjacent floats, so one
+    // conversion of 32 of them gives 16 finished (x(2q, j), x(2q + 1, j)) pairs, each a 32-bit
+    // word. 16 columns x 16 words are then transposed as words in registers: out's row q
+    // holds word q of every column.
+    const std::size_t kp = packed_k(k);
     for (std::size_t j0 = 0; j0 < cols; j0 += 16) {
       const std::size_t lanes = j0 < cols_valid ? std::min<std::size_t>(16, cols_valid - j0) : 0;
-      for (std::size_t p0 = 0; p0 < packed_k(k); p0 += 16) {
-        __m512 block[16];  // block[s] = x(p0 + s, j0 .. j0 + 15)
-        load_transposed(x.data + p0 + j0 * x.col_stride, x.col_stride, lanes,
-                        p0 < k ? std::min<std::size_t>(16, k - p0) : 0, block);
-#pragma GCC unroll 8
-        for (std::size_t s = 0; s < 16; s += 2)
-          _mm512_storeu_si512(out + (p0 + s) / 2 * ldo + 2 * j0, to_pairs(block[s], block[s + 1]));
+      for (std::size_t p0 = 0; p0 < kp; p0 += 32) {
+        const __mmask16 lo_terms = p0 < k ? first_lanes(k - p0) : 0;
+        const __mmask16 hi_terms = p0 + 16 < k ? first_lanes(k - p0 - 16) : 0;
+        __m512 words[16];  // words[t] = pairs q = p0/2 .. p0/2 + 15 of column j0 + t
+#pragma GCC unroll 16
+        for (std::size_t t = 0; t < 16; ++t) {
+          const float* column = x.data + p0 + (j0 + t) * x.col_stride;
+          words[t] = t < lanes ? reinterpret_cast<__m512>(_mm512_cvtne2ps_pbh(
+                                     _mm512_maskz_loadu_ps(hi_terms, column + 16),
+                                     _mm512_maskz_loadu_ps(lo_terms, column)))
+                               : _mm512_setzero_ps();
+        }
+        avx512::transpose_stage<0>(words);
+        avx512::transpose_stage<1>(words);
+        avx512::transpose_stage<2>(words);
+        avx512::transpose_stage<3>(words);
+#pragma GCC unroll 16
+        for (std::size_t w = 0; w < 16; ++w)
+          _mm512_storeu_ps(out + (p0 / 2 + w) * ldo + 2 * j0, words[w]);
       }
     }
   } else {
     ref::pack_pairs(k, n, x, cols_valid, out, ldo);
   }
+}
+
+namespace {
+
+// activation_backward_packed for one activation and one choice of outputs. Rows 2q and 2q + 1
+// go together: each register of dZ is converted for rows while the pair it belongs to is
+// formed for pairs.
+template <Act A, bool Rows, bool Pairs>
+void packed_deltas(std::size_t m, std::size_t n, const float* y, const float* dy, std::size_t ld,
+                   float* db, bf16* rows, std::size_t ldr, bf16* pairs, std::size_t ldp) {
+  const Batch iota = blocking::lane_index();
+  const std::size_t width = simd::padded(n), row_width = packed_k(n);
+  auto delta = [&](std::size_t i, std::size_t j) {
+    return i < m ? blocking::activation_delta<A>(simd::load(y + i * ld + j),
+                                                 simd::load(dy + i * ld + j), j, n, iota)
+                 : Batch(0.0f);
+  };
+  auto store_row = [&](std::size_t i, std::size_t j, __m256i v) {
+    if (i < m) _mm256_storeu_si256(reinterpret_cast<__m256i*>(rows + i * ldr + j), v);
+  };
+  for (std::size_t q = 0; q < packed_k(m) / 2; ++q) {
+    const std::size_t i0 = 2 * q, i1 = 2 * q + 1;
+    Batch sum0(0.0f), sum1(0.0f);
+    for (std::size_t j = 0; j < width; j += kLanes) {
+      const Batch d0 = delta(i0, j), d1 = delta(i1, j);
+      sum0 += d0;
+      sum1 += d1;
+      if constexpr (Rows) {
+        store_row(i0, j, to_bf16x16(d0));
+        store_row(i1, j, to_bf16x16(d1));
+      }
+      if constexpr (Pairs) _mm512_storeu_si512(pairs + q * ldp + 2 * j, to_pairs(d0, d1));
+    }
+    if constexpr (Rows)
+      for (std::size_t j = width; j < row_width; j += kLanes) {
+        store_row(i0, j, _mm256_setzero_si256());
+        store_row(i1, j, _mm256_setzero_si256());
+      }
+    if (db && i0 < m) db[i0] = xsimd::hadd(sum0);
+    if (db && i1 < m) db[i1] = xsimd::hadd(sum1);
+  }
+}
+
+}  // namespace
+
+void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
+                                const float* dy, std::size_t ld, float* db, bf16* rows,
+                                std::size_t ldr, bf16* pairs, std::size_t ldp) {
+  assert(simd::padded(n) <= ld && (!rows || ldr >= packed_k(n)) &&
+         (!pairs || ldp >= pair_row_elems(n)));
+  blocking::with_act(act, [&](auto a_) {
+    constexpr Act A = decltype(a_)::value;
+    if (rows && pairs)
+      packed_deltas<A, true, true>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp);
+    else if (rows)
+      packed_deltas<A, true, false>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp);
+    else if (pairs)
+      packed_deltas<A, false, true>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp);
+    else
+      packed_deltas<A, false, false>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp);
+  });
 }
 
 #else
@@ -421,6 +477,12 @@ void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::si
 void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_valid, bf16* out,
                 std::size_t ldo) {
   ref::pack_pairs(k, n, x, cols_valid, out, ldo);
+}
+
+void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
+                                const float* dy, std::size_t ld, float* db, bf16* rows,
+                                std::size_t ldr, bf16* pairs, std::size_t ldp) {
+  ref::activation_backward_packed(m, n, act, y, dy, ld, db, rows, ldr, pairs, ldp);
 }
 
 #endif

@@ -90,6 +90,16 @@ void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::si
 void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_valid, bf16* out,
                 std::size_t ldo);
 
+// A layer's backward step in bf16, fused: activation_backward's dZ = dY * act'(Y) and db
+// (bitwise the same), with dZ written only as the two packed operands its products take
+// (fp32 dZ is not stored):
+//   rows   (m x packed_k(n), ldr): pack_rows(m, n, dZ): dW = dZ X^T's A;
+//   pairs  (packed_k(m)/2 x 2 padded(n), ldp): pack_pairs(m, n, dZ, padded(n)): dX = W^T dZ's X.
+// y and dy are (m x ld), ld >= padded(n); db, rows or pairs may be null (not wanted).
+void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
+                                const float* dy, std::size_t ld, float* db, bf16* rows,
+                                std::size_t ldr, bf16* pairs, std::size_t ldp);
+
 // Y = act(A X + b), or Y += A X, as gemm_bias_act but from packed bf16 operands: A from
 // pack_rows with lda, X from pack_pairs with ldx (64-byte aligned rows: lda and ldx
 // multiples of 32). Only where bf16_available().
@@ -107,6 +117,10 @@ void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
 void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::size_t ldo);
 void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_valid, bf16* out,
                 std::size_t ldo);
+// activation_backward and the packings above, one element at a time (db summed in double).
+void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
+                                const float* dy, std::size_t ld, float* db, bf16* rows,
+                                std::size_t ldr, bf16* pairs, std::size_t ldp);
 }  // namespace ref
 
 }  // namespace mas::nn

@@ -1,9 +1,11 @@
 #include "nn/kernels.hpp"
 
+#include "nn/avx512_blocks.hpp"
 #include "nn/blocking.hpp"
 
 #include "simd/parallel.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 namespace mas::nn {
@@ -63,13 +65,6 @@ std::size_t chunk_for(std::size_t n) {
                              : 8192;
 }
 
-Batch lane_index() {
-  alignas(simd::kAlignBytes) float lanes[kLanes];
-  for (std::size_t i = 0; i < kLanes; ++i)
-    lanes[i] = static_cast<float>(i);
-  return load(lanes);
-}
-
 }  // namespace
 
 void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, const float* x,
@@ -85,40 +80,43 @@ void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a,
 
 void activation_backward(std::size_t m, std::size_t n, Act act, const float* y, const float* dy,
                          float* dz, std::size_t ld, float* db) {
-  const Batch iota = lane_index();
-  const Batch limit(static_cast<float>(n));
+  const Batch iota = blocking::lane_index();
   const std::size_t width = simd::padded(n);  // every padding column up to the next line
   assert(width <= ld);
-  for (std::size_t i = 0; i < m; ++i) {
-    Batch sum(0.0f);
-    for (std::size_t j = 0; j < width; j += kLanes) {
-      const Batch yv = load(y + i * ld + j), dyv = load(dy + i * ld + j);
-      Batch d = dyv;
-      if (act == Act::kRelu) d = xsimd::select(yv > Batch(0.0f), dyv, Batch(0.0f));
-      if (act == Act::kTanh) d = dyv * (Batch(1.0f) - yv * yv);
-      d = xsimd::select(iota + Batch(static_cast<float>(j)) < limit, d, Batch(0.0f));
-      store(dz + i * ld + j, d);
-      sum += d;
+  blocking::with_act(act, [&](auto a_) {
+    constexpr Act A = decltype(a_)::value;
+    for (std::size_t i = 0; i < m; ++i) {
+      Batch sum(0.0f);
+      for (std::size_t j = 0; j < width; j += kLanes) {
+        const Batch d =
+            blocking::activation_delta<A>(load(y + i * ld + j), load(dy + i * ld + j), j, n, iota);
+        store(dz + i * ld + j, d);
+        sum += d;
+      }
+      if (db) db[i] = xsimd::hadd(sum);
     }
-    if (db) db[i] = xsimd::hadd(sum);
-  }
+  });
 }
 
 void transpose(std::size_t m, std::size_t n, const float* x, std::size_t ldx, float* xt,
                std::size_t ldxt) {
-  constexpr std::size_t kBlock = 16;
-  for (std::size_t jb = 0; jb < n; jb += kBlock) {
-    const std::size_t je = std::min(n, jb + kBlock);
-    for (std::size_t ib = 0; ib < m; ib += kBlock) {
-      const std::size_t ie = std::min(m, ib + kBlock);
-      for (std::size_t j = jb; j < je; ++j)
-        for (std::size_t i = ib; i < ie; ++i)
-          xt[j * ldxt + i] = x[i * ldx + j];
+#if defined(__AVX512F__)
+  // 16 x 16 blocks through registers; the blocks past row m of X are zeros, so the same
+  // loop writes XT's padding columns.
+  for (std::size_t j0 = 0; j0 < n; j0 += 16) {
+    const std::size_t cols = std::min<std::size_t>(16, n - j0);
+    for (std::size_t i0 = 0; i0 < ldxt; i0 += 16) {
+      const std::size_t rows = i0 < m ? std::min<std::size_t>(16, m - i0) : 0;
+      const __mmask16 columns = avx512::first_lanes(ldxt - i0);
+      __m512 block[16];  // block[l] = X(i0 .. i0 + 15, j0 + l), zero past row m
+      avx512::load_transposed(x + i0 * ldx + j0, ldx, rows, cols, block);
+      for (std::size_t l = 0; l < cols; ++l)
+        _mm512_mask_storeu_ps(xt + (j0 + l) * ldxt + i0, columns, block[l]);
     }
-    for (std::size_t j = jb; j < je; ++j)
-      for (std::size_t i = m; i < ldxt; ++i)
-        xt[j * ldxt + i] = 0.0f;
   }
+#else
+  ref::transpose(m, n, x, ldx, xt, ldxt);
+#endif
 }
 
 void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, const float* g,
@@ -163,6 +161,16 @@ void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a,
       if (act == Act::kTanh) z = std::tanh(z);
       y[i * ldy + j] = static_cast<float>(z);
     }
+}
+
+void transpose(std::size_t m, std::size_t n, const float* x, std::size_t ldx, float* xt,
+               std::size_t ldxt) {
+  for (std::size_t j = 0; j < n; ++j) {
+    for (std::size_t i = 0; i < m; ++i)
+      xt[j * ldxt + i] = x[i * ldx + j];
+    for (std::size_t i = m; i < ldxt; ++i)
+      xt[j * ldxt + i] = 0.0f;
+  }
 }
 
 void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, const float* g,

@@ -41,7 +41,7 @@ void activation_backward(std::size_t m, std::size_t n, Act act, const float* y, 
                          float* dz, std::size_t ld, float* db);
 
 // XT (n x m) = X^T for X (m x n): XT[j * ldxt + i] = X[i * ldx + j]; columns [m, ldxt) of XT
-// are set to 0.
+// are set to 0. Reads X's columns [0, n) only. In 16 x 16 register blocks on AVX-512.
 void transpose(std::size_t m, std::size_t n, const float* x, std::size_t ldx, float* xt,
                std::size_t ldxt);
 
@@ -68,6 +68,8 @@ void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a,
                    Store store = Store::kAssign);
 void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, const float* g,
                float* m, float* v);
+void transpose(std::size_t m, std::size_t n, const float* x, std::size_t ldx, float* xt,
+               std::size_t ldxt);
 }  // namespace ref
 
 }  // namespace mas::nn

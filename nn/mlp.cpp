@@ -146,6 +146,32 @@ struct LayerPasses {
               layer.act, y, ldy);
   }
 
+  // dZ = dY * act'(Y) and db = rowsum(dZ). fp32 stores dZ at dz; bf16 stores it only as the
+  // packed operands of the products that follow (dW's rows of dZ when param_grads, dX's pairs
+  // when input_grad), in the slots weight_grad and input_grad read.
+  static void delta(const Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k,
+                    std::size_t chunk, std::size_t b, std::size_t n, const float* y,
+                    const float* dy, float* dz, std::size_t ld, float* db, bool param_grads,
+                    bool input_grad) {
+    const DenseLayer& layer = mlp.layers()[l];
+    if (ctx.precision_ == Precision::kFp32) {
+      activation_backward(layer.out, n, layer.act, y, dy, dz, ld, db);
+      return;
+    }
+    const auto& dzr = ctx.dz_rows_[l];
+    const auto& dzp = ctx.dz_pairs_[l];
+    bf16* rows = param_grads ? dz_rows(mlp, ctx, l, k, chunk) : nullptr;
+    bf16* pairs = input_grad ? dzp.row(k * packed_k(layer.out) / 2) + 2 * b : nullptr;
+    activation_backward_packed(layer.out, n, layer.act, y, dy, ld, db, rows, dzr.ld, pairs, dzp.ld);
+  }
+
+  // Member k's, chunk's block of bf16 rows of dZ: dW's A.
+  static bf16* dz_rows(const Mlp& mlp, const MlpContext& ctx, std::size_t l, std::size_t k,
+                       std::size_t chunk) {
+    const std::size_t slot = k * simd::chunk_count(ctx.max_batch_, kBatchChunk) + chunk;
+    return ctx.dz_rows_[l].row(slot * mlp.layers()[l].out);
+  }
+
   // dW = dZ X^T, as dZ (out x n) times X^T (n x in); lanes = input features
   static void weight_grad(Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k,
                           std::size_t chunk, std::size_t n, const float* dz, std::size_t ldz,
@@ -160,14 +186,12 @@ struct LayerPasses {
       return;
     }
     const std::size_t slot = k * simd::chunk_count(ctx.max_batch_, kBatchChunk) + chunk;
-    const auto& dzr = ctx.dz_rows_[l];
     const auto& xtp = ctx.xt_pairs_[l];
-    bf16* dz_chunk = dzr.row(slot * layer.out);
+    bf16* dz_chunk = dz_rows(mlp, ctx, l, k, chunk);  // from delta()
     bf16* xt_chunk = xtp.row(slot * kBatchChunk / 2);
-    pack_rows(layer.out, n, {dz, ldz, 1}, dz_chunk, dzr.ld);
     pack_pairs(n, layer.in, {x, 1, ldx}, layer.in, xt_chunk, xtp.ld);
-    gemm_bf16(layer.out, layer.in, n, dz_chunk, dzr.ld, xt_chunk, xtp.ld, nullptr, Act::kIdentity,
-              dw, layer.ldw);
+    gemm_bf16(layer.out, layer.in, n, dz_chunk, ctx.dz_rows_[l].ld, xt_chunk, xtp.ld, nullptr,
+              Act::kIdentity, dw, layer.ldw);
   }
 
   // dX = W^T dZ; lanes = samples
@@ -182,8 +206,7 @@ struct LayerPasses {
     }
     const auto& wt = ctx.wt_rows_[l];
     const auto& dzp = ctx.dz_pairs_[l];
-    bf16* dz_chunk = dzp.row(k * packed_k(layer.out) / 2) + 2 * b;
-    pack_pairs(layer.out, n, {dz, ldz, 1}, simd::padded(n), dz_chunk, dzp.ld);
+    bf16* dz_chunk = dzp.row(k * packed_k(layer.out) / 2) + 2 * b;  // from delta()
     gemm_bf16(layer.in, n, layer.out, wt.row(k * layer.in), wt.ld, dz_chunk, dzp.ld, nullptr,
               Act::kIdentity, dx, ldx);
   }
@@ -277,9 +300,10 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
           const std::size_t ld = ctx.deltas_[l].ld;
           float* dz = member_rows(ctx.deltas_[l], k, layer.out) + b;
           const float* y = member_rows(ctx.outputs_[l], k, layer.out) + b;
-          // dZ = dY * act'(Y); db = rowsum(dZ)
-          activation_backward(layer.out, n, layer.act, y, dy, dz, ld,
-                              param_grads ? grads + mlp.b_offset(l, k) : nullptr);
+          const bool dx_wanted = l > 0 || input_grad;
+          LayerPasses::delta(mlp, ctx, l, k, chunk, b, n, y, dy, dz, ld,
+                             param_grads ? grads + mlp.b_offset(l, k) : nullptr, param_grads,
+                             dx_wanted);
           if (param_grads) {
             const float* x =
                 l == 0 ? ctx.input_.data + b : member_rows(ctx.outputs_[l - 1], k, layer.in) + b;
@@ -287,7 +311,7 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
             LayerPasses::weight_grad(mlp, ctx, l, k, chunk, n, dz, ld, x, ldx,
                                      grads + mlp.w_offset(l, k));
           }
-          if (l > 0 || input_grad) {
+          if (dx_wanted) {
             float* dx;
             std::size_t ldx;
             if (l > 0) {

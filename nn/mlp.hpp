@@ -138,7 +138,7 @@ class MlpContext {
   simd::ConstMatView input_;  // (in x ld) as given to forward()
   simd::Arena arena_;
   std::vector<simd::MatView> outputs_;   // per layer (members out_l x ld)
-  std::vector<simd::MatView> deltas_;    // per layer (members out_l x ld): dL/dY, then dZ
+  std::vector<simd::MatView> deltas_;    // per layer (members out_l x ld): dL/dY, then dZ (fp32)
   std::vector<simd::MatView> inputs_t_;  // per layer (members max_batch x padded(in_l)): X^T
   simd::MatView input_grad_;             // (in x ld)
   simd::MatView member_input_grads_;     // (members in x ld) when members > 1

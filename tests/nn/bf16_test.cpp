@@ -6,6 +6,7 @@
 
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <vector>
@@ -68,7 +69,7 @@ TEST_CASE("packing puts the two terms of each pair side by side and pads with ze
 }
 
 TEST_CASE("the vector packings equal the element-by-element ones, strided and across tails") {
-  for (std::size_t rows : {1u, 2u, 15u, 16u, 17u, 64u}) {
+  for (std::size_t rows : {1u, 2u, 15u, 16u, 17u, 31u, 33u, 64u, 100u}) {
     for (std::size_t cols : {1u, 15u, 16u, 17u, 130u}) {
       CAPTURE(rows);
       CAPTURE(cols);
@@ -184,6 +185,63 @@ TEST_CASE("the bf16 product reads A packed from A^T and accumulates into Y") {
             abs_sum += std::fabs(at(p, i) * x(p, j));
           CHECK(std::fabs(y(i, j) - y_ref(i, j)) <= (k + 2) * test::kFp32U * abs_sum);
         }
+    }
+  }
+}
+
+TEST_CASE("the fused backward step writes the packings of activation_backward's dZ, and its db") {
+  // Against the unfused steps (activation_backward, then pack_rows and pack_pairs of the dZ it
+  // stored): bitwise, since bf16 training must not change when the steps are fused. Against
+  // the element-by-element reference: the same packings, db to fp32 summation accuracy (in
+  // every build: the unfused steps are plain loops where the vector ones are not compiled).
+  const bool fused = bf16_available();
+  if (!fused) MESSAGE("this build or CPU has no AVX512_BF16: only the reference is held here");
+  for (std::size_t m : {1u, 2u, 15u, 16u, 17u, 64u}) {
+    for (std::size_t n : {0u, 1u, 15u, 16u, 17u, 128u}) {
+      for (Act act : {Act::kIdentity, Act::kRelu, Act::kTanh}) {
+        CAPTURE(m);
+        CAPTURE(n);
+        CAPTURE(static_cast<int>(act));
+        simd::Arena arena;
+        simd::MatView y = arena.alloc<float>(m, std::max<std::size_t>(n, 1)),
+                      dy = arena.alloc<float>(m, std::max<std::size_t>(n, 1)),
+                      dz = arena.alloc<float>(m, std::max<std::size_t>(n, 1)),
+                      db = arena.alloc<float>(3, m);
+        test::fill_signed(y, 91, 1);
+        test::fill_signed(dy, 91, 2);
+        if (act == Act::kRelu)  // outputs of a relu are >= 0, with exact zeros
+          for (std::size_t i = 0; i < m * y.ld; ++i)
+            y.data[i] = std::max(y.data[i], 0.0f);
+        const std::size_t ldr = packed_k(n) + 32, ldp = pair_row_elems(n) + 16;
+        const std::size_t row_elems = m * ldr, pair_elems = packed_k(m) / 2 * ldp;
+        std::vector<bf16> rows(row_elems, 1), pairs(pair_elems, 1);
+        std::vector<bf16> rows_unfused(row_elems, 1), pairs_unfused(pair_elems, 1);
+        std::vector<bf16> rows_ref(row_elems, 1), pairs_ref(pair_elems, 1);
+        activation_backward(m, n, act, y.data, dy.data, dz.data, dz.ld, db.row(1));
+        pack_rows(m, n, {dz.data, dz.ld, 1}, rows_unfused.data(), ldr);
+        pack_pairs(m, n, {dz.data, dz.ld, 1}, simd::padded(n), pairs_unfused.data(), ldp);
+        ref::activation_backward_packed(m, n, act, y.data, dy.data, y.ld, db.row(2),
+                                        rows_ref.data(), ldr, pairs_ref.data(), ldp);
+        // tanh's 1 - y^2 may be contracted differently by the scalar loop: one bf16 step.
+        const float step = act == Act::kTanh ? 0x1p-7f : 0.0f;
+        for (std::size_t i = 0; i < row_elems; ++i)
+          REQUIRE(std::abs(from_bf16(rows_ref[i]) - from_bf16(rows_unfused[i])) <=
+                  step * std::abs(from_bf16(rows_unfused[i])));
+        for (std::size_t i = 0; i < pair_elems; ++i)
+          REQUIRE(std::abs(from_bf16(pairs_ref[i]) - from_bf16(pairs_unfused[i])) <=
+                  step * std::abs(from_bf16(pairs_unfused[i])));
+        for (std::size_t i = 0; i < m; ++i)
+          CHECK(db(2, i) == doctest::Approx(db(1, i)).epsilon(1e-5).scale(1.0));
+        if (!fused) continue;
+        activation_backward_packed(m, n, act, y.data, dy.data, y.ld, db.row(0), rows.data(), ldr,
+                                   pairs.data(), ldp);
+        CHECK(rows == rows_unfused);
+        CHECK(pairs == pairs_unfused);
+        CHECK(std::equal(db.row(0), db.row(0) + m, db.row(1)));
+        // Nothing wanted: nothing written, nothing read past y and dy.
+        activation_backward_packed(m, n, act, y.data, dy.data, y.ld, nullptr, nullptr, 0, nullptr,
+                                   0);
+      }
     }
   }
 }

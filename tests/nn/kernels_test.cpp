@@ -6,6 +6,7 @@
 
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <vector>
 
@@ -106,19 +107,32 @@ TEST_CASE("activation backward multiplies by the derivative, zeroes padding and 
   }
 }
 
-TEST_CASE("transpose writes X^T and zeroes the padding columns") {
-  for (std::size_t m : {1u, 3u, 17u, 40u}) {
-    for (std::size_t n : {1u, 16u, 33u, 300u}) {
-      simd::Arena arena;
-      simd::MatView x = arena.alloc<float>(m, n), xt = arena.alloc<float>(n, m);
-      test::fill_signed(x, 2024, 9);
-      std::fill(xt.data, xt.data + n * xt.ld, 7.0f);
-      transpose(m, n, x.data, x.ld, xt.data, xt.ld);
-      for (std::size_t j = 0; j < n; ++j) {
+TEST_CASE("transpose writes X^T and zeroes the padding columns, as the plain loop does") {
+  // Sizes at and around the 16 x 16 register blocks; ld_extra widens XT past padded(m), so
+  // that the masked stores of the last block are tried.
+  for (std::size_t m : {0u, 1u, 3u, 15u, 16u, 17u, 40u}) {
+    for (std::size_t n : {0u, 1u, 15u, 16u, 17u, 33u, 300u}) {
+      for (std::size_t ld_extra : {0u, 5u, 37u}) {
+        CAPTURE(m);
+        CAPTURE(n);
+        CAPTURE(ld_extra);
+        const std::size_t ldxt = std::max<std::size_t>(1, m + ld_extra);
+        const std::size_t ldx = simd::padded(std::max<std::size_t>(n, 1));
+        std::vector<float> x(std::max<std::size_t>(m, 1) * ldx, 3.0f);
         for (std::size_t i = 0; i < m; ++i)
-          REQUIRE(xt(j, i) == x(i, j));
-        for (std::size_t i = m; i < xt.ld; ++i)
-          REQUIRE(xt(j, i) == 0.0f);
+          for (std::size_t j = 0; j < n; ++j)
+            x[i * ldx + j] = static_cast<float>(i * 1000 + j) - 0.5f;
+        std::vector<float> xt(n * ldxt + 1, 7.0f), xt_ref(n * ldxt + 1, 7.0f);
+        transpose(m, n, x.data(), ldx, xt.data(), ldxt);
+        ref::transpose(m, n, x.data(), ldx, xt_ref.data(), ldxt);
+        REQUIRE(xt == xt_ref);  // the element past the last row stays 7: nothing written there
+        for (std::size_t j = 0; j < n; ++j) {
+          for (std::size_t i = 0; i < m; ++i)
+            REQUIRE(xt[j * ldxt + i] == x[i * ldx + j]);
+          for (std::size_t i = m; i < ldxt; ++i)
+            REQUIRE(xt[j * ldxt + i] == 0.0f);
+        }
+        CHECK(xt.back() == 7.0f);
       }
     }
   }

@@ -1,0 +1,64 @@
+#pragma once
+// 16 x 16 blocks of floats transposed in AVX-512 registers (internal to nn/): the bf16
+// packers and the fp32 transpose share them. Only in builds that target AVX-512F; callers
+// keep a plain loop for the others.
+
+#if defined(__AVX512F__)
+#include <immintrin.h>
+
+#include <array>
+#include <cstddef>
+
+namespace mas::nn::avx512 {
+
+// Lanes l < count of 16.
+inline __mmask16 first_lanes(std::size_t count) {
+  return count >= 16 ? __mmask16(0xffff) : static_cast<__mmask16>((1u << count) - 1u);
+}
+
+// Stage S of transposing a 16 x 16 block in registers (rows[i][j] becomes rows[j][i] after
+// stages 0-3). At scale d = 8 >> S, rows i and i + d (bit d of i clear) swap their
+// off-diagonal d x d blocks:
+//   new_i[j]     = bit d of j ? old_{i+d}[j - d] : old_i[j]
+//   new_{i+d}[j] = bit d of j ? old_{i+d}[j]     : old_i[j + d]
+// as two two-source permutes per row pair (index >= 16 picks the second source).
+template <int S>
+[[gnu::always_inline]] inline void transpose_stage(__m512 rows[16]) {
+  constexpr int d = 8 >> S;
+  alignas(64) static constexpr auto indices = [] {
+    std::array<std::array<int, 16>, 2> lo_hi{};
+    for (int j = 0; j < 16; ++j) {
+      lo_hi[0][j] = (j & d) ? 16 + j - d : j;
+      lo_hi[1][j] = (j & d) ? 16 + j : j + d;
+    }
+    return lo_hi;
+  }();
+  const __m512i lo = _mm512_load_si512(indices[0].data()),
+                hi = _mm512_load_si512(indices[1].data());
+#pragma GCC unroll 16
+  for (int i = 0; i < 16; ++i) {
+    if (i & d) continue;
+    const __m512 a = rows[i], b = rows[i + d];
+    rows[i] = _mm512_permutex2var_ps(a, lo, b);
+    rows[i + d] = _mm512_permutex2var_ps(a, hi, b);
+  }
+}
+
+// The 16 x 16 block v(t, l) = src[t * stride + l] for t < rows, l < lanes (zeros elsewhere),
+// transposed: block[l] holds v(0..15, l).
+[[gnu::always_inline]] inline void load_transposed(const float* src, std::size_t stride,
+                                                   std::size_t rows, std::size_t lanes,
+                                                   __m512 block[16]) {
+  const __mmask16 valid = first_lanes(lanes);
+#pragma GCC unroll 16
+  for (std::size_t t = 0; t < 16; ++t)
+    block[t] = t < rows ? _mm512_maskz_loadu_ps(valid, src + t * stride) : _mm512_setzero_ps();
+  transpose_stage<0>(block);
+  transpose_stage<1>(block);
+  transpose_stage<2>(block);
+  transpose_stage<3>(block);
+}
+
+}  // namespace mas::nn::avx512
+
+#endif
