@@ -169,30 +169,41 @@ int eval(const EvalArgs& a) {
   if (!a.trajectories.empty()) run.refuse_own_file(a.trajectories, "--trajectories");
   if (!run.has_checkpoint())
     throw std::invalid_argument(a.run.string() + " has no checkpoint.bin to evaluate");
-  Trainer trainer(run.config());
-  run.load(trainer);
-  if (!a.alphas.empty() && run.config().sac.mode != AlphaMode::kSampled)
+  const TrainConfig& config = run.config();
+  TrainerProgress progress;
+  const std::unique_ptr<Policy> policy = run.load_policy(config.eval_episodes, &progress);
+  if (!a.alphas.empty() && !policy->conditioned_on_alpha())
     fmt::print(stderr, "mas eval: {} acts at its own alpha ({}); --alpha is ignored\n",
-               algo_name(run.config().sac.mode).display, trainer.learner().current_alpha());
+               algo_name(config.sac.mode).display, policy->own_alpha());
   std::unique_ptr<io::TextFile> traj;
   if (!a.trajectories.empty()) {
     traj = std::make_unique<io::TextFile>(a.trajectories);
     traj->print("alpha,policy,episode,t,obs...\n");
   }
-  Trainer::EvalObserver observe;
+  EvalObserver observe;
   if (traj)
     observe = [&](float alpha, ActionChoice choice, std::size_t t, simd::ConstMatView obs) {
-      const char* policy = choice == ActionChoice::kDeterministic ? "deterministic" : "stochastic";
+      const char* which = choice == ActionChoice::kDeterministic ? "deterministic" : "stochastic";
       for (std::size_t i = 0; i < obs.cols; ++i) {
-        traj->print("{},{},{},{}", alpha, policy, i, t);
+        traj->print("{},{},{},{}", alpha, which, i, t);
         for (std::size_t r = 0; r < obs.rows; ++r)
           traj->print(",{}", obs(r, i));
         traj->print("\n");
       }
     };
-  const std::vector<EvalRow> rows = trainer.evaluate(a.alphas, observe);
+  // As the trainer's next evaluation would be: the same episodes, the same noise.
+  Evaluator evaluator(env::make_env(config.env, config.eval_episodes,
+                                    config.env_params.at(config.env), env::EnvRole::kEval),
+                      config.seed, config.sac.gamma);
+  const std::vector<float> alphas =
+      policy->conditioned_on_alpha() && !a.alphas.empty()
+          ? a.alphas
+          : default_eval_alphas(policy->conditioned_on_alpha(), config.eval_alphas,
+                                policy->own_alpha());
+  const std::vector<AlphaEvaluation> rows =
+      evaluator.evaluate(*policy, alphas, progress.evaluations(), observe);
   if (traj) traj->commit();
-  const env::EnvSpec& spec = trainer.env_spec();
+  const env::EnvSpec& spec = evaluator.spec();
   auto cell = [](double v, int digits) {
     return std::isnan(v) ? std::string() : fmt::format("{:.{}g}", v, digits);
   };
@@ -205,11 +216,11 @@ int eval(const EvalArgs& a) {
          RunDirectory::episode_columns(spec.episode_metrics, spec.success_metrics))
       csv.print(",{}", c);
     csv.print("\n");
-    for (const EvalRow& r : rows) {
-      csv.print("{},{:.9g},{:.9g},{:.9g},{},{}", r.alpha_eval, r.deterministic.mean_return,
+    for (const AlphaEvaluation& r : rows) {
+      csv.print("{},{:.9g},{:.9g},{:.9g},{},{}", r.alpha, r.deterministic.mean_return,
                 r.stochastic.mean_return, r.entropic_value, cell(r.deterministic.success_rate, 6),
                 cell(r.stochastic.success_rate, 6));
-      for (double v : RunDirectory::episode_cells(r))
+      for (double v : RunDirectory::episode_cells(r.deterministic, r.stochastic))
         csv.print(",{}", cell(v, 9));
       csv.print("\n");
     }
@@ -218,7 +229,7 @@ int eval(const EvalArgs& a) {
   // One line per alpha and policy: the regular return, the success rate and every episode
   // metric; the entropic value on the stochastic policy's line.
   fmt::print("{} at {} steps ({} episodes per alpha and policy):\n", a.run.string(),
-             trainer.env_steps(), run.config().eval_episodes);
+             progress.env_steps(), config.eval_episodes);
   std::vector<std::string> names = {"regular_return", "entropic_value"};
   if (spec.has_success) names.push_back("success_rate");
   for (const std::string& m : pass_metric_names(spec.episode_metrics, spec.success_metrics))
@@ -227,7 +238,7 @@ int eval(const EvalArgs& a) {
   for (const std::string& n : names)
     fmt::print(" {:>15}", n);
   fmt::print("\n");
-  for (const EvalRow& r : rows)
+  for (const AlphaEvaluation& r : rows)
     for (const EvalPass* pass : {&r.deterministic, &r.stochastic}) {
       const bool stochastic = pass == &r.stochastic;
       std::vector<double> values = {pass->mean_return,
@@ -235,7 +246,7 @@ int eval(const EvalArgs& a) {
       if (spec.has_success) values.push_back(pass->success_rate);
       for (double v : pass_metric_values(*pass))
         values.push_back(v);
-      fmt::print("{:>10.4g} {:>13}", r.alpha_eval, stochastic ? "stochastic" : "deterministic");
+      fmt::print("{:>10.4g} {:>13}", r.alpha, stochastic ? "stochastic" : "deterministic");
       for (std::size_t k = 0; k < values.size(); ++k)
         fmt::print(" {:>{}}", std::isnan(values[k]) ? "-" : fmt::format("{:.4f}", values[k]),
                    std::max<std::size_t>(15, names[k].size()));

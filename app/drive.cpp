@@ -3,7 +3,7 @@
 #include "app/run_dir.hpp"
 #include "batch_env/car.hpp"
 #include "io/text_file.hpp"
-#include "mas/trainer.hpp"
+#include "mas/policy.hpp"
 
 #include <fmt/core.h>
 #include <fmt/ranges.h>
@@ -26,8 +26,7 @@ void drive(const std::filesystem::path& run_dir, const DriveOptions& o,
         fmt::format("drive: {} trains on {}, not the car", run_dir.string(), run.config().env));
   if (!run.has_checkpoint())
     throw std::invalid_argument(run_dir.string() + " has no checkpoint.bin to drive");
-  Trainer trainer(run.config());
-  run.load(trainer);
+  const std::unique_ptr<Policy> policy = run.load_policy(1);
   env::Car car(env::car_config(1, run.config().env_params.at("car"), env::EnvRole::kEval));
   env::StepOutput out(car.spec(), 1);
   car.reset(run.config().seed, out);
@@ -35,8 +34,7 @@ void drive(const std::filesystem::path& run_dir, const DriveOptions& o,
   simd::Arena arena;
   simd::MatView actions = arena.alloc<float>(car.spec().act_dim, 1);
   simd::MatView alpha = arena.alloc<float>(1, 1);
-  alpha(0, 0) =
-      run.config().sac.mode == AlphaMode::kSampled ? o.alpha : trainer.learner().current_alpha();
+  alpha(0, 0) = policy->conditioned_on_alpha() ? o.alpha : policy->own_alpha();
 
   io::TextFile f(csv);
   f.print("t,x,y,yaw,speed,reward,terminated,truncated\n");
@@ -50,8 +48,8 @@ void drive(const std::filesystem::path& run_dir, const DriveOptions& o,
   row(0, 0.0f, 0.0f, 0.0f);
   const simd::Rng rng{run.config().seed};
   for (std::size_t t = 1; t <= o.steps; ++t) {
-    trainer.learner().act(out.obs, alpha.data, 1, ActionChoice::kDeterministic, rng,
-                          static_cast<uint32_t>(t), actions);
+    policy->act(out.obs, alpha.data, 1, ActionChoice::kDeterministic, rng, static_cast<uint32_t>(t),
+                actions);
     car.step(actions, out);
     const bool ended = out.terminated(0, 0) != 0.0f || out.truncated(0, 0) != 0.0f;
     if (ended) {

@@ -103,10 +103,11 @@ std::vector<std::string> RunDirectory::episode_columns(
   return columns;
 }
 
-std::vector<double> RunDirectory::episode_cells(const EvalRow& r) {
-  std::vector<double> cells = pass_metric_values(r.deterministic);
-  const std::vector<double> stochastic = pass_metric_values(r.stochastic);
-  cells.insert(cells.end(), stochastic.begin(), stochastic.end());
+std::vector<double> RunDirectory::episode_cells(const EvalPass& deterministic,
+                                                const EvalPass& stochastic) {
+  std::vector<double> cells = pass_metric_values(deterministic);
+  const std::vector<double> second = pass_metric_values(stochastic);
+  cells.insert(cells.end(), second.begin(), second.end());
   return cells;
 }
 
@@ -200,7 +201,7 @@ void RunDirectory::append_metrics(const std::vector<EvalRow>& rows) {
                     (dir_ / "metrics.csv").string()));
   std::string lines;
   for (const EvalRow& r : rows) {
-    const std::vector<double> cells = episode_cells(r);
+    const std::vector<double> cells = episode_cells(r.deterministic, r.stochastic);
     if (cells.size() != episode_columns_->size())
       throw std::invalid_argument(
           fmt::format("{} has {} columns after the fixed ones ({}), a row has {} cells",
@@ -262,23 +263,42 @@ void RunDirectory::save(Trainer& trainer) {
   nn::save_records(checkpoint(), records);
 }
 
-uint64_t RunDirectory::load_checked(Trainer& trainer) const {
-  std::vector<nn::Record> records = trainer.checkpoint_records();
-  uint64_t bytes = 0;
+void RunDirectory::load_identified(std::vector<nn::Record> records, nn::OtherRecords others) const {
   std::array<uint64_t, 2> identity = identity_;
-  records.push_back({"run.metrics_bytes", std::span<uint64_t>(&bytes, 1)});
   records.push_back({"run.identity", std::span<uint64_t>(identity), true});
   try {
-    nn::load_records(checkpoint(), records);
+    nn::load_records(checkpoint(), records, others);
   } catch (const std::runtime_error& e) {
     if (std::string(e.what()).find("'run.identity' differs") == std::string::npos) throw;
     throw std::runtime_error(
         fmt::format("{} belongs to another run (its config.toml or seed differ from {}'s); "
-                    "refusing to resume from it",
+                    "refusing to read it",
                     checkpoint().string(), dir_.string()));
   }
+}
+
+uint64_t RunDirectory::load_checked(Trainer& trainer) const {
+  std::vector<nn::Record> records = trainer.checkpoint_records();
+  uint64_t bytes = 0;
+  records.push_back({"run.metrics_bytes", std::span<uint64_t>(&bytes, 1)});
+  load_identified(std::move(records), nn::OtherRecords::kRefuse);
   trainer.checkpoint_loaded();
   return bytes;
+}
+
+std::unique_ptr<Policy> RunDirectory::load_policy(std::size_t act_batch,
+                                                  TrainerProgress* progress) const {
+  SacConfig sac = config_.sac;
+  const std::unique_ptr<env::BatchEnv> one =
+      env::make_env(config_.env, 1, config_.env_params.at(config_.env), env::EnvRole::kEval);
+  sac.obs_dim = one->spec().obs_dim;
+  sac.act_dim = one->spec().act_dim;
+  auto policy = std::make_unique<Policy>(sac, act_batch);
+  std::vector<nn::Record> records;
+  policy->append_records(records);
+  if (progress) progress->append_records(records);
+  load_identified(std::move(records), nn::OtherRecords::kSkip);
+  return policy;
 }
 
 void RunDirectory::load(Trainer& trainer) const {

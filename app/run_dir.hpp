@@ -59,6 +59,13 @@ class RunDirectory {
   void start_over(const Trainer& trainer);
   // Loads the checkpoint into the trainer and changes no file (either access).
   void load(Trainer& trainer) const;
+  // The run's policy alone (its actor and alpha), acting on up to act_batch agents at once:
+  // reads the actor and log alpha records of the checkpoint after checking the run's
+  // identity, and builds no trainer (one agent of the environment is made for its obs and
+  // action sizes). With progress, the trainer's counters are read into it too (what an
+  // evaluation of the loaded policy is numbered and labelled by). Changes no file.
+  std::unique_ptr<Policy> load_policy(std::size_t act_batch,
+                                      TrainerProgress* progress = nullptr) const;
   // Throws std::invalid_argument if output, given as `option` (e.g. "--csv"), names one of
   // the files the run itself writes (config.toml, metrics.csv, summary.json,
   // checkpoint.bin, .lock), through any path or link: eval and drive only read the run.
@@ -71,8 +78,10 @@ class RunDirectory {
   static std::vector<std::string> episode_columns(
       const std::vector<std::string>& episode_metrics,
       const std::vector<std::string>& success_metrics = {});
-  // A row's values for episode_columns(), in their order (NaN: an empty cell).
-  static std::vector<double> episode_cells(const EvalRow& row);
+  // The values for episode_columns() of an evaluation's two passes, in their order (NaN: an
+  // empty cell).
+  static std::vector<double> episode_cells(const EvalPass& deterministic,
+                                           const EvalPass& stochastic);
   // metrics.csv's first line: the fixed columns, then episode_columns(). Throws
   // std::invalid_argument on a metric name that is not [A-Za-z0-9_]+ or a column that
   // repeats another.
@@ -84,6 +93,8 @@ class RunDirectory {
   void require_owner(const char* what) const;
   // The checkpoint's bytes of metrics.csv, after checking the run's identity.
   uint64_t load_checked(Trainer& trainer) const;
+  // Loads records, plus the run's identity (which must match), from the checkpoint.
+  void load_identified(std::vector<nn::Record> records, nn::OtherRecords others) const;
 
   std::filesystem::path dir_;
   TrainConfig config_;

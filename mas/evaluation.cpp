@@ -82,4 +82,62 @@ EvalPass run_episodes(env::BatchEnv& env, env::StepOutput& out, uint64_t seed,
   return pass;
 }
 
+std::vector<float> default_eval_alphas(bool conditioned, const std::vector<float>& configured,
+                                       float own) {
+  if (!conditioned) return {own};
+  if (!configured.empty()) return configured;
+  return {0.0f, own};
+}
+
+Evaluator::Evaluator(std::unique_ptr<env::BatchEnv> env, uint64_t run_seed, float gamma)
+    : env_(std::move(env)),
+      out_(env_->spec(), env_->num_agents()),
+      run_seed_(run_seed),
+      gamma_(gamma) {
+  actions_ = arena_.alloc<float>(env_->spec().act_dim, env_->num_agents());
+  alpha_ = arena_.alloc<float>(1, env_->num_agents());
+}
+
+EvalPass Evaluator::pass(Policy& policy, float alpha, ActionChoice choice, uint64_t evaluation,
+                         const EvalObserver& observe, std::vector<double>* entropic) {
+  const simd::Rng rng{run_seed_ ^ (0xE7A1ull << 32) ^ evaluation};
+  const std::size_t n = episodes();
+  double discount = 1;
+  auto act = [&](std::size_t t, const std::vector<char>& finished, const env::StepOutput& out,
+                 simd::MatView actions) {
+    if (observe) observe(alpha, choice, t, out.obs);
+    policy.act(out.obs, alpha_.data, n, choice, rng, static_cast<uint32_t>(t), actions);
+    if (entropic)
+      for (std::size_t i = 0; i < n; ++i)
+        if (!finished[i]) (*entropic)[i] -= discount * policy.log_prob()(0, i);
+    discount *= gamma_;
+  };
+  return run_episodes(*env_, out_, run_seed_ + evaluation, actions_, act);
+}
+
+std::vector<AlphaEvaluation> Evaluator::evaluate(Policy& policy, const std::vector<float>& alphas,
+                                                 uint64_t evaluation, const EvalObserver& observe) {
+  if (policy.act_batch() < episodes())
+    throw std::invalid_argument(
+        fmt::format("evaluate: a policy acting on {} agents at once for {} "
+                    "episodes",
+                    policy.act_batch(), episodes()));
+  std::vector<AlphaEvaluation> results;
+  for (float alpha : alphas) {
+    AlphaEvaluation e;
+    e.alpha = alpha;
+    std::fill(alpha_.data, alpha_.data + alpha_.ld, alpha);
+    e.deterministic =
+        pass(policy, alpha, ActionChoice::kDeterministic, evaluation, observe, nullptr);
+    std::vector<double> entropic(episodes(), 0.0);
+    e.stochastic = pass(policy, alpha, ActionChoice::kSample, evaluation, observe, &entropic);
+    double sum = 0;
+    for (double x : entropic)
+      sum += x;
+    e.entropic_value = sum / double(entropic.size());
+    results.push_back(e);
+  }
+  return results;
+}
+
 }  // namespace mas

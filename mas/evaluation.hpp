@@ -1,14 +1,17 @@
 #pragma once
 // Evaluation episodes: every agent of an evaluation environment runs one episode under a
-// policy, and EvalPass records what they achieved. The trainer evaluates its deterministic
-// and its stochastic policy this way; `mas expert` a scripted driver.
+// policy, and EvalPass records what they achieved. An Evaluator runs a Policy's
+// deterministic and stochastic passes at each alpha (the trainer's evaluations and `mas
+// eval`); run_episodes() any policy (`mas expert` a scripted driver).
 
 #include "batch_env/batch_env.hpp"
+#include "mas/policy.hpp"
 #include "simd/layout.hpp"
 
 #include <cstddef>
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -51,5 +54,50 @@ using EvalPolicy = std::function<void(std::size_t t, const std::vector<char>& fi
 // std::invalid_argument if the spec's success metrics are not episode metrics.
 EvalPass run_episodes(env::BatchEnv& env, env::StepOutput& out, uint64_t seed,
                       simd::MatView actions, const EvalPolicy& policy);
+
+// Sees every evaluation step: the observations the policy acts on, (obs_dim x ld).
+using EvalObserver =
+    std::function<void(float alpha, ActionChoice choice, std::size_t t, simd::ConstMatView obs)>;
+
+// One alpha's evaluation: both policies, one episode per agent each.
+struct AlphaEvaluation {
+  float alpha = 0;
+  EvalPass deterministic;     // tanh(mean)
+  EvalPass stochastic;        // a ~ pi(.|s; alpha)
+  double entropic_value = 0;  // stochastic policy: sum_t gamma^t (-log pi), mean over episodes
+};
+
+// The alphas an evaluation uses by default: SACV0 / SACV1 (not conditioned) their own alpha;
+// MAS the configured ones, or 0 and the distribution's mean (own) where none are configured.
+std::vector<float> default_eval_alphas(bool conditioned, const std::vector<float>& configured,
+                                       float own);
+
+class Evaluator {
+ public:
+  // env's agents are the episodes of each pass; run_seed and gamma are the run's.
+  Evaluator(std::unique_ptr<env::BatchEnv> env, uint64_t run_seed, float gamma);
+
+  const env::EnvSpec& spec() const { return env_->spec(); }
+  std::size_t episodes() const { return env_->num_agents(); }
+
+  // The run's evaluation number `evaluation` (0, 1, ...: it seeds the episodes' starts and
+  // the stochastic policy's noise) of policy at each alpha, deterministic pass first.
+  // policy.act_batch() must cover episodes().
+  std::vector<AlphaEvaluation> evaluate(Policy& policy, const std::vector<float>& alphas,
+                                        uint64_t evaluation, const EvalObserver& observe = {});
+
+ private:
+  // entropic: where the stochastic pass adds each episode's sum_t gamma^t (-log pi).
+  EvalPass pass(Policy& policy, float alpha, ActionChoice choice, uint64_t evaluation,
+                const EvalObserver& observe, std::vector<double>* entropic);
+
+  std::unique_ptr<env::BatchEnv> env_;
+  env::StepOutput out_;
+  uint64_t run_seed_;
+  float gamma_;
+  simd::Arena arena_;
+  simd::MatView actions_;  // (act_dim x padded(episodes))
+  simd::MatView alpha_;    // (1 x padded(episodes)) the alpha every episode acts at
+};
 
 }  // namespace mas

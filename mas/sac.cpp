@@ -18,14 +18,8 @@ uint64_t derive_seed(uint64_t seed, uint64_t tag) {
   return z ^ (z >> 31);
 }
 
-std::size_t actor_inputs(const SacConfig& c) {
-  return c.obs_dim + (c.conditioned() ? c.conditioning.features() : 0);
-}
 std::size_t critic_inputs(const SacConfig& c) {
   return c.obs_dim + c.act_dim + (c.conditioned() ? c.conditioning.features() : 0);
-}
-nn::MlpSpec actor_spec(const SacConfig& c) {
-  return {actor_inputs(c), c.hidden, 2 * c.act_dim};
 }
 nn::MlpSpec critic_spec(const SacConfig& c) {
   return {critic_inputs(c), c.hidden, 1};
@@ -42,48 +36,7 @@ const SacConfig& validated(const SacConfig& c) {
   return c;
 }
 
-void copy_rows(simd::ConstMatView src, simd::MatView dst, std::size_t dst_row, std::size_t n) {
-  for (std::size_t r = 0; r < src.rows; ++r)
-    std::memcpy(dst.row(dst_row + r), src.row(r), n * sizeof(float));
-}
-
 }  // namespace
-
-const AlgoName& algo_name(AlphaMode mode) {
-  for (const AlgoName& a : kAlgoNames)
-    if (a.mode == mode) return a;
-  throw std::logic_error("algo_name: an AlphaMode without a name");
-}
-
-AlphaMode algo_from_key(std::string_view key) {
-  for (const AlgoName& a : kAlgoNames)
-    if (key == a.key) return a.mode;
-  std::vector<std::string_view> known;
-  for (const AlgoName& a : kAlgoNames)
-    known.push_back(a.key);
-  throw std::invalid_argument(
-      fmt::format("unknown algorithm '{}' (known: {})", key, fmt::join(known, ", ")));
-}
-
-void SacConfig::validate() const {
-  auto bad = [](const std::string& what) { throw std::invalid_argument("sac: " + what); };
-  if (obs_dim == 0 || act_dim == 0)
-    bad(fmt::format("obs_dim and act_dim must be >= 1, got {} and {}", obs_dim, act_dim));
-  if (batch == 0 || batch > (1u << 20))
-    bad(fmt::format("batch must be in [1, 2^20], got {}", batch));
-  if (!(gamma >= 0.0f && gamma <= 1.0f)) bad(fmt::format("gamma must be in [0, 1], got {}", gamma));
-  if (!(tau > 0.0f && tau <= 1.0f)) bad(fmt::format("tau must be in (0, 1], got {}", tau));
-  for (float lr : {actor_lr, critic_lr, alpha_lr})
-    if (!(lr > 0.0f) || !std::isfinite(lr))
-      bad(fmt::format("learning rates must be > 0, got {}", lr));
-  if (!(reward_scale > 0.0f)) bad(fmt::format("reward_scale must be > 0, got {}", reward_scale));
-  if (mode != AlphaMode::kSampled && alpha.kind != AlphaKind::kFixed)
-    bad("SACV0 and SACV1 take a Fixed(alpha) distribution (the initial alpha), got " +
-        alpha.describe());
-  if (mode == AlphaMode::kLearned && !(alpha.a > 0.0f))
-    bad(fmt::format("SACV1's initial alpha must be > 0, got {}", alpha.a));
-  alpha.validate();
-}
 
 SacLearner::PolicyPass::PolicyPass(const SacConfig& c, const nn::Mlp& actor, nn::Pass actor_pass,
                                    const nn::Mlp& critic, nn::Pass critic_pass, simd::Arena& arena)
@@ -98,48 +51,40 @@ SacLearner::SacLearner(const SacConfig& config, uint64_t seed, std::size_t act_b
     : config_(validated(config)),
       rng_{seed},
       alpha_dist_(config.alpha),
-      actor_(actor_spec(config)),
+      policy_(config_, act_batch),
       critic_(critic_spec(config), 2),
       target_(critic_spec(config), 2),
-      actor_opt_(actor_, adam_with_lr(config.actor_lr)),
+      actor_opt_(policy_.actor(), adam_with_lr(config.actor_lr)),
       critic_opt_(critic_, adam_with_lr(config.critic_lr)),
       // The target pass only reads; the actor stage back-propagates through both networks
       // (the critic for dQ/da~ only).
-      next_(config, actor_, nn::Pass::kInference, target_, nn::Pass::kInference, arena_),
-      pi_(config, actor_, nn::Pass::kTraining, critic_, nn::Pass::kTraining, arena_),
-      critic_ctx_(critic_, config.batch, nn::Pass::kTraining, config.precision),
-      act_ctx_(actor_, act_batch, nn::Pass::kInference),
-      act_head_(config.act_dim, act_batch, config.log_std) {
+      next_(config, policy_.actor(), nn::Pass::kInference, target_, nn::Pass::kInference, arena_),
+      pi_(config, policy_.actor(), nn::Pass::kTraining, critic_, nn::Pass::kTraining, arena_),
+      critic_ctx_(critic_, config.batch, nn::Pass::kTraining, config.precision) {
   const std::size_t b = config_.batch, a = config_.act_dim;
-  actor_.init(derive_seed(seed, 1));
+  policy_.actor().init(derive_seed(seed, 1));
   critic_.init(derive_seed(seed, 2));
   std::copy(critic_.params().begin(), critic_.params().end(), target_.params().begin());
   critic_in_ = arena_.alloc<float>(critic_inputs(config_), b);
-  act_in_ = arena_.alloc<float>(actor_inputs(config_), act_batch);
   alpha_ = arena_.alloc<float>(1, b);
   targets_ = arena_.alloc<float>(1, b);
   d_q_ = arena_.alloc<float>(2, b);
   d_head_ = arena_.alloc<float>(2 * a, b);
   d_logp_ = arena_.alloc<float>(1, b);
-  act_eps_ = arena_.alloc<float>(a, act_batch);
-  act_alpha_ = arena_.alloc<float>(1, act_batch);
-  log_alpha_buf_ = arena_.alloc<float>(1, 1);
   log_alpha_grad_ = arena_.alloc<float>(1, 1);
   log_alpha_m_ = arena_.alloc<float>(1, 1);
   log_alpha_v_ = arena_.alloc<float>(1, 1);
-  log_alpha_ = log_alpha_buf_.data;
-  log_alpha_[0] = std::log(std::max(config_.alpha.a, 1e-30f));
+  log_alpha_ = policy_.log_alpha_buffer().data;
   sampled_ = std::make_unique<Minibatch>(config_.obs_dim, config_.act_dim, b);
-  if (!nn::worth_parallel(actor_, b) && !nn::worth_parallel(critic_, b))
+  if (!nn::worth_parallel(policy_.actor(), b) && !nn::worth_parallel(critic_, b))
     serial_ = std::make_unique<tbb::task_arena>(1);
 }
 
 float SacLearner::current_alpha() const {
   switch (config_.mode) {
     case AlphaMode::kFixed:
-      return config_.alpha.a;
     case AlphaMode::kLearned:
-      return std::exp(log_alpha_[0]);
+      return policy_.own_alpha();
     case AlphaMode::kSampled:
       return alpha_dist_.mean();
   }
@@ -149,10 +94,10 @@ float SacLearner::current_alpha() const {
 // x = [obs; action; alpha feature] for the first n columns (action and feature as configured).
 void SacLearner::write_inputs(simd::MatView x, simd::ConstMatView obs, simd::ConstMatView action,
                               const float* alpha, std::size_t n) const {
-  copy_rows(obs, x, 0, n);
+  simd::copy_rows(obs, x, 0, n);
   std::size_t row = obs.rows;
   if (action.data) {
-    copy_rows(action, x, row, n);
+    simd::copy_rows(action, x, row, n);
     row += action.rows;
   }
   if (config_.conditioned()) config_.conditioning.write(alpha, x.row(row), n);
@@ -182,7 +127,7 @@ void SacLearner::sample_policy_and_critics(simd::ConstMatView obs, Purpose noise
                                            PolicyPass& pass) {
   const std::size_t n = minibatch_->batch;
   write_inputs(pass.actor_in, obs, {}, alpha_.data, n);
-  nn::forward(actor_, pass.actor_in, n, pass.actor_ctx);
+  nn::forward(policy_.actor(), pass.actor_in, n, pass.actor_ctx);
   simd::fill_normal(rng_, {purpose(noise), update_index_}, pass.eps);
   pass.head.sample(pass.actor_ctx.output(), pass.eps, n);
   write_inputs(pass.critic_in, obs, pass.head.action(), alpha_.data, n);
@@ -255,8 +200,8 @@ double SacLearner::actor_stage(StageStep step) {
   const simd::ConstMatView dx = pi_.critic_ctx.input_grad();
   const simd::ConstMatView d_action{dx.row(config_.obs_dim), a, dx.cols, dx.ld};
   pi_.head.backward(d_action, d_logp_, d_head_);
-  nn::backward(actor_, pi_.actor_ctx, d_head_, nn::Gradients::kParams);
-  if (step == StageStep::kApply) actor_opt_.step(actor_);
+  nn::backward(policy_.actor(), pi_.actor_ctx, d_head_, nn::Gradients::kParams);
+  if (step == StageStep::kApply) actor_opt_.step(policy_.actor());
   return loss / static_cast<double>(n);
 }
 
@@ -273,8 +218,8 @@ double SacLearner::alpha_stage(StageStep step) {
   // dJ_alpha/dlog_alpha = -mean_j (log pi + target entropy)
   log_alpha_grad_.data[0] = static_cast<float>(-mean);
   if (step == StageStep::kApply)
-    nn::adam_step(adam_with_lr(config_.alpha_lr), ++alpha_steps_, log_alpha_buf_.ld,
-                  log_alpha_buf_.data, log_alpha_grad_.data, log_alpha_m_.data, log_alpha_v_.data);
+    nn::adam_step(adam_with_lr(config_.alpha_lr), ++alpha_steps_, policy_.log_alpha_buffer().ld,
+                  log_alpha_, log_alpha_grad_.data, log_alpha_m_.data, log_alpha_v_.data);
   return -static_cast<double>(log_alpha_[0]) * mean;
 }
 
@@ -313,31 +258,13 @@ UpdateStats SacLearner::update_on_this_thread(const ReplayBuffer& buffer, uint32
   return s;
 }
 
-void SacLearner::act(simd::ConstMatView obs, const float* alpha, std::size_t n, ActionChoice choice,
-                     const simd::Rng& rng, uint32_t step, simd::MatView actions) {
-  assert(n <= act_ctx_.max_batch() && actions.rows == config_.act_dim);
-  const float* a = alpha;
-  if (config_.mode != AlphaMode::kSampled) {
-    std::fill(act_alpha_.data, act_alpha_.data + act_alpha_.ld, current_alpha());
-    a = act_alpha_.data;
-  }
-  write_inputs(act_in_, obs, {}, a, n);
-  nn::forward(actor_, act_in_, n, act_ctx_);
-  if (choice == ActionChoice::kDeterministic) {
-    act_head_.deterministic(act_ctx_.output(), n);
-  } else {
-    simd::fill_normal(rng, {purpose(Purpose::kExploreNoise), step}, act_eps_.cols_range(0, n));
-    act_head_.sample(act_ctx_.output(), act_eps_, n);
-  }
-  copy_rows(act_head_.action(), actions, 0, n);
-}
-
 void SacLearner::append_records(std::vector<nn::Record>& records) {
   shapes_.assign(3, {});
-  nn::append_records(records, "actor", actor_, shapes_[0], &actor_opt_);
+  nn::append_records(records, Policy::kActorRecords, policy_.actor(), shapes_[0], &actor_opt_);
   nn::append_records(records, "critic", critic_, shapes_[1], &critic_opt_);
   nn::append_records(records, "target", target_, shapes_[2]);
-  records.push_back({"log_alpha", std::span<float>(log_alpha_buf_.data, log_alpha_buf_.ld)});
+  records.push_back(
+      {Policy::kLogAlphaRecord, std::span<float>(log_alpha_, policy_.log_alpha_buffer().ld)});
   records.push_back({"log_alpha.adam.m", std::span<float>(log_alpha_m_.data, log_alpha_m_.ld)});
   records.push_back({"log_alpha.adam.v", std::span<float>(log_alpha_v_.data, log_alpha_v_.ld)});
   records.push_back({"log_alpha.adam.steps", std::span<uint64_t>(&alpha_steps_, 1)});

@@ -20,8 +20,10 @@
 // in that order (the actor sees the critic after its step, as CleanRL and SB3 do).
 
 #include "mas/alpha_dist.hpp"
+#include "mas/policy.hpp"
 #include "mas/replay.hpp"
 #include "mas/rng_purpose.hpp"
+#include "mas/sac_config.hpp"
 #include "nn/adam.hpp"
 #include "nn/alpha.hpp"
 #include "nn/gaussian.hpp"
@@ -40,54 +42,8 @@
 
 namespace mas {
 
-enum class AlphaMode { kFixed, kLearned, kSampled };
-
-// How act() picks an action: a draw from the squashed Gaussian, or its mode tanh(mean)
-// (MakeDeterministic, the paper's evaluation policy).
-enum class ActionChoice { kSample, kDeterministic };
-
 // Whether a stage of update() takes its optimiser step after computing its gradients.
 enum class StageStep { kApply, kGradientsOnly };
-
-// Every algorithm's name: in configs (sac.algo) and summaries, and for people.
-struct AlgoName {
-  AlphaMode mode;
-  const char* key;      // "sacv0", "sacv1", "mas"
-  const char* display;  // "SACV0", "SACV1", "MAS"
-};
-inline constexpr std::array<AlgoName, 3> kAlgoNames = {{
-    {AlphaMode::kFixed, "sacv0", "SACV0"},
-    {AlphaMode::kLearned, "sacv1", "SACV1"},
-    {AlphaMode::kSampled, "mas", "MAS"},
-}};
-const AlgoName& algo_name(AlphaMode mode);
-// Throws std::invalid_argument naming the key and the known ones.
-AlphaMode algo_from_key(std::string_view key);
-
-struct SacConfig {
-  std::size_t obs_dim = 0;
-  std::size_t act_dim = 0;
-  std::vector<std::size_t> hidden = {256, 256};
-  std::size_t batch = 256;
-  float gamma = 0.99f;
-  float tau = 0.005f;
-  float actor_lr = 3e-4f;
-  float critic_lr = 3e-4f;
-  float alpha_lr = 3e-4f;
-  float reward_scale = 1.0f;
-  AlphaMode mode = AlphaMode::kFixed;
-  AlphaDistSpec alpha;                 // kFixed: Fixed(a); kLearned: initial Fixed(a); kSampled: P
-  float target_entropy_offset = 0.0f;  // kLearned: target entropy = -act_dim + offset
-  bool alpha_per_sample = false;       // kSampled: one alpha per sample, not per minibatch
-  nn::AlphaConditioning conditioning;  // used only with kSampled
-  nn::LogStdBounds log_std;
-  nn::Precision precision = nn::Precision::kFp32;  // of the training passes (acting is fp32)
-
-  // Throws std::invalid_argument naming the field and its value.
-  void validate() const;
-  bool conditioned() const { return mode == AlphaMode::kSampled && conditioning.features() > 0; }
-  float target_entropy() const { return -static_cast<float>(act_dim) + target_entropy_offset; }
-};
 
 struct UpdateStats {
   double critic_loss = 0;
@@ -105,7 +61,7 @@ class SacLearner {
 
   const SacConfig& config() const { return config_; }
   // The most agents one act() call takes.
-  std::size_t act_batch() const { return act_ctx_.max_batch(); }
+  std::size_t act_batch() const { return policy_.act_batch(); }
 
   // One gradient step of every network on a minibatch sampled from the buffer.
   UpdateStats update(const ReplayBuffer& buffer, uint32_t update_index);
@@ -120,20 +76,16 @@ class SacLearner {
   std::span<const float> alpha() const { return {alpha_.data, minibatch_->batch}; }
   simd::ConstMatView critic_targets() const { return targets_; }  // (1 x ld) y of the minibatch
 
-  // Actions in [-1, 1] for the first n agents: obs (obs_dim x ld), alpha per agent (used by
-  // MAS; SACV0 / SACV1 act with their own alpha), sampled with noise from
-  // (agent, Purpose::kExploreNoise, step) or deterministic tanh(mean).
-  void act(simd::ConstMatView obs, const float* alpha, std::size_t n, ActionChoice choice,
-           const simd::Rng& rng, uint32_t step, simd::MatView actions);
-  // The log-probabilities of the last stochastic act(), (1 x ld).
-  simd::ConstMatView act_log_prob() const { return act_head_.log_prob(); }
+  // The policy being trained: its actor and log alpha are the learner's (Policy::act).
+  Policy& policy() { return policy_; }
+  const Policy& policy() const { return policy_; }
 
   // The current alpha of SACV0 / SACV1 (for MAS: the distribution's mean).
   float current_alpha() const;
   const AlphaDistribution& alpha_distribution() const { return alpha_dist_; }
   AlphaDistribution& alpha_distribution() { return alpha_dist_; }
 
-  nn::Mlp& actor() { return actor_; }
+  nn::Mlp& actor() { return policy_.actor(); }
   nn::Mlp& critic() { return critic_; }
   nn::Mlp& target() { return target_; }
   float log_alpha() const { return log_alpha_[0]; }
@@ -166,7 +118,7 @@ class SacLearner {
   SacConfig config_;
   simd::Rng rng_;
   AlphaDistribution alpha_dist_;
-  nn::Mlp actor_;   // [s; alpha feature] -> (mu, raw log-std)
+  Policy policy_;   // the actor [s; alpha feature] -> (mu, raw log-std), log alpha
   nn::Mlp critic_;  // twin: [s; a; alpha feature] -> (Q_1, Q_2)
   nn::Mlp target_;  // twin, Polyak-averaged critic
   nn::Adam actor_opt_, critic_opt_;
@@ -175,20 +127,16 @@ class SacLearner {
   PolicyPass pi_;              // actor stage:  a~ ~ pi(.|s; alpha),  Q_k(s, a~)
   simd::MatView critic_in_;    // (critic in x ld) [s; a; alpha feature] of the replayed a
   nn::MlpContext critic_ctx_;  // Q_k(s, a) of the critic stage
-  nn::MlpContext act_ctx_;
-  nn::SquashedGaussian act_head_;
-  simd::MatView act_in_;     // (actor in x padded(act_batch))
-  simd::MatView alpha_;      // (1 x ld) the minibatch's alphas
-  simd::MatView targets_;    // (1 x ld) y
-  simd::MatView d_q_;        // (2 x ld) dJ/dQ_k
-  simd::MatView d_head_;     // (2 act x ld) dJ_pi/d(actor output)
-  simd::MatView d_logp_;     // (1 x ld) dJ_pi/dlog pi
-  simd::MatView act_eps_;    // (act x padded(act_batch))
-  simd::MatView act_alpha_;  // (1 x padded(act_batch))
+  simd::MatView alpha_;        // (1 x ld) the minibatch's alphas
+  simd::MatView targets_;      // (1 x ld) y
+  simd::MatView d_q_;          // (2 x ld) dJ/dQ_k
+  simd::MatView d_head_;       // (2 act x ld) dJ_pi/d(actor output)
+  simd::MatView d_logp_;       // (1 x ld) dJ_pi/dlog pi
   std::vector<std::vector<uint64_t>> shapes_;
-  // SACV1's log alpha and its Adam state, as 16-float buffers (element 0 is used).
-  simd::MatView log_alpha_buf_, log_alpha_grad_, log_alpha_m_, log_alpha_v_;
+  // SACV1's log alpha (the policy's buffer) and its gradient and Adam state, 16-float
+  // buffers of which element 0 is used.
   float* log_alpha_;
+  simd::MatView log_alpha_grad_, log_alpha_m_, log_alpha_v_;
   uint64_t alpha_steps_ = 0;
   const Minibatch* minibatch_ = nullptr;
   std::unique_ptr<Minibatch> sampled_;

@@ -61,25 +61,24 @@ Trainer::Trainer(TrainConfig config) : config_(std::move(config)) {
   config_.validate();
   const env::EnvParams& params = config_.env_params.at(config_.env);
   env_ = env::make_env(config_.env, config_.num_agents, params, env::EnvRole::kTrain);
-  eval_env_ = env::make_env(config_.env, config_.eval_episodes, params, env::EnvRole::kEval);
-  init();
+  init(env::make_env(config_.env, config_.eval_episodes, params, env::EnvRole::kEval));
 }
 
 Trainer::Trainer(TrainConfig config, std::unique_ptr<env::BatchEnv> env,
                  std::unique_ptr<env::BatchEnv> eval_env)
-    : config_(std::move(config)), env_(std::move(env)), eval_env_(std::move(eval_env)) {
+    : config_(std::move(config)), env_(std::move(env)) {
   config_.validate();
-  init();
+  init(std::move(eval_env));
 }
 
-void Trainer::init() {
-  if (!env_ || !eval_env_) throw std::invalid_argument("train: a trainer needs both environments");
+void Trainer::init(std::unique_ptr<env::BatchEnv> eval_env) {
+  if (!env_ || !eval_env) throw std::invalid_argument("train: a trainer needs both environments");
   const env::EnvSpec& spec = env_->spec();
-  const env::EnvSpec& eval_spec = eval_env_->spec();
-  if (env_->num_agents() != config_.num_agents || eval_env_->num_agents() != config_.eval_episodes)
+  const env::EnvSpec& eval_spec = eval_env->spec();
+  if (env_->num_agents() != config_.num_agents || eval_env->num_agents() != config_.eval_episodes)
     throw std::invalid_argument(fmt::format(
         "train: the environments have {} and {} agents; num_agents is {}, eval_episodes {}",
-        env_->num_agents(), eval_env_->num_agents(), config_.num_agents, config_.eval_episodes));
+        env_->num_agents(), eval_env->num_agents(), config_.num_agents, config_.eval_episodes));
   if (eval_spec.obs_dim != spec.obs_dim || eval_spec.act_dim != spec.act_dim)
     throw std::invalid_argument(
         fmt::format("train: {}'s evaluation environment has obs_dim {} and act_dim {}, its "
@@ -91,12 +90,10 @@ void Trainer::init() {
   learner_ = std::make_unique<SacLearner>(config_.sac, config_.seed, act_batch);
   buffer_ = std::make_unique<ReplayBuffer>(spec.obs_dim, spec.act_dim, config_.replay_capacity);
   out_ = std::make_unique<env::StepOutput>(spec, config_.num_agents);
-  eval_out_ = std::make_unique<env::StepOutput>(eval_spec, config_.eval_episodes);
+  evaluator_ = std::make_unique<Evaluator>(std::move(eval_env), config_.seed, config_.sac.gamma);
   obs_ = arena_.alloc<float>(spec.obs_dim, config_.num_agents);
   actions_ = arena_.alloc<float>(spec.act_dim, config_.num_agents);
   agent_alpha_ = arena_.alloc<float>(1, config_.num_agents);
-  eval_actions_ = arena_.alloc<float>(spec.act_dim, config_.eval_episodes);
-  eval_alpha_ = arena_.alloc<float>(1, config_.eval_episodes);
   env_->reset(config_.seed, *out_);
   if (projection()) {
     value_ = std::make_unique<AlphaValueModel>(config_.sac.conditioning,
@@ -151,9 +148,8 @@ void Trainer::refresh_projection() {
 }
 
 std::vector<float> Trainer::eval_alphas() const {
-  if (config_.sac.mode != AlphaMode::kSampled) return {learner_->current_alpha()};
-  if (!config_.eval_alphas.empty()) return config_.eval_alphas;
-  return {0.0f, learner_->alpha_distribution().mean()};
+  return default_eval_alphas(config_.sac.mode == AlphaMode::kSampled, config_.eval_alphas,
+                             learner_->current_alpha());
 }
 
 // One batched step of every agent, and the gradient updates it pays for.
@@ -171,7 +167,7 @@ void Trainer::collect_step() {
     if (!projection())
       learner_->alpha_distribution().sample(rng, {purpose(Purpose::kExploreAlpha), step},
                                             agent_alpha_.data, n);
-    learner_->act(obs_, agent_alpha_.data, n, ActionChoice::kSample, rng, step, actions_);
+    learner_->policy().act(obs_, agent_alpha_.data, n, ActionChoice::kSample, rng, step, actions_);
   }
   const bool policy_acted = env_steps() >= config_.warmup_steps;
   env_->step(actions_, *out_);
@@ -250,44 +246,23 @@ std::vector<EvalRow> Trainer::evaluate() {
   return evaluate({});
 }
 
-EvalPass Trainer::evaluate_pass(float alpha, ActionChoice choice, const EvalObserver& observe,
-                                std::vector<double>* entropic) {
-  const simd::Rng rng{config_.seed ^ (0xE7A1ull << 32) ^ progress_.evaluations()};
-  const float gamma = config_.sac.gamma;
-  double discount = 1;
-  auto policy = [&](std::size_t t, const std::vector<char>& finished, const env::StepOutput& out,
-                    simd::MatView actions) {
-    if (observe) observe(alpha, choice, t, out.obs);
-    learner_->act(out.obs, eval_alpha_.data, config_.eval_episodes, choice, rng,
-                  static_cast<uint32_t>(t), actions);
-    if (entropic)
-      for (std::size_t i = 0; i < config_.eval_episodes; ++i)
-        if (!finished[i]) (*entropic)[i] -= discount * learner_->act_log_prob()(0, i);
-    discount *= gamma;
-  };
-  return run_episodes(*eval_env_, *eval_out_, config_.seed + progress_.evaluations(), eval_actions_,
-                      policy);
-}
-
 std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas,
                                        const EvalObserver& observe) {
-  std::vector<EvalRow> rows;
   // SACV0 and SACV1 act at their own alpha whatever is asked: one row, labelled with it.
   const bool conditioned = config_.sac.mode == AlphaMode::kSampled;
-  for (float alpha : alphas.empty() || !conditioned ? eval_alphas() : alphas) {
+  const std::vector<AlphaEvaluation> evaluated = evaluator_->evaluate(
+      learner_->policy(), alphas.empty() || !conditioned ? eval_alphas() : alphas,
+      progress_.evaluations(), observe);
+  std::vector<EvalRow> rows;
+  for (const AlphaEvaluation& e : evaluated) {
     EvalRow row;
     row.env_steps = env_steps();
-    row.alpha_eval = alpha;
+    row.alpha_eval = e.alpha;
     row.train_alpha = learner_->current_alpha();
     row.updates = updates();
-    std::fill(eval_alpha_.data, eval_alpha_.data + eval_alpha_.ld, alpha);
-    row.deterministic = evaluate_pass(alpha, ActionChoice::kDeterministic, observe, nullptr);
-    std::vector<double> entropic(config_.eval_episodes, 0.0);
-    row.stochastic = evaluate_pass(alpha, ActionChoice::kSample, observe, &entropic);
-    double e = 0;
-    for (double x : entropic)
-      e += x;
-    row.entropic_value = e / double(entropic.size());
+    row.deterministic = e.deterministic;
+    row.stochastic = e.stochastic;
+    row.entropic_value = e.entropic_value;
     row.faults = env_->fault_count();
     rows.push_back(row);
   }

@@ -128,7 +128,7 @@ class Trainer {
   const TrainConfig& config() const { return config_; }
   // The evaluation environment's spec (its episode_metrics and success_metrics are each
   // EvalPass's env_metrics and success_metrics).
-  const env::EnvSpec& env_spec() const { return eval_env_->spec(); }
+  const env::EnvSpec& env_spec() const { return evaluator_->spec(); }
   uint64_t env_steps() const { return progress_.env_steps(); }
   uint64_t updates() const { return progress_.updates(); }
   bool done() const { return env_steps() >= config_.total_steps; }
@@ -147,9 +147,6 @@ class Trainer {
   // One batched environment step of every agent and the gradient updates it pays for.
   void step() { collect_step(); }
 
-  // Sees every evaluation step: the observations the policy acts on, (obs_dim x ld).
-  using EvalObserver =
-      std::function<void(float alpha, ActionChoice choice, std::size_t t, simd::ConstMatView obs)>;
   // Evaluates the current policy at the given alphas (none: the configured ones). SACV0 and
   // SACV1 give one row at their own alpha, whatever alphas asks for.
   std::vector<EvalRow> evaluate();
@@ -164,7 +161,7 @@ class Trainer {
   SacLearner& learner() { return *learner_; }
 
  private:
-  void init();  // everything but the environments, once they are built
+  void init(std::unique_ptr<env::BatchEnv> eval_env);  // all but env_, once it is built
   void collect_step();
   void refresh_projection();
   bool projection() const {
@@ -172,21 +169,18 @@ class Trainer {
            config_.sac.alpha.kind == AlphaKind::kProjection;
   }
   std::vector<float> eval_alphas() const;
-  // One evaluation pass at alpha (run_episodes). The stochastic pass also adds each
-  // episode's sum_t gamma^t (-log pi) to *entropic (eval_episodes entries).
-  EvalPass evaluate_pass(float alpha, ActionChoice choice, const EvalObserver& observe,
-                         std::vector<double>* entropic);
   // After a step: whether it crossed a multiple of eval_every transitions (evaluations come
   // every eval_every transitions, and once more at the end).
   bool evaluation_due() const;
 
   TrainConfig config_;
-  std::unique_ptr<env::BatchEnv> env_, eval_env_;
-  std::unique_ptr<env::StepOutput> out_, eval_out_;
+  std::unique_ptr<env::BatchEnv> env_;
+  std::unique_ptr<env::StepOutput> out_;
+  std::unique_ptr<Evaluator> evaluator_;  // its environment: eval_episodes agents
   std::unique_ptr<SacLearner> learner_;
   std::unique_ptr<ReplayBuffer> buffer_;
   simd::Arena arena_;
-  simd::MatView obs_, actions_, agent_alpha_, eval_actions_, eval_alpha_;
+  simd::MatView obs_, actions_, agent_alpha_;
   std::unique_ptr<AlphaValueModel> value_;                    // Proj only
   simd::MatView agent_return_, agent_discount_, next_alpha_;  // Proj only, (1 x ld)
   TrainerProgress progress_;

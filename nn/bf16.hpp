@@ -108,6 +108,10 @@ void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
                std::size_t ldy, Store store = Store::kAssign, Bf16Unit unit = best_bf16_unit());
 
 namespace ref {
+// activation_backward_packed element by element (db summed in double).
+void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
+                                const float* dy, std::size_t ld, float* db, bf16* rows,
+                                std::size_t ldr, bf16* pairs, std::size_t ldp);
 // The plain loops over the same packed operands, accumulated in double.
 void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
@@ -117,10 +121,6 @@ void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
 void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::size_t ldo);
 void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_valid, bf16* out,
                 std::size_t ldo);
-// activation_backward and the packings above, one element at a time (db summed in double).
-void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
-                                const float* dy, std::size_t ld, float* db, bf16* rows,
-                                std::size_t ldr, bf16* pairs, std::size_t ldp);
 }  // namespace ref
 
 }  // namespace mas::nn

@@ -74,12 +74,13 @@ void save_records(const std::filesystem::path& path, const std::vector<Record>& 
   io::write_file_atomic(path, std::string_view(out.data(), out.size()));
 }
 
-void load_records(const std::filesystem::path& path, const std::vector<Record>& records) {
-  load_records_from_bytes(io::read_file(path), path.string(), records);
+void load_records(const std::filesystem::path& path, const std::vector<Record>& records,
+                  OtherRecords others) {
+  load_records_from_bytes(io::read_file(path), path.string(), records, others);
 }
 
 void load_records_from_bytes(std::string_view bytes, const std::string& path,
-                             const std::vector<Record>& records) {
+                             const std::vector<Record>& records, OtherRecords others) {
   const std::size_t header = sizeof(kMagic) + 2 * sizeof(uint32_t);
   if (bytes.size() < header + sizeof(uint64_t))
     fail(path,
@@ -151,7 +152,7 @@ void load_records_from_bytes(std::string_view bytes, const std::string& path,
       fail(path, "record '" + r.name +
                      "' differs from this configuration's (a checkpoint of another run?)");
   }
-  if (found.size() != records.size())
+  if (others == OtherRecords::kRefuse && found.size() != records.size())
     fail(path, "holds " + std::to_string(found.size()) + " records, expected " +
                    std::to_string(records.size()));
 

@@ -42,12 +42,20 @@ struct Record {
 
 // Throws std::runtime_error naming the path and what went wrong.
 void save_records(const std::filesystem::path& path, const std::vector<Record>& records);
+// What load_records does with a file's records that the caller did not ask for: kRefuse
+// (a whole state is being restored: the file must hold exactly the given records) or kSkip
+// (a part of it is read, e.g. a policy from a trainer's checkpoint; the whole file is still
+// validated).
+enum class OtherRecords { kRefuse, kSkip };
+
 // Throws std::runtime_error naming the path and the first problem found; copies nothing then.
-// The file must hold exactly the given records (any order).
-void load_records(const std::filesystem::path& path, const std::vector<Record>& records);
+// The file must hold every given record (any order), and with OtherRecords::kRefuse no other.
+void load_records(const std::filesystem::path& path, const std::vector<Record>& records,
+                  OtherRecords others = OtherRecords::kRefuse);
 // The same from a checkpoint's bytes; source names them in messages.
 void load_records_from_bytes(std::string_view bytes, const std::string& source,
-                             const std::vector<Record>& records);
+                             const std::vector<Record>& records,
+                             OtherRecords others = OtherRecords::kRefuse);
 
 // The records of a network and, if given, its optimiser: <prefix>.shape (in, hidden...,
 // out, members; must_match, kept in `shape`, which must outlive the records),

@@ -279,20 +279,18 @@ class Policy {
     if (!run.has_checkpoint())
       throw std::invalid_argument(run_dir.string() +
                                   " has no checkpoint.bin to load a policy from");
-    trainer_ = std::make_unique<Trainer>(run.config());
-    run.load(*trainer_);
-    const SacLearner& learner = trainer_->learner();
-    const std::size_t batch = learner.act_batch();
-    obs_ = arena_.alloc<float>(learner.config().obs_dim, batch);
-    alpha_ = arena_.alloc<float>(1, batch);
-    actions_ = arena_.alloc<float>(learner.config().act_dim, batch);
+    config_ = run.config();
+    policy_ = run.load_policy(kActBatch);
+    obs_ = arena_.alloc<float>(policy_->config().obs_dim, kActBatch);
+    alpha_ = arena_.alloc<float>(1, kActBatch);
+    actions_ = arena_.alloc<float>(policy_->config().act_dim, kActBatch);
   }
 
   std::size_t obs_dim() const { return obs_.rows; }
   std::size_t act_dim() const { return actions_.rows; }
-  const TrainConfig& config() const { return trainer_->config(); }
-  float own_alpha() { return trainer_->learner().current_alpha(); }
-  bool conditioned() const { return trainer_->config().sac.mode == AlphaMode::kSampled; }
+  const TrainConfig& config() const { return config_; }
+  float own_alpha() const { return policy_->own_alpha(); }
+  bool conditioned() const { return policy_->conditioned_on_alpha(); }
 
   // obs (n, obs_dim) float32, any strides; alpha one value or (n,) -> (n, act_dim) float32.
   py::array_t<float> act(const py::array& obs, const py::object& alpha) {
@@ -331,8 +329,7 @@ class Policy {
               base + static_cast<py::ssize_t>(begin + i) * s0 + static_cast<py::ssize_t>(f) * s1);
       std::copy(alphas.begin() + static_cast<std::ptrdiff_t>(begin),
                 alphas.begin() + static_cast<std::ptrdiff_t>(begin + m), alpha_.data);
-      trainer_->learner().act(obs_, alpha_.data, m, ActionChoice::kDeterministic, simd::Rng{}, 0,
-                              actions_);
+      policy_->act(obs_, alpha_.data, m, ActionChoice::kDeterministic, simd::Rng{}, 0, actions_);
       for (std::size_t i = 0; i < m; ++i)
         for (std::size_t j = 0; j < act_dim(); ++j)
           dst[(begin + i) * act_dim() + j] = actions_(j, i);
@@ -341,7 +338,10 @@ class Policy {
   }
 
  private:
-  std::unique_ptr<Trainer> trainer_;
+  // Observations are copied in and acted on in blocks of this many.
+  static constexpr std::size_t kActBatch = 256;
+  TrainConfig config_;
+  std::unique_ptr<mas::Policy> policy_;
   simd::Arena arena_;
   simd::MatView obs_, alpha_, actions_;  // (obs_dim / 1 / act_dim x ld), act_batch columns
   std::atomic<bool> busy_{false};        // an act() runs

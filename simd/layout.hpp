@@ -78,6 +78,13 @@ struct View2D {
 using MatView = View2D<float>;
 using ConstMatView = View2D<const float>;
 
+// Rows [dst_row, dst_row + src.rows) of dst = the rows of src, first n columns of each.
+inline void copy_rows(ConstMatView src, MatView dst, std::size_t dst_row, std::size_t n) {
+  assert(dst_row + src.rows <= dst.rows && n <= src.ld && n <= dst.ld);
+  for (std::size_t r = 0; r < src.rows; ++r)
+    std::memcpy(dst.data + (dst_row + r) * dst.ld, src.data + r * src.ld, n * sizeof(float));
+}
+
 struct AlignedFree {
   void operator()(void* p) const { ::operator delete (p, std::align_val_t{kAlignBytes}); }
 };

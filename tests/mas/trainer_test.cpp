@@ -441,3 +441,75 @@ TEST_CASE("episode metrics reach metrics.csv and summary.json by name, and survi
   CHECK(toyhop.env_steps() == 0);
   CHECK(test::read_text(split.path / "metrics.csv") == metrics);
 }
+
+TEST_CASE("a run's policy, loaded alone, acts and evaluates bitwise as its trainer does") {
+  // MAS (alpha-conditioned) and SACV1 (its learned alpha); the car for an environment with
+  // episode metrics.
+  for (auto [env, algo] : {std::pair{"toyhop", "mas"}, {"toyhop", "sacv1"}, {"car", "mas"}}) {
+    CAPTURE(env);
+    CAPTURE(algo);
+    std::vector<std::string> sets = {std::string("run.env=") + env,
+                                     std::string("sac.algo=") + algo};
+    if (std::string(algo) == "sacv1") sets.push_back("sac.alpha_dist=fixed(0.5)");
+    const TrainConfig config = parse_config(kSmallRun, sets);
+    test::TempDir dir("mas_trainer_policy");
+    train_to(dir.path, config);
+    const RunDirectory run = RunDirectory::open(dir.path, Access::kReader);
+    Trainer trainer(run.config());
+    run.load(trainer);
+    TrainerProgress progress;
+    const std::unique_ptr<Policy> policy = run.load_policy(run.config().eval_episodes, &progress);
+    CHECK(progress.env_steps() == trainer.env_steps());
+    CHECK(progress.evaluations() == 4);
+    CHECK(policy->own_alpha() == trainer.learner().policy().own_alpha());
+    const nn::Mlp& trained = trainer.learner().policy().actor();
+    CHECK(std::equal(trained.params().begin(), trained.params().end(),
+                     policy->actor().params().begin()));
+    // Acting: both choices, at several alphas, the same noise site.
+    const std::size_t n = run.config().eval_episodes;
+    simd::Arena arena;
+    simd::MatView obs = arena.alloc<float>(policy->config().obs_dim, n),
+                  alpha = arena.alloc<float>(1, n),
+                  ours = arena.alloc<float>(policy->config().act_dim, n),
+                  theirs = arena.alloc<float>(policy->config().act_dim, n);
+    for (std::size_t i = 0; i < n; ++i) {
+      alpha(0, i) = 0.25f * static_cast<float>(i);
+      for (std::size_t r = 0; r < obs.rows; ++r)
+        obs(r, i) = std::sin(static_cast<float>(3 * i + r));
+    }
+    for (ActionChoice choice : {ActionChoice::kDeterministic, ActionChoice::kSample}) {
+      policy->act(obs, alpha.data, n, choice, simd::Rng{7}, 3, ours);
+      trainer.learner().policy().act(obs, alpha.data, n, choice, simd::Rng{7}, 3, theirs);
+      CHECK(std::equal(ours.data, ours.data + ours.rows * ours.ld, theirs.data));
+    }
+    // Evaluating: what `mas eval` computes is the trainer's next evaluation.
+    Evaluator evaluator(
+        env::make_env(config.env, n, run.config().env_params.at(config.env), env::EnvRole::kEval),
+        config.seed, config.sac.gamma);
+    const std::vector<float> alphas = default_eval_alphas(policy->conditioned_on_alpha(),
+                                                          config.eval_alphas, policy->own_alpha());
+    const std::vector<AlphaEvaluation> alone =
+        evaluator.evaluate(*policy, alphas, progress.evaluations());
+    const std::vector<EvalRow> rows = trainer.evaluate();
+    REQUIRE(alone.size() == rows.size());
+    for (std::size_t k = 0; k < rows.size(); ++k) {
+      CHECK(alone[k].alpha == rows[k].alpha_eval);
+      CHECK(alone[k].deterministic.mean_return == rows[k].deterministic.mean_return);
+      CHECK(alone[k].stochastic.mean_return == rows[k].stochastic.mean_return);
+      CHECK(alone[k].entropic_value == rows[k].entropic_value);
+      CHECK(pass_metric_values(alone[k].deterministic).size() ==
+            pass_metric_values(rows[k].deterministic).size());
+    }
+  }
+}
+
+TEST_CASE("a policy is refused from another configuration's checkpoint, naming the file") {
+  test::TempDir a("mas_trainer_policy_a"), b("mas_trainer_policy_b");
+  train_to(a.path, parse_config(kSmallRun, {"run.total_steps=400"}));
+  const TrainConfig wider = parse_config(kSmallRun, {"run.total_steps=400", "sac.hidden=[16, 17]"});
+  RunDirectory::create(b.path, wider);
+  fs::copy_file(a.path / "checkpoint.bin", b.path / "checkpoint.bin");
+  const RunDirectory run = RunDirectory::open(b.path, Access::kReader);
+  const std::string file = (b.path / "checkpoint.bin").string();
+  CHECK_THROWS_WITH_AS(run.load_policy(8), doctest::Contains(file.c_str()), std::runtime_error);
+}

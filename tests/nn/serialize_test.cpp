@@ -151,6 +151,34 @@ TEST_CASE("saving over a checkpoint replaces it whole") {
   CHECK(std::equal(b.mlp.params().begin(), b.mlp.params().end(), c.mlp.params().begin()));
 }
 
+TEST_CASE("a part of a checkpoint is read only where the caller skips the other records") {
+  test::TempDir dir("mas_serialize_part");
+  Trained a(kSpec, 1), b(kSpec, 2);
+  save_records(dir.path / "c.bin", a.records());
+  // The network without its optimiser: refused as a whole state, read as a part of one.
+  std::vector<Record> params_only;
+  std::vector<uint64_t> shape;
+  append_records(params_only, "critic", b.mlp, shape);
+  CHECK_THROWS_WITH_AS(load_records(dir.path / "c.bin", params_only),
+                       doctest::Contains("holds 5 records, expected 2"), std::runtime_error);
+  CHECK(!std::equal(a.mlp.params().begin(), a.mlp.params().end(), b.mlp.params().begin()));
+  load_records(dir.path / "c.bin", params_only, OtherRecords::kSkip);
+  CHECK(std::equal(a.mlp.params().begin(), a.mlp.params().end(), b.mlp.params().begin()));
+  CHECK(b.adam.step_count() == 3);  // b's own optimiser, untouched
+  // Skipping still checks the records asked for, and the whole file.
+  Trained wider({7, {34, 17}, 1}, 3);
+  std::vector<Record> wider_params;
+  std::vector<uint64_t> wider_shape;
+  append_records(wider_params, "critic", wider.mlp, wider_shape);
+  CHECK_THROWS_WITH_AS(load_records(dir.path / "c.bin", wider_params, OtherRecords::kSkip),
+                       doctest::Contains("critic.shape"), std::runtime_error);
+  std::vector<char> bytes = read_file(dir.path / "c.bin");
+  bytes[bytes.size() / 2] ^= 1;
+  write_file(dir.path / "bad.bin", bytes);
+  CHECK_THROWS_WITH_AS(load_records(dir.path / "bad.bin", params_only, OtherRecords::kSkip),
+                       doctest::Contains("checksum"), std::runtime_error);
+}
+
 TEST_CASE("Adam counts its steps and rejects a non-positive learning rate") {
   Mlp mlp({3, {4}, 1});
   Adam adam(mlp);
