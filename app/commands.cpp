@@ -50,7 +50,7 @@ bool holds_a_run(const fs::path& dir) {
        it != fs::recursive_directory_iterator(); it.increment(ec)) {
     if (ec) break;
     if (it.depth() >= 2) it.disable_recursion_pending();
-    if (it->path().filename() == "metrics.csv") return true;
+    if (it->path().filename() == RunDirectory::kMetricsFile) return true;
   }
   return false;
 }

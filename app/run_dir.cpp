@@ -140,14 +140,15 @@ RunDirectory RunDirectory::create(const fs::path& dir, const TrainConfig& config
   fs::create_directories(dir);
   RunDirectory run(dir, config);
   run.lock_ = std::make_unique<io::DirLock>(dir, io::command_line());
-  if (fs::exists(dir / "config.toml"))
+  if (fs::exists(dir / kConfigFile))
     throw std::invalid_argument(
         fmt::format("{} already holds a run; continue it with --resume {} or choose another --out",
                     dir.string(), dir.string()));
   io::remove_stale_temps(dir);
   std::vector<std::string> others;
   for (const fs::directory_entry& e : fs::directory_iterator(dir))
-    if (e.path().filename() != ".lock") others.push_back(e.path().filename().string());
+    if (e.path().filename() != io::DirLock::kFileName)
+      others.push_back(e.path().filename().string());
   if (!others.empty()) {
     std::sort(others.begin(), others.end());
     if (others.size() > 5) others.resize(5), others.push_back("...");
@@ -157,8 +158,8 @@ RunDirectory RunDirectory::create(const fs::path& dir, const TrainConfig& config
   }
   run.episode_columns_ = episode_columns(spec.episode_metrics, spec.success_metrics);
   const std::string toml = to_toml(config);
-  io::write_file_atomic(dir / "config.toml", toml);
-  io::write_file_atomic(dir / "metrics.csv", header);
+  io::write_file_atomic(dir / kConfigFile, toml);
+  io::write_file_atomic(dir / kMetricsFile, header);
   run.metrics_bytes_ = header.size();
   run.identity_ = {XXH64(toml.data(), toml.size(), 0), config.seed};
   return run;
@@ -169,15 +170,15 @@ RunDirectory RunDirectory::open(const fs::path& dir, Access access) {
     throw std::invalid_argument(fmt::format("{} is not a folder", dir.string()));
   std::unique_ptr<io::DirLock> lock;
   if (access == Access::kOwner) lock = std::make_unique<io::DirLock>(dir, io::command_line());
-  if (!fs::exists(dir / "config.toml"))
+  if (!fs::exists(dir / kConfigFile))
     throw std::invalid_argument(fmt::format("{} holds no run (no config.toml)", dir.string()));
-  const std::string toml = io::read_file(dir / "config.toml");
-  RunDirectory run(dir, parse_config(toml, {}, (dir / "config.toml").string()));
+  const std::string toml = io::read_file(dir / kConfigFile);
+  RunDirectory run(dir, parse_config(toml, {}, (dir / kConfigFile).string()));
   run.lock_ = std::move(lock);
   if (run.lock_) io::remove_stale_temps(dir);
-  run.metrics_bytes_ = fs::exists(dir / "metrics.csv") ? fs::file_size(dir / "metrics.csv") : 0;
+  run.metrics_bytes_ = fs::exists(dir / kMetricsFile) ? fs::file_size(dir / kMetricsFile) : 0;
   // Only an owner appends rows; a reader evaluates runs of older versions too.
-  if (run.lock_) run.episode_columns_ = header_episode_columns(dir / "metrics.csv");
+  if (run.lock_) run.episode_columns_ = header_episode_columns(dir / kMetricsFile);
   run.identity_ = {XXH64(toml.data(), toml.size(), 0), run.config_.seed};
   return run;
 }
@@ -198,14 +199,14 @@ void RunDirectory::append_metrics(const std::vector<EvalRow>& rows) {
     throw std::invalid_argument(
         fmt::format("{}'s header is not the one this version writes (a run made by an older mas); "
                     "start a new run",
-                    (dir_ / "metrics.csv").string()));
+                    (dir_ / kMetricsFile).string()));
   std::string lines;
   for (const EvalRow& r : rows) {
     const std::vector<double> cells = episode_cells(r.deterministic, r.stochastic);
     if (cells.size() != episode_columns_->size())
       throw std::invalid_argument(
           fmt::format("{} has {} columns after the fixed ones ({}), a row has {} cells",
-                      (dir_ / "metrics.csv").string(), episode_columns_->size(),
+                      (dir_ / kMetricsFile).string(), episode_columns_->size(),
                       fmt::join(*episode_columns_, ", "), cells.size()));
     for (std::size_t c = 0; c < kColumns.size(); ++c)
       lines += (c ? "," : "") + kColumns[c].cell(r);
@@ -213,7 +214,7 @@ void RunDirectory::append_metrics(const std::vector<EvalRow>& rows) {
       lines += "," + cell(m, "{:.9g}");
     lines += '\n';
   }
-  io::append_file(dir_ / "metrics.csv", lines);
+  io::append_file(dir_ / kMetricsFile, lines);
   metrics_bytes_ += lines.size();
 }
 
@@ -252,7 +253,7 @@ void RunDirectory::write_summary(const Trainer& trainer, const std::vector<EvalR
     j["wall_s"] = last.front().wall_s;
     j["train_alpha"] = last.front().train_alpha;
   }
-  io::write_file_atomic(dir_ / "summary.json", j.dump(2) + "\n");
+  io::write_file_atomic(dir_ / kSummaryFile, j.dump(2) + "\n");
 }
 
 void RunDirectory::save(Trainer& trainer) {
@@ -307,7 +308,7 @@ void RunDirectory::load(Trainer& trainer) const {
 
 void RunDirectory::restore(Trainer& trainer) {
   require_owner("restore");
-  const fs::path metrics = dir_ / "metrics.csv";
+  const fs::path metrics = dir_ / kMetricsFile;
   const uint64_t size = fs::exists(metrics) ? fs::file_size(metrics) : 0;
   const env::EnvSpec& spec = trainer.env_spec();
   const std::vector<std::string> columns_now =
@@ -338,7 +339,7 @@ void RunDirectory::start_over(const Trainer& trainer) {
   const env::EnvSpec& spec = trainer.env_spec();
   episode_columns_ = episode_columns(spec.episode_metrics, spec.success_metrics);
   const std::string header = csv_header(spec.episode_metrics, spec.success_metrics);
-  io::write_file_atomic(dir_ / "metrics.csv", header);
+  io::write_file_atomic(dir_ / kMetricsFile, header);
   metrics_bytes_ = header.size();
 }
 
@@ -346,7 +347,7 @@ void RunDirectory::refuse_own_file(const fs::path& output, std::string_view opti
   std::error_code ec;
   const fs::path target = fs::weakly_canonical(output, ec);
   const fs::path dir = fs::weakly_canonical(dir_, ec);
-  for (const char* name : {"config.toml", "metrics.csv", "summary.json", "checkpoint.bin", ".lock"})
+  for (const char* name : kOwnFiles)
     if (target == dir / name)
       throw std::invalid_argument(fmt::format(
           "{} {} is the run's own {}: eval and drive only read the run; write elsewhere", option,

@@ -29,6 +29,14 @@ enum class Access { kReader, kOwner };
 
 class RunDirectory {
  public:
+  // The run's own files, as the list at the top of this file names them.
+  static constexpr const char* kConfigFile = "config.toml";
+  static constexpr const char* kMetricsFile = "metrics.csv";
+  static constexpr const char* kSummaryFile = "summary.json";
+  static constexpr const char* kCheckpointFile = "checkpoint.bin";
+  static constexpr std::array<const char*, 5> kOwnFiles = {kConfigFile, kMetricsFile, kSummaryFile,
+                                                           kCheckpointFile, io::DirLock::kFileName};
+
   // A new run, owned: creates dir, takes its lock, refuses a folder that already holds a
   // run or anything else, then writes config.toml and metrics.csv's header with the episode
   // metrics of the environment config.env builds. Stale temporary files are removed.
@@ -38,7 +46,7 @@ class RunDirectory {
 
   const std::filesystem::path& path() const { return dir_; }
   const TrainConfig& config() const { return config_; }
-  std::filesystem::path checkpoint() const { return dir_ / "checkpoint.bin"; }
+  std::filesystem::path checkpoint() const { return dir_ / kCheckpointFile; }
   bool has_checkpoint() const;
 
   // Owner only. Appends rows to metrics.csv (checked and fsynced).

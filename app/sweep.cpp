@@ -2,6 +2,7 @@
 
 #include "app/commands.hpp"
 #include "app/config.hpp"
+#include "app/run_dir.hpp"
 #include "app/stop_signal.hpp"
 #include "app/sweep_team.hpp"
 #include "io/files.hpp"
@@ -67,7 +68,7 @@ fs::path claim_file(const fs::path& out, const SweepRun& r) {
 void check_existing_runs(const std::vector<SweepRun>& runs) {
   for (const SweepRun& r : runs) {
     const TrainConfig wanted = load_config(r.config, r.sets);
-    const fs::path existing = r.dir / "config.toml";
+    const fs::path existing = r.dir / RunDirectory::kConfigFile;
     if (!fs::exists(existing)) continue;
     const TrainConfig had = parse_config(io::read_file(existing), {}, existing.string());
     const std::vector<std::string> diff = config_differences(had, wanted);
@@ -179,7 +180,7 @@ class SweepLog {
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
   }
   bool complete(std::size_t k) const {
-    return finished_[k] || fs::exists(runs_[k].dir / "summary.json");
+    return finished_[k] || fs::exists(runs_[k].dir / RunDirectory::kSummaryFile);
   }
   const std::vector<SweepRun>& runs_;
   int members_;
@@ -191,7 +192,7 @@ class SweepLog {
 
 TrainArgs train_args(const SweepRun& r) {
   TrainArgs args;
-  if (fs::exists(r.dir / "config.toml")) {
+  if (fs::exists(r.dir / RunDirectory::kConfigFile)) {
     args.resume = r.dir;
   } else {
     args.config_file = r.config;
@@ -253,7 +254,7 @@ class SweepMember {
       // Only those are reported as "already complete": a run another member finishes now is
       // complete too when this one claims it next, and that member reports it as trained.
       for (const SweepRun& r : runs_)
-        complete_before_.push_back(fs::exists(r.dir / "summary.json"));
+        complete_before_.push_back(fs::exists(r.dir / RunDirectory::kSummaryFile));
     } catch (...) {
       refused = std::current_exception();
     }
@@ -305,7 +306,7 @@ class SweepMember {
       } catch (const io::LockBusy&) {
         return;  // another member (or thread) trains it
       }
-      if (!fs::exists(r.dir / "summary.json")) post({RunReport::Kind::kStarted, index});
+      if (!fs::exists(r.dir / RunDirectory::kSummaryFile)) post({RunReport::Kind::kStarted, index});
       const TrainEnd end =
           arena.execute([&] { return train_run(train_args(r), Verbosity::kQuiet); });
       if (end == TrainEnd::kTrained)

@@ -63,10 +63,14 @@ AtomicFile::AtomicFile(fs::path path) : path_(std::move(path)) {
   }, target{};
   const bool exists = ::lstat(path_.c_str(), &link) == 0;
   if (!exists && errno != ENOENT) fail(path_, "write", errno);
-  if (exists && ::stat(path_.c_str(), &target) != 0)
+  if (exists && ::stat(path_.c_str(), &target) != 0) {
+    // Only a link whose target does not exist is a link to nothing; a target that cannot be
+    // reached (EACCES, ELOOP, ...) is reported as what it is.
+    if (errno != ENOENT) fail(path_, "write", errno);
     throw std::runtime_error("cannot write " + path_.string() +
                              ": it is a symbolic link to nothing (" +
                              fs::read_symlink(path_).string() + ")");
+  }
   if (exists && S_ISDIR(target.st_mode)) fail(path_, "write", EISDIR);
   if (exists && !S_ISREG(target.st_mode)) {
     // A device, FIFO or socket: written through, never replaced.
@@ -225,7 +229,7 @@ FileLock::~FileLock() {
 }
 
 DirLock::DirLock(const fs::path& dir, std::string_view what)
-    : dir_(dir), lock_(dir / ".lock", what, dir.string()) {}
+    : dir_(dir), lock_(dir / kFileName, what, dir.string()) {}
 
 std::string command_line() {
   std::string words;

@@ -90,6 +90,7 @@ class FileLock {
 
 class DirLock {
  public:
+  static constexpr const char* kFileName = ".lock";  // the lock's file in its folder
   // Takes the lock on dir (which must exist) or throws LockBusy
   // "<dir> is in use by pid N (<what>)"; `what` names this holder to the next one.
   DirLock(const std::filesystem::path& dir, std::string_view what);

@@ -171,6 +171,12 @@ TEST_CASE("an output path that is a link, a device or a link to nothing is writt
                        doctest::Contains("a symbolic link to nothing (missing/file.csv)"),
                        std::runtime_error);
   CHECK_FALSE(fs::exists(dir.path / "missing"));
+  // A link whose target cannot be reached is no link to nothing: the reason is named.
+  fs::create_symlink("loop_b.csv", dir.path / "loop_a.csv");
+  fs::create_symlink("loop_a.csv", dir.path / "loop_b.csv");
+  CHECK_THROWS_WITH_AS(io::write_file_atomic(dir.path / "loop_a.csv", "x"),
+                       doctest::Contains("Too many levels of symbolic links"), std::runtime_error);
+  CHECK(fs::is_symlink(dir.path / "loop_a.csv"));
 }
 
 TEST_CASE("a lock file that is a symbolic link or not a regular file is refused, untouched") {
