@@ -70,7 +70,9 @@ std::string type_name(const toml::node& n) {
 double as_number(const toml::node& n, const std::string& where, bool integer) {
   if (const auto* i = n.as_integer()) return static_cast<double>(i->get());
   if (const auto* f = n.as_floating_point()) {
-    if (integer) bad(where, fmt::format("expected an integer, got {}", f->get()));
+    if (integer)
+      bad(where, fmt::format("expected an integer, got the float {} (write it without a point)",
+                             num(f->get())));
     return f->get();
   }
   bad(where,

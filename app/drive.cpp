@@ -28,6 +28,22 @@ void drive(const std::filesystem::path& run_dir, const DriveOptions& o,
     throw std::invalid_argument(run_dir.string() + " has no checkpoint.bin to drive");
   const std::unique_ptr<Policy> policy = run.load_policy(1);
   env::Car car(env::car_config(1, run.config().env_params.at("car"), env::EnvRole::kEval));
+  const std::vector<maps::Route>& routes = car.world().routes;
+  if (o.route >= routes.size())
+    throw std::invalid_argument(
+        fmt::format("drive: --route {} is none of the {} evaluation "
+                    "routes of {} (0 to {})",
+                    o.route, routes.size(), run_dir.string(), routes.size() - 1));
+  if (!(o.start_m >= 0.0 && o.start_m <= routes[o.route].length))
+    throw std::invalid_argument(
+        fmt::format("drive: --start {} m is not on route {}, which is "
+                    "{:.1f} m long",
+                    o.start_m, o.route, routes[o.route].length));
+  if (!(o.speed >= 0.0f && o.speed <= env::CarModel::kSpeedMax))
+    throw std::invalid_argument(fmt::format("drive: --speed {} m/s is outside [0, {:.2f}]", o.speed,
+                                            env::CarModel::kSpeedMax));
+  if (!(std::isfinite(o.alpha) && o.alpha >= 0.0f))
+    throw std::invalid_argument(fmt::format("drive: --alpha {} is not an alpha >= 0", o.alpha));
   env::StepOutput out(car.spec(), 1);
   car.reset(run.config().seed, out);
   car.place(0, o.route, o.start_m, o.speed, out);

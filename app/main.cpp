@@ -27,6 +27,7 @@
 #include <tbb/global_control.h>
 #include <CLI/CLI.hpp>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <functional>
@@ -61,6 +62,16 @@ const auto kFinite = CLI::Validator(
       return std::isfinite(v) ? std::string() : "must be a finite number, got " + text;
     },
     "FINITE");
+
+// An index or count given as text: digits only, so that "-1" is not read as 2^64 - 1.
+const auto kWholeNumber = CLI::Validator(
+    [](const std::string& text) {
+      const bool digits = !text.empty() && std::all_of(text.begin(), text.end(), [](char c) {
+        return c >= '0' && c <= '9';
+      });
+      return digits ? std::string() : "must be a whole number >= 0, got " + text;
+    },
+    "WHOLE");
 
 // One subcommand: its options, bound to arguments it owns, and the work it runs once parsed.
 struct Command {
@@ -194,12 +205,14 @@ Command drive_command(CLI::App& app) {
   auto* cmd = app.add_subcommand("drive",
                                  "Drive one car of a car run's evaluation map from a common state");
   cmd->add_option("--run", o->run, "Run directory (a car run)")->required();
-  cmd->add_option("--route", o->drive.route, "Evaluation route id")->capture_default_str();
+  cmd->add_option("--route", o->drive.route, "Evaluation route id")
+      ->check(kWholeNumber)
+      ->capture_default_str();
   cmd->add_option("--start", o->drive.start_m, "Metres along the route")
-      ->check(CLI::Range(0.0, 1e6))
+      ->check(kFinite & CLI::Range(0.0, 1e6))
       ->capture_default_str();
   cmd->add_option("--speed", o->drive.speed, "Speed at the start (m/s)")
-      ->check(CLI::Range(0.0f, mas::env::CarModel::kSpeedMax))
+      ->check(kFinite & CLI::Range(0.0f, mas::env::CarModel::kSpeedMax))
       ->capture_default_str();
   cmd->add_option("--alpha", o->drive.alpha, "MAS: the policy's alpha")
       ->check(kFinite & CLI::Range(0.0f, 1e6f))

@@ -361,6 +361,14 @@ void Car::place(std::size_t agent, std::size_t route, double s, float speed, Ste
     throw std::invalid_argument(fmt::format("car: place: car {} of {}, route {} of {}", agent,
                                             config_.num_agents, route, w.routes.size()));
   const maps::Route& r = w.routes[route];
+  if (!(s >= 0.0 && s <= r.length))
+    throw std::invalid_argument(fmt::format(
+        "car: place: {} m is not on route {}, which is {:.1f} m long", s, route, r.length));
+  if (!(speed >= 0.0f && speed <= CarModel::kSpeedMax))
+    throw std::invalid_argument(
+        fmt::format("car: place: speed {} m/s is outside [0, {:.2f}]", speed, CarModel::kSpeedMax));
+  if (!std::isfinite(lateral))
+    throw std::invalid_argument(fmt::format("car: place: lateral offset {} m", lateral));
   std::size_t k = 0;
   while (k + 2 < r.waypoints.size() && r.waypoint_s[k + 1] <= s)
     ++k;

@@ -24,7 +24,11 @@ std::string number(double v) {
 
 std::string describe(const ParamValue& v) {
   if (const auto* i = std::get_if<int64_t>(&v)) return std::to_string(*i);
-  if (const auto* d = std::get_if<double>(&v)) return number(*d);
+  if (const auto* d = std::get_if<double>(&v)) {
+    // A float that holds a whole number still reads as a float: "8.0", not "8".
+    const std::string text = number(*d);
+    return text.find_first_of(".en") == std::string::npos ? text + ".0" : text;
+  }
   if (const auto* s = std::get_if<std::string>(&v)) return "\"" + *s + "\"";
   return std::get<bool>(v) ? "true" : "false";
 }

@@ -20,6 +20,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <cmath>
 #include <csignal>
 #include <cstdlib>
 #include <filesystem>
@@ -339,6 +340,38 @@ TEST_CASE("eval reads a run without changing it") {
   CHECK(snapshot(run) == before);
   const std::string csv = test::read_text(e.csv);
   CHECK(std::count(csv.begin(), csv.end(), '\n') == 3);
+}
+
+TEST_CASE("drive refuses a start that is not on the route, naming the option and the route") {
+  Workspace ws("mas_cmd_drive_bad");
+  const fs::path run = ws.dir.path / "run";
+  REQUIRE(train(ws.new_run(run, {"run.env=car", "run.total_steps=400"}), Verbosity::kQuiet) == 0);
+  const fs::path out = ws.dir.path / "drive.csv";
+  auto fails = [&](DriveOptions o, const char* says) {
+    CAPTURE(says);
+    CHECK_THROWS_WITH_AS(drive(run, o, out), doctest::Contains(says), std::invalid_argument);
+    CHECK_FALSE(fs::exists(out));
+  };
+  DriveOptions o;
+  o.route = 25;  // Town02 has 25 test routes
+  fails(o, "--route 25 is none of the 25 evaluation routes");
+  o = {};
+  o.start_m = 1e6;
+  fails(o, "--start 1000000 m is not on route 0, which is");
+  o.start_m = std::nan("");
+  fails(o, "--start nan m");
+  o = {};
+  o.speed = std::nanf("");
+  fails(o, "--speed nan m/s is outside");
+  o.speed = 20.0f;
+  fails(o, "--speed 20 m/s is outside");
+  o = {};
+  o.alpha = -1.0f;
+  fails(o, "--alpha -1 is not an alpha");
+  o = {};
+  o.start_m = 10.0;
+  drive(run, o, out);
+  CHECK(test::read_text(out).starts_with("t,x,y,yaw,speed,reward,terminated,truncated\n0,"));
 }
 
 TEST_CASE("eval and drive refuse an output that is one of the run's own files, by any path") {

@@ -71,6 +71,13 @@ TEST_CASE("bad configs fail before any work, naming the key and what it allows")
                        doctest::Contains("unknown key 'run.sed'"), std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("[run]\nseed = \"three\"\n", {}),
                        doctest::Contains("run.seed: expected an integer"), std::invalid_argument);
+  // A whole number written as a float is named as the float it is.
+  CHECK_THROWS_WITH_AS(parse_config("[run]\nseed = 8.0\n", {}),
+                       doctest::Contains("run.seed: expected an integer, got the float 8.0"),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_config("[toyhop]\nepisode_steps = 8.0\n", {}),
+                       doctest::Contains("expected an integer in [1, 16777216], got 8.0"),
+                       std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("[sac]\ngamma = 1.5\n", {}),
                        doctest::Contains("sac.gamma: must be in [0, 1], got 1.5"),
                        std::invalid_argument);

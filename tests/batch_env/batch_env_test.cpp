@@ -190,5 +190,5 @@ TEST_CASE("params of a bool key and of an unbounded float say what they allow") 
   CHECK_THROWS_WITH_AS(
       EnvParams(
           {{.name = "gain", .type = ParamType::kFloat, .default_value = 5.0, .doc = "d", .hi = 1}}),
-      "gain: the default must be a float in [-1e+300, 1], got 5", std::invalid_argument);
+      "gain: the default must be a float in [-1e+300, 1], got 5.0", std::invalid_argument);
 }

@@ -533,6 +533,20 @@ TEST_CASE(
   CHECK(out.reward(0, 1) == doctest::Approx(6.0).epsilon(0.05));  // v - |d| at about 6 m/s
   CHECK(out.episode_length(0, 1) == 1.0f);
   CHECK_THROWS_AS(car.place(3, 0, 0.0, 1.0f, out), std::invalid_argument);
+  // Off the route, too fast, or not a number: refused, naming what is wrong.
+  CHECK_THROWS_WITH_AS(car.place(1, 4, route.length + 1.0, 6.0f, out),
+                       doctest::Contains("is not on route 4"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(car.place(1, 4, -1.0, 6.0f, out), doctest::Contains("is not on route 4"),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(car.place(1, 4, std::nan(""), 6.0f, out),
+                       doctest::Contains("nan m is not on route"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(car.place(1, 4, 1.0, std::nanf(""), out), doctest::Contains("speed nan"),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(car.place(1, 4, 1.0, M::kSpeedMax + 1.0f, out),
+                       doctest::Contains("is outside [0, 11.11]"), std::invalid_argument);
+  CHECK_THROWS_WITH_AS(car.place(1, 4, 1.0, 6.0f, out, std::nan("")),
+                       doctest::Contains("lateral offset nan"), std::invalid_argument);
+  CHECK(car.route()(0, 1) == 4.0f);  // a refused place leaves the car where it was
 }
 
 TEST_CASE("a car that touches a curb on the step it reaches the goal has failed (NoCrash)") {
