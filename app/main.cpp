@@ -66,9 +66,8 @@ const auto kFinite = CLI::Validator(
 // An index or count given as text: digits only, so that "-1" is not read as 2^64 - 1.
 const auto kWholeNumber = CLI::Validator(
     [](const std::string& text) {
-      const bool digits = !text.empty() && std::all_of(text.begin(), text.end(), [](char c) {
-        return c >= '0' && c <= '9';
-      });
+      const bool digits = !text.empty() && std::all_of(text.begin(), text.end(),
+                                                       [](char c) { return c >= '0' && c <= '9'; });
       return digits ? std::string() : "must be a whole number >= 0, got " + text;
     },
     "WHOLE");

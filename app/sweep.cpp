@@ -34,6 +34,12 @@ std::vector<SweepRun> plan_sweep(const SweepArgs& a) {
   if (a.seeds < 1 || a.jobs < 1)
     throw std::invalid_argument(
         fmt::format("sweep: --seeds ({}) and --jobs ({}) must be >= 1", a.seeds, a.jobs));
+  for (const std::string& set : a.sets)
+    if (set.substr(0, set.find('=')) == "run.seed")
+      throw std::invalid_argument(fmt::format(
+          "sweep: --set {} would be overridden: a sweep trains seeds 1 to --seeds ({}) of every "
+          "variant",
+          set, a.seeds));
   std::vector<std::string> variants = a.variants;
   if (variants.empty()) {
     for (const auto& e : fs::directory_iterator(a.config_dir))

@@ -49,6 +49,14 @@ void TrainConfig::validate() const {
         fmt::format("sac.batch ({}) must fit in the replay buffer (run.replay_capacity {}), or no "
                     "update ever runs",
                     sac.batch, replay_capacity));
+  // The buffer holds every transition collected (up to its capacity, which holds a batch):
+  // a run shorter than one minibatch never updates.
+  const uint64_t collected = (total_steps + num_agents - 1) / num_agents * num_agents;
+  if (collected < sac.batch)
+    bad(
+        fmt::format("total_steps ({}) ends the run before its first update: updates start once "
+                    "the replay buffer holds sac.batch ({}) transitions",
+                    total_steps, sac.batch));
   if (eval_episodes == 0 || eval_episodes > (1u << 16))
     bad(fmt::format("eval_episodes must be in [1, 65536], got {}", eval_episodes));
   for (float a : eval_alphas)

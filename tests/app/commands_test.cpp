@@ -523,6 +523,13 @@ TEST_CASE("a sweep plans variants x seeds, each in out/<variant>/seed<N> with ru
   s.variants = {};
   s.jobs = 0;
   CHECK_THROWS_WITH_AS(plan_sweep(s), doctest::Contains("--jobs (0)"), std::invalid_argument);
+  // The seed is the sweep's to set: a --set of it would be silently overridden.
+  s.jobs = 1;
+  s.sets = {"run.seed=5"};
+  CHECK_THROWS_WITH_AS(plan_sweep(s),
+                       doctest::Contains("--set run.seed=5 would be overridden: a sweep trains "
+                                         "seeds 1 to --seeds (2)"),
+                       std::invalid_argument);
 }
 
 TEST_CASE("--jobs 2 trains every run once, each as --jobs 1 does") {

@@ -120,10 +120,19 @@ TEST_CASE("alpha distributions take finite parameters in range, named when they 
   CHECK(dist("unif(0, 1e6)").sac.alpha.b == 1e6f);
 }
 
-TEST_CASE("a minibatch larger than the replay buffer is refused") {
+TEST_CASE("a minibatch larger than the replay buffer, or than the whole run, is refused") {
   CHECK_THROWS_WITH_AS(parse_config("", {"sac.batch=512", "run.replay_capacity=256"}),
                        doctest::Contains("sac.batch (512) must fit in the replay buffer"),
                        std::invalid_argument);
+  // 16 agents step 240 transitions in 15 steps: one short of a minibatch of 256.
+  CHECK_THROWS_WITH_AS(
+      parse_config("", {"run.num_agents=16", "run.total_steps=240", "sac.batch=256"}),
+      doctest::Contains("total_steps (240) ends the run before its first update"),
+      std::invalid_argument);
+  // 241 transitions take 16 steps of 16 agents: 256, one update.
+  CHECK(
+      parse_config("", {"run.num_agents=16", "run.total_steps=241", "sac.batch=256"}).total_steps ==
+      241);
 }
 
 TEST_CASE("--set reads one value, and names a number it cannot read") {
