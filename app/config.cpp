@@ -439,6 +439,54 @@ std::string format_alpha_dist(const AlphaDistSpec& s) {
   return "";
 }
 
+namespace {
+
+// Keys the run's algorithm does not read are refused where they differ from their defaults
+// (config.toml records every key, the unused ones at their defaults): a setting that changes
+// nothing is a mistake the user should hear of, not a value the recorded config misstates.
+void refuse_unused_keys(const TrainConfig& c, const Pending& pending, const std::string& source) {
+  const TrainConfig defaults;
+  const Pending raw_defaults;
+  const char* algo = algo_name(c.sac.mode).display;
+  const bool mas = c.sac.mode == AlphaMode::kSampled;
+  const bool proj = mas && c.sac.alpha.kind == AlphaKind::kProjection;
+  auto refuse = [&](const char* key, bool changed, const char* who_reads_it) {
+    if (changed)
+      bad(source, fmt::format("{} is set, but {} does not use it ({}); remove it", key, algo,
+                              who_reads_it));
+  };
+  if (mas) {
+    refuse("sac.alpha", pending.alpha != raw_defaults.alpha,
+           "SACV0's fixed and SACV1's initial alpha; MAS samples alpha from sac.alpha_dist");
+  } else {
+    // Read as MAS would read it, so that a malformed one is named for what it is.
+    const AlphaDistSpec given = parse_alpha_dist(pending.alpha_dist, c.sac.alpha.grid);
+    const AlphaDistSpec standard = parse_alpha_dist(raw_defaults.alpha_dist, c.sac.alpha.grid);
+    refuse("sac.alpha_dist", given.describe() != standard.describe(),
+           "MAS's distribution of alpha");
+    refuse("sac.alpha_per_sample", c.sac.alpha_per_sample != defaults.sac.alpha_per_sample,
+           "MAS's one alpha per sample");
+    refuse("sac.alpha_input", c.sac.conditioning.input != defaults.sac.conditioning.input,
+           "MAS's alpha feature");
+    refuse("sac.alpha_log_eps", c.sac.conditioning.eps != defaults.sac.conditioning.eps,
+           "MAS's alpha feature");
+  }
+  if (c.sac.mode != AlphaMode::kLearned) {
+    refuse("sac.alpha_lr", c.sac.alpha_lr != defaults.sac.alpha_lr, "SACV1's learned alpha");
+    refuse("sac.target_entropy_offset",
+           c.sac.target_entropy_offset != defaults.sac.target_entropy_offset,
+           "SACV1's entropy target");
+  }
+  if (!proj) {
+    refuse("sac.proj_grid", c.sac.alpha.grid != defaults.sac.alpha.grid, "MAS's Proj");
+    refuse("proj.refresh_every", c.proj_refresh_every != defaults.proj_refresh_every, "MAS's Proj");
+    refuse("proj.fit_steps", c.proj_fit_steps != defaults.proj_fit_steps, "MAS's Proj");
+    refuse("proj.pairs", c.proj_pairs != defaults.proj_pairs, "MAS's Proj");
+  }
+}
+
+}  // namespace
+
 TrainConfig parse_config(std::string_view text, const std::vector<std::string>& overrides,
                          const std::string& source) {
   TrainConfig c;
@@ -487,6 +535,7 @@ TrainConfig parse_config(std::string_view text, const std::vector<std::string>& 
   } else {
     c.sac.alpha = {AlphaKind::kFixed, pending.alpha, 0.0f, c.sac.alpha.grid};
   }
+  refuse_unused_keys(c, pending, source);
   if (!(c.sac.log_std.lo < c.sac.log_std.hi))
     bad(source, fmt::format("sac.log_std_min ({}) must be below sac.log_std_max ({})",
                             c.sac.log_std.lo, c.sac.log_std.hi));

@@ -120,6 +120,32 @@ TEST_CASE("alpha distributions take finite parameters in range, named when they 
   CHECK(dist("unif(0, 1e6)").sac.alpha.b == 1e6f);
 }
 
+TEST_CASE("a key the algorithm does not use is refused where it is set, and names who uses it") {
+  auto refused = [](std::vector<std::string> sets, const char* says) {
+    CAPTURE(says);
+    CHECK_THROWS_WITH_AS(parse_config("", sets), doctest::Contains(says), std::invalid_argument);
+  };
+  refused({"sac.algo=sacv0", "sac.alpha_dist=gamma(1, 0.17)"},
+          "sac.alpha_dist is set, but SACV0 does not use it (MAS's distribution of alpha)");
+  refused({"sac.algo=sacv0", "sac.alpha_dist=garbage(("}, "cannot read \"garbage((\"");
+  refused({"sac.algo=mas", "sac.alpha=5"}, "sac.alpha is set, but MAS does not use it");
+  refused({"sac.algo=sacv0", "sac.target_entropy_offset=1"},
+          "sac.target_entropy_offset is set, but SACV0 does not use it");
+  refused({"sac.algo=sacv1", "sac.alpha_input=linear"},
+          "sac.alpha_input is set, but SACV1 does not use it");
+  refused({"sac.algo=mas", "proj.fit_steps=5"}, "proj.fit_steps is set, but MAS does not use it");
+  // Set to its default, a key changes nothing and is accepted: config.toml records every key.
+  CHECK_NOTHROW(
+      parse_config("", {"sac.algo=sacv0", "sac.alpha_dist=unif(0, 2)", "sac.alpha_lr=3e-4"}));
+  CHECK_NOTHROW(parse_config("", {"sac.algo=mas", "sac.alpha_dist=proj(1)", "proj.fit_steps=5"}));
+  // A recorded config (every key, unused ones at their defaults) reads back as it was.
+  for (const char* algo : {"sacv0", "sacv1", "mas"}) {
+    CAPTURE(algo);
+    const TrainConfig c = parse_config("", {std::string("sac.algo=") + algo});
+    CHECK(config_differences(parse_config(to_toml(c), {}), c).empty());
+  }
+}
+
 TEST_CASE("a minibatch larger than the replay buffer, or than the whole run, is refused") {
   CHECK_THROWS_WITH_AS(parse_config("", {"sac.batch=512", "run.replay_capacity=256"}),
                        doctest::Contains("sac.batch (512) must fit in the replay buffer"),

@@ -205,10 +205,12 @@ TEST_CASE("a resumed run continues bitwise as if it had never stopped") {
                                   {"car", "unif(0, 2)", 400}}) {
     CAPTURE(env);
     CAPTURE(dist);
-    const TrainConfig config = parse_config(
-        kSmallRun,
-        {std::string("run.env=") + env, std::string("sac.alpha_dist=") + dist,
-         "run.eval_every=" + std::to_string(every), "proj.refresh_every=150", "proj.fit_steps=20"});
+    std::vector<std::string> sets = {std::string("run.env=") + env,
+                                     std::string("sac.alpha_dist=") + dist,
+                                     "run.eval_every=" + std::to_string(every)};
+    if (std::string(dist).starts_with("proj"))
+      sets.insert(sets.end(), {"proj.refresh_every=150", "proj.fit_steps=20"});
+    const TrainConfig config = parse_config(kSmallRun, sets);
     test::TempDir whole("mas_trainer_whole"), split("mas_trainer_split");
     const std::string reference = train_to(whole.path, config);
 
@@ -450,7 +452,7 @@ TEST_CASE("a run's policy, loaded alone, acts and evaluates bitwise as its train
     CAPTURE(algo);
     std::vector<std::string> sets = {std::string("run.env=") + env,
                                      std::string("sac.algo=") + algo};
-    if (std::string(algo) == "sacv1") sets.push_back("sac.alpha_dist=fixed(0.5)");
+    if (std::string(algo) == "sacv1") sets.push_back("sac.alpha=0.5");
     const TrainConfig config = parse_config(kSmallRun, sets);
     test::TempDir dir("mas_trainer_policy");
     train_to(dir.path, config);
