@@ -18,6 +18,11 @@ Minibatch::Minibatch(std::size_t obs_dim, std::size_t act_dim, std::size_t n) : 
   terminated = arena_.alloc<float>(1, n);
 }
 
+double ReplayBuffer::bytes_for(std::size_t obs_dim, std::size_t act_dim, std::size_t capacity) {
+  // obs, next_obs, action, reward and terminated, each a row per dimension (see below)
+  return double(sizeof(float)) * double(2 * obs_dim + act_dim + 2) * double(simd::padded(capacity));
+}
+
 ReplayBuffer::ReplayBuffer(std::size_t obs_dim, std::size_t act_dim, std::size_t capacity)
     : capacity_(capacity) {
   if (obs_dim == 0 || act_dim == 0 || capacity == 0)

@@ -41,6 +41,8 @@ class ReplayBuffer {
  public:
   // Throws std::invalid_argument for a zero dimension or capacity.
   ReplayBuffer(std::size_t obs_dim, std::size_t act_dim, std::size_t capacity);
+  // The bytes such a buffer holds, without building it.
+  static double bytes_for(std::size_t obs_dim, std::size_t act_dim, std::size_t capacity);
 
   std::size_t size() const { return counters_[0]; }
   std::size_t capacity() const { return capacity_; }

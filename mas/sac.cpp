@@ -47,6 +47,13 @@ SacLearner::PolicyPass::PolicyPass(const SacConfig& c, const nn::Mlp& actor, nn:
       critic_in(arena.alloc<float>(critic_inputs(c), c.batch)),
       critic_ctx(critic, c.batch, critic_pass, c.precision) {}
 
+double SacLearner::network_bytes(const SacConfig& config) {
+  // Every Mlp holds parameters and gradients; the actor and the critics also Adam's m and v.
+  const double actor = double(nn::Mlp::size_of(actor_spec(config)));
+  const double critic = double(nn::Mlp::size_of(critic_spec(config), 2));
+  return sizeof(float) * (4 * actor + 4 * critic + 2 * critic);
+}
+
 SacLearner::SacLearner(const SacConfig& config, uint64_t seed, std::size_t act_batch)
     : config_(validated(config)),
       rng_{seed},

@@ -58,6 +58,9 @@ class SacLearner {
  public:
   // act_batch: the most agents act() is called for at once.
   SacLearner(const SacConfig& config, uint64_t seed, std::size_t act_batch);
+  // The bytes of config's networks with their gradients and optimiser state (the bulk of a
+  // learner's memory), without building them.
+  static double network_bytes(const SacConfig& config);
 
   const SacConfig& config() const { return config_; }
   // The most agents one act() call takes.

@@ -1,6 +1,7 @@
 #include "mas/trainer.hpp"
 
 #include "mas/rng_purpose.hpp"
+#include "simd/memory.hpp"
 
 #include <fmt/core.h>
 #include <fmt/ranges.h>
@@ -94,6 +95,7 @@ void Trainer::init(std::unique_ptr<env::BatchEnv> eval_env) {
                     spec.name, eval_spec.obs_dim, eval_spec.act_dim, spec.obs_dim, spec.act_dim));
   config_.sac.obs_dim = spec.obs_dim;
   config_.sac.act_dim = spec.act_dim;
+  refuse_beyond_memory();
   const std::size_t act_batch = std::max(config_.num_agents, config_.eval_episodes);
   learner_ = std::make_unique<SacLearner>(config_.sac, config_.seed, act_batch);
   buffer_ = std::make_unique<ReplayBuffer>(spec.obs_dim, spec.act_dim, config_.replay_capacity);
@@ -153,6 +155,21 @@ void Trainer::refresh_projection() {
   value_->fit(simd::Rng{config_.seed}, static_cast<uint32_t>(refresh), config_.proj_fit_steps);
   AlphaDistribution& dist = learner_->alpha_distribution();
   dist.set_projection(value_->values(dist.grid()));
+}
+
+void Trainer::refuse_beyond_memory() const {
+  constexpr double kGiB = 1024.0 * 1024.0 * 1024.0;
+  const double memory = double(simd::physical_memory_bytes());
+  const double replay =
+      ReplayBuffer::bytes_for(config_.sac.obs_dim, config_.sac.act_dim, config_.replay_capacity);
+  const double networks = SacLearner::network_bytes(config_.sac);
+  if (memory > 0 && replay + networks > memory)
+    throw std::invalid_argument(fmt::format(
+        "train: the replay buffer (run.replay_capacity = {} transitions of {} floats: {:.1f} GiB) "
+        "and the networks (sac.hidden = [{}]: {:.1f} GiB) need more than this machine's {:.1f} "
+        "GiB of memory",
+        config_.replay_capacity, 2 * config_.sac.obs_dim + config_.sac.act_dim + 2, replay / kGiB,
+        fmt::join(config_.sac.hidden, ", "), networks / kGiB, memory / kGiB));
 }
 
 std::vector<float> Trainer::eval_alphas() const {

@@ -162,6 +162,10 @@ class Trainer {
 
  private:
   void init(std::unique_ptr<env::BatchEnv> eval_env);  // all but env_, once it is built
+  // Throws std::invalid_argument, naming the keys and the bytes, where the replay buffer and
+  // the networks would not fit in the machine's memory (zeroing them would get the process
+  // killed instead of failing).
+  void refuse_beyond_memory() const;
   void collect_step();
   void refresh_projection();
   bool projection() const {

@@ -26,6 +26,16 @@ void MlpSpec::validate() const {
   check_width("output", out);
 }
 
+std::size_t Mlp::size_of(const MlpSpec& spec, std::size_t members) {
+  std::size_t in = spec.in, floats = 0;
+  for (std::size_t l = 0; l <= spec.hidden.size(); ++l) {
+    const std::size_t out = l == spec.hidden.size() ? spec.out : spec.hidden[l];
+    floats += out * simd::padded(in) + simd::padded(out);
+    in = out;
+  }
+  return members * floats;
+}
+
 Mlp::Mlp(MlpSpec spec, std::size_t members) : spec_(std::move(spec)), members_(members) {
   spec_.validate();
   if (members == 0 || members > 64)
@@ -44,6 +54,7 @@ Mlp::Mlp(MlpSpec spec, std::size_t members) : spec_(std::move(spec)), members_(m
   }
   member_size_ = offset;
   size_ = members_ * member_size_;
+  assert(size_ == size_of(spec_, members_));
   params_ = arena_.alloc<float>(1, size_).data;
   grads_ = arena_.alloc<float>(1, size_).data;
 }

@@ -60,6 +60,8 @@ struct DenseLayer {
 class Mlp {
  public:
   explicit Mlp(MlpSpec spec, std::size_t members = 1);
+  // The floats of size() for spec and members, without building the network.
+  static std::size_t size_of(const MlpSpec& spec, std::size_t members = 1);
 
   const MlpSpec& spec() const { return spec_; }
   const std::vector<DenseLayer>& layers() const { return layers_; }

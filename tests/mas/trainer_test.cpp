@@ -515,3 +515,16 @@ TEST_CASE("a policy is refused from another configuration's checkpoint, naming t
   const std::string file = (b.path / "checkpoint.bin").string();
   CHECK_THROWS_WITH_AS(run.load_policy(8), doctest::Contains(file.c_str()), std::runtime_error);
 }
+
+TEST_CASE("a run whose networks or replay buffer cannot fit in memory is refused by name") {
+  // Three 65536-wide layers: about 0.5 TB of parameters, gradients and Adam state, more than
+  // any machine this runs on; zeroing them would get the process killed instead.
+  const TrainConfig config = parse_config(kSmallRun, {"sac.hidden=[65536, 65536, 65536]"});
+  CHECK_THROWS_WITH_AS(Trainer{config},
+                       doctest::Contains("the networks (sac.hidden = [65536, 65536, 65536]: "),
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(Trainer{config}, doctest::Contains("GiB of memory"), std::invalid_argument);
+  CHECK(SacLearner::network_bytes(parse_config(kSmallRun, {}).sac) < 1e6);
+  // The estimate is what a buffer holds: 2 obs + action + reward + terminated rows.
+  CHECK(ReplayBuffer::bytes_for(2, 2, 1000) == 4.0 * 8 * simd::padded(1000));
+}
