@@ -38,7 +38,8 @@ def test_sac_example_trains_briefly():
 
 def test_python_step_bench_runs():
     out = run_python([str(SOURCE_DIR / "bench/python_step.py"), "--repeats", "1", "--quick"]).stdout
-    assert re.search(r"toyhop\s+1024\s+\S+\s+\S+\s+\d\.\d\d", out), out
+    # A row of rates and ratios; the ratios' size is the machine's, not the test's, business.
+    assert re.search(r"toyhop\s+1024(\s+\d\.\d+e[+-]\d+){2}\s+\d+\.\d\d", out), out
 
 
 def test_the_installed_package_stands_alone(tmp_path):
