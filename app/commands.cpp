@@ -73,9 +73,13 @@ TrainEnd train_run(const TrainArgs& a, Verbosity verbosity) {
     if (run->has_checkpoint()) {
       run->restore(*trainer);
       if (trainer->done()) {
+        // Complete is the final checkpoint in place; a summary lost after it is rebuilt.
+        const bool rebuilt = !run->has_summary();
+        if (rebuilt) run->write_summary(*trainer, trainer->repeat_last_evaluation());
         if (!quiet)
-          fmt::print("{} is complete ({} steps, {} updates); nothing to do\n", a.resume.string(),
-                     trainer->env_steps(), trainer->updates());
+          fmt::print("{} is complete ({} steps, {} updates); {}\n", a.resume.string(),
+                     trainer->env_steps(), trainer->updates(),
+                     rebuilt ? "summary.json rebuilt from its checkpoint" : "nothing to do");
         return TrainEnd::kAlreadyComplete;
       }
       if (!quiet)
@@ -108,11 +112,12 @@ TrainEnd train_run(const TrainArgs& a, Verbosity verbosity) {
   std::vector<EvalRow> last;
   const Trainer::RunEnd end = trainer->run({[&](const std::vector<EvalRow>& rows) {
                                               run->append_metrics(rows);
-                                              // The summary before the checkpoint: a checkpoint of
-                                              // a finished run implies one.
+                                              // The final checkpoint is what makes the run
+                                              // complete; the summary follows it, so that a
+                                              // summary implies it.
+                                              run->save(*trainer);
                                               if (trainer->done())
                                                 run->write_summary(*trainer, rows);
-                                              run->save(*trainer);
                                               last = rows;
                                               if (!tty && !quiet) print_eval(rows);
                                             },

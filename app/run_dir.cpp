@@ -183,8 +183,24 @@ RunDirectory RunDirectory::open(const fs::path& dir, Access access) {
   return run;
 }
 
+namespace {
+
+constexpr std::size_t kMaxMetricsBytes = std::size_t{1} << 30;  // what a metrics.csv is read to
+
+// XXH64 of the first `bytes` bytes of a file (all of it where it is shorter).
+uint64_t prefix_hash(const fs::path& file, uint64_t bytes) {
+  const std::string text = io::read_file(file, kMaxMetricsBytes);
+  return XXH64(text.data(), std::min<std::size_t>(text.size(), bytes), 0);
+}
+
+}  // namespace
+
 bool RunDirectory::has_checkpoint() const {
   return fs::exists(checkpoint());
+}
+
+bool RunDirectory::has_summary() const {
+  return fs::exists(dir_ / kSummaryFile);
 }
 
 void RunDirectory::require_owner(const char* what) const {
@@ -260,6 +276,8 @@ void RunDirectory::save(Trainer& trainer) {
   require_owner("save");
   std::vector<nn::Record> records = trainer.checkpoint_records();
   records.push_back({"run.metrics_bytes", std::span<uint64_t>(&metrics_bytes_, 1)});
+  uint64_t metrics_hash = prefix_hash(dir_ / kMetricsFile, metrics_bytes_);
+  records.push_back({"run.metrics_hash", std::span<uint64_t>(&metrics_hash, 1)});
   records.push_back({"run.identity", std::span<uint64_t>(identity_)});
   nn::save_records(checkpoint(), records);
 }
@@ -278,13 +296,23 @@ void RunDirectory::load_identified(std::vector<nn::Record> records, nn::OtherRec
   }
 }
 
-uint64_t RunDirectory::load_checked(Trainer& trainer) const {
+RunDirectory::MetricsPrefix RunDirectory::load_checked(Trainer& trainer) const {
   std::vector<nn::Record> records = trainer.checkpoint_records();
-  uint64_t bytes = 0;
-  records.push_back({"run.metrics_bytes", std::span<uint64_t>(&bytes, 1)});
-  load_identified(std::move(records), nn::OtherRecords::kRefuse);
+  MetricsPrefix prefix;
+  records.push_back({"run.metrics_bytes", std::span<uint64_t>(&prefix.bytes, 1)});
+  std::vector<nn::Record> with_hash = records;
+  uint64_t hash = 0;
+  with_hash.push_back({"run.metrics_hash", std::span<uint64_t>(&hash, 1)});
+  try {
+    load_identified(std::move(with_hash), nn::OtherRecords::kRefuse);
+    prefix.hash = hash;
+  } catch (const std::runtime_error& e) {
+    // Checkpoints written before the hash was kept: their prefix cannot be verified.
+    if (std::string(e.what()).find("has no record 'run.metrics_hash'") == std::string::npos) throw;
+    load_identified(std::move(records), nn::OtherRecords::kRefuse);
+  }
   trainer.checkpoint_loaded();
-  return bytes;
+  return prefix;
 }
 
 std::unique_ptr<Policy> RunDirectory::load_policy(std::size_t act_batch,
@@ -319,7 +347,8 @@ void RunDirectory::restore(Trainer& trainer) {
                     "start a new run",
                     metrics.string(), fmt::join(*episode_columns_, ", "), config_.env,
                     fmt::join(columns_now, ", ")));
-  const uint64_t bytes = load_checked(trainer);
+  const MetricsPrefix prefix = load_checked(trainer);
+  const uint64_t bytes = prefix.bytes;
   // An older version's header: a finished run gains no rows and restores; an unfinished one
   // would append rows under another header.
   if (!episode_columns_ && !trainer.done())
@@ -330,6 +359,12 @@ void RunDirectory::restore(Trainer& trainer) {
   if (size < bytes)
     throw std::runtime_error(fmt::format("{} is shorter than its checkpoint expects ({} bytes)",
                                          metrics.string(), bytes));
+  // (A header of another version is a run of that version, whose checkpoint kept no hash.)
+  if (prefix.hash && episode_columns_ && *prefix.hash != prefix_hash(metrics, bytes))
+    throw std::runtime_error(
+        fmt::format("{} was changed after its checkpoint was written (its first {} bytes are not "
+                    "the rows the checkpoint saw); restore it, or start a new run",
+                    metrics.string(), bytes));
   fs::resize_file(metrics, bytes);
   metrics_bytes_ = bytes;
 }

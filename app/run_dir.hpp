@@ -48,6 +48,7 @@ class RunDirectory {
   const TrainConfig& config() const { return config_; }
   std::filesystem::path checkpoint() const { return dir_ / kCheckpointFile; }
   bool has_checkpoint() const;
+  bool has_summary() const;
 
   // Owner only. Appends rows to metrics.csv (checked and fsynced).
   void append_metrics(const std::vector<EvalRow>& rows);
@@ -99,8 +100,14 @@ class RunDirectory {
  private:
   RunDirectory(std::filesystem::path dir, TrainConfig config);
   void require_owner(const char* what) const;
-  // The checkpoint's bytes of metrics.csv, after checking the run's identity.
-  uint64_t load_checked(Trainer& trainer) const;
+  // What the checkpoint says of metrics.csv: the bytes it had seen and their XXH64 (absent in
+  // checkpoints written before the hash was kept).
+  struct MetricsPrefix {
+    uint64_t bytes = 0;
+    std::optional<uint64_t> hash;
+  };
+  // Loads the checkpoint into the trainer after checking the run's identity.
+  MetricsPrefix load_checked(Trainer& trainer) const;
   // Loads records, plus the run's identity (which must match), from the checkpoint.
   void load_identified(std::vector<nn::Record> records, nn::OtherRecords others) const;
 

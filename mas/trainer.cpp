@@ -273,11 +273,25 @@ std::vector<EvalRow> Trainer::evaluate() {
 
 std::vector<EvalRow> Trainer::evaluate(const std::vector<float>& alphas,
                                        const EvalObserver& observe) {
+  return evaluate_at(alphas, progress_.evaluations(), observe);
+}
+
+std::vector<EvalRow> Trainer::repeat_last_evaluation() {
+  if (progress_.evaluations() == 0)
+    throw std::logic_error("repeat_last_evaluation: the run has not evaluated yet");
+  std::vector<EvalRow> rows = evaluate_at({}, progress_.evaluations() - 1, {});
+  for (EvalRow& row : rows)
+    row.wall_s = progress_.wall_s();
+  return rows;
+}
+
+std::vector<EvalRow> Trainer::evaluate_at(const std::vector<float>& alphas, uint64_t evaluation,
+                                          const EvalObserver& observe) {
   // SACV0 and SACV1 act at their own alpha whatever is asked: one row, labelled with it.
   const bool conditioned = config_.sac.mode == AlphaMode::kSampled;
   const std::vector<AlphaEvaluation> evaluated = evaluator_->evaluate(
-      learner_->policy(), alphas.empty() || !conditioned ? eval_alphas() : alphas,
-      progress_.evaluations(), observe);
+      learner_->policy(), alphas.empty() || !conditioned ? eval_alphas() : alphas, evaluation,
+      observe);
   std::vector<EvalRow> rows;
   for (const AlphaEvaluation& e : evaluated) {
     EvalRow row;

@@ -151,6 +151,11 @@ class Trainer {
   // SACV1 give one row at their own alpha, whatever alphas asks for.
   std::vector<EvalRow> evaluate();
   std::vector<EvalRow> evaluate(const std::vector<float>& alphas, const EvalObserver& observe = {});
+  // The last evaluation run() made, made again: its episodes and noise follow from its number
+  // and the policy, which no step has changed since (after a checkpoint of a finished run is
+  // loaded). wall_s is the training time the checkpoint holds. For rebuilding a finished
+  // run's summary; throws std::logic_error before any evaluation.
+  std::vector<EvalRow> repeat_last_evaluation();
 
   // The whole state of the run: learner, replay buffer, environment, counters.
   std::vector<nn::Record> checkpoint_records();
@@ -162,6 +167,9 @@ class Trainer {
 
  private:
   void init(std::unique_ptr<env::BatchEnv> eval_env);  // all but env_, once it is built
+  // The rows of evaluation number `evaluation` at alphas (none: the configured ones).
+  std::vector<EvalRow> evaluate_at(const std::vector<float>& alphas, uint64_t evaluation,
+                                   const EvalObserver& observe);
   // Throws std::invalid_argument, naming the keys and the bytes, where the replay buffer and
   // the networks would not fit in the machine's memory (zeroing them would get the process
   // killed instead of failing).

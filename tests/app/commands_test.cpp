@@ -106,6 +106,65 @@ TEST_CASE("a finished run resumed again is left exactly as it was") {
   CHECK(snapshot(run) == before);
 }
 
+TEST_CASE("a finished run whose summary.json was lost is complete: resume and sweep rebuild it") {
+  Workspace ws("mas_cmd_lost_summary");
+  const fs::path sweep = ws.dir.path / "sweep", run = sweep / "tiny" / "seed1";
+  REQUIRE(mas::sweep(ws.sweep_into(sweep, 1)) == 0);
+  const auto finished = snapshot(run);
+  const std::string summary = test::read_text(run / "summary.json");
+  // The summary is the final evaluation made again from the checkpoint: equal but for the
+  // training time, which the checkpoint holds as of the last evaluation's end.
+  auto without_wall = [](std::string text) {
+    const std::size_t at = text.find("\"wall_s\"");
+    REQUIRE(at != std::string::npos);
+    return text.erase(at, text.find('\n', at) - at);
+  };
+  fs::remove(run / "summary.json");
+  CHECK(train_run(resume(run), Verbosity::kQuiet) == TrainEnd::kAlreadyComplete);
+  CHECK(without_wall(test::read_text(run / "summary.json")) == without_wall(summary));
+  fs::remove(run / "summary.json");
+  CHECK(mas::sweep(ws.sweep_into(sweep, 1)) == 0);
+  CHECK(without_wall(test::read_text(run / "summary.json")) == without_wall(summary));
+  for (const auto& [name, text] : snapshot(run))
+    if (name != "summary.json")
+      CHECK(std::find(finished.begin(), finished.end(), std::pair{name, text}) != finished.end());
+}
+
+TEST_CASE("a metrics.csv changed after its checkpoint is refused on resume, and left as it is") {
+  Workspace ws("mas_cmd_changed_metrics");
+  const fs::path run = ws.dir.path / "run";
+  {  // A run stopped after its first evaluation's checkpoint, as a kill would leave it.
+    RunDirectory dir = RunDirectory::create(run, load_config(ws.config, {}));
+    Trainer trainer(dir.config());
+    struct Stop {};
+    try {
+      trainer.run({[&](const std::vector<EvalRow>& rows) {
+                     dir.append_metrics(rows);
+                     dir.save(trainer);
+                     throw Stop{};
+                   },
+                   {}});
+    } catch (const Stop&) {
+    }
+  }
+  // A line inserted above the rows the checkpoint saw: cutting the file at the checkpoint's
+  // byte count would leave half a row.
+  std::string text = test::read_text(run / "metrics.csv");
+  text.insert(text.find('\n') + 1, "0,0,0\n");
+  io::write_file_atomic(run / "metrics.csv", text);
+  const auto edited = snapshot(run);
+  CHECK_THROWS_WITH_AS(train(resume(run), Verbosity::kQuiet),
+                       doctest::Contains("was changed after its checkpoint was written"),
+                       std::runtime_error);
+  CHECK(snapshot(run) == edited);
+  // Rows after the checkpoint's bytes (a kill between the two writes) are the usual case:
+  // cut, and training goes on.
+  text.erase(text.find('\n') + 1, 6);
+  io::write_file_atomic(run / "metrics.csv", text + "1,2,3\n");
+  CHECK(train(resume(run), Verbosity::kQuiet) == 0);
+  CHECK(test::read_text(run / "metrics.csv").find("1,2,3") == std::string::npos);
+}
+
 namespace {
 
 // Gives metrics.csv a header of another version, of the same length (the checkpoint records
