@@ -127,3 +127,12 @@ def test_override_values_are_toml_that_reads_back():
                   3, -2.5e-7, True, [16, 16], float("inf")]:
         text = f"x = {_toml_value('x', value)}"
         assert tomllib.loads(text)["x"] == value, text
+
+
+def test_resume_of_a_finished_run_whose_summary_was_lost_rebuilds_it(tmp_path):
+    out = tmp_path / "run"
+    summary = masbatch.train(SOURCE_DIR / "configs/toyhop/sacv1_reg.toml", out, overrides=SHORT, quiet=True)
+    (out / "summary.json").unlink()
+    again = masbatch.resume(out, quiet=True)
+    assert again["final_eval"] == summary["final_eval"]
+    assert again["env_steps"] == summary["env_steps"] and again["updates"] == summary["updates"]
