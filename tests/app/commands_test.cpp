@@ -85,6 +85,23 @@ TrainArgs resume(const fs::path& dir) {
 }
 
 // Every file of a folder (but .lock) with its bytes.
+// A new run at dir, stopped right after its first evaluation's checkpoint, as a kill there
+// would leave it.
+void stop_after_first_checkpoint(const fs::path& dir, const TrainConfig& config) {
+  RunDirectory run = RunDirectory::create(dir, config);
+  Trainer trainer(run.config());
+  struct Stop {};
+  try {
+    trainer.run({[&](const std::vector<EvalRow>& rows) {
+                   run.append_metrics(rows);
+                   run.save(trainer);
+                   throw Stop{};
+                 },
+                 {}});
+  } catch (const Stop&) {
+  }
+}
+
 std::vector<std::pair<std::string, std::string>> snapshot(const fs::path& dir) {
   std::vector<std::pair<std::string, std::string>> files;
   for (const auto& e : fs::recursive_directory_iterator(dir))
@@ -133,20 +150,7 @@ TEST_CASE("a finished run whose summary.json was lost is complete: resume and sw
 TEST_CASE("a metrics.csv changed after its checkpoint is refused on resume, and left as it is") {
   Workspace ws("mas_cmd_changed_metrics");
   const fs::path run = ws.dir.path / "run";
-  {  // A run stopped after its first evaluation's checkpoint, as a kill would leave it.
-    RunDirectory dir = RunDirectory::create(run, load_config(ws.config, {}));
-    Trainer trainer(dir.config());
-    struct Stop {};
-    try {
-      trainer.run({[&](const std::vector<EvalRow>& rows) {
-                     dir.append_metrics(rows);
-                     dir.save(trainer);
-                     throw Stop{};
-                   },
-                   {}});
-    } catch (const Stop&) {
-    }
-  }
+  stop_after_first_checkpoint(run, load_config(ws.config, {}));
   // A line inserted above the rows the checkpoint saw: cutting the file at the checkpoint's
   // byte count would leave half a row.
   std::string text = test::read_text(run / "metrics.csv");
@@ -190,20 +194,7 @@ TEST_CASE("a finished run of an older version is complete; an unfinished one is 
   CHECK(snapshot(run) == finished);
 
   const fs::path stopped = ws.dir.path / "stopped";
-  {
-    RunDirectory dir = RunDirectory::create(stopped, load_config(ws.config, {}));
-    Trainer trainer(dir.config());
-    struct Stop {};
-    try {
-      trainer.run({[&](const std::vector<EvalRow>& rows) {
-                     dir.append_metrics(rows);
-                     dir.save(trainer);
-                     throw Stop{};
-                   },
-                   {}});
-    } catch (const Stop&) {
-    }
-  }
+  stop_after_first_checkpoint(stopped, load_config(ws.config, {}));
   age_header(stopped);
   const auto before = snapshot(stopped);
   CHECK_THROWS_WITH_AS(train(resume(stopped), Verbosity::kQuiet),
