@@ -82,7 +82,15 @@ class VectorEnv:
     """
 
     def __init__(self, name, num_envs, seed=0, role="train", **config):
+        # What int() would quietly truncate or pybind11 refuse without a word of why.
+        if isinstance(num_envs, (bool, np.bool_)) or not isinstance(num_envs, (int, np.integer)):
+            raise TypeError(f"num_envs: expected an integer, got {num_envs!r}")
+        if num_envs < 1:
+            raise ValueError(f"num_envs: must be >= 1, got {num_envs}")
         config = {k: v.item() if isinstance(v, np.generic) else v for k, v in config.items()}
+        for key, value in config.items():
+            if isinstance(value, int) and not isinstance(value, bool) and not -(1 << 63) <= value < (1 << 63):
+                raise ValueError(f"{name}.{key}: {value} is outside the 64-bit integers a key holds")
         self._core = _masbatch.EnvCore(name, int(num_envs), role, config)
         spec = self._core.spec
         self.name = name

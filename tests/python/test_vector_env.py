@@ -249,6 +249,15 @@ def test_bad_config_is_refused_with_the_toml_configs_messages():
         masbatch.make("toyhoop", 4)
     with pytest.raises(ValueError, match="role"):
         masbatch.make("toyhop", 4, role="test")
+    # num_envs is a count: not truncated from a float, not a bool, not below 1
+    for bad in (1.5, True, "4", None):
+        with pytest.raises(TypeError, match=r"num_envs: expected an integer, got " + repr(bad).replace("(", r"\(")):
+            masbatch.make("toyhop", bad)
+    with pytest.raises(ValueError, match="num_envs: must be >= 1, got -1"):
+        masbatch.make("toyhop", -1)
+    with pytest.raises(ValueError, match="toyhop.episode_steps: 1180591620717411303424 is outside the 64-bit integers"):
+        masbatch.make("toyhop", 4, episode_steps=2**70)
+    assert masbatch.make("toyhop", np.int32(3)).num_envs == 3
     # a float key takes an integer, numpy scalars act as Python's
     assert masbatch.make("toyhop", 4, delta_max=1).metadata["action_high"][1] == 1.0
     assert masbatch.make("toyhop", 4, episode_steps=np.int64(7)).metadata["max_episode_steps"] == 7
