@@ -324,9 +324,16 @@ class Policy {
     for (std::size_t begin = 0; begin < n; begin += batch) {
       const std::size_t m = std::min(batch, n - begin);
       for (std::size_t f = 0; f < obs_dim(); ++f)
-        for (std::size_t i = 0; i < m; ++i)
-          obs_(f, i) = *reinterpret_cast<const float*>(
+        for (std::size_t i = 0; i < m; ++i) {
+          const float v = *reinterpret_cast<const float*>(
               base + static_cast<py::ssize_t>(begin + i) * s0 + static_cast<py::ssize_t>(f) * s1);
+          // A non-finite observation gives no action worth having (tanh may still be finite).
+          if (!std::isfinite(v))
+            throw std::invalid_argument("obs[" + std::to_string(begin + i) + ", " +
+                                        std::to_string(f) + "] is " + std::to_string(v) +
+                                        ": a policy acts on finite observations");
+          obs_(f, i) = v;
+        }
       std::copy(alphas.begin() + static_cast<std::ptrdiff_t>(begin),
                 alphas.begin() + static_cast<std::ptrdiff_t>(begin + m), alpha_.data);
       policy_->act(obs_, alpha_.data, m, ActionChoice::kDeterministic, simd::Rng{}, 0, actions_);

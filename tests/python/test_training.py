@@ -136,3 +136,14 @@ def test_resume_of_a_finished_run_whose_summary_was_lost_rebuilds_it(tmp_path):
     again = masbatch.resume(out, quiet=True)
     assert again["final_eval"] == summary["final_eval"]
     assert again["env_steps"] == summary["env_steps"] and again["updates"] == summary["updates"]
+
+
+def test_a_policy_refuses_non_finite_observations_naming_the_element(mas_run):
+    policy = masbatch.load_policy(mas_run[0])
+    obs = np.zeros((40, 2), dtype=np.float32)
+    obs[37, 1] = np.nan
+    with pytest.raises(ValueError, match=r"obs\[37, 1\] is nan: a policy acts on finite observations"):
+        policy(obs, 0.0)
+    obs[37, 1] = np.inf
+    with pytest.raises(ValueError, match=r"obs\[37, 1\] is inf"):
+        policy(obs, 0.0)
