@@ -71,7 +71,7 @@ TrainEnd train_run(const TrainArgs& a, Verbosity verbosity) {
     run = std::make_unique<RunDirectory>(RunDirectory::open(a.resume, Access::kOwner));
     trainer = std::make_unique<Trainer>(run->config());
     if (run->has_checkpoint()) {
-      run->restore(*trainer);
+      run->restore(*trainer, a.data_change);
       if (trainer->done()) {
         // Complete is the final checkpoint in place; a summary lost after it is rebuilt.
         const bool rebuilt = !run->has_summary();

@@ -10,6 +10,8 @@
 // lives (app/stop_signal.hpp), Ctrl-C or SIGTERM makes train and sweep checkpoint what runs
 // and return 128 + the signal.
 
+#include "app/run_dir.hpp"
+
 #include <cstddef>
 #include <filesystem>
 #include <string>
@@ -23,7 +25,8 @@ struct TrainArgs {
   std::filesystem::path config_file;  // a new run: its config, with the overrides
   std::vector<std::string> sets;
   std::filesystem::path out;
-  std::filesystem::path resume;  // or the run to continue
+  std::filesystem::path resume;                  // or the run to continue
+  DataChange data_change = DataChange::kRefuse;  // resume: a changed map or model file
 };
 // 0 when the run is complete (also when it already was: then nothing is written), 128 + the
 // signal when stopped by one.

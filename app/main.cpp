@@ -105,7 +105,20 @@ Command train_command(CLI::App& app) {
   cmd->add_option("--out", train->out, "New run directory");
   cmd->add_option("--resume", train->resume,
                   "Continue the run in this directory from its checkpoint");
-  return {cmd, [train] { return mas::train(*train); }, Command::OnSignal::kCheckpoint};
+  auto accept = std::make_shared<bool>(false);
+  cmd->add_flag("--accept-changed-data", *accept,
+                "--resume: go on where a map or model file changed since the checkpoint "
+                "(recorded in the run's data_changes.txt)");
+  return {cmd,
+          [train, accept] {
+            if (*accept) {
+              if (train->resume.empty())
+                throw std::invalid_argument("--accept-changed-data is for --resume");
+              train->data_change = mas::DataChange::kAccept;
+            }
+            return mas::train(*train);
+          },
+          Command::OnSignal::kCheckpoint};
 }
 
 Command eval_command(CLI::App& app) {

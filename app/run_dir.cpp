@@ -187,10 +187,21 @@ namespace {
 
 constexpr std::size_t kMaxMetricsBytes = std::size_t{1} << 30;  // what a metrics.csv is read to
 
+constexpr std::size_t kMaxDataFileBytes = std::size_t{64} << 20;  // as the map loader's cap
+
 // XXH64 of the first `bytes` bytes of a file (all of it where it is shorter).
 uint64_t prefix_hash(const fs::path& file, uint64_t bytes) {
   const std::string text = io::read_file(file, kMaxMetricsBytes);
   return XXH64(text.data(), std::min<std::size_t>(text.size(), bytes), 0);
+}
+
+std::vector<uint64_t> data_hashes(const std::vector<fs::path>& files) {
+  std::vector<uint64_t> hashes;
+  for (const fs::path& f : files) {
+    const std::string text = io::read_file(f, kMaxDataFileBytes);
+    hashes.push_back(XXH64(text.data(), text.size(), 0));
+  }
+  return hashes;
 }
 
 }  // namespace
@@ -278,6 +289,8 @@ void RunDirectory::save(Trainer& trainer) {
   records.push_back({"run.metrics_bytes", std::span<uint64_t>(&metrics_bytes_, 1)});
   uint64_t metrics_hash = prefix_hash(dir_ / kMetricsFile, metrics_bytes_);
   records.push_back({"run.metrics_hash", std::span<uint64_t>(&metrics_hash, 1)});
+  std::vector<uint64_t> data = data_hashes(trainer.data_files());
+  records.push_back({"run.data_hashes", std::span<uint64_t>(data)});
   records.push_back({"run.identity", std::span<uint64_t>(identity_)});
   nn::save_records(checkpoint(), records);
 }
@@ -296,23 +309,26 @@ void RunDirectory::load_identified(std::vector<nn::Record> records, nn::OtherRec
   }
 }
 
-RunDirectory::MetricsPrefix RunDirectory::load_checked(Trainer& trainer) const {
+RunDirectory::CheckpointSaw RunDirectory::load_checked(Trainer& trainer) const {
   std::vector<nn::Record> records = trainer.checkpoint_records();
-  MetricsPrefix prefix;
-  records.push_back({"run.metrics_bytes", std::span<uint64_t>(&prefix.bytes, 1)});
-  std::vector<nn::Record> with_hash = records;
-  uint64_t hash = 0;
-  with_hash.push_back({"run.metrics_hash", std::span<uint64_t>(&hash, 1)});
+  CheckpointSaw saw;
+  records.push_back({"run.metrics_bytes", std::span<uint64_t>(&saw.metrics_bytes, 1)});
+  std::vector<nn::Record> current = records;
+  uint64_t metrics_hash = 0;
+  std::vector<uint64_t> data(trainer.data_files().size());
+  current.push_back({"run.metrics_hash", std::span<uint64_t>(&metrics_hash, 1)});
+  current.push_back({"run.data_hashes", std::span<uint64_t>(data)});
   try {
-    load_identified(std::move(with_hash), nn::OtherRecords::kRefuse);
-    prefix.hash = hash;
+    load_identified(std::move(current), nn::OtherRecords::kRefuse);
+    saw.metrics_hash = metrics_hash;
+    saw.data_hashes = data;
   } catch (const std::runtime_error& e) {
-    // Checkpoints written before the hash was kept: their prefix cannot be verified.
-    if (std::string(e.what()).find("has no record 'run.metrics_hash'") == std::string::npos) throw;
+    // Checkpoints written before these hashes were kept: what they cover cannot be verified.
+    if (std::string(e.what()).find("has no record 'run.") == std::string::npos) throw;
     load_identified(std::move(records), nn::OtherRecords::kRefuse);
   }
   trainer.checkpoint_loaded();
-  return prefix;
+  return saw;
 }
 
 std::unique_ptr<Policy> RunDirectory::load_policy(std::size_t act_batch,
@@ -334,7 +350,7 @@ void RunDirectory::load(Trainer& trainer) const {
   load_checked(trainer);
 }
 
-void RunDirectory::restore(Trainer& trainer) {
+void RunDirectory::restore(Trainer& trainer, DataChange data_change) {
   require_owner("restore");
   const fs::path metrics = dir_ / kMetricsFile;
   const uint64_t size = fs::exists(metrics) ? fs::file_size(metrics) : 0;
@@ -347,8 +363,8 @@ void RunDirectory::restore(Trainer& trainer) {
                     "start a new run",
                     metrics.string(), fmt::join(*episode_columns_, ", "), config_.env,
                     fmt::join(columns_now, ", ")));
-  const MetricsPrefix prefix = load_checked(trainer);
-  const uint64_t bytes = prefix.bytes;
+  const CheckpointSaw saw = load_checked(trainer);
+  const uint64_t bytes = saw.metrics_bytes;
   // An older version's header: a finished run gains no rows and restores; an unfinished one
   // would append rows under another header.
   if (!episode_columns_ && !trainer.done())
@@ -360,13 +376,43 @@ void RunDirectory::restore(Trainer& trainer) {
     throw std::runtime_error(fmt::format("{} is shorter than its checkpoint expects ({} bytes)",
                                          metrics.string(), bytes));
   // (A header of another version is a run of that version, whose checkpoint kept no hash.)
-  if (prefix.hash && episode_columns_ && *prefix.hash != prefix_hash(metrics, bytes))
+  if (saw.metrics_hash && episode_columns_ && *saw.metrics_hash != prefix_hash(metrics, bytes))
     throw std::runtime_error(
         fmt::format("{} was changed after its checkpoint was written (its first {} bytes are not "
                     "the rows the checkpoint saw); restore it, or start a new run",
                     metrics.string(), bytes));
+  const std::vector<std::string> changed = changed_data_files(trainer, saw);
+  if (!changed.empty() && data_change == DataChange::kRefuse)
+    throw std::runtime_error(fmt::format(
+        "{} changed since the checkpoint of {} was written, so the run would go on with other "
+        "data than it began with; restore it, or resume with --accept-changed-data (recorded in "
+        "{})",
+        fmt::join(changed, " and "), dir_.string(), kDataChangesFile));
   fs::resize_file(metrics, bytes);
   metrics_bytes_ = bytes;
+  if (!changed.empty()) {
+    std::string lines;
+    for (const std::string& file : changed)
+      lines += fmt::format("resumed at {} steps with {} changed since the checkpoint\n",
+                           trainer.env_steps(), file);
+    const fs::path log = dir_ / kDataChangesFile;
+    if (fs::exists(log))
+      io::append_file(log, lines);
+    else
+      io::write_file_atomic(log, lines);
+    fmt::print(stderr, "{}: {}", dir_.string(), lines);
+  }
+}
+
+std::vector<std::string> RunDirectory::changed_data_files(const Trainer& trainer,
+                                                          const CheckpointSaw& saw) {
+  std::vector<std::string> changed;
+  if (!saw.data_hashes) return changed;
+  const std::vector<fs::path> files = trainer.data_files();
+  const std::vector<uint64_t> now = data_hashes(files);
+  for (std::size_t k = 0; k < files.size(); ++k)
+    if (now[k] != (*saw.data_hashes)[k]) changed.push_back(files[k].string());
+  return changed;
 }
 
 void RunDirectory::start_over(const Trainer& trainer) {

@@ -27,6 +27,11 @@ namespace mas {
 // the first. kReader only reads (eval and drive on a run that may be training).
 enum class Access { kReader, kOwner };
 
+// What a resume does when a data file the run was built from (a road map, an MJCF model)
+// differs from the one its checkpoint saw: refuse, naming it, or go on and record the change
+// in the run's data_changes.txt.
+enum class DataChange { kRefuse, kAccept };
+
 class RunDirectory {
  public:
   // The run's own files, as the list at the top of this file names them.
@@ -34,8 +39,10 @@ class RunDirectory {
   static constexpr const char* kMetricsFile = "metrics.csv";
   static constexpr const char* kSummaryFile = "summary.json";
   static constexpr const char* kCheckpointFile = "checkpoint.bin";
-  static constexpr std::array<const char*, 5> kOwnFiles = {kConfigFile, kMetricsFile, kSummaryFile,
-                                                           kCheckpointFile, io::DirLock::kFileName};
+  static constexpr const char* kDataChangesFile = "data_changes.txt";
+  static constexpr std::array<const char*, 6> kOwnFiles = {
+      kConfigFile,     kMetricsFile,     kSummaryFile,
+      kCheckpointFile, kDataChangesFile, io::DirLock::kFileName};
 
   // A new run, owned: creates dir, takes its lock, refuses a folder that already holds a
   // run or anything else, then writes config.toml and metrics.csv's header with the episode
@@ -55,13 +62,16 @@ class RunDirectory {
   void write_summary(const Trainer& trainer, const std::vector<EvalRow>& last) const;
 
   // Owner only. Checkpoints the trainer with the run's identity (a hash of config.toml and
-  // the seed) and the length of metrics.csv it matches.
+  // the seed), the length and hash of metrics.csv it matches, and the hash of every data
+  // file the trainer's environments were built from.
   void save(Trainer& trainer);
   // Owner only. Restores the trainer and cuts metrics.csv back to the rows the checkpoint
-  // had seen. Throws, changing no file, if the checkpoint belongs to another run or, for a
-  // run not yet finished, metrics.csv's columns are not the ones this version writes for
-  // the environment (a finished run of an older version restores: it gains no rows).
-  void restore(Trainer& trainer);
+  // had seen. Throws, changing no file, if the checkpoint belongs to another run, if
+  // metrics.csv changed above those rows, if a data file changed (unless kAccept: then the
+  // change is appended to data_changes.txt and printed) or, for a run not yet finished,
+  // metrics.csv's columns are not the ones this version writes for the environment (a
+  // finished run of an older version restores: it gains no rows).
+  void restore(Trainer& trainer, DataChange data_change = DataChange::kRefuse);
   // Owner only, for a run without a checkpoint (it stopped before its first evaluation):
   // rewrites metrics.csv as the trainer's environment's header alone, so that the run starts
   // again from step 0.
@@ -100,14 +110,19 @@ class RunDirectory {
  private:
   RunDirectory(std::filesystem::path dir, TrainConfig config);
   void require_owner(const char* what) const;
-  // What the checkpoint says of metrics.csv: the bytes it had seen and their XXH64 (absent in
-  // checkpoints written before the hash was kept).
-  struct MetricsPrefix {
-    uint64_t bytes = 0;
-    std::optional<uint64_t> hash;
+  // What the checkpoint says of metrics.csv: the bytes it had seen and their XXH64, and the
+  // XXH64 of every data file, in Trainer::data_files()'s order (both absent in checkpoints
+  // written before they were kept).
+  struct CheckpointSaw {
+    uint64_t metrics_bytes = 0;
+    std::optional<uint64_t> metrics_hash;
+    std::optional<std::vector<uint64_t>> data_hashes;
   };
   // Loads the checkpoint into the trainer after checking the run's identity.
-  MetricsPrefix load_checked(Trainer& trainer) const;
+  CheckpointSaw load_checked(Trainer& trainer) const;
+  // The data files (paths as text) whose contents differ from what the checkpoint saw.
+  static std::vector<std::string> changed_data_files(const Trainer& trainer,
+                                                     const CheckpointSaw& saw);
   // Loads records, plus the run's identity (which must match), from the checkpoint.
   void load_identified(std::vector<nn::Record> records, nn::OtherRecords others) const;
 

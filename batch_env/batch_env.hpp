@@ -20,6 +20,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <filesystem>
 #include <memory>
 #include <span>
 #include <string>
@@ -91,6 +92,9 @@ class BatchEnv {
   // loaded into the arrays of the last state() call.
   virtual std::vector<StateArray> state() = 0;
   virtual void state_loaded() {}
+  // The files the environment was built from (road maps, MJCF models; none for ToyHop): a
+  // run's identity covers their contents, so that a resume notices one that changed.
+  virtual std::vector<std::filesystem::path> data_files() const { return {}; }
 };
 
 }  // namespace mas::env

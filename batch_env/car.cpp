@@ -354,6 +354,10 @@ void Car::observe_range(StepOutput& out, std::size_t begin, std::size_t end) {
   if (config_.rays > 0) cast_rays(now_, out.obs, begin, end);
 }
 
+std::vector<std::filesystem::path> Car::data_files() const {
+  return {std::filesystem::absolute(maps::resolve_map(config_.map))};
+}
+
 void Car::place(std::size_t agent, std::size_t route, double s, float speed, StepOutput& out,
                 double lateral) {
   const CarWorld& w = *world_;

@@ -149,6 +149,7 @@ class Car final : public BatchEnv {
   void step(simd::ConstMatView actions, StepOutput& out) override;
   uint64_t fault_count() const override { return faults_; }
   std::vector<StateArray> state() override;
+  std::vector<std::filesystem::path> data_files() const override;  // the road map
   // Throws std::runtime_error naming the agent if a loaded route or waypoint index is not
   // one of the map's (a hostile or mismatched checkpoint): step() indexes with them.
   void state_loaded() override;

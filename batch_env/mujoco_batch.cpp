@@ -57,7 +57,9 @@ std::filesystem::path model_dir() {
 MujocoModel MujocoModel::from_file(const std::filesystem::path& path) {
   if (!std::filesystem::is_regular_file(path))
     throw MujocoError("MuJoCo model " + path.string() + " does not exist (set MAS_MODEL_DIR?)");
-  return MujocoModel(load_xml(path.string(), nullptr, path.string()));
+  MujocoModel model(load_xml(path.string(), nullptr, path.string()));
+  model.files_ = {std::filesystem::absolute(path)};
+  return model;
 }
 
 MujocoModel MujocoModel::from_string(std::string_view xml, const std::string& name) {

@@ -61,6 +61,8 @@ class MujocoModel {
   static MujocoModel from_string(std::string_view xml, const std::string& name = "model.xml");
 
   const mjModel* get() const { return model_.get(); }
+  // The file it was compiled from (none for from_string).
+  const std::vector<std::filesystem::path>& files() const { return files_; }
 
  private:
   struct Delete {
@@ -68,6 +70,7 @@ class MujocoModel {
   };
   explicit MujocoModel(mjModel* m) : model_(m) {}
   std::unique_ptr<mjModel, Delete> model_;
+  std::vector<std::filesystem::path> files_;
 };
 
 class MujocoBatch {
@@ -82,6 +85,7 @@ class MujocoBatch {
   MujocoBatch& operator=(MujocoBatch&&) noexcept = default;
 
   const mjModel* model() const { return model_.get(); }
+  const std::vector<std::filesystem::path>& model_files() const { return model_.files(); }
   std::size_t num_agents() const { return data_.size(); }
   mjData* data(std::size_t agent) { return data_[agent].get(); }
   const mjData* data(std::size_t agent) const { return data_[agent].get(); }
@@ -164,6 +168,7 @@ class MujocoEnv final : public BatchEnv {
 
   const EnvSpec& spec() const override { return spec_; }
   std::size_t num_agents() const override { return batch_.num_agents(); }
+  std::vector<std::filesystem::path> data_files() const override { return batch_.model_files(); }
   const Task& task() const { return task_; }
   const MujocoBatch& batch() const { return batch_; }
   MujocoBatch& batch() { return batch_; }

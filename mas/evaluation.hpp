@@ -79,6 +79,7 @@ class Evaluator {
 
   const env::EnvSpec& spec() const { return env_->spec(); }
   std::size_t episodes() const { return env_->num_agents(); }
+  std::vector<std::filesystem::path> data_files() const { return env_->data_files(); }
 
   // The run's evaluation number `evaluation` (0, 1, ...: it seeds the episodes' starts and
   // the stochastic policy's noise) of policy at each alpha, deterministic pass first.

@@ -157,6 +157,13 @@ void Trainer::refresh_projection() {
   dist.set_projection(value_->values(dist.grid()));
 }
 
+std::vector<std::filesystem::path> Trainer::data_files() const {
+  std::vector<std::filesystem::path> files = env_->data_files();
+  for (const std::filesystem::path& f : evaluator_->data_files())
+    if (std::find(files.begin(), files.end(), f) == files.end()) files.push_back(f);
+  return files;
+}
+
 void Trainer::refuse_beyond_memory() const {
   constexpr double kGiB = 1024.0 * 1024.0 * 1024.0;
   const double memory = double(simd::physical_memory_bytes());

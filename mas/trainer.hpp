@@ -132,6 +132,10 @@ class Trainer {
   uint64_t env_steps() const { return progress_.env_steps(); }
   uint64_t updates() const { return progress_.updates(); }
   bool done() const { return env_steps() >= config_.total_steps; }
+  // The files the run's environments were built from (BatchEnv::data_files: the training
+  // environment's, then the evaluation's that it does not share), whose contents the run's
+  // identity covers.
+  std::vector<std::filesystem::path> data_files() const;
 
   struct Callbacks {
     std::function<void(const std::vector<EvalRow>&)> on_eval =

@@ -11,7 +11,10 @@
 #include "app/stop_signal.hpp"
 #include "app/sweep.hpp"
 #include "app/sweep_team.hpp"
+#include "batch_env/mujoco_batch.hpp"
+#include "batch_env/registry.hpp"
 #include "io/files.hpp"
+#include "maps/road_map.hpp"
 #include "tests/support/files.hpp"
 
 #include <doctest/doctest.h>
@@ -167,6 +170,34 @@ TEST_CASE("a metrics.csv changed after its checkpoint is refused on resume, and 
   io::write_file_atomic(run / "metrics.csv", text + "1,2,3\n");
   CHECK(train(resume(run), Verbosity::kQuiet) == 0);
   CHECK(test::read_text(run / "metrics.csv").find("1,2,3") == std::string::npos);
+}
+
+TEST_CASE("a resume refuses a map or model changed since the checkpoint, unless told to go on") {
+  Workspace ws("mas_cmd_changed_data");
+  // The car on copies of the shipped maps, so that one can be changed.
+  for (const char* map : {"town01.json", "town02.json"})
+    fs::copy_file(maps::map_dir() / map, ws.dir.path / map);
+  const fs::path run = ws.dir.path / "run", town02 = ws.dir.path / "town02.json";
+  stop_after_first_checkpoint(
+      run, load_config(ws.config,
+                       {"run.env=car", "car.map=\"" + (ws.dir.path / "town01.json").string() + "\"",
+                        "car.eval_map=\"" + town02.string() + "\""}));
+  io::append_file(town02, "\n");  // the same roads, another file
+  const auto stopped = snapshot(run);
+  const std::string changed = town02.string() + " changed since the checkpoint";
+  CHECK_THROWS_WITH_AS(train(resume(run), Verbosity::kQuiet), doctest::Contains(changed.c_str()),
+                       std::runtime_error);
+  CHECK(snapshot(run) == stopped);
+  TrainArgs accepting = resume(run);
+  accepting.data_change = DataChange::kAccept;
+  CHECK(train(accepting, Verbosity::kQuiet) == 0);
+  CHECK(test::read_text(run / RunDirectory::kDataChangesFile).find(changed) != std::string::npos);
+  // The environments say what they were built from: a map, an MJCF model, nothing.
+  CHECK(env::make_env("car", 1)->data_files() ==
+        std::vector<fs::path>{fs::absolute(maps::map_dir() / "town01.json")});
+  CHECK(env::make_env("reach", 1)->data_files() ==
+        std::vector<fs::path>{fs::absolute(env::model_dir() / "reach.xml")});
+  CHECK(env::make_env("toyhop", 1)->data_files().empty());
 }
 
 namespace {
