@@ -100,9 +100,34 @@ echo "   $finished of 6 runs had finished when rank 1 was killed; the rerun fini
 echo "4. SIGTERM to mpirun"
 ranks --out stopped > stopped.log 2>&1 &
 first_checkpoint stopped
+# The ranks are frozen until mpirun's SIGTERM is pending in both, so that the sweep cannot
+# finish in the time mpirun takes to pass the signal on (a run here takes a fraction of a
+# second; a fast machine once finished all six first).
+rank_pids=()
+for pid in $(pgrep -f -- "--out stopped"); do
+  tr '\0' '\n' < /proc/$pid/environ 2>/dev/null | grep -q "^OMPI_COMM_WORLD_RANK=" && rank_pids+=("$pid")
+done
+[ ${#rank_pids[@]} -eq 2 ] || fail "found ${#rank_pids[@]} ranks to stop, not 2"
+kill -STOP "${rank_pids[@]}"
 kill -TERM "$(pgrep -f -- "--oversubscribe -np 2 .*--out stopped")"
+sigterm_pending() {  # pid: SIGTERM (15) pending for the process or one of its threads
+  local masks
+  masks=$(grep -h '^\(ShdPnd\|SigPnd\):' /proc/"$1"/status /proc/"$1"/task/*/status 2>/dev/null | awk '{print $2}')
+  [ -z "$masks" ] && return 0  # the process is gone
+  for m in $masks; do (( (16#$m >> 14) & 1 )) && return 0; done
+  return 1
+}
+deadline=$((SECONDS + 30))
+for pid in "${rank_pids[@]}"; do
+  until sigterm_pending "$pid"; do
+    [ $SECONDS -lt $deadline ] || { kill -CONT "${rank_pids[@]}"; fail "mpirun did not pass SIGTERM on to rank pid $pid within 30 s"; }
+    sleep 0.01
+  done
+done
+kill -CONT "${rank_pids[@]}" 2> /dev/null || true
 wait %1 && fail "mpirun exited 0 after SIGTERM"
 grep -q "runs incomplete: " stopped.log || fail "no summary of the incomplete runs: $(cat stopped.log)"
+[ "$(compgen -G "stopped/*/seed*/summary.json" | wc -l)" -lt 6 ] || fail "every run had finished before SIGTERM: the test tested nothing"
 # every run that was stopped wrote a checkpoint to resume from
 for dir in stopped/*/seed*; do
   [ -f "$dir/summary.json" ] || [ -f "$dir/checkpoint.bin" ] || fail "$dir stopped without a checkpoint"
