@@ -200,11 +200,8 @@ int eval(const EvalArgs& a) {
   Evaluator evaluator(env::make_env(config.env, config.eval_episodes,
                                     config.env_params.at(config.env), env::EnvRole::kEval),
                       config.seed, config.sac.gamma);
-  const std::vector<float> alphas =
-      policy->conditioned_on_alpha() && !a.alphas.empty()
-          ? a.alphas
-          : default_eval_alphas(policy->conditioned_on_alpha(), config.eval_alphas,
-                                policy->own_alpha());
+  const std::vector<float> alphas = eval_alphas_for(policy->conditioned_on_alpha(), a.alphas,
+                                                    config.eval_alphas, policy->own_alpha());
   const std::vector<AlphaEvaluation> rows =
       evaluator.evaluate(*policy, alphas, progress.evaluations(), observe);
   if (traj) traj->commit();

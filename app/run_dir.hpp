@@ -86,8 +86,8 @@ class RunDirectory {
   std::unique_ptr<Policy> load_policy(std::size_t act_batch,
                                       TrainerProgress* progress = nullptr) const;
   // Throws std::invalid_argument if output, given as `option` (e.g. "--csv"), names one of
-  // the files the run itself writes (config.toml, metrics.csv, summary.json,
-  // checkpoint.bin, .lock), through any path or link: eval and drive only read the run.
+  // the files the run itself writes (kOwnFiles), through any path or link: eval and drive
+  // only read the run.
   void refuse_own_file(const std::filesystem::path& output, std::string_view option) const;
 
   // metrics.csv's columns after the fixed ones, for an environment with these episode and

@@ -82,9 +82,10 @@ EvalPass run_episodes(env::BatchEnv& env, env::StepOutput& out, uint64_t seed,
   return pass;
 }
 
-std::vector<float> default_eval_alphas(bool conditioned, const std::vector<float>& configured,
-                                       float own) {
+std::vector<float> eval_alphas_for(bool conditioned, const std::vector<float>& requested,
+                                   const std::vector<float>& configured, float own) {
   if (!conditioned) return {own};
+  if (!requested.empty()) return requested;
   if (!configured.empty()) return configured;
   return {0.0f, own};
 }

@@ -67,10 +67,11 @@ struct AlphaEvaluation {
   double entropic_value = 0;  // stochastic policy: sum_t gamma^t (-log pi), mean over episodes
 };
 
-// The alphas an evaluation uses by default: SACV0 / SACV1 (not conditioned) their own alpha;
-// MAS the configured ones, or 0 and the distribution's mean (own) where none are configured.
-std::vector<float> default_eval_alphas(bool conditioned, const std::vector<float>& configured,
-                                       float own);
+// The alphas an evaluation uses: SACV0 / SACV1 (not conditioned) their own alpha whatever is
+// requested; MAS the requested ones, else the configured ones, else 0 and the distribution's
+// mean (own).
+std::vector<float> eval_alphas_for(bool conditioned, const std::vector<float>& requested,
+                                   const std::vector<float>& configured, float own);
 
 class Evaluator {
  public:

@@ -19,8 +19,9 @@ Minibatch::Minibatch(std::size_t obs_dim, std::size_t act_dim, std::size_t n) : 
 }
 
 double ReplayBuffer::bytes_for(std::size_t obs_dim, std::size_t act_dim, std::size_t capacity) {
-  // obs, next_obs, action, reward and terminated, each a row per dimension (see below)
-  return double(sizeof(float)) * double(2 * obs_dim + act_dim + 2) * double(simd::padded(capacity));
+  // each a row per dimension of padded(capacity) floats (see below)
+  return double(sizeof(float)) * double(floats_per_transition(obs_dim, act_dim)) *
+         double(simd::padded(capacity));
 }
 
 ReplayBuffer::ReplayBuffer(std::size_t obs_dim, std::size_t act_dim, std::size_t capacity)

@@ -43,6 +43,10 @@ class ReplayBuffer {
   ReplayBuffer(std::size_t obs_dim, std::size_t act_dim, std::size_t capacity);
   // The bytes such a buffer holds, without building it.
   static double bytes_for(std::size_t obs_dim, std::size_t act_dim, std::size_t capacity);
+  // One transition's floats: obs, next_obs, action, reward and terminated.
+  static constexpr std::size_t floats_per_transition(std::size_t obs_dim, std::size_t act_dim) {
+    return 2 * obs_dim + act_dim + 2;
+  }
 
   std::size_t size() const { return counters_[0]; }
   std::size_t capacity() const { return capacity_; }

@@ -175,13 +175,9 @@ void Trainer::refuse_beyond_memory() const {
         "train: the replay buffer (run.replay_capacity = {} transitions of {} floats: {:.1f} GiB) "
         "and the networks (sac.hidden = [{}]: {:.1f} GiB) need more than this machine's {:.1f} "
         "GiB of memory",
-        config_.replay_capacity, 2 * config_.sac.obs_dim + config_.sac.act_dim + 2, replay / kGiB,
-        fmt::join(config_.sac.hidden, ", "), networks / kGiB, memory / kGiB));
-}
-
-std::vector<float> Trainer::eval_alphas() const {
-  return default_eval_alphas(config_.sac.mode == AlphaMode::kSampled, config_.eval_alphas,
-                             learner_->current_alpha());
+        config_.replay_capacity,
+        ReplayBuffer::floats_per_transition(config_.sac.obs_dim, config_.sac.act_dim),
+        replay / kGiB, fmt::join(config_.sac.hidden, ", "), networks / kGiB, memory / kGiB));
 }
 
 // One batched step of every agent, and the gradient updates it pays for.
@@ -294,11 +290,11 @@ std::vector<EvalRow> Trainer::repeat_last_evaluation() {
 
 std::vector<EvalRow> Trainer::evaluate_at(const std::vector<float>& alphas, uint64_t evaluation,
                                           const EvalObserver& observe) {
-  // SACV0 and SACV1 act at their own alpha whatever is asked: one row, labelled with it.
-  const bool conditioned = config_.sac.mode == AlphaMode::kSampled;
-  const std::vector<AlphaEvaluation> evaluated = evaluator_->evaluate(
-      learner_->policy(), alphas.empty() || !conditioned ? eval_alphas() : alphas, evaluation,
-      observe);
+  const std::vector<AlphaEvaluation> evaluated =
+      evaluator_->evaluate(learner_->policy(),
+                           eval_alphas_for(config_.sac.mode == AlphaMode::kSampled, alphas,
+                                           config_.eval_alphas, learner_->current_alpha()),
+                           evaluation, observe);
   std::vector<EvalRow> rows;
   for (const AlphaEvaluation& e : evaluated) {
     EvalRow row;

@@ -184,7 +184,6 @@ class Trainer {
     return config_.sac.mode == AlphaMode::kSampled &&
            config_.sac.alpha.kind == AlphaKind::kProjection;
   }
-  std::vector<float> eval_alphas() const;
   // After a step: whether it crossed a multiple of eval_every transitions (evaluations come
   // every eval_every transitions, and once more at the end).
   bool evaluation_due() const;

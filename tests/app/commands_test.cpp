@@ -16,6 +16,7 @@
 #include "io/files.hpp"
 #include "maps/road_map.hpp"
 #include "tests/support/files.hpp"
+#include "tests/support/stopped_run.hpp"
 
 #include <doctest/doctest.h>
 #include <fmt/core.h>
@@ -88,23 +89,6 @@ TrainArgs resume(const fs::path& dir) {
 }
 
 // Every file of a folder (but .lock) with its bytes.
-// A new run at dir, stopped right after its first evaluation's checkpoint, as a kill there
-// would leave it.
-void stop_after_first_checkpoint(const fs::path& dir, const TrainConfig& config) {
-  RunDirectory run = RunDirectory::create(dir, config);
-  Trainer trainer(run.config());
-  struct Stop {};
-  try {
-    trainer.run({[&](const std::vector<EvalRow>& rows) {
-                   run.append_metrics(rows);
-                   run.save(trainer);
-                   throw Stop{};
-                 },
-                 {}});
-  } catch (const Stop&) {
-  }
-}
-
 std::vector<std::pair<std::string, std::string>> snapshot(const fs::path& dir) {
   std::vector<std::pair<std::string, std::string>> files;
   for (const auto& e : fs::recursive_directory_iterator(dir))
@@ -153,7 +137,7 @@ TEST_CASE("a finished run whose summary.json was lost is complete: resume and sw
 TEST_CASE("a metrics.csv changed after its checkpoint is refused on resume, and left as it is") {
   Workspace ws("mas_cmd_changed_metrics");
   const fs::path run = ws.dir.path / "run";
-  stop_after_first_checkpoint(run, load_config(ws.config, {}));
+  test::stop_after_evaluations(run, load_config(ws.config, {}), 1);
   // A line inserted above the rows the checkpoint saw: cutting the file at the checkpoint's
   // byte count would leave half a row.
   std::string text = test::read_text(run / "metrics.csv");
@@ -178,10 +162,12 @@ TEST_CASE("a resume refuses a map or model changed since the checkpoint, unless 
   for (const char* map : {"town01.json", "town02.json"})
     fs::copy_file(maps::map_dir() / map, ws.dir.path / map);
   const fs::path run = ws.dir.path / "run", town02 = ws.dir.path / "town02.json";
-  stop_after_first_checkpoint(
-      run, load_config(ws.config,
-                       {"run.env=car", "car.map=\"" + (ws.dir.path / "town01.json").string() + "\"",
-                        "car.eval_map=\"" + town02.string() + "\""}));
+  test::stop_after_evaluations(
+      run,
+      load_config(ws.config,
+                  {"run.env=car", "car.map=\"" + (ws.dir.path / "town01.json").string() + "\"",
+                   "car.eval_map=\"" + town02.string() + "\""}),
+      1);
   io::append_file(town02, "\n");  // the same roads, another file
   const auto stopped = snapshot(run);
   const std::string changed = town02.string() + " changed since the checkpoint";
@@ -225,7 +211,7 @@ TEST_CASE("a finished run of an older version is complete; an unfinished one is 
   CHECK(snapshot(run) == finished);
 
   const fs::path stopped = ws.dir.path / "stopped";
-  stop_after_first_checkpoint(stopped, load_config(ws.config, {}));
+  test::stop_after_evaluations(stopped, load_config(ws.config, {}), 1);
   age_header(stopped);
   const auto before = snapshot(stopped);
   CHECK_THROWS_WITH_AS(train(resume(stopped), Verbosity::kQuiet),

@@ -3,6 +3,7 @@
 #include "app/config.hpp"
 #include "app/run_dir.hpp"
 #include "tests/support/files.hpp"
+#include "tests/support/stopped_run.hpp"
 #include "tests/support/thread_counts.hpp"
 
 #include <doctest/doctest.h>
@@ -214,23 +215,9 @@ TEST_CASE("a resumed run continues bitwise as if it had never stopped") {
     test::TempDir whole("mas_trainer_whole"), split("mas_trainer_split");
     const std::string reference = train_to(whole.path, config);
 
-    {  // Stop after the second evaluation, as a kill right after its checkpoint would.
-      RunDirectory run = RunDirectory::create(split.path, config);
-      Trainer trainer(run.config());
-      int evals = 0;
-      struct Stop {};
-      try {
-        trainer.run({[&](const std::vector<EvalRow>& rows) {
-                       run.append_metrics(rows);
-                       run.save(trainer);
-                       if (++evals == 2) throw Stop{};
-                     },
-                     {}});
-      } catch (const Stop&) {
-      }
-      // A row written after the checkpoint, as if the kill came between the two.
-      std::ofstream(split.path / "metrics.csv", std::ios::app) << "1,2,3\n";
-    }
+    test::stop_after_evaluations(split.path, config, 2);
+    // A row written after the checkpoint, as if the kill came between the two.
+    std::ofstream(split.path / "metrics.csv", std::ios::app) << "1,2,3\n";
     RunDirectory run = RunDirectory::open(split.path, Access::kOwner);
     Trainer trainer(run.config());
     run.restore(trainer);
@@ -488,8 +475,8 @@ TEST_CASE("a run's policy, loaded alone, acts and evaluates bitwise as its train
     Evaluator evaluator(
         env::make_env(config.env, n, run.config().env_params.at(config.env), env::EnvRole::kEval),
         config.seed, config.sac.gamma);
-    const std::vector<float> alphas = default_eval_alphas(policy->conditioned_on_alpha(),
-                                                          config.eval_alphas, policy->own_alpha());
+    const std::vector<float> alphas = eval_alphas_for(policy->conditioned_on_alpha(), {},
+                                                      config.eval_alphas, policy->own_alpha());
     const std::vector<AlphaEvaluation> alone =
         evaluator.evaluate(*policy, alphas, progress.evaluations());
     const std::vector<EvalRow> rows = trainer.evaluate();
