@@ -156,6 +156,14 @@ std::string format_param(const env::ParamValue& v) {
   if (const auto* i = std::get_if<int64_t>(&v)) return num(*i);
   if (const auto* d = std::get_if<double>(&v)) return num(*d);
   if (const auto* b = std::get_if<bool>(&v)) return *b ? "true" : "false";
+  std::vector<std::string> items;
+  if (const auto* is = std::get_if<std::vector<int64_t>>(&v))
+    for (int64_t i : *is)
+      items.push_back(num(i));
+  if (const auto* ds = std::get_if<std::vector<double>>(&v))
+    for (double d : *ds)
+      items.push_back(num(d));
+  if (!std::holds_alternative<std::string>(v)) return fmt::format("[{}]", fmt::join(items, ", "));
   std::string quoted = "\"";
   for (char ch : std::get<std::string>(v))
     quoted += ch == '"' || ch == '\\' ? std::string{'\\', ch} : std::string{ch};

@@ -184,20 +184,7 @@ void CarConfig::validate() const {
     bad(fmt::format("num_agents must be in [1, {}], got {}", kMaxAgents, num_agents));
   if (map.empty()) bad("map must name a map or a map file, got \"\"");
   if (routes.empty()) bad("routes must be a split of the map's routes or \"random\", got \"\"");
-  if (routes == "random" && (random_routes == 0 || random_routes > 100000))
-    bad(fmt::format("random_routes must be in [1, 100000], got {}", random_routes));
-  if (rays > 64) bad(fmt::format("rays must be in [0, 64], got {}", rays));
-  if (!(ray_fov_deg > 0.0f && ray_fov_deg <= 360.0f))
-    bad(fmt::format("ray_fov_deg must be in (0, 360], got {}", ray_fov_deg));
-  if (!(ray_range > 0.0f && ray_range <= 1000.0f))
-    bad(fmt::format("ray_range must be in (0, 1000] m, got {}", ray_range));
-  if (!(lateral_cost >= 0.0f && lateral_cost <= 1000.0f))
-    bad(fmt::format("lateral_cost must be in [0, 1000], got {}", lateral_cost));
-  if (!(speed_at_zero >= 0.0f && speed_at_zero < M::kSpeedMax))
-    bad(fmt::format("speed_at_zero must be in [0, {:.3f}) m/s, got {}", M::kSpeedMax,
-                    speed_at_zero));
-  if (!(max_deviation > 0.0f && max_deviation <= 1000.0f))
-    bad(fmt::format("max_deviation must be in (0, 1000] m, got {}", max_deviation));
+  check_fields(car_keys(), *this, "car.");
 }
 
 CarWorld::CarWorld(const CarConfig& c) {
@@ -620,55 +607,66 @@ std::vector<StateArray> Car::state() {
 // ---------------------------------------------------------------------------------------
 // The registry entry: the car's config keys.
 
+const std::vector<FieldKey<CarConfig>>& car_keys() {
+  auto field = [](auto member) {
+    return [member](auto& c) -> auto& {
+      return c.*member;
+    };
+  };
+  static const std::vector<FieldKey<CarConfig>> keys = {
+      text_key<CarConfig>("map", "map driven in training (a maps/data name or a .json path)",
+                          field(&CarConfig::map)),
+      text_key<CarConfig>("routes", "training routes: a split of the map's routes, or random",
+                          field(&CarConfig::routes)),
+      number_key<CarConfig>("random_routes", "routes = random: spawn pairs planned once",
+                            field(&CarConfig::random_routes), 1, 100000),
+      number_key<CarConfig>("rays",
+                            "lane rays to the curbs in the observation (0: the paper's MDP)",
+                            field(&CarConfig::rays), 0, 64),
+      number_key<CarConfig>("ray_fov_deg", "field of view of the rays (degrees)",
+                            field(&CarConfig::ray_fov_deg), 1e-3, 360),
+      number_key<CarConfig>("ray_range", "longest ray (m)", field(&CarConfig::ray_range), 1e-3,
+                            1000),
+      number_key<CarConfig>("lateral_cost", "c in the reward v - c |d|",
+                            field(&CarConfig::lateral_cost), 0, 1000),
+      number_key<CarConfig>("speed_at_zero", "speed (m/s) that the speed action 0 asks for",
+                            field(&CarConfig::speed_at_zero), 0, CarModel::kSpeedMax, Upper::kOpen),
+      number_key<CarConfig>("max_deviation", "distance from the route (m) that ends an episode",
+                            field(&CarConfig::max_deviation), 1e-3, 1000),
+  };
+  return keys;
+}
+
+namespace {
+
+// The evaluation's own map and routes, in place of map and routes where EnvRole::kEval.
+const std::vector<ParamSpec>& car_eval_specs() {
+  static const std::vector<ParamSpec> specs = {
+      {"eval_map", ParamType::kString, std::string("town02"), "map the policy is evaluated on"},
+      {"eval_routes", ParamType::kString, std::string("test"),
+       "evaluation routes, one episode per route"}};
+  return specs;
+}
+
+}  // namespace
+
 CarConfig car_config(std::size_t num_agents, const EnvParams& p, EnvRole role) {
   CarConfig c;
   c.num_agents = num_agents;
-  const bool eval = role == EnvRole::kEval;
-  c.map = p.text(eval ? "eval_map" : "map");
-  c.routes = p.text(eval ? "eval_routes" : "routes");
-  c.order = eval ? RouteOrder::kCyclic : RouteOrder::kRandom;
-  c.random_routes = static_cast<std::size_t>(p.integer("random_routes"));
-  c.rays = static_cast<std::size_t>(p.integer("rays"));
-  c.ray_fov_deg = static_cast<float>(p.real("ray_fov_deg"));
-  c.ray_range = static_cast<float>(p.real("ray_range"));
-  c.lateral_cost = static_cast<float>(p.real("lateral_cost"));
-  c.speed_at_zero = static_cast<float>(p.real("speed_at_zero"));
-  c.max_deviation = static_cast<float>(p.real("max_deviation"));
+  set_fields(car_keys(), p, c);
+  if (role == EnvRole::kEval) {
+    c.map = p.text("eval_map");
+    c.routes = p.text("eval_routes");
+    c.order = RouteOrder::kCyclic;
+  }
   return c;
 }
 
 EnvEntry car_entry() {
   EnvEntry e;
   e.name = "car";
-  auto text = [](std::string name, std::string value, std::string doc) {
-    return ParamSpec{
-        std::move(name), ParamType::kString, std::move(value), std::move(doc), 0, 0, {}};
-  };
-  auto number = [](std::string name, ParamType type, ParamValue value, std::string doc, double lo,
-                   double hi) {
-    return ParamSpec{std::move(name), type, std::move(value), std::move(doc), lo, hi, {}};
-  };
-  // The defaults are CarConfig's; eval_map and eval_routes are the evaluation's own.
-  const CarConfig d;
-  e.params = {
-      text("map", d.map, "map driven in training (a maps/data name or a .json path)"),
-      text("routes", d.routes, "training routes: a split of the map's routes, or random"),
-      text("eval_map", "town02", "map the policy is evaluated on"),
-      text("eval_routes", "test", "evaluation routes, one episode per route"),
-      number("random_routes", ParamType::kInteger, static_cast<int64_t>(d.random_routes),
-             "routes = random: spawn pairs planned once", 1, 100000),
-      number("rays", ParamType::kInteger, static_cast<int64_t>(d.rays),
-             "lane rays to the curbs in the observation (0: the paper's MDP)", 0, 64),
-      number("ray_fov_deg", ParamType::kFloat, double{d.ray_fov_deg},
-             "field of view of the rays (degrees)", 1e-3, 360),
-      number("ray_range", ParamType::kFloat, double{d.ray_range}, "longest ray (m)", 1e-3, 1000),
-      number("lateral_cost", ParamType::kFloat, double{d.lateral_cost}, "c in the reward v - c |d|",
-             0, 1000),
-      number("speed_at_zero", ParamType::kFloat, double{d.speed_at_zero},
-             "speed (m/s) that the speed action 0 asks for", 0, CarModel::kSpeedMax),
-      number("max_deviation", ParamType::kFloat, double{d.max_deviation},
-             "distance from the route (m) that ends an episode", 1e-3, 1000),
-  };
+  e.params = specs_of(car_keys());
+  e.params.insert(e.params.begin() + 2, car_eval_specs().begin(), car_eval_specs().end());
   e.make = [](std::size_t n, const EnvParams& p, EnvRole role) -> std::unique_ptr<BatchEnv> {
     return std::make_unique<Car>(car_config(n, p, role));
   };

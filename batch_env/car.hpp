@@ -134,6 +134,9 @@ struct CarWorld {
 };
 
 EnvSpec car_spec(const CarConfig& config, const CarWorld& world);
+// The keys car.* bound to CarConfig's fields (the registry entry adds eval_map and
+// eval_routes, which stand in for map and routes in the evaluation's config).
+const std::vector<FieldKey<CarConfig>>& car_keys();
 EnvEntry car_entry();
 // The config the registry entry builds from the car's keys: training (map, routes, random
 // order) or evaluation (eval_map, eval_routes, cyclic order).

@@ -6,13 +6,19 @@
 
 namespace mas::env {
 
+const std::vector<FieldKey<HalfCheetahConfig>>& halfcheetah_keys() {
+  static const std::vector<FieldKey<HalfCheetahConfig>> keys = {
+      number_key<HalfCheetahConfig>(
+          "episode_steps", "HalfCheetah episode length",
+          [](auto& c) -> auto& { return c.episode_steps; }, 1, 1 << 24),
+      number_key<HalfCheetahConfig>(
+          "reset_noise", "HalfCheetah reset noise: qpos + U(-s, s), qvel = s N(0, 1)",
+          [](auto& c) -> auto& { return c.reset_noise; }, 0, 10)};
+  return keys;
+}
+
 void HalfCheetahConfig::validate() const {
-  if (episode_steps == 0 || episode_steps > (std::size_t{1} << 24))
-    throw std::invalid_argument("halfcheetah: episode_steps must be in [1, 2^24], got " +
-                                std::to_string(episode_steps));
-  if (!(reset_noise >= 0.0) || !std::isfinite(reset_noise))
-    throw std::invalid_argument("halfcheetah: reset_noise must be >= 0 and finite, got " +
-                                std::to_string(reset_noise));
+  check_fields(halfcheetah_keys(), *this, "halfcheetah.");
 }
 
 HalfCheetahTask::HalfCheetahTask(const HalfCheetahConfig& config, const mjModel* model)
@@ -86,24 +92,11 @@ std::unique_ptr<HalfCheetah> make_halfcheetah(const HalfCheetahConfig& config) {
 }
 
 EnvEntry halfcheetah_entry() {
-  return {"halfcheetah",
-          {{.name = "episode_steps",
-            .type = ParamType::kInteger,
-            .default_value = int64_t{1000},
-            .doc = "HalfCheetah episode length",
-            .lo = 1,
-            .hi = 1 << 24},
-           {.name = "reset_noise",
-            .type = ParamType::kFloat,
-            .default_value = 0.1,
-            .doc = "HalfCheetah reset noise: qpos + U(-s, s), qvel = s N(0, 1)",
-            .lo = 0,
-            .hi = 10}},
+  return {"halfcheetah", specs_of(halfcheetah_keys()),
           [](std::size_t n, const EnvParams& params, EnvRole) -> std::unique_ptr<BatchEnv> {
             HalfCheetahConfig config;
             config.num_agents = n;
-            config.episode_steps = static_cast<std::size_t>(params.integer("episode_steps"));
-            config.reset_noise = params.real("reset_noise");
+            set_fields(halfcheetah_keys(), params, config);
             return make_halfcheetah(config);
           }};
 }

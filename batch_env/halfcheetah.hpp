@@ -9,6 +9,7 @@
 //   reset             qpos = qpos0 + U(-0.1, 0.1), qvel = 0.1 * N(0, 1), per coordinate
 
 #include "batch_env/mujoco_batch.hpp"
+#include "batch_env/params.hpp"
 #include "batch_env/registry.hpp"
 
 #include <filesystem>
@@ -25,6 +26,9 @@ struct HalfCheetahConfig {
   // Throws std::invalid_argument naming the offending field and value.
   void validate() const;
 };
+
+// The keys halfcheetah.episode_steps and halfcheetah.reset_noise, bound to their fields.
+const std::vector<FieldKey<HalfCheetahConfig>>& halfcheetah_keys();
 
 class HalfCheetahTask {
  public:

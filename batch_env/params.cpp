@@ -1,6 +1,7 @@
 #include "batch_env/params.hpp"
 
 #include <algorithm>
+#include <charconv>
 #include <cstdlib>
 #include <sstream>
 #include <stdexcept>
@@ -22,23 +23,21 @@ std::string number(double v) {
   return s.str();
 }
 
-std::string describe(const ParamValue& v) {
-  if (const auto* i = std::get_if<int64_t>(&v)) return std::to_string(*i);
-  if (const auto* d = std::get_if<double>(&v)) {
-    // A float that holds a whole number still reads as a float: "8.0", not "8".
-    const std::string text = number(*d);
-    return text.find_first_of(".en") == std::string::npos ? text + ".0" : text;
-  }
-  if (const auto* s = std::get_if<std::string>(&v)) return "\"" + *s + "\"";
-  return std::get<bool>(v) ? "true" : "false";
+std::string describe_number(double d) {
+  // A float that holds a whole number still reads as a float: "8.0", not "8".
+  const std::string text = number(d);
+  return text.find_first_of(".en") == std::string::npos ? text + ".0" : text;
 }
 
-// What a key allows: "an integer in [1, 16777216]", "one of dense, sparse", ...
+// What a key allows: "an integer in [1, 16777216]", "one of dense, sparse", "a list of at
+// least 1 integers in [1, 65536]", ...
 std::string allowed(const ParamSpec& p) {
   const ParamSpec unbounded{};
-  const std::string range = p.lo == unbounded.lo && p.hi == unbounded.hi
-                                ? std::string()
-                                : " in [" + number(p.lo) + ", " + number(p.hi) + "]";
+  const std::string range =
+      p.lo == unbounded.lo && p.hi == unbounded.hi
+          ? std::string()
+          : " in [" + number(p.lo) + ", " + number(p.hi) + (p.hi_open ? ")" : "]");
+  const std::string items = p.min_items > 0 ? "at least " + std::to_string(p.min_items) + " " : "";
   switch (p.type) {
     case ParamType::kInteger:
       return "an integer" + range;
@@ -48,30 +47,67 @@ std::string allowed(const ParamSpec& p) {
       return p.choices.empty() ? "a string" : "one of " + join_names(p.choices);
     case ParamType::kBool:
       return "true or false";
+    case ParamType::kIntegerList:
+      return "a list of " + items + "integers" + range;
+    case ParamType::kFloatList:
+      return "a list of " + items + (range.empty() ? "finite floats" : "floats") + range;
   }
   return "";
 }
 
-// The value as the key stores it (a float key's integer as a double), or a message
-// "<problem>" without the key's name.
-std::variant<ParamValue, std::string> checked(const ParamSpec& p, const ParamValue& v) {
-  auto wrong_type = [&] { return "expected " + allowed(p) + ", got " + describe(v); };
-  auto outside = [&] { return "must be " + allowed(p) + ", got " + describe(v); };
+bool in_range(const ParamSpec& p, double x) {
+  return x >= p.lo && (p.hi_open ? x < p.hi : x <= p.hi);
+}
+
+// The number v holds, or null where it is not one (or is a float and integer is asked for).
+const double* number_of(const ParamValue& v, bool integer, double& storage) {
+  if (const auto* i = std::get_if<int64_t>(&v)) return &(storage = static_cast<double>(*i));
+  if (const auto* d = std::get_if<double>(&v)) return integer ? nullptr : d;
+  return nullptr;
+}
+
+}  // namespace
+
+std::string describe_param(const ParamValue& v) {
+  if (const auto* i = std::get_if<int64_t>(&v)) return std::to_string(*i);
+  if (const auto* d = std::get_if<double>(&v)) return describe_number(*d);
+  if (const auto* s = std::get_if<std::string>(&v)) return "\"" + *s + "\"";
+  if (const auto* b = std::get_if<bool>(&v)) return *b ? "true" : "false";
+  std::string items;
+  auto add = [&](const std::string& item) { items += (items.empty() ? "" : ", ") + item; };
+  if (const auto* is = std::get_if<std::vector<int64_t>>(&v))
+    for (int64_t i : *is)
+      add(std::to_string(i));
+  if (const auto* ds = std::get_if<std::vector<double>>(&v))
+    for (double d : *ds)
+      add(describe_number(d));
+  return "[" + items + "]";
+}
+
+double float_param(float f) {
+  char text[32];
+  const auto end = std::to_chars(text, text + sizeof(text) - 1, f).ptr;
+  *end = '\0';
+  return std::strtod(text, nullptr);
+}
+
+ParamValue checked_param(const ParamSpec& p, const ParamValue& v) {
+  auto refuse = [&](const std::string& problem) -> ParamValue {
+    throw ParamError(p.name, problem);
+  };
+  auto wrong_type = [&] {
+    const char* kind = std::holds_alternative<double>(v) ? "the float " : "";
+    return refuse("expected " + allowed(p) + ", got " + kind + describe_param(v));
+  };
+  auto outside = [&] { return refuse("must be " + allowed(p) + ", got " + describe_param(v)); };
+  double storage = 0;
   switch (p.type) {
-    case ParamType::kInteger: {
-      const auto* i = std::get_if<int64_t>(&v);
-      if (!i) return wrong_type();
-      const auto x = static_cast<double>(*i);
-      if (!(x >= p.lo && x <= p.hi)) return outside();
-      return v;
-    }
+    case ParamType::kInteger:
     case ParamType::kFloat: {
-      const auto* i = std::get_if<int64_t>(&v);
-      const auto* d = std::get_if<double>(&v);
-      if (!i && !d) return wrong_type();
-      const double x = i ? static_cast<double>(*i) : *d;
-      if (!(x >= p.lo && x <= p.hi)) return outside();
-      return ParamValue(x);
+      const double* x = number_of(v, p.type == ParamType::kInteger, storage);
+      if (!x) return wrong_type();
+      if (!in_range(p, *x)) return outside();
+      return p.type == ParamType::kFloat ? ParamValue(*x) : v;
     }
     case ParamType::kString: {
       const auto* s = std::get_if<std::string>(&v);
@@ -84,11 +120,26 @@ std::variant<ParamValue, std::string> checked(const ParamSpec& p, const ParamVal
     case ParamType::kBool:
       if (!std::holds_alternative<bool>(v)) return wrong_type();
       return v;
+    case ParamType::kIntegerList:
+    case ParamType::kFloatList: {
+      const bool integer = p.type == ParamType::kIntegerList;
+      const auto* ints = std::get_if<std::vector<int64_t>>(&v);
+      const auto* floats = std::get_if<std::vector<double>>(&v);
+      if (!ints && !floats) return wrong_type();
+      if (integer && floats && !floats->empty()) return wrong_type();
+      std::vector<double> items = floats ? *floats : std::vector<double>{};
+      if (ints)
+        for (int64_t i : *ints)
+          items.push_back(static_cast<double>(i));
+      if (items.size() < p.min_items) return outside();
+      for (double x : items)
+        if (!in_range(p, x)) return outside();
+      if (integer) return ints ? v : ParamValue(std::vector<int64_t>{});
+      return ParamValue(std::move(items));
+    }
   }
   return wrong_type();
 }
-
-}  // namespace
 
 std::vector<std::string> key_names(const std::vector<ParamSpec>& specs) {
   std::vector<std::string> names;
@@ -114,6 +165,10 @@ std::string param_type_name(ParamType type) {
       return "string";
     case ParamType::kBool:
       return "bool";
+    case ParamType::kIntegerList:
+      return "integer list";
+    case ParamType::kFloatList:
+      return "float list";
   }
   return "";
 }
@@ -123,10 +178,11 @@ EnvParams::EnvParams(std::vector<ParamSpec> specs) : specs_(std::move(specs)) {
     const ParamSpec& p = specs_[k];
     for (std::size_t j = 0; j < k; ++j)
       if (specs_[j].name == p.name) throw std::invalid_argument("two keys named '" + p.name + "'");
-    auto v = checked(p, p.default_value);
-    if (auto* problem = std::get_if<std::string>(&v))
-      throw std::invalid_argument(p.name + ": the default " + *problem);
-    values_.push_back(std::get<ParamValue>(std::move(v)));
+    try {
+      values_.push_back(checked_param(p, p.default_value));
+    } catch (const ParamError& e) {
+      throw std::invalid_argument(p.name + ": the default " + e.problem());
+    }
   }
 }
 
@@ -146,9 +202,7 @@ const ParamSpec& EnvParams::typed(const std::string& name, ParamType type) const
 
 void EnvParams::set(const std::string& name, ParamValue value) {
   const std::size_t k = index(name);
-  auto v = checked(specs_[k], value);
-  if (auto* problem = std::get_if<std::string>(&v)) throw ParamError(name, *problem);
-  values_[k] = std::get<ParamValue>(std::move(v));
+  values_[k] = checked_param(specs_[k], value);
 }
 
 const ParamValue& EnvParams::value(const std::string& name) const {

@@ -18,16 +18,21 @@ double distance(const std::array<double, 3>& p, const std::array<float, 3>& g) {
 
 }  // namespace
 
-void ReachConfig::validate() const {
-  if (episode_steps == 0 || episode_steps > (std::size_t{1} << 24))
-    throw std::invalid_argument("reach: episode_steps must be in [1, 2^24], got " +
-                                std::to_string(episode_steps));
+const std::vector<FieldKey<ReachConfig>>& reach_keys() {
+  static const std::vector<FieldKey<ReachConfig>> keys = {
+      number_key<ReachConfig>(
+          "episode_steps", "Reach episode length", [](auto& c) -> auto& { return c.episode_steps; },
+          1, 1 << 24),
+      choice_key<ReachConfig>(
+          "reward", "Reach reward: dense (-d) or sparse (-(d > 0.05))",
+          [](auto& c) -> auto& { return c.reward; },
+          std::vector<std::pair<std::string, ReachReward>>{{"dense", ReachReward::kDense},
+                                                           {"sparse", ReachReward::kSparse}})};
+  return keys;
 }
 
-ReachReward parse_reach_reward(const std::string& name) {
-  if (name == "dense") return ReachReward::kDense;
-  if (name == "sparse") return ReachReward::kSparse;
-  throw std::invalid_argument("reach: reward must be dense or sparse, got '" + name + "'");
+void ReachConfig::validate() const {
+  check_fields(reach_keys(), *this, "reach.");
 }
 
 ReachTask::ReachTask(const ReachConfig& config, const mjModel* model)
@@ -135,23 +140,11 @@ std::unique_ptr<Reach> make_reach(const ReachConfig& config) {
 }
 
 EnvEntry reach_entry() {
-  return {"reach",
-          {{.name = "episode_steps",
-            .type = ParamType::kInteger,
-            .default_value = int64_t{50},
-            .doc = "Reach episode length",
-            .lo = 1,
-            .hi = 1 << 24},
-           {.name = "reward",
-            .type = ParamType::kString,
-            .default_value = std::string("dense"),
-            .doc = "Reach reward: dense (-d) or sparse (-(d > 0.05))",
-            .choices = {"dense", "sparse"}}},
+  return {"reach", specs_of(reach_keys()),
           [](std::size_t n, const EnvParams& params, EnvRole) -> std::unique_ptr<BatchEnv> {
             ReachConfig config;
             config.num_agents = n;
-            config.episode_steps = static_cast<std::size_t>(params.integer("episode_steps"));
-            config.reward = parse_reach_reward(params.text("reward"));
+            set_fields(reach_keys(), params, config);
             return make_reach(config);
           }};
 }

@@ -17,6 +17,7 @@
 //                    effector at about (0.04, 0, 0.20); no noise, as in panda-gym
 
 #include "batch_env/mujoco_batch.hpp"
+#include "batch_env/params.hpp"
 #include "batch_env/registry.hpp"
 
 #include <array>
@@ -34,8 +35,12 @@ struct ReachConfig {
   ReachReward reward = ReachReward::kDense;
   std::filesystem::path model;  // empty: model_dir() / "reach.xml"
 
+  // Throws std::invalid_argument naming the offending field and value.
   void validate() const;
 };
+
+// The keys reach.episode_steps and reach.reward ("dense" or "sparse"), bound to their fields.
+const std::vector<FieldKey<ReachConfig>>& reach_keys();
 
 class ReachTask {
  public:
@@ -79,8 +84,6 @@ class ReachTask {
 using Reach = MujocoEnv<ReachTask>;
 
 std::unique_ptr<Reach> make_reach(const ReachConfig& config);
-// "dense" or "sparse"; throws std::invalid_argument naming the value otherwise.
-ReachReward parse_reach_reward(const std::string& name);
 // The registry entry: keys reach.episode_steps and reach.reward.
 EnvEntry reach_entry();
 

@@ -15,16 +15,22 @@ constexpr std::size_t kMaxAgents = std::size_t{1} << 30;
 constexpr float kPi = std::numbers::pi_v<float>;
 }  // namespace
 
+const std::vector<FieldKey<ToyHopConfig>>& toyhop_keys() {
+  static const std::vector<FieldKey<ToyHopConfig>> keys = {
+      number_key<ToyHopConfig>(
+          "episode_steps", "ToyHop episode length",
+          [](auto& c) -> auto& { return c.episode_steps; }, 1, 1 << 24),
+      number_key<ToyHopConfig>(
+          "delta_max", "ToyHop longest hop", [](auto& c) -> auto& { return c.delta_max; }, 1e-6,
+          1e6)};
+  return keys;
+}
+
 void ToyHopConfig::validate() const {
   if (num_agents == 0 || num_agents > kMaxAgents)
     throw std::invalid_argument("toyhop: num_agents must be in [1, " + std::to_string(kMaxAgents) +
                                 "], got " + std::to_string(num_agents));
-  if (episode_steps == 0 || episode_steps > (std::size_t{1} << 24))
-    throw std::invalid_argument("toyhop: episode_steps must be in [1, 2^24], got " +
-                                std::to_string(episode_steps));
-  if (!(delta_max > 0.0f) || !std::isfinite(delta_max))
-    throw std::invalid_argument("toyhop: delta_max must be positive and finite, got " +
-                                std::to_string(delta_max));
+  check_fields(toyhop_keys(), *this, "toyhop.");
 }
 
 double ToyHopConfig::optimal_return() const {
@@ -38,24 +44,11 @@ EnvSpec toyhop_spec(const ToyHopConfig& config) {
 }
 
 EnvEntry toyhop_entry() {
-  return {"toyhop",
-          {{.name = "episode_steps",
-            .type = ParamType::kInteger,
-            .default_value = int64_t{10},
-            .doc = "ToyHop episode length",
-            .lo = 1,
-            .hi = 1 << 24},
-           {.name = "delta_max",
-            .type = ParamType::kFloat,
-            .default_value = 0.1,
-            .doc = "ToyHop longest hop",
-            .lo = 1e-6,
-            .hi = 1e6}},
+  return {"toyhop", specs_of(toyhop_keys()),
           [](std::size_t n, const EnvParams& params, EnvRole) -> std::unique_ptr<BatchEnv> {
             ToyHopConfig config;
             config.num_agents = n;
-            config.episode_steps = static_cast<std::size_t>(params.integer("episode_steps"));
-            config.delta_max = static_cast<float>(params.real("delta_max"));
+            set_fields(toyhop_keys(), params, config);
             return std::make_unique<ToyHop>(config);
           }};
 }

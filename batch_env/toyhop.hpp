@@ -17,6 +17,7 @@
 // paper's range [0, 2] competes with what a shorter or crooked hop costs.
 
 #include "batch_env/batch_env.hpp"
+#include "batch_env/params.hpp"
 #include "batch_env/registry.hpp"
 #include "simd/layout.hpp"
 
@@ -36,6 +37,10 @@ struct ToyHopConfig {
   void validate() const;
   double optimal_return() const;
 };
+
+// The keys toyhop.episode_steps and toyhop.delta_max, bound to their fields (num_agents is
+// the trainer's).
+const std::vector<FieldKey<ToyHopConfig>>& toyhop_keys();
 
 EnvSpec toyhop_spec(const ToyHopConfig& config);
 

@@ -76,7 +76,7 @@ TEST_CASE("bad configs fail before any work, naming the key and what it allows")
                        doctest::Contains("run.seed: expected an integer, got the float 8.0"),
                        std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("[toyhop]\nepisode_steps = 8.0\n", {}),
-                       doctest::Contains("expected an integer in [1, 16777216], got 8.0"),
+                       doctest::Contains("expected an integer in [1, 16777216], got the float 8.0"),
                        std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("[sac]\ngamma = 1.5\n", {}),
                        doctest::Contains("sac.gamma: must be in [0, 1], got 1.5"),

@@ -1,7 +1,9 @@
 #include "batch_env/batch_env.hpp"
 #include "batch_env/registry.hpp"
 
+#include "batch_env/car.hpp"
 #include "batch_env/halfcheetah.hpp"
+#include "batch_env/reach.hpp"
 #include "batch_env/toyhop.hpp"
 
 #include <doctest/doctest.h>
@@ -66,30 +68,9 @@ TEST_CASE("every registry entry's keys have defaults inside their ranges and cho
       CAPTURE(p.name);
       CHECK(!p.doc.empty());
       CHECK(p.lo <= p.hi);
-      switch (p.type) {
-        case ParamType::kInteger: {
-          REQUIRE(std::holds_alternative<int64_t>(p.default_value));
-          const auto v = static_cast<double>(std::get<int64_t>(p.default_value));
-          CHECK((v >= p.lo && v <= p.hi));
-          break;
-        }
-        case ParamType::kFloat: {
-          REQUIRE(std::holds_alternative<double>(p.default_value));
-          const double v = std::get<double>(p.default_value);
-          CHECK((v >= p.lo && v <= p.hi));
-          break;
-        }
-        case ParamType::kString: {
-          REQUIRE(std::holds_alternative<std::string>(p.default_value));
-          const std::string& v = std::get<std::string>(p.default_value);
-          CHECK((p.choices.empty() ||
-                 std::find(p.choices.begin(), p.choices.end(), v) != p.choices.end()));
-          break;
-        }
-        case ParamType::kBool:
-          CHECK(std::holds_alternative<bool>(p.default_value));
-          break;
-      }
+      // The default is of the key's own type (a float key's default a double), inside its
+      // range and choices.
+      CHECK(checked_param(p, p.default_value) == p.default_value);
     }
     // A key never set reads as its default.
     const EnvParams params = default_params(entry.name);
@@ -140,7 +121,7 @@ TEST_CASE(
                        "episode_steps: must be an integer in [1, 16777216], got 0",
                        std::invalid_argument);
   CHECK_THROWS_WITH_AS(params.set("episode_steps", 2.5),
-                       "episode_steps: expected an integer in [1, 16777216], got 2.5",
+                       "episode_steps: expected an integer in [1, 16777216], got the float 2.5",
                        std::invalid_argument);
   CHECK_THROWS_WITH_AS(params.set("delta_max", std::string("far")),
                        "delta_max: expected a float in [1e-06, 1e+06], got \"far\"",
@@ -191,4 +172,95 @@ TEST_CASE("params of a bool key and of an unbounded float say what they allow") 
       EnvParams(
           {{.name = "gain", .type = ParamType::kFloat, .default_value = 5.0, .doc = "d", .hi = 1}}),
       "gain: the default must be a float in [-1e+300, 1], got 5.0", std::invalid_argument);
+}
+
+TEST_CASE("list keys and an open upper bound say what they allow") {
+  EnvParams params({{.name = "widths",
+                     .type = ParamType::kIntegerList,
+                     .default_value = std::vector<int64_t>{4},
+                     .doc = "d",
+                     .lo = 1,
+                     .hi = 8,
+                     .min_items = 1},
+                    {.name = "alphas",
+                     .type = ParamType::kFloatList,
+                     .default_value = std::vector<double>{},
+                     .doc = "d",
+                     .lo = 0,
+                     .hi = 1,
+                     .hi_open = true}});
+  params.set("widths", std::vector<int64_t>{1, 8});
+  CHECK(std::get<std::vector<int64_t>>(params.value("widths")) == std::vector<int64_t>{1, 8});
+  CHECK_THROWS_WITH_AS(params.set("widths", std::vector<int64_t>{}),
+                       "widths: must be a list of at least 1 integers in [1, 8], got []",
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(params.set("widths", std::vector<int64_t>{2, 9}),
+                       "widths: must be a list of at least 1 integers in [1, 8], got [2, 9]",
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(params.set("widths", std::vector<double>{2.5}),
+                       "widths: expected a list of at least 1 integers in [1, 8], got [2.5]",
+                       std::invalid_argument);
+  // An empty list has no item type, and integers are floats to a float list.
+  params.set("widths", std::vector<int64_t>{3});
+  params.set("alphas", std::vector<int64_t>{0});
+  CHECK(std::get<std::vector<double>>(params.value("alphas")) == std::vector<double>{0.0});
+  params.set("alphas", std::vector<double>{});
+  CHECK(std::get<std::vector<double>>(params.value("alphas")).empty());
+  CHECK_THROWS_WITH_AS(params.set("alphas", std::vector<double>{0.5, 1.0}),
+                       "alphas: must be a list of floats in [0, 1), got [0.5, 1.0]",
+                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(params.set("alphas", 0.5),
+                       "alphas: expected a list of floats in [0, 1), got the float 0.5",
+                       std::invalid_argument);
+}
+
+TEST_CASE("a float field reads as the decimal it was written as") {
+  CHECK(float_param(0.1f) == 0.1);
+  CHECK(float_param(3e-4f) == 3e-4);
+  CHECK(float_param(180.0f) == 180.0);
+  CHECK(static_cast<float>(float_param(0.1f)) == 0.1f);
+}
+
+namespace {
+
+// A value above spec's range (every bound here is positive), of its type, that a float
+// field holds as it is.
+ParamValue outside(const ParamSpec& p) {
+  if (p.type == ParamType::kInteger) return static_cast<int64_t>(p.hi) + 1;
+  return p.hi_open ? p.hi : 2 * p.hi + 1;
+}
+
+// Each numeric key of keys, set on a default C to a value beyond its spec, makes validate()
+// refuse it naming "<env>.<key>": the struct's own check and the key's are one.
+template <class C>
+void validate_follows_specs(const std::vector<FieldKey<C>>& keys, const std::string& env) {
+  for (const FieldKey<C>& k : keys) {
+    CAPTURE(k.spec.name);
+    CHECK_NOTHROW(checked_param(k.spec, k.get(C{})));
+    if (k.spec.type != ParamType::kInteger && k.spec.type != ParamType::kFloat) continue;
+    const ParamValue beyond = outside(k.spec);
+    CHECK_THROWS_AS(checked_param(k.spec, beyond), ParamError);
+    C c;
+    k.set(c, beyond);
+    const std::string named = env + "." + k.spec.name + ": must be";
+    CHECK_THROWS_WITH_AS(c.validate(), doctest::Contains(named.c_str()), std::invalid_argument);
+  }
+}
+
+}  // namespace
+
+TEST_CASE("every environment's validate() checks its fields against its keys' specs") {
+  validate_follows_specs(toyhop_keys(), "toyhop");
+  validate_follows_specs(halfcheetah_keys(), "halfcheetah");
+  validate_follows_specs(reach_keys(), "reach");
+  validate_follows_specs(car_keys(), "car");
+  // The registry's keys are those (the car's two evaluation keys besides).
+  CHECK(key_names(env_entry("toyhop").params) == key_names(specs_of(toyhop_keys())));
+  CHECK(key_names(env_entry("reach").params) == key_names(specs_of(reach_keys())));
+  CHECK(env_entry("car").params.size() == car_keys().size() + 2);
+  // A choice key reads and writes its enum.
+  ReachConfig reach;
+  reach_keys()[1].set(reach, std::string("sparse"));
+  CHECK(reach.reward == ReachReward::kSparse);
+  CHECK(reach_keys()[1].get(reach) == ParamValue(std::string("sparse")));
 }

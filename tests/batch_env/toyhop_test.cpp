@@ -171,9 +171,9 @@ TEST_CASE("invalid ToyHop settings throw with the value named") {
                        std::invalid_argument);
   c = ToyHopConfig{};
   c.delta_max = -0.5f;
-  CHECK_THROWS_WITH_AS(ToyHop{c},
-                       doctest::Contains("delta_max must be positive and finite, got -0.5"),
-                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(
+      ToyHop{c}, doctest::Contains("toyhop.delta_max: must be a float in [1e-06, 1e+06], got -0.5"),
+      std::invalid_argument);
   c = ToyHopConfig{};
   c.episode_steps = 0;
   CHECK_THROWS_WITH_AS(ToyHop{c}, doctest::Contains("episode_steps"), std::invalid_argument);

@@ -37,6 +37,9 @@ ParamValue parse_value(const mas::env::EnvParams& params, const std::string& key
         return text == "true";
       case ParamType::kString:
         return text;
+      case ParamType::kIntegerList:
+      case ParamType::kFloatList:
+        break;  // no environment has a list key; EnvParams::set refuses the text
     }
   }
   return text;  // an unknown key: EnvParams::set refuses it with its message
