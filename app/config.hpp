@@ -30,8 +30,4 @@ std::vector<std::string> config_differences(const TrainConfig& a, const TrainCon
 // One line per key: "section.key  type  default  meaning".
 std::vector<std::string> config_key_docs();
 
-// "unif(0, 2)", "gamma(1, 0.17)", "proj(1)" or "fixed(0.2)", as the sac.alpha_dist key takes.
-AlphaDistSpec parse_alpha_dist(const std::string& text, std::size_t proj_grid);
-std::string format_alpha_dist(const AlphaDistSpec& spec);
-
 }  // namespace mas

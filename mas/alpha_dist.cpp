@@ -3,11 +3,97 @@
 #include <fmt/core.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
+#include <cstdlib>
 #include <numeric>
+#include <regex>
 #include <stdexcept>
 
 namespace mas {
+
+namespace {
+
+// A parameter of sac.alpha_dist: a finite number in [lo, hi].
+float dist_param(const std::string& text, const std::string& word, const char* what, double lo,
+                 double hi) {
+  char* stop = nullptr;
+  errno = 0;
+  const double v = std::strtod(word.c_str(), &stop);
+  if (stop != word.c_str() + word.size() || word.empty())
+    throw std::invalid_argument(
+        fmt::format("sac.alpha_dist: \"{}\": {} \"{}\" is not a number", text, what, word));
+  if (errno == ERANGE || !(v >= lo && v <= hi))
+    throw std::invalid_argument(fmt::format(
+        "sac.alpha_dist: \"{}\": {} must be in [{}, {}], got {}", text, what, lo, hi, word));
+  return static_cast<float>(v);
+}
+
+}  // namespace
+
+AlphaDistSpec parse_alpha_dist(const std::string& text, std::size_t proj_grid) {
+  // mix(p, P): a share p of exact zeros over any other form.
+  static const std::regex mix(R"(\s*mix\s*\(\s*([-+0-9.eE]+)\s*,(.*)\)\s*)");
+  std::smatch mm;
+  if (std::regex_match(text, mm, mix)) {
+    const std::string inner = mm[2];
+    if (inner.find("mix") != std::string::npos)
+      throw std::invalid_argument(fmt::format("sac.alpha_dist: \"{}\" nests mix()", text));
+    AlphaDistSpec s = parse_alpha_dist(inner, proj_grid);
+    s.zero_share = dist_param(text, mm[1], "mix's share of zeros", 0, 1);
+    s.validate();
+    return s;
+  }
+  static const std::regex pattern(
+      R"(\s*(unif|gamma|proj|fixed)\s*\(\s*([-+0-9.eE]+)\s*(?:,\s*([-+0-9.eE]+)\s*)?\)\s*)");
+  std::smatch m;
+  if (!std::regex_match(text, m, pattern))
+    throw std::invalid_argument(
+        fmt::format("sac.alpha_dist: cannot read \"{}\"; write unif(lo, hi), gamma(k, theta), "
+                    "proj(c), fixed(a) or mix(p, any of those)",
+                    text));
+  const std::string kind = m[1];
+  const bool two = m[3].matched;
+  if ((kind == "unif" || kind == "gamma") != two)
+    throw std::invalid_argument(
+        fmt::format("sac.alpha_dist: \"{}\" has the wrong number of parameters", text));
+  // Alphas as large as sac.alpha allows; gamma's shape (a count) to 1000.
+  const bool gamma = kind == "gamma";
+  const float x =
+      dist_param(text, m[2], gamma ? "the shape k" : "alpha", 0, gamma ? 1e3 : kMaxAlpha);
+  const float y =
+      two ? dist_param(text, m[3], gamma ? "the scale theta" : "alpha", 0, kMaxAlpha) : 0.0f;
+  if (gamma && double(x) * double(y) > kMaxAlpha)
+    throw std::invalid_argument(
+        fmt::format("sac.alpha_dist: \"{}\": the mean k theta must be <= {}", text, kMaxAlpha));
+  AlphaDistSpec s;
+  s.grid = proj_grid;
+  if (kind == "unif") s = {AlphaKind::kUniform, x, y, proj_grid};
+  if (kind == "gamma") s = {AlphaKind::kGamma, x, y, proj_grid};
+  if (kind == "proj") s = {AlphaKind::kProjection, 0.0f, x, proj_grid};
+  if (kind == "fixed") s = {AlphaKind::kFixed, x, 0.0f, proj_grid};
+  s.validate();
+  return s;
+}
+
+std::string format_alpha_dist(const AlphaDistSpec& s) {
+  if (s.zero_share > 0.0f) {
+    AlphaDistSpec base = s;
+    base.zero_share = 0.0f;
+    return fmt::format("mix({}, {})", s.zero_share, format_alpha_dist(base));
+  }
+  switch (s.kind) {
+    case AlphaKind::kFixed:
+      return fmt::format("fixed({})", s.a);
+    case AlphaKind::kUniform:
+      return fmt::format("unif({}, {})", s.a, s.b);
+    case AlphaKind::kGamma:
+      return fmt::format("gamma({}, {})", s.a, s.b);
+    case AlphaKind::kProjection:
+      return fmt::format("proj({})", s.b);
+  }
+  return "";
+}
 
 void AlphaDistSpec::validate() const {
   auto bad = [](const std::string& what) {

@@ -28,6 +28,8 @@ namespace mas {
 enum class AlphaKind { kFixed, kUniform, kGamma, kProjection };
 
 inline constexpr double kProjFloor = 0.01;
+// The largest alpha any key or distribution parameter takes.
+inline constexpr double kMaxAlpha = 1e6;
 // Mix's zero-or-not draw uses the caller's draw site with this bit added to its purpose.
 inline constexpr uint32_t kMixCoinBit = 1u << 31;
 
@@ -42,6 +44,12 @@ struct AlphaDistSpec {
   void validate() const;
   std::string describe() const;  // "Unif([0, 2])", "Gamma(1, 0.17)", "Mix(0.1, Unif([0, 2]))"
 };
+
+// A distribution as the sac.alpha_dist key writes it: "unif(0, 2)", "gamma(1, 0.17)",
+// "proj(1)", "fixed(0.2)" or "mix(0.25, unif(0, 2))". parse_alpha_dist throws
+// std::invalid_argument naming the text and the parameter it cannot take.
+AlphaDistSpec parse_alpha_dist(const std::string& text, std::size_t proj_grid);
+std::string format_alpha_dist(const AlphaDistSpec& spec);
 
 class AlphaDistribution {
  public:

@@ -3,6 +3,7 @@
 // shapes and its training constants. The learner (mas/sac.hpp) trains one; the policy
 // (mas/policy.hpp) acts as one.
 
+#include "batch_env/params.hpp"
 #include "mas/alpha_dist.hpp"
 #include "nn/alpha.hpp"
 #include "nn/bf16.hpp"
@@ -10,6 +11,7 @@
 
 #include <array>
 #include <cstddef>
+#include <string>
 #include <string_view>
 #include <vector>
 
@@ -60,5 +62,24 @@ struct SacConfig {
   bool conditioned() const { return mode == AlphaMode::kSampled && conditioning.features() > 0; }
   float target_entropy() const { return -static_cast<float>(act_dim) + target_entropy_offset; }
 };
+
+// A SacConfig as its config keys (`sac.<name>`) hold it. sac.alpha and sac.alpha_dist are
+// kept as written until sac.algo is known: MAS samples from the distribution, SACV0 and
+// SACV1 start from Fixed(alpha), and the other algorithm's key stays at its default.
+struct SacKeys {
+  SacConfig config;
+  float alpha = AlphaDistSpec{}.a;        // sac.alpha
+  std::string alpha_dist = "unif(0, 2)";  // sac.alpha_dist
+
+  // config with its alpha resolved; throws std::invalid_argument naming sac.alpha_dist
+  // where MAS cannot read it.
+  SacConfig resolved() const;
+  // The keys that give c.
+  static SacKeys of(const SacConfig& c);
+};
+
+// Every sac.* key (names without the section), in the order configs list them; the bounds
+// SacConfig::validate() checks.
+const std::vector<env::FieldKey<SacKeys>>& sac_keys();
 
 }  // namespace mas

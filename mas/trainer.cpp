@@ -30,21 +30,54 @@ std::map<std::string, env::EnvParams> default_env_params() {
   return params;
 }
 
+const std::vector<env::FieldKey<TrainConfig>>& train_keys() {
+  using env::number_key;
+  auto field = [](auto member) {
+    return [member](auto& c) -> auto& {
+      return c.*member;
+    };
+  };
+  constexpr double kMaxU = 9.0e15;  // counts a double holds exactly
+  static const std::vector<env::FieldKey<TrainConfig>> keys = {
+      env::text_key<TrainConfig>("run.env",
+                                 fmt::format("environment: {}", fmt::join(env::env_names(), ", ")),
+                                 field(&TrainConfig::env), env::env_names()),
+      number_key<TrainConfig>("run.seed", "random seed of everything", field(&TrainConfig::seed), 0,
+                              kMaxU),
+      number_key<TrainConfig>("run.num_agents", "agents stepped together",
+                              field(&TrainConfig::num_agents), 1, 1 << 20),
+      number_key<TrainConfig>("run.total_steps", "transitions (agent-steps) to collect",
+                              field(&TrainConfig::total_steps), 1, kMaxU),
+      number_key<TrainConfig>("run.warmup_steps", "transitions of uniform random actions first",
+                              field(&TrainConfig::warmup_steps), 0, kMaxU),
+      number_key<TrainConfig>("run.replay_ratio", "gradient updates per transition",
+                              field(&TrainConfig::replay_ratio), 1e-6, 1024),
+      number_key<TrainConfig>("run.replay_capacity", "transitions the replay buffer holds",
+                              field(&TrainConfig::replay_capacity), 1, 1e8),
+      number_key<TrainConfig>("run.eval_every", "transitions between evaluations",
+                              field(&TrainConfig::eval_every), 1, kMaxU),
+      number_key<TrainConfig>("run.eval_episodes", "episodes per evaluated alpha",
+                              field(&TrainConfig::eval_episodes), 1, 65536),
+      env::list_key<TrainConfig>("run.eval_alphas",
+                                 "alphas MAS is evaluated at ([] = 0 and the mean)",
+                                 field(&TrainConfig::eval_alphas), 0, kMaxAlpha, 0),
+      number_key<TrainConfig>("proj.refresh_every", "Proj: updates between refits of V(alpha)",
+                              field(&TrainConfig::proj_refresh_every), 1, kMaxU),
+      number_key<TrainConfig>("proj.fit_steps", "Proj: Adam steps per refit",
+                              field(&TrainConfig::proj_fit_steps), 0, 1e7),
+      number_key<TrainConfig>("proj.pairs", "Proj: (alpha, return) pairs kept for the fit",
+                              field(&TrainConfig::proj_pairs), 1, 1e8),
+  };
+  return keys;
+}
+
 void TrainConfig::validate() const {
   auto bad = [](const std::string& what) { throw std::invalid_argument("train: " + what); };
-  const std::vector<std::string> envs = env::env_names();
-  if (std::find(envs.begin(), envs.end(), env) == envs.end())
-    bad(fmt::format("env must be one of {}, got '{}'", fmt::join(envs, ", "), env));
+  env::check_fields(train_keys(), *this, "");
   if (!env_params.contains(env)) bad(fmt::format("env_params holds no keys of env '{}'", env));
-  if (num_agents == 0 || num_agents > (1u << 20))
-    bad(fmt::format("num_agents must be in [1, 2^20], got {}", num_agents));
-  if (total_steps == 0) bad("total_steps must be >= 1, got 0");
-  if (!(replay_ratio > 0.0) || replay_ratio > 1024.0)
-    bad(fmt::format("replay_ratio must be in (0, 1024], got {}", replay_ratio));
   if (replay_capacity < num_agents)
     bad(fmt::format("replay_capacity ({}) must hold one step of all {} agents", replay_capacity,
                     num_agents));
-  if (eval_every == 0) bad("eval_every must be >= 1, got 0");
   if (sac.batch > replay_capacity)
     bad(
         fmt::format("sac.batch ({}) must fit in the replay buffer (run.replay_capacity {}), or no "
@@ -58,12 +91,6 @@ void TrainConfig::validate() const {
         fmt::format("total_steps ({}) ends the run before its first update: updates start once "
                     "the replay buffer holds sac.batch ({}) transitions",
                     total_steps, sac.batch));
-  if (eval_episodes == 0 || eval_episodes > (1u << 16))
-    bad(fmt::format("eval_episodes must be in [1, 65536], got {}", eval_episodes));
-  for (float a : eval_alphas)
-    if (!(a >= 0.0f) || !std::isfinite(a)) bad(fmt::format("eval_alphas must be >= 0, got {}", a));
-  if (proj_refresh_every == 0) bad("proj_refresh_every must be >= 1, got 0");
-  if (proj_pairs == 0) bad("proj_pairs must be >= 1, got 0");
 }
 
 Trainer::Trainer(TrainConfig config) : config_(std::move(config)) {

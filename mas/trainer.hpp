@@ -66,6 +66,11 @@ struct TrainConfig {
   void validate() const;
 };
 
+// The keys run.* and proj.* (names with their section), in the order configs list them; the
+// bounds TrainConfig::validate() checks. The sac.* keys are sac_keys(), the environments'
+// their registry entries'.
+const std::vector<env::FieldKey<TrainConfig>>& train_keys();
+
 struct EvalRow {
   uint64_t env_steps = 0;
   double wall_s = 0;

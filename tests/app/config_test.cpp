@@ -4,8 +4,10 @@
 
 #include <algorithm>
 #include <filesystem>
+#include <sstream>
 #include <stdexcept>
 #include <string>
+#include <variant>
 #include <vector>
 
 using namespace mas;
@@ -72,17 +74,19 @@ TEST_CASE("bad configs fail before any work, naming the key and what it allows")
   CHECK_THROWS_WITH_AS(parse_config("[run]\nseed = \"three\"\n", {}),
                        doctest::Contains("run.seed: expected an integer"), std::invalid_argument);
   // A whole number written as a float is named as the float it is.
-  CHECK_THROWS_WITH_AS(parse_config("[run]\nseed = 8.0\n", {}),
-                       doctest::Contains("run.seed: expected an integer, got the float 8.0"),
-                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(
+      parse_config("[run]\nseed = 8.0\n", {}),
+      doctest::Contains("run.seed: expected an integer in [0, 9e+15], got the float 8.0"),
+      std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("[toyhop]\nepisode_steps = 8.0\n", {}),
                        doctest::Contains("expected an integer in [1, 16777216], got the float 8.0"),
                        std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("[sac]\ngamma = 1.5\n", {}),
-                       doctest::Contains("sac.gamma: must be in [0, 1], got 1.5"),
+                       doctest::Contains("sac.gamma: must be a float in [0, 1], got 1.5"),
                        std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("[sac]\nalgo = \"ppo\"\n", {}),
-                       doctest::Contains("allowed: sacv0, sacv1, mas"), std::invalid_argument);
+                       doctest::Contains("sac.algo: must be one of sacv0, sacv1, mas, got \"ppo\""),
+                       std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("[sac]\nalgo = \"mas\"\nalpha_dist = \"beta(1, 2)\"\n", {}),
                        doctest::Contains("unif(lo, hi)"), std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("", {"run.seed"}), doctest::Contains("section.key=value"),
@@ -90,7 +94,7 @@ TEST_CASE("bad configs fail before any work, naming the key and what it allows")
   CHECK_THROWS_WITH_AS(parse_config("", {"sac.batch=0"}), doctest::Contains("sac.batch"),
                        std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("[run]\nenv = \"carla\"\n", {}),
-                       doctest::Contains("allowed: toyhop"), std::invalid_argument);
+                       doctest::Contains("run.env: must be one of toyhop"), std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("[run\n", {}, "bad.toml"),
                        doctest::Contains("bad.toml: line 1"), std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("seed = 3\n", {}), doctest::Contains("section"),
@@ -170,8 +174,8 @@ TEST_CASE("--set reads one value, and names a number it cannot read") {
   CHECK_THROWS_WITH_AS(parse_config("", {"run.eval_alphas=[0, 1"}),
                        doctest::Contains("cannot read [0, 1"), std::invalid_argument);
   CHECK(parse_config("", {"run.seed=3 # a comment"}).seed == 3);
-  CHECK_THROWS_WITH_AS(parse_config("", {"run.env=to\"y"}), doctest::Contains("allowed: toyhop"),
-                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(parse_config("", {"run.env=to\"y"}),
+                       doctest::Contains("must be one of toyhop"), std::invalid_argument);
   CHECK_THROWS_WITH_AS(parse_config("", {"run.env=a\x01b"}), doctest::Contains("--set run.env"),
                        std::invalid_argument);
 }
@@ -218,9 +222,10 @@ TEST_CASE("an env key out of range or of the wrong type names the key and what i
   CHECK_THROWS_WITH_AS(parse_config("", {"toyhop.delta_max=far"}),
                        "--set toyhop.delta_max: expected a float in [1e-06, 1e+06], got \"far\"",
                        std::invalid_argument);
-  CHECK_THROWS_WITH_AS(parse_config("[toyhop]\ndelta_max = [0.1]\n", {}),
-                       doctest::Contains("toyhop.delta_max: expected a float, got a array"),
-                       std::invalid_argument);
+  CHECK_THROWS_WITH_AS(
+      parse_config("[toyhop]\ndelta_max = [0.1]\n", {}),
+      doctest::Contains("toyhop.delta_max: expected a float in [1e-06, 1e+06], got [0.1]"),
+      std::invalid_argument);
   CHECK_THROWS_WITH_AS(
       parse_config("[reach]\nreward = \"shaped\"\n", {}),
       doctest::Contains("reach.reward: must be one of dense, sparse, got \"shaped\""),
@@ -305,5 +310,77 @@ TEST_CASE("every config in configs/ parses, with the env values it had before th
         CHECK(params.value(p.name) == p.default_value);
       }
     CHECK(to_toml(parse_config(to_toml(c), {})) == to_toml(c));
+  }
+}
+
+namespace {
+
+// A value above spec's range, of its type, that a float field holds as it is (every upper
+// bound of the learner's keys is positive).
+env::ParamValue above(const env::ParamSpec& p) {
+  if (p.type == env::ParamType::kInteger) return static_cast<int64_t>(p.hi) + 1;
+  return 2 * p.hi + 1;
+}
+
+// As TOML writes v.
+std::string toml_text(const env::ParamValue& v) {
+  if (const auto* i = std::get_if<int64_t>(&v)) return std::to_string(*i);
+  std::ostringstream s;
+  s.precision(17);
+  s << std::get<double>(v);
+  return s.str();
+}
+
+}  // namespace
+
+TEST_CASE(
+    "mas keys lists each schema key once; its default is the config's; a struct refuses "
+    "what its key refuses") {
+  // Every listed key is one schema entry: run.* / proj.* (train_keys), sac.* (sac_keys), or an
+  // environment's (its registry entry).
+  std::vector<std::string> schema;
+  for (const auto& k : train_keys())
+    schema.push_back(k.spec.name);
+  for (const env::EnvEntry& e : env::env_registry())
+    for (const env::ParamSpec& p : e.params)
+      schema.push_back(e.name + "." + p.name);
+  for (const auto& k : sac_keys())
+    schema.push_back("sac." + k.spec.name);
+  std::vector<std::string> listed;
+  for (const std::string& line : config_key_docs())
+    listed.push_back(line.substr(0, line.find(' ')));
+  CHECK(listed == schema);
+  const TrainConfig defaults = parse_config("", {});
+  for (const std::string& line : config_key_docs()) {
+    // The default mas keys prints sets nothing new: it is the default.
+    const std::string name = line.substr(0, line.find(' '));
+    CAPTURE(line);
+    // The columns: name (28), type (13), default (14, or wider), doc.
+    std::string value = line.substr(28 + 1 + 13 + 1);
+    const char close = value.front() == '"' ? '"' : value.front() == '[' ? ']' : ' ';
+    value = value.substr(0, value.find(close, 1) + (close == ' ' ? 0 : 1));
+    CHECK(config_differences(defaults, parse_config("", {name + "=" + value})).empty());
+  }
+  // The bounds of a numeric key are its struct's: set beyond them on a default struct,
+  // validate() refuses it by the key's name, and so does the config.
+  for (const auto& k : train_keys()) {
+    if (k.spec.type != env::ParamType::kInteger && k.spec.type != env::ParamType::kFloat) continue;
+    CAPTURE(k.spec.name);
+    TrainConfig c;
+    k.set(c, above(k.spec));
+    const std::string named = k.spec.name + ": must be";
+    CHECK_THROWS_WITH_AS(c.validate(), doctest::Contains(named.c_str()), std::invalid_argument);
+    CHECK_THROWS_WITH_AS(parse_config("", {k.spec.name + "=" + toml_text(above(k.spec))}),
+                         doctest::Contains(named.c_str()), std::invalid_argument);
+  }
+  for (const auto& k : sac_keys()) {
+    if (k.spec.type != env::ParamType::kInteger && k.spec.type != env::ParamType::kFloat) continue;
+    CAPTURE(k.spec.name);
+    SacKeys keys;
+    keys.config.obs_dim = keys.config.act_dim = 1;
+    k.set(keys, above(k.spec));
+    const std::string named = "sac." + k.spec.name + ": must be";
+    CHECK_THROWS_WITH_AS(keys.resolved().validate(), doctest::Contains(named.c_str()),
+                         std::invalid_argument);
   }
 }
