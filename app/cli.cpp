@@ -124,6 +124,9 @@ Command eval_command(CLI::App& app) {
   cmd->add_option("--csv", o->eval.csv, "Also write the table to this CSV file");
   cmd->add_option("--trajectories", o->eval.trajectories,
                   "Write every evaluation step's observations to this CSV file");
+  cmd->add_option("--set", o->eval.sets,
+                  "Override an evaluation key of the run's config, section.eval_*=value "
+                  "(repeatable; e.g. car.eval_traffic=\"dense\")");
   return {cmd, [o] { return mas::eval(o->eval); }, OnSignal::kEnd,
           [o, cmd] {
             if (cmd->count("--alpha") > 0) o->eval.alphas = mas::parse_alpha_list(o->alphas);

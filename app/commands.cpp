@@ -240,13 +240,32 @@ void print_eval_table(const env::EnvSpec& spec, const std::vector<AlphaEvaluatio
 
 }  // namespace
 
+namespace {
+
+// The run's config with `sets` applied, each an evaluation key (its name starts with eval_).
+TrainConfig eval_config(const TrainConfig& trained, const std::vector<std::string>& sets) {
+  if (sets.empty()) return trained;
+  for (const std::string& set : sets) {
+    const std::string key = set.substr(0, set.find('='));
+    const std::string name = key.substr(key.find('.') + 1);
+    if (key.find('.') == std::string::npos || !name.starts_with("eval_"))
+      throw std::invalid_argument(fmt::format(
+          "mas eval --set {}: only the evaluation's keys (section.eval_*) can change; {} is "
+          "the training's",
+          set, key));
+  }
+  return parse_config(to_toml(trained), sets, "the run's config.toml with --set");
+}
+
+}  // namespace
+
 int eval(const EvalArgs& a) {
   const RunDirectory run = RunDirectory::open(a.run, Access::kReader);
   if (!a.csv.empty()) run.refuse_own_file(a.csv, "--csv");
   if (!a.trajectories.empty()) run.refuse_own_file(a.trajectories, "--trajectories");
   if (!run.has_checkpoint())
     throw std::invalid_argument(a.run.string() + " has no checkpoint.bin to evaluate");
-  const TrainConfig& config = run.config();
+  const TrainConfig config = eval_config(run.config(), a.sets);
   TrainerProgress progress;
   const std::unique_ptr<Policy> policy = run.load_policy(config.eval_episodes, &progress);
   if (!a.alphas.empty() && !policy->conditioned_on_alpha())

@@ -256,6 +256,7 @@ void store_outcome(StepOutput& out, std::size_t i, const CarWorld& w, const Moti
               xsimd::clip(t.progress / gather(w.route_length, to_index(route)), zero, one));
   simd::store(out.metrics.row(kOffRoad) + i, xsimd::select(m.ok & t.off_road, one, zero));
   simd::store(out.metrics.row(kOffRoute) + i, xsimd::select(m.ok & o.off_route, one, zero));
+  simd::store(out.metrics.row(kTimeout) + i, xsimd::select(o.truncated & ~o.faulted, one, zero));
   if (out.metrics.rows > kVehicleCollision)
     simd::store(out.metrics.row(kVehicleCollision) + i, xsimd::select(o.hit, one, zero));
 }
@@ -406,14 +407,15 @@ CarWorld::CarWorld(const CarConfig& c) {
 EnvSpec car_spec(const CarConfig& c, const CarWorld& w) {
   EnvSpec s;
   s.name = "car";
-  s.obs_dim = kObsBase + ray_rows(c.rays, w.traffic_vehicles > 0);
+  s.obs_dim = kObsBase + ray_rows(c.rays, has_traffic_rows(c, w));
   s.act_dim = 2;
   s.max_episode_steps = w.max_episode_steps;
   s.action_low = {-M::kSteerMax, 0.0f};
   s.action_high = {M::kSteerMax, M::kSpeedMax};
   s.has_success = true;
-  s.episode_metrics = {"avg_speed", "speed_std", "route_completion", "off_road", "off_route"};
-  if (w.traffic_vehicles > 0) s.episode_metrics.push_back("vehicle_collision");
+  s.episode_metrics = {"avg_speed", "speed_std", "route_completion",
+                       "off_road",  "off_route", "timeout"};
+  if (has_traffic_rows(c, w)) s.episode_metrics.push_back("vehicle_collision");
   s.success_metrics = {"avg_speed", "speed_std"};
   s.start_cycle = c.order == RouteOrder::kCyclic ? w.routes.size() : 0;
   return s;
@@ -801,8 +803,13 @@ void Car::cast_rays(const RayOrigins& from, simd::MatView obs, std::size_t begin
       packet.cast(dx, dy, dist);
       float* row = obs.row(kObsBase + j);
       if (!vehicles) {
-        for (std::size_t k = 0; k < kRayBlock; ++k)
-          if (valid[k] == -1) row[g + k] = dist[k] * inv_range;
+        float* kind =
+            obs.rows > kObsBase + config_.rays ? obs.row(kObsBase + config_.rays + j) : nullptr;
+        for (std::size_t k = 0; k < kRayBlock; ++k) {
+          if (valid[k] != -1) continue;
+          row[g + k] = dist[k] * inv_range;
+          if (kind) kind[g + k] = 0.0f;
+        }
         continue;
       }
       vehicles->cast(dx, dy, vehicle_dist);
@@ -925,6 +932,17 @@ CarConfig car_config(std::size_t num_agents, const EnvParams& p, EnvRole role) {
     c.routes = p.text("eval_routes");
     c.traffic = p.text("eval_traffic");
     c.order = RouteOrder::kCyclic;
+  }
+  // Training and evaluation observe the same rows (TrafficRows); whether a setting has
+  // vehicles does not depend on the town (NoCrash's regular and dense have some on both).
+  for (const char* key : {"traffic", "eval_traffic"}) {
+    std::size_t vehicles = 0;
+    try {
+      vehicles = traffic_vehicles(p.text(key), "town01");
+    } catch (const std::invalid_argument& e) {
+      throw std::invalid_argument(fmt::format("car.{}: {}", key, e.what()));
+    }
+    if (vehicles > 0) c.traffic_rows = TrafficRows::kAlways;
   }
   return c;
 }

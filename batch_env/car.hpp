@@ -41,7 +41,8 @@
 //                route i, then i + 1, ...: one episode per route for evaluation)
 //   metrics      per episode: avg_speed (m/s, mean over steps), speed_std (m/s),
 //                route_completion (fraction of the route's length), off_road, off_route,
-//                with traffic vehicle_collision;
+//                timeout (truncated at the route's timeout), with traffic rows
+//                (TrafficRows) vehicle_collision;
 //                evaluation also averages avg_speed and speed_std over the successful
 //                episodes alone (EnvSpec::success_metrics)
 //
@@ -103,6 +104,11 @@ VehicleState vehicle_step(const VehicleState& s, float a0, float a1, float speed
 float desired_speed(float a, float speed_at_zero);
 
 enum class RouteOrder { kRandom, kCyclic };
+// Whether the observation has the rays' hit-kind rows and the metrics vehicle_collision:
+// kWithTraffic where the car's world has traffic; kAlways also where it has none (car_config
+// sets it when training or evaluation has traffic, so that a policy trained in traffic is
+// evaluated on an empty town with the observation it learned on, and the reverse).
+enum class TrafficRows { kWithTraffic, kAlways };
 
 struct CarConfig {
   std::size_t num_agents = 64;
@@ -118,6 +124,7 @@ struct CarConfig {
   float speed_at_zero = 1.0f;     // m/s that speed action 0 asks for
   float max_deviation = 10.0f;    // m from the route before the episode ends as off_route
   std::string traffic = "empty";  // empty, regular, dense (NoCrash's counts) or a count
+  TrafficRows traffic_rows = TrafficRows::kWithTraffic;
 
   // Throws std::invalid_argument naming the offending field and value.
   void validate() const;

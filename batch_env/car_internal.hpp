@@ -28,9 +28,13 @@ inline constexpr float kInvAccelMax = 1.0f / M::kAccelMax;
 inline constexpr float kSteerStep = M::kSteerRate * M::kDt;
 inline constexpr float kGoalRadius2 = M::kGoalRadius * M::kGoalRadius;
 inline constexpr int kObsBase = 5;  // phi_near, phi_far, v, d, steer; the rays follow
-// Observation rows of the rays: a distance each, and with traffic what each met.
-inline std::size_t ray_rows(std::size_t rays, bool traffic) {
-  return traffic ? 2 * rays : rays;
+// Whether the observation has the hit-kind rows and the metrics vehicle_collision.
+inline bool has_traffic_rows(const CarConfig& c, const CarWorld& w) {
+  return w.traffic_vehicles > 0 || c.traffic_rows == TrafficRows::kAlways;
+}
+// Observation rows of the rays: a distance each, and with traffic rows what each met.
+inline std::size_t ray_rows(std::size_t rays, bool traffic_rows) {
+  return traffic_rows ? 2 * rays : rays;
 }
 // The body's check points, (along, across) from its centre: corners and side midpoints.
 inline constexpr float kHalfLength = 0.5f * M::kLength, kHalfWidth = 0.5f * M::kWidth;
@@ -42,13 +46,14 @@ inline constexpr std::array<std::array<float, 2>, 6> kBodyPoints = {{{kHalfLengt
                                                                      {0.0f, -kHalfWidth}}};
 
 // The rows of StepOutput::metrics, as EnvSpec::episode_metrics names them.
-// With traffic a sixth row follows: kVehicleCollision.
+// With traffic rows a seventh row follows: kVehicleCollision.
 enum Metric {
   kAvgSpeed,
   kSpeedStd,
   kCompletion,
   kOffRoad,
   kOffRoute,
+  kTimeout,
   kMetrics,
   kVehicleCollision = kMetrics
 };

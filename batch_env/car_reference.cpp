@@ -169,6 +169,7 @@ void CarReference::cast_rays(std::size_t i, float cx, float cy, float hx, float 
     const float curb = w.curbs->cast(cx, cy, dx, dy, config_.ray_range);
     if (!traffic_) {
       obs[kObsBase + j] = curb * (1.0f / config_.ray_range);
+      if (has_traffic_rows(config_, w)) obs[kObsBase + config_.rays + j] = 0.0f;
       continue;
     }
     double vehicle = std::numeric_limits<double>::infinity();
@@ -191,14 +192,14 @@ void CarReference::cast_rays(std::size_t i, const Agent& a, float* obs) const {
 void CarReference::reset(uint64_t seed, std::vector<Step>& out) {
   rng_ = simd::Rng{seed};
   steps_taken_ = 0;
-  const std::size_t obs_dim = kObsBase + ray_rows(config_.rays, traffic_ != nullptr);
+  const std::size_t obs_dim = kObsBase + ray_rows(config_.rays, has_traffic_rows(config_, world_));
   out.assign(agents_.size(), Step{});
   for (std::size_t i = 0; i < agents_.size(); ++i) {
     begin_episode(i, EpisodeStart::kFirst);
     Step& s = out[i];
     s.obs.assign(obs_dim, 0.0f);
     s.final_obs.assign(obs_dim, 0.0f);
-    s.metrics.assign(kMetrics + (traffic_ ? 1 : 0), 0.0f);
+    s.metrics.assign(kMetrics + (has_traffic_rows(config_, world_) ? 1 : 0), 0.0f);
     float lateral, progress;
     bool off_road, at_goal;
     observe(agents_[i], s.obs.data(), lateral, progress, off_road, at_goal);
@@ -214,7 +215,7 @@ void CarReference::reset(uint64_t seed, std::vector<Step>& out) {
 }
 
 void CarReference::step(const std::vector<std::array<float, 2>>& actions, std::vector<Step>& out) {
-  const std::size_t obs_dim = kObsBase + ray_rows(config_.rays, traffic_ != nullptr);
+  const std::size_t obs_dim = kObsBase + ray_rows(config_.rays, has_traffic_rows(config_, world_));
   out.resize(agents_.size());
   if (traffic_) {  // the traffic first, seeing the agents where the last step left them
     refresh_bodies();
@@ -227,7 +228,7 @@ void CarReference::step(const std::vector<std::array<float, 2>>& actions, std::v
     Step& s = out[i];
     s.obs.assign(obs_dim, 0.0f);
     s.final_obs.assign(obs_dim, 0.0f);
-    s.metrics.assign(kMetrics + (traffic_ ? 1 : 0), 0.0f);
+    s.metrics.assign(kMetrics + (has_traffic_rows(config_, world_) ? 1 : 0), 0.0f);
     const float a0 = actions[i][0], a1 = actions[i][1];
     const VehicleState n =
         vehicle_step({a.rear_x, a.rear_y, a.yaw, a.speed, a.prev_speed, a.steer, a.pid_integral},
@@ -263,8 +264,8 @@ void CarReference::step(const std::vector<std::array<float, 2>>& actions, std::v
       hit = ok &&
             traffic_->touches(i, {a.rear_x + kHalfWheelbase * hx, a.rear_y + kHalfWheelbase * hy,
                                   hx, hy, kHalfLength, kHalfWidth});
-      s.metrics[kVehicleCollision] = hit ? 1.0f : 0.0f;
     }
+    if (has_traffic_rows(config_, world_)) s.metrics[kVehicleCollision] = hit ? 1.0f : 0.0f;
     s.terminated = ok && (off_road || off_route || at_goal || hit);
     s.truncated = !ok || (!s.terminated && a.steps >= world_.route_timeout_steps[r]);
     s.success = ok && at_goal && !off_road && !off_route && !hit;
@@ -276,6 +277,7 @@ void CarReference::step(const std::vector<std::array<float, 2>>& actions, std::v
     s.metrics[kCompletion] = std::clamp(progress / world_.route_length[r], 0.0f, 1.0f);
     s.metrics[kOffRoad] = ok && off_road ? 1.0f : 0.0f;
     s.metrics[kOffRoute] = ok && off_route ? 1.0f : 0.0f;
+    s.metrics[kTimeout] = ok && s.truncated ? 1.0f : 0.0f;
     if (s.terminated || s.truncated) {
       begin_episode(i, EpisodeStart::kNext);
       observe(a, s.obs.data(), lateral, progress, off_road, at_goal);

@@ -120,6 +120,10 @@ EvalPass Evaluator::pass(Policy& policy, float alpha, ActionChoice choice, uint6
 
 std::vector<AlphaEvaluation> Evaluator::evaluate(Policy& policy, const std::vector<float>& alphas,
                                                  uint64_t evaluation, const EvalObserver& observe) {
+  if (policy.config().obs_dim != env_->spec().obs_dim)
+    throw std::invalid_argument(
+        fmt::format("evaluate: the policy observes {} features, the evaluation's {} gives {}",
+                    policy.config().obs_dim, env_->spec().name, env_->spec().obs_dim));
   if (policy.act_batch() < episodes())
     throw std::invalid_argument(
         fmt::format("evaluate: a policy acting on {} agents at once for {} "

@@ -910,44 +910,83 @@ def expert_table(csv_path, out):
 
 
 NOCRASH_CONDITIONS = ("empty", "regular", "dense")
+NOCRASH_COLUMNS = [("success_rate", "success"), ("vehicle_collision", "vehicle collision"), ("off_road", "off-road (curb)"),
+                   ("off_route", "off-route"), ("timeout", "timeout"), ("route_completion", "route completion"),
+                   ("avg_speed", "avg speed (m/s)"), ("avg_speed_successful", "avg speed, successful (m/s)")]
+
+
+def nocrash_learned_table(runs_dir, out):
+    """learned.md: each variant's runs (RUNS/<variant>/seed<N>/nocrash_<condition>.csv, the
+    run's final policy evaluated in that traffic, MAS at alpha 0), mean +- std over seeds per
+    condition, both modes' success, and Welch's p on the success rate against SACV1-LowEnt."""
+    results = {}  # variant -> condition -> [row per seed]
+    for v in sorted(os.listdir(runs_dir)):
+        for seed in sorted(os.listdir(os.path.join(runs_dir, v)), key=lambda d: (len(d), d)):
+            for condition in NOCRASH_CONDITIONS:
+                path = os.path.join(runs_dir, v, seed, f"nocrash_{condition}.csv")
+                if os.path.exists(path):
+                    row = min(read_metrics(path), key=lambda r: r["alpha"])
+                    results.setdefault(v, {}).setdefault(condition, []).append(row)
+    if not results:
+        sys.exit(f"plot.py: no <variant>/seed<N>/nocrash_<condition>.csv in {runs_dir}")
+    order = [v for v in PAPER_TABLE2 if v in results] + [v for v in results if v not in PAPER_TABLE2]
+    baseline = "sacv1_low" if "sacv1_low" in results else None
+    columns = NOCRASH_COLUMNS + [("stochastic_success_rate", "stochastic: success"),
+                                 ("stochastic_avg_speed", "stochastic: avg speed (m/s)")]
+    with atomic_open(out) as f:
+        head = ["traffic", "variant", "seeds"] + [label for _, label in columns]
+        if baseline:
+            head.append(f"p success vs {baseline} (Welch)")
+        f.write("| " + " | ".join(head) + " |\n|" + "---|" * len(head) + "\n")
+        for condition in NOCRASH_CONDITIONS:
+            for v in order:
+                rows = results[v].get(condition, [])
+                if not rows:
+                    continue
+                cells = [condition, v, str(len(rows))]
+                cells += [fmt_stat([r.get(c, math.nan) for r in rows]) for c, _ in columns]
+                if baseline:
+                    base = [r["success_rate"] for r in results[baseline].get(condition, [])]
+                    cells.append("-" if v == baseline else fmt_p(welch_p([r["success_rate"] for r in rows], base)))
+                f.write("| " + " | ".join(cells) + " |\n")
+    print(out)
 
 
 def nocrash_tables(d, out_dir):
-    """expert.md and traffic.md of docs/results/nocrash.md, from the CSV files in d."""
+    """docs/results/nocrash.md's tables from the files in d, each where its files are:
+    expert.md (expert_<condition>.csv), traffic.md (traffic_<town>_<condition>.csv) and
+    learned.md (runs/, nocrash_learned_table)."""
     os.makedirs(out_dir, exist_ok=True)
-    columns = [("success_rate", "success"), ("vehicle_collision", "vehicle collision"), ("off_road", "off-road (curb)"),
-               ("off_route", "off-route"), ("route_completion", "route completion"), ("avg_speed", "avg speed (m/s)"),
-               ("avg_speed_successful", "avg speed, successful (m/s)")]
-    rows = []
-    for condition in NOCRASH_CONDITIONS:
-        path = os.path.join(d, f"expert_{condition}.csv")
-        if os.path.exists(path):
-            rows += [(condition, r) for r in read_metrics(path)]
-    if not rows:
-        sys.exit(f"plot.py: no expert_<condition>.csv in {d}")
-    out = os.path.join(out_dir, "expert.md")
-    with atomic_open(out) as f:
-        f.write("| traffic | episodes | " + " | ".join(label for _, label in columns) + " |\n")
-        f.write("|" + "---|" * (2 + len(columns)) + "\n")
-        for condition, r in rows:
-            cells = [condition, f"{r['episodes']:.0f}"]
-            cells += ["0.00" if c == "vehicle_collision" and c not in r else
-                      "-" if math.isnan(r.get(c, math.nan)) else f"{r[c]:.2f}" for c, _ in columns]
-            f.write("| " + " | ".join(cells) + " |\n")
-    print(out)
-    out = os.path.join(out_dir, "traffic.md")
-    with atomic_open(out) as f:
-        f.write("| town | traffic | steps | simulated hours | vehicle collisions | watchdog respawns | routes finished "
-                "| mean speed (m/s) | longest stop (s) |\n|" + "---|" * 9 + "\n")
-        for town in ("town01", "town02"):
-            for condition in NOCRASH_CONDITIONS:
-                path = os.path.join(d, f"traffic_{town}_{condition}.csv")
-                if not os.path.exists(path):
-                    continue
-                r = read_metrics(path)[-1]
+    expert = [(c, os.path.join(d, f"expert_{c}.csv")) for c in NOCRASH_CONDITIONS]
+    expert = [(c, r) for c, path in expert if os.path.exists(path) for r in read_metrics(path)]
+    traffic = [(town, c, os.path.join(d, f"traffic_{town}_{c}.csv")) for town in ("town01", "town02")
+               for c in NOCRASH_CONDITIONS]
+    traffic = [(town, c, read_metrics(path)[-1]) for town, c, path in traffic if os.path.exists(path)]
+    runs = os.path.join(d, "runs")
+    if not expert and not traffic and not os.path.isdir(runs):
+        sys.exit(f"plot.py: no expert_<condition>.csv, traffic_<town>_<condition>.csv or runs/ in {d}")
+    if expert:
+        out = os.path.join(out_dir, "expert.md")
+        with atomic_open(out) as f:
+            f.write("| traffic | episodes | " + " | ".join(label for _, label in NOCRASH_COLUMNS) + " |\n")
+            f.write("|" + "---|" * (2 + len(NOCRASH_COLUMNS)) + "\n")
+            for condition, r in expert:
+                cells = [condition, f"{r['episodes']:.0f}"]
+                cells += ["0.00" if c == "vehicle_collision" and c not in r else
+                          "-" if math.isnan(r.get(c, math.nan)) else f"{r[c]:.2f}" for c, _ in NOCRASH_COLUMNS]
+                f.write("| " + " | ".join(cells) + " |\n")
+        print(out)
+    if traffic:
+        out = os.path.join(out_dir, "traffic.md")
+        with atomic_open(out) as f:
+            f.write("| town | traffic | steps | simulated hours | vehicle collisions | watchdog respawns | routes finished "
+                    "| mean speed (m/s) | longest stop (s) |\n|" + "---|" * 9 + "\n")
+            for town, condition, r in traffic:
                 f.write(f"| {town} | {condition} | {r['step']:.0f} | {r['step'] * 0.1 / 3600:.2f} | {r['collisions']:.0f} "
                         f"| {r['respawns']:.0f} | {r['goals']:.0f} | {r['mean_speed']:.2f} | {r['longest_stop_s']:.1f} |\n")
-    print(out)
+        print(out)
+    if os.path.isdir(runs):
+        nocrash_learned_table(runs, os.path.join(out_dir, "learned.md"))
 
 
 def plot_drive(map_dir, name, out, traces):

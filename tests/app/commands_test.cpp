@@ -417,6 +417,44 @@ TEST_CASE("eval reads a run without changing it") {
   CHECK(std::count(csv.begin(), csv.end(), '\n') == 3);
 }
 
+TEST_CASE(
+    "eval --set changes the evaluation's keys only, and a policy that cannot see is refused") {
+  Workspace ws("mas_cmd_eval_set");
+  const fs::path run = ws.dir.path / "run";
+  REQUIRE(train(ws.new_run(run, {"run.env=car", "run.eval_episodes=25", "run.total_steps=400",
+                                 "car.rays=3", "car.traffic=\"regular\""}),
+                Verbosity::kQuiet) == 0);
+  const auto before = snapshot(run);
+  EvalArgs e;
+  e.run = run;
+  std::vector<std::string> csvs;
+  for (const char* traffic : {"empty", "dense"}) {
+    e.sets = {fmt::format("car.eval_traffic=\"{}\"", traffic)};
+    e.csv = ws.dir.path / fmt::format("{}.csv", traffic);
+    CHECK(eval(e) == 0);
+    csvs.push_back(test::read_text(e.csv));
+    CHECK(csvs.back().starts_with("alpha,"));
+    CHECK(csvs.back().find("vehicle_collision") != std::string::npos);
+  }
+  CHECK(csvs[0] != csvs[1]);  // the traffic changed what the episodes met
+  e.csv.clear();
+  e.sets = {"sac.batch=3"};
+  CHECK_THROWS_WITH_AS(eval(e), doctest::Contains("sac.batch is the training's"),
+                       std::invalid_argument);
+  e.sets = {"car.eval_traffic=\"jam\""};
+  CHECK_THROWS_WITH_AS(eval(e), doctest::Contains("got 'jam'"), std::invalid_argument);
+  CHECK(snapshot(run) == before);
+
+  const fs::path blind = ws.dir.path / "blind";  // trained without traffic: no hit-kind rows
+  REQUIRE(train(ws.new_run(blind, {"run.env=car", "run.eval_episodes=25", "run.total_steps=400",
+                                   "car.rays=3"}),
+                Verbosity::kQuiet) == 0);
+  e.run = blind;
+  e.sets = {"car.eval_traffic=\"dense\""};
+  CHECK_THROWS_WITH_AS(eval(e), doctest::Contains("the policy observes 8 features"),
+                       std::invalid_argument);
+}
+
 TEST_CASE("drive refuses a start that is not on the route, naming the option and the route") {
   Workspace ws("mas_cmd_drive_bad");
   const fs::path run = ws.dir.path / "run";
@@ -485,11 +523,12 @@ TEST_CASE("the expert is evaluated as a policy is, on the car config's evaluatio
   CHECK(pass.finished_episodes == car.eval_episodes);
   CHECK(pass.successful_episodes == car.eval_episodes);
   CHECK(pass.success_rate == 1.0);
-  REQUIRE(pass.env_metrics.size() == 5);
+  REQUIRE(pass.env_metrics.size() == 6);
   REQUIRE(pass.success_metrics.size() == 2);
   CHECK(pass.success_metrics[0] == pass.env_metrics[0]);  // every episode succeeded
   CHECK(pass.env_metrics[0] > 8.0);                       // avg_speed, m/s
   CHECK(pass.env_metrics[3] == 0.0);                      // off_road
+  CHECK(pass.env_metrics[5] == 0.0);                      // timeout
   Workspace ws("mas_cmd_expert");
   CHECK(expert(car, env::CarExpertConfig{}, ws.dir.path / "expert.csv") == 0);
   const std::string csv = test::read_text(ws.dir.path / "expert.csv");

@@ -1,4 +1,5 @@
 #include "batch_env/car.hpp"
+#include "batch_env/registry.hpp"
 
 #include "tests/support/thread_counts.hpp"
 
@@ -48,6 +49,14 @@ class WanderingActions {
   std::vector<std::array<float, 2>> state_;
   std::mt19937 gen_;
 };
+
+// The row of StepOutput::metrics that the spec names `name`.
+std::size_t metric_row(const EnvSpec& spec, const std::string& name) {
+  const auto& m = spec.episode_metrics;
+  const auto it = std::find(m.begin(), m.end(), name);
+  REQUIRE(it != m.end());
+  return static_cast<std::size_t>(it - m.begin());
+}
 
 void to_view(const std::vector<std::array<float, 2>>& a, simd::MatView v) {
   for (std::size_t i = 0; i < a.size(); ++i) {
@@ -171,7 +180,7 @@ TEST_CASE("the car's spec declares its observation, actions, goal and per-episod
   CHECK(car.spec().has_success);
   CHECK(car.spec().episode_metrics == std::vector<std::string>{"avg_speed", "speed_std",
                                                                "route_completion", "off_road",
-                                                               "off_route"});
+                                                               "off_route", "timeout"});
   // The episode limit is the longest route's timeout.
   double longest = 0;
   for (const auto& r : car.world().routes)
@@ -337,6 +346,7 @@ TEST_CASE("a NaN action ends only that car's episode, keeping its last observati
     CHECK(out.terminated(0, i) == 0.0f);
   }
   CHECK(out.reward(0, 17) == 0.0f);
+  CHECK(out.metrics(metric_row(car.spec(), "timeout"), 17) == 0.0f);  // a fault, not the timeout
   for (std::size_t f = 0; f < before.rows; ++f)
     CHECK(out.final_obs(f, 17) == before(f, 17));
   CHECK(out.episode_length(0, 16) == 21.0f);
@@ -352,15 +362,18 @@ TEST_CASE("a car at rest is truncated at its route's NoCrash timeout") {
   const auto limit = static_cast<std::size_t>(car.world().route_timeout_steps[0]);
   CHECK(limit ==
         static_cast<std::size_t>(std::ceil(car.world().routes[0].timeout_s / M::kDt - 1e-9)));
+  const std::size_t timeout = metric_row(car.spec(), "timeout");
   for (std::size_t t = 1; t < limit; ++t) {
     car.step(actions, out);
     REQUIRE(out.truncated(0, 0) == 0.0f);
+    REQUIRE(out.metrics(timeout, 0) == 0.0f);
   }
   car.step(actions, out);
   CHECK(out.truncated(0, 0) == 1.0f);
   CHECK(out.terminated(0, 0) == 0.0f);
   CHECK(out.metrics(0, 0) == 0.0f);  // avg_speed
   CHECK(out.metrics(2, 0) == 0.0f);  // route_completion
+  CHECK(out.metrics(timeout, 0) == 1.0f);
   CHECK(car.route()(0, 0) == 1.0f);  // cyclic: the next route
 }
 
@@ -687,6 +700,7 @@ TEST_CASE("in traffic the batched car equals the reference bitwise, collisions i
         ref.reset(7, expected);
         check_same(out, expected, car.spec().obs_dim, 0);
         WanderingActions wander(n, 3);
+        const std::size_t collision = metric_row(car.spec(), "vehicle_collision");
         std::size_t collisions = 0;
         for (std::size_t t = 1; t <= (n > 100 ? 300u : 800u); ++t) {
           const auto a = wander.next();
@@ -695,7 +709,7 @@ TEST_CASE("in traffic the batched car equals the reference bitwise, collisions i
           ref.step(a, expected);
           check_same(out, expected, car.spec().obs_dim, t);
           for (const auto& e : expected)
-            if ((e.terminated || e.truncated) && e.metrics[5] == 1.0f) {
+            if ((e.terminated || e.truncated) && e.metrics[collision] == 1.0f) {
               REQUIRE(e.terminated);  // a collision ends the episode, a failure
               REQUIRE_FALSE(e.success);
               ++collisions;
@@ -726,11 +740,14 @@ TEST_CASE("traffic brakes for a car standing on its lane, and never runs into it
   actions(0, 0) = 0.0f;
   actions(1, 0) = -1.0f;  // stand: desired speed 0
   const Traffic& traffic = *car.traffic();
+  const std::size_t collision = metric_row(car.spec(), "vehicle_collision");
+  const std::size_t timeout = metric_row(car.spec(), "timeout");
   float nearest = 1e9f;  // centre to centre, a vehicle heading the car's way behind it
   for (int t = 0; t < 3000; ++t) {
     car.step(actions, out);
-    REQUIRE(out.metrics(5, 0) == 0.0f);
+    REQUIRE(out.metrics(collision, 0) == 0.0f);
     if (out.terminated(0, 0) != 0.0f) FAIL("a standing car's episode ends only by its timeout");
+    REQUIRE(out.metrics(timeout, 0) == out.truncated(0, 0));
     const float cx = car.rear_x()(0, 0) + 0.5f * M::kWheelbase * std::cos(car.yaw()(0, 0));
     const float cy = car.rear_y()(0, 0) + 0.5f * M::kWheelbase * std::sin(car.yaw()(0, 0));
     const float hx = std::cos(car.yaw()(0, 0)), hy = std::sin(car.yaw()(0, 0));
@@ -761,7 +778,66 @@ TEST_CASE("car.traffic takes NoCrash's names or a count, and refuses anything el
   c.traffic = "empty";
   const Car empty(c);
   CHECK(empty.traffic() == nullptr);
-  CHECK(empty.spec().episode_metrics.size() == 5);
+  CHECK(empty.spec().episode_metrics.back() == "timeout");
+}
+
+TEST_CASE("training and evaluation in different traffic observe the same rows") {
+  EnvParams p = default_params("car");
+  p.set("map", std::string("town02"));
+  p.set("routes", std::string("test"));
+  p.set("rays", int64_t{4});
+  p.set("traffic", std::string("regular"));
+  const CarConfig eval_empty = car_config(3, p, EnvRole::kEval);
+  CHECK(eval_empty.traffic == "empty");
+  CHECK(eval_empty.traffic_rows == TrafficRows::kAlways);
+  const Car trained(car_config(3, p, EnvRole::kTrain)), evaluated(eval_empty);
+  CHECK(trained.traffic() != nullptr);
+  CHECK(evaluated.traffic() == nullptr);
+  CHECK(evaluated.spec().obs_dim == trained.spec().obs_dim);
+  CHECK(evaluated.spec().episode_metrics == trained.spec().episode_metrics);
+  p.set("traffic", std::string("empty"));
+  p.set("eval_traffic", std::string("dense"));
+  CHECK(car_config(3, p, EnvRole::kTrain).traffic_rows == TrafficRows::kAlways);
+  p.set("eval_traffic", std::string("empty"));
+  CHECK(car_config(3, p, EnvRole::kTrain).traffic_rows == TrafficRows::kWithTraffic);
+  p.set("eval_traffic", std::string("jammed"));
+  CHECK_THROWS_WITH_AS(car_config(3, p, EnvRole::kEval), doctest::Contains("car.eval_traffic"),
+                       std::invalid_argument);
+}
+
+TEST_CASE("without traffic, the rows kept for it read no vehicle, as in the reference") {
+  for (std::size_t n : {1, 15, 16, 17}) {  // the SIMD tails
+    CAPTURE(n);
+    CarConfig c = town02(n, RouteOrder::kRandom, "random");
+    c.rays = 5;
+    c.traffic_rows = TrafficRows::kAlways;
+    Car car(c);
+    CarReference ref(c);
+    REQUIRE(car.spec().obs_dim == 5 + 2 * 5);
+    const std::size_t collision = metric_row(car.spec(), "vehicle_collision");
+    StepOutput out(car.spec(), n);
+    std::vector<CarReference::Step> expected;
+    simd::Arena arena;
+    simd::MatView actions = arena.alloc<float>(2, n);
+    car.reset(3, out);
+    ref.reset(3, expected);
+    check_same(out, expected, car.spec().obs_dim, 0);
+    WanderingActions wander(n, 5);
+    for (std::size_t t = 1; t <= 300; ++t) {
+      const auto a = wander.next();
+      to_view(a, actions);
+      car.step(actions, out);
+      ref.step(a, expected);
+      check_same(out, expected, car.spec().obs_dim, t);
+      for (std::size_t i = 0; i < n; ++i) {
+        for (std::size_t j = 0; j < 5; ++j) {
+          REQUIRE(out.obs(5 + 5 + j, i) == 0.0f);
+          REQUIRE(out.final_obs(5 + 5 + j, i) == 0.0f);
+        }
+        REQUIRE(out.metrics(collision, i) == 0.0f);
+      }
+    }
+  }
 }
 
 TEST_CASE("in traffic the rays see vehicles, and equal the reference's plain ray-box test") {
