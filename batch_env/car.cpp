@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <numbers>
 #include <optional>
 #include <stdexcept>
@@ -404,10 +405,35 @@ CarWorld::CarWorld(const CarConfig& c) {
   }
 }
 
+RouteLeader route_leader(const CarWorld& w, const Traffic& traffic, std::size_t i, std::size_t here,
+                         std::size_t last, float cx, float cy) {
+  // The car's centre along its route: projected on the segment it is on.
+  const float ux = w.waypoint_x[here + 1] - w.waypoint_x[here];
+  const float uy = w.waypoint_y[here + 1] - w.waypoint_y[here];
+  const float centre =
+      w.waypoint_s[here] + ((cx - w.waypoint_x[here]) * ux + (cy - w.waypoint_y[here]) * uy) /
+                               std::max(std::hypot(ux, uy), 1e-6f);
+  const float front = centre + 0.5f * M::kLength;
+  const std::size_t n = traffic.config().vehicles;
+  RouteLeader leader{std::numeric_limits<float>::infinity(), 0.0f};
+  for (std::size_t j = i * n; j < (i + 1) * n; ++j) {
+    if (traffic.vehicles().active[j] == 0.0f) continue;
+    const OrientedBox& b = traffic.box(j);
+    if (std::hypot(b.cx - cx, b.cy - cy) > kLeaderLookahead + M::kLength) continue;
+    const PathBlock block =
+        path_blocked(w.waypoint_x.data(), w.waypoint_y.data(), w.waypoint_s.data(), here, last,
+                     front + kLeaderLookahead, b, kLeaderMargin);
+    if (block.s <= centre || block.s - front >= leader.gap) continue;  // beside, behind, farther
+    leader.gap = block.s - front;
+    leader.speed = std::max(0.0f, traffic.vehicles().speed[j] * block.heading_along);
+  }
+  return leader;
+}
+
 EnvSpec car_spec(const CarConfig& c, const CarWorld& w) {
   EnvSpec s;
   s.name = "car";
-  s.obs_dim = kObsBase + ray_rows(c.rays, has_traffic_rows(c, w));
+  s.obs_dim = obs_rows(c, w);
   s.act_dim = 2;
   s.max_episode_steps = w.max_episode_steps;
   s.action_low = {-M::kSteerMax, 0.0f};
@@ -428,7 +454,7 @@ Car::Car(const CarConfig& config) : config_(config) {
   for (simd::MatView* v : s_.fields())
     *v = arena_.alloc<float>(1, n);
   for (simd::MatView* v : {&now_.x, &now_.y, &now_.hx, &now_.hy, &ended_.x, &ended_.y, &ended_.hx,
-                           &ended_.hy, &ended_mask_})
+                           &ended_.hy, &ended_mask_, &ended_route_, &ended_waypoint_})
     *v = arena_.alloc<float>(1, n);
   chunk_faults_.assign(simd::chunk_count(n, kChunk), 0);
   if (world_->traffic_map) {
@@ -480,13 +506,13 @@ void Car::reset(uint64_t seed, StepOutput& out) {
   if (traffic_) {
     const EgoBodies egos = ego_bodies();
     traffic_->reset(seed, &egos);
-    if (vehicle_scene_) {  // the first observation's rays see the traffic just placed
-      refresh_vehicle_scene();
-      simd::parallel_chunks(config_.num_agents, kChunk,
-                            [&](std::size_t, std::size_t begin, std::size_t end) {
-                              cast_rays(now_, out.obs, begin, end);
-                            });
-    }
+    // The first observation sees the traffic just placed.
+    if (vehicle_scene_) refresh_vehicle_scene();
+    simd::parallel_chunks(config_.num_agents, kChunk,
+                          [&](std::size_t, std::size_t begin, std::size_t end) {
+                            if (vehicle_scene_) cast_rays(now_, out.obs, begin, end);
+                            observe_leaders(Origin::kNow, out.obs, begin, end);
+                          });
   }
 }
 
@@ -561,6 +587,7 @@ void Car::observe_range(StepOutput& out, std::size_t begin, std::size_t end) {
     simd::store(now_.hy.data + i, t.hy);
   }
   if (config_.rays > 0) cast_rays(now_, out.obs, begin, end);
+  observe_leaders(Origin::kNow, out.obs, begin, end);
 }
 
 std::vector<std::filesystem::path> Car::data_files() const {
@@ -617,7 +644,8 @@ void Car::step(simd::ConstMatView actions, StepOutput& out) {
                         [&](std::size_t chunk, std::size_t begin, std::size_t end) {
                           step_chunk(actions, out, begin, end, chunk_faults_[chunk]);
                         });
-  if (config_.rays > 0) {  // after every car has moved and the traffic has made way for starts
+  // After every car has moved and the traffic has made way for starts.
+  if (config_.rays > 0 || config_.leader == LeaderObservation::kObserved) {
     if (vehicle_scene_) refresh_vehicle_scene();
     simd::parallel_chunks(
         config_.num_agents, kChunk,
@@ -717,6 +745,8 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
       simd::store(ended_.y.data + i, t.cy);
       simd::store(ended_.hx.data + i, t.hx);
       simd::store(ended_.hy.data + i, t.hy);
+      simd::store(ended_route_.data + i, route);
+      simd::store(ended_waypoint_.data + i, waypoint);
       const Batch next_route =
           config_.order == RouteOrder::kCyclic
               ? next_route_in_order(route, routes)
@@ -747,10 +777,29 @@ void Car::step_chunk(simd::ConstMatView actions, StepOutput& out, std::size_t be
 // The rays of cars [begin, end) after a step: from where they are now, and for the cars whose
 // episode ended, from where it ended (the final observation's).
 void Car::step_rays(StepOutput& out, std::size_t begin, std::size_t end) {
-  cast_rays(now_, out.obs, begin, end);
+  if (config_.rays > 0) cast_rays(now_, out.obs, begin, end);
+  observe_leaders(Origin::kNow, out.obs, begin, end);
   for (std::size_t j = kObsBase; j < out.obs.rows; ++j)
     std::copy(out.obs.row(j) + begin, out.obs.row(j) + end, out.final_obs.row(j) + begin);
-  cast_rays(ended_, out.final_obs, begin, end);
+  if (config_.rays > 0) cast_rays(ended_, out.final_obs, begin, end);
+  observe_leaders(Origin::kEnded, out.final_obs, begin, end);
+}
+
+void Car::observe_leaders(Origin origin, simd::MatView obs, std::size_t begin,
+                          std::size_t end) const {
+  if (config_.leader != LeaderObservation::kObserved) return;
+  const bool ended = origin == Origin::kEnded;
+  const RayOrigins& at = ended ? ended_ : now_;
+  const simd::ConstMatView route = ended ? ended_route_ : s_.route;
+  const simd::ConstMatView segment = ended ? ended_waypoint_ : s_.waypoint;
+  const std::size_t row = leader_row(config_, *world_);
+  for (std::size_t i = begin; i < end; ++i) {
+    if (ended && ended_mask_(0, i) == 0.0f) continue;
+    const auto [gap, closing] = leader_values(*world_, traffic_.get(), i, route(0, i),
+                                              segment(0, i), at.x(0, i), at.y(0, i), obs(2, i));
+    obs(row, i) = gap;
+    obs(row + 1, i) = closing;
+  }
 }
 
 void Car::refresh_vehicle_scene() {
@@ -803,8 +852,7 @@ void Car::cast_rays(const RayOrigins& from, simd::MatView obs, std::size_t begin
       packet.cast(dx, dy, dist);
       float* row = obs.row(kObsBase + j);
       if (!vehicles) {
-        float* kind =
-            obs.rows > kObsBase + config_.rays ? obs.row(kObsBase + config_.rays + j) : nullptr;
+        float* kind = has_traffic_rows(config_, w) ? obs.row(kObsBase + config_.rays + j) : nullptr;
         for (std::size_t k = 0; k < kRayBlock; ++k) {
           if (valid[k] != -1) continue;
           row[g + k] = dist[k] * inv_range;
@@ -904,6 +952,13 @@ const std::vector<FieldKey<CarConfig>>& car_keys() {
                           "traffic in training: empty, regular, dense (NoCrash's counts for "
                           "town01 and town02) or vehicles per car",
                           field(&CarConfig::traffic)),
+      choice_key<CarConfig>(
+          "leader",
+          "observed: two more observation rows, the gap to the nearest traffic vehicle across "
+          "the route ahead / 40 m (1: none) and the closing speed / v_max (0: none)",
+          field(&CarConfig::leader),
+          std::vector<std::pair<std::string, LeaderObservation>>{
+              {"hidden", LeaderObservation::kHidden}, {"observed", LeaderObservation::kObserved}}),
   };
   return keys;
 }

@@ -22,7 +22,9 @@
 //                one packet = one ray direction for 16 cars); with traffic the rays also meet
 //                the car's world's vehicles (maps::BoxLayers, the worlds as layers of one
 //                scene), each measures the nearer of curb and vehicle, and a second row per
-//                ray says what it met (1 a vehicle, 0 a curb or nothing)
+//                ray says what it met (1 a vehicle, 0 a curb or nothing); with car.leader =
+//                "observed" two rows more, the lead vehicle's gap and closing speed
+//                (LeaderObservation, route_leader)
 //   reward       v - lateral_cost * |d|
 //   traffic      with car.traffic = "regular" or "dense" (NoCrash's counts for the town) or a
 //                count, every car drives in a world of its own with that many scripted
@@ -109,6 +111,10 @@ enum class RouteOrder { kRandom, kCyclic };
 // sets it when training or evaluation has traffic, so that a policy trained in traffic is
 // evaluated on an empty town with the observation it learned on, and the reverse).
 enum class TrafficRows { kWithTraffic, kAlways };
+// kObserved: the observation ends with two rows on the lead vehicle (route_leader): the gap
+// to it / kLeaderLookahead (1: none within it) and the closing speed (v - its speed along
+// the route) / v_max (0: none).
+enum class LeaderObservation { kHidden, kObserved };
 
 struct CarConfig {
   std::size_t num_agents = 64;
@@ -125,6 +131,7 @@ struct CarConfig {
   float max_deviation = 10.0f;    // m from the route before the episode ends as off_route
   std::string traffic = "empty";  // empty, regular, dense (NoCrash's counts) or a count
   TrafficRows traffic_rows = TrafficRows::kWithTraffic;
+  LeaderObservation leader = LeaderObservation::kHidden;
 
   // Throws std::invalid_argument naming the offending field and value.
   void validate() const;
@@ -154,6 +161,19 @@ struct CarWorld {
   std::size_t traffic_vehicles = 0;               // per car's world (0: no traffic)
   std::shared_ptr<const TrafficMap> traffic_map;  // with traffic
 };
+
+// The lead vehicle of car i: the nearest active vehicle of traffic world i whose body lies
+// across the car's route ahead, its rear within kLeaderLookahead m of the car's front. here:
+// the route segment the car is on (as CarWorld's waypoint arrays index it), last: the
+// route's last waypoint; (cx, cy): the car's body centre.
+inline constexpr float kLeaderLookahead = 40.0f;  // m of route searched for a leader
+inline constexpr float kLeaderMargin = 0.3f;      // m either side of the body's width
+struct RouteLeader {
+  float gap;    // m from the car's front to the leader's rear; infinity: no leader
+  float speed;  // m/s, the leader's speed along the route (>= 0); 0 without one
+};
+RouteLeader route_leader(const CarWorld& w, const Traffic& traffic, std::size_t i, std::size_t here,
+                         std::size_t last, float cx, float cy);
 
 EnvSpec car_spec(const CarConfig& config, const CarWorld& world);
 // The keys car.* bound to CarConfig's fields (the registry entry adds eval_map and
@@ -255,6 +275,10 @@ class Car final : public BatchEnv {
   void observe_range(StepOutput& out, std::size_t begin, std::size_t end);
   void cast_rays(const RayOrigins& from, simd::MatView obs, std::size_t begin,
                  std::size_t end) const;
+  // The leader's rows of obs for the cars [begin, end) (LeaderObservation::kObserved), from
+  // where they are now or, for the cars whose episode ended this step, where it ended.
+  enum class Origin { kNow, kEnded };
+  void observe_leaders(Origin origin, simd::MatView obs, std::size_t begin, std::size_t end) const;
   // The cars' bodies after the last step, as the traffic sees them.
   EgoBodies ego_bodies() const;
   void step_rays(StepOutput& out, std::size_t begin, std::size_t end);
@@ -269,8 +293,9 @@ class Car final : public BatchEnv {
   simd::Arena arena_;
   State s_;
   RayOrigins now_, ended_;
-  simd::MatView ended_mask_;            // (1 x ld) 1 where the episode ended this step
-  std::vector<uint64_t> chunk_faults_;  // (chunks)
+  simd::MatView ended_mask_;                    // (1 x ld) 1 where the episode ended this step
+  simd::MatView ended_route_, ended_waypoint_;  // (1 x ld) the ended episode's route, segment
+  std::vector<uint64_t> chunk_faults_;          // (chunks)
   simd::Rng rng_;
   uint64_t steps_taken_ = 0;  // batched steps since reset
   uint64_t faults_ = 0;
@@ -313,7 +338,8 @@ class CarReference {
   // The agents' bodies (the traffic's egos), from their state.
   void refresh_bodies();
   // Agent i's rays from its body (centre and heading, or as its state puts it) into
-  // obs[kObsBase..]: curbs by rtcIntersect1, the world's vehicles by a plain ray-box test.
+  // obs[kObsBase..]: curbs by rtcIntersect1, the world's vehicles by a plain ray-box test;
+  // from its state, its leader's rows too.
   void cast_rays(std::size_t i, float cx, float cy, float hx, float hy, float* obs) const;
   void cast_rays(std::size_t i, const Agent& a, float* obs) const;
 

@@ -43,30 +43,11 @@ void CarExpertConfig::validate() const {
 
 float CarExpert::follow(const Traffic& traffic, std::size_t i, std::size_t here, std::size_t last,
                         float cx, float cy, float target, float v) const {
-  const CarWorld& w = world_;
-  // The car's centre along its route: projected on the segment it is on.
-  const float ux = w.waypoint_x[here + 1] - w.waypoint_x[here];
-  const float uy = w.waypoint_y[here + 1] - w.waypoint_y[here];
-  const float centre =
-      w.waypoint_s[here] + ((cx - w.waypoint_x[here]) * ux + (cy - w.waypoint_y[here]) * uy) /
-                               std::max(std::hypot(ux, uy), 1e-6f);
-  const float front = centre + 0.5f * M::kLength;
-  const std::size_t n = traffic.config().vehicles;
-  float gap = std::numeric_limits<float>::infinity(), lead_speed = 0.0f;
-  for (std::size_t j = i * n; j < (i + 1) * n; ++j) {
-    if (traffic.vehicles().active[j] == 0.0f) continue;
-    const OrientedBox& b = traffic.box(j);
-    if (std::hypot(b.cx - cx, b.cy - cy) > kLeaderLookahead + M::kLength) continue;
-    const PathBlock block =
-        path_blocked(w.waypoint_x.data(), w.waypoint_y.data(), w.waypoint_s.data(), here, last,
-                     front + kLeaderLookahead, b, kLeaderMargin);
-    if (block.s <= centre || block.s - front >= gap) continue;  // beside or behind, or farther
-    gap = block.s - front;
-    lead_speed = std::max(0.0f, traffic.vehicles().speed[j] * block.heading_along);
-  }
-  if (!std::isfinite(gap)) return target;
+  const RouteLeader leader = route_leader(world_, traffic, i, here, last, cx, cy);
+  if (!std::isfinite(leader.gap)) return target;
   const IdmParams idm;  // the traffic's own drivers' law and parameters
-  return idm_speed_target(v, idm_acceleration(idm, v, target, gap, lead_speed), target, gap);
+  return idm_speed_target(v, idm_acceleration(idm, v, target, leader.gap, leader.speed), target,
+                          leader.gap);
 }
 
 float speed_action(float v, float speed_at_zero) {

@@ -48,9 +48,7 @@ class CarExpert {
   const std::vector<float>& profile() const { return profile_; }
 
  private:
-  static constexpr float kLeaderLookahead = 40.0f;  // m of route searched for a leader
-  static constexpr float kLeaderMargin = 0.3f;      // m either side of the body's width
-  // The speed to ask for behind the nearest vehicle across car i's route (target without one).
+  // The speed to ask for behind car i's route_leader (target without one).
   float follow(const Traffic& traffic, std::size_t i, std::size_t here, std::size_t last, float cx,
                float cy, float target, float v) const;
 

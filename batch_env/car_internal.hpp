@@ -13,6 +13,7 @@
 #include <cmath>
 #include <cstddef>
 #include <cstdint>
+#include <limits>
 
 namespace mas::env::car_internal {
 
@@ -36,6 +37,32 @@ inline bool has_traffic_rows(const CarConfig& c, const CarWorld& w) {
 inline std::size_t ray_rows(std::size_t rays, bool traffic_rows) {
   return traffic_rows ? 2 * rays : rays;
 }
+// The first of the leader's rows (LeaderObservation), after the rays'; and every row.
+inline std::size_t leader_row(const CarConfig& c, const CarWorld& w) {
+  return kObsBase + ray_rows(c.rays, has_traffic_rows(c, w));
+}
+inline std::size_t obs_rows(const CarConfig& c, const CarWorld& w) {
+  return leader_row(c, w) + (c.leader == LeaderObservation::kObserved ? 2 : 0);
+}
+// The leader's two rows from route_leader's answer and the car's own v / v_max row.
+inline std::array<float, 2> leader_values(const RouteLeader& l, float v_row) {
+  if (!(l.gap < std::numeric_limits<float>::infinity())) return {1.0f, 0.0f};
+  // A gap below 0: the leader's rear is already beside the car's front (touching it).
+  return {std::clamp(l.gap, 0.0f, kLeaderLookahead) * (1.0f / kLeaderLookahead),
+          v_row - l.speed * (1.0f / M::kSpeedMax)};
+}
+// Car i's leader rows, on the route segment `segment` of `route` (the state's indices).
+inline std::array<float, 2> leader_values(const CarWorld& w, const Traffic* traffic, std::size_t i,
+                                          float route, float segment, float cx, float cy,
+                                          float v_row) {
+  if (!traffic) return {1.0f, 0.0f};
+  const auto r = static_cast<std::size_t>(route);
+  const auto begin = static_cast<std::size_t>(w.route_begin[r]);
+  const auto last = begin + static_cast<std::size_t>(w.route_last[r]);
+  return leader_values(
+      route_leader(w, *traffic, i, begin + static_cast<std::size_t>(segment), last, cx, cy), v_row);
+}
+
 // The body's check points, (along, across) from its centre: corners and side midpoints.
 inline constexpr float kHalfLength = 0.5f * M::kLength, kHalfWidth = 0.5f * M::kWidth;
 inline constexpr std::array<std::array<float, 2>, 6> kBodyPoints = {{{kHalfLength, kHalfWidth},

@@ -186,13 +186,20 @@ void CarReference::cast_rays(std::size_t i, float cx, float cy, float hx, float 
 
 void CarReference::cast_rays(std::size_t i, const Agent& a, float* obs) const {
   const float hx = vcos(a.yaw), hy = vsin(a.yaw);
-  cast_rays(i, a.rear_x + kHalfWheelbase * hx, a.rear_y + kHalfWheelbase * hy, hx, hy, obs);
+  const float cx = a.rear_x + kHalfWheelbase * hx, cy = a.rear_y + kHalfWheelbase * hy;
+  cast_rays(i, cx, cy, hx, hy, obs);
+  if (config_.leader == LeaderObservation::kObserved) {
+    const auto [gap, closing] =
+        leader_values(world_, traffic_.get(), i, a.route, a.waypoint, cx, cy, obs[2]);
+    obs[leader_row(config_, world_)] = gap;
+    obs[leader_row(config_, world_) + 1] = closing;
+  }
 }
 
 void CarReference::reset(uint64_t seed, std::vector<Step>& out) {
   rng_ = simd::Rng{seed};
   steps_taken_ = 0;
-  const std::size_t obs_dim = kObsBase + ray_rows(config_.rays, has_traffic_rows(config_, world_));
+  const std::size_t obs_dim = obs_rows(config_, world_);
   out.assign(agents_.size(), Step{});
   for (std::size_t i = 0; i < agents_.size(); ++i) {
     begin_episode(i, EpisodeStart::kFirst);
@@ -215,7 +222,7 @@ void CarReference::reset(uint64_t seed, std::vector<Step>& out) {
 }
 
 void CarReference::step(const std::vector<std::array<float, 2>>& actions, std::vector<Step>& out) {
-  const std::size_t obs_dim = kObsBase + ray_rows(config_.rays, has_traffic_rows(config_, world_));
+  const std::size_t obs_dim = obs_rows(config_, world_);
   out.resize(agents_.size());
   if (traffic_) {  // the traffic first, seeing the agents where the last step left them
     refresh_bodies();

@@ -729,6 +729,54 @@ TEST_CASE("in traffic the batched car equals the reference bitwise, collisions i
   }
 }
 
+TEST_CASE(
+    "the lead vehicle's rows equal the reference's, at the SIMD tails, in traffic and without") {
+  for (const std::string traffic : {"dense", "empty"}) {
+    for (std::size_t n : {1, 15, 16, 17}) {
+      CAPTURE(traffic);
+      CAPTURE(n);
+      CarConfig c = town02(n, RouteOrder::kRandom, "random");
+      c.traffic = traffic;
+      c.rays = 3;
+      c.leader = LeaderObservation::kObserved;
+      Car car(c);
+      CarReference ref(c);
+      const std::size_t rows = car.spec().obs_dim;
+      REQUIRE(rows == 5 + (traffic == "dense" ? 6 : 3) + 2);
+      StepOutput out(car.spec(), n);
+      std::vector<CarReference::Step> expected;
+      simd::Arena arena;
+      simd::MatView actions = arena.alloc<float>(2, n);
+      car.reset(11, out);
+      ref.reset(11, expected);
+      check_same(out, expected, rows, 0, 1e-3f);
+      WanderingActions wander(n, 7);
+      std::size_t seen = 0, closing = 0;
+      for (std::size_t t = 1; t <= 400; ++t) {
+        const auto a = wander.next();
+        to_view(a, actions);
+        car.step(actions, out);
+        ref.step(a, expected);
+        check_same(out, expected, rows, t, 1e-3f);
+        for (std::size_t i = 0; i < n; ++i) {
+          const float gap = out.obs(rows - 2, i), close = out.obs(rows - 1, i);
+          REQUIRE(gap >= 0.0f);
+          REQUIRE(gap <= 1.0f);
+          if (gap == 1.0f) REQUIRE(close == 0.0f);  // no leader, no closing speed
+          seen += gap < 1.0f;
+          closing += close != 0.0f;
+        }
+      }
+      if (traffic == "dense" && n >= 15) {
+        CHECK(seen > 0);  // the comparison covered leaders
+        CHECK(closing > 0);
+      }
+      if (traffic == "empty") CHECK(seen == 0);
+      MESSAGE(traffic << ", " << n << " cars: a leader in " << seen << " observations");
+    }
+  }
+}
+
 TEST_CASE("traffic brakes for a car standing on its lane, and never runs into it") {
   CarConfig c = town02(1, RouteOrder::kCyclic, "test");
   c.traffic = "dense";
