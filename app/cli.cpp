@@ -217,6 +217,8 @@ Command traffic_command(CLI::App& app) {
   cmd->add_option("--seed", o->seed, "Seed of the placement and the routes drawn")
       ->capture_default_str();
   cmd->add_option("--csv", o->csv, "Write the progress rows to this CSV file");
+  cmd->add_option("--boxes", o->boxes,
+                  "Write world 0's vehicles after the last step to this CSV file");
   // The setting's form (a NoCrash name or a count); whether the map is a NoCrash town is
   // known once it is read.
   auto check = [o] { mas::env::traffic_vehicles(o->traffic, "town01"); };

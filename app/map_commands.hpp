@@ -10,7 +10,9 @@
 //   mas traffic --map town01 --traffic dense [--worlds W] [--steps N] [--seed S] [--csv FILE]
 //       scripted traffic alone (batch_env/traffic.hpp): progress every tenth of the run, then
 //       the totals (collisions, watchdog respawns, goals, mean speed, longest stop); --csv
-//       writes the progress rows; exits 1 if any two vehicles collided
+//       writes the progress rows; --boxes writes world 0's vehicles after the last step as
+//       CSV vehicle,cx,cy,hx,hy,half_length,half_width,speed (a scene to draw); exits 1 if
+//       any two vehicles collided
 
 #include <cstddef>
 #include <cstdint>
@@ -32,7 +34,8 @@ struct TrafficRunOptions {
   std::size_t worlds = 1;
   std::size_t steps = 100000;
   uint64_t seed = 1;
-  std::string csv;  // progress rows, if given
+  std::string csv;    // progress rows, if given
+  std::string boxes;  // world 0's vehicles after the last step, if given
 };
 // Returns the exit status: 0, or 1 if vehicles collided. Throws std::invalid_argument for a
 // bad map or traffic setting.

@@ -69,7 +69,12 @@
                         Town02's 25 test routes per traffic condition, from DIR/expert_<condition>.csv
                         of scripts/nocrash_expert) and OUT_DIR/traffic.md (the scripted traffic
                         alone, the last row of each DIR/traffic_<town>_<condition>.csv of
-                        scripts/traffic_check)
+                        scripts/traffic_check) and OUT_DIR/learned.md (learned policies in
+                        each condition, DIR/runs/<variant>/seed<N>/nocrash_<condition>.csv of
+                        scripts/nocrash_table)
+    plot.py scene MAP_DIR NAME BOXES_CSV OUT_PNG
+                        a traffic scene: the vehicles of `mas traffic --boxes` as boxes
+                        coloured by speed on map NAME (the CSV files of `mas map` in MAP_DIR)
     plot.py drive MAP_DIR NAME OUT_PNG CSV:LABEL ...
                         trajectories from `mas drive` drawn on map NAME (the CSV files of
                         `mas map` in MAP_DIR), zoomed to them (paper Fig. 6)
@@ -989,6 +994,41 @@ def nocrash_tables(d, out_dir):
         nocrash_learned_table(runs, os.path.join(out_dir, "learned.md"))
 
 
+def plot_scene(map_dir, name, boxes_csv, out):
+    from matplotlib.patches import Polygon
+    curbs = read_rows(os.path.join(map_dir, f"{name}_curbs.csv"))
+    lanes = read_rows(os.path.join(map_dir, f"{name}_lanes.csv"))
+    boxes = read_metrics(boxes_csv)
+    xs = [float(c["x0"]) for c in curbs] + [float(c["x1"]) for c in curbs]
+    ys = [float(c["y0"]) for c in curbs] + [float(c["y1"]) for c in curbs]
+    fig, ax = plt.subplots(figsize=(10, 10 * (max(ys) - min(ys)) / (max(xs) - min(xs)) + 0.5))
+    for c in curbs:
+        ax.plot([float(c["x0"]), float(c["x1"])], [float(c["y0"]), float(c["y1"])], color="black", lw=0.8)
+    pieces = {}
+    for r in lanes:
+        pieces.setdefault(r["piece"], []).append((float(r["x"]), float(r["y"])))
+    for pts in pieces.values():
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], color="0.8", lw=0.5)
+    cmap = plt.get_cmap("viridis")
+    top = 40.0 / 3.6
+    for b in boxes:
+        cx, cy, hx, hy = b["cx"], b["cy"], b["hx"], b["hy"]
+        l, w = b["half_length"], b["half_width"]
+        corners = [(cx + sl * l * hx - sw * w * hy, cy + sl * l * hy + sw * w * hx)
+                   for sl, sw in ((1, 1), (1, -1), (-1, -1), (-1, 1))]
+        ax.add_patch(Polygon(corners, closed=True, facecolor=cmap(min(b["speed"] / top, 1.0)),
+                             edgecolor="black", lw=0.4, zorder=3))
+    mappable = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, top))
+    fig.colorbar(mappable, ax=ax, shrink=0.6, label="speed (m/s)")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title(f"{name}: {len(boxes)} vehicles")
+    fig.tight_layout()
+    save_figure(fig, out, dpi=130)
+    print(out)
+
+
 def plot_drive(map_dir, name, out, traces):
     curbs = read_rows(os.path.join(map_dir, f"{name}_curbs.csv"))
     lanes = read_rows(os.path.join(map_dir, f"{name}_lanes.csv"))
@@ -1056,10 +1096,12 @@ def main():
         return plot_map(sys.argv[2], sys.argv[3])
     if len(sys.argv) == 4 and sys.argv[1] == "nocrash":
         return nocrash_tables(sys.argv[2], sys.argv[3])
+    if len(sys.argv) == 6 and sys.argv[1] == "scene":
+        return plot_scene(*sys.argv[2:])
     if len(sys.argv) == 4 and sys.argv[1] == "visitation":
         return plot_visitation(sys.argv[2], sys.argv[3])
     usage = ("usage: plot.py RUN_DIR | SWEEP_DIR [--reference VALUE[:LABEL]] [--baseline VARIANT] [--out OUT_DIR] | values EVAL_CSV OUT_PNG | grid SWEEP_DIR NAME"
-             " | visitation TRAJ_CSV OUT_PNG | map DIR NAME | car SWEEP_DIR OUT_DIR | scales ROOT [OUT_DIR] | ablations ROOT OUT_MD [VALUE[:LABEL]] | expert CSV OUT_MD | nocrash DIR OUT_DIR | drive MAP_DIR NAME OUT_PNG CSV:LABEL ...")
+             " | visitation TRAJ_CSV OUT_PNG | map DIR NAME | car SWEEP_DIR OUT_DIR | scales ROOT [OUT_DIR] | ablations ROOT OUT_MD [VALUE[:LABEL]] | expert CSV OUT_MD | nocrash DIR OUT_DIR | scene MAP_DIR NAME BOXES_CSV OUT_PNG | drive MAP_DIR NAME OUT_PNG CSV:LABEL ...")
     args = sys.argv[1:]
     reference = baseline = None
     options = {}

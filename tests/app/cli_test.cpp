@@ -6,6 +6,7 @@
 
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <initializer_list>
@@ -123,9 +124,10 @@ TEST_CASE("bad options exit 2 with a message naming them; --help exits 0") {
 TEST_CASE("mas traffic runs scripted traffic and writes its progress rows") {
   const mas::test::TempDir dir("mas_cli_traffic");
   const std::string csv = (dir.path / "traffic.csv").string();
+  const std::string boxes = (dir.path / "boxes.csv").string();
   mas::CommandLine cli;
-  const char* argv[] = {"mas",     "traffic", "--map", "town02", "--traffic",
-                        "regular", "--steps", "50",    "--csv",  csv.c_str()};
+  const char* argv[] = {"mas",     "traffic", "--map", "town02",    "--traffic", "regular",
+                        "--steps", "50",      "--csv", csv.c_str(), "--boxes",   boxes.c_str()};
   std::ostringstream out, err;
   REQUIRE_FALSE(cli.parse(static_cast<int>(std::size(argv)), argv, out, err));
   CHECK(cli.run() == 0);  // no collision
@@ -137,6 +139,14 @@ TEST_CASE("mas traffic runs scripted traffic and writes its progress rows") {
   REQUIRE(lines.size() == 11);  // the header and a row every 5 steps
   CHECK(lines[0] == "step,collisions,respawns,goals,mean_speed,stopped,longest_stop_s");
   CHECK(lines[10].starts_with("50,0,0,"));
+  std::ifstream box_file(boxes);
+  std::vector<std::string> box_lines;
+  while (std::getline(box_file, line))
+    box_lines.push_back(line);
+  REQUIRE(box_lines.size() == 1 + 15);  // the header and Town02's regular 15 vehicles
+  CHECK(box_lines[0] == "vehicle,cx,cy,hx,hy,half_length,half_width,speed");
+  CHECK(box_lines[1].starts_with("0,"));
+  CHECK(std::count(box_lines[15].begin(), box_lines[15].end(), ',') == 7);
 }
 
 TEST_CASE("asking a CommandLine for its command before a parse chose one is a logic error") {
