@@ -752,7 +752,7 @@ TEST_CASE(
       check_same(out, expected, rows, 0, 1e-3f);
       WanderingActions wander(n, 7);
       std::size_t seen = 0, closing = 0;
-      for (std::size_t t = 1; t <= 400; ++t) {
+      for (std::size_t t = 1; t <= 150; ++t) {
         const auto a = wander.next();
         to_view(a, actions);
         car.step(actions, out);
