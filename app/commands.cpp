@@ -242,16 +242,22 @@ void print_eval_table(const env::EnvSpec& spec, const std::vector<AlphaEvaluatio
 
 namespace {
 
-// The run's config with `sets` applied, each an evaluation key (its name starts with eval_).
+// The run's config with `sets` applied, each a key that only the evaluation reads: the
+// run's evaluation episodes and alphas, and an environment's eval_* keys (the car's
+// eval_map, eval_routes, eval_traffic).
 TrainConfig eval_config(const TrainConfig& trained, const std::vector<std::string>& sets) {
   if (sets.empty()) return trained;
   for (const std::string& set : sets) {
     const std::string key = set.substr(0, set.find('='));
-    const std::string name = key.substr(key.find('.') + 1);
-    if (key.find('.') == std::string::npos || !name.starts_with("eval_"))
+    const std::size_t dot = key.find('.');
+    const std::string section = key.substr(0, dot), name = key.substr(dot + 1);
+    const bool evaluation = dot != std::string::npos &&
+                            (section == "run" ? name == "eval_episodes" || name == "eval_alphas"
+                                              : name.starts_with("eval_"));
+    if (!evaluation)
       throw std::invalid_argument(fmt::format(
-          "mas eval --set {}: only the evaluation's keys (section.eval_*) can change; {} is "
-          "the training's",
+          "mas eval --set {}: '{}' is not a key of the evaluation alone (run.eval_episodes, "
+          "run.eval_alphas, <env>.eval_*)",
           set, key));
   }
   return parse_config(to_toml(trained), sets, "the run's config.toml with --set");

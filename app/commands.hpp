@@ -40,8 +40,8 @@ struct EvalArgs {
   std::vector<float> alphas;           // none: the run's own
   std::filesystem::path csv;           // optional: the table as CSV
   std::filesystem::path trajectories;  // optional: every observation of every episode
-  // "section.eval_<name>=value": keys that only the evaluation reads (run.eval_episodes,
-  // car.eval_map, car.eval_traffic, ...); any other key is refused, naming it.
+  // "section.key=value" for keys that only the evaluation reads (run.eval_episodes,
+  // run.eval_alphas, car.eval_map, car.eval_traffic, ...); any other key is refused, naming it.
   std::vector<std::string> sets;
 };
 int eval(const EvalArgs& args);

@@ -111,6 +111,8 @@ int run_traffic(const TrafficRunOptions& o) {
     csv = std::make_unique<io::TextFile>(o.csv);
     csv->print("{}", header);
   }
+  std::unique_ptr<io::TextFile> boxes;  // opened first: a bad path fails before the run
+  if (!o.boxes.empty()) boxes = std::make_unique<io::TextFile>(o.boxes);
   fmt::print(
       "{}: {} x {} vehicles ({}), {} steps of {} s, {} parking spawns, {} routes in the pool\n",
       road_map.name, o.worlds, config.vehicles, o.traffic, o.steps, env::CarModel::kDt,
@@ -148,16 +150,15 @@ int run_traffic(const TrafficRunOptions& o) {
       k.vehicle_steps, seconds, double(k.vehicle_steps) / seconds * 1e-6, k.collisions, k.respawns,
       k.goals);
   if (csv) csv->commit();
-  if (!o.boxes.empty()) {
-    io::TextFile boxes(o.boxes);
-    boxes.print("vehicle,cx,cy,hx,hy,half_length,half_width,speed\n");
+  if (boxes) {
+    boxes->print("vehicle,cx,cy,hx,hy,half_length,half_width,speed\n");
     for (std::size_t i = 0; i < config.vehicles; ++i) {
       if (v.active[i] == 0.0f) continue;
       const env::OrientedBox& b = traffic.box(i);
-      boxes.print("{},{},{},{},{},{},{},{}\n", i, b.cx, b.cy, b.hx, b.hy, b.half_length,
-                  b.half_width, v.speed[i]);
+      boxes->print("{},{},{},{},{},{},{},{}\n", i, b.cx, b.cy, b.hx, b.hy, b.half_length,
+                   b.half_width, v.speed[i]);
     }
-    boxes.commit();
+    boxes->commit();
   }
   return k.collisions == 0 ? 0 : 1;
 }

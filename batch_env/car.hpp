@@ -14,15 +14,17 @@
 //                radius L / tan(delta)); past the grip limit (v^2 tan(delta) / L above
 //                lateral_accel_max) the car runs wide on the arc of radius v^2 /
 //                lateral_accel_max; dt = 0.1 s
-//   observation  (5 + rays) phi_near, phi_far: mean heading error (rad) from the body centre
+//   observation  (5 + rays, + rays with traffic rows, + 2 with the leader observed)
+//                phi_near, phi_far: mean heading error (rad) from the body centre
 //                to route waypoints 1-5 and 6-10 ahead; v / v_max; d / lane_offset, d the
 //                signed lateral distance of the body centre to the route (positive: left);
 //                steer / steer_max; then per lane ray the distance to the curb / ray_range,
 //                rays fanned evenly over ray_fov_deg around the heading (Embree rtcIntersect16,
 //                one packet = one ray direction for 16 cars); with traffic the rays also meet
 //                the car's world's vehicles (maps::BoxLayers, the worlds as layers of one
-//                scene), each measures the nearer of curb and vehicle, and a second row per
-//                ray says what it met (1 a vehicle, 0 a curb or nothing); with car.leader =
+//                scene), each measures the nearer of curb and vehicle, and with traffic rows
+//                (TrafficRows) a second row per ray says what it met (1 a vehicle, 0 a curb
+//                or nothing); with car.leader =
 //                "observed" two rows more, the lead vehicle's gap and closing speed
 //                (LeaderObservation, route_leader)
 //   reward       v - lateral_cost * |d|

@@ -545,24 +545,38 @@ def read_rows(path):
         return list(csv.DictReader(f))
 
 
-def plot_map(d, name):
-    """Curbs in black, lane centres and junction movements in grey, spawn points as dots,
-    each route in its own colour, with its start (circle) and goal (cross)."""
-    curbs = read_rows(os.path.join(d, f"{name}_curbs.csv"))
-    lanes = read_rows(os.path.join(d, f"{name}_lanes.csv"))
-    spawns = read_rows(os.path.join(d, f"{name}_spawns.csv"))
-    routes = read_rows(os.path.join(d, f"{name}_routes.csv"))
+def read_road(map_dir, name):
+    """The curbs and the lane centres of map NAME, as `mas map` wrote them into map_dir."""
+    return (read_rows(os.path.join(map_dir, f"{name}_curbs.csv")),
+            read_rows(os.path.join(map_dir, f"{name}_lanes.csv")))
+
+
+def road_figure(curbs):
+    """A figure 10 inches wide, as tall as the curbs' extent asks for."""
     xs = [float(c["x0"]) for c in curbs] + [float(c["x1"]) for c in curbs]
     ys = [float(c["y0"]) for c in curbs] + [float(c["y1"]) for c in curbs]
-    width = max(xs) - min(xs)
-    fig, ax = plt.subplots(figsize=(10, 10 * (max(ys) - min(ys)) / width + 0.5))
+    return plt.subplots(figsize=(10, 10 * (max(ys) - min(ys)) / (max(xs) - min(xs)) + 0.5))
+
+
+def draw_road(ax, curbs, lanes, curb_width=0.8, lane_colour="0.7", lane_width=0.5):
+    """Curbs in black, lane centres and junction movements in grey, below everything else."""
     for c in curbs:
-        ax.plot([float(c["x0"]), float(c["x1"])], [float(c["y0"]), float(c["y1"])], color="black", lw=0.8)
+        ax.plot([float(c["x0"]), float(c["x1"])], [float(c["y0"]), float(c["y1"])], color="black", lw=curb_width)
     pieces = {}
     for r in lanes:
         pieces.setdefault(r["piece"], []).append((float(r["x"]), float(r["y"])))
     for pts in pieces.values():
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], color="0.7", lw=0.5)
+        ax.plot([p[0] for p in pts], [p[1] for p in pts], color=lane_colour, lw=lane_width, zorder=0)
+
+
+def plot_map(d, name):
+    """Curbs in black, lane centres and junction movements in grey, spawn points as dots,
+    each route in its own colour, with its start (circle) and goal (cross)."""
+    curbs, lanes = read_road(d, name)
+    spawns = read_rows(os.path.join(d, f"{name}_spawns.csv"))
+    routes = read_rows(os.path.join(d, f"{name}_routes.csv"))
+    fig, ax = road_figure(curbs)
+    draw_road(ax, curbs, lanes)
     ax.scatter([float(s["x"]) for s in spawns], [float(s["y"]) for s in spawns], s=4, color="0.4", zorder=3)
     by_route = {}
     for r in routes:
@@ -996,19 +1010,10 @@ def nocrash_tables(d, out_dir):
 
 def plot_scene(map_dir, name, boxes_csv, out):
     from matplotlib.patches import Polygon
-    curbs = read_rows(os.path.join(map_dir, f"{name}_curbs.csv"))
-    lanes = read_rows(os.path.join(map_dir, f"{name}_lanes.csv"))
+    curbs, lanes = read_road(map_dir, name)
     boxes = read_metrics(boxes_csv)
-    xs = [float(c["x0"]) for c in curbs] + [float(c["x1"]) for c in curbs]
-    ys = [float(c["y0"]) for c in curbs] + [float(c["y1"]) for c in curbs]
-    fig, ax = plt.subplots(figsize=(10, 10 * (max(ys) - min(ys)) / (max(xs) - min(xs)) + 0.5))
-    for c in curbs:
-        ax.plot([float(c["x0"]), float(c["x1"])], [float(c["y0"]), float(c["y1"])], color="black", lw=0.8)
-    pieces = {}
-    for r in lanes:
-        pieces.setdefault(r["piece"], []).append((float(r["x"]), float(r["y"])))
-    for pts in pieces.values():
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], color="0.8", lw=0.5)
+    fig, ax = road_figure(curbs)
+    draw_road(ax, curbs, lanes, lane_colour="0.8")
     cmap = plt.get_cmap("viridis")
     top = 40.0 / 3.6
     for b in boxes:
@@ -1030,8 +1035,7 @@ def plot_scene(map_dir, name, boxes_csv, out):
 
 
 def plot_drive(map_dir, name, out, traces):
-    curbs = read_rows(os.path.join(map_dir, f"{name}_curbs.csv"))
-    lanes = read_rows(os.path.join(map_dir, f"{name}_lanes.csv"))
+    curbs, lanes = read_road(map_dir, name)
     fig, ax = plt.subplots(figsize=(8, 8))
     xs, ys = [], []
     for spec in traces:
@@ -1046,13 +1050,7 @@ def plot_drive(map_dir, name, out, traces):
         ax.plot(x[-1], y[-1], "s", color=line.get_color(), ms=7)
     pad = 10
     x0, x1, y0, y1 = min(xs) - pad, max(xs) + pad, min(ys) - pad, max(ys) + pad
-    for c in curbs:
-        ax.plot([float(c["x0"]), float(c["x1"])], [float(c["y0"]), float(c["y1"])], color="black", lw=1)
-    pieces = {}
-    for r in lanes:
-        pieces.setdefault(r["piece"], []).append((float(r["x"]), float(r["y"])))
-    for pts in pieces.values():
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], color="0.75", lw=0.6, zorder=0)
+    draw_road(ax, curbs, lanes, curb_width=1, lane_colour="0.75", lane_width=0.6)
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
     ax.set_aspect("equal")

@@ -438,9 +438,14 @@ TEST_CASE(
   }
   CHECK(csvs[0] != csvs[1]);  // the traffic changed what the episodes met
   e.csv.clear();
-  e.sets = {"sac.batch=3"};
-  CHECK_THROWS_WITH_AS(eval(e), doctest::Contains("sac.batch is the training's"),
-                       std::invalid_argument);
+  for (const char* training : {"sac.batch=3", "run.eval_every=5", "eval_episodes=3", "=1"}) {
+    CAPTURE(training);
+    e.sets = {training};
+    CHECK_THROWS_WITH_AS(eval(e), doctest::Contains("is not a key of the evaluation alone"),
+                         std::invalid_argument);
+  }
+  e.sets = {"run.eval_episodes=30", "car.eval_routes=\"test\""};
+  CHECK(eval(e) == 0);
   e.sets = {"car.eval_traffic=\"jam\""};
   CHECK_THROWS_WITH_AS(eval(e), doctest::Contains("got 'jam'"), std::invalid_argument);
   CHECK(snapshot(run) == before);

@@ -751,7 +751,7 @@ TEST_CASE(
       ref.reset(11, expected);
       check_same(out, expected, rows, 0, 1e-3f);
       WanderingActions wander(n, 7);
-      std::size_t seen = 0, closing = 0;
+      std::size_t seen = 0, closing = 0, seen_at_end = 0;
       for (std::size_t t = 1; t <= 150; ++t) {
         const auto a = wander.next();
         to_view(a, actions);
@@ -759,17 +759,26 @@ TEST_CASE(
         ref.step(a, expected);
         check_same(out, expected, rows, t, 1e-3f);
         for (std::size_t i = 0; i < n; ++i) {
+          CAPTURE(t);
+          CAPTURE(i);
+          for (std::size_t r : {rows - 2, rows - 1}) {  // the same scalar search on equal state
+            REQUIRE(out.obs(r, i) == expected[i].obs[r]);
+            REQUIRE(out.final_obs(r, i) == expected[i].final_obs[r]);
+          }
           const float gap = out.obs(rows - 2, i), close = out.obs(rows - 1, i);
           REQUIRE(gap >= 0.0f);
           REQUIRE(gap <= 1.0f);
           if (gap == 1.0f) REQUIRE(close == 0.0f);  // no leader, no closing speed
           seen += gap < 1.0f;
           closing += close != 0.0f;
+          const bool ended = expected[i].terminated || expected[i].truncated;
+          seen_at_end += ended && out.final_obs(rows - 2, i) < 1.0f;
         }
       }
       if (traffic == "dense" && n >= 15) {
         CHECK(seen > 0);  // the comparison covered leaders
         CHECK(closing > 0);
+        CHECK(seen_at_end > 0);  // and final observations with a leader where an episode ended
       }
       if (traffic == "empty") CHECK(seen == 0);
       MESSAGE(traffic << ", " << n << " cars: a leader in " << seen << " observations");
@@ -874,6 +883,9 @@ TEST_CASE("without traffic, the rows kept for it read no vehicle, as in the refe
     for (std::size_t t = 1; t <= 300; ++t) {
       const auto a = wander.next();
       to_view(a, actions);
+      for (std::size_t i = 0; i < n; ++i)  // a value the step must overwrite
+        for (std::size_t j = 0; j < 5; ++j)
+          out.obs(5 + 5 + j, i) = out.final_obs(5 + 5 + j, i) = 7.0f;
       car.step(actions, out);
       ref.step(a, expected);
       check_same(out, expected, car.spec().obs_dim, t);
