@@ -34,7 +34,7 @@ struct MetricsColumn {
   const char* name;
   std::string (*cell)(const EvalRow&);
 };
-constexpr std::array<MetricsColumn, 19> kColumns = {{
+constexpr std::array<MetricsColumn, 23> kColumns = {{
     {"env_steps", [](const EvalRow& r) { return fmt::format("{}", r.env_steps); }},
     {"wall_s", [](const EvalRow& r) { return fmt::format("{:.3f}", r.wall_s); }},
     {"alpha_eval", [](const EvalRow& r) { return fmt::format("{}", r.alpha_eval); }},
@@ -51,6 +51,10 @@ constexpr std::array<MetricsColumn, 19> kColumns = {{
     {"updates", [](const EvalRow& r) { return fmt::format("{}", r.updates); }},
     {"env_steps_per_s", [](const EvalRow& r) { return fmt::format("{:.1f}", r.env_steps_per_s); }},
     {"updates_per_s", [](const EvalRow& r) { return fmt::format("{:.1f}", r.updates_per_s); }},
+    {"act_s", [](const EvalRow& r) { return fmt::format("{:.3f}", r.stages.act); }},
+    {"env_s", [](const EvalRow& r) { return fmt::format("{:.3f}", r.stages.env); }},
+    {"replay_s", [](const EvalRow& r) { return fmt::format("{:.3f}", r.stages.replay); }},
+    {"update_s", [](const EvalRow& r) { return fmt::format("{:.3f}", r.stages.update); }},
     {"faults", [](const EvalRow& r) { return fmt::format("{}", r.faults); }},
     {"success_rate",
      [](const EvalRow& r) { return io::csv_cell(r.deterministic.success_rate, 6); }},

@@ -3,6 +3,7 @@
 #include <fmt/core.h>
 #include <fmt/ranges.h>
 
+#include <chrono>
 #include <cmath>
 #include <cstring>
 #include <stdexcept>
@@ -237,7 +238,10 @@ UpdateStats SacLearner::update(const ReplayBuffer& buffer, uint32_t update_index
 }
 
 UpdateStats SacLearner::update_on_this_thread(const ReplayBuffer& buffer, uint32_t update_index) {
+  const auto start = std::chrono::steady_clock::now();
   buffer.sample(rng_, update_index, *sampled_);
+  sample_seconds_ +=
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   begin_minibatch(*sampled_, update_index);
   UpdateStats s;
   s.critic_loss = critic_stage(StageStep::kApply);

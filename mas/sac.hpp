@@ -38,6 +38,7 @@
 #include <memory>
 #include <span>
 #include <string_view>
+#include <utility>
 #include <vector>
 
 namespace mas {
@@ -68,6 +69,8 @@ class SacLearner {
 
   // One gradient step of every network on a minibatch sampled from the buffer.
   UpdateStats update(const ReplayBuffer& buffer, uint32_t update_index);
+  // Seconds update() spent sampling minibatches since the last call (a timing, not state).
+  double take_sample_seconds() { return std::exchange(sample_seconds_, 0.0); }
 
   // The stages of update() on a given minibatch, for tests: each computes its gradients
   // and, with StageStep::kApply, takes its optimiser step. alpha(): this minibatch's alphas.
@@ -147,6 +150,7 @@ class SacLearner {
   // Networks too small for a second thread (nn::worth_parallel): update() runs in this
   // one-thread arena, so that its remaining parallel loops (the head, the gradient sums,
   // Adam) do not wake one either. Null otherwise.
+  double sample_seconds_ = 0;  // buffer.sample()'s, for take_sample_seconds()
   std::unique_ptr<tbb::task_arena> serial_;
 };
 

@@ -216,9 +216,14 @@ void Trainer::refuse_beyond_memory() const {
 
 // One batched step of every agent, and the gradient updates it pays for.
 void Trainer::collect_step() {
+  using Clock = std::chrono::steady_clock;
+  const auto seconds_since = [](Clock::time_point t) {
+    return std::chrono::duration<double>(Clock::now() - t).count();
+  };
   const std::size_t n = config_.num_agents;
   const simd::Rng rng{RunSeeds{config_.seed}.training()};
   const auto step = static_cast<uint32_t>(progress_.batch_steps());
+  auto start = Clock::now();
   copy_view(out_->obs, obs_);
   if (env_steps() < config_.warmup_steps) {
     simd::fill_uniform(rng, {purpose(Purpose::kWarmupAction), step}, actions_);
@@ -232,9 +237,14 @@ void Trainer::collect_step() {
     learner_->policy().act(obs_, agent_alpha_.data, n, ActionChoice::kSample, rng, step, actions_);
   }
   const bool policy_acted = env_steps() >= config_.warmup_steps;
+  stages_.act += seconds_since(start);
+  start = Clock::now();
   env_->step(actions_, *out_);
+  stages_.env += seconds_since(start);
+  start = Clock::now();
   buffer_->add(obs_, actions_, out_->reward, out_->final_obs, out_->terminated, n,
                out_->faulted.data);
+  stages_.replay += seconds_since(start);
   progress_.env_steps() += n;
   progress_.batch_steps() += 1;
   if (projection()) {
@@ -255,6 +265,7 @@ void Trainer::collect_step() {
   }
   if (env_steps() < config_.warmup_steps || buffer_->size() < config_.sac.batch) return;
   progress_.credit() += config_.replay_ratio * static_cast<double>(n);
+  start = Clock::now();
   while (progress_.credit() >= 1.0) {
     progress_.add(learner_->update(*buffer_, static_cast<uint32_t>(progress_.updates())));
     progress_.credit() -= 1.0;
@@ -262,6 +273,9 @@ void Trainer::collect_step() {
     if (projection() && updates() % config_.proj_refresh_every == 0 && value_->size() > 0)
       refresh_projection();
   }
+  const double sampling = learner_->take_sample_seconds();
+  stages_.replay += sampling;
+  stages_.update += seconds_since(start) - sampling;
 }
 
 Trainer::RunEnd Trainer::run(const Callbacks& callbacks) {
@@ -290,7 +304,9 @@ Trainer::RunEnd Trainer::run(const Callbacks& callbacks) {
       row.train = interval;
       row.env_steps_per_s = double(env_steps() - steps_at_eval) / std::max(1e-9, train_s);
       row.updates_per_s = double(updates() - updates_at_eval) / std::max(1e-9, train_s);
+      row.stages = stages_;
     }
+    stages_ = {};
     progress_.clear_interval();
     progress_.evaluations() += 1;
     progress_.wall_s() = wall();

@@ -71,6 +71,14 @@ struct TrainConfig {
 // their registry entries'.
 const std::vector<env::FieldKey<TrainConfig>>& train_keys();
 
+// Where the training time since the last evaluation went, in seconds: acting (the policy,
+// or the warm-up's uniform actions), the environments' step (the car's rays included),
+// the replay buffer (adding the step's transitions, sampling minibatches) and the updates
+// (sampling excluded). A timing only: not checkpointed, restarted where a run resumes.
+struct StageSeconds {
+  double act = 0, env = 0, replay = 0, update = 0;
+};
+
 struct EvalRow {
   uint64_t env_steps = 0;
   double wall_s = 0;
@@ -82,6 +90,7 @@ struct EvalRow {
   double train_alpha = 0;     // the learner's current alpha (SACV1: learned)
   double env_steps_per_s = 0;
   double updates_per_s = 0;
+  StageSeconds stages;  // since the previous row's evaluation
   uint64_t updates = 0;
   uint64_t faults = 0;
 };
@@ -204,6 +213,7 @@ class Trainer {
   std::unique_ptr<AlphaValueModel> value_;                    // Proj only
   simd::MatView agent_return_, agent_discount_, next_alpha_;  // Proj only, (1 x ld)
   TrainerProgress progress_;
+  StageSeconds stages_;  // since the last evaluation
 };
 
 }  // namespace mas

@@ -34,8 +34,9 @@ TOML
 mkdir -p variants && cp run.toml variants/tiny.toml
 
 fail() { echo "FAIL: $*" >&2; exit 1; }
-# metrics.csv without wall_s, env_steps_per_s and updates_per_s (columns 2, 15, 16)
-untimed() { cut -d, -f1,3-14,17- "$1"; }
+# metrics.csv without its timing columns: wall_s (2), env_steps_per_s, updates_per_s and
+# the stage seconds act_s, env_s, replay_s, update_s (15-20)
+untimed() { cut -d, -f1,3-14,21- "$1"; }
 same_as_reference() { diff <(untimed "$1/metrics.csv") <(untimed reference/metrics.csv) > /dev/null || fail "$1 differs from the uninterrupted run"; }
 
 "$mas" --threads 1 train --config run.toml --out reference > /dev/null 2>&1

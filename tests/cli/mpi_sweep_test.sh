@@ -36,8 +36,9 @@ done
 sed -i 's/unif(0, 2)/unif(0, 1)/' variants/b.toml
 
 fail() { echo "FAIL: $*" >&2; exit 1; }
-# metrics.csv without wall_s, env_steps_per_s and updates_per_s (columns 2, 15, 16)
-untimed() { cut -d, -f1,3-14,17- "$1"; }
+# metrics.csv without its timing columns: wall_s (2), env_steps_per_s, updates_per_s and
+# the stage seconds act_s, env_s, replay_s, update_s (15-20)
+untimed() { cut -d, -f1,3-14,21- "$1"; }
 same_sweep() {
   for run in a/seed1 a/seed2 a/seed3 b/seed1 b/seed2 b/seed3; do
     [ -s "$1/$run/summary.json" ] || fail "$1/$run is not complete"

@@ -162,6 +162,28 @@ TEST_CASE("bf16 training gives the same metrics on 1 and 2 threads, and not fp32
     CHECK(test::without_timing(a) == test::without_timing(c));
 }
 
+TEST_CASE("each evaluation row says where the training time since the last one went") {
+  Trainer trainer(counter_config());
+  std::vector<EvalRow> rows;
+  double wall_before = 0;
+  trainer.run({[&](const std::vector<EvalRow>& r) {
+                 const StageSeconds& s = r.front().stages;
+                 for (double stage : {s.act, s.env, s.replay, s.update})
+                   CHECK(stage >= 0.0);
+                 // Within the interval's training time (evaluation and row-writing apart).
+                 CHECK(s.act + s.env + s.replay + s.update <=
+                       r.front().wall_s - wall_before + 1e-6);
+                 wall_before = r.front().wall_s;
+                 rows.push_back(r.front());
+               },
+               {}});
+  REQUIRE(rows.size() == 2);           // at 200 and 400 transitions
+  CHECK(rows[0].stages.update > 0.0);  // updates began after the warm-up's 100
+  CHECK(rows[1].stages.replay > 0.0);  // every update samples a minibatch
+  CHECK(rows[1].stages.env > 0.0);
+  CHECK(rows[1].stages.act > 0.0);
+}
+
 TEST_CASE("SACV0 and SACV1 evaluate once, at the alpha they act with, whatever is asked") {
   for (const char* algo : {"sacv0", "sacv1"}) {
     CAPTURE(algo);
@@ -342,7 +364,8 @@ TEST_CASE("metrics.csv's header is the fixed columns, then one per episode metri
   const std::string fixed =
       "env_steps,wall_s,alpha_eval,regular_return,stochastic_return,entropic_value,"
       "critic_loss,actor_loss,alpha_loss,train_alpha,minibatch_alpha,entropy,q,updates,"
-      "env_steps_per_s,updates_per_s,faults,success_rate,stochastic_success_rate";
+      "env_steps_per_s,updates_per_s,act_s,env_s,replay_s,update_s,faults,success_rate,"
+      "stochastic_success_rate";
   CHECK(RunDirectory::csv_header({}) == fixed + "\n");
   CHECK(RunDirectory::csv_header({"avg_speed", "collisions"}) ==
         fixed + ",avg_speed,collisions,stochastic_avg_speed,stochastic_collisions\n");

@@ -63,8 +63,9 @@ std::string stdout_of(const std::filesystem::path& file, F&& f) {
   return read_text(file);
 }
 
-// metrics.csv without the timing columns (wall_s, env_steps_per_s, updates_per_s), which
-// are the only ones allowed to differ between two runs of one config.
+// metrics.csv without the timing columns (wall_s, env_steps_per_s, updates_per_s and the
+// stage seconds act_s, env_s, replay_s, update_s), the only ones allowed to differ between
+// two runs of one config.
 inline std::string without_timing(const std::string& csv) {
   std::stringstream in(csv), out;
   std::string line;
@@ -73,7 +74,7 @@ inline std::string without_timing(const std::string& csv) {
     std::string f;
     int col = 0;
     while (std::getline(fields, f, ',')) {
-      if (col != 1 && col != 14 && col != 15) out << f << ',';
+      if (col != 1 && (col < 14 || col > 19)) out << f << ',';
       ++col;
     }
     out << '\n';
