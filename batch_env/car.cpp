@@ -541,14 +541,14 @@ void Car::reset_agents(std::span<const uint8_t> mask, StepOutput& out) {
   }
   if (vehicle_scene_ && std::any_of(mask.begin(), mask.end(), [](uint8_t m) { return m; }))
     refresh_vehicle_scene();
+  // observe_range() observes whole blocks: the others' observations and waypoints are put
+  // back as they were.
+  std::array<float, kBlock> waypoint;
+  std::vector<float> obs(out.obs.rows * kBlock);
   for (std::size_t begin = 0; begin < n; begin += kBlock) {
     const std::size_t end = std::min(n, begin + kBlock);
     if (std::none_of(mask.begin() + begin, mask.begin() + end, [](uint8_t m) { return m; }))
       continue;
-    // observe_range() observes the whole block: the others' observations and waypoints are
-    // put back as they were.
-    std::array<float, kBlock> waypoint;
-    std::vector<float> obs(out.obs.rows * kBlock);
     for (std::size_t i = begin; i < end; ++i) {
       waypoint[i - begin] = s_.waypoint(0, i);
       for (std::size_t r = 0; r < out.obs.rows; ++r)
@@ -821,6 +821,7 @@ void Car::cast_rays(const RayOrigins& from, simd::MatView obs, std::size_t begin
                     std::size_t end) const {
   const CarWorld& w = *world_;
   const bool only_ended = &from == &ended_;
+  const bool kind_rows = has_traffic_rows(config_, w);  // kept without traffic: zeros
   const float range = config_.ray_range, inv_range = 1.0f / range;
   const maps::DenormalsZeroScope denormals_zero;
   alignas(64) int valid[kRayBlock];
@@ -852,7 +853,7 @@ void Car::cast_rays(const RayOrigins& from, simd::MatView obs, std::size_t begin
       packet.cast(dx, dy, dist);
       float* row = obs.row(kObsBase + j);
       if (!vehicles) {
-        float* kind = has_traffic_rows(config_, w) ? obs.row(kObsBase + config_.rays + j) : nullptr;
+        float* kind = kind_rows ? obs.row(kObsBase + config_.rays + j) : nullptr;
         for (std::size_t k = 0; k < kRayBlock; ++k) {
           if (valid[k] != -1) continue;
           row[g + k] = dist[k] * inv_range;
