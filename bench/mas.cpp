@@ -2,9 +2,10 @@
 // Polyak) at the network shapes of every environment's configs (ToyHop 64 x 64, the car
 // 128 x 128, Reach and HalfCheetah 256 x 256; batch 256), MAS and SACV1, fp32 and bf16, on 1
 // and 2 threads, against the matching peak measured in the same run (counters GFLOPs,
-// peak_frac); and one trainer step of each environment's MAS config (transitions and
-// updates per second). bench/torch_update.py runs the same updates in eager PyTorch and
-// reports vs_torch from this binary's JSON output.
+// peak_frac); the car's MAS update at the scaling study's larger batches (1024 to 8192,
+// docs/results/scaling.md: per-sample cost against batch); and one trainer step of each
+// environment's MAS config (transitions and updates per second). bench/torch_update.py runs the
+// same updates in eager PyTorch and reports vs_torch from this binary's JSON output.
 
 #include "app/config.hpp"
 #include "bench/support/bf16_peaks.hpp"
@@ -18,6 +19,7 @@
 #include <fmt/core.h>
 #include <tbb/parallel_for.h>
 
+#include <algorithm>
 #include <string>
 #include <utility>
 #include <vector>
@@ -38,7 +40,8 @@ double macs(std::size_t in, const std::vector<std::size_t>& hidden, std::size_t 
 }
 
 void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
-                std::vector<std::size_t> hidden, AlphaMode mode, nn::Precision precision) {
+                std::vector<std::size_t> hidden, AlphaMode mode, nn::Precision precision,
+                std::size_t batch) {
   const int threads = static_cast<int>(state.range(0));
   if (nn::effective_precision(precision) != precision) {
     state.SkipWithError("bf16 is not available on this build or CPU");
@@ -49,22 +52,23 @@ void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
   c.obs_dim = obs;
   c.act_dim = act;
   c.hidden = hidden;
-  c.batch = 256;
+  c.batch = batch;
   c.mode = mode;
   c.alpha = mode == AlphaMode::kSampled ? AlphaDistSpec{AlphaKind::kUniform, 0.0f, 2.0f}
                                         : AlphaDistSpec{AlphaKind::kFixed, 0.2f};
   SacLearner learner(c, 1, 16);
-  ReplayBuffer buffer(obs, act, 4096);
+  const std::size_t stored = std::max<std::size_t>(4096, 2 * batch);
+  ReplayBuffer buffer(obs, act, stored);
   {
     simd::Arena arena;
-    simd::MatView o = arena.alloc<float>(obs, 4096), a = arena.alloc<float>(act, 4096),
-                  r = arena.alloc<float>(1, 4096), o2 = arena.alloc<float>(obs, 4096),
-                  d = arena.alloc<float>(1, 4096);
+    simd::MatView o = arena.alloc<float>(obs, stored), a = arena.alloc<float>(act, stored),
+                  r = arena.alloc<float>(1, stored), o2 = arena.alloc<float>(obs, stored),
+                  d = arena.alloc<float>(1, stored);
     simd::fill_normal(simd::Rng{1}, {1, 0}, o);
     simd::fill_uniform(simd::Rng{1}, {2, 0}, a);
     simd::fill_normal(simd::Rng{1}, {3, 0}, r);
     simd::fill_normal(simd::Rng{1}, {4, 0}, o2);
-    buffer.add(o, a, r, o2, d, 4096);
+    buffer.add(o, a, r, o2, d, stored);
   }
   uint32_t u = 0;
   const double seconds = bench::in_arena(threads, [&] {
@@ -81,8 +85,9 @@ void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
   const std::size_t cond = mode == AlphaMode::kSampled ? 1 : 0;
   const double a_m = macs(obs + cond, hidden, 2 * act), q_m = macs(obs + act + cond, hidden, 1);
   const double per_sample = 4 * a_m + 12 * q_m;
-  const double flops = 2.0 * per_sample * 256 * double(state.iterations());
+  const double flops = 2.0 * per_sample * double(batch) * double(state.iterations());
   state.counters["ms_per_update"] = seconds / double(state.iterations()) * 1e3;
+  state.counters["us_per_sample"] = seconds / double(state.iterations()) / double(batch) * 1e6;
   state.counters["GFLOPs"] = flops / seconds / 1e9;
   const double peak = precision == nn::Precision::kBf16
                           ? bench::bf16_peak_flops(threads, nn::best_bf16_unit())
@@ -133,8 +138,8 @@ void run_trainer(benchmark::State& state, const std::string& env, nn::Precision 
   state.counters["updates_per_s"] = double(trainer.updates() - updates0) / seconds;
 }
 
-// Registers update/<env>/<algo>/<precision>/threads:N for every shape, and
-// trainer/<env>/<precision>/threads:N.
+// Registers update/<env>/<algo>/<precision>/threads:N for every shape (batch 256),
+// update/car/mas/<precision>/batch:B/threads:N, and trainer/<env>/<precision>/threads:N.
 void register_benchmarks() {
   const std::pair<const char*, nn::Precision> precisions[] = {{"fp32", nn::Precision::kFp32},
                                                               {"bf16", nn::Precision::kBf16}};
@@ -146,13 +151,26 @@ void register_benchmarks() {
         benchmark::RegisterBenchmark(
             fmt::format("update/{}/{}/{}", shape.env, algo, pname).c_str(),
             [shape, mode = mode, precision = precision](benchmark::State& s) {
-              run_update(s, shape.obs, shape.act, shape.hidden, mode, precision);
+              run_update(s, shape.obs, shape.act, shape.hidden, mode, precision, 256);
             })
             ->Arg(1)
             ->Arg(2)
             ->ArgName("threads")
             ->UseRealTime()
             ->Unit(benchmark::kMillisecond);
+  const Shape& car = shapes()[1];
+  for (const auto& [pname, precision] : precisions)
+    for (const std::size_t batch : {1024, 4096, 8192})
+      benchmark::RegisterBenchmark(fmt::format("update/car/mas/{}/batch:{}", pname, batch).c_str(),
+                                   [car, precision = precision, batch](benchmark::State& s) {
+                                     run_update(s, car.obs, car.act, car.hidden,
+                                                AlphaMode::kSampled, precision, batch);
+                                   })
+          ->Arg(1)
+          ->Arg(2)
+          ->ArgName("threads")
+          ->UseRealTime()
+          ->Unit(benchmark::kMillisecond);
   for (const Shape& shape : shapes())
     for (const auto& [pname, precision] : precisions)
       benchmark::RegisterBenchmark(fmt::format("trainer/{}/{}", shape.env, pname).c_str(),

@@ -89,18 +89,27 @@ MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch, Pass pass, Precisi
   const std::size_t k = mlp.members();
   const std::size_t chunks = simd::chunk_count(max_batch, kBatchChunk);
   const bool packed = precision_ == Precision::kBf16;
-  for (const DenseLayer& layer : mlp.layers()) {
-    outputs_.push_back(arena_.alloc<float>(k * layer.out, max_batch));
+  const std::size_t last = mlp.layers().size() - 1;
+  for (std::size_t l = 0; l <= last; ++l) {
+    const DenseLayer& layer = mlp.layers()[l];
+    // The last layer's output and dL/dY are the caller's (members out x ld) views; a hidden
+    // layer's are tiles of kBatchChunk columns, chunk after chunk.
+    auto activations = [&] {
+      return l == last ? arena_.alloc<float>(k * layer.out, max_batch)
+                       : arena_.alloc<float>(chunks * k * layer.out, kBatchChunk);
+    };
+    outputs_.push_back(activations());
     if (packed) {
       w_rows_.push_back(arena_.alloc<bf16>(k * layer.out, packed_k(layer.in)));
-      x_pairs_.push_back(arena_.alloc<bf16>(k * packed_k(layer.in) / 2, pair_row_elems(max_batch)));
+      x_pairs_.push_back(
+          arena_.alloc<bf16>(chunks * k * packed_k(layer.in) / 2, pair_row_elems(kBatchChunk)));
     }
     if (training_) {
-      deltas_.push_back(arena_.alloc<float>(k * layer.out, max_batch));
+      deltas_.push_back(activations());
       if (packed) {
         wt_rows_.push_back(arena_.alloc<bf16>(k * layer.in, packed_k(layer.out)));
         dz_pairs_.push_back(
-            arena_.alloc<bf16>(k * packed_k(layer.out) / 2, pair_row_elems(max_batch)));
+            arena_.alloc<bf16>(chunks * k * packed_k(layer.out) / 2, pair_row_elems(kBatchChunk)));
         dz_rows_.push_back(arena_.alloc<bf16>(k * chunks * layer.out, kBatchChunk));
         xt_pairs_.push_back(
             arena_.alloc<bf16>(k * chunks * kBatchChunk / 2, pair_row_elems(layer.in)));
@@ -135,6 +144,28 @@ template <class T>
 T* member_rows(const simd::View2D<T>& v, std::size_t k, std::size_t rows) {
   return v.data + k * rows * v.ld;
 }
+
+// Member k's rows of a per-chunk buffer for the chunk at column b: v is (chunks x members
+// rows) x (tile width), chunk after chunk, so that a chunk's pass reads and writes one
+// contiguous block, however large the batch.
+template <class T>
+T* chunk_rows(const simd::View2D<T>& v, std::size_t members, std::size_t k, std::size_t b,
+              std::size_t rows) {
+  return v.row((b / kBatchChunk * members + k) * rows);
+}
+
+// Member k's rows of layer l's output or delta buffer v for the chunk at column b (a hidden
+// layer's tiles, or the last layer's (members out x ld) view at column b), and their ld.
+struct Block {
+  float* data;
+  std::size_t ld;
+};
+Block layer_block(const Mlp& mlp, const simd::MatView& v, std::size_t l, std::size_t k,
+                  std::size_t b) {
+  const std::size_t rows = mlp.layers()[l].out;
+  if (l + 1 == mlp.layers().size()) return {member_rows(v, k, rows) + b, v.ld};
+  return {chunk_rows(v, mlp.members(), k, b, rows), v.ld};
+}
 }  // namespace
 
 // The three products of a layer for one member k and one chunk of n samples from column b,
@@ -151,7 +182,7 @@ struct LayerPasses {
     }
     const auto& w = ctx.w_rows_[l];
     const auto& xp = ctx.x_pairs_[l];
-    bf16* x_chunk = xp.row(k * packed_k(layer.in) / 2) + 2 * b;
+    bf16* x_chunk = chunk_rows(xp, mlp.members(), k, b, packed_k(layer.in) / 2);
     pack_pairs(layer.in, n, {x, ldx, 1}, simd::padded(n), x_chunk, xp.ld);
     gemm_bf16(layer.out, n, layer.in, w.row(k * layer.out), w.ld, x_chunk, xp.ld, mlp.bias(l, k),
               layer.act, y, ldy);
@@ -172,7 +203,8 @@ struct LayerPasses {
     const auto& dzr = ctx.dz_rows_[l];
     const auto& dzp = ctx.dz_pairs_[l];
     bf16* rows = param_grads ? dz_rows(mlp, ctx, l, k, chunk) : nullptr;
-    bf16* pairs = input_grad ? dzp.row(k * packed_k(layer.out) / 2) + 2 * b : nullptr;
+    bf16* pairs =
+        input_grad ? chunk_rows(dzp, mlp.members(), k, b, packed_k(layer.out) / 2) : nullptr;
     activation_backward_packed(layer.out, n, layer.act, y, dy, ld, db, rows, dzr.ld, pairs, dzp.ld);
   }
 
@@ -217,7 +249,7 @@ struct LayerPasses {
     }
     const auto& wt = ctx.wt_rows_[l];
     const auto& dzp = ctx.dz_pairs_[l];
-    bf16* dz_chunk = dzp.row(k * packed_k(layer.out) / 2) + 2 * b;  // from delta()
+    bf16* dz_chunk = chunk_rows(dzp, mlp.members(), k, b, packed_k(layer.out) / 2);  // from delta()
     gemm_bf16(layer.in, n, layer.out, wt.row(k * layer.in), wt.ld, dz_chunk, dzp.ld, nullptr,
               Act::kIdentity, dx, ldx);
   }
@@ -276,10 +308,9 @@ void forward(const Mlp& mlp, simd::ConstMatView x, std::size_t batch, MlpContext
         const float* in = x.data + b;
         std::size_t ld_in = x.ld;
         for (std::size_t l = 0; l < mlp.layers().size(); ++l) {
-          simd::MatView y = ctx.outputs_[l];
-          float* y_chunk = member_rows(y, k, mlp.layers()[l].out) + b;
-          LayerPasses::forward(mlp, ctx, l, k, b, n, in, ld_in, y_chunk, y.ld);
-          in = y_chunk;
+          const Block y = layer_block(mlp, ctx.outputs_[l], l, k, b);
+          LayerPasses::forward(mlp, ctx, l, k, b, n, in, ld_in, y.data, y.ld);
+          in = y.data;
           ld_in = y.ld;
         }
       },
@@ -308,26 +339,30 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
         const float* dy = member_rows(d_out, k, mlp.out_dim()) + b;
         for (std::size_t l = layers; l-- > 0;) {
           const DenseLayer& layer = mlp.layers()[l];
-          const std::size_t ld = ctx.deltas_[l].ld;
-          float* dz = member_rows(ctx.deltas_[l], k, layer.out) + b;
-          const float* y = member_rows(ctx.outputs_[l], k, layer.out) + b;
+          const Block dz = layer_block(mlp, ctx.deltas_[l], l, k, b);
+          const Block y = layer_block(mlp, ctx.outputs_[l], l, k, b);
           const bool dx_wanted = l > 0 || input_grad;
-          LayerPasses::delta(mlp, ctx, l, k, chunk, b, n, y, dy, dz, ld,
+          LayerPasses::delta(mlp, ctx, l, k, chunk, b, n, y.data, dy, dz.data, dz.ld,
                              param_grads ? grads + mlp.b_offset(l, k) : nullptr, param_grads,
                              dx_wanted);
           if (param_grads) {
-            const float* x =
-                l == 0 ? ctx.input_.data + b : member_rows(ctx.outputs_[l - 1], k, layer.in) + b;
-            const std::size_t ldx = l == 0 ? ctx.input_.ld : ctx.outputs_[l - 1].ld;
-            LayerPasses::weight_grad(mlp, ctx, l, k, chunk, n, dz, ld, x, ldx,
+            const float* x = ctx.input_.data + b;
+            std::size_t ldx = ctx.input_.ld;
+            if (l > 0) {
+              const Block below = layer_block(mlp, ctx.outputs_[l - 1], l - 1, k, b);
+              x = below.data;
+              ldx = below.ld;
+            }
+            LayerPasses::weight_grad(mlp, ctx, l, k, chunk, n, dz.data, dz.ld, x, ldx,
                                      grads + mlp.w_offset(l, k));
           }
           if (dx_wanted) {
             float* dx;
             std::size_t ldx;
             if (l > 0) {
-              dx = member_rows(ctx.deltas_[l - 1], k, layer.in) + b;
-              ldx = ctx.deltas_[l - 1].ld;
+              const Block d = layer_block(mlp, ctx.deltas_[l - 1], l - 1, k, b);
+              dx = d.data;
+              ldx = d.ld;
             } else if (members > 1) {
               dx = member_rows(ctx.member_input_grads_, k, layer.in) + b;
               ldx = ctx.member_input_grads_.ld;
@@ -335,7 +370,7 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
               dx = ctx.input_grad_.data + b;
               ldx = ctx.input_grad_.ld;
             }
-            LayerPasses::input_grad(mlp, ctx, l, k, b, n, dz, ld, dx, ldx);
+            LayerPasses::input_grad(mlp, ctx, l, k, b, n, dz.data, dz.ld, dx, ldx);
             dy = dx;
           }
         }
