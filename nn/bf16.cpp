@@ -108,7 +108,7 @@ void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_
 
 void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
                                 const float* dy, std::size_t ld, float* db, bf16* rows,
-                                std::size_t ldr, bf16* pairs, std::size_t ldp) {
+                                std::size_t ldr, bf16* pairs, std::size_t ldp, Store db_store) {
   auto dz = [&](std::size_t i, std::size_t j) -> float {
     if (i >= m || j >= n) return 0.0f;
     const float yv = y[i * ld + j], dyv = dy[i * ld + j];
@@ -120,7 +120,9 @@ void activation_backward_packed(std::size_t m, std::size_t n, Act act, const flo
     double sum = 0.0;
     for (std::size_t j = 0; j < n; ++j)
       sum += dz(i, j);
-    if (db) db[i] = static_cast<float>(sum);
+    if (db)
+      db[i] = db_store == Store::kAccumulate ? db[i] + static_cast<float>(sum)
+                                             : static_cast<float>(sum);
     if (rows)
       for (std::size_t p = 0; p < packed_k(n); ++p)
         rows[i * ldr + p] = to_bf16(dz(i, p));
@@ -414,7 +416,8 @@ namespace {
 // formed for pairs.
 template <Act A, bool Rows, bool Pairs>
 void packed_deltas(std::size_t m, std::size_t n, const float* y, const float* dy, std::size_t ld,
-                   float* db, bf16* rows, std::size_t ldr, bf16* pairs, std::size_t ldp) {
+                   float* db, bf16* rows, std::size_t ldr, bf16* pairs, std::size_t ldp,
+                   bool accumulate) {
   const Batch iota = blocking::lane_index();
   const std::size_t width = simd::padded(n), row_width = packed_k(n);
   auto delta = [&](std::size_t i, std::size_t j) {
@@ -443,8 +446,8 @@ void packed_deltas(std::size_t m, std::size_t n, const float* y, const float* dy
         store_row(i0, j, _mm256_setzero_si256());
         store_row(i1, j, _mm256_setzero_si256());
       }
-    if (db && i0 < m) db[i0] = xsimd::hadd(sum0);
-    if (db && i1 < m) db[i1] = xsimd::hadd(sum1);
+    if (db && i0 < m) db[i0] = accumulate ? db[i0] + xsimd::hadd(sum0) : xsimd::hadd(sum0);
+    if (db && i1 < m) db[i1] = accumulate ? db[i1] + xsimd::hadd(sum1) : xsimd::hadd(sum1);
   }
 }
 
@@ -452,19 +455,20 @@ void packed_deltas(std::size_t m, std::size_t n, const float* y, const float* dy
 
 void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
                                 const float* dy, std::size_t ld, float* db, bf16* rows,
-                                std::size_t ldr, bf16* pairs, std::size_t ldp) {
+                                std::size_t ldr, bf16* pairs, std::size_t ldp, Store db_store) {
   assert(simd::padded(n) <= ld && (!rows || ldr >= packed_k(n)) &&
          (!pairs || ldp >= pair_row_elems(n)));
+  const bool accumulate = db_store == Store::kAccumulate;
   blocking::with_act(act, [&](auto a_) {
     constexpr Act A = decltype(a_)::value;
     if (rows && pairs)
-      packed_deltas<A, true, true>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp);
+      packed_deltas<A, true, true>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp, accumulate);
     else if (rows)
-      packed_deltas<A, true, false>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp);
+      packed_deltas<A, true, false>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp, accumulate);
     else if (pairs)
-      packed_deltas<A, false, true>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp);
+      packed_deltas<A, false, true>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp, accumulate);
     else
-      packed_deltas<A, false, false>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp);
+      packed_deltas<A, false, false>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp, accumulate);
   });
 }
 
@@ -481,8 +485,8 @@ void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_
 
 void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
                                 const float* dy, std::size_t ld, float* db, bf16* rows,
-                                std::size_t ldr, bf16* pairs, std::size_t ldp) {
-  ref::activation_backward_packed(m, n, act, y, dy, ld, db, rows, ldr, pairs, ldp);
+                                std::size_t ldr, bf16* pairs, std::size_t ldp, Store db_store) {
+  ref::activation_backward_packed(m, n, act, y, dy, ld, db, rows, ldr, pairs, ldp, db_store);
 }
 
 #endif

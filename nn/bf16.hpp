@@ -95,10 +95,12 @@ void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_
 // (fp32 dZ is not stored):
 //   rows   (m x packed_k(n), ldr): pack_rows(m, n, dZ): dW = dZ X^T's A;
 //   pairs  (packed_k(m)/2 x 2 padded(n), ldp): pack_pairs(m, n, dZ, padded(n)): dX = W^T dZ's X.
-// y and dy are (m x ld), ld >= padded(n); db, rows or pairs may be null (not wanted).
+// y and dy are (m x ld), ld >= padded(n); db, rows or pairs may be null (not wanted); db +=
+// rowsum(dZ) with Store::kAccumulate.
 void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
                                 const float* dy, std::size_t ld, float* db, bf16* rows,
-                                std::size_t ldr, bf16* pairs, std::size_t ldp);
+                                std::size_t ldr, bf16* pairs, std::size_t ldp,
+                                Store db_store = Store::kAssign);
 
 // Y = act(A X + b), or Y += A X, as gemm_bias_act but from packed bf16 operands: A from
 // pack_rows with lda, X from pack_pairs with ldx (64-byte aligned rows: lda and ldx
@@ -111,7 +113,8 @@ namespace ref {
 // activation_backward_packed element by element (db summed in double).
 void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
                                 const float* dy, std::size_t ld, float* db, bf16* rows,
-                                std::size_t ldr, bf16* pairs, std::size_t ldp);
+                                std::size_t ldr, bf16* pairs, std::size_t ldp,
+                                Store db_store = Store::kAssign);
 // The plain loops over the same packed operands, accumulated in double.
 void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,

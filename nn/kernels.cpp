@@ -79,7 +79,8 @@ void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a,
 }
 
 void activation_backward(std::size_t m, std::size_t n, Act act, const float* y, const float* dy,
-                         float* dz, std::size_t ld, float* db) {
+                         float* dz, std::size_t ld, float* db, Store db_store) {
+  const bool accumulate = db_store == Store::kAccumulate;
   const Batch iota = blocking::lane_index();
   const std::size_t width = simd::padded(n);  // every padding column up to the next line
   assert(width <= ld);
@@ -93,7 +94,7 @@ void activation_backward(std::size_t m, std::size_t n, Act act, const float* y, 
         store(dz + i * ld + j, d);
         sum += d;
       }
-      if (db) db[i] = xsimd::hadd(sum);
+      if (db) db[i] = accumulate ? db[i] + xsimd::hadd(sum) : xsimd::hadd(sum);
     }
   });
 }

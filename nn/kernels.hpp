@@ -36,9 +36,10 @@ void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a,
 
 // dZ = dY * act'(Y) where the derivative is taken from the layer's output Y (relu: Y > 0,
 // tanh: 1 - Y^2), columns [n, padded(n)) set to 0; db = rowsum(dZ) over columns [0, n) when
-// db is not null. All (m x n) with leading dimension ld >= padded(n); dz may alias dy.
+// db is not null (db += rowsum(dZ) with Store::kAccumulate). All (m x n) with leading
+// dimension ld >= padded(n); dz may alias dy.
 void activation_backward(std::size_t m, std::size_t n, Act act, const float* y, const float* dy,
-                         float* dz, std::size_t ld, float* db);
+                         float* dz, std::size_t ld, float* db, Store db_store = Store::kAssign);
 
 // XT (n x m) = X^T for X (m x n): XT[j * ldxt + i] = X[i * ldx + j]; columns [m, ldxt) of XT
 // are set to 0. Reads X's columns [0, n) only. In 16 x 16 register blocks on AVX-512.

@@ -121,7 +121,7 @@ MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch, Pass pass, Precisi
   if (training_) {
     input_grad_ = arena_.alloc<float>(mlp.in_dim(), max_batch);
     if (k > 1) member_input_grads_ = arena_.alloc<float>(k * mlp.in_dim(), max_batch);
-    chunk_grads_ = arena_.alloc<float>(chunks - 1, mlp.size());
+    group_grads_ = arena_.alloc<float>(gradient_groups(chunks) - 1, mlp.size());
   }
 }
 
@@ -193,11 +193,11 @@ struct LayerPasses {
   // when input_grad), in the slots weight_grad and input_grad read.
   static void delta(const Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k,
                     std::size_t chunk, std::size_t b, std::size_t n, const float* y,
-                    const float* dy, float* dz, std::size_t ld, float* db, bool param_grads,
-                    bool input_grad) {
+                    const float* dy, float* dz, std::size_t ld, float* db, Store store,
+                    bool param_grads, bool input_grad) {
     const DenseLayer& layer = mlp.layers()[l];
     if (ctx.precision_ == Precision::kFp32) {
-      activation_backward(layer.out, n, layer.act, y, dy, dz, ld, db);
+      activation_backward(layer.out, n, layer.act, y, dy, dz, ld, db, store);
       return;
     }
     const auto& dzr = ctx.dz_rows_[l];
@@ -205,7 +205,8 @@ struct LayerPasses {
     bf16* rows = param_grads ? dz_rows(mlp, ctx, l, k, chunk) : nullptr;
     bf16* pairs =
         input_grad ? chunk_rows(dzp, mlp.members(), k, b, packed_k(layer.out) / 2) : nullptr;
-    activation_backward_packed(layer.out, n, layer.act, y, dy, ld, db, rows, dzr.ld, pairs, dzp.ld);
+    activation_backward_packed(layer.out, n, layer.act, y, dy, ld, db, rows, dzr.ld, pairs, dzp.ld,
+                               store);
   }
 
   // Member k's, chunk's block of bf16 rows of dZ: dW's A.
@@ -215,17 +216,18 @@ struct LayerPasses {
     return ctx.dz_rows_[l].row(slot * mlp.layers()[l].out);
   }
 
-  // dW = dZ X^T, as dZ (out x n) times X^T (n x in); lanes = input features
+  // dW = dZ X^T (or dW += with Store::kAccumulate), as dZ (out x n) times X^T (n x in);
+  // lanes = input features
   static void weight_grad(Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k,
                           std::size_t chunk, std::size_t n, const float* dz, std::size_t ldz,
-                          const float* x, std::size_t ldx, float* dw) {
+                          const float* x, std::size_t ldx, float* dw, Store store) {
     const DenseLayer& layer = mlp.layers()[l];
     if (ctx.precision_ == Precision::kFp32) {
       simd::MatView xt = ctx.inputs_t_[l];
       float* xt_chunk = xt.data + (k * ctx.max_batch_ + chunk * kBatchChunk) * xt.ld;
       transpose(layer.in, n, x, ldx, xt_chunk, xt.ld);
       gemm_bias_act(layer.out, layer.in, n, {dz, ldz, 1}, xt_chunk, xt.ld, nullptr, Act::kIdentity,
-                    dw, layer.ldw);
+                    dw, layer.ldw, store);
       return;
     }
     const std::size_t slot = k * simd::chunk_count(ctx.max_batch_, kBatchChunk) + chunk;
@@ -234,7 +236,7 @@ struct LayerPasses {
     bf16* xt_chunk = xtp.row(slot * kBatchChunk / 2);
     pack_pairs(n, layer.in, {x, 1, ldx}, layer.in, xt_chunk, xtp.ld);
     gemm_bf16(layer.out, layer.in, n, dz_chunk, ctx.dz_rows_[l].ld, xt_chunk, xtp.ld, nullptr,
-              Act::kIdentity, dw, layer.ldw);
+              Act::kIdentity, dw, layer.ldw, store);
   }
 
   // dX = W^T dZ; lanes = samples
@@ -330,50 +332,59 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
   if (ctx.precision_ == Precision::kBf16)
     LayerPasses::pack_weights(mlp, ctx, LayerPasses::Layout::kTransposedRows, input_grad ? 0 : 1,
                               parallel);
-  simd::parallel_tasks(
-      members * chunks,
-      [&](std::size_t task) {
-        const std::size_t k = task / chunks, chunk = task % chunks, b = chunk * kBatchChunk;
-        const std::size_t n = std::min(batch, b + kBatchChunk) - b;
-        float* grads = chunk == 0 ? mlp.grads().data() : ctx.chunk_grads_.row(chunk - 1);
-        const float* dy = member_rows(d_out, k, mlp.out_dim()) + b;
-        for (std::size_t l = layers; l-- > 0;) {
-          const DenseLayer& layer = mlp.layers()[l];
-          const Block dz = layer_block(mlp, ctx.deltas_[l], l, k, b);
-          const Block y = layer_block(mlp, ctx.outputs_[l], l, k, b);
-          const bool dx_wanted = l > 0 || input_grad;
-          LayerPasses::delta(mlp, ctx, l, k, chunk, b, n, y.data, dy, dz.data, dz.ld,
-                             param_grads ? grads + mlp.b_offset(l, k) : nullptr, param_grads,
-                             dx_wanted);
-          if (param_grads) {
-            const float* x = ctx.input_.data + b;
-            std::size_t ldx = ctx.input_.ld;
-            if (l > 0) {
-              const Block below = layer_block(mlp, ctx.outputs_[l - 1], l - 1, k, b);
-              x = below.data;
-              ldx = below.ld;
-            }
-            LayerPasses::weight_grad(mlp, ctx, l, k, chunk, n, dz.data, dz.ld, x, ldx,
-                                     grads + mlp.w_offset(l, k));
-          }
-          if (dx_wanted) {
-            float* dx;
-            std::size_t ldx;
-            if (l > 0) {
-              const Block d = layer_block(mlp, ctx.deltas_[l - 1], l - 1, k, b);
-              dx = d.data;
-              ldx = d.ld;
-            } else if (members > 1) {
-              dx = member_rows(ctx.member_input_grads_, k, layer.in) + b;
-              ldx = ctx.member_input_grads_.ld;
-            } else {
-              dx = ctx.input_grad_.data + b;
-              ldx = ctx.input_grad_.ld;
-            }
-            LayerPasses::input_grad(mlp, ctx, l, k, b, n, dz.data, dz.ld, dx, ldx);
-            dy = dx;
-          }
+  // Member k's pass over one chunk, its parameter gradients into grads (assigned, or added
+  // to what the group's earlier chunks left there).
+  auto chunk_pass = [&](std::size_t k, std::size_t chunk, float* grads, Store store) {
+    const std::size_t b = chunk * kBatchChunk;
+    const std::size_t n = std::min(batch, b + kBatchChunk) - b;
+    const float* dy = member_rows(d_out, k, mlp.out_dim()) + b;
+    for (std::size_t l = layers; l-- > 0;) {
+      const DenseLayer& layer = mlp.layers()[l];
+      const Block dz = layer_block(mlp, ctx.deltas_[l], l, k, b);
+      const Block y = layer_block(mlp, ctx.outputs_[l], l, k, b);
+      const bool dx_wanted = l > 0 || input_grad;
+      LayerPasses::delta(mlp, ctx, l, k, chunk, b, n, y.data, dy, dz.data, dz.ld,
+                         param_grads ? grads + mlp.b_offset(l, k) : nullptr, store, param_grads,
+                         dx_wanted);
+      if (param_grads) {
+        const float* x = ctx.input_.data + b;
+        std::size_t ldx = ctx.input_.ld;
+        if (l > 0) {
+          const Block below = layer_block(mlp, ctx.outputs_[l - 1], l - 1, k, b);
+          x = below.data;
+          ldx = below.ld;
         }
+        LayerPasses::weight_grad(mlp, ctx, l, k, chunk, n, dz.data, dz.ld, x, ldx,
+                                 grads + mlp.w_offset(l, k), store);
+      }
+      if (dx_wanted) {
+        float* dx;
+        std::size_t ldx;
+        if (l > 0) {
+          const Block d = layer_block(mlp, ctx.deltas_[l - 1], l - 1, k, b);
+          dx = d.data;
+          ldx = d.ld;
+        } else if (members > 1) {
+          dx = member_rows(ctx.member_input_grads_, k, layer.in) + b;
+          ldx = ctx.member_input_grads_.ld;
+        } else {
+          dx = ctx.input_grad_.data + b;
+          ldx = ctx.input_grad_.ld;
+        }
+        LayerPasses::input_grad(mlp, ctx, l, k, b, n, dz.data, dz.ld, dx, ldx);
+        dy = dx;
+      }
+    }
+  };
+  const std::size_t groups = gradient_groups(chunks);
+  simd::parallel_tasks(
+      members * groups,
+      [&](std::size_t task) {
+        const std::size_t k = task / groups, g = task % groups;
+        float* grads = g == 0 ? mlp.grads().data() : ctx.group_grads_.row(g - 1);
+        const std::size_t first = g * chunks / groups, last = (g + 1) * chunks / groups;
+        for (std::size_t chunk = first; chunk < last; ++chunk)
+          chunk_pass(k, chunk, grads, chunk == first ? Store::kAssign : Store::kAccumulate);
       },
       parallel);
   if (input_grad && members > 1) {
@@ -391,12 +402,12 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
       }
     });
   }
-  if (!param_grads || chunks <= 1) return;
-  // grads = chunk 0 + chunk 1 + ... in chunk order, element by element.
+  if (!param_grads || groups <= 1) return;
+  // grads = group 0 + group 1 + ... in group order, element by element.
   float* grads = mlp.grads().data();
   simd::parallel_chunks(mlp.size(), 4096, [&](std::size_t, std::size_t i0, std::size_t i1) {
-    for (std::size_t c = 1; c < chunks; ++c) {
-      const float* part = ctx.chunk_grads_.row(c - 1);
+    for (std::size_t c = 1; c < groups; ++c) {
+      const float* part = ctx.group_grads_.row(c - 1);
       for (std::size_t i = i0; i < i1; i += simd::kLanes)
         simd::store(grads + i, simd::load(grads + i) + simd::load(part + i));
     }

@@ -22,9 +22,12 @@
 // false.
 //
 // Parallelism is over fixed chunks of kBatchChunk samples: each chunk runs every layer for
-// its own columns without waiting for the others, and backward() gives each chunk its own
-// gradient buffer, summed in chunk order afterwards. Chunks depend on the batch size alone,
-// so results are bitwise the same on any number of threads.
+// its own columns without waiting for the others. backward() sums the parameter gradients in
+// gradient_groups() groups of consecutive chunks, each group adding its chunks in order into
+// a buffer of its own, then the groups in order: a batch of up to kGradientGroups chunks
+// gives each chunk its own group, and a larger one keeps kGradientGroups buffers, not one per
+// chunk (which would outgrow the cache at batch 4096 and beyond). Chunks and groups depend on
+// the batch size alone, so results are bitwise the same on any number of threads.
 
 #include "nn/bf16.hpp"
 #include "nn/kernels.hpp"
@@ -39,6 +42,13 @@ namespace mas::nn {
 
 // Samples per parallel task: 8 AVX-512 registers, two column panels of the micro-kernel.
 inline constexpr std::size_t kBatchChunk = 128;
+// The most parameter-gradient buffers one backward() pass sums (see above).
+inline constexpr std::size_t kGradientGroups = 8;
+// Gradient groups of a pass over `chunks` chunks: min(chunks, kGradientGroups); group g holds
+// chunks [g chunks / groups, (g + 1) chunks / groups).
+inline std::size_t gradient_groups(std::size_t chunks) {
+  return chunks < kGradientGroups ? chunks : kGradientGroups;
+}
 
 struct MlpSpec {
   std::size_t in = 0;               // input features (alpha conditioning included)
@@ -146,7 +156,7 @@ class MlpContext {
   std::vector<simd::MatView> inputs_t_;  // per layer (members max_batch x padded(in_l)): X^T
   simd::MatView input_grad_;             // (in x ld)
   simd::MatView member_input_grads_;     // (members in x ld) when members > 1
-  simd::MatView chunk_grads_;            // (chunks - 1) x mlp.size(): chunks 1.. accumulate here
+  simd::MatView group_grads_;  // (gradient groups - 1) x mlp.size(): groups 1.. accumulate here
   bool training_;
   Precision precision_;
   // kBf16 only, per layer l with in_l -> out_l, K = members, C = sample chunks, P = packed_k:

@@ -206,7 +206,7 @@ TEST_CASE("the fused backward step writes the packings of activation_backward's 
         simd::MatView y = arena.alloc<float>(m, std::max<std::size_t>(n, 1)),
                       dy = arena.alloc<float>(m, std::max<std::size_t>(n, 1)),
                       dz = arena.alloc<float>(m, std::max<std::size_t>(n, 1)),
-                      db = arena.alloc<float>(3, m);
+                      db = arena.alloc<float>(5, m);
         test::fill_signed(y, 91, 1);
         test::fill_signed(dy, 91, 2);
         if (act == Act::kRelu)  // outputs of a relu are >= 0, with exact zeros
@@ -232,7 +232,18 @@ TEST_CASE("the fused backward step writes the packings of activation_backward's 
                   step * std::abs(from_bf16(pairs_unfused[i])));
         for (std::size_t i = 0; i < m; ++i)
           CHECK(db(2, i) == doctest::Approx(db(1, i)).epsilon(1e-5).scale(1.0));
+        // Store::kAccumulate adds db to what row 3 (reference) and row 4 held: 1.5.
+        std::fill(db.row(3), db.row(3) + m, 1.5f);
+        std::fill(db.row(4), db.row(4) + m, 1.5f);
+        ref::activation_backward_packed(m, n, act, y.data, dy.data, y.ld, db.row(3), nullptr, 0,
+                                        nullptr, 0, Store::kAccumulate);
+        for (std::size_t i = 0; i < m; ++i)
+          CHECK(db(3, i) == 1.5f + db(2, i));
         if (!fused) continue;
+        activation_backward_packed(m, n, act, y.data, dy.data, y.ld, db.row(4), nullptr, 0, nullptr,
+                                   0, Store::kAccumulate);
+        for (std::size_t i = 0; i < m; ++i)
+          CHECK(db(4, i) == 1.5f + db(1, i));
         activation_backward_packed(m, n, act, y.data, dy.data, y.ld, db.row(0), rows.data(), ldr,
                                    pairs.data(), ldp);
         CHECK(rows == rows_unfused);

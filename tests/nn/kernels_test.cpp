@@ -100,6 +100,13 @@ TEST_CASE("activation backward multiplies by the derivative, zeroes padding and 
           REQUIRE(dz(r, c) == 0.0f);
         CHECK(db(0, r) == doctest::Approx(sum).epsilon(1e-5).scale(1.0));
       }
+      // Store::kAccumulate adds the row sums to what db holds, dZ written as before.
+      simd::MatView db2 = arena.alloc<float>(1, m);
+      test::fill_signed(db2, 2024, 9);
+      std::vector<float> before(db2.data, db2.data + m);
+      activation_backward(m, n, act, y.data, dy.data, dz.data, dz.ld, db2.data, Store::kAccumulate);
+      for (std::size_t r = 0; r < m; ++r)
+        CHECK(db2(0, r) == before[r] + db(0, r));
       // In place: dz may alias dy.
       activation_backward(m, n, act, y.data, dy.data, dy.data, dy.ld, nullptr);
       CHECK(std::equal(dz.data, dz.data + m * dz.ld, dy.data));

@@ -114,37 +114,40 @@ constexpr double kBackwardScaledBound = 0.047;
 
 TEST_CASE("bf16 gradients equal the double reference and its finite differences to bf16 accuracy") {
   if (!bf16_available()) return;
-  const std::size_t batch = 300;
-  Mlp mlp({23, {64, 48}, 3, Act::kTanh, Act::kIdentity});
-  mlp.init(8);
-  MlpContext ctx(mlp, batch, Pass::kTraining, Precision::kBf16);
-  simd::Arena arena;
-  simd::MatView x = arena.alloc<float>(23, batch), c = arena.alloc<float>(3, batch);
-  test::fill_signed(x, 91, 3);
-  test::fill_signed(c, 91, 4);
-  // L = sum_ij C_ij Y_ij, so dL/dY = C.
-  forward(mlp, x, batch, ctx);
-  backward(mlp, ctx, c, nn::Gradients::kParamsAndInput);
-  const ref::Matrix<double> xd = ref::to_matrix<double>(x, batch);
-  const ref::Matrix<double> cd = ref::to_matrix<double>(c, batch);
-  ref::EigenMlp<double> eig(mlp);
-  eig.forward(xd);
-  const ref::Matrix<double> dx_ref = eig.backward(cd);
-  const double dx_err = scaled_error(ref::to_matrix<double>(ctx.input_grad(), batch), dx_ref);
-  CHECK(dx_err < kBackwardScaledBound);
-  CHECK(dx_err > 1e-4);  // bf16, not fp32 (whose error here is ~1e-6)
-  auto loss = [&] { return eig.forward(xd).cwiseProduct(cd).sum(); };
-  for (std::size_t l = 0; l < eig.w.size(); ++l) {
-    CAPTURE(l);
-    const ref::Matrix<double> dw = test::weight_grad(mlp, l);
-    CHECK(scaled_error(dw, eig.dw[l]) < kBackwardScaledBound);
-    CHECK(scaled_error(test::bias_grad(mlp, l), eig.db[l]) < kBackwardScaledBound);
-    // Central differences of the double network on a sample of weights, relative to the
-    // layer's largest gradient.
-    const double scale = std::max(1e-3, eig.dw[l].cwiseAbs().maxCoeff());
-    for (Eigen::Index i = 0; i < eig.w[l].size(); i += 7) {
-      const double fd = test::central_difference(eig.w[l](i), 1e-6, loss);
-      REQUIRE(std::fabs(dw(i) - fd) / scale < kBackwardScaledBound);
+  // 2200 samples: 18 chunks whose gradients sum in kGradientGroups groups.
+  for (const std::size_t batch : {300u, 2200u}) {
+    CAPTURE(batch);
+    Mlp mlp({23, {64, 48}, 3, Act::kTanh, Act::kIdentity});
+    mlp.init(8);
+    MlpContext ctx(mlp, batch, Pass::kTraining, Precision::kBf16);
+    simd::Arena arena;
+    simd::MatView x = arena.alloc<float>(23, batch), c = arena.alloc<float>(3, batch);
+    test::fill_signed(x, 91, 3);
+    test::fill_signed(c, 91, 4);
+    // L = sum_ij C_ij Y_ij, so dL/dY = C.
+    forward(mlp, x, batch, ctx);
+    backward(mlp, ctx, c, nn::Gradients::kParamsAndInput);
+    const ref::Matrix<double> xd = ref::to_matrix<double>(x, batch);
+    const ref::Matrix<double> cd = ref::to_matrix<double>(c, batch);
+    ref::EigenMlp<double> eig(mlp);
+    eig.forward(xd);
+    const ref::Matrix<double> dx_ref = eig.backward(cd);
+    const double dx_err = scaled_error(ref::to_matrix<double>(ctx.input_grad(), batch), dx_ref);
+    CHECK(dx_err < kBackwardScaledBound);
+    CHECK(dx_err > 1e-4);  // bf16, not fp32 (whose error here is ~1e-6)
+    auto loss = [&] { return eig.forward(xd).cwiseProduct(cd).sum(); };
+    for (std::size_t l = 0; l < eig.w.size(); ++l) {
+      CAPTURE(l);
+      const ref::Matrix<double> dw = test::weight_grad(mlp, l);
+      CHECK(scaled_error(dw, eig.dw[l]) < kBackwardScaledBound);
+      CHECK(scaled_error(test::bias_grad(mlp, l), eig.db[l]) < kBackwardScaledBound);
+      // Central differences of the double network on a sample of weights, relative to the
+      // layer's largest gradient.
+      const double scale = std::max(1e-3, eig.dw[l].cwiseAbs().maxCoeff());
+      for (Eigen::Index i = 0; i < eig.w[l].size(); i += 7) {
+        const double fd = test::central_difference(eig.w[l](i), 1e-6, loss);
+        REQUIRE(std::fabs(dw(i) - fd) / scale < kBackwardScaledBound);
+      }
     }
   }
 }
@@ -153,23 +156,25 @@ TEST_CASE("bf16 passes are bitwise the same on 1 and 2 threads") {
   if (!bf16_available()) return;
   for (std::size_t members : {1u, 2u}) {
     CAPTURE(members);
-    const std::size_t batch = 384;
-    auto run = [&] {
-      Mlp mlp({23, {256, 256}, 1, Act::kRelu, Act::kIdentity}, members);
-      mlp.init(5);
-      MlpContext ctx(mlp, batch, Pass::kTraining, Precision::kBf16);
-      simd::Arena arena;
-      simd::MatView x = arena.alloc<float>(23, batch), d = arena.alloc<float>(members, batch);
-      test::fill_signed(x, 91, 5);
-      test::fill_signed(d, 91, 6);
-      forward(mlp, x, batch, ctx);
-      backward(mlp, ctx, d, nn::Gradients::kParamsAndInput);
-      std::vector<float> out(mlp.grads().begin(), mlp.grads().end());
-      out.insert(out.end(), ctx.output().data, ctx.output().data + members * ctx.output().ld);
-      out.insert(out.end(), ctx.input_grad().data,
-                 ctx.input_grad().data + 23 * ctx.input_grad().ld);
-      return out;
-    };
-    CHECK(test::with_threads(1, run) == test::with_threads(2, run));
+    for (const std::size_t batch : {384u, 2200u}) {
+      CAPTURE(batch);
+      auto run = [&] {
+        Mlp mlp({23, {256, 256}, 1, Act::kRelu, Act::kIdentity}, members);
+        mlp.init(5);
+        MlpContext ctx(mlp, batch, Pass::kTraining, Precision::kBf16);
+        simd::Arena arena;
+        simd::MatView x = arena.alloc<float>(23, batch), d = arena.alloc<float>(members, batch);
+        test::fill_signed(x, 91, 5);
+        test::fill_signed(d, 91, 6);
+        forward(mlp, x, batch, ctx);
+        backward(mlp, ctx, d, nn::Gradients::kParamsAndInput);
+        std::vector<float> out(mlp.grads().begin(), mlp.grads().end());
+        out.insert(out.end(), ctx.output().data, ctx.output().data + members * ctx.output().ld);
+        out.insert(out.end(), ctx.input_grad().data,
+                   ctx.input_grad().data + 23 * ctx.input_grad().ld);
+        return out;
+      };
+      CHECK(test::with_threads(1, run) == test::with_threads(2, run));
+    }
   }
 }

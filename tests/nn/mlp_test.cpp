@@ -36,7 +36,8 @@ TEST_CASE("fused forward and backward equal the Eigen reference across batch siz
   };
   std::vector<Case> cases(3);
   cases[0].spec = {23, {37, 19}, 3, Act::kRelu, Act::kIdentity};
-  cases[0].batches = {1, 15, 16, 17, 256, 1000};
+  // 2200 samples: 18 chunks in kGradientGroups groups of 2 or 3, summed in order.
+  cases[0].batches = {1, 15, 16, 17, 256, 1000, 2200};
   cases[1].spec = {5, {33}, 12, Act::kTanh, Act::kTanh};
   cases[1].batches = {1, 17, 256};
   cases[2].spec = {23, {256, 256}, 1, Act::kRelu, Act::kIdentity};
@@ -176,7 +177,7 @@ TEST_CASE("an MLP with a zero width or a context for no samples throws, naming t
 }
 
 TEST_CASE("a twin network evaluates both members in one pass, each equal to its reference") {
-  for (std::size_t batch : {1u, 17u, 256u, 300u}) {
+  for (std::size_t batch : {1u, 17u, 256u, 300u, 2200u}) {
     CAPTURE(batch);
     Mlp twin({23, {37, 19}, 1, Act::kRelu, Act::kIdentity}, 2);
     twin.init(21);
@@ -208,20 +209,23 @@ TEST_CASE("a twin network evaluates both members in one pass, each equal to its 
 }
 
 TEST_CASE("a twin network's gradients are bitwise the same on 1 and 2 threads") {
-  const std::size_t batch = 384;
-  auto run = [&] {
-    Mlp twin({23, {64, 64}, 1, Act::kRelu, Act::kIdentity}, 2);
-    twin.init(5);
-    MlpContext ctx(twin, batch);
-    simd::Arena arena;
-    simd::MatView x = arena.alloc<float>(23, batch), d = arena.alloc<float>(2, batch);
-    test::fill_signed(x, 77, 9);
-    test::fill_signed(d, 77, 10);
-    forward(twin, x, batch, ctx);
-    backward(twin, ctx, d, nn::Gradients::kParamsAndInput);
-    std::vector<float> out(twin.grads().begin(), twin.grads().end());
-    out.insert(out.end(), ctx.input_grad().data, ctx.input_grad().data + 23 * ctx.input_grad().ld);
-    return out;
-  };
-  CHECK(test::with_threads(1, run) == test::with_threads(2, run));
+  for (const std::size_t batch : {384u, 2200u}) {
+    CAPTURE(batch);
+    auto run = [&] {
+      Mlp twin({23, {64, 64}, 1, Act::kRelu, Act::kIdentity}, 2);
+      twin.init(5);
+      MlpContext ctx(twin, batch);
+      simd::Arena arena;
+      simd::MatView x = arena.alloc<float>(23, batch), d = arena.alloc<float>(2, batch);
+      test::fill_signed(x, 77, 9);
+      test::fill_signed(d, 77, 10);
+      forward(twin, x, batch, ctx);
+      backward(twin, ctx, d, nn::Gradients::kParamsAndInput);
+      std::vector<float> out(twin.grads().begin(), twin.grads().end());
+      out.insert(out.end(), ctx.input_grad().data,
+                 ctx.input_grad().data + 23 * ctx.input_grad().ld);
+      return out;
+    };
+    CHECK(test::with_threads(1, run) == test::with_threads(2, run));
+  }
 }
