@@ -72,6 +72,13 @@
                         scripts/traffic_check) and OUT_DIR/learned.md (learned policies in
                         each condition, DIR/runs/<variant>/seed<N>/nocrash_<condition>.csv of
                         scripts/nocrash_table)
+    plot.py scaling ROOT EXPERT_CSV OUT_DIR
+                        the scaling study (ROOT/<env>/<setting>/<variant>/seed<N>, from
+                        scripts/scaling_sweep): scaling.md (per setting and variant the last
+                        evaluation, the env-steps and training seconds to 95 % success and
+                        to the expert's speed, from EXPERT_CSV, on the car and to return 3.8
+                        on ToyHop), agents.md (MAS's gain from many agents against SACV1's),
+                        cost.md (each stage's cost per unit of work) and curves_<env>.png
     plot.py scene MAP_DIR NAME BOXES_CSV OUT_PNG
                         a traffic scene: the vehicles of `mas traffic --boxes` as boxes
                         coloured by speed on map NAME (the CSV files of `mas map` in MAP_DIR)
@@ -1063,6 +1070,223 @@ def plot_drive(map_dir, name, out, traces):
     print(out)
 
 
+# The scaling study (scripts/scaling_sweep): ROOT/<env>/<setting>/<variant>/seed<N>.
+SCALING_TARGETS = {"car": [("success_rate", 0.95, "95 % success")],
+                   "toyhop": [("regular_return", 3.8, "return 3.8")]}
+SCALING_STAGES = ("act_s", "env_s", "replay_s", "update_s")
+
+
+def scaling_setting(name):
+    """(agents, batch, updates per transition) of a setting named n<agents>_b<batch>_rr<a>[-<b>]."""
+    import re
+    m = re.fullmatch(r"n(\d+)_b(\d+)_rr(\d+)(?:-(\d+))?", name)
+    if not m:
+        sys.exit(f"plot.py: scaling setting '{name}' is not n<agents>_b<batch>_rr<ratio>")
+    return int(m[1]), int(m[2]), int(m[3]) / int(m[4] or 1)
+
+
+def scaling_ratio_text(ratio):
+    return f"{ratio:g}" if ratio >= 1 else f"1/{1 / ratio:g}"
+
+
+def scaling_curve(rows):
+    """The run's evaluations (MAS at its smallest evaluated alpha), each with train_s: the
+    training seconds so far (acting, environment, replay and updates; evaluations and
+    checkpoints left out)."""
+    a = curve_alpha(rows)
+    sel = rows if a is None else [r for r in rows if r["alpha_eval"] == a]
+    out, total = [], 0.0
+    for r in sel:
+        total += sum(r[k] for k in SCALING_STAGES)
+        out.append(dict(r, train_s=total))
+    return out
+
+
+def first_reaching(curve, tests):
+    """The first evaluation meeting every (column, threshold) of tests, or None."""
+    return next((r for r in curve if all(r[c] >= t for c, t in tests)), None)
+
+
+def scaling_runs(root):
+    """env -> setting -> variant -> [evaluations of each finished seed]."""
+    out = {}
+    for env in sorted(os.listdir(root)):
+        edir = os.path.join(root, env)
+        if not os.path.isdir(edir):
+            continue
+        for setting in sorted(os.listdir(edir)):
+            for v, seed_runs in sweep_runs(os.path.join(edir, setting)).items():
+                out.setdefault(env, {}).setdefault(setting, {})[v] = [scaling_curve(rows) for _, rows in seed_runs]
+    return out
+
+
+def scaling_arms(settings):
+    """The star design's arms: (title, [settings]) for agents, batch and replay ratio, from the
+    centre (the setting shared by the batch and replay-ratio arms)."""
+    parsed = {s: scaling_setting(s) for s in settings}
+    agents_arm = [s for s, (n, b, r) in parsed.items() if b == 256 and r == max(rr for nn_, bb, rr in parsed.values() if bb == 256)]
+    rest = [s for s in settings if s not in agents_arm]
+    agents_centre = {parsed[s][0] for s in rest}
+    n0 = max(agents_centre) if agents_centre else None
+    samples0 = {parsed[s][1] * parsed[s][2] for s in agents_arm}
+    batch_arm = [s for s in settings if parsed[s][0] == n0 and parsed[s][1] * parsed[s][2] in samples0]
+    ratio_arm = [s for s in settings if parsed[s][0] == n0 and parsed[s][1] == 1024]
+    key = lambda s: parsed[s]  # noqa: E731
+    return [("agents", sorted(agents_arm, key=key)), ("batch", sorted(batch_arm, key=key)),
+            ("replay ratio", sorted(ratio_arm, key=lambda s: -parsed[s][2]))]
+
+
+def plot_scaling(root, expert_csv, out_dir):
+    """scaling.md (per environment, setting and variant over seeds: the last evaluation, the
+    env-steps and training seconds to each target, the whole run's training seconds and where
+    they went), agents.md (MAS against SACV1 from the fewest to the most agents: Welch p of
+    each, and of the difference of their gains), cost.md (each stage's cost per unit of its
+    work) and curves_<env>.png (each arm's curves against env-steps and training seconds)."""
+    runs = scaling_runs(root)
+    if not runs:
+        sys.exit(f"plot.py: no finished runs in {root}/<env>/<setting>/<variant>/seed<N>")
+    os.makedirs(out_dir, exist_ok=True)
+    expert = read_metrics(expert_csv)[0]["avg_speed"] if "car" in runs else math.nan
+    targets = dict(SCALING_TARGETS)
+    targets["car"] = targets["car"] + [("avg_speed", expert, f"expert's {expert:.2f} m/s")]
+    finals = {"car": [("avg_speed", "avg speed (m/s)"), ("success_rate", "success")],
+              "toyhop": [("regular_return", "return")]}
+    with atomic_open(os.path.join(out_dir, "scaling.md")) as f:
+        for env in sorted(runs):
+            head = ["setting", "variant", "agents", "batch", "updates per transition", "samples per transition",
+                    "seeds", "env-steps", "updates"] + [label for _, label in finals[env]]
+            for _, _, label in targets[env]:
+                head += [f"env-steps to {label}", f"train s to {label}"]
+            head += ["train s", "update share", "env-steps per s"]
+            f.write(f"**{env}**\n\n| " + " | ".join(head) + " |\n|" + "---|" * len(head) + "\n")
+            for setting in sorted(runs[env], key=scaling_setting):
+                n, b, r = scaling_setting(setting)
+                for v in sorted(runs[env][setting]):
+                    curves = runs[env][setting][v]
+                    last = [c[-1] for c in curves]
+                    cells = [setting, v, str(n), str(b), scaling_ratio_text(r), f"{r * b:g}", str(len(curves)),
+                             f"{last[0]['env_steps']:.0f}", f"{last[0]['updates']:.0f}"]
+                    cells += [fmt_stat([x[c] for x in last]) for c, _ in finals[env]]
+                    for column, threshold, _ in targets[env]:
+                        # The expert's speed counts only where the success target holds too.
+                        tests = [(column, threshold)] + ([("success_rate", 0.95)] if column == "avg_speed" else [])
+                        hits = [first_reaching(c, tests) for c in curves]
+                        cells.append(fmt_stat([h["env_steps"] if h else math.nan for h in hits], 0))
+                        cells.append(fmt_stat([h["train_s"] if h else math.nan for h in hits], 1))
+                    cells.append(fmt_stat([x["train_s"] for x in last], 1))
+                    cells.append(fmt_stat([sum(e["update_s"] for e in c) / x["train_s"] for c, x in zip(curves, last)]))
+                    cells.append(fmt_stat([x["env_steps"] / x["train_s"] for x in last], 0))
+                    f.write("| " + " | ".join(cells) + " |\n")
+            f.write("\n")
+    write_scaling_agents(runs, finals, os.path.join(out_dir, "agents.md"))
+    write_scaling_cost(runs, os.path.join(out_dir, "cost.md"))
+    for env in runs:
+        plot_scaling_curves(env, runs[env], finals[env][0], targets[env][0], os.path.join(out_dir, f"curves_{env}.png"))
+    print(os.path.join(out_dir, "scaling.md"))
+
+
+def difference_of_gains_p(a0, a1, b0, b1):
+    """Two-sided p of (mean a1 - mean a0) = (mean b1 - mean b0): Welch's t on the four groups'
+    variances with Satterthwaite's degrees of freedom (nan with fewer than 2 values in any)."""
+    from scipy import stats
+    groups = [[x for x in g if not math.isnan(x)] for g in (a0, a1, b0, b1)]
+    if any(len(g) < 2 for g in groups):
+        return math.nan
+    stats_ = [mean_std(g) + (len(g),) for g in groups]
+    var = [sd * sd / k for _, sd, k in stats_]
+    if sum(var) == 0:
+        return math.nan
+    gain = (stats_[1][0] - stats_[0][0]) - (stats_[3][0] - stats_[2][0])
+    t = gain / math.sqrt(sum(var))
+    df = sum(var) ** 2 / sum(v * v / (k - 1) for v, (_, _, k) in zip(var, stats_))
+    return float(2 * stats.t.sf(abs(t), df))
+
+
+def write_scaling_agents(runs, finals, out):
+    """agents.md: the agents arm's ends (fewest and most agents) per environment, variant and
+    final metric, each variant's gain with its Welch p, and the p of MAS's gain against SACV1's."""
+    with atomic_open(out) as f:
+        head = ["env", "metric", "variant", "fewest agents", "most agents", "gain", "p gain (Welch)",
+                "p MAS gain = SACV1 gain"]
+        f.write("| " + " | ".join(head) + " |\n|" + "---|" * len(head) + "\n")
+        for env in sorted(runs):
+            arm = scaling_arms(list(runs[env]))[0][1]
+            if len(arm) < 2:
+                continue
+            lo, hi = arm[0], arm[-1]
+            variants = sorted(set(runs[env][lo]) & set(runs[env][hi]))
+            mas = [v for v in variants if v.startswith("mas")]
+            sac = [v for v in variants if v.startswith("sacv1")]
+            for column, label in finals[env]:
+                ends = {v: ([c[-1][column] for c in runs[env][lo][v]], [c[-1][column] for c in runs[env][hi][v]])
+                        for v in variants}
+                for v in variants:
+                    a0, a1 = ends[v]
+                    cells = [env, label, v, f"{fmt_stat(a0)} ({scaling_setting(lo)[0]})",
+                             f"{fmt_stat(a1)} ({scaling_setting(hi)[0]})",
+                             f"{mean_std(a1)[0] - mean_std(a0)[0]:+.2f}", fmt_p(welch_p(a1, a0))]
+                    if v in mas and sac:
+                        b0, b1 = ends[sac[0]]
+                        cells.append(f"{fmt_p(difference_of_gains_p(a0, a1, b0, b1))} (vs {sac[0]})")
+                    else:
+                        cells.append("-")
+                    f.write("| " + " | ".join(cells) + " |\n")
+    print(out)
+
+
+def write_scaling_cost(runs, out):
+    """cost.md: per environment and setting, over every run of it, each stage's seconds per
+    unit of its work: acting and the environment per agent-step, replay per transition added
+    (its minibatch gathers included), the update per gradient sample and per update."""
+    with atomic_open(out) as f:
+        head = ["env", "setting", "runs", "act (us per agent-step)", "env (us per agent-step)",
+                "replay (us per transition)", "update (us per sample)", "update (ms per update)"]
+        f.write("| " + " | ".join(head) + " |\n|" + "---|" * len(head) + "\n")
+        for env in sorted(runs):
+            for setting in sorted(runs[env], key=scaling_setting):
+                _, b, _ = scaling_setting(setting)
+                curves = [c for v in runs[env][setting].values() for c in v]
+                steps = [c[-1]["env_steps"] for c in curves]
+                updates = [c[-1]["updates"] for c in curves]
+                total = {k: [sum(e[k] for e in c) for c in curves] for k in SCALING_STAGES}
+                per = lambda k, units, scale: fmt_stat([t / u * scale for t, u in zip(total[k], units)], 3)  # noqa: E731
+                cells = [env, setting, str(len(curves)), per("act_s", steps, 1e6), per("env_s", steps, 1e6),
+                         per("replay_s", steps, 1e6), per("update_s", [u * b for u in updates], 1e6),
+                         per("update_s", updates, 1e3)]
+                f.write("| " + " | ".join(cells) + " |\n")
+    print(out)
+
+
+def plot_scaling_curves(env, settings, final, target, out):
+    """Each arm's mean curve over seeds of the first final metric, against env-steps (top row)
+    and training seconds (bottom row); MAS solid, SACV1 dashed, a colour per setting."""
+    column, label = final
+    arms = scaling_arms(list(settings))
+    fig, axes = plt.subplots(2, len(arms), figsize=(5.2 * len(arms), 7.6), squeeze=False)
+    for j, (title, arm) in enumerate(arms):
+        colours = {s: SERIES_COLOURS[k % len(SERIES_COLOURS)] for k, s in enumerate(arm)}
+        for s in arm:
+            n, b, r = scaling_setting(s)
+            for v, curves in sorted(settings[s].items()):
+                k = min(len(c) for c in curves)
+                mean = lambda key: [sum(c[i][key] for c in curves) / len(curves) for i in range(k)]  # noqa: E731
+                style = dict(color=colours[s], linestyle="-" if v.startswith("mas") else "--", linewidth=1.4)
+                name = f"{v} N={n} B={b} rr={scaling_ratio_text(r)}"
+                axes[0][j].plot(mean("env_steps"), mean(column), label=name, **style)
+                axes[1][j].plot(mean("train_s"), mean(column), **style)
+        for i, xlabel in enumerate(["env-steps", "training seconds (one core)"]):
+            ax = axes[i][j]
+            ax.set_xscale("log")
+            ax.axhline(target[1], color="tab:gray", linestyle=":", linewidth=1) if target[0] == column else None
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel(label)
+            ax.grid(alpha=0.3)
+        axes[0][j].set_title(f"{env}: {title}")
+        axes[0][j].legend(fontsize=6.5)
+    fig.tight_layout()
+    save_figure(fig, out, 110)
+
+
 def parse_reference(spec):
     """"3.85:optimum" -> (3.85, "optimum"); exits naming a VALUE that is not a finite number."""
     value, _, label = spec.partition(":")
@@ -1096,10 +1320,12 @@ def main():
         return nocrash_tables(sys.argv[2], sys.argv[3])
     if len(sys.argv) == 6 and sys.argv[1] == "scene":
         return plot_scene(*sys.argv[2:])
+    if len(sys.argv) == 5 and sys.argv[1] == "scaling":
+        return plot_scaling(*sys.argv[2:])
     if len(sys.argv) == 4 and sys.argv[1] == "visitation":
         return plot_visitation(sys.argv[2], sys.argv[3])
     usage = ("usage: plot.py RUN_DIR | SWEEP_DIR [--reference VALUE[:LABEL]] [--baseline VARIANT] [--out OUT_DIR] | values EVAL_CSV OUT_PNG | grid SWEEP_DIR NAME"
-             " | visitation TRAJ_CSV OUT_PNG | map DIR NAME | car SWEEP_DIR OUT_DIR | scales ROOT [OUT_DIR] | ablations ROOT OUT_MD [VALUE[:LABEL]] | expert CSV OUT_MD | nocrash DIR OUT_DIR | scene MAP_DIR NAME BOXES_CSV OUT_PNG | drive MAP_DIR NAME OUT_PNG CSV:LABEL ...")
+             " | visitation TRAJ_CSV OUT_PNG | map DIR NAME | car SWEEP_DIR OUT_DIR | scales ROOT [OUT_DIR] | ablations ROOT OUT_MD [VALUE[:LABEL]] | expert CSV OUT_MD | nocrash DIR OUT_DIR | scaling ROOT EXPERT_CSV OUT_DIR | scene MAP_DIR NAME BOXES_CSV OUT_PNG | drive MAP_DIR NAME OUT_PNG CSV:LABEL ...")
     args = sys.argv[1:]
     reference = baseline = None
     options = {}
