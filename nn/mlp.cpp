@@ -90,6 +90,10 @@ MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch, Pass pass, Precisi
   const std::size_t chunks = simd::chunk_count(max_batch, kBatchChunk);
   const bool packed = precision_ == Precision::kBf16;
   const std::size_t last = mlp.layers().size() - 1;
+  // A pass's tasks (member k, gradient group g) run their chunks one after another, so that
+  // what a chunk's products take only for the moment (packed operands, X^T) is one task's
+  // scratch, reused chunk after chunk (slot k groups + g), not a copy per chunk.
+  const std::size_t slots = k * gradient_groups(chunks);
   for (std::size_t l = 0; l <= last; ++l) {
     const DenseLayer& layer = mlp.layers()[l];
     // The last layer's output and dL/dY are the caller's (members out x ld) views; a hidden
@@ -102,19 +106,18 @@ MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch, Pass pass, Precisi
     if (packed) {
       w_rows_.push_back(arena_.alloc<bf16>(k * layer.out, packed_k(layer.in)));
       x_pairs_.push_back(
-          arena_.alloc<bf16>(chunks * k * packed_k(layer.in) / 2, pair_row_elems(kBatchChunk)));
+          arena_.alloc<bf16>(slots * packed_k(layer.in) / 2, pair_row_elems(kBatchChunk)));
     }
     if (training_) {
       deltas_.push_back(activations());
       if (packed) {
         wt_rows_.push_back(arena_.alloc<bf16>(k * layer.in, packed_k(layer.out)));
         dz_pairs_.push_back(
-            arena_.alloc<bf16>(chunks * k * packed_k(layer.out) / 2, pair_row_elems(kBatchChunk)));
-        dz_rows_.push_back(arena_.alloc<bf16>(k * chunks * layer.out, kBatchChunk));
-        xt_pairs_.push_back(
-            arena_.alloc<bf16>(k * chunks * kBatchChunk / 2, pair_row_elems(layer.in)));
+            arena_.alloc<bf16>(slots * packed_k(layer.out) / 2, pair_row_elems(kBatchChunk)));
+        dz_rows_.push_back(arena_.alloc<bf16>(slots * layer.out, kBatchChunk));
+        xt_pairs_.push_back(arena_.alloc<bf16>(slots * kBatchChunk / 2, pair_row_elems(layer.in)));
       } else {
-        inputs_t_.push_back(arena_.alloc<float>(k * max_batch, layer.in));
+        inputs_t_.push_back(arena_.alloc<float>(slots * kBatchChunk, layer.in));
       }
     }
   }
@@ -168,12 +171,14 @@ Block layer_block(const Mlp& mlp, const simd::MatView& v, std::size_t l, std::si
 }
 }  // namespace
 
-// The three products of a layer for one member k and one chunk of n samples from column b,
-// in either precision. Y, dZ and dX are (rows x ld) fp32 blocks at the chunk's first column.
+// The three products of a layer for one member k and one chunk of n samples, in either
+// precision, with the scratch of the task's slot. Y, dZ and dX are (rows x ld) fp32 blocks at
+// the chunk's first column.
 struct LayerPasses {
   // Y = act(W X + b); lanes = samples
-  static void forward(const Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k, std::size_t b,
-                      std::size_t n, const float* x, std::size_t ldx, float* y, std::size_t ldy) {
+  static void forward(const Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k,
+                      std::size_t slot, std::size_t n, const float* x, std::size_t ldx, float* y,
+                      std::size_t ldy) {
     const DenseLayer& layer = mlp.layers()[l];
     if (ctx.precision_ == Precision::kFp32) {
       gemm_bias_act(layer.out, n, layer.in, {mlp.weights(l, k), layer.ldw, 1}, x, ldx,
@@ -182,7 +187,7 @@ struct LayerPasses {
     }
     const auto& w = ctx.w_rows_[l];
     const auto& xp = ctx.x_pairs_[l];
-    bf16* x_chunk = chunk_rows(xp, mlp.members(), k, b, packed_k(layer.in) / 2);
+    bf16* x_chunk = xp.row(slot * packed_k(layer.in) / 2);
     pack_pairs(layer.in, n, {x, ldx, 1}, simd::padded(n), x_chunk, xp.ld);
     gemm_bf16(layer.out, n, layer.in, w.row(k * layer.out), w.ld, x_chunk, xp.ld, mlp.bias(l, k),
               layer.act, y, ldy);
@@ -190,11 +195,10 @@ struct LayerPasses {
 
   // dZ = dY * act'(Y) and db = rowsum(dZ). fp32 stores dZ at dz; bf16 stores it only as the
   // packed operands of the products that follow (dW's rows of dZ when param_grads, dX's pairs
-  // when input_grad), in the slots weight_grad and input_grad read.
-  static void delta(const Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k,
-                    std::size_t chunk, std::size_t b, std::size_t n, const float* y,
-                    const float* dy, float* dz, std::size_t ld, float* db, Store store,
-                    bool param_grads, bool input_grad) {
+  // when input_grad), in the slot's scratch that weight_grad and input_grad read.
+  static void delta(const Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t slot, std::size_t n,
+                    const float* y, const float* dy, float* dz, std::size_t ld, float* db,
+                    Store store, bool param_grads, bool input_grad) {
     const DenseLayer& layer = mlp.layers()[l];
     if (ctx.precision_ == Precision::kFp32) {
       activation_backward(layer.out, n, layer.act, y, dy, dz, ld, db, store);
@@ -202,37 +206,33 @@ struct LayerPasses {
     }
     const auto& dzr = ctx.dz_rows_[l];
     const auto& dzp = ctx.dz_pairs_[l];
-    bf16* rows = param_grads ? dz_rows(mlp, ctx, l, k, chunk) : nullptr;
-    bf16* pairs =
-        input_grad ? chunk_rows(dzp, mlp.members(), k, b, packed_k(layer.out) / 2) : nullptr;
+    bf16* rows = param_grads ? dz_rows(mlp, ctx, l, slot) : nullptr;
+    bf16* pairs = input_grad ? dzp.row(slot * packed_k(layer.out) / 2) : nullptr;
     activation_backward_packed(layer.out, n, layer.act, y, dy, ld, db, rows, dzr.ld, pairs, dzp.ld,
                                store);
   }
 
-  // Member k's, chunk's block of bf16 rows of dZ: dW's A.
-  static bf16* dz_rows(const Mlp& mlp, const MlpContext& ctx, std::size_t l, std::size_t k,
-                       std::size_t chunk) {
-    const std::size_t slot = k * simd::chunk_count(ctx.max_batch_, kBatchChunk) + chunk;
+  // The slot's block of bf16 rows of dZ: dW's A.
+  static bf16* dz_rows(const Mlp& mlp, const MlpContext& ctx, std::size_t l, std::size_t slot) {
     return ctx.dz_rows_[l].row(slot * mlp.layers()[l].out);
   }
 
   // dW = dZ X^T (or dW += with Store::kAccumulate), as dZ (out x n) times X^T (n x in);
   // lanes = input features
-  static void weight_grad(Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k,
-                          std::size_t chunk, std::size_t n, const float* dz, std::size_t ldz,
-                          const float* x, std::size_t ldx, float* dw, Store store) {
+  static void weight_grad(Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t slot, std::size_t n,
+                          const float* dz, std::size_t ldz, const float* x, std::size_t ldx,
+                          float* dw, Store store) {
     const DenseLayer& layer = mlp.layers()[l];
     if (ctx.precision_ == Precision::kFp32) {
       simd::MatView xt = ctx.inputs_t_[l];
-      float* xt_chunk = xt.data + (k * ctx.max_batch_ + chunk * kBatchChunk) * xt.ld;
+      float* xt_chunk = xt.row(slot * kBatchChunk);
       transpose(layer.in, n, x, ldx, xt_chunk, xt.ld);
       gemm_bias_act(layer.out, layer.in, n, {dz, ldz, 1}, xt_chunk, xt.ld, nullptr, Act::kIdentity,
                     dw, layer.ldw, store);
       return;
     }
-    const std::size_t slot = k * simd::chunk_count(ctx.max_batch_, kBatchChunk) + chunk;
     const auto& xtp = ctx.xt_pairs_[l];
-    bf16* dz_chunk = dz_rows(mlp, ctx, l, k, chunk);  // from delta()
+    bf16* dz_chunk = dz_rows(mlp, ctx, l, slot);  // from delta()
     bf16* xt_chunk = xtp.row(slot * kBatchChunk / 2);
     pack_pairs(n, layer.in, {x, 1, ldx}, layer.in, xt_chunk, xtp.ld);
     gemm_bf16(layer.out, layer.in, n, dz_chunk, ctx.dz_rows_[l].ld, xt_chunk, xtp.ld, nullptr,
@@ -240,7 +240,7 @@ struct LayerPasses {
   }
 
   // dX = W^T dZ; lanes = samples
-  static void input_grad(Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k, std::size_t b,
+  static void input_grad(Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k, std::size_t slot,
                          std::size_t n, const float* dz, std::size_t ldz, float* dx,
                          std::size_t ldx) {
     const DenseLayer& layer = mlp.layers()[l];
@@ -251,7 +251,7 @@ struct LayerPasses {
     }
     const auto& wt = ctx.wt_rows_[l];
     const auto& dzp = ctx.dz_pairs_[l];
-    bf16* dz_chunk = chunk_rows(dzp, mlp.members(), k, b, packed_k(layer.out) / 2);  // from delta()
+    bf16* dz_chunk = dzp.row(slot * packed_k(layer.out) / 2);  // from delta()
     gemm_bf16(layer.in, n, layer.out, wt.row(k * layer.in), wt.ld, dz_chunk, dzp.ld, nullptr,
               Act::kIdentity, dx, ldx);
   }
@@ -302,18 +302,23 @@ void forward(const Mlp& mlp, simd::ConstMatView x, std::size_t batch, MlpContext
   const bool parallel = worth_parallel(mlp, batch);
   if (ctx.precision_ == Precision::kBf16)
     LayerPasses::pack_weights(mlp, ctx, LayerPasses::Layout::kRows, 0, parallel);
+  // Tasks as backward()'s: member k's gradient group g, its chunks one after another.
+  const std::size_t groups = gradient_groups(chunks);
   simd::parallel_tasks(
-      mlp.members() * chunks,
+      mlp.members() * groups,
       [&](std::size_t task) {
-        const std::size_t k = task / chunks, b = (task % chunks) * kBatchChunk;
-        const std::size_t n = std::min(batch, b + kBatchChunk) - b;
-        const float* in = x.data + b;
-        std::size_t ld_in = x.ld;
-        for (std::size_t l = 0; l < mlp.layers().size(); ++l) {
-          const Block y = layer_block(mlp, ctx.outputs_[l], l, k, b);
-          LayerPasses::forward(mlp, ctx, l, k, b, n, in, ld_in, y.data, y.ld);
-          in = y.data;
-          ld_in = y.ld;
+        const std::size_t k = task / groups, g = task % groups;
+        for (std::size_t chunk = g * chunks / groups; chunk < (g + 1) * chunks / groups; ++chunk) {
+          const std::size_t b = chunk * kBatchChunk;
+          const std::size_t n = std::min(batch, b + kBatchChunk) - b;
+          const float* in = x.data + b;
+          std::size_t ld_in = x.ld;
+          for (std::size_t l = 0; l < mlp.layers().size(); ++l) {
+            const Block y = layer_block(mlp, ctx.outputs_[l], l, k, b);
+            LayerPasses::forward(mlp, ctx, l, k, task, n, in, ld_in, y.data, y.ld);
+            in = y.data;
+            ld_in = y.ld;
+          }
         }
       },
       parallel);
@@ -334,7 +339,8 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
                               parallel);
   // Member k's pass over one chunk, its parameter gradients into grads (assigned, or added
   // to what the group's earlier chunks left there).
-  auto chunk_pass = [&](std::size_t k, std::size_t chunk, float* grads, Store store) {
+  auto chunk_pass = [&](std::size_t k, std::size_t slot, std::size_t chunk, float* grads,
+                        Store store) {
     const std::size_t b = chunk * kBatchChunk;
     const std::size_t n = std::min(batch, b + kBatchChunk) - b;
     const float* dy = member_rows(d_out, k, mlp.out_dim()) + b;
@@ -343,7 +349,7 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
       const Block dz = layer_block(mlp, ctx.deltas_[l], l, k, b);
       const Block y = layer_block(mlp, ctx.outputs_[l], l, k, b);
       const bool dx_wanted = l > 0 || input_grad;
-      LayerPasses::delta(mlp, ctx, l, k, chunk, b, n, y.data, dy, dz.data, dz.ld,
+      LayerPasses::delta(mlp, ctx, l, slot, n, y.data, dy, dz.data, dz.ld,
                          param_grads ? grads + mlp.b_offset(l, k) : nullptr, store, param_grads,
                          dx_wanted);
       if (param_grads) {
@@ -354,7 +360,7 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
           x = below.data;
           ldx = below.ld;
         }
-        LayerPasses::weight_grad(mlp, ctx, l, k, chunk, n, dz.data, dz.ld, x, ldx,
+        LayerPasses::weight_grad(mlp, ctx, l, slot, n, dz.data, dz.ld, x, ldx,
                                  grads + mlp.w_offset(l, k), store);
       }
       if (dx_wanted) {
@@ -371,7 +377,7 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
           dx = ctx.input_grad_.data + b;
           ldx = ctx.input_grad_.ld;
         }
-        LayerPasses::input_grad(mlp, ctx, l, k, b, n, dz.data, dz.ld, dx, ldx);
+        LayerPasses::input_grad(mlp, ctx, l, k, slot, n, dz.data, dz.ld, dx, ldx);
         dy = dx;
       }
     }
@@ -384,7 +390,7 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
         float* grads = g == 0 ? mlp.grads().data() : ctx.group_grads_.row(g - 1);
         const std::size_t first = g * chunks / groups, last = (g + 1) * chunks / groups;
         for (std::size_t chunk = first; chunk < last; ++chunk)
-          chunk_pass(k, chunk, grads, chunk == first ? Store::kAssign : Store::kAccumulate);
+          chunk_pass(k, task, chunk, grads, chunk == first ? Store::kAssign : Store::kAccumulate);
       },
       parallel);
   if (input_grad && members > 1) {

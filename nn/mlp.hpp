@@ -152,23 +152,25 @@ class MlpContext {
   // Per layer: (members out_l x ld) for the last layer; for a hidden layer, chunk tiles of
   // (members out_l x kBatchChunk), chunk after chunk ((C members out_l) x kBatchChunk).
   std::vector<simd::MatView> outputs_;
-  std::vector<simd::MatView> deltas_;    // as outputs_: dL/dY, then dZ (fp32)
-  std::vector<simd::MatView> inputs_t_;  // per layer (members max_batch x padded(in_l)): X^T
-  simd::MatView input_grad_;             // (in x ld)
-  simd::MatView member_input_grads_;     // (members in x ld) when members > 1
+  std::vector<simd::MatView> deltas_;  // as outputs_: dL/dY, then dZ (fp32)
+  // Per layer, a task's scratch (S = the slots, members x gradient groups): (S kBatchChunk x
+  // padded(in_l)) X^T of the chunk at hand (fp32).
+  std::vector<simd::MatView> inputs_t_;
+  simd::MatView input_grad_;          // (in x ld)
+  simd::MatView member_input_grads_;  // (members in x ld) when members > 1
   simd::MatView group_grads_;  // (gradient groups - 1) x mlp.size(): groups 1.. accumulate here
   bool training_;
   Precision precision_;
-  // kBf16 only, per layer l with in_l -> out_l, K = members, C = sample chunks, P = packed_k:
+  // kBf16 only, per layer l with in_l -> out_l, K = members, P = packed_k; the weights' copies,
+  // and a task's scratch for the chunk at hand (S = the slots, as inputs_t_):
   std::vector<Bf16View> w_rows_;    // (K out_l x P(in_l)) rows of W: forward's A
-  std::vector<Bf16View> x_pairs_;   // (C K P(in_l)/2 x 2 kBatchChunk) pairs of input rows per
-                                    // chunk: forward's X
   std::vector<Bf16View> wt_rows_;   // (K in_l x P(out_l)) rows of W^T: dX's A
-  std::vector<Bf16View> dz_pairs_;  // (C K P(out_l)/2 x 2 kBatchChunk) pairs of dZ's rows per
-                                    // chunk: dX's X
-  std::vector<Bf16View> dz_rows_;   // (K C out_l x kBatchChunk) rows of dZ per chunk: dW's A
+  std::vector<Bf16View> x_pairs_;   // (S P(in_l)/2 x 2 kBatchChunk) pairs of input rows:
+                                    // forward's X
+  std::vector<Bf16View> dz_pairs_;  // (S P(out_l)/2 x 2 kBatchChunk) pairs of dZ's rows: dX's X
+  std::vector<Bf16View> dz_rows_;   // (S out_l x kBatchChunk) rows of dZ: dW's A
   std::vector<Bf16View>
-      xt_pairs_;  // (K C kBatchChunk/2 x 2 padded(in_l)) pairs of samples: dW's X = X^T
+      xt_pairs_;  // (S kBatchChunk/2 x 2 padded(in_l)) pairs of samples: dW's X = X^T
 };
 
 // Whether a pass of mlp over batch samples is worth a second thread: below about 8M
