@@ -1121,19 +1121,23 @@ def scaling_runs(root):
 
 
 def scaling_arms(settings):
-    """The star design's arms: (title, [settings]) for agents, batch and replay ratio, from the
-    centre (the setting shared by the batch and replay-ratio arms)."""
+    """The star design's arms: (title, [settings]) for agents (batch 256 at the largest replay
+    ratio run at batch 256), batch (the centre's agents, gradient samples per transition as
+    the agents arm's) and replay ratio (the centre's agents at batch 1024), the centre's agents
+    being the count most of the other settings share; then any settings outside the arms."""
+    from collections import Counter
     parsed = {s: scaling_setting(s) for s in settings}
-    agents_arm = [s for s, (n, b, r) in parsed.items() if b == 256 and r == max(rr for nn_, bb, rr in parsed.values() if bb == 256)]
+    ratios_256 = [r for _, b, r in parsed.values() if b == 256]
+    agents_arm = [s for s, (_, b, r) in parsed.items() if b == 256 and r == max(ratios_256)] if ratios_256 else []
     rest = [s for s in settings if s not in agents_arm]
-    agents_centre = {parsed[s][0] for s in rest}
-    n0 = max(agents_centre) if agents_centre else None
+    n0 = Counter(parsed[s][0] for s in rest).most_common(1)[0][0] if rest else None
     samples0 = {parsed[s][1] * parsed[s][2] for s in agents_arm}
     batch_arm = [s for s in settings if parsed[s][0] == n0 and parsed[s][1] * parsed[s][2] in samples0]
     ratio_arm = [s for s in settings if parsed[s][0] == n0 and parsed[s][1] == 1024]
-    key = lambda s: parsed[s]  # noqa: E731
-    return [("agents", sorted(agents_arm, key=key)), ("batch", sorted(batch_arm, key=key)),
+    others = [s for s in settings if s not in agents_arm + batch_arm + ratio_arm]
+    arms = [("agents", sorted(agents_arm, key=parsed.get)), ("batch", sorted(batch_arm, key=parsed.get)),
             ("replay ratio", sorted(ratio_arm, key=lambda s: -parsed[s][2]))]
+    return arms + ([("outside the arms", sorted(others, key=parsed.get))] if others else [])
 
 
 def plot_scaling(root, expert_csv, out_dir):
@@ -1178,10 +1182,16 @@ def plot_scaling(root, expert_csv, out_dir):
                     cells.append(fmt_stat([x["env_steps"] / x["train_s"] for x in last], 0))
                     f.write("| " + " | ".join(cells) + " |\n")
             f.write("\n")
-    write_scaling_agents(runs, finals, os.path.join(out_dir, "agents.md"))
     write_scaling_cost(runs, os.path.join(out_dir, "cost.md"))
-    for env in runs:
-        plot_scaling_curves(env, runs[env], finals[env][0], targets[env][0], os.path.join(out_dir, f"curves_{env}.png"))
+    def star(env):  # an agents arm of 2 settings or more, each with a MAS and a SACV1 variant
+        arm = scaling_arms(list(runs[env]))[0][1]
+        return len(arm) > 1 and all(any(v.startswith("mas") for v in runs[env][s]) and
+                                    any(v.startswith("sacv1") for v in runs[env][s]) for s in arm)
+    if any(star(env) for env in runs):
+        write_scaling_agents(runs, finals, os.path.join(out_dir, "agents.md"))
+        for env in runs:
+            plot_scaling_curves(env, runs[env], finals[env][0], targets[env][0],
+                                os.path.join(out_dir, f"curves_{env}.png"))
     print(os.path.join(out_dir, "scaling.md"))
 
 
@@ -1203,44 +1213,52 @@ def difference_of_gains_p(a0, a1, b0, b1):
 
 
 def write_scaling_agents(runs, finals, out):
-    """agents.md: the agents arm's ends (fewest and most agents) per environment, variant and
-    final metric, each variant's gain with its Welch p, and the p of MAS's gain against SACV1's."""
+    """agents.md: along the agents arm, per environment, agent count and final metric, MAS's
+    and SACV1's last evaluation and Welch's p of one against the other; then each variant's
+    gain from the fewest to the most agents, its Welch p, and the p of MAS's gain against
+    SACV1's (difference_of_gains_p)."""
     with atomic_open(out) as f:
-        head = ["env", "metric", "variant", "fewest agents", "most agents", "gain", "p gain (Welch)",
-                "p MAS gain = SACV1 gain"]
+        head = ["env", "metric", "agents", "setting", "MAS", "SACV1", "p MAS vs SACV1 (Welch)"]
         f.write("| " + " | ".join(head) + " |\n|" + "---|" * len(head) + "\n")
+        gains = []
         for env in sorted(runs):
             arm = scaling_arms(list(runs[env]))[0][1]
             if len(arm) < 2:
                 continue
-            lo, hi = arm[0], arm[-1]
-            variants = sorted(set(runs[env][lo]) & set(runs[env][hi]))
-            mas = [v for v in variants if v.startswith("mas")]
-            sac = [v for v in variants if v.startswith("sacv1")]
+            variants = sorted(set.intersection(*(set(runs[env][s]) for s in arm)))
+            mas = next((v for v in variants if v.startswith("mas")), None)
+            sac = next((v for v in variants if v.startswith("sacv1")), None)
+            if mas is None or sac is None:
+                continue
             for column, label in finals[env]:
-                ends = {v: ([c[-1][column] for c in runs[env][lo][v]], [c[-1][column] for c in runs[env][hi][v]])
-                        for v in variants}
-                for v in variants:
-                    a0, a1 = ends[v]
-                    cells = [env, label, v, f"{fmt_stat(a0)} ({scaling_setting(lo)[0]})",
-                             f"{fmt_stat(a1)} ({scaling_setting(hi)[0]})",
-                             f"{mean_std(a1)[0] - mean_std(a0)[0]:+.2f}", fmt_p(welch_p(a1, a0))]
-                    if v in mas and sac:
-                        b0, b1 = ends[sac[0]]
-                        cells.append(f"{fmt_p(difference_of_gains_p(a0, a1, b0, b1))} (vs {sac[0]})")
-                    else:
-                        cells.append("-")
-                    f.write("| " + " | ".join(cells) + " |\n")
+                last = {(s, v): [c[-1][column] for c in runs[env][s][v]] for s in arm for v in (mas, sac)}
+                for s in arm:
+                    a, b = last[(s, mas)], last[(s, sac)]
+                    f.write("| " + " | ".join([env, label, str(scaling_setting(s)[0]), s, f"{fmt_stat(a)} ({mas})",
+                                               f"{fmt_stat(b)} ({sac})", fmt_p(welch_p(a, b))]) + " |\n")
+                lo, hi = arm[0], arm[-1]
+                for v in (mas, sac):
+                    a0, a1 = last[(lo, v)], last[(hi, v)]
+                    p_diff = difference_of_gains_p(a0, a1, last[(lo, sac)], last[(hi, sac)]) if v == mas else math.nan
+                    gains.append([env, label, v, f"{scaling_setting(lo)[0]} -> {scaling_setting(hi)[0]}",
+                                  f"{mean_std(a1)[0] - mean_std(a0)[0]:+.2f}", fmt_p(welch_p(a1, a0)),
+                                  f"{fmt_p(p_diff)} (vs {sac})" if v == mas else "-"])
+        head = ["env", "metric", "variant", "agents", "gain", "p gain (Welch)", "p MAS gain = SACV1 gain"]
+        f.write("\n| " + " | ".join(head) + " |\n|" + "---|" * len(head) + "\n")
+        for cells in gains:
+            f.write("| " + " | ".join(cells) + " |\n")
     print(out)
 
 
 def write_scaling_cost(runs, out):
     """cost.md: per environment and setting, over every run of it, each stage's seconds per
     unit of its work: acting and the environment per agent-step, replay per transition added
-    (its minibatch gathers included), the update per gradient sample and per update."""
+    and per gradient sample (its adds and its minibatch gathers together), the update per
+    gradient sample and per update."""
     with atomic_open(out) as f:
         head = ["env", "setting", "runs", "act (us per agent-step)", "env (us per agent-step)",
-                "replay (us per transition)", "update (us per sample)", "update (ms per update)"]
+                "replay (us per transition)", "replay (ns per sample)", "update (us per sample)",
+                "update (ms per update)"]
         f.write("| " + " | ".join(head) + " |\n|" + "---|" * len(head) + "\n")
         for env in sorted(runs):
             for setting in sorted(runs[env], key=scaling_setting):
@@ -1251,7 +1269,8 @@ def write_scaling_cost(runs, out):
                 total = {k: [sum(e[k] for e in c) for c in curves] for k in SCALING_STAGES}
                 per = lambda k, units, scale: fmt_stat([t / u * scale for t, u in zip(total[k], units)], 3)  # noqa: E731
                 cells = [env, setting, str(len(curves)), per("act_s", steps, 1e6), per("env_s", steps, 1e6),
-                         per("replay_s", steps, 1e6), per("update_s", [u * b for u in updates], 1e6),
+                         per("replay_s", steps, 1e6), per("replay_s", [u * b for u in updates], 1e9),
+                         per("update_s", [u * b for u in updates], 1e6),
                          per("update_s", updates, 1e3)]
                 f.write("| " + " | ".join(cells) + " |\n")
     print(out)
@@ -1264,6 +1283,8 @@ def plot_scaling_curves(env, settings, final, target, out):
     arms = scaling_arms(list(settings))
     fig, axes = plt.subplots(2, len(arms), figsize=(5.2 * len(arms), 7.6), squeeze=False)
     for j, (title, arm) in enumerate(arms):
+        if not arm:
+            continue
         colours = {s: SERIES_COLOURS[k % len(SERIES_COLOURS)] for k, s in enumerate(arm)}
         for s in arm:
             n, b, r = scaling_setting(s)
