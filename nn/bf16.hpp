@@ -110,15 +110,15 @@ void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
                std::size_t ldy, Store store = Store::kAssign, Bf16Unit unit = best_bf16_unit());
 
 namespace ref {
+// The plain loops over the same packed operands as gemm_bf16, accumulated in double.
+void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
+               const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
+               std::size_t ldy, Store store = Store::kAssign);
 // activation_backward_packed element by element (db summed in double).
 void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
                                 const float* dy, std::size_t ld, float* db, bf16* rows,
                                 std::size_t ldr, bf16* pairs, std::size_t ldp,
                                 Store db_store = Store::kAssign);
-// The plain loops over the same packed operands, accumulated in double.
-void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
-               const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
-               std::size_t ldy, Store store = Store::kAssign);
 // pack_rows and pack_pairs element by element with to_bf16 (the vector versions agree
 // except that they flush denormal inputs to zero, as both units do when multiplying).
 void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::size_t ldo);
