@@ -90,9 +90,10 @@ MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch, Pass pass, Precisi
   const std::size_t chunks = simd::chunk_count(max_batch, kBatchChunk);
   const bool packed = precision_ == Precision::kBf16;
   const std::size_t last = mlp.layers().size() - 1;
-  // A pass's tasks (member k, gradient group g) run their chunks one after another, so that
-  // what a chunk's products take only for the moment (packed operands, X^T) is one task's
-  // scratch, reused chunk after chunk (slot k groups + g), not a copy per chunk.
+  // A pass's tasks (member k, gradient group g of the pass's batch) run their chunks one
+  // after another, so that what a chunk's products take only for the moment (packed
+  // operands, X^T) is one task's scratch, reused chunk after chunk, not a copy per chunk:
+  // slots for the most tasks a pass of up to max_batch samples has.
   const std::size_t slots = k * gradient_groups(chunks);
   for (std::size_t l = 0; l <= last; ++l) {
     const DenseLayer& layer = mlp.layers()[l];

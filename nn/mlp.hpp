@@ -21,13 +21,15 @@
 // gradients and the parameters stay fp32. kBf16 runs as kFp32 where bf16_available() is
 // false.
 //
-// Parallelism is over fixed chunks of kBatchChunk samples: each chunk runs every layer for
-// its own columns without waiting for the others. backward() sums the parameter gradients in
-// gradient_groups() groups of consecutive chunks, each group adding its chunks in order into
-// a buffer of its own, then the groups in order: a batch of up to kGradientGroups chunks
-// gives each chunk its own group, and a larger one keeps kGradientGroups buffers, not one per
-// chunk (which would outgrow the cache at batch 4096 and beyond). Chunks and groups depend on
-// the batch size alone, so results are bitwise the same on any number of threads.
+// A pass splits the batch into fixed chunks of kBatchChunk samples, each running every layer
+// for its own columns without waiting for the others, and the chunks into gradient_groups()
+// groups of consecutive chunks: a parallel task is one member's group, its chunks one after
+// another (at most members x kGradientGroups tasks). backward() sums the parameter gradients
+// per group, each group adding its chunks in order into a buffer of its own, then the groups
+// in order: a batch of up to kGradientGroups chunks gives each chunk its own group, and a
+// larger one keeps kGradientGroups buffers, not one per chunk (which would outgrow the cache
+// at batch 4096 and beyond). Chunks and groups depend on the batch size alone, so results
+// are bitwise the same on any number of threads.
 
 #include "nn/bf16.hpp"
 #include "nn/kernels.hpp"

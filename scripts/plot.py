@@ -1190,8 +1190,9 @@ def plot_scaling(root, expert_csv, out_dir):
     if any(star(env) for env in runs):
         write_scaling_agents(runs, finals, os.path.join(out_dir, "agents.md"))
         for env in runs:
-            plot_scaling_curves(env, runs[env], finals[env][0], targets[env][0],
-                                os.path.join(out_dir, f"curves_{env}.png"))
+            column = finals[env][0][0]
+            target = next((t for t in targets[env] if t[0] == column), None)
+            plot_scaling_curves(env, runs[env], finals[env][0], target, os.path.join(out_dir, f"curves_{env}.png"))
     print(os.path.join(out_dir, "scaling.md"))
 
 
@@ -1278,7 +1279,8 @@ def write_scaling_cost(runs, out):
 
 def plot_scaling_curves(env, settings, final, target, out):
     """Each arm's mean curve over seeds of the first final metric, against env-steps (top row)
-    and training seconds (bottom row); MAS solid, SACV1 dashed, a colour per setting."""
+    and training seconds (bottom row); MAS solid, SACV1 dashed, a colour per setting; the
+    target on that metric (or None) dotted."""
     column, label = final
     arms = scaling_arms(list(settings))
     fig, axes = plt.subplots(2, len(arms), figsize=(5.2 * len(arms), 7.6), squeeze=False)
@@ -1298,7 +1300,8 @@ def plot_scaling_curves(env, settings, final, target, out):
         for i, xlabel in enumerate(["env-steps", "training seconds (one core)"]):
             ax = axes[i][j]
             ax.set_xscale("log")
-            ax.axhline(target[1], color="tab:gray", linestyle=":", linewidth=1) if target[0] == column else None
+            if target is not None:
+                ax.axhline(target[1], color="tab:gray", linestyle=":", linewidth=1)
             ax.set_xlabel(xlabel)
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)

@@ -229,3 +229,47 @@ TEST_CASE("a twin network's gradients are bitwise the same on 1 and 2 threads") 
     CHECK(test::with_threads(1, run) == test::with_threads(2, run));
   }
 }
+
+TEST_CASE("a context for more samples than the pass, and input-only gradients, give the same") {
+  // A context's scratch is sized for max_batch's tasks; a smaller pass (fewer gradient groups)
+  // and a pass that wants only dL/dX (no gradient groups written) must give bitwise what a
+  // context of the pass's own size gives with both gradients. 2200 samples: 18 chunks in 8
+  // groups; 300: 3 chunks in 3; the larger context holds 4096 (32 chunks in 8 groups).
+  for (const Precision precision : {Precision::kFp32, Precision::kBf16}) {
+    for (const std::size_t batch : {300u, 2200u}) {
+      CAPTURE(static_cast<int>(precision));
+      CAPTURE(batch);
+      Mlp twin({23, {64, 48}, 1, Act::kRelu, Act::kIdentity}, 2);
+      twin.init(5);
+      simd::Arena arena;
+      simd::MatView x = arena.alloc<float>(23, batch), d = arena.alloc<float>(2, batch);
+      test::fill_signed(x, 77, 11);
+      test::fill_signed(d, 77, 12);
+      // Output, dL/dX and (unless input-only) the parameter gradients, first `batch` columns.
+      auto pass = [&](std::size_t max_batch, Gradients which) {
+        MlpContext ctx(twin, max_batch, Pass::kTraining, precision);
+        simd::Arena scratch;
+        simd::MatView d_out = scratch.alloc<float>(2, max_batch);  // the context's ld
+        for (std::size_t r = 0; r < 2; ++r)
+          std::copy(d.row(r), d.row(r) + batch, d_out.row(r));
+        forward(twin, x, batch, ctx);
+        backward(twin, ctx, d_out, which);
+        std::vector<float> out;
+        for (std::size_t r = 0; r < 2; ++r)
+          out.insert(out.end(), ctx.output().row(r), ctx.output().row(r) + batch);
+        for (std::size_t r = 0; r < 23; ++r)
+          out.insert(out.end(), ctx.input_grad().row(r), ctx.input_grad().row(r) + batch);
+        if (which != Gradients::kInput)
+          out.insert(out.end(), twin.grads().begin(), twin.grads().end());
+        return out;
+      };
+      const std::vector<float> own = pass(batch, Gradients::kParamsAndInput);
+      CHECK(pass(4096, Gradients::kParamsAndInput) == own);
+      for (const std::size_t max_batch : {batch, std::size_t{4096}}) {
+        const std::vector<float> input_only = pass(max_batch, Gradients::kInput);
+        REQUIRE(input_only.size() == 25 * batch);
+        CHECK(std::equal(input_only.begin(), input_only.end(), own.begin()));
+      }
+    }
+  }
+}
