@@ -211,3 +211,38 @@ def test_a_figure_the_disk_cannot_take_is_named_and_leaves_no_partial_file(tmp_p
     assert "learning_curve.png" in out.stderr and "File too large" in out.stderr
     assert figure.read_bytes() == before
     assert sorted(p.name for p in (tmp_path / "run").iterdir()) == ["config.toml", "learning_curve.png", "metrics.csv", "summary.json"]
+
+
+def test_scaling_settings_parse_and_refuse_other_names():
+    assert plot.scaling_setting("n1024_b8192_rr1-128") == (1024, 8192, 1 / 128)
+    assert plot.scaling_setting("n16_b256_rr1") == (16, 256, 1.0)
+    assert plot.scaling_ratio_text(1 / 64) == "1/64" and plot.scaling_ratio_text(1.0) == "1"
+    with pytest.raises(SystemExit, match="n1024_b256"):
+        plot.scaling_setting("n1024_b256")
+
+
+def test_scaling_targets_count_the_first_evaluation_meeting_every_test():
+    curve = [dict(env_steps=1000, success_rate=0.96, avg_speed=9.0),
+             dict(env_steps=2000, success_rate=0.90, avg_speed=9.6),
+             dict(env_steps=3000, success_rate=0.96, avg_speed=9.5)]
+    assert plot.first_reaching(curve, [("success_rate", 0.95)])["env_steps"] == 1000
+    # The expert's speed counts only with the success target met too.
+    assert plot.first_reaching(curve, [("avg_speed", 9.47), ("success_rate", 0.95)])["env_steps"] == 3000
+    assert plot.first_reaching(curve, [("avg_speed", 10.0)]) is None
+    # Training seconds add the stages of every evaluation so far.
+    rows = [dict(env_steps=1000.0 * k, alpha_eval=0.5, act_s=0.5, env_s=0.25, replay_s=0.25, update_s=1.0)
+            for k in (1, 2)]
+    assert [r["train_s"] for r in plot.scaling_curve(rows)] == [2.0, 4.0]
+
+
+def test_difference_of_gains_is_welch_with_satterthwaite_degrees_of_freedom():
+    from scipy import stats
+    a0, a1, b0, b1 = [1.0, 2.0, 3.0], [2.0, 4.0, 5.0], [1.0, 1.5, 2.5], [1.0, 2.0, 2.2]
+    v = [plot.mean_std(g)[1] ** 2 / 3 for g in (a0, a1, b0, b1)]
+    gain = (sum(a1) - sum(a0)) / 3 - (sum(b1) - sum(b0)) / 3
+    t = gain / math.sqrt(sum(v))
+    df = sum(v) ** 2 / sum(x * x / 2 for x in v)
+    assert plot.difference_of_gains_p(a0, a1, b0, b1) == pytest.approx(2 * stats.t.sf(abs(t), df))
+    # Equal gains: nothing to tell apart.
+    assert plot.difference_of_gains_p(a0, a1, a0, a1) == pytest.approx(1.0)
+    assert math.isnan(plot.difference_of_gains_p([1.0], a1, b0, b1))
