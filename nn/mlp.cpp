@@ -149,17 +149,10 @@ T* member_rows(const simd::View2D<T>& v, std::size_t k, std::size_t rows) {
   return v.data + k * rows * v.ld;
 }
 
-// Member k's rows of a per-chunk buffer for the chunk at column b: v is (chunks x members
-// rows) x (tile width), chunk after chunk, so that a chunk's pass reads and writes one
-// contiguous block, however large the batch.
-template <class T>
-T* chunk_rows(const simd::View2D<T>& v, std::size_t members, std::size_t k, std::size_t b,
-              std::size_t rows) {
-  return v.row((b / kBatchChunk * members + k) * rows);
-}
-
-// Member k's rows of layer l's output or delta buffer v for the chunk at column b (a hidden
-// layer's tiles, or the last layer's (members out x ld) view at column b), and their ld.
+// Member k's rows of layer l's output or delta buffer v for the chunk at column b, and their
+// ld: the last layer's (members out x ld) view at column b, or a hidden layer's tile of the
+// chunk ((chunks x members out) x kBatchChunk, chunk after chunk), one contiguous block
+// however large the batch.
 struct Block {
   float* data;
   std::size_t ld;
@@ -168,7 +161,15 @@ Block layer_block(const Mlp& mlp, const simd::MatView& v, std::size_t l, std::si
                   std::size_t b) {
   const std::size_t rows = mlp.layers()[l].out;
   if (l + 1 == mlp.layers().size()) return {member_rows(v, k, rows) + b, v.ld};
-  return {chunk_rows(v, mlp.members(), k, b, rows), v.ld};
+  return {v.row((b / kBatchChunk * mlp.members() + k) * rows), v.ld};
+}
+
+// The chunks [first, last) of gradient group g of `groups` over `chunks` chunks.
+struct ChunkRange {
+  std::size_t first, last;
+};
+ChunkRange group_chunks(std::size_t g, std::size_t groups, std::size_t chunks) {
+  return {g * chunks / groups, (g + 1) * chunks / groups};
 }
 }  // namespace
 
@@ -308,8 +309,9 @@ void forward(const Mlp& mlp, simd::ConstMatView x, std::size_t batch, MlpContext
   simd::parallel_tasks(
       mlp.members() * groups,
       [&](std::size_t task) {
-        const std::size_t k = task / groups, g = task % groups;
-        for (std::size_t chunk = g * chunks / groups; chunk < (g + 1) * chunks / groups; ++chunk) {
+        const ChunkRange range = group_chunks(task % groups, groups, chunks);
+        const std::size_t k = task / groups;
+        for (std::size_t chunk = range.first; chunk < range.last; ++chunk) {
           const std::size_t b = chunk * kBatchChunk;
           const std::size_t n = std::min(batch, b + kBatchChunk) - b;
           const float* in = x.data + b;
@@ -389,9 +391,10 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
       [&](std::size_t task) {
         const std::size_t k = task / groups, g = task % groups;
         float* grads = g == 0 ? mlp.grads().data() : ctx.group_grads_.row(g - 1);
-        const std::size_t first = g * chunks / groups, last = (g + 1) * chunks / groups;
-        for (std::size_t chunk = first; chunk < last; ++chunk)
-          chunk_pass(k, task, chunk, grads, chunk == first ? Store::kAssign : Store::kAccumulate);
+        const ChunkRange range = group_chunks(g, groups, chunks);
+        for (std::size_t chunk = range.first; chunk < range.last; ++chunk)
+          chunk_pass(k, task, chunk, grads,
+                     chunk == range.first ? Store::kAssign : Store::kAccumulate);
       },
       parallel);
   if (input_grad && members > 1) {

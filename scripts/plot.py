@@ -152,10 +152,15 @@ def curve_alpha(rows):
     return min(r["alpha_eval"] for r in rows)
 
 
-def curve(rows, column="regular_return"):
-    """(steps, values of column): SAC's one row per evaluation, or MAS at its smallest alpha."""
+def curve_rows(rows):
+    """The rows of a run's curve: SAC's one row per evaluation, or MAS's at its smallest alpha."""
     a = curve_alpha(rows)
-    sel = rows if a is None else [r for r in rows if r["alpha_eval"] == a]
+    return rows if a is None else [r for r in rows if r["alpha_eval"] == a]
+
+
+def curve(rows, column="regular_return"):
+    """(steps, values of column) along curve_rows(rows)."""
+    sel = curve_rows(rows)
     return [r["env_steps"] for r in sel], [r.get(column, math.nan) for r in sel]
 
 
@@ -1070,9 +1075,12 @@ def plot_drive(map_dir, name, out, traces):
     print(out)
 
 
-# The scaling study (scripts/scaling_sweep): ROOT/<env>/<setting>/<variant>/seed<N>.
-SCALING_TARGETS = {"car": [("success_rate", 0.95, "95 % success")],
-                   "toyhop": [("regular_return", 3.8, "return 3.8")]}
+# The scaling study (scripts/scaling_sweep): ROOT/<env>/<setting>/<variant>/seed<N>. A target
+# is (label, tests): reached at the first evaluation meeting every (column, threshold); the
+# car's expert-speed target (added from EXPERT_CSV) also asks for the success target.
+SCALING_SUCCESS = ("success_rate", 0.95)
+SCALING_TARGETS = {"car": [("95 % success", [SCALING_SUCCESS])],
+                   "toyhop": [("return 3.8", [("regular_return", 3.8)])]}
 SCALING_STAGES = ("act_s", "env_s", "replay_s", "update_s")
 
 
@@ -1093,10 +1101,8 @@ def scaling_curve(rows):
     """The run's evaluations (MAS at its smallest evaluated alpha), each with train_s: the
     training seconds so far (acting, environment, replay and updates; evaluations and
     checkpoints left out)."""
-    a = curve_alpha(rows)
-    sel = rows if a is None else [r for r in rows if r["alpha_eval"] == a]
     out, total = [], 0.0
-    for r in sel:
+    for r in curve_rows(rows):
         total += sum(r[k] for k in SCALING_STAGES)
         out.append(dict(r, train_s=total))
     return out
@@ -1152,14 +1158,14 @@ def plot_scaling(root, expert_csv, out_dir):
     os.makedirs(out_dir, exist_ok=True)
     expert = read_metrics(expert_csv)[0]["avg_speed"] if "car" in runs else math.nan
     targets = dict(SCALING_TARGETS)
-    targets["car"] = targets["car"] + [("avg_speed", expert, f"expert's {expert:.2f} m/s")]
+    targets["car"] = targets["car"] + [(f"expert's {expert:.2f} m/s", [("avg_speed", expert), SCALING_SUCCESS])]
     finals = {"car": [("avg_speed", "avg speed (m/s)"), ("success_rate", "success")],
               "toyhop": [("regular_return", "return")]}
     with atomic_open(os.path.join(out_dir, "scaling.md")) as f:
         for env in sorted(runs):
             head = ["setting", "variant", "agents", "batch", "updates per transition", "samples per transition",
                     "seeds", "env-steps", "updates"] + [label for _, label in finals[env]]
-            for _, _, label in targets[env]:
+            for label, _ in targets[env]:
                 head += [f"env-steps to {label}", f"train s to {label}"]
             head += ["train s", "update share", "env-steps per s"]
             f.write(f"**{env}**\n\n| " + " | ".join(head) + " |\n|" + "---|" * len(head) + "\n")
@@ -1171,9 +1177,7 @@ def plot_scaling(root, expert_csv, out_dir):
                     cells = [setting, v, str(n), str(b), scaling_ratio_text(r), f"{r * b:g}", str(len(curves)),
                              f"{last[0]['env_steps']:.0f}", f"{last[0]['updates']:.0f}"]
                     cells += [fmt_stat([x[c] for x in last]) for c, _ in finals[env]]
-                    for column, threshold, _ in targets[env]:
-                        # The expert's speed counts only where the success target holds too.
-                        tests = [(column, threshold)] + ([("success_rate", 0.95)] if column == "avg_speed" else [])
+                    for _, tests in targets[env]:
                         hits = [first_reaching(c, tests) for c in curves]
                         cells.append(fmt_stat([h["env_steps"] if h else math.nan for h in hits], 0))
                         cells.append(fmt_stat([h["train_s"] if h else math.nan for h in hits], 1))
@@ -1183,16 +1187,13 @@ def plot_scaling(root, expert_csv, out_dir):
                     f.write("| " + " | ".join(cells) + " |\n")
             f.write("\n")
     write_scaling_cost(runs, os.path.join(out_dir, "cost.md"))
-    def star(env):  # an agents arm of 2 settings or more, each with a MAS and a SACV1 variant
-        arm = scaling_arms(list(runs[env]))[0][1]
-        return len(arm) > 1 and all(any(v.startswith("mas") for v in runs[env][s]) and
-                                    any(v.startswith("sacv1") for v in runs[env][s]) for s in arm)
-    if any(star(env) for env in runs):
+    if any(scaling_agents_arm(runs[env]) for env in runs):  # a star design's runs
         write_scaling_agents(runs, finals, os.path.join(out_dir, "agents.md"))
         for env in runs:
             column = finals[env][0][0]
-            target = next((t for t in targets[env] if t[0] == column), None)
-            plot_scaling_curves(env, runs[env], finals[env][0], target, os.path.join(out_dir, f"curves_{env}.png"))
+            # The dotted line: the threshold of the target whose first test is on that column.
+            line = next((tests[0][1] for _, tests in targets[env] if tests[0][0] == column), None)
+            plot_scaling_curves(env, runs[env], finals[env][0], line, os.path.join(out_dir, f"curves_{env}.png"))
     print(os.path.join(out_dir, "scaling.md"))
 
 
@@ -1213,6 +1214,18 @@ def difference_of_gains_p(a0, a1, b0, b1):
     return float(2 * stats.t.sf(abs(t), df))
 
 
+def scaling_agents_arm(settings):
+    """(arm, MAS variant, SACV1 variant) where the agents arm has 2 settings or more that all
+    ran a MAS and a SACV1 variant, else None."""
+    arm = scaling_arms(list(settings))[0][1]
+    if len(arm) < 2:
+        return None
+    variants = sorted(set.intersection(*(set(settings[s]) for s in arm)))
+    mas = next((v for v in variants if v.startswith("mas")), None)
+    sac = next((v for v in variants if v.startswith("sacv1")), None)
+    return (arm, mas, sac) if mas and sac else None
+
+
 def write_scaling_agents(runs, finals, out):
     """agents.md: along the agents arm, per environment, agent count and final metric, MAS's
     and SACV1's last evaluation and Welch's p of one against the other; then each variant's
@@ -1223,14 +1236,10 @@ def write_scaling_agents(runs, finals, out):
         f.write("| " + " | ".join(head) + " |\n|" + "---|" * len(head) + "\n")
         gains = []
         for env in sorted(runs):
-            arm = scaling_arms(list(runs[env]))[0][1]
-            if len(arm) < 2:
+            found = scaling_agents_arm(runs[env])
+            if found is None:
                 continue
-            variants = sorted(set.intersection(*(set(runs[env][s]) for s in arm)))
-            mas = next((v for v in variants if v.startswith("mas")), None)
-            sac = next((v for v in variants if v.startswith("sacv1")), None)
-            if mas is None or sac is None:
-                continue
+            arm, mas, sac = found
             for column, label in finals[env]:
                 last = {(s, v): [c[-1][column] for c in runs[env][s][v]] for s in arm for v in (mas, sac)}
                 for s in arm:
@@ -1277,10 +1286,10 @@ def write_scaling_cost(runs, out):
     print(out)
 
 
-def plot_scaling_curves(env, settings, final, target, out):
+def plot_scaling_curves(env, settings, final, line, out):
     """Each arm's mean curve over seeds of the first final metric, against env-steps (top row)
-    and training seconds (bottom row); MAS solid, SACV1 dashed, a colour per setting; the
-    target on that metric (or None) dotted."""
+    and training seconds (bottom row); MAS solid, SACV1 dashed, a colour per setting; a
+    target's threshold on that metric (line, or None) dotted."""
     column, label = final
     arms = scaling_arms(list(settings))
     fig, axes = plt.subplots(2, len(arms), figsize=(5.2 * len(arms), 7.6), squeeze=False)
@@ -1300,8 +1309,8 @@ def plot_scaling_curves(env, settings, final, target, out):
         for i, xlabel in enumerate(["env-steps", "training seconds (one core)"]):
             ax = axes[i][j]
             ax.set_xscale("log")
-            if target is not None:
-                ax.axhline(target[1], color="tab:gray", linestyle=":", linewidth=1)
+            if line is not None:
+                ax.axhline(line, color="tab:gray", linestyle=":", linewidth=1)
             ax.set_xlabel(xlabel)
             ax.set_ylabel(label)
             ax.grid(alpha=0.3)
