@@ -1,4 +1,7 @@
-# One doctest executable per folder; ctest runs each on 1 and on 2 TBB threads.
+# One doctest executable per folder; ctest runs each on every TBB thread count of
+# MAS_TEST_THREADS (1 and 2; the sanitizer preset runs 2 only, since the suites themselves
+# compare 1 against 2 threads where results must agree, and release runs both).
+set(MAS_TEST_THREADS "1;2" CACHE STRING "TBB thread counts ctest runs each doctest suite on")
 add_library(test_main OBJECT support/test_main.cpp)
 target_link_libraries(test_main PUBLIC doctest::doctest TBB::tbb)
 mas_target_defaults(test_main)
@@ -8,7 +11,7 @@ function(mas_add_test_suite name)
   target_link_libraries(${name}_tests PRIVATE test_main ${name})
   target_include_directories(${name}_tests PRIVATE ${PROJECT_SOURCE_DIR})
   mas_target_defaults(${name}_tests)
-  foreach(threads 1 2)
+  foreach(threads IN LISTS MAS_TEST_THREADS)
     add_test(NAME ${name}_${threads}t COMMAND ${name}_tests)
     set_tests_properties(${name}_${threads}t PROPERTIES ENVIRONMENT "MAS_THREADS=${threads}")
   endforeach()
