@@ -176,11 +176,13 @@ __m512i to_pairs(__m512 lo, __m512 hi) {
 
 // y[0:R, 0:16 C] = act(a[0:R, :] x[:, 0:16 C] + bias), or += when accumulating. Per step q,
 // each accumulator lane j gains a(r, 2q) x(2q, j) + a(r, 2q + 1) x(2q + 1, j): one pair of
-// a broadcast to every lane as a 32-bit word, 16 pairs of x from one packed row.
+// a broadcast to every lane as a 32-bit word, 16 pairs of x from one packed row. With pairs,
+// the block's rows of y also go out as R/2 (rounded up) packed rows of pairs (r, r + 1), the
+// last one's second row 0 for odd R, as pack_pairs would write them.
 template <int R, int C, Act A>
 inline void micro_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf16* x,
                          std::size_t ldx, const float* bias, float* y, std::size_t ldy,
-                         bool accumulate) {
+                         bool accumulate, bf16* pairs, std::size_t ldp) {
   __m512 acc[R][C];
   for (int r = 0; r < R; ++r)
     for (int c = 0; c < C; ++c)
@@ -199,28 +201,41 @@ inline void micro_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
     }
   }
   for (int r = 0; r < R; ++r)
+    for (int c = 0; c < C; ++c) {
+      acc[r][c] = blocking::activate<A>(Batch(acc[r][c]));
+      _mm512_store_ps(y + r * ldy + c * kLanes, acc[r][c]);
+    }
+  if (!pairs) return;
+  for (int r = 0; r < R; r += 2)
     for (int c = 0; c < C; ++c)
-      blocking::activate<A>(Batch(acc[r][c])).store_aligned(y + r * ldy + c * kLanes);
+      _mm512_storeu_si512(pairs + r / 2 * ldp + 2 * c * kLanes,
+                          to_pairs(acc[r][c], r + 1 < R ? acc[r + 1][c] : _mm512_setzero_ps()));
 }
+
+using blocking::kBf16Regs, blocking::kBf16Rows;
+static_assert(kBf16Rows % 2 == 0, "row blocks start on even rows: whole pairs");
 
 template <Act A>
 void avx512_blocks(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                    const bf16* x, std::size_t ldx, const float* bias, float* y, std::size_t ldy,
-                   bool accumulate) {
-  blocking::for_each_block(m, n, [&](int rows, int regs, std::size_t i0, std::size_t j0) {
-    const float* b_block = bias ? bias + i0 : nullptr;
-    blocking::dispatch<blocking::kRows, blocking::kRegs>(rows, regs, [&](auto r, auto c) {
-      micro_kernel<decltype(r)::value, decltype(c)::value, A>(
-          k, a + i0 * lda, lda, x + 2 * j0, ldx, b_block, y + i0 * ldy + j0, ldy, accumulate);
-    });
-  });
+                   bool accumulate, PairsOut pairs) {
+  blocking::for_each_block<kBf16Rows, kBf16Regs>(
+      m, n, [&](int rows, int regs, std::size_t i0, std::size_t j0) {
+        const float* b_block = bias ? bias + i0 : nullptr;
+        bf16* p_block = pairs.data ? pairs.data + i0 / 2 * pairs.ld + 2 * j0 : nullptr;
+        blocking::dispatch<kBf16Rows, kBf16Regs>(rows, regs, [&](auto r, auto c) {
+          micro_kernel<decltype(r)::value, decltype(c)::value, A>(
+              k, a + i0 * lda, lda, x + 2 * j0, ldx, b_block, y + i0 * ldy + j0, ldy, accumulate,
+              p_block, pairs.ld);
+        });
+      });
 }
 
 void avx512_gemm(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                  const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
-                 std::size_t ldy, bool accumulate) {
+                 std::size_t ldy, bool accumulate, PairsOut pairs) {
   blocking::with_act(act, [&](auto a_) {
-    avx512_blocks<decltype(a_)::value>(m, n, k, a, lda, x, ldx, bias, y, ldy, accumulate);
+    avx512_blocks<decltype(a_)::value>(m, n, k, a, lda, x, ldx, bias, y, ldy, accumulate, pairs);
   });
 }
 
@@ -493,10 +508,11 @@ void activation_backward_packed(std::size_t m, std::size_t n, Act act, const flo
 
 void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
-               std::size_t ldy, Store store, [[maybe_unused]] Bf16Unit unit) {
+               std::size_t ldy, Store store, [[maybe_unused]] Bf16Unit unit, PairsOut pairs) {
   assert(bf16_available());
   const bool accumulate = store == Store::kAccumulate;
   assert(!accumulate || (bias == nullptr && act == Act::kIdentity));
+  assert(!pairs.data || (!accumulate && pairs.ld >= pair_row_elems(n)));
   if (m == 0 || n == 0) return;
 #if defined(__AVX512BF16__)
   std::size_t done = 0;
@@ -504,14 +520,19 @@ void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
   if (unit == Bf16Unit::kAmx && amx_available()) {
     done = m / 16 * 16;
     if (done > 0) amx_gemm(done, n, k, a, lda, x, ldx, bias, act, y, ldy, accumulate);
+    // The tiles' rows are packed after them (before the rows below write their pairs).
+    if (done > 0 && pairs.data)
+      pack_pairs(done, n, {y, ldy, 1}, simd::padded(n), pairs.data, pairs.ld);
   }
 #endif
-  if (done < m)
+  if (done < m) {
+    const PairsOut rest{pairs.data ? pairs.data + done / 2 * pairs.ld : nullptr, pairs.ld};
     avx512_gemm(m - done, n, k, a + done * lda, lda, x, ldx, bias ? bias + done : nullptr, act,
-                y + done * ldy, ldy, accumulate);
+                y + done * ldy, ldy, accumulate, rest);
+  }
 #else
   (void)k, (void)a, (void)lda, (void)x, (void)ldx, (void)bias, (void)act, (void)y, (void)ldy,
-      (void)accumulate;
+      (void)accumulate, (void)pairs;
 #endif
 }
 

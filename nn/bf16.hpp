@@ -102,12 +102,23 @@ void activation_backward_packed(std::size_t m, std::size_t n, Act act, const flo
                                 std::size_t ldr, bf16* pairs, std::size_t ldp,
                                 Store db_store = Store::kAssign);
 
+// Where gemm_bf16 also writes its result Y as the next product's X: the rows of Y packed as
+// pack_pairs(m, n, Y, padded(n)) packs them, pair rows [0, ceil(m / 2)) of data (ld >=
+// pair_row_elems(n)). The pair rows of [m, packed_k(m)) are left as they are: a layer's
+// input keeps them 0. Null data: none.
+struct PairsOut {
+  bf16* data = nullptr;
+  std::size_t ld = 0;
+};
+
 // Y = act(A X + b), or Y += A X, as gemm_bias_act but from packed bf16 operands: A from
 // pack_rows with lda, X from pack_pairs with ldx (64-byte aligned rows: lda and ldx
-// multiples of 32). Only where bf16_available().
+// multiples of 32); with pairs (Store::kAssign only), Y packed as above too. Only where
+// bf16_available().
 void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
-               std::size_t ldy, Store store = Store::kAssign, Bf16Unit unit = best_bf16_unit());
+               std::size_t ldy, Store store = Store::kAssign, Bf16Unit unit = best_bf16_unit(),
+               PairsOut pairs = {});
 
 namespace ref {
 // The plain loops over the same packed operands as gemm_bf16, accumulated in double.

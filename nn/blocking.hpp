@@ -1,11 +1,17 @@
 #pragma once
 // The register blocking the fp32 and bf16 products share (internal to nn/).
 //
-// Y (m x n) is cut into blocks of kRows output rows x kRegs registers of columns; a
-// micro-kernel keeps one block's kRows x kRegs accumulators in registers for the whole k
-// loop. 6 x 4 = 24 accumulators + 4 column loads + 1 broadcast fit AVX-512's 32 registers.
-// Column panels are the outer loop and row blocks the inner one, so one kRegs-wide panel
-// of X stays in cache while every row block of A streams past it.
+// Y (m x n) is cut into blocks of Rows output rows x Regs registers of columns; a
+// micro-kernel keeps one block's Rows x Regs accumulators in registers for the whole k
+// loop. Column panels are the outer loop and row blocks the inner one, so one Regs-wide
+// panel of X stays in cache while every row block of A streams past it. Each output element
+// sums its k terms in order whatever the block shape, so the shape changes speed, not bits.
+//
+// With 16-float registers each kernel has the shape measured fastest for it on Zen 5 over
+// the learner's networks (bench_mas_core, docs/perf.md): the fp32 FMA kernel 8 x 3 (24
+// accumulators + 3 column loads + 1 broadcast of AVX-512's 32 registers; hidden widths of 64,
+// 128 and 256 are whole row blocks), the bf16 vdpbf16ps kernel 6 x 4. Both have even row
+// blocks, so a block's rows pair up for bf16's packed outputs.
 
 #include "nn/kernels.hpp"
 
@@ -18,8 +24,10 @@ namespace mas::nn::blocking {
 using simd::Batch;
 using simd::kLanes;
 
-inline constexpr int kRows = kLanes >= 16 ? 6 : 4;
-inline constexpr int kRegs = kLanes >= 16 ? 4 : 3;
+inline constexpr int kFp32Rows = kLanes >= 16 ? 8 : 4;
+inline constexpr int kFp32Regs = 3;
+inline constexpr int kBf16Rows = 6;
+inline constexpr int kBf16Regs = 4;
 
 template <Act A>
 inline Batch activate(Batch z) {
@@ -64,15 +72,15 @@ inline void with_act(Act act, F&& f) {
   }
 }
 
-// block(rows, regs, i0, j0) for every block: rows <= kRows output rows from row i0,
-// regs <= kRegs registers of columns from column j0.
-template <class Block>
+// block(rows, regs, i0, j0) for every block: rows <= Rows output rows from row i0,
+// regs <= Regs registers of columns from column j0.
+template <int Rows, int Regs, class Block>
 inline void for_each_block(std::size_t m, std::size_t n, Block&& block) {
   const std::size_t regs = (n + kLanes - 1) / kLanes;
-  for (std::size_t r0 = 0; r0 < regs; r0 += kRegs) {
-    const int nregs = static_cast<int>(std::min<std::size_t>(kRegs, regs - r0));
-    for (std::size_t i0 = 0; i0 < m; i0 += kRows) {
-      const int nrows = static_cast<int>(std::min<std::size_t>(kRows, m - i0));
+  for (std::size_t r0 = 0; r0 < regs; r0 += Regs) {
+    const int nregs = static_cast<int>(std::min<std::size_t>(Regs, regs - r0));
+    for (std::size_t i0 = 0; i0 < m; i0 += Rows) {
+      const int nrows = static_cast<int>(std::min<std::size_t>(Rows, m - i0));
       block(nrows, nregs, i0, r0 * kLanes);
     }
   }

@@ -46,14 +46,16 @@ inline void micro_kernel(std::size_t k, StridedMatrix a, const float* x, std::si
 template <Act A>
 void gemm_blocks(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, const float* x,
                  std::size_t ldx, const float* bias, float* y, std::size_t ldy, bool accumulate) {
-  blocking::for_each_block(m, n, [&](int rows, int regs, std::size_t i0, std::size_t j0) {
-    const StridedMatrix a_block{a.data + i0 * a.row_stride, a.row_stride, a.col_stride};
-    const float* b_block = bias ? bias + i0 : nullptr;
-    blocking::dispatch<blocking::kRows, blocking::kRegs>(rows, regs, [&](auto r, auto c) {
-      micro_kernel<decltype(r)::value, decltype(c)::value, A>(k, a_block, x + j0, ldx, b_block,
-                                                              y + i0 * ldy + j0, ldy, accumulate);
-    });
-  });
+  using blocking::kFp32Regs, blocking::kFp32Rows;
+  blocking::for_each_block<kFp32Rows, kFp32Regs>(
+      m, n, [&](int rows, int regs, std::size_t i0, std::size_t j0) {
+        const StridedMatrix a_block{a.data + i0 * a.row_stride, a.row_stride, a.col_stride};
+        const float* b_block = bias ? bias + i0 : nullptr;
+        blocking::dispatch<kFp32Rows, kFp32Regs>(rows, regs, [&](auto r, auto c) {
+          micro_kernel<decltype(r)::value, decltype(c)::value, A>(
+              k, a_block, x + j0, ldx, b_block, y + i0 * ldy + j0, ldy, accumulate);
+        });
+      });
 }
 
 // Elementwise passes over a parameter buffer: 8192-float chunks, or one chunk on the calling

@@ -187,12 +187,19 @@ struct LayerPasses {
                     mlp.bias(l, k), layer.act, y, ldy);
       return;
     }
+    // The network's input is packed here; a hidden layer's output goes out packed as the next
+    // layer's X from its product (pair rows past the layer's width stay 0 from allocation).
     const auto& w = ctx.w_rows_[l];
     const auto& xp = ctx.x_pairs_[l];
     bf16* x_chunk = xp.row(slot * packed_k(layer.in) / 2);
-    pack_pairs(layer.in, n, {x, ldx, 1}, simd::padded(n), x_chunk, xp.ld);
+    if (l == 0) pack_pairs(layer.in, n, {x, ldx, 1}, simd::padded(n), x_chunk, xp.ld);
+    PairsOut next;
+    if (l + 1 < mlp.layers().size()) {
+      const auto& np = ctx.x_pairs_[l + 1];
+      next = {np.row(slot * packed_k(layer.out) / 2), np.ld};
+    }
     gemm_bf16(layer.out, n, layer.in, w.row(k * layer.out), w.ld, x_chunk, xp.ld, mlp.bias(l, k),
-              layer.act, y, ldy);
+              layer.act, y, ldy, Store::kAssign, best_bf16_unit(), next);
   }
 
   // dZ = dY * act'(Y) and db = rowsum(dZ). fp32 stores dZ at dz; bf16 stores it only as the

@@ -168,7 +168,8 @@ class MlpContext {
   std::vector<Bf16View> w_rows_;    // (K out_l x P(in_l)) rows of W: forward's A
   std::vector<Bf16View> wt_rows_;   // (K in_l x P(out_l)) rows of W^T: dX's A
   std::vector<Bf16View> x_pairs_;   // (S P(in_l)/2 x 2 kBatchChunk) pairs of input rows:
-                                    // forward's X
+                                    // forward's X (layer 0's packed from the input, a
+                                    // hidden layer's written by the product below it)
   std::vector<Bf16View> dz_pairs_;  // (S P(out_l)/2 x 2 kBatchChunk) pairs of dZ's rows: dX's X
   std::vector<Bf16View> dz_rows_;   // (S out_l x kBatchChunk) rows of dZ: dW's A
   std::vector<Bf16View>

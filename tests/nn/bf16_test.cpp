@@ -189,6 +189,62 @@ TEST_CASE("the bf16 product reads A packed from A^T and accumulates into Y") {
   }
 }
 
+TEST_CASE("the bf16 product's packed output equals pack_pairs of its Y, bit for bit") {
+  if (!bf16_available()) return;
+  // m across whole and partial row blocks (6 rows, 16-row AMX tiles), odd m included.
+  for (std::size_t m : {1u, 2u, 5u, 6u, 7u, 16u, 17u, 33u, 48u, 64u}) {
+    for (std::size_t n : {0u, 1u, 15u, 16u, 17u, 128u, 300u}) {
+      for (Act act : {Act::kIdentity, Act::kRelu, Act::kTanh}) {
+        CAPTURE(m);
+        CAPTURE(n);
+        CAPTURE(static_cast<int>(act));
+        const std::size_t k = 19;
+        simd::Arena arena;
+        simd::MatView a = arena.alloc<float>(m, k), x = arena.alloc<float>(k, n),
+                      b = arena.alloc<float>(1, m), y = arena.alloc<float>(m, n),
+                      y_plain = arena.alloc<float>(m, n);
+        test::fill_signed(a, 78, 1);
+        test::fill_signed(x, 78, 2);
+        test::fill_signed(b, 78, 3);
+        auto ap = arena.alloc<bf16>(m, packed_k(k));
+        pack_rows(m, k, {a.data, a.ld, 1}, ap.data, ap.ld);
+        auto xv = arena.alloc<bf16>(packed_k(k) / 2, pair_row_elems(n));
+        pack_pairs(k, n, {x.data, x.ld, 1}, n, xv.data, xv.ld);
+        for (Bf16Unit unit : units()) {
+          CAPTURE(unit_name(unit));
+          const std::size_t pair_rows = packed_k(m) / 2;
+          auto fused = arena.alloc<bf16>(pair_rows, pair_row_elems(n));
+          auto expected = arena.alloc<bf16>(pair_rows, pair_row_elems(n));
+          // Rows past m are the caller's: marked, they must come back untouched.
+          const std::size_t written = (m + 1) / 2;
+          std::fill(fused.data + written * fused.ld, fused.data + pair_rows * fused.ld, bf16{7});
+          gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, b.data, act, y.data, y.ld,
+                    Store::kAssign, unit, {fused.data, fused.ld});
+          gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, b.data, act, y_plain.data, y_plain.ld,
+                    Store::kAssign, unit);
+          pack_pairs(m, n, {y_plain.data, y_plain.ld, 1}, simd::padded(n), expected.data,
+                     expected.ld);
+          std::size_t y_differs = 0, pairs_differ = 0, marks_lost = 0;
+          for (std::size_t i = 0; i < m; ++i)
+            for (std::size_t j = 0; j < n; ++j)
+              y_differs += y(i, j) != y_plain(i, j);
+          for (std::size_t q = 0; q < pair_rows; ++q)
+            for (std::size_t e = 0; e < pair_row_elems(n); ++e) {
+              const bf16 got = fused(q, e);
+              if (q < written)
+                pairs_differ += n > 0 && got != expected(q, e);
+              else
+                marks_lost += got != bf16{7};
+            }
+          CHECK(y_differs == 0);
+          CHECK(pairs_differ == 0);
+          CHECK(marks_lost == 0);
+        }
+      }
+    }
+  }
+}
+
 TEST_CASE("the fused backward step writes the packings of activation_backward's dZ, and its db") {
   // Against the unfused steps (activation_backward, then pack_rows and pack_pairs of the dZ it
   // stored): bitwise, since bf16 training must not change when the steps are fused. Against
