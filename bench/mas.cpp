@@ -2,8 +2,9 @@
 // Polyak) at the network shapes of every environment's configs (ToyHop 64 x 64, the car
 // 128 x 128, Reach and HalfCheetah 256 x 256; batch 256), MAS and SACV1, fp32 and bf16, on 1
 // and 2 threads, against the matching peak measured in the same run (counters GFLOPs,
-// peak_frac); the car's MAS update at the scaling study's larger batches (1024 to 8192,
-// docs/results/scaling.md: per-sample cost against batch); and one trainer step of each
+// peak_frac), and the same updates stage by stage on one thread, each stage against the limit it
+// is bound by (.../stages); the car's MAS update at the scaling study's larger batches (1024 to
+// 8192, docs/results/scaling.md: per-sample cost against batch); and one trainer step of each
 // environment's MAS config (transitions and updates per second). bench/torch_update.py runs the
 // same updates in eager PyTorch and reports vs_torch from this binary's JSON output.
 
@@ -20,7 +21,9 @@
 #include <tbb/parallel_for.h>
 
 #include <algorithm>
+#include <chrono>
 #include <string>
+#include <string_view>
 #include <utility>
 #include <vector>
 
@@ -39,27 +42,15 @@ double macs(std::size_t in, const std::vector<std::size_t>& hidden, std::size_t 
   return m + double(prev) * double(out);
 }
 
-void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
-                std::vector<std::size_t> hidden, AlphaMode mode, nn::Precision precision,
-                std::size_t batch) {
-  const int threads = static_cast<int>(state.range(0));
-  if (nn::effective_precision(precision) != precision) {
-    state.SkipWithError("bf16 is not available on this build or CPU");
-    return;
-  }
-  SacConfig c;
-  c.precision = precision;
-  c.obs_dim = obs;
-  c.act_dim = act;
-  c.hidden = hidden;
-  c.batch = batch;
-  c.mode = mode;
-  c.alpha = mode == AlphaMode::kSampled ? AlphaDistSpec{AlphaKind::kUniform, 0.0f, 2.0f}
-                                        : AlphaDistSpec{AlphaKind::kFixed, 0.2f};
-  SacLearner learner(c, 1, 16);
-  const std::size_t stored = std::max<std::size_t>(4096, 2 * batch);
-  ReplayBuffer buffer(obs, act, stored);
-  {
+// A learner of one network shape with a replay buffer of random transitions, as every
+// update benchmark times it: MAS with alpha ~ U(0, 2) or SACV1 from alpha 0.2.
+struct UpdateSetup {
+  UpdateSetup(std::size_t obs, std::size_t act, std::vector<std::size_t> hidden, AlphaMode mode,
+              nn::Precision precision, std::size_t batch)
+      : config(make_config(obs, act, std::move(hidden), mode, precision, batch)),
+        learner(config, 1, 16),
+        buffer(obs, act, std::max<std::size_t>(4096, 2 * batch)) {
+    const std::size_t stored = buffer.capacity();
     simd::Arena arena;
     simd::MatView o = arena.alloc<float>(obs, stored), a = arena.alloc<float>(act, stored),
                   r = arena.alloc<float>(1, stored), o2 = arena.alloc<float>(obs, stored),
@@ -70,11 +61,57 @@ void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
     simd::fill_normal(simd::Rng{1}, {4, 0}, o2);
     buffer.add(o, a, r, o2, d, stored);
   }
+  static SacConfig make_config(std::size_t obs, std::size_t act, std::vector<std::size_t> hidden,
+                               AlphaMode mode, nn::Precision precision, std::size_t batch) {
+    SacConfig c;
+    c.precision = precision;
+    c.obs_dim = obs;
+    c.act_dim = act;
+    c.hidden = std::move(hidden);
+    c.batch = batch;
+    c.mode = mode;
+    c.alpha = mode == AlphaMode::kSampled ? AlphaDistSpec{AlphaKind::kUniform, 0.0f, 2.0f}
+                                          : AlphaDistSpec{AlphaKind::kFixed, 0.2f};
+    return c;
+  }
+
+  // Multiply-adds per sample of one actor pass (A) and one pass of one critic member (Q).
+  double actor_macs() const {
+    return macs(config.obs_dim + cond(), config.hidden, 2 * config.act_dim);
+  }
+  double critic_macs() const {
+    return macs(config.obs_dim + config.act_dim + cond(), config.hidden, 1);
+  }
+  std::size_t cond() const { return config.mode == AlphaMode::kSampled ? 1 : 0; }
+  // The dense products' FLOP/s peak of the learner's precision on `threads` threads.
+  double peak(int threads) const {
+    return config.precision == nn::Precision::kBf16
+               ? bench::bf16_peak_flops(threads, nn::best_bf16_unit())
+               : bench::fma_peak_flops(threads);
+  }
+
+  SacConfig config;
+  SacLearner learner;
+  ReplayBuffer buffer;
+};
+
+bool skip_without_bf16(benchmark::State& state, nn::Precision precision) {
+  if (nn::effective_precision(precision) == precision) return false;
+  state.SkipWithError("bf16 is not available on this build or CPU");
+  return true;
+}
+
+void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
+                std::vector<std::size_t> hidden, AlphaMode mode, nn::Precision precision,
+                std::size_t batch) {
+  const int threads = static_cast<int>(state.range(0));
+  if (skip_without_bf16(state, precision)) return;
+  UpdateSetup setup(obs, act, std::move(hidden), mode, precision, batch);
   uint32_t u = 0;
   const double seconds = bench::in_arena(threads, [&] {
     bench::Stopwatch watch;
     for (auto _ : state)
-      benchmark::DoNotOptimize(learner.update(buffer, u++));
+      benchmark::DoNotOptimize(setup.learner.update(setup.buffer, u++));
     return watch.seconds();
   });
   // Multiply-adds per sample, A = one actor pass, Q = one critic pass (x2 for the twins):
@@ -82,17 +119,138 @@ void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
   //   critic   twin forward (2Q), dW (2Q), dX (2Q)
   //   actor    actor forward (A), twin forward (2Q), twin dX to the action (2Q), dW (A), dX (A)
   // = 4A + 12Q, counting the first layers' dX too (a slight overcount).
-  const std::size_t cond = mode == AlphaMode::kSampled ? 1 : 0;
-  const double a_m = macs(obs + cond, hidden, 2 * act), q_m = macs(obs + act + cond, hidden, 1);
-  const double per_sample = 4 * a_m + 12 * q_m;
+  const double per_sample = 4 * setup.actor_macs() + 12 * setup.critic_macs();
   const double flops = 2.0 * per_sample * double(batch) * double(state.iterations());
   state.counters["ms_per_update"] = seconds / double(state.iterations()) * 1e3;
   state.counters["us_per_sample"] = seconds / double(state.iterations()) / double(batch) * 1e6;
   state.counters["GFLOPs"] = flops / seconds / 1e9;
-  const double peak = precision == nn::Precision::kBf16
-                          ? bench::bf16_peak_flops(threads, nn::best_bf16_unit())
-                          : bench::fma_peak_flops(threads);
-  state.counters["peak_frac"] = flops / seconds / peak;
+  state.counters["peak_frac"] = flops / seconds / setup.peak(threads);
+}
+
+// Bytes per second of a pass that reads `reads` and writes `writes` (<= reads) float
+// buffers of n floats each, with one add per element: the traffic of Adam (4 read, 3
+// written) or Polyak averaging (2, 1) at their working set, without their arithmetic. The
+// limit those stages are held against, measured once per shape and process on 1 thread.
+double streaming_bytes_per_s(std::size_t n, int reads, int writes) {
+  return bench::cached(fmt::format("stream_{}_{}_{}", n, reads, writes), [&] {
+    simd::Arena arena;
+    simd::MatView buffers = arena.alloc<float>(reads, n);
+    std::fill(buffers.data, buffers.data + reads * buffers.ld, 1.0f);
+    const float* source = buffers.row(reads - 1);
+    const double seconds = bench::seconds_per_call([&] {
+      for (int w = 0; w < writes; ++w) {
+        float* out = buffers.row(w);
+        for (std::size_t i = 0; i < n; i += simd::kLanes)
+          simd::store(out + i, simd::load(out + i) + simd::load(source + i));
+      }
+      benchmark::ClobberMemory();
+    });
+    return double(sizeof(float)) * double(n) * (reads + writes) / seconds;
+  });
+}
+
+// Seconds per float of one square root and one division (16 floats per instruction), from
+// independent chains held in registers: the two correctly rounded operations Adam's step
+// takes for each parameter, at the divider's throughput. Measured once per process on 1
+// thread.
+double sqrt_div_seconds_per_float() {
+  return bench::cached("sqrt_div", [] {
+    constexpr int kChains = 16;
+    constexpr std::size_t kIters = 1 << 14;
+    const double flops = bench::register_loop_flops(1, double(kChains * simd::kLanes * kIters), [] {
+      simd::Batch acc[kChains];
+      for (int c = 0; c < kChains; ++c)
+        acc[c] = simd::Batch(1.0f + static_cast<float>(c));
+      const simd::Batch num(1.5f), eps(1e-8f);
+      for (std::size_t i = 0; i < kIters; ++i)
+        for (int c = 0; c < kChains; ++c)
+          acc[c] = num / (xsimd::sqrt(acc[c]) + eps);
+      float s = 0;
+      for (int c = 0; c < kChains; ++c)
+        s += xsimd::hadd(acc[c]);
+      benchmark::DoNotOptimize(s);
+    });
+    return 1.0 / flops;
+  });
+}
+
+// One update's stages timed one at a time on one thread, with the limit each is bound by
+// (update/<env>/<algo>/<precision>/stages):
+//   sample   the minibatch gathered from the replay buffer and its alphas drawn;
+//   critic   its gradients: a' ~ pi(.|s'), the target twins, the twins' forward and
+//            backward (A + 8Q multiply-adds a sample), against the products' peak;
+//   actor    its gradients: a~ ~ pi(.|s), the twins' forward and dX, the actor's backward
+//            (3A + 4Q), against the peak;
+//   adam     both networks' Adam steps, against a pass with Adam's traffic (4 buffers read,
+//            3 written) over the same floats (adam_frac), and against the divider's
+//            throughput for one square root and one division per parameter (adam_div_frac);
+//   polyak   the target's averaging, against a pass reading 2 buffers and writing 1.
+// <stage>_us is its time per update and <stage>_frac the fraction of its limit; stages_us
+// their sum, against update_us, a whole update() timed after each staged one (the difference
+// is SACV1's alpha step, update()'s statistics, and noise).
+void run_update_stages(benchmark::State& state, std::size_t obs, std::size_t act,
+                       std::vector<std::size_t> hidden, AlphaMode mode, nn::Precision precision) {
+  if (skip_without_bf16(state, precision)) return;
+  UpdateSetup setup(obs, act, std::move(hidden), mode, precision, 256);
+  SacLearner& learner = setup.learner;
+  const std::size_t batch = setup.config.batch;
+  Minibatch minibatch(obs, act, batch);
+  nn::Adam critic_adam(learner.critic()), actor_adam(learner.actor());
+  enum Stage { kSample, kCritic, kActor, kAdam, kPolyak, kUpdate, kStages };
+  double seconds[kStages] = {};
+  using Clock = std::chrono::steady_clock;
+  auto timed = [&](Stage stage, auto&& f) {
+    const auto start = Clock::now();
+    f();
+    seconds[stage] += std::chrono::duration<double>(Clock::now() - start).count();
+  };
+  const simd::Rng rng{7};
+  uint32_t u = 0;
+  bench::in_arena(1, [&] {
+    for (auto _ : state) {
+      timed(kSample, [&] {
+        setup.buffer.sample(rng, u, minibatch);
+        learner.begin_minibatch(minibatch, u);
+      });
+      timed(kCritic, [&] { learner.critic_stage(StageStep::kGradientsOnly); });
+      timed(kAdam, [&] { critic_adam.step(learner.critic()); });
+      timed(kActor, [&] { learner.actor_stage(StageStep::kGradientsOnly); });
+      timed(kAdam, [&] { actor_adam.step(learner.actor()); });
+      learner.alpha_stage(StageStep::kApply);
+      timed(kPolyak, [&] { learner.target_stage(); });
+      timed(kUpdate, [&] { benchmark::DoNotOptimize(learner.update(setup.buffer, u)); });
+      ++u;
+    }
+    return 0;
+  });
+  const double updates = double(state.iterations());
+  const double a_m = setup.actor_macs(), q_m = setup.critic_macs(), peak = setup.peak(1);
+  auto product_frac = [&](Stage stage, double macs_per_sample) {
+    return 2.0 * macs_per_sample * double(batch) * updates / seconds[stage] / peak;
+  };
+  // Seconds per update of the streaming passes with the traffic of Adam (both networks) and
+  // of Polyak averaging (the critic's twins).
+  auto stream_seconds = [](std::size_t floats, int reads, int writes) {
+    return double(sizeof(float)) * double(floats) * (reads + writes) /
+           streaming_bytes_per_s(floats, reads, writes);
+  };
+  const std::size_t critic = learner.critic().size(), actor = learner.actor().size();
+  const double adam_limit = stream_seconds(critic, 4, 3) + stream_seconds(actor, 4, 3);
+  const double polyak_limit = stream_seconds(critic, 2, 1);
+  double stages = 0;
+  const char* names[] = {"sample", "critic", "actor", "adam", "polyak"};
+  for (int s = kSample; s < kUpdate; ++s) {
+    state.counters[fmt::format("{}_us", names[s])] = seconds[s] / updates * 1e6;
+    stages += seconds[s];
+  }
+  state.counters["critic_frac"] = product_frac(kCritic, a_m + 8 * q_m);
+  state.counters["actor_frac"] = product_frac(kActor, 3 * a_m + 4 * q_m);
+  state.counters["adam_frac"] = adam_limit * updates / seconds[kAdam];
+  state.counters["adam_div_frac"] =
+      double(critic + actor) * sqrt_div_seconds_per_float() * updates / seconds[kAdam];
+  state.counters["polyak_frac"] = polyak_limit * updates / seconds[kPolyak];
+  state.counters["update_us"] = seconds[kUpdate] / updates * 1e6;
+  state.counters["stages_us"] = stages / updates * 1e6;
 }
 
 // The networks of every environment's configs (configs/<env>/*.toml): observation and action
@@ -108,6 +266,10 @@ const std::vector<Shape>& shapes() {
                                          {"reach", 9, 3, {256, 256}},
                                          {"halfcheetah", 17, 6, {256, 256}}};
   return all;
+}
+const Shape& shape_of(std::string_view env) {
+  const auto& all = shapes();
+  return *std::find_if(all.begin(), all.end(), [&](const Shape& s) { return s.env == env; });
 }
 
 // One trainer step as configs/<env>/mas1.toml runs it: a batched environment step of every
@@ -138,7 +300,8 @@ void run_trainer(benchmark::State& state, const std::string& env, nn::Precision 
   state.counters["updates_per_s"] = double(trainer.updates() - updates0) / seconds;
 }
 
-// Registers update/<env>/<algo>/<precision>/threads:N for every shape (batch 256),
+// Registers update/<env>/<algo>/<precision>/threads:N and .../stages for every shape (batch
+// 256),
 // update/car/mas/<precision>/batch:B/threads:N, and trainer/<env>/<precision>/threads:N.
 void register_benchmarks() {
   const std::pair<const char*, nn::Precision> precisions[] = {{"fp32", nn::Precision::kFp32},
@@ -158,7 +321,17 @@ void register_benchmarks() {
             ->ArgName("threads")
             ->UseRealTime()
             ->Unit(benchmark::kMillisecond);
-  const Shape& car = shapes()[1];
+  for (const Shape& shape : shapes())
+    for (const auto& [algo, mode] : algos)
+      for (const auto& [pname, precision] : precisions)
+        benchmark::RegisterBenchmark(
+            fmt::format("update/{}/{}/{}/stages", shape.env, algo, pname).c_str(),
+            [shape, mode = mode, precision = precision](benchmark::State& s) {
+              run_update_stages(s, shape.obs, shape.act, shape.hidden, mode, precision);
+            })
+            ->UseRealTime()
+            ->Unit(benchmark::kMillisecond);
+  const Shape& car = shape_of("car");
   for (const auto& [pname, precision] : precisions)
     for (const std::size_t batch : {1024, 4096, 8192})
       benchmark::RegisterBenchmark(fmt::format("update/car/mas/{}/batch:{}", pname, batch).c_str(),
