@@ -2,7 +2,8 @@
 // Polyak) at the network shapes of every environment's configs (ToyHop 64 x 64, the car
 // 128 x 128, Reach and HalfCheetah 256 x 256; batch 256), MAS and SACV1, fp32 and bf16, on 1
 // and 2 threads, against the matching peak measured in the same run (counters GFLOPs,
-// peak_frac), and the same updates stage by stage on one thread, each stage against the limit it
+// peak_frac; on 2 threads also cores_available and core_round_trip_ns, what the machine lent
+// them), and the same updates stage by stage on one thread, each stage against the limit it
 // is bound by (.../stages); the car's MAS update at the scaling study's larger batches (1024 to
 // 8192, docs/results/scaling.md: per-sample cost against batch); and one trainer step of each
 // environment's MAS config (transitions and updates per second). bench/torch_update.py runs the
@@ -107,6 +108,7 @@ void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
   const int threads = static_cast<int>(state.range(0));
   if (skip_without_bf16(state, precision)) return;
   UpdateSetup setup(obs, act, std::move(hidden), mode, precision, batch);
+  const double cores_before = threads > 1 ? bench::cores_available(threads) : 1.0;
   uint32_t u = 0;
   const double seconds = bench::in_arena(threads, [&] {
     bench::Stopwatch watch;
@@ -114,6 +116,11 @@ void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
       benchmark::DoNotOptimize(setup.learner.update(setup.buffer, u++));
     return watch.seconds();
   });
+  if (threads > 1) {
+    // What the threads had (bench/support/measure.hpp): the worse of before and after.
+    state.counters["cores_available"] = std::min(cores_before, bench::cores_available(threads));
+    state.counters["core_round_trip_ns"] = bench::core_round_trip_ns();
+  }
   // Multiply-adds per sample, A = one actor pass, Q = one critic pass (x2 for the twins):
   //   target   actor forward on s' (A), twin target forward (2Q)
   //   critic   twin forward (2Q), dW (2Q), dX (2Q)

@@ -21,7 +21,9 @@ With --bench, the binary's update/<env>/<algo>/<precision>/threads:N benchmarks 
 (JSON), and every line gets vs_torch against PyTorch's time for the same shape and algorithm
 on --threads threads in fp32, whatever the line's own precision and threads (issue 23's goal
 compares the fastest precision on 2 threads with PyTorch on 1); the fp32 lines on as many
-threads as PyTorch had are the like-for-like ratio. Prints which BLAS PyTorch's products ran on (Debian's torch takes the system's
+threads as PyTorch had are the like-for-like ratio. 2-thread lines also show cores_available and
+core_round_trip_ns, what the machine lent the two threads during that benchmark
+(bench/support/measure.hpp). Prints which BLAS PyTorch's products ran on (Debian's torch takes the system's
 libblas.so.3: OpenBLAS where libopenblas0-pthread is installed, scripts/install-deps, else
 the reference BLAS).
 """
@@ -181,12 +183,14 @@ def main():
             print(f"torch update/{env}/{algo}: {torch_ms[(env, algo)]:.3f} ms")
     if not args.bench:
         return 0
-    pattern = "^update/(" + "|".join(envs) + ")/"
+    # batch 256 on 1 and 2 threads: not the larger batches or the staged updates
+    pattern = "^update/(" + "|".join(envs) + ")/[a-z0-9]+/(fp32|bf16)/threads:"
     done = subprocess.run([args.bench, f"--benchmark_filter={pattern}", "--benchmark_format=json",
                            "--benchmark_min_time=0.5", "--benchmark_repetitions=3",
                            "--benchmark_report_aggregates_only=true"],
                           capture_output=True, text=True, check=True)
-    print(f"{'benchmark':<42} {'ms':>8} {'peak_frac':>9} {'torch ms':>9} {'vs_torch':>8}")
+    print(f"{'benchmark':<42} {'ms':>8} {'peak_frac':>9} {'torch ms':>9} {'vs_torch':>8} "
+          f"{'cores_available':>15} {'core_round_trip_ns':>18}")
     for b in json.loads(done.stdout)["benchmarks"]:
         if b.get("aggregate_name") != "median":
             continue
@@ -194,7 +198,9 @@ def main():
         _, env, algo, _rest = name.split("/", 3)
         ms = b["ms_per_update"]
         peer = torch_ms[(env, algo)]
-        print(f"{name:<42} {ms:8.3f} {b['peak_frac']:9.2f} {peer:9.3f} {peer / ms:8.1f}")
+        cores = (f"{b['cores_available']:15.2f} {b['core_round_trip_ns']:18.0f}"
+                 if "cores_available" in b else "")
+        print(f"{name:<42} {ms:8.3f} {b['peak_frac']:9.2f} {peer:9.3f} {peer / ms:8.1f} {cores}")
     return 0
 
 

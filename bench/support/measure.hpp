@@ -9,11 +9,14 @@
 #include <tbb/task_arena.h>
 
 #include <algorithm>
+#include <atomic>
 #include <chrono>
 #include <cstddef>
 #include <map>
 #include <string>
+#include <thread>
 #include <utility>
+#include <vector>
 
 namespace mas::bench {
 
@@ -67,35 +70,83 @@ auto in_arena(int threads, F&& f) {
 }
 
 // FLOP/s of body() -- a register-only loop of flops_per_call FLOPs -- run on `threads`
-// threads at once, best of 5 rounds.
+// threads at once, best of 5 rounds of at least round_seconds.
 template <class Body>
-double register_loop_flops(int threads, double flops_per_call, Body&& body) {
+double register_loop_flops(int threads, double flops_per_call, Body&& body,
+                           double round_seconds = 0.1) {
   const double seconds = in_arena(threads, [&] {
-    return seconds_per_call([&] { tbb::parallel_for(0, threads, [&](int) { body(); }); }, 0.1, 5);
+    return seconds_per_call([&] { tbb::parallel_for(0, threads, [&](int) { body(); }); },
+                            round_seconds, 5);
   });
   return flops_per_call * threads / seconds;
 }
 
-// FLOP/s of independent FMA chains held in registers, on `threads` threads: the machine's
-// fp32 compute peak, measured once per process.
-inline double fma_peak_flops(int threads) {
-  return cached("fma_peak" + std::to_string(threads), [&] {
-    constexpr int kChains = 16;
-    constexpr std::size_t kIters = 1 << 20;
-    return register_loop_flops(threads, 2.0 * kChains * simd::kLanes * kIters, [] {
-      simd::Batch acc[kChains];
-      for (int c = 0; c < kChains; ++c)
-        acc[c] = simd::Batch(static_cast<float>(c));
-      const simd::Batch mul(0.999999f), add(1e-7f);
-      for (std::size_t i = 0; i < kIters; ++i)
+// FLOP/s of independent FMA chains held in registers, on `threads` threads, measured now.
+inline double fma_loop_flops(int threads, double round_seconds = 0.1) {
+  constexpr int kChains = 16;
+  constexpr std::size_t kIters = 1 << 18;
+  return register_loop_flops(
+      threads, 2.0 * kChains * simd::kLanes * kIters,
+      [] {
+        simd::Batch acc[kChains];
         for (int c = 0; c < kChains; ++c)
-          acc[c] = simd::fma(acc[c], mul, add);
-      float s = 0;
-      for (int c = 0; c < kChains; ++c)
-        s += xsimd::hadd(acc[c]);
-      benchmark::DoNotOptimize(s);
+          acc[c] = simd::Batch(static_cast<float>(c));
+        const simd::Batch mul(0.999999f), add(1e-7f);
+        for (std::size_t i = 0; i < kIters; ++i)
+          for (int c = 0; c < kChains; ++c)
+            acc[c] = simd::fma(acc[c], mul, add);
+        float s = 0;
+        for (int c = 0; c < kChains; ++c)
+          s += xsimd::hadd(acc[c]);
+        benchmark::DoNotOptimize(s);
+      },
+      round_seconds);
+}
+
+// The machine's fp32 compute peak on `threads` threads, measured once per process.
+inline double fma_peak_flops(int threads) {
+  return cached("fma_peak" + std::to_string(threads), [&] { return fma_loop_flops(threads); });
+}
+
+// How many cores' worth of FMA throughput `threads` threads get at this moment: their
+// register loop's FLOP/s against one thread's (5 rounds of 10 ms each, not cached). A
+// virtual machine's host may lend its second vCPU only part of the time, from second to
+// second (docs/perf.md, 2026-12-24); a 2-thread figure stands for two cores only where this,
+// taken before and after it, is near 2.
+inline double cores_available(int threads) {
+  return fma_loop_flops(threads, 0.01) / fma_loop_flops(1, 0.01);
+}
+
+// Nanoseconds for a cache line to go from one thread to another and back, two threads
+// spinning on one atomic (median of 5 rounds of 20,000 round trips): about 100 ns between
+// cores that share an L3, several hundred where the host placed the two vCPUs on different
+// dies. 0 with fewer than 2 hardware threads.
+inline double core_round_trip_ns() {
+  if (std::thread::hardware_concurrency() < 2) return 0.0;
+  constexpr int kTrips = 20000;
+  std::vector<double> rounds;
+  for (int round = 0; round < 5; ++round) {
+    alignas(64) std::atomic<int> flag{0};
+    std::thread echo([&] {
+      for (int i = 0; i < kTrips; ++i) {
+        while (flag.load(std::memory_order_acquire) != 2 * i + 1) {
+        }
+        flag.store(2 * i + 2, std::memory_order_release);
+      }
     });
-  });
+    const auto start = std::chrono::steady_clock::now();
+    for (int i = 0; i < kTrips; ++i) {
+      flag.store(2 * i + 1, std::memory_order_release);
+      while (flag.load(std::memory_order_acquire) != 2 * i + 2) {
+      }
+    }
+    const double s =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+    echo.join();
+    rounds.push_back(s / kTrips * 1e9);
+  }
+  std::sort(rounds.begin(), rounds.end());
+  return rounds[rounds.size() / 2];
 }
 
 }  // namespace mas::bench
