@@ -42,9 +42,10 @@ mas_add_test_suite(maps maps/road_map_test.cpp maps/lane_graph_test.cpp maps/roa
 add_test(NAME maps_data_regenerates COMMAND python3 ${PROJECT_SOURCE_DIR}/scripts/make_maps.py --check)
 
 # The mas command under SIGINT, SIGKILL and its own errors: real runs of a few seconds. Not in
-# the sanitizer build, where a run takes ~50x longer; the in-process tests of
-# app/commands_test.cpp take the same paths there.
-if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize")
+# the sanitizer build, where a run takes ~50x longer (the in-process tests of
+# app/commands_test.cpp take the same paths there), nor in the portable one: these runs test
+# the command's files and processes, which do not depend on the register width.
+if(NOT CMAKE_CXX_FLAGS MATCHES "sanitize" AND NOT MAS_PORTABLE)
   add_test(NAME mas_crash_consistency COMMAND ${PROJECT_SOURCE_DIR}/tests/cli/crash_test.sh $<TARGET_FILE:mas> 5)
   # `mpirun mas sweep`: 2 ranks against the serial sweep, and a rank killed mid-sweep. As root,
   # OpenMPI wants both variables.

@@ -142,7 +142,9 @@ TEST_CASE("bf16 gradients equal the double reference and its finite differences 
       CHECK(scaled_error(dw, eig.dw[l]) < kBackwardScaledBound);
       CHECK(scaled_error(test::bias_grad(mlp, l), eig.db[l]) < kBackwardScaledBound);
       // Central differences of the double network on a sample of weights, relative to the
-      // layer's largest gradient.
+      // layer's largest gradient: they check the reference itself, so the first batch does;
+      // the grouped sums of the second are held against the reference above.
+      if (batch != 300) continue;
       const double scale = std::max(1e-3, eig.dw[l].cwiseAbs().maxCoeff());
       for (Eigen::Index i = 0; i < eig.w[l].size(); i += 7) {
         const double fd = test::central_difference(eig.w[l](i), 1e-6, loss);
