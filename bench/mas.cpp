@@ -134,25 +134,36 @@ void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
   state.counters["peak_frac"] = flops / seconds / setup.peak(threads);
 }
 
-// Bytes per second of a pass that reads `reads` and writes `writes` (<= reads) float
+// Bytes per second of one pass that reads `reads` and writes `writes` (<= reads) float
 // buffers of n floats each, with one add per element: the traffic of Adam (4 read, 3
-// written) or Polyak averaging (2, 1) at their working set, without their arithmetic. The
-// limit those stages are held against, measured once per shape and process on 1 thread.
+// written) or Polyak averaging (2, 1) without their arithmetic. In an update each of those
+// stages touches its buffers once, after the passes over the networks have pushed them out
+// of L2, so each timed pass starts after 4 MB of other writes (more than an L2, less than an
+// L3): the limit those stages are held against, median of 31 passes, measured once per shape
+// and process on 1 thread.
 double streaming_bytes_per_s(std::size_t n, int reads, int writes) {
   return bench::cached(fmt::format("stream_{}_{}_{}", n, reads, writes), [&] {
     simd::Arena arena;
     simd::MatView buffers = arena.alloc<float>(reads, n);
+    simd::MatView evict = arena.alloc<float>(1, std::size_t{1} << 20);
     std::fill(buffers.data, buffers.data + reads * buffers.ld, 1.0f);
     const float* source = buffers.row(reads - 1);
-    const double seconds = bench::seconds_per_call([&] {
-      for (int w = 0; w < writes; ++w) {
-        float* out = buffers.row(w);
-        for (std::size_t i = 0; i < n; i += simd::kLanes)
-          simd::store(out + i, simd::load(out + i) + simd::load(source + i));
+    std::vector<double> passes;
+    for (int pass = 0; pass < 31; ++pass) {
+      std::fill(evict.data, evict.data + evict.ld, static_cast<float>(pass));
+      benchmark::ClobberMemory();
+      const auto start = std::chrono::steady_clock::now();
+      for (std::size_t i = 0; i < n; i += simd::kLanes) {
+        const simd::Batch add = simd::load(source + i);
+        for (int w = 0; w < writes; ++w)
+          simd::store(buffers.row(w) + i, simd::load(buffers.row(w) + i) + add);
       }
       benchmark::ClobberMemory();
-    });
-    return double(sizeof(float)) * double(n) * (reads + writes) / seconds;
+      passes.push_back(
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+    }
+    std::sort(passes.begin(), passes.end());
+    return double(sizeof(float)) * double(n) * (reads + writes) / passes[passes.size() / 2];
   });
 }
 
@@ -189,9 +200,10 @@ double sqrt_div_seconds_per_float() {
 //   actor    its gradients: a~ ~ pi(.|s), the twins' forward and dX, the actor's backward
 //            (3A + 4Q), against the peak;
 //   adam     both networks' Adam steps, against a pass with Adam's traffic (4 buffers read,
-//            3 written) over the same floats (adam_frac), and against the divider's
+//            3 written, from L3) over the same floats (adam_frac), and against the divider's
 //            throughput for one square root and one division per parameter (adam_div_frac);
-//   polyak   the target's averaging, against a pass reading 2 buffers and writing 1.
+//   polyak   the target's averaging, against a pass reading 2 buffers and writing 1 (from
+//            L3).
 // <stage>_us is its time per update and <stage>_frac the fraction of its limit; stages_us
 // their sum, against update_us, a whole update() timed after each staged one (the difference
 // is SACV1's alpha step, update()'s statistics, and noise).
