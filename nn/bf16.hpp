@@ -104,8 +104,9 @@ void activation_backward_packed(std::size_t m, std::size_t n, Act act, const flo
 
 // Where gemm_bf16 also writes its result Y as the next product's X: the rows of Y packed as
 // pack_pairs(m, n, Y, padded(n)) packs them, pair rows [0, ceil(m / 2)) of data (ld >=
-// pair_row_elems(n)). The pair rows of [m, packed_k(m)) are left as they are: a layer's
-// input keeps them 0. Null data: none.
+// pair_row_elems(n)), the last one's second row 0 for odd m. The pair rows after them, up to
+// packed_k(m) / 2, are left as they are, or set to 0 (the AMX unit packs whole 32-row tiles):
+// a layer's input keeps them 0. Null data: none.
 struct PairsOut {
   bf16* data = nullptr;
   std::size_t ld = 0;

@@ -108,19 +108,21 @@ inline double fma_peak_flops(int threads) {
   return cached("fma_peak" + std::to_string(threads), [&] { return fma_loop_flops(threads); });
 }
 
-// How many cores' worth of FMA throughput `threads` threads get at this moment: their
-// register loop's FLOP/s against one thread's (5 rounds of 10 ms each, not cached). A
-// virtual machine's host may lend its second vCPU only part of the time, from second to
-// second (docs/perf.md, 2026-12-24); a 2-thread figure stands for two cores only where this,
-// taken before and after it, is near 2.
+// How many cores' worth of FMA throughput `threads` threads get now: their register loop's
+// FLOP/s against one thread's, each the best of 5 rounds of 10 ms (not cached), so a vCPU
+// withheld for a whole round shows and a shorter gap may not. A virtual machine's host may
+// lend its second vCPU only part of the time; a 2-thread figure stands for two cores only
+// where this, taken before and after it, is near 2 (through docs/perf.md's 2026-12-24
+// section it stayed 1.97-2.00, while core_round_trip_ns moved).
 inline double cores_available(int threads) {
   return fma_loop_flops(threads, 0.01) / fma_loop_flops(1, 0.01);
 }
 
-// Nanoseconds for a cache line to go from one thread to another and back, two threads
-// spinning on one atomic (median of 5 rounds of 20,000 round trips): about 100 ns between
-// cores that share an L3, several hundred where the host placed the two vCPUs on different
-// dies. 0 with fewer than 2 hardware threads.
+// Nanoseconds for a cache line to go from one thread to another and back, two unpinned
+// threads spinning on one atomic (median of 5 rounds of 20,000 round trips): about 100 ns
+// between cores that share an L3, several hundred as between dies, where a host may place two
+// vCPUs. It tells the placement when it is measured, not during an earlier benchmark. 0 with
+// fewer than 2 hardware threads.
 inline double core_round_trip_ns() {
   if (std::thread::hardware_concurrency() < 2) return 0.0;
   constexpr int kTrips = 20000;
