@@ -169,25 +169,34 @@ double streaming_bytes_per_s(std::size_t n, int reads, int writes) {
 
 // Seconds per float of one square root and one division (16 floats per instruction), from
 // independent chains held in registers: the two correctly rounded operations Adam's step
-// takes for each parameter, at the divider's throughput. Measured once per process on 1
-// thread.
+// takes for each parameter, at the divider's throughput. The operands have full mantissas,
+// as Adam's do: on Zen 5 the divider is faster on simple ones (Adam itself runs about 1.6x
+// faster on a gradient of ones than on uniform ones). Measured once per process on 1 thread.
 double sqrt_div_seconds_per_float() {
   return bench::cached("sqrt_div", [] {
     constexpr int kChains = 16;
     constexpr std::size_t kIters = 1 << 14;
-    const double flops = bench::register_loop_flops(1, double(kChains * simd::kLanes * kIters), [] {
-      simd::Batch acc[kChains];
-      for (int c = 0; c < kChains; ++c)
-        acc[c] = simd::Batch(1.0f + static_cast<float>(c));
-      const simd::Batch num(1.5f), eps(1e-8f);
-      for (std::size_t i = 0; i < kIters; ++i)
-        for (int c = 0; c < kChains; ++c)
-          acc[c] = num / (xsimd::sqrt(acc[c]) + eps);
-      float s = 0;
-      for (int c = 0; c < kChains; ++c)
-        s += xsimd::hadd(acc[c]);
-      benchmark::DoNotOptimize(s);
-    });
+    simd::Arena arena;
+    simd::MatView start = arena.alloc<float>(kChains, simd::kLanes);
+    simd::fill_uniform(simd::Rng{5}, {0, 0}, start);
+    const double flops =
+        bench::register_loop_flops(1, double(kChains * simd::kLanes * kIters), [&] {
+          simd::Batch x[kChains], acc[kChains];
+          for (int c = 0; c < kChains; ++c) {
+            x[c] = simd::load(start.row(c)) + simd::Batch(0.5f);  // in [0.5, 1.5)
+            acc[c] = simd::Batch(0.0f);
+          }
+          const simd::Batch drift(1.0000001f), eps(1e-8f);
+          for (std::size_t i = 0; i < kIters; ++i)
+            for (int c = 0; c < kChains; ++c) {
+              acc[c] += x[c] / (xsimd::sqrt(x[c]) + eps);
+              x[c] *= drift;  // new operands each step, mantissas still full
+            }
+          float s = 0;
+          for (int c = 0; c < kChains; ++c)
+            s += xsimd::hadd(acc[c]);
+          benchmark::DoNotOptimize(s);
+        });
     return 1.0 / flops;
   });
 }

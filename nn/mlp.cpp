@@ -423,10 +423,13 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
   // grads = group 0 + group 1 + ... in group order, element by element.
   float* grads = mlp.grads().data();
   simd::parallel_chunks(mlp.size(), 4096, [&](std::size_t, std::size_t i0, std::size_t i1) {
+    // Local copies, so that the stores do not make the compiler reload the captures.
+    float* const sum = grads;
+    const simd::MatView parts = ctx.group_grads_;
     for (std::size_t c = 1; c < groups; ++c) {
-      const float* part = ctx.group_grads_.row(c - 1);
+      const float* const part = parts.row(c - 1);
       for (std::size_t i = i0; i < i1; i += simd::kLanes)
-        simd::store(grads + i, simd::load(grads + i) + simd::load(part + i));
+        simd::store(sum + i, simd::load(sum + i) + simd::load(part + i));
     }
   });
 }
