@@ -169,9 +169,9 @@ double streaming_bytes_per_s(std::size_t n, int reads, int writes) {
 
 // Seconds per float of one square root and one division (16 floats per instruction), from
 // independent chains held in registers: the two correctly rounded operations Adam's step
-// takes for each parameter, at the divider's throughput. The operands have full mantissas,
-// as Adam's do: on Zen 5 the divider is faster on simple ones (Adam itself runs about 1.6x
-// faster on a gradient of ones than on uniform ones). Measured once per process on 1 thread.
+// takes for each parameter, at the divider's throughput, on operands with full mantissas as
+// Adam's are (a chain of x = c / (sqrt(x) + eps) would settle on one constant). Measured once
+// per process on 1 thread.
 double sqrt_div_seconds_per_float() {
   return bench::cached("sqrt_div", [] {
     constexpr int kChains = 16;
@@ -329,8 +329,7 @@ void run_trainer(benchmark::State& state, const std::string& env, nn::Precision 
 }
 
 // Registers update/<env>/<algo>/<precision>/threads:N and .../stages for every shape (batch
-// 256),
-// update/car/mas/<precision>/batch:B/threads:N, and trainer/<env>/<precision>/threads:N.
+// 256), update/car/mas/<precision>/batch:B/threads:N, and trainer/<env>/<precision>/threads:N.
 void register_benchmarks() {
   const std::pair<const char*, nn::Precision> precisions[] = {{"fp32", nn::Precision::kFp32},
                                                               {"bf16", nn::Precision::kBf16}};
@@ -338,9 +337,10 @@ void register_benchmarks() {
                                                      {"sacv1", AlphaMode::kLearned}};
   for (const Shape& shape : shapes())
     for (const auto& [algo, mode] : algos)
-      for (const auto& [pname, precision] : precisions)
+      for (const auto& [pname, precision] : precisions) {
+        const std::string name = fmt::format("update/{}/{}/{}", shape.env, algo, pname);
         benchmark::RegisterBenchmark(
-            fmt::format("update/{}/{}/{}", shape.env, algo, pname).c_str(),
+            name.c_str(),
             [shape, mode = mode, precision = precision](benchmark::State& s) {
               run_update(s, shape.obs, shape.act, shape.hidden, mode, precision, 256);
             })
@@ -349,16 +349,14 @@ void register_benchmarks() {
             ->ArgName("threads")
             ->UseRealTime()
             ->Unit(benchmark::kMillisecond);
-  for (const Shape& shape : shapes())
-    for (const auto& [algo, mode] : algos)
-      for (const auto& [pname, precision] : precisions)
         benchmark::RegisterBenchmark(
-            fmt::format("update/{}/{}/{}/stages", shape.env, algo, pname).c_str(),
+            (name + "/stages").c_str(),
             [shape, mode = mode, precision = precision](benchmark::State& s) {
               run_update_stages(s, shape.obs, shape.act, shape.hidden, mode, precision);
             })
             ->UseRealTime()
             ->Unit(benchmark::kMillisecond);
+      }
   const Shape& car = shape_of("car");
   for (const auto& [pname, precision] : precisions)
     for (const std::size_t batch : {1024, 4096, 8192})

@@ -17,7 +17,6 @@
 
 #include <benchmark/benchmark.h>
 
-#include <algorithm>
 #include <string>
 #include <tuple>
 #include <vector>
@@ -164,19 +163,14 @@ void BM_eigen_gemm(benchmark::State& state) {
 BENCHMARK(BM_eigen_gemm)->Arg(256)->UseRealTime();
 
 // Adam over one 256 x 256 layer's parameters, 4 streams in, 3 out, one square root and one
-// division per parameter; the gradient uniform in [0, 1) (ones:0) or all ones (ones:1), to
-// show the divider's speed depending on its operands.
+// division per parameter.
 void BM_adam(benchmark::State& state) {
   const auto n = static_cast<std::size_t>(state.range(0));
-  const bool ones = state.range(1) != 0;
-  const int threads = static_cast<int>(state.range(2));
+  const int threads = static_cast<int>(state.range(1));
   simd::Arena arena;
   simd::MatView p = arena.alloc<float>(1, n), g = arena.alloc<float>(1, n),
                 m = arena.alloc<float>(1, n), v = arena.alloc<float>(1, n);
-  if (ones)
-    std::fill(g.data, g.data + g.ld, 1.0f);
-  else
-    simd::fill_uniform(simd::Rng{1}, {1, 0}, g);
+  simd::fill_uniform(simd::Rng{1}, {1, 0}, g);
   std::size_t t = 0;
   const double seconds = bench::in_arena(threads, [&] {
     bench::Stopwatch watch;
@@ -187,7 +181,7 @@ void BM_adam(benchmark::State& state) {
     return watch.seconds();
   });
   using Vec = nn::ref::Vector<float>;
-  // The same gradient as above: the divider's speed depends on its operands.
+  // The same gradient as above.
   Vec ep = Vec::Zero(static_cast<Eigen::Index>(n)), em = ep, ev = ep;
   const Vec eg = Eigen::Map<const Vec>(g.data, static_cast<Eigen::Index>(n));
   std::size_t te = 0;
@@ -201,10 +195,7 @@ void BM_adam(benchmark::State& state) {
   state.counters["GBps"] = 7.0 * sizeof(float) * n * iters / seconds / 1e9;
   state.counters["vs_eigen"] = eigen_s * iters / seconds;
 }
-BENCHMARK(BM_adam)
-    ->ArgsProduct({{256 * 256}, {0, 1}, {1, 2}})
-    ->ArgNames({"n", "ones", "threads"})
-    ->UseRealTime();
+BENCHMARK(BM_adam)->ArgsProduct({{256 * 256}, {1, 2}})->ArgNames({"n", "threads"})->UseRealTime();
 
 double eigen_step_instance_seconds(const nn::MlpSpec& spec, std::size_t batch);
 

@@ -127,37 +127,34 @@ void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, co
   assert(t >= 1 && n % kLanes == 0);
   const float step = cfg.lr / (1.0f - std::pow(cfg.beta1, static_cast<float>(t)));
   const float inv_sqrt_bc2 = 1.0f / std::sqrt(1.0f - std::pow(cfg.beta2, static_cast<float>(t)));
-  const Batch b1(cfg.beta1), b2(cfg.beta2), one_b1(1.0f - cfg.beta1), one_b2(1.0f - cfg.beta2);
-  const Batch vstep(step), vinv(inv_sqrt_bc2), veps(cfg.eps);
   simd::parallel_chunks(n, chunk_for(n), [&](std::size_t, std::size_t i0, std::size_t i1) {
-    // Local copies: the closure's captures live in memory the stores below might alias, so
-    // the compiler would reload every pointer and constant after each store (2.5x slower).
+    // All the loop reads is local to the body: a closure's captures live in memory that SIMD
+    // stores may alias (docs/facts.md), so they would be reloaded after every store.
     float* const pc = p;
     const float* const gc = g;
     float* const mc = m;
     float* const vc = v;
-    const Batch b1c = b1, b2c = b2, one_b1c = one_b1, one_b2c = one_b2;
-    const Batch stepc = vstep, invc = vinv, epsc = veps;
+    const Batch b1(cfg.beta1), b2(cfg.beta2), one_b1(1.0f - cfg.beta1), one_b2(1.0f - cfg.beta2);
+    const Batch vstep(step), vinv(inv_sqrt_bc2), veps(cfg.eps);
     for (std::size_t i = i0; i < i1; i += kLanes) {
       const Batch gv = load(gc + i);
-      const Batch mv = b1c * load(mc + i) + one_b1c * gv;
-      const Batch vv = b2c * load(vc + i) + one_b2c * (gv * gv);
+      const Batch mv = b1 * load(mc + i) + one_b1 * gv;
+      const Batch vv = b2 * load(vc + i) + one_b2 * (gv * gv);
       store(mc + i, mv);
       store(vc + i, vv);
-      store(pc + i, load(pc + i) - stepc * mv / (xsimd::sqrt(vv) * invc + epsc));
+      store(pc + i, load(pc + i) - vstep * mv / (xsimd::sqrt(vv) * vinv + veps));
     }
   });
 }
 
 void polyak_update(float tau, std::size_t n, const float* source, float* target) {
   assert(n % kLanes == 0);
-  const Batch a(tau), b(1.0f - tau);
   simd::parallel_chunks(n, chunk_for(n), [&](std::size_t, std::size_t i0, std::size_t i1) {
-    const float* const from = source;  // local copies, as in adam_step
+    const float* const from = source;  // locals, as in adam_step
     float* const to = target;
-    const Batch ac = a, bc = b;
+    const Batch a(tau), b(1.0f - tau);
     for (std::size_t i = i0; i < i1; i += kLanes)
-      store(to + i, ac * load(from + i) + bc * load(to + i));
+      store(to + i, a * load(from + i) + b * load(to + i));
   });
 }
 

@@ -23,6 +23,25 @@ std::vector<Bf16Unit> units() {
   return u;
 }
 
+// A (m x k), X (k x n) and a bias (1 x m) of signed values from `seed`, with A and X packed
+// as gemm_bf16 takes them.
+struct PackedOperands {
+  PackedOperands(simd::Arena& arena, std::size_t m, std::size_t n, std::size_t k, uint64_t seed)
+      : a(arena.alloc<float>(m, k)),
+        x(arena.alloc<float>(k, n)),
+        b(arena.alloc<float>(1, m)),
+        ap(arena.alloc<bf16>(m, packed_k(k))),
+        xv(arena.alloc<bf16>(packed_k(k) / 2, pair_row_elems(n))) {
+    test::fill_signed(a, seed, 1);
+    test::fill_signed(x, seed, 2);
+    test::fill_signed(b, seed, 3);
+    pack_rows(m, k, {a.data, a.ld, 1}, ap.data, ap.ld);
+    pack_pairs(k, n, {x.data, x.ld, 1}, n, xv.data, xv.ld);
+  }
+  simd::MatView a, x, b;
+  simd::View2D<bf16> ap, xv;
+};
+
 }  // namespace
 
 TEST_CASE("bf16 conversion rounds to the nearest of 8 significant bits, ties to even") {
@@ -113,16 +132,11 @@ TEST_CASE("the bf16 product equals the plain loops on the same operands across t
           CAPTURE(k);
           CAPTURE(static_cast<int>(act));
           simd::Arena arena;
-          simd::MatView a = arena.alloc<float>(m, k), x = arena.alloc<float>(k, n),
-                        b = arena.alloc<float>(1, m), y = arena.alloc<float>(m, n),
-                        y_ref = arena.alloc<float>(m, n), y_exact = arena.alloc<float>(m, n);
-          test::fill_signed(a, 77, 1);
-          test::fill_signed(x, 77, 2);
-          test::fill_signed(b, 77, 3);
-          auto ap = arena.alloc<bf16>(m, packed_k(k));
-          pack_rows(m, k, {a.data, a.ld, 1}, ap.data, ap.ld);
-          auto xv = arena.alloc<bf16>(packed_k(k) / 2, pair_row_elems(n));
-          pack_pairs(k, n, {x.data, x.ld, 1}, n, xv.data, xv.ld);
+          const PackedOperands ops(arena, m, n, k, 77);
+          const auto &a = ops.a, &x = ops.x, &b = ops.b;
+          const auto &ap = ops.ap, &xv = ops.xv;
+          simd::MatView y = arena.alloc<float>(m, n), y_ref = arena.alloc<float>(m, n),
+                        y_exact = arena.alloc<float>(m, n);
           ref::gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, b.data, act, y_ref.data,
                          y_ref.ld);
           ref::gemm_bias_act(m, n, k, {a.data, a.ld, 1}, x.data, x.ld, b.data, act, y_exact.data,
@@ -200,16 +214,10 @@ TEST_CASE("the bf16 product's packed output equals pack_pairs of its Y, bit for 
         CAPTURE(static_cast<int>(act));
         const std::size_t k = 19;
         simd::Arena arena;
-        simd::MatView a = arena.alloc<float>(m, k), x = arena.alloc<float>(k, n),
-                      b = arena.alloc<float>(1, m), y = arena.alloc<float>(m, n),
-                      y_plain = arena.alloc<float>(m, n);
-        test::fill_signed(a, 78, 1);
-        test::fill_signed(x, 78, 2);
-        test::fill_signed(b, 78, 3);
-        auto ap = arena.alloc<bf16>(m, packed_k(k));
-        pack_rows(m, k, {a.data, a.ld, 1}, ap.data, ap.ld);
-        auto xv = arena.alloc<bf16>(packed_k(k) / 2, pair_row_elems(n));
-        pack_pairs(k, n, {x.data, x.ld, 1}, n, xv.data, xv.ld);
+        const PackedOperands ops(arena, m, n, k, 78);
+        const auto &ap = ops.ap, &xv = ops.xv;
+        const float* b = ops.b.data;
+        simd::MatView y = arena.alloc<float>(m, n), y_plain = arena.alloc<float>(m, n);
         for (Bf16Unit unit : units()) {
           CAPTURE(unit_name(unit));
           const std::size_t pair_rows = packed_k(m) / 2;
@@ -219,9 +227,9 @@ TEST_CASE("the bf16 product's packed output equals pack_pairs of its Y, bit for 
           // untouched, or 0 from the AMX unit's whole tiles.
           const std::size_t written = (m + 1) / 2;
           std::fill(fused.data + written * fused.ld, fused.data + pair_rows * fused.ld, bf16{7});
-          gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, b.data, act, y.data, y.ld,
-                    Store::kAssign, unit, {fused.data, fused.ld});
-          gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, b.data, act, y_plain.data, y_plain.ld,
+          gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, b, act, y.data, y.ld, Store::kAssign,
+                    unit, {fused.data, fused.ld});
+          gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, b, act, y_plain.data, y_plain.ld,
                     Store::kAssign, unit);
           pack_pairs(m, n, {y_plain.data, y_plain.ld, 1}, simd::padded(n), expected.data,
                      expected.ld);
@@ -233,7 +241,7 @@ TEST_CASE("the bf16 product's packed output equals pack_pairs of its Y, bit for 
             for (std::size_t e = 0; e < pair_row_elems(n); ++e) {
               const bf16 got = fused(q, e);
               if (q < written)
-                pairs_differ += n > 0 && got != expected(q, e);
+                pairs_differ += got != expected(q, e);
               else
                 marks_lost += got != bf16{7} && !(unit == Bf16Unit::kAmx && got == 0);
             }
