@@ -174,20 +174,13 @@ __m512i to_pairs(__m512 lo, __m512 hi) {
   return _mm512_permutexvar_epi16(interleave, both);
 }
 
-// y[0:R, 0:16 C] = act(a[0:R, :] x[:, 0:16 C] + bias), or += when accumulating. Per step q,
-// each accumulator lane j gains a(r, 2q) x(2q, j) + a(r, 2q + 1) x(2q + 1, j): one pair of
-// a broadcast to every lane as a 32-bit word, 16 pairs of x from one packed row. With pairs,
-// the block's rows of y also go out as R/2 (rounded up) packed rows of pairs (r, r + 1), the
-// last one's second row 0 for odd R, as pack_pairs would write them.
-template <int R, int C, Act A>
-inline void micro_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf16* x,
-                         std::size_t ldx, const float* bias, float* y, std::size_t ldy,
-                         bool accumulate, bf16* pairs, std::size_t ldp) {
-  __m512 acc[R][C];
-  for (int r = 0; r < R; ++r)
-    for (int c = 0; c < C; ++c)
-      acc[r][c] = accumulate ? _mm512_load_ps(y + r * ldy + c * kLanes)
-                             : _mm512_set1_ps(bias ? bias[r] : 0.0f);
+// acc[r][c] += a[r, 0:k] x[0:k, 16 c .. 16 c + 15] for r < R, c < C. Per step q, each
+// accumulator lane j gains a(r, 2q) x(2q, j) + a(r, 2q + 1) x(2q + 1, j): one pair of a
+// broadcast to every lane as a 32-bit word, 16 pairs of x from one packed row.
+template <int R, int C>
+[[gnu::always_inline]] inline void dot_products(std::size_t k, const bf16* a, std::size_t lda,
+                                                const bf16* x, std::size_t ldx,
+                                                __m512 (&acc)[R][C]) {
   for (std::size_t q = 0; q < (k + 1) / 2; ++q, x += ldx) {
     __m512bh xv[C];
     for (int c = 0; c < C; ++c)
@@ -200,6 +193,21 @@ inline void micro_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
         acc[r][c] = _mm512_dpbf16_ps(acc[r][c], w, xv[c]);
     }
   }
+}
+
+// y[0:R, 0:16 C] = act(a[0:R, :] x[:, 0:16 C] + bias), or += when accumulating. With pairs,
+// the block's rows of y also go out as R/2 (rounded up) packed rows of pairs (r, r + 1), the
+// last one's second row 0 for odd R, as pack_pairs would write them.
+template <int R, int C, Act A>
+inline void micro_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf16* x,
+                         std::size_t ldx, const float* bias, float* y, std::size_t ldy,
+                         bool accumulate, bf16* pairs, std::size_t ldp) {
+  __m512 acc[R][C];
+  for (int r = 0; r < R; ++r)
+    for (int c = 0; c < C; ++c)
+      acc[r][c] = accumulate ? _mm512_load_ps(y + r * ldy + c * kLanes)
+                             : _mm512_set1_ps(bias ? bias[r] : 0.0f);
+  dot_products<R, C>(k, a, lda, x, ldx, acc);
   for (int r = 0; r < R; ++r)
     for (int c = 0; c < C; ++c) {
       acc[r][c] = blocking::activate<A>(Batch(acc[r][c]));
@@ -210,6 +218,61 @@ inline void micro_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
     for (int c = 0; c < C; ++c)
       _mm512_storeu_si512(pairs + r / 2 * ldp + 2 * c * kLanes,
                           to_pairs(acc[r][c], r + 1 < R ? acc[r + 1][c] : _mm512_setzero_ps()));
+}
+
+// Rows [i0, i0 + R) and columns [j0, j0 + 16 C) of gemm_bf16_delta: the product is dY, held
+// in registers; dZ = dY * act'(Y) goes out as the delta's rows and pairs, and each row's dZ
+// is summed toward db as packed_deltas sums it (from 0, register after register in column
+// order). The sums wait between column panels in lanes (row r's 16 at lanes + r * ldl); the
+// last panel (its columns end at padded(n)) reduces them into db and writes rows' zero
+// columns up to packed_k(n).
+template <int R, int C, Act A>
+inline void delta_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf16* x,
+                         std::size_t ldx, std::size_t n, std::size_t i0, std::size_t j0,
+                         const DeltaOut& out, std::size_t ld, float* lanes) {
+  __m512 acc[R][C];
+  for (int r = 0; r < R; ++r)
+    for (int c = 0; c < C; ++c)
+      acc[r][c] = _mm512_setzero_ps();
+  dot_products<R, C>(k, a, lda, x, ldx, acc);
+  const Batch iota = blocking::lane_index();
+  Batch dz[R][C];
+  for (int r = 0; r < R; ++r)
+    for (int c = 0; c < C; ++c) {
+      const std::size_t j = j0 + c * kLanes;
+      dz[r][c] = blocking::activation_delta<A>(simd::load(out.y + (i0 + r) * ld + j),
+                                               Batch(acc[r][c]), j, n, iota);
+    }
+  const bool last_panel = j0 + C * kLanes >= simd::padded(n);
+  if (out.rows) {
+    for (int r = 0; r < R; ++r) {
+      bf16* row = out.rows + (i0 + r) * out.ldr;
+      for (int c = 0; c < C; ++c)
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(row + j0 + c * kLanes),
+                            to_bf16x16(dz[r][c]));
+      if (last_panel)
+        for (std::size_t j = simd::padded(n); j < packed_k(n); j += kLanes)
+          _mm256_storeu_si256(reinterpret_cast<__m256i*>(row + j), _mm256_setzero_si256());
+    }
+  }
+  if (out.pairs)
+    for (int r = 0; r < R; r += 2)
+      for (int c = 0; c < C; ++c)
+        _mm512_storeu_si512(out.pairs + (i0 + r) / 2 * out.ldp + 2 * (j0 + c * kLanes),
+                            to_pairs(dz[r][c], r + 1 < R ? dz[r + 1][c] : Batch(0.0f)));
+  if (!out.db) return;
+  for (int r = 0; r < R; ++r) {
+    float* row_lanes = lanes + r * ld;
+    Batch sum = j0 == 0 ? Batch(0.0f) : simd::load(row_lanes);
+    for (int c = 0; c < C; ++c)
+      sum += dz[r][c];
+    if (!last_panel) {
+      simd::store(row_lanes, sum);
+    } else {
+      float& db = out.db[i0 + r];
+      db = out.db_store == Store::kAccumulate ? db + xsimd::hadd(sum) : xsimd::hadd(sum);
+    }
+  }
 }
 
 using blocking::kBf16Regs, blocking::kBf16Rows;
@@ -227,6 +290,20 @@ void avx512_blocks(std::size_t m, std::size_t n, std::size_t k, const bf16* a, s
           micro_kernel<decltype(r)::value, decltype(c)::value, A>(
               k, a + i0 * lda, lda, x + 2 * j0, ldx, b_block, y + i0 * ldy + j0, ldy, accumulate,
               p_block, pairs.ld);
+        });
+      });
+}
+
+// gemm_bf16_delta's rows on the AVX512_BF16 unit: lane sums in dy's first 16 columns.
+template <Act A>
+void avx512_delta_blocks(std::size_t m, std::size_t n, std::size_t k, const bf16* a,
+                         std::size_t lda, const bf16* x, std::size_t ldx, float* dy, std::size_t ld,
+                         const DeltaOut& out) {
+  blocking::for_each_block<kBf16Rows, kBf16Regs>(
+      m, n, [&](int rows, int regs, std::size_t i0, std::size_t j0) {
+        blocking::dispatch<kBf16Rows, kBf16Regs>(rows, regs, [&](auto r, auto c) {
+          delta_kernel<decltype(r)::value, decltype(c)::value, A>(
+              k, a + i0 * lda, lda, x + 2 * j0, ldx, n, i0, j0, out, ld, dy + i0 * ld);
         });
       });
 }
@@ -533,6 +610,48 @@ void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
 #else
   (void)k, (void)a, (void)lda, (void)x, (void)ldx, (void)bias, (void)act, (void)y, (void)ldy,
       (void)accumulate, (void)pairs;
+#endif
+}
+
+void gemm_bf16_delta(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
+                     const bf16* x, std::size_t ldx, float* dy, std::size_t ld, const DeltaOut& out,
+                     [[maybe_unused]] Bf16Unit unit) {
+  assert(bf16_available());
+  assert(simd::padded(n) <= ld && (!out.rows || out.ldr >= packed_k(n)) &&
+         (!out.pairs || out.ldp >= pair_row_elems(n)));
+  if (m == 0) return;
+  if (n == 0) {  // no columns: db is 0, the packings have nothing to hold
+    activation_backward_packed(m, 0, out.act, out.y, dy, ld, out.db, out.rows, out.ldr, out.pairs,
+                               out.ldp, out.db_store);
+    return;
+  }
+#if defined(__AVX512BF16__)
+  std::size_t done = 0;
+#if defined(MAS_NN_AMX)
+  if (unit == Bf16Unit::kAmx && amx_available()) {
+    // The tiles' dY goes through dy, then the unfused step (before the rows below write their
+    // pairs).
+    done = m / 16 * 16;
+    if (done > 0) {
+      amx_gemm(done, n, k, a, lda, x, ldx, nullptr, Act::kIdentity, dy, ld, false);
+      activation_backward_packed(done, n, out.act, out.y, dy, ld, out.db, out.rows, out.ldr,
+                                 out.pairs, out.ldp, out.db_store);
+    }
+  }
+#endif
+  if (done < m) {
+    DeltaOut rest = out;
+    rest.y = out.y + done * ld;
+    if (out.db) rest.db = out.db + done;
+    if (out.rows) rest.rows = out.rows + done * out.ldr;
+    if (out.pairs) rest.pairs = out.pairs + done / 2 * out.ldp;
+    blocking::with_act(out.act, [&](auto a_) {
+      avx512_delta_blocks<decltype(a_)::value>(m - done, n, k, a + done * lda, lda, x, ldx,
+                                               dy + done * ld, ld, rest);
+    });
+  }
+#else
+  (void)k, (void)a, (void)lda, (void)x, (void)ldx, (void)dy;
 #endif
 }
 

@@ -121,6 +121,28 @@ void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
                std::size_t ldy, Store store = Store::kAssign, Bf16Unit unit = best_bf16_unit(),
                PairsOut pairs = {});
 
+// A hidden layer's backward step fused into the product that yields its dL/dY: dY = A X (A
+// from pack_rows, X from pack_pairs, as gemm_bf16 takes them), then dZ = dY * act'(Y) and db
+// written exactly as activation_backward_packed(m, n, act, y, dY, ld, db, rows, ldr, pairs,
+// ldp, db_store) writes them, bit for bit, without dY going through memory. dy (m x ld, ld
+// >= padded(n), Y's ld) is scratch: on return it holds nothing of use (the AVX512_BF16 unit
+// keeps db's lane sums there between column panels, the AMX unit its tiles' dY). Pair rows
+// after ceil(m / 2) are left as they are, or set to 0 (the AMX unit's whole tiles): the
+// backward pass keeps them 0. Only where bf16_available().
+struct DeltaOut {
+  const float* y = nullptr;  // (m x ld) the layer's output
+  Act act = Act::kIdentity;  // its activation
+  float* db = nullptr;       // null: not wanted
+  Store db_store = Store::kAssign;
+  bf16* rows = nullptr;  // null: not wanted
+  std::size_t ldr = 0;
+  bf16* pairs = nullptr;  // null: not wanted
+  std::size_t ldp = 0;
+};
+void gemm_bf16_delta(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
+                     const bf16* x, std::size_t ldx, float* dy, std::size_t ld, const DeltaOut& out,
+                     Bf16Unit unit = best_bf16_unit());
+
 namespace ref {
 // The plain loops over the same packed operands as gemm_bf16, accumulated in double.
 void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,

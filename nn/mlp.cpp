@@ -248,10 +248,28 @@ struct LayerPasses {
               Act::kIdentity, dw, layer.ldw, store);
   }
 
-  // dX = W^T dZ; lanes = samples
+  // Whether layer l's delta() comes out of the product above it (input_grad of layer l + 1):
+  // in bf16, for every hidden layer.
+  static bool delta_fused_above(const Mlp& mlp, const MlpContext& ctx, std::size_t l) {
+    return ctx.precision_ == Precision::kBf16 && l + 1 < mlp.layers().size();
+  }
+
+  // What of the backward step of layer l - 1 (l > 0) the pass wants, where input_grad of layer
+  // l yields it: that layer's output y, its db (null: not wanted) with its store, and whether
+  // its dW (param_grads) and its dX (input_grad) follow.
+  struct StepBelow {
+    const float* y;
+    float* db;
+    Store store;
+    bool param_grads, input_grad;
+  };
+
+  // dX = W^T dZ; lanes = samples. Where delta_fused_above(l - 1), dX is layer l - 1's dY and
+  // the product writes that layer's delta() instead (gemm_bf16_delta, bitwise the same; dx,
+  // with the ld of y, is then its scratch).
   static void input_grad(Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k, std::size_t slot,
                          std::size_t n, const float* dz, std::size_t ldz, float* dx,
-                         std::size_t ldx) {
+                         std::size_t ldx, const StepBelow& below) {
     const DenseLayer& layer = mlp.layers()[l];
     if (ctx.precision_ == Precision::kFp32) {
       gemm_bias_act(layer.in, n, layer.out, {mlp.weights(l, k), 1, layer.ldw}, dz, ldz, nullptr,
@@ -261,8 +279,19 @@ struct LayerPasses {
     const auto& wt = ctx.wt_rows_[l];
     const auto& dzp = ctx.dz_pairs_[l];
     bf16* dz_chunk = dzp.row(slot * packed_k(layer.out) / 2);  // from delta()
-    gemm_bf16(layer.in, n, layer.out, wt.row(k * layer.in), wt.ld, dz_chunk, dzp.ld, nullptr,
-              Act::kIdentity, dx, ldx);
+    if (l == 0 || !delta_fused_above(mlp, ctx, l - 1)) {
+      gemm_bf16(layer.in, n, layer.out, wt.row(k * layer.in), wt.ld, dz_chunk, dzp.ld, nullptr,
+                Act::kIdentity, dx, ldx);
+      return;
+    }
+    const std::size_t lb = l - 1;
+    const auto& below_pairs = ctx.dz_pairs_[lb];
+    DeltaOut out{below.y, mlp.layers()[lb].act, below.db, below.store};
+    if (below.param_grads) out.rows = dz_rows(mlp, ctx, lb, slot), out.ldr = ctx.dz_rows_[lb].ld;
+    if (below.input_grad)
+      out.pairs = below_pairs.row(slot * packed_k(layer.in) / 2), out.ldp = below_pairs.ld;
+    gemm_bf16_delta(layer.in, n, layer.out, wt.row(k * layer.in), wt.ld, dz_chunk, dzp.ld, dx, ldx,
+                    out);
   }
 
   // The bf16 copies of every member's weights: rows of W for forward, rows of W^T for
@@ -359,24 +388,28 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
       const Block dz = layer_block(mlp, ctx.deltas_[l], l, k, b);
       const Block y = layer_block(mlp, ctx.outputs_[l], l, k, b);
       const bool dx_wanted = l > 0 || input_grad;
-      LayerPasses::delta(mlp, ctx, l, slot, n, y.data, dy, dz.data, dz.ld,
-                         param_grads ? grads + mlp.b_offset(l, k) : nullptr, store, param_grads,
-                         dx_wanted);
-      if (param_grads) {
-        const float* x = ctx.input_.data + b;
-        std::size_t ldx = ctx.input_.ld;
-        if (l > 0) {
-          const Block below = layer_block(mlp, ctx.outputs_[l - 1], l - 1, k, b);
-          x = below.data;
-          ldx = below.ld;
-        }
-        LayerPasses::weight_grad(mlp, ctx, l, slot, n, dz.data, dz.ld, x, ldx,
-                                 grads + mlp.w_offset(l, k), store);
+      // The layer's input X: the network's, or the output of the layer below.
+      const float* x = ctx.input_.data + b;
+      std::size_t ld_in = ctx.input_.ld;
+      if (l > 0) {
+        const Block below = layer_block(mlp, ctx.outputs_[l - 1], l - 1, k, b);
+        x = below.data;
+        ld_in = below.ld;
       }
+      if (!LayerPasses::delta_fused_above(mlp, ctx, l))
+        LayerPasses::delta(mlp, ctx, l, slot, n, y.data, dy, dz.data, dz.ld,
+                           param_grads ? grads + mlp.b_offset(l, k) : nullptr, store, param_grads,
+                           dx_wanted);
+      if (param_grads)
+        LayerPasses::weight_grad(mlp, ctx, l, slot, n, dz.data, dz.ld, x, ld_in,
+                                 grads + mlp.w_offset(l, k), store);
       if (dx_wanted) {
         float* dx;
         std::size_t ldx;
+        LayerPasses::StepBelow below{};
         if (l > 0) {
+          below = {x, param_grads ? grads + mlp.b_offset(l - 1, k) : nullptr, store, param_grads,
+                   l > 1 || input_grad};
           const Block d = layer_block(mlp, ctx.deltas_[l - 1], l - 1, k, b);
           dx = d.data;
           ldx = d.ld;
@@ -387,7 +420,7 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
           dx = ctx.input_grad_.data + b;
           ldx = ctx.input_grad_.ld;
         }
-        LayerPasses::input_grad(mlp, ctx, l, k, slot, n, dz.data, dz.ld, dx, ldx);
+        LayerPasses::input_grad(mlp, ctx, l, k, slot, n, dz.data, dz.ld, dx, ldx, below);
         dy = dx;
       }
     }
