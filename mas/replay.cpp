@@ -5,6 +5,7 @@
 #include <fmt/core.h>
 
 #include <algorithm>
+#include <cstdint>
 #include <cstring>
 #include <stdexcept>
 
@@ -80,11 +81,31 @@ void ReplayBuffer::sample(const simd::Rng& rng, uint32_t update, Minibatch& out)
   assert(size() > 0);
   const std::size_t batch = out.batch;
   const uint64_t size = counters_[0];
+  using Slots = xsimd::batch<int32_t, simd::Arch>;
+  // A whole register of slots gathers each row's 16 values with one instruction (slots are
+  // int32 lanes); a partial one, or a ring past 2^31 slots, copies value by value.
+  const bool gather = capacity_ <= std::size_t{INT32_MAX};
   alignas(simd::kAlignBytes) uint32_t words[simd::kLanes];
+  alignas(simd::kAlignBytes) int32_t slots[simd::kLanes];
   for (std::size_t j0 = 0; j0 < batch; j0 += simd::kLanes) {
     simd::draw_block(rng, static_cast<uint32_t>(j0), {purpose(Purpose::kReplaySlot), update}, 0)
         .w[0]
         .store_aligned(words);
+    if (gather && j0 + simd::kLanes <= batch) {
+      for (std::size_t l = 0; l < simd::kLanes; ++l)
+        slots[l] = static_cast<int32_t>((uint64_t{words[l]} * size) >> 32);
+      const Slots index = Slots::load_aligned(slots);
+      auto gather_rows = [&](const simd::MatView& from, const simd::MatView& to) {
+        for (std::size_t r = 0; r < from.rows; ++r)
+          simd::Batch::gather(from.row(r), index).store_aligned(to.row(r) + j0);
+      };
+      gather_rows(obs_, out.obs);
+      gather_rows(next_obs_, out.next_obs);
+      gather_rows(action_, out.action);
+      gather_rows(reward_, out.reward);
+      gather_rows(terminated_, out.terminated);
+      continue;
+    }
     for (std::size_t l = 0; l < simd::kLanes && j0 + l < batch; ++l) {
       const std::size_t src = static_cast<std::size_t>((uint64_t{words[l]} * size) >> 32);
       const std::size_t j = j0 + l;

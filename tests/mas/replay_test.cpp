@@ -64,6 +64,30 @@ TEST_CASE("the replay ring keeps the newest transitions and samples them whole")
   CHECK(seen.size() == 50);  // 1000 uniform draws over 50 slots reach all of them
 }
 
+TEST_CASE("slot j holds the same transition at every batch size, gathered or copied") {
+  // Whole registers of slots are gathered and a partial one copied value by value: slot j's
+  // draw does not depend on the batch, so every size must agree with the largest column by
+  // column (1 and 15: copies only; 16: one gather; 17 and 1000: both).
+  ReplayBuffer buffer(2, 1, 300);
+  Transitions t(300, 1.0f);
+  buffer.add(t.obs, t.action, t.reward, t.next_obs, t.terminated, 300);
+  Minibatch all(2, 1, 1000);
+  buffer.sample(simd::Rng{4}, 9, all);
+  for (std::size_t batch : {1u, 15u, 16u, 17u, 999u}) {
+    CAPTURE(batch);
+    Minibatch mb(2, 1, batch);
+    buffer.sample(simd::Rng{4}, 9, mb);
+    std::size_t differ = 0;
+    for (std::size_t j = 0; j < batch; ++j) {
+      for (std::size_t r = 0; r < 2; ++r)
+        differ += mb.obs(r, j) != all.obs(r, j) || mb.next_obs(r, j) != all.next_obs(r, j);
+      differ += mb.action(0, j) != all.action(0, j) || mb.reward(0, j) != all.reward(0, j) ||
+                mb.terminated(0, j) != all.terminated(0, j);
+    }
+    CHECK(differ == 0);
+  }
+}
+
 TEST_CASE("faulted steps are left out of the replay ring, across its wrap") {
   ReplayBuffer buffer(2, 1, 20);
   std::vector<float> drop(17, 0.0f);
