@@ -81,6 +81,14 @@ void Mlp::init(uint64_t seed) {
   }
 }
 
+namespace {
+// bf16 per packed pair row beyond what its columns take: one cache line, so that a product's
+// X panel (its pair rows at one stride) spreads over every L1 set. At a chunk's 2 x 128 bf16
+// (512 bytes, 8 lines) the rows would fall into half of them (measured: HalfCheetah's bf16
+// update 1 % faster with the skew).
+constexpr std::size_t kPairRowSkew = 32;
+}  // namespace
+
 MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch, Pass pass, Precision precision)
     : max_batch_(max_batch),
       training_(pass == Pass::kTraining),
@@ -106,17 +114,18 @@ MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch, Pass pass, Precisi
     outputs_.push_back(activations());
     if (packed) {
       w_rows_.push_back(arena_.alloc<bf16>(k * layer.out, packed_k(layer.in)));
-      x_pairs_.push_back(
-          arena_.alloc<bf16>(slots * packed_k(layer.in) / 2, pair_row_elems(kBatchChunk)));
+      x_pairs_.push_back(arena_.alloc<bf16>(slots * packed_k(layer.in) / 2,
+                                            pair_row_elems(kBatchChunk) + kPairRowSkew));
     }
     if (training_) {
       deltas_.push_back(activations());
       if (packed) {
         wt_rows_.push_back(arena_.alloc<bf16>(k * layer.in, packed_k(layer.out)));
-        dz_pairs_.push_back(
-            arena_.alloc<bf16>(slots * packed_k(layer.out) / 2, pair_row_elems(kBatchChunk)));
+        dz_pairs_.push_back(arena_.alloc<bf16>(slots * packed_k(layer.out) / 2,
+                                               pair_row_elems(kBatchChunk) + kPairRowSkew));
         dz_rows_.push_back(arena_.alloc<bf16>(slots * layer.out, kBatchChunk));
-        xt_pairs_.push_back(arena_.alloc<bf16>(slots * kBatchChunk / 2, pair_row_elems(layer.in)));
+        xt_pairs_.push_back(
+            arena_.alloc<bf16>(slots * kBatchChunk / 2, pair_row_elems(layer.in) + kPairRowSkew));
       } else {
         inputs_t_.push_back(arena_.alloc<float>(slots * kBatchChunk, layer.in));
       }

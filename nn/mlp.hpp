@@ -164,7 +164,8 @@ class MlpContext {
   bool training_;
   Precision precision_;
   // kBf16 only, per layer l with in_l -> out_l, K = members, P = packed_k; the weights' copies,
-  // and a task's scratch for the chunk at hand (S = the slots, as inputs_t_):
+  // and a task's scratch for the chunk at hand (S = the slots, as inputs_t_; pair rows one
+  // cache line longer than their columns, kPairRowSkew in mlp.cpp):
   std::vector<Bf16View> w_rows_;    // (K out_l x P(in_l)) rows of W: forward's A
   std::vector<Bf16View> wt_rows_;   // (K in_l x P(out_l)) rows of W^T: dX's A
   std::vector<Bf16View> x_pairs_;   // (S P(in_l)/2 x 2 kBatchChunk) pairs of input rows:
