@@ -41,7 +41,9 @@
                         sweep's last evaluation, over all and over successful episodes, with
                         success, route completion and off-road rates, the stochastic
                         policy's speed and success, mean +- sample std over seeds, and the
-                        Welch p-value of the average speed against the fastest SACV1), curves.png (average speed and
+                        Welch p-value of the average speed against the fastest SACV1, and for
+                        variants named <variant>_bf16 beside <variant>_fp32 against those
+                        fp32 runs), curves.png (average speed and
                         success on the evaluation routes against environment steps) and, where
                         the runs hold a family.csv from `mas eval --csv`, family.md/.png (each
                         MAS network's average speed and success across alpha)
@@ -662,12 +664,30 @@ FAMILY_COLUMNS = ["avg_speed", "success_rate", "route_completion", "off_road", "
                   "stochastic_success_rate"]
 
 
+PRECISIONS = ("_fp32", "_bf16")
+
+
+def paper_variant(v):
+    """The paper's variant a folder name stands for: <variant>_fp32 and <variant>_bf16 (a
+    precision comparison's runs) are <variant>."""
+    for suffix in PRECISIONS:
+        if v.endswith(suffix):
+            return v[: -len(suffix)]
+    return v
+
+
 def plot_car(sweep_dir, out_dir):
     runs = sweep_runs(sweep_dir)
     if not runs:
         sys.exit(f"plot.py: no finished runs in {sweep_dir}")
     os.makedirs(out_dir, exist_ok=True)
-    order = [v for v in PAPER_TABLE2 if v in runs] + [v for v in runs if v not in PAPER_TABLE2]
+    paper_order = list(PAPER_TABLE2)
+    order = sorted(runs, key=lambda v: (paper_order.index(paper_variant(v)) if paper_variant(v) in PAPER_TABLE2
+                                        else len(paper_order), paper_variant(v), v))
+    # A precision comparison (<variant>_fp32 beside <variant>_bf16) tests each bf16 variant
+    # against its fp32 runs as well.
+    fp32_of = {v: paper_variant(v) + "_fp32" for v in order
+               if v.endswith("_bf16") and paper_variant(v) + "_fp32" in runs}
     finals = {}
     for v in order:
         finals[v] = []
@@ -682,15 +702,19 @@ def plot_car(sweep_dir, out_dir):
         head = ["variant", "paper avg speed", "paper std"] + [label for _, label in CAR_TABLE_COLUMNS]
         if baseline:
             head += [f"p avg speed vs {baseline} (Welch)"]
+        if fp32_of:
+            head += ["p avg speed vs the variant's fp32 (Welch)"]
         head += ["seeds", "env-steps"]
         f.write("| " + " | ".join(head) + " |\n")
         f.write("|" + "---|" * len(head) + "\n")
         for v in order:
-            paper = PAPER_TABLE2.get(v)
+            paper = PAPER_TABLE2.get(paper_variant(v))
             cells = [v, f"{paper[0]:.2f}" if paper else "", f"{paper[1]:.2f}" if paper else ""]
             cells += [fmt_stat([r.get(c, math.nan) for r in finals[v]]) for c, _ in CAR_TABLE_COLUMNS]
             if baseline:
                 cells.append("-" if v == baseline else fmt_p(welch_p(speeds[v], speeds[baseline])))
+            if fp32_of:
+                cells.append(fmt_p(welch_p(speeds[v], speeds[fp32_of[v]])) if v in fp32_of else "-")
             cells += [str(len(finals[v])), f"{finals[v][0]['env_steps']:.0f}"]
             f.write("| " + " | ".join(cells) + " |\n")
     print(os.path.join(out_dir, "table2.md"))
