@@ -3,11 +3,12 @@
 // 128 x 128, Reach and HalfCheetah 256 x 256; batch 256), MAS and SACV1, fp32 and bf16, on 1
 // and 2 threads, against the matching peak measured in the same run (counters GFLOPs,
 // peak_frac; on 2 threads also cores_available and core_round_trip_ns, what the machine lent
-// them), and the same updates stage by stage on one thread, each stage against the limit it
-// is bound by (.../stages); the car's MAS update at the scaling study's larger batches (1024 to
-// 8192, docs/results/scaling.md: per-sample cost against batch); and one trainer step of each
-// environment's MAS config (transitions and updates per second). bench/torch_update.py runs the
-// same updates in eager PyTorch and reports vs_torch from this binary's JSON output.
+// them, and one_thread_share, the share of updates the learner chose to run on one thread),
+// and the same updates stage by stage on one thread, each stage against the limit it is bound
+// by (.../stages); the car's MAS update at the scaling study's larger batches (1024 to 8192,
+// docs/results/scaling.md: per-sample cost against batch); and one trainer step of each
+// environment's MAS config (transitions and updates per second). bench/torch_update.py runs
+// the same updates in eager PyTorch and reports vs_torch from this binary's JSON output.
 
 #include "app/config.hpp"
 #include "bench/support/bf16_peaks.hpp"
@@ -120,6 +121,10 @@ void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
     // What the threads had (bench/support/measure.hpp): the worse of before and after.
     state.counters["cores_available"] = std::min(cores_before, bench::cores_available(threads));
     state.counters["core_round_trip_ns"] = bench::core_round_trip_ns();
+    // The share of updates the learner ran on one thread (mas/thread_choice.hpp: the faster
+    // way as it timed them, or always where its networks are small).
+    const auto [one, all] = setup.learner.one_thread_updates();
+    state.counters["one_thread_share"] = double(one) / double(std::max<uint64_t>(all, 1));
   }
   // Multiply-adds per sample, A = one actor pass, Q = one critic pass (x2 for the twins):
   //   target   actor forward on s' (A), twin target forward (2Q)

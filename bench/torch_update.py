@@ -22,7 +22,8 @@ With --bench, the binary's update/<env>/<algo>/<precision>/threads:N benchmarks 
 on --threads threads in fp32, whatever the line's own precision and threads (issue 23's goal
 compares the fastest precision on 2 threads with PyTorch on 1); the fp32 lines on as many
 threads as PyTorch had are the like-for-like ratio. 2-thread lines also show cores_available and
-core_round_trip_ns, what the machine lent the two threads during that benchmark
+core_round_trip_ns, what the machine lent the two threads during that benchmark, and
+one_thread_share, the share of its updates the learner chose to run on one thread
 (bench/support/measure.hpp). Prints which BLAS PyTorch's products ran on (Debian's torch takes the system's
 libblas.so.3: OpenBLAS where libopenblas0-pthread is installed, scripts/install-deps, else
 the reference BLAS).
@@ -190,7 +191,7 @@ def main():
                            "--benchmark_report_aggregates_only=true"],
                           capture_output=True, text=True, check=True)
     print(f"{'benchmark':<42} {'ms':>8} {'peak_frac':>9} {'torch ms':>9} {'vs_torch':>8} "
-          f"{'cores_available':>15} {'core_round_trip_ns':>18}")
+          f"{'cores_available':>15} {'core_round_trip_ns':>18} {'one_thread_share':>16}")
     for b in json.loads(done.stdout)["benchmarks"]:
         if b.get("aggregate_name") != "median":
             continue
@@ -199,6 +200,7 @@ def main():
         ms = b["ms_per_update"]
         peer = torch_ms[(env, algo)]
         cores = (f"{b['cores_available']:15.2f} {b['core_round_trip_ns']:18.0f}"
+                 f" {b.get('one_thread_share', float('nan')):16.2f}"
                  if "cores_available" in b else "")
         print(f"{name:<42} {ms:8.3f} {b['peak_frac']:9.2f} {peer:9.3f} {peer / ms:8.1f} {cores}")
     return 0

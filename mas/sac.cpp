@@ -77,8 +77,9 @@ SacLearner::SacLearner(const SacConfig& config, uint64_t seed, std::size_t act_b
   log_alpha_v_ = arena_.alloc<float>(1, 1);
   log_alpha_ = policy_.log_alpha_buffer().data;
   sampled_ = std::make_unique<Minibatch>(config_.obs_dim, config_.act_dim, b);
-  if (!nn::worth_parallel(policy_.actor(), b) && !nn::worth_parallel(critic_, b))
-    serial_ = std::make_unique<tbb::task_arena>(1);
+  serial_ = std::make_unique<tbb::task_arena>(1);
+  if (nn::worth_parallel(policy_.actor(), b) || nn::worth_parallel(critic_, b))
+    thread_choice_ = std::make_unique<ThreadChoice>();
 }
 
 float SacLearner::current_alpha() const {
@@ -229,12 +230,23 @@ void SacLearner::target_stage() {
 }
 
 UpdateStats SacLearner::update(const ReplayBuffer& buffer, uint32_t update_index) {
-  if (serial_) {
-    UpdateStats s;
+  using Way = ThreadChoice::Way;
+  ++updates_;
+  if (tbb::this_task_arena::max_concurrency() == 1)
+    return update_on_this_thread(buffer, update_index);
+  const Way way = thread_choice_ ? thread_choice_->next() : Way::kOneThread;
+  const auto start = std::chrono::steady_clock::now();
+  UpdateStats s;
+  if (way == Way::kOneThread) {
+    ++one_thread_updates_;
     serial_->execute([&] { s = update_on_this_thread(buffer, update_index); });
-    return s;
+  } else {
+    s = update_on_this_thread(buffer, update_index);
   }
-  return update_on_this_thread(buffer, update_index);
+  if (thread_choice_)
+    thread_choice_->record(
+        way, std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+  return s;
 }
 
 UpdateStats SacLearner::update_on_this_thread(const ReplayBuffer& buffer, uint32_t update_index) {

@@ -24,6 +24,7 @@
 #include "mas/replay.hpp"
 #include "mas/rng_purpose.hpp"
 #include "mas/sac_config.hpp"
+#include "mas/thread_choice.hpp"
 #include "nn/adam.hpp"
 #include "nn/alpha.hpp"
 #include "nn/gaussian.hpp"
@@ -67,8 +68,14 @@ class SacLearner {
   // The most agents one act() call takes.
   std::size_t act_batch() const { return policy_.act_batch(); }
 
-  // One gradient step of every network on a minibatch sampled from the buffer.
+  // One gradient step of every network on a minibatch sampled from the buffer: on one thread
+  // where the networks are too small for a second (nn::worth_parallel), else on the calling
+  // arena's threads or on one, whichever ThreadChoice has timed faster.
   UpdateStats update(const ReplayBuffer& buffer, uint32_t update_index);
+  // How many updates ran on one thread, and how many in all (a timing record, not state).
+  std::pair<uint64_t, uint64_t> one_thread_updates() const {
+    return {one_thread_updates_, updates_};
+  }
   // Seconds update() spent sampling minibatches since the last call (a timing, not state).
   double take_sample_seconds() { return std::exchange(sample_seconds_, 0.0); }
 
@@ -147,11 +154,14 @@ class SacLearner {
   const Minibatch* minibatch_ = nullptr;
   std::unique_ptr<Minibatch> sampled_;
   uint32_t update_index_ = 0;
-  // Networks too small for a second thread (nn::worth_parallel): update() runs in this
-  // one-thread arena, so that its remaining parallel loops (the head, the gradient sums,
-  // Adam) do not wake one either. Null otherwise.
   double sample_seconds_ = 0;  // buffer.sample()'s, for take_sample_seconds()
+  // A one-thread arena: an update run in it wakes no second thread, not even for its
+  // remaining parallel loops (the head, the gradient sums, Adam). Unused where the calling
+  // arena has one thread anyway.
   std::unique_ptr<tbb::task_arena> serial_;
+  // Null where every update runs in serial_ (networks below nn::worth_parallel).
+  std::unique_ptr<ThreadChoice> thread_choice_;
+  uint64_t one_thread_updates_ = 0, updates_ = 0;
 };
 
 }  // namespace mas

@@ -245,3 +245,34 @@ TEST_CASE("every algorithm key maps to its mode and back; an unknown key is name
   CHECK_THROWS_WITH_AS(algo_from_key("sac"), "unknown algorithm 'sac' (known: sacv0, sacv1, mas)",
                        std::invalid_argument);
 }
+
+TEST_CASE("the thread choice keeps the way its probe timed faster, and probes again later") {
+  using Way = ThreadChoice::Way;
+  constexpr uint32_t probe_updates = ThreadChoice::kProbe, settle = ThreadChoice::kSettle;
+  ThreadChoice choice;
+  // A probe runs all threads, then one thread, and compares the medians of the updates after
+  // each way's first `settle`: those may be as slow as they like, and one very fast update
+  // does not decide it either.
+  auto probe = [&](double all_seconds, double one_seconds) {
+    for (uint32_t i = 0; i < 2 * probe_updates; ++i) {
+      const Way way = choice.next();
+      REQUIRE(way == (i < probe_updates ? Way::kAllThreads : Way::kOneThread));
+      const uint32_t position = i % probe_updates;
+      double seconds = way == Way::kAllThreads ? all_seconds : one_seconds;
+      if (position < settle) seconds = 100.0;
+      if (way == Way::kAllThreads && position == settle) seconds = 0.01;
+      choice.record(way, seconds);
+    }
+  };
+  CHECK(choice.chosen() == Way::kAllThreads);
+  probe(2.0, 1.0);
+  CHECK(choice.chosen() == Way::kOneThread);
+  // Until the next probe every update runs the chosen way, however long it takes.
+  for (uint32_t i = 2 * probe_updates; i < ThreadChoice::kPeriod; ++i) {
+    REQUIRE(choice.next() == Way::kOneThread);
+    choice.record(Way::kOneThread, 9.0);
+  }
+  probe(1.0, 3.0);
+  CHECK(choice.chosen() == Way::kAllThreads);
+  CHECK(choice.next() == Way::kAllThreads);
+}
