@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <initializer_list>
 #include <limits>
 #include <vector>
 
@@ -41,6 +42,20 @@ struct PackedOperands {
   simd::MatView a, x, b;
   simd::View2D<bf16> ap, xv;
 };
+
+// f(m, n, act) for every m of ms, n of ns and activation, each named in a failure's message.
+template <class F>
+void for_each_shape(std::initializer_list<std::size_t> ms, std::initializer_list<std::size_t> ns,
+                    F&& f) {
+  for (std::size_t m : ms)
+    for (std::size_t n : ns)
+      for (Act act : {Act::kIdentity, Act::kRelu, Act::kTanh}) {
+        CAPTURE(m);
+        CAPTURE(n);
+        CAPTURE(static_cast<int>(act));
+        f(m, n, act);
+      }
+}
 
 }  // namespace
 
@@ -206,52 +221,47 @@ TEST_CASE("the bf16 product reads A packed from A^T and accumulates into Y") {
 TEST_CASE("the bf16 product's packed output equals pack_pairs of its Y, bit for bit") {
   if (!bf16_available()) return;
   // m across whole and partial row blocks (6 rows, 16-row AMX tiles), odd m included.
-  for (std::size_t m : {1u, 2u, 5u, 6u, 7u, 16u, 17u, 33u, 48u, 64u}) {
-    for (std::size_t n : {0u, 1u, 15u, 16u, 17u, 128u, 300u}) {
-      for (Act act : {Act::kIdentity, Act::kRelu, Act::kTanh}) {
-        CAPTURE(m);
-        CAPTURE(n);
-        CAPTURE(static_cast<int>(act));
-        const std::size_t k = 19;
-        simd::Arena arena;
-        const PackedOperands ops(arena, m, n, k, 78);
-        const auto &ap = ops.ap, &xv = ops.xv;
-        const float* b = ops.b.data;
-        simd::MatView y = arena.alloc<float>(m, n), y_plain = arena.alloc<float>(m, n);
-        for (Bf16Unit unit : units()) {
-          CAPTURE(unit_name(unit));
-          const std::size_t pair_rows = packed_k(m) / 2;
-          auto fused = arena.alloc<bf16>(pair_rows, pair_row_elems(n));
-          auto expected = arena.alloc<bf16>(pair_rows, pair_row_elems(n));
-          // The pair rows after the written ones are the caller's: marked, they must come back
-          // untouched, or 0 from the AMX unit's whole tiles.
-          const std::size_t written = (m + 1) / 2;
-          std::fill(fused.data + written * fused.ld, fused.data + pair_rows * fused.ld, bf16{7});
-          gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, b, act, y.data, y.ld, Store::kAssign,
-                    unit, {fused.data, fused.ld});
-          gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, b, act, y_plain.data, y_plain.ld,
-                    Store::kAssign, unit);
-          pack_pairs(m, n, {y_plain.data, y_plain.ld, 1}, simd::padded(n), expected.data,
-                     expected.ld);
-          std::size_t y_differs = 0, pairs_differ = 0, marks_lost = 0;
-          for (std::size_t i = 0; i < m; ++i)
-            for (std::size_t j = 0; j < n; ++j)
-              y_differs += y(i, j) != y_plain(i, j);
-          for (std::size_t q = 0; q < pair_rows; ++q)
-            for (std::size_t e = 0; e < pair_row_elems(n); ++e) {
-              const bf16 got = fused(q, e);
-              if (q < written)
-                pairs_differ += got != expected(q, e);
-              else
-                marks_lost += got != bf16{7} && !(unit == Bf16Unit::kAmx && got == 0);
-            }
-          CHECK(y_differs == 0);
-          CHECK(pairs_differ == 0);
-          CHECK(marks_lost == 0);
-        }
-      }
-    }
-  }
+  for_each_shape({1u, 2u, 5u, 6u, 7u, 16u, 17u, 33u, 48u, 64u}, {0u, 1u, 15u, 16u, 17u, 128u, 300u},
+                 [&](std::size_t m, std::size_t n, Act act) {
+                   const std::size_t k = 19;
+                   simd::Arena arena;
+                   const PackedOperands ops(arena, m, n, k, 78);
+                   const auto &ap = ops.ap, &xv = ops.xv;
+                   const float* b = ops.b.data;
+                   simd::MatView y = arena.alloc<float>(m, n), y_plain = arena.alloc<float>(m, n);
+                   for (Bf16Unit unit : units()) {
+                     CAPTURE(unit_name(unit));
+                     const std::size_t pair_rows = packed_k(m) / 2;
+                     auto fused = arena.alloc<bf16>(pair_rows, pair_row_elems(n));
+                     auto expected = arena.alloc<bf16>(pair_rows, pair_row_elems(n));
+                     // The pair rows after the written ones are the caller's: marked, they must
+                     // come back untouched, or 0 from the AMX unit's whole tiles.
+                     const std::size_t written = (m + 1) / 2;
+                     std::fill(fused.data + written * fused.ld, fused.data + pair_rows * fused.ld,
+                               bf16{7});
+                     gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, b, act, y.data, y.ld,
+                               Store::kAssign, unit, {fused.data, fused.ld});
+                     gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, b, act, y_plain.data,
+                               y_plain.ld, Store::kAssign, unit);
+                     pack_pairs(m, n, {y_plain.data, y_plain.ld, 1}, simd::padded(n), expected.data,
+                                expected.ld);
+                     std::size_t y_differs = 0, pairs_differ = 0, marks_lost = 0;
+                     for (std::size_t i = 0; i < m; ++i)
+                       for (std::size_t j = 0; j < n; ++j)
+                         y_differs += y(i, j) != y_plain(i, j);
+                     for (std::size_t q = 0; q < pair_rows; ++q)
+                       for (std::size_t e = 0; e < pair_row_elems(n); ++e) {
+                         const bf16 got = fused(q, e);
+                         if (q < written)
+                           pairs_differ += got != expected(q, e);
+                         else
+                           marks_lost += got != bf16{7} && !(unit == Bf16Unit::kAmx && got == 0);
+                       }
+                     CHECK(y_differs == 0);
+                     CHECK(pairs_differ == 0);
+                     CHECK(marks_lost == 0);
+                   }
+                 });
 }
 
 TEST_CASE("the fused backward step writes the packings of activation_backward's dZ, and its db") {
@@ -261,12 +271,9 @@ TEST_CASE("the fused backward step writes the packings of activation_backward's 
   // every build: the unfused steps are plain loops where the vector ones are not compiled).
   const bool fused = bf16_available();
   if (!fused) MESSAGE("this build or CPU has no AVX512_BF16: only the reference is held here");
-  for (std::size_t m : {1u, 2u, 15u, 16u, 17u, 64u}) {
-    for (std::size_t n : {0u, 1u, 15u, 16u, 17u, 128u}) {
-      for (Act act : {Act::kIdentity, Act::kRelu, Act::kTanh}) {
-        CAPTURE(m);
-        CAPTURE(n);
-        CAPTURE(static_cast<int>(act));
+  for_each_shape(
+      {1u, 2u, 15u, 16u, 17u, 64u}, {0u, 1u, 15u, 16u, 17u, 128u},
+      [&](std::size_t m, std::size_t n, Act act) {
         simd::Arena arena;
         simd::MatView y = arena.alloc<float>(m, std::max<std::size_t>(n, 1)),
                       dy = arena.alloc<float>(m, std::max<std::size_t>(n, 1)),
@@ -304,7 +311,7 @@ TEST_CASE("the fused backward step writes the packings of activation_backward's 
                                         nullptr, 0, Store::kAccumulate);
         for (std::size_t i = 0; i < m; ++i)
           CHECK(db(3, i) == 1.5f + db(2, i));
-        if (!fused) continue;
+        if (!fused) return;
         activation_backward_packed(m, n, act, y.data, dy.data, y.ld, db.row(4), nullptr, 0, nullptr,
                                    0, Store::kAccumulate);
         for (std::size_t i = 0; i < m; ++i)
@@ -317,9 +324,7 @@ TEST_CASE("the fused backward step writes the packings of activation_backward's 
         // Nothing wanted: nothing written, nothing read past y and dy.
         activation_backward_packed(m, n, act, y.data, dy.data, y.ld, nullptr, nullptr, 0, nullptr,
                                    0);
-      }
-    }
-  }
+      });
 }
 
 TEST_CASE("the product fused with the backward step writes what the two steps write, bit for bit") {
@@ -327,12 +332,9 @@ TEST_CASE("the product fused with the backward step writes what the two steps wr
   // rows, pairs and db (both stores), for every subset of the three outputs, across row
   // blocks, column panels and tails.
   if (!bf16_available()) return;
-  for (std::size_t m : {1u, 2u, 5u, 6u, 7u, 16u, 17u, 33u, 64u}) {
-    for (std::size_t n : {0u, 1u, 15u, 16u, 17u, 64u, 65u, 128u, 300u}) {
-      for (Act act : {Act::kIdentity, Act::kRelu, Act::kTanh}) {
-        CAPTURE(m);
-        CAPTURE(n);
-        CAPTURE(static_cast<int>(act));
+  for_each_shape(
+      {1u, 2u, 5u, 6u, 7u, 16u, 17u, 33u, 64u}, {0u, 1u, 15u, 16u, 17u, 64u, 65u, 128u, 300u},
+      [&](std::size_t m, std::size_t n, Act act) {
         const std::size_t k = 37;
         simd::Arena arena;
         const PackedOperands ops(arena, m, n, k, 79);
@@ -389,7 +391,5 @@ TEST_CASE("the product fused with the backward step writes what the two steps wr
             }
           }
         }
-      }
-    }
-  }
+      });
 }
