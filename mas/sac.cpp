@@ -2,7 +2,9 @@
 
 #include <fmt/core.h>
 #include <fmt/ranges.h>
+#include <tbb/global_control.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstring>
@@ -232,8 +234,14 @@ void SacLearner::target_stage() {
 UpdateStats SacLearner::update(const ReplayBuffer& buffer, uint32_t update_index) {
   using Way = ThreadChoice::Way;
   ++updates_;
-  if (tbb::this_task_arena::max_concurrency() == 1)
+  // this_task_arena's concurrency does not see a global_control limit (mas --threads 1).
+  const auto threads = std::min<std::size_t>(
+      static_cast<std::size_t>(tbb::this_task_arena::max_concurrency()),
+      tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism));
+  if (threads == 1) {
+    ++one_thread_updates_;
     return update_on_this_thread(buffer, update_index);
+  }
   const Way way = thread_choice_ ? thread_choice_->next() : Way::kOneThread;
   const auto start = std::chrono::steady_clock::now();
   UpdateStats s;

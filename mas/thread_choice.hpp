@@ -3,7 +3,7 @@
 // this machine runs faster, as timed here. Results do not depend on it (every pass is bitwise
 // the same on any number of threads); speed does, and on a VM which is faster depends on how
 // far apart the host placed the vCPUs, which can change within minutes (docs/perf.md: the
-// car's update on two threads 1.4x one thread on one placement, 0.86x on another).
+// car's update on two threads 1.4x one thread on one placement, 0.87x on another).
 //
 // Every kPeriod updates a probe runs kProbe updates on all threads, then kProbe on one, and
 // times all but the first kSettle of each (an update right after a change of way pays for

@@ -223,7 +223,7 @@ inline void micro_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
 // Rows [i0, i0 + R) and columns [j0, j0 + 16 C) of gemm_bf16_delta: the product is dY, held
 // in registers; dZ = dY * act'(Y) goes out as the delta's rows and pairs, and each row's dZ
 // is summed toward db as packed_deltas sums it (from 0, register after register in column
-// order). The sums wait between column panels in lanes (row r's 16 at lanes + r * ldl); the
+// order). The sums wait between column panels in lanes (row r's 16 at lanes + r * ld); the
 // last panel (its columns end at padded(n)) reduces them into db and writes rows' zero
 // columns up to packed_k(n).
 template <int R, int C, Act A>

@@ -420,6 +420,7 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
           below = {x, param_grads ? grads + mlp.b_offset(l - 1, k) : nullptr, store, param_grads,
                    l > 1 || input_grad};
           const Block d = layer_block(mlp, ctx.deltas_[l - 1], l - 1, k, b);
+          assert(d.ld == ld_in);  // the fused step reads Y with dY's ld
           dx = d.data;
           ldx = d.ld;
         } else if (members > 1) {
