@@ -85,6 +85,7 @@ void ReplayBuffer::sample(const simd::Rng& rng, uint32_t update, Minibatch& out)
   // A whole register of slots gathers each row's 16 values with one instruction (slots are
   // int32 lanes); a partial one, or a ring past 2^31 slots, copies value by value.
   const bool gather = capacity_ <= std::size_t{INT32_MAX};
+  auto slot_of = [size](uint32_t word) { return (uint64_t{word} * size) >> 32; };
   alignas(simd::kAlignBytes) uint32_t words[simd::kLanes];
   alignas(simd::kAlignBytes) int32_t slots[simd::kLanes];
   for (std::size_t j0 = 0; j0 < batch; j0 += simd::kLanes) {
@@ -93,7 +94,7 @@ void ReplayBuffer::sample(const simd::Rng& rng, uint32_t update, Minibatch& out)
         .store_aligned(words);
     if (gather && j0 + simd::kLanes <= batch) {
       for (std::size_t l = 0; l < simd::kLanes; ++l)
-        slots[l] = static_cast<int32_t>((uint64_t{words[l]} * size) >> 32);
+        slots[l] = static_cast<int32_t>(slot_of(words[l]));
       const Slots index = Slots::load_aligned(slots);
       auto gather_rows = [&](const simd::MatView& from, const simd::MatView& to) {
         for (std::size_t r = 0; r < from.rows; ++r)
@@ -107,7 +108,7 @@ void ReplayBuffer::sample(const simd::Rng& rng, uint32_t update, Minibatch& out)
       continue;
     }
     for (std::size_t l = 0; l < simd::kLanes && j0 + l < batch; ++l) {
-      const std::size_t src = static_cast<std::size_t>((uint64_t{words[l]} * size) >> 32);
+      const auto src = static_cast<std::size_t>(slot_of(words[l]));
       const std::size_t j = j0 + l;
       for (std::size_t r = 0; r < obs_.rows; ++r) {
         out.obs(r, j) = obs_(r, src);
