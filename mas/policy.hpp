@@ -36,7 +36,6 @@ class Policy {
   std::size_t act_batch() const { return act_ctx_.max_batch(); }
   bool conditioned_on_alpha() const { return config_.mode == AlphaMode::kSampled; }
 
-  nn::Mlp& actor() { return actor_; }
   const nn::Mlp& actor() const { return actor_; }
   // SACV1's log alpha, which its learner trains in place: a (1 x 1) buffer, element 0 used.
   simd::MatView log_alpha_buffer() { return log_alpha_; }
@@ -62,6 +61,10 @@ class Policy {
   void append_records(std::vector<nn::Record>& records);
 
  private:
+  // Written by its learner alone (which keeps the actor's bf16 copies current: SacLearner).
+  friend class SacLearner;
+  nn::Mlp& mutable_actor() { return actor_; }
+
   SacConfig config_;
   nn::Mlp actor_;
   nn::MlpContext act_ctx_;

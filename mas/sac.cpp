@@ -35,13 +35,23 @@ const SacConfig& validated(const SacConfig& c) {
 }  // namespace
 
 SacLearner::PolicyPass::PolicyPass(const SacConfig& c, const nn::Mlp& actor, nn::Pass actor_pass,
-                                   const nn::Mlp& critic, nn::Pass critic_pass, simd::Arena& arena)
+                                   const nn::PackedWeights* actor_packed, const nn::Mlp& critic,
+                                   nn::Pass critic_pass, const nn::PackedWeights* critic_packed,
+                                   simd::Arena& arena)
     : actor_in(arena.alloc<float>(actor_inputs(c), c.batch)),
-      actor_ctx(actor, c.batch, actor_pass, c.precision),
+      actor_ctx(actor, c.batch, actor_pass, c.precision, actor_packed),
       eps(arena.alloc<float>(c.act_dim, c.batch)),
       head(c.act_dim, c.batch, c.log_std),
       critic_in(arena.alloc<float>(critic_inputs(c), c.batch)),
-      critic_ctx(critic, c.batch, critic_pass, c.precision) {}
+      critic_ctx(critic, c.batch, critic_pass, c.precision, critic_packed) {}
+
+SacLearner::Packs::Packs(const SacConfig& config, const nn::Mlp& actor_net,
+                         const nn::Mlp& critic_net, const nn::Mlp& target_net) {
+  if (nn::effective_precision(config.precision) != nn::Precision::kBf16) return;
+  actor = std::make_unique<nn::PackedWeights>(actor_net, 1);
+  critic = std::make_unique<nn::PackedWeights>(critic_net, 0);
+  target = std::make_unique<nn::PackedWeights>(target_net, target_net.layers().size());
+}
 
 double SacLearner::network_bytes(const SacConfig& config) {
   // Every Mlp holds parameters and gradients; the actor and the critics also Adam's m and v.
@@ -59,13 +69,17 @@ SacLearner::SacLearner(const SacConfig& config, uint64_t seed, std::size_t act_b
       target_(critic_spec(config), 2),
       actor_opt_(policy_.actor(), adam_with_lr(config.actor_lr)),
       critic_opt_(critic_, adam_with_lr(config.critic_lr)),
+      packs_(config_, policy_.actor(), critic_, target_),
       // The target pass only reads; the actor stage back-propagates through both networks
       // (the critic for dQ/da~ only).
-      next_(config, policy_.actor(), nn::Pass::kInference, target_, nn::Pass::kInference, arena_),
-      pi_(config, policy_.actor(), nn::Pass::kTraining, critic_, nn::Pass::kTraining, arena_),
-      critic_ctx_(critic_, config.batch, nn::Pass::kTraining, config.precision) {
+      next_(config, policy_.actor(), nn::Pass::kInference, packs_.actor.get(), target_,
+            nn::Pass::kInference, packs_.target.get(), arena_),
+      pi_(config, policy_.actor(), nn::Pass::kTraining, packs_.actor.get(), critic_,
+          nn::Pass::kTraining, packs_.critic.get(), arena_),
+      critic_ctx_(critic_, config.batch, nn::Pass::kTraining, config.precision,
+                  packs_.critic.get()) {
   const std::size_t b = config_.batch, a = config_.act_dim;
-  policy_.actor().init(RunSeeds{seed}.actor_init());
+  policy_.mutable_actor().init(RunSeeds{seed}.actor_init());
   critic_.init(RunSeeds{seed}.critic_init());
   std::copy(critic_.params().begin(), critic_.params().end(), target_.params().begin());
   critic_in_ = arena_.alloc<float>(critic_inputs(config_), b);
@@ -138,7 +152,20 @@ void SacLearner::sample_policy_and_critics(simd::ConstMatView obs, Purpose noise
   nn::forward(q, pass.critic_in, n, pass.critic_ctx);
 }
 
+void SacLearner::repack_stale() {
+  if (!packs_.actor) return;  // fp32
+  const std::size_t b = config_.batch;
+  auto repack = [b](const nn::Mlp& mlp, nn::PackedWeights& packed, bool& stale) {
+    if (stale) packed.pack(mlp, nn::worth_parallel(mlp, b));
+    stale = false;
+  };
+  repack(policy_.actor(), *packs_.actor, packs_.actor_stale);
+  repack(critic_, *packs_.critic, packs_.critic_stale);
+  repack(target_, *packs_.target, packs_.target_stale);
+}
+
 double SacLearner::critic_stage(StageStep step) {
+  repack_stale();
   const Minibatch& mb = *minibatch_;
   const std::size_t n = mb.batch;
   const float* alpha = alpha_.data;
@@ -171,11 +198,12 @@ double SacLearner::critic_stage(StageStep step) {
     for (std::size_t k = 0; k < 2; ++k)
       d_q_(k, j) = (q(k, j) - targets_(0, j)) * inv_n;
   nn::backward(critic_, critic_ctx_, d_q_, nn::Gradients::kParams);
-  if (step == StageStep::kApply) critic_opt_.step(critic_);
+  if (step == StageStep::kApply) critic_opt_.step(critic_, packs_.critic.get());
   return loss / static_cast<double>(n);
 }
 
 double SacLearner::actor_stage(StageStep step) {
+  repack_stale();
   const Minibatch& mb = *minibatch_;
   const std::size_t n = mb.batch, a = config_.act_dim;
   const float* alpha = alpha_.data;
@@ -204,8 +232,8 @@ double SacLearner::actor_stage(StageStep step) {
   const simd::ConstMatView dx = pi_.critic_ctx.input_grad();
   const simd::ConstMatView d_action{dx.row(config_.obs_dim), a, dx.cols, dx.ld};
   pi_.head.backward(d_action, d_logp_, d_head_);
-  nn::backward(policy_.actor(), pi_.actor_ctx, d_head_, nn::Gradients::kParams);
-  if (step == StageStep::kApply) actor_opt_.step(policy_.actor());
+  nn::backward(policy_.mutable_actor(), pi_.actor_ctx, d_head_, nn::Gradients::kParams);
+  if (step == StageStep::kApply) actor_opt_.step(policy_.mutable_actor(), packs_.actor.get());
   return loss / static_cast<double>(n);
 }
 
@@ -228,7 +256,10 @@ double SacLearner::alpha_stage(StageStep step) {
 }
 
 void SacLearner::target_stage() {
-  nn::polyak_update(config_.tau, critic_.size(), critic_.params().data(), target_.params().data());
+  // Polyak's pass writes every parameter of the target, so it repacks all of the target's
+  // copies (and leaves them current).
+  nn::polyak_update(config_.tau, critic_, target_, packs_.target.get());
+  packs_.target_stale = false;
 }
 
 UpdateStats SacLearner::update(const ReplayBuffer& buffer, uint32_t update_index) {
@@ -283,8 +314,11 @@ UpdateStats SacLearner::update_on_this_thread(const ReplayBuffer& buffer, uint32
 }
 
 void SacLearner::append_records(std::vector<nn::Record>& records) {
+  // A checkpoint's load writes the parameters through these spans.
+  packs_.actor_stale = packs_.critic_stale = packs_.target_stale = true;
   shapes_.assign(3, {});
-  nn::append_records(records, Policy::kActorRecords, policy_.actor(), shapes_[0], &actor_opt_);
+  nn::append_records(records, Policy::kActorRecords, policy_.mutable_actor(), shapes_[0],
+                     &actor_opt_);
   nn::append_records(records, "critic", critic_, shapes_[1], &critic_opt_);
   nn::append_records(records, "target", target_, shapes_[2]);
   records.push_back(

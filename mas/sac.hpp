@@ -98,9 +98,23 @@ class SacLearner {
   const AlphaDistribution& alpha_distribution() const { return alpha_dist_; }
   AlphaDistribution& alpha_distribution() { return alpha_dist_; }
 
-  nn::Mlp& actor() { return policy_.actor(); }
-  nn::Mlp& critic() { return critic_; }
-  nn::Mlp& target() { return target_; }
+  // The networks. A write through the non-const ones, or through append_records' spans, is
+  // seen by the next stage: in bf16 it repacks the networks' weights first (PackedWeights).
+  nn::Mlp& actor() {
+    packs_.actor_stale = true;
+    return policy_.mutable_actor();
+  }
+  nn::Mlp& critic() {
+    packs_.critic_stale = true;
+    return critic_;
+  }
+  nn::Mlp& target() {
+    packs_.target_stale = true;
+    return target_;
+  }
+  const nn::Mlp& actor() const { return policy_.actor(); }
+  const nn::Mlp& critic() const { return critic_; }
+  const nn::Mlp& target() const { return target_; }
   float log_alpha() const { return log_alpha_[0]; }
 
   void append_records(std::vector<nn::Record>& records);
@@ -109,8 +123,9 @@ class SacLearner {
   // The buffers of one "a ~ pi(.|s; alpha), then Q_k(s, a; alpha)" pass, with a context per
   // network so that each pass keeps what its backward() consumes.
   struct PolicyPass {
-    PolicyPass(const SacConfig& c, const nn::Mlp& actor, nn::Pass actor_pass, const nn::Mlp& critic,
-               nn::Pass critic_pass, simd::Arena& arena);
+    PolicyPass(const SacConfig& c, const nn::Mlp& actor, nn::Pass actor_pass,
+               const nn::PackedWeights* actor_packed, const nn::Mlp& critic, nn::Pass critic_pass,
+               const nn::PackedWeights* critic_packed, simd::Arena& arena);
     simd::MatView actor_in;     // (actor in x ld) [s; alpha feature]
     nn::MlpContext actor_ctx;   // actor(s; alpha) = (mu, raw log-std)
     simd::MatView eps;          // (act x ld) the reparameterisation's N(0, 1) noise
@@ -127,6 +142,20 @@ class SacLearner {
   // (noise, update index) and evaluates the twin critic q at (s, a), into pass.
   void sample_policy_and_critics(simd::ConstMatView obs, Purpose noise, const nn::Mlp& q,
                                  PolicyPass& pass);
+  // bf16: packs the weights of the networks written since the learner last packed them.
+  void repack_stale();
+
+  // The bf16 copies of the networks' weights that every pass of an update reads (null in
+  // fp32): rows of W^T from layer 1 for the actor (its backward pass wants no input gradient),
+  // from layer 0 for the critic (the actor stage's does), none for the target. The learner's
+  // own writes (init, Adam, Polyak) repack them as they write; a stale flag marks a network
+  // that something else may have written since (the non-const accessors, append_records).
+  struct Packs {
+    Packs(const SacConfig& config, const nn::Mlp& actor, const nn::Mlp& critic,
+          const nn::Mlp& target);
+    std::unique_ptr<nn::PackedWeights> actor, critic, target;
+    bool actor_stale = true, critic_stale = true, target_stale = true;
+  };
 
   SacConfig config_;
   simd::Rng rng_;
@@ -135,6 +164,7 @@ class SacLearner {
   nn::Mlp critic_;  // twin: [s; a; alpha feature] -> (Q_1, Q_2)
   nn::Mlp target_;  // twin, Polyak-averaged critic
   nn::Adam actor_opt_, critic_opt_;
+  Packs packs_;
   simd::Arena arena_;
   PolicyPass next_;            // critic stage: a' ~ pi(.|s'; alpha), Qbar_k(s', a')
   PolicyPass pi_;              // actor stage:  a~ ~ pi(.|s; alpha),  Q_k(s, a~)

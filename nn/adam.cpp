@@ -16,9 +16,30 @@ Adam::Adam(const Mlp& mlp, AdamConfig config) : config_(config), size_(mlp.size(
   v_ = arena_.alloc<float>(1, size_).data;
 }
 
-void Adam::step(Mlp& mlp) {
+namespace {
+// What a pass over mlp's parameters calls per chunk to write packed's rows of W, and the rows
+// of W^T after it.
+AfterChunk rows_of(const Mlp& mlp, PackedWeights* packed) {
+  if (!packed) return nullptr;
+  return [&mlp, packed](std::size_t i0, std::size_t i1) { packed->pack_rows_between(mlp, i0, i1); };
+}
+void pack_transposed(const Mlp& mlp, PackedWeights* packed) {
+  if (packed) packed->pack_transposed(mlp, packed->first_transposed(), parallel_pass(mlp.size()));
+}
+}  // namespace
+
+void Adam::step(Mlp& mlp, PackedWeights* packed) {
   assert(mlp.size() == size_);
-  adam_step(config_, ++steps_, size_, mlp.params().data(), mlp.grads().data(), m_, v_);
+  adam_step(config_, ++steps_, size_, mlp.params().data(), mlp.grads().data(), m_, v_,
+            rows_of(mlp, packed));
+  pack_transposed(mlp, packed);
+}
+
+void polyak_update(float tau, const Mlp& source, Mlp& target, PackedWeights* packed) {
+  assert(source.size() == target.size());
+  polyak_update(tau, target.size(), source.params().data(), target.params().data(),
+                rows_of(target, packed));
+  pack_transposed(target, packed);
 }
 
 }  // namespace mas::nn

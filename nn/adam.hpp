@@ -15,8 +15,9 @@ class Adam {
  public:
   Adam(const Mlp& mlp, AdamConfig config = {});
 
-  // mlp.params() -= the Adam step for mlp.grads(), one fused pass.
-  void step(Mlp& mlp);
+  // mlp.params() -= the Adam step for mlp.grads(), one fused pass; with packed (mlp's bf16
+  // copies), also repacks them: their rows of W from the same pass, their rows of W^T after it.
+  void step(Mlp& mlp, PackedWeights* packed = nullptr);
 
   const AdamConfig& config() const { return config_; }
   void set_lr(float lr) { config_.lr = lr; }
@@ -33,5 +34,9 @@ class Adam {
   float* v_;
   uint64_t steps_ = 0;
 };
+
+// target.params() = tau source.params() + (1 - tau) target.params() (networks of one shape);
+// with packed (target's bf16 copies), also repacks them, as Adam::step does.
+void polyak_update(float tau, const Mlp& source, Mlp& target, PackedWeights* packed = nullptr);
 
 }  // namespace mas::nn

@@ -106,6 +106,11 @@ void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_
     }
 }
 
+void convert_to_bf16(std::size_t n, const float* x, bf16* out) {
+  for (std::size_t i = 0; i < n; ++i)
+    out[i] = to_bf16(x[i]);
+}
+
 void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
                                 const float* dy, std::size_t ld, float* db, bf16* rows,
                                 std::size_t ldr, bf16* pairs, std::size_t ldp, Store db_store) {
@@ -451,6 +456,13 @@ void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::si
   }
 }
 
+void convert_to_bf16(std::size_t n, const float* x, bf16* out) {
+  for (std::size_t i = 0; i < n; i += 16) {
+    const __mmask16 lanes = first_lanes(n - i);
+    _mm256_mask_storeu_epi16(out + i, lanes, to_bf16x16(_mm512_maskz_loadu_ps(lanes, x + i)));
+  }
+}
+
 void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_valid, bf16* out,
                 std::size_t ldo) {
   const std::size_t cols = simd::padded(n);
@@ -573,6 +585,10 @@ void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::si
 void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_valid, bf16* out,
                 std::size_t ldo) {
   ref::pack_pairs(k, n, x, cols_valid, out, ldo);
+}
+
+void convert_to_bf16(std::size_t n, const float* x, bf16* out) {
+  ref::convert_to_bf16(n, x, out);
 }
 
 void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,

@@ -83,6 +83,10 @@ inline std::size_t pair_row_elems(std::size_t n) {
 // a(i, p) = a.data[i * a.row_stride + p * a.col_stride]. ldo >= packed_k(k).
 void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::size_t ldo);
 
+// out[i] = bf16(x[i]) for i < n, and nothing else: for a range of a row that other threads
+// write the rest of.
+void convert_to_bf16(std::size_t n, const float* x, bf16* out);
+
 // out[q * ldo + 2 j + s] = bf16(x(2q + s, j)) for q < packed_k(k) / 2, j < padded(n), with
 // 0 for rows 2q + s >= k and for columns j >= cols_valid (cols_valid <= padded(n); pass n
 // where x's padding columns may hold garbage, padded(n) where they are computed lanes).
@@ -153,11 +157,12 @@ void activation_backward_packed(std::size_t m, std::size_t n, Act act, const flo
                                 const float* dy, std::size_t ld, float* db, bf16* rows,
                                 std::size_t ldr, bf16* pairs, std::size_t ldp,
                                 Store db_store = Store::kAssign);
-// pack_rows and pack_pairs element by element with to_bf16 (the vector versions agree
-// except that they flush denormal inputs to zero, as both units do when multiplying).
+// pack_rows, pack_pairs and convert_to_bf16 element by element with to_bf16 (the vector versions
+// agree except that they flush denormal inputs to zero, as both units do when multiplying).
 void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::size_t ldo);
 void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_valid, bf16* out,
                 std::size_t ldo);
+void convert_to_bf16(std::size_t n, const float* x, bf16* out);
 }  // namespace ref
 
 }  // namespace mas::nn

@@ -62,12 +62,15 @@ void gemm_blocks(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, c
 // thread below 64k floats, where waking a second thread costs more than the pass (the
 // ToyHop-sized learner's update ran 25 % slower on 2 threads than on 1 before this).
 std::size_t chunk_for(std::size_t n) {
-  constexpr std::size_t kParallelFloats = std::size_t{1} << 16;
-  return n < kParallelFloats ? std::max<std::size_t>(kLanes, (n + kLanes - 1) / kLanes * kLanes)
-                             : 8192;
+  return parallel_pass(n) ? 8192
+                          : std::max<std::size_t>(kLanes, (n + kLanes - 1) / kLanes * kLanes);
 }
 
 }  // namespace
+
+bool parallel_pass(std::size_t n) {
+  return n >= std::size_t{1} << 16;
+}
 
 void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, const float* x,
                    std::size_t ldx, const float* bias, Act act, float* y, std::size_t ldy,
@@ -123,7 +126,7 @@ void transpose(std::size_t m, std::size_t n, const float* x, std::size_t ldx, fl
 }
 
 void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, const float* g,
-               float* m, float* v) {
+               float* m, float* v, const AfterChunk& after_chunk) {
   assert(t >= 1 && n % kLanes == 0);
   const float step = cfg.lr / (1.0f - std::pow(cfg.beta1, static_cast<float>(t)));
   const float inv_sqrt_bc2 = 1.0f / std::sqrt(1.0f - std::pow(cfg.beta2, static_cast<float>(t)));
@@ -144,10 +147,12 @@ void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, co
       store(vc + i, vv);
       store(pc + i, load(pc + i) - vstep * mv / (xsimd::sqrt(vv) * vinv + veps));
     }
+    if (after_chunk) after_chunk(i0, i1);
   });
 }
 
-void polyak_update(float tau, std::size_t n, const float* source, float* target) {
+void polyak_update(float tau, std::size_t n, const float* source, float* target,
+                   const AfterChunk& after_chunk) {
   assert(n % kLanes == 0);
   simd::parallel_chunks(n, chunk_for(n), [&](std::size_t, std::size_t i0, std::size_t i1) {
     const float* const from = source;  // locals, as in adam_step
@@ -155,6 +160,7 @@ void polyak_update(float tau, std::size_t n, const float* source, float* target)
     const Batch a(tau), b(1.0f - tau);
     for (std::size_t i = i0; i < i1; i += kLanes)
       store(to + i, a * load(from + i) + b * load(to + i));
+    if (after_chunk) after_chunk(i0, i1);
   });
 }
 

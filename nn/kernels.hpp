@@ -9,6 +9,7 @@
 #include "simd/layout.hpp"
 
 #include <cstddef>
+#include <functional>
 
 namespace mas::nn {
 
@@ -53,14 +54,23 @@ struct AdamConfig {
   float eps = 1e-8f;
 };
 
+// What a pass over a flat buffer calls after writing each of its chunks [i0, i1) (multiples of
+// simd::kLanes), on the thread that wrote it: to copy the new values while they are in cache.
+using AfterChunk = std::function<void(std::size_t i0, std::size_t i1)>;
+
+// Whether adam_step and polyak_update split a pass over n floats across threads: from 64K
+// floats on (below, waking a second thread costs more than it saves).
+bool parallel_pass(std::size_t n);
+
 // One Adam step with bias correction at step t >= 1 (1-based), over n elements:
 //   m = b1 m + (1 - b1) g;  v = b2 v + (1 - b2) g^2
 //   p -= lr * (m / (1 - b1^t)) / (sqrt(v / (1 - b2^t)) + eps)
 void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, const float* g,
-               float* m, float* v);
+               float* m, float* v, const AfterChunk& after_chunk = nullptr);
 
 // Polyak averaging: target = tau * source + (1 - tau) * target, over n elements.
-void polyak_update(float tau, std::size_t n, const float* source, float* target);
+void polyak_update(float tau, std::size_t n, const float* source, float* target,
+                   const AfterChunk& after_chunk = nullptr);
 
 namespace ref {
 // The plain loops the kernels are held against.

@@ -89,14 +89,102 @@ namespace {
 constexpr std::size_t kPairRowSkew = 32;
 }  // namespace
 
-MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch, Pass pass, Precision precision)
+PackedWeights::PackedWeights(const Mlp& mlp, std::size_t first_transposed)
+    : first_transposed_(first_transposed) {
+  const std::size_t k = mlp.members();
+  for (std::size_t l = 0; l < mlp.layers().size(); ++l) {
+    const DenseLayer& layer = mlp.layers()[l];
+    rows_.push_back(arena_.alloc<bf16>(k * layer.out, packed_k(layer.in)));
+    transposed_.push_back(
+        l < first_transposed ? Bf16View{} : arena_.alloc<bf16>(k * layer.in, packed_k(layer.out)));
+  }
+}
+
+void PackedWeights::pack(const Mlp& mlp, bool parallel) {
+  pack_rows(mlp, parallel);
+  pack_transposed(mlp, first_transposed_, parallel);
+}
+
+void PackedWeights::pack_rows(const Mlp& mlp, bool parallel) {
+  pack_layout(mlp, Layout::kRows, 0, parallel);
+}
+
+void PackedWeights::pack_transposed(const Mlp& mlp, std::size_t first_layer, bool parallel) {
+  assert(first_layer >= first_transposed_);
+  pack_layout(mlp, Layout::kTransposedRows, first_layer, parallel);
+}
+
+// Tasks are blocks of kPackRows packed rows of one member's layer, so that one wide layer still
+// splits across threads.
+void PackedWeights::pack_layout(const Mlp& mlp, Layout layout, std::size_t first_layer,
+                                bool parallel) {
+  constexpr std::size_t kPackRows = 64;
+  const auto& layers = mlp.layers();
+  auto packed_rows = [&](const DenseLayer& layer) {
+    return layout == Layout::kRows ? layer.out : layer.in;
+  };
+  std::size_t blocks_per_member = 0;
+  for (std::size_t l = first_layer; l < layers.size(); ++l)
+    blocks_per_member += simd::chunk_count(packed_rows(layers[l]), kPackRows);
+  simd::parallel_tasks(
+      mlp.members() * blocks_per_member,
+      [&](std::size_t task) {
+        const std::size_t k = task / blocks_per_member;
+        std::size_t block = task % blocks_per_member, l = first_layer;
+        while (block >= simd::chunk_count(packed_rows(layers[l]), kPackRows))
+          block -= simd::chunk_count(packed_rows(layers[l++]), kPackRows);
+        const DenseLayer& layer = layers[l];
+        const std::size_t r0 = block * kPackRows;
+        const std::size_t rows = std::min(kPackRows, packed_rows(layer) - r0);
+        const float* w = mlp.weights(l, k);
+        if (layout == Layout::kTransposedRows) {
+          const Bf16View& wt = transposed_[l];
+          nn::pack_rows(rows, layer.out, {w + r0, 1, layer.ldw}, wt.row(k * layer.in + r0), wt.ld);
+        } else {
+          const Bf16View& wr = rows_[l];
+          nn::pack_rows(rows, layer.in, {w + r0 * layer.ldw, layer.ldw, 1},
+                        wr.row(k * layer.out + r0), wr.ld);
+        }
+      },
+      parallel);
+}
+
+void PackedWeights::pack_rows_between(const Mlp& mlp, std::size_t i0, std::size_t i1) {
+  assert(i0 % simd::kLanes == 0 && i1 % simd::kLanes == 0 && i1 <= mlp.size());
+  const float* params = mlp.params().data();
+  for (std::size_t k = 0; k < mlp.members(); ++k)
+    for (std::size_t l = 0; l < mlp.layers().size(); ++l) {
+      const DenseLayer& layer = mlp.layers()[l];
+      // W's rows start at multiples of kLanes floats, so [i0, i1) covers whole registers of
+      // them; of a row's ldw columns, the last ldw - in are padding.
+      const std::size_t w0 = mlp.w_offset(l, k), w1 = w0 + layer.out * layer.ldw;
+      const std::size_t first = std::max(i0, w0), last = std::min(i1, w1);
+      for (std::size_t i = first; i < last;) {
+        const std::size_t r = (i - w0) / layer.ldw, c = (i - w0) % layer.ldw;
+        const std::size_t end = std::min(last, w0 + (r + 1) * layer.ldw);
+        if (c < layer.in)
+          convert_to_bf16(std::min(end - w0 - r * layer.ldw, layer.in) - c, params + i,
+                          rows_[l].row(k * layer.out + r) + c);
+        i = end;
+      }
+    }
+}
+
+MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch, Pass pass, Precision precision,
+                       const PackedWeights* packed)
     : max_batch_(max_batch),
       training_(pass == Pass::kTraining),
       precision_(effective_precision(precision)) {
   if (max_batch == 0) throw std::invalid_argument("MlpContext: max_batch must be >= 1, got 0");
+  if (precision_ == Precision::kBf16) {
+    if (packed)
+      shared_weights_ = packed;
+    else
+      own_weights_ = std::make_unique<PackedWeights>(mlp, training_ ? 0 : mlp.layers().size());
+  }
   const std::size_t k = mlp.members();
   const std::size_t chunks = simd::chunk_count(max_batch, kBatchChunk);
-  const bool packed = precision_ == Precision::kBf16;
+  const bool packs = precision_ == Precision::kBf16;
   const std::size_t last = mlp.layers().size() - 1;
   // A pass's tasks (member k, gradient group g of the pass's batch) run their chunks one
   // after another, so that what a chunk's products take only for the moment (packed
@@ -112,15 +200,13 @@ MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch, Pass pass, Precisi
                        : arena_.alloc<float>(chunks * k * layer.out, kBatchChunk);
     };
     outputs_.push_back(activations());
-    if (packed) {
-      w_rows_.push_back(arena_.alloc<bf16>(k * layer.out, packed_k(layer.in)));
+    if (packs) {
       x_pairs_.push_back(arena_.alloc<bf16>(slots * packed_k(layer.in) / 2,
                                             pair_row_elems(kBatchChunk) + kPairRowSkew));
     }
     if (training_) {
       deltas_.push_back(activations());
-      if (packed) {
-        wt_rows_.push_back(arena_.alloc<bf16>(k * layer.in, packed_k(layer.out)));
+      if (packs) {
         dz_pairs_.push_back(arena_.alloc<bf16>(slots * packed_k(layer.out) / 2,
                                                pair_row_elems(kBatchChunk) + kPairRowSkew));
         dz_rows_.push_back(arena_.alloc<bf16>(slots * layer.out, kBatchChunk));
@@ -198,7 +284,7 @@ struct LayerPasses {
     }
     // The network's input is packed here; a hidden layer's output goes out packed as the next
     // layer's X from its product (pair rows past the layer's width stay 0 from allocation).
-    const auto& w = ctx.w_rows_[l];
+    const auto& w = ctx.weights().rows(l);
     const auto& xp = ctx.x_pairs_[l];
     bf16* x_chunk = xp.row(slot * packed_k(layer.in) / 2);
     if (l == 0) pack_pairs(layer.in, n, {x, ldx, 1}, simd::padded(n), x_chunk, xp.ld);
@@ -285,7 +371,7 @@ struct LayerPasses {
                     Act::kIdentity, dx, ldx);
       return;
     }
-    const auto& wt = ctx.wt_rows_[l];
+    const auto& wt = ctx.weights().transposed(l);
     const auto& dzp = ctx.dz_pairs_[l];
     bf16* dz_chunk = dzp.row(slot * packed_k(layer.out) / 2);  // from delta()
     if (l == 0 || !delta_fused_above(mlp, ctx, l - 1)) {
@@ -302,43 +388,6 @@ struct LayerPasses {
     gemm_bf16_delta(layer.in, n, layer.out, wt.row(k * layer.in), wt.ld, dz_chunk, dzp.ld, dx, ldx,
                     out);
   }
-
-  // The bf16 copies of every member's weights: rows of W for forward, rows of W^T for
-  // backward (layers from first_layer on). Tasks are blocks of kPackRows packed rows of one
-  // member's layer, so that one wide layer still splits across threads.
-  enum class Layout { kRows, kTransposedRows };
-  static constexpr std::size_t kPackRows = 64;
-  static void pack_weights(const Mlp& mlp, MlpContext& ctx, Layout layout, std::size_t first_layer,
-                           bool parallel) {
-    const auto& layers = mlp.layers();
-    auto packed_rows = [&](const DenseLayer& layer) {
-      return layout == Layout::kRows ? layer.out : layer.in;
-    };
-    std::size_t blocks_per_member = 0;
-    for (std::size_t l = first_layer; l < layers.size(); ++l)
-      blocks_per_member += simd::chunk_count(packed_rows(layers[l]), kPackRows);
-    simd::parallel_tasks(
-        mlp.members() * blocks_per_member,
-        [&](std::size_t task) {
-          const std::size_t k = task / blocks_per_member;
-          std::size_t block = task % blocks_per_member, l = first_layer;
-          while (block >= simd::chunk_count(packed_rows(layers[l]), kPackRows))
-            block -= simd::chunk_count(packed_rows(layers[l++]), kPackRows);
-          const DenseLayer& layer = layers[l];
-          const std::size_t r0 = block * kPackRows;
-          const std::size_t rows = std::min(kPackRows, packed_rows(layer) - r0);
-          const float* w = mlp.weights(l, k);
-          if (layout == Layout::kTransposedRows) {
-            const auto& wt = ctx.wt_rows_[l];
-            pack_rows(rows, layer.out, {w + r0, 1, layer.ldw}, wt.row(k * layer.in + r0), wt.ld);
-          } else {
-            const auto& wr = ctx.w_rows_[l];
-            pack_rows(rows, layer.in, {w + r0 * layer.ldw, layer.ldw, 1},
-                      wr.row(k * layer.out + r0), wr.ld);
-          }
-        },
-        parallel);
-  }
 };
 
 void forward(const Mlp& mlp, simd::ConstMatView x, std::size_t batch, MlpContext& ctx) {
@@ -347,8 +396,7 @@ void forward(const Mlp& mlp, simd::ConstMatView x, std::size_t batch, MlpContext
   ctx.input_ = x;
   const std::size_t chunks = simd::chunk_count(batch, kBatchChunk);
   const bool parallel = worth_parallel(mlp, batch);
-  if (ctx.precision_ == Precision::kBf16)
-    LayerPasses::pack_weights(mlp, ctx, LayerPasses::Layout::kRows, 0, parallel);
+  if (ctx.own_weights_) ctx.own_weights_->pack_rows(mlp, parallel);
   // Tasks as backward()'s: member k's gradient group g, its chunks one after another.
   const std::size_t groups = gradient_groups(chunks);
   simd::parallel_tasks(
@@ -382,9 +430,9 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
   const std::size_t members = mlp.members();
   const std::size_t chunks = simd::chunk_count(batch, kBatchChunk);
   const bool parallel = worth_parallel(mlp, batch);
-  if (ctx.precision_ == Precision::kBf16)
-    LayerPasses::pack_weights(mlp, ctx, LayerPasses::Layout::kTransposedRows, input_grad ? 0 : 1,
-                              parallel);
+  if (ctx.own_weights_) ctx.own_weights_->pack_transposed(mlp, input_grad ? 0 : 1, parallel);
+  assert(ctx.precision_ == Precision::kFp32 ||
+         ctx.weights().first_transposed() <= (input_grad ? 0u : 1u));
   // Member k's pass over one chunk, its parameter gradients into grads (assigned, or added
   // to what the group's earlier chunks left there).
   auto chunk_pass = [&](std::size_t k, std::size_t slot, std::size_t chunk, float* grads,

@@ -16,10 +16,10 @@
 // of forward() is not copied: it must stay unchanged until backward() has run.
 //
 // A context's precision says how its passes multiply: kFp32, or kBf16 (nn/bf16.hpp): the
-// dense products take bf16 operands, packed as each pass runs (weights m k conversions
-// against the product's m k n multiply-adds), and accumulate in fp32; biases, activations,
-// gradients and the parameters stay fp32. kBf16 runs as kFp32 where bf16_available() is
-// false.
+// dense products take bf16 operands, packed as each pass runs (the weights too, unless the
+// context reads a PackedWeights kept by the network's owner), and accumulate in fp32;
+// biases, activations, gradients and the parameters stay fp32. kBf16 runs as kFp32 where
+// bf16_available() is false.
 //
 // A pass splits the batch into fixed chunks of kBatchChunk samples, each running every layer
 // for its own columns without waiting for the others, and the chunks into gradient_groups()
@@ -37,6 +37,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <memory>
 #include <span>
 #include <vector>
 
@@ -117,6 +118,42 @@ class Mlp {
   std::size_t size_ = 0;
 };
 
+// The bf16 copies of an Mlp's weights that kBf16 passes multiply, every member's, per layer l
+// with in_l -> out_l (K = members, P = packed_k):
+//   rows of W    (K out_l x P(in_l)):  forward's A, every layer;
+//   rows of W^T  (K in_l x P(out_l)):  dX's A, layers [first_transposed, layers).
+// A context packs its own at every pass. Given one of these instead (MlpContext's `packed`),
+// its passes read it as it is: whoever writes the network's parameters repacks it before the
+// next pass (pack(); Adam::step and polyak_update take it and write its rows from their own
+// pass over the parameters).
+class PackedWeights {
+ public:
+  using Bf16View = simd::View2D<bf16>;
+  PackedWeights(const Mlp& mlp, std::size_t first_transposed);
+
+  std::size_t first_transposed() const { return first_transposed_; }
+  const Bf16View& rows(std::size_t l) const { return rows_[l]; }
+  const Bf16View& transposed(std::size_t l) const { return transposed_[l]; }
+
+  // Every copy from mlp's parameters as they are now (parallel: on the arena's threads).
+  void pack(const Mlp& mlp, bool parallel);
+  void pack_rows(const Mlp& mlp, bool parallel);
+  // The rows of W^T of layers [first_layer, layers), first_layer >= first_transposed().
+  void pack_transposed(const Mlp& mlp, std::size_t first_layer, bool parallel);
+  // The rows of W for the parameters [i0, i1) of mlp.params() (multiples of simd::kLanes):
+  // what a pass over the buffer in chunks calls for each chunk it has just written.
+  void pack_rows_between(const Mlp& mlp, std::size_t i0, std::size_t i1);
+
+ private:
+  enum class Layout { kRows, kTransposedRows };
+  void pack_layout(const Mlp& mlp, Layout layout, std::size_t first_layer, bool parallel);
+
+  std::size_t first_transposed_;
+  simd::Arena arena_;
+  std::vector<Bf16View> rows_;        // per layer; column padding 0 from allocation
+  std::vector<Bf16View> transposed_;  // per layer; empty below first_transposed_
+};
+
 enum class Pass { kInference, kTraining };
 
 // What backward() writes: dL/dparams into mlp.grads() (overwriting them), dL/dX into
@@ -127,9 +164,12 @@ enum class Gradients { kParams, kInput, kParamsAndInput };
 // max_batch samples.
 class MlpContext {
  public:
-  // Pass::kInference leaves out backward()'s buffers (for acting and evaluation).
+  // Pass::kInference leaves out backward()'s buffers (for acting and evaluation). A kBf16
+  // context packs the weights at every pass, or, given `packed`, reads them from it (kept
+  // current by its owner, with transposed rows from layer 0 where backward() is asked for
+  // input gradients, else from layer 1).
   MlpContext(const Mlp& mlp, std::size_t max_batch, Pass pass = Pass::kTraining,
-             Precision precision = Precision::kFp32);
+             Precision precision = Precision::kFp32, const PackedWeights* packed = nullptr);
 
   std::size_t max_batch() const { return max_batch_; }
   // The precision the passes run at: the requested one, or kFp32 where bf16 is unavailable.
@@ -163,11 +203,16 @@ class MlpContext {
   simd::MatView group_grads_;  // (gradient groups - 1) x mlp.size(): groups 1.. accumulate here
   bool training_;
   Precision precision_;
-  // kBf16 only, per layer l with in_l -> out_l, K = members, P = packed_k; the weights' copies,
-  // and a task's scratch for the chunk at hand (S = the slots, as inputs_t_; pair rows one
-  // cache line longer than their columns, kPairRowSkew in mlp.cpp):
-  std::vector<Bf16View> w_rows_;    // (K out_l x P(in_l)) rows of W: forward's A
-  std::vector<Bf16View> wt_rows_;   // (K in_l x P(out_l)) rows of W^T: dX's A
+  // kBf16 only: the weights' copies, the owner's (shared_weights_) or the context's own,
+  // packed at every pass (own_weights_).
+  const PackedWeights* shared_weights_ = nullptr;
+  std::unique_ptr<PackedWeights> own_weights_;
+  const PackedWeights& weights() const {
+    return shared_weights_ ? *shared_weights_ : *own_weights_;
+  }
+  // kBf16 only, per layer l with in_l -> out_l, P = packed_k: a task's scratch for the chunk at
+  // hand (S = the slots, as inputs_t_; pair rows one cache line longer than their columns,
+  // kPairRowSkew in mlp.cpp):
   std::vector<Bf16View> x_pairs_;   // (S P(in_l)/2 x 2 kBatchChunk) pairs of input rows:
                                     // forward's X (layer 0's packed from the input, a
                                     // hidden layer's written by the product below it)

@@ -8,8 +8,10 @@
 
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
+#include <utility>
 
 using namespace mas;
 using Mat = nn::ref::Matrix<double>;
@@ -225,6 +227,49 @@ TEST_CASE("MAS draws one alpha per minibatch by default and conditions every net
   SacLearner plain(small_config(AlphaMode::kFixed), kSeed, 32);
   CHECK(plain.actor().in_dim() == c.obs_dim);
   CHECK(plain.critic().in_dim() == c.obs_dim + c.act_dim);
+}
+
+TEST_CASE("in bf16, a learner's stages see every write of its networks from outside") {
+  if (!nn::bf16_available()) {
+    MESSAGE("this CPU or build has no AVX512_BF16: skipped");
+    return;
+  }
+  SacConfig c = small_config(AlphaMode::kSampled);
+  c.precision = nn::Precision::kBf16;
+  Minibatch mb(c.obs_dim, c.act_dim, c.batch);
+  fill_minibatch(mb);
+  // `trained` steps every network (Adam, Polyak: packed copies rewritten as they go), then
+  // takes `fresh`'s parameters through its accessors: its next stages must compute what
+  // `fresh`'s first ones do, bit for bit.
+  SacLearner trained(c, kSeed, 32), fresh(c, kSeed, 32);
+  for (uint32_t u = 0; u < 3; ++u) {
+    trained.begin_minibatch(mb, u);
+    trained.critic_stage(StageStep::kApply);
+    trained.actor_stage(StageStep::kApply);
+    trained.target_stage();
+  }
+  const nn::Mlp& fresh_critic = std::as_const(fresh).critic();
+  REQUIRE(!std::equal(fresh_critic.params().begin(), fresh_critic.params().end(),
+                      std::as_const(trained).critic().params().begin()));
+  auto take = [](const nn::Mlp& from, nn::Mlp& to) {
+    std::copy(from.params().begin(), from.params().end(), to.params().begin());
+  };
+  take(std::as_const(fresh).actor(), trained.actor());
+  take(fresh_critic, trained.critic());
+  take(std::as_const(fresh).target(), trained.target());
+  for (SacLearner* l : {&trained, &fresh}) {
+    l->begin_minibatch(mb, kUpdate);
+    l->critic_stage(StageStep::kGradientsOnly);
+    l->actor_stage(StageStep::kGradientsOnly);
+  }
+  const std::size_t n = c.batch;
+  for (std::size_t j = 0; j < n; ++j)
+    CHECK(trained.critic_targets()(0, j) == fresh.critic_targets()(0, j));
+  auto same_grads = [](const nn::Mlp& a, const nn::Mlp& b) {
+    return std::equal(a.grads().begin(), a.grads().end(), b.grads().begin());
+  };
+  CHECK(same_grads(std::as_const(trained).critic(), fresh_critic));
+  CHECK(same_grads(std::as_const(trained).actor(), std::as_const(fresh).actor()));
 }
 
 TEST_CASE("a learner rejects inconsistent settings, naming them") {

@@ -3,6 +3,8 @@
 
 #include "nn/mlp.hpp"
 
+#include "nn/adam.hpp"
+
 #include "nn/reference.hpp"
 #include "simd/random.hpp"
 #include "tests/support/finite_difference.hpp"
@@ -12,6 +14,7 @@
 
 #include <doctest/doctest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <vector>
 
@@ -178,5 +181,71 @@ TEST_CASE("bf16 passes are bitwise the same on 1 and 2 threads") {
       };
       CHECK(test::with_threads(1, run) == test::with_threads(2, run));
     }
+  }
+}
+
+namespace {
+
+// Every packed copy of `a`, whole rows with their padding, equals `b`'s.
+bool same_packs(const Mlp& mlp, const PackedWeights& a, const PackedWeights& b) {
+  auto same = [](const PackedWeights::Bf16View& x, const PackedWeights::Bf16View& y) {
+    return x.rows == y.rows && x.ld == y.ld && std::equal(x.data, x.data + x.rows * x.ld, y.data);
+  };
+  for (std::size_t l = 0; l < mlp.layers().size(); ++l)
+    if (!same(a.rows(l), b.rows(l)) || !same(a.transposed(l), b.transposed(l))) return false;
+  return true;
+}
+
+}  // namespace
+
+TEST_CASE("passes that read packed weights give what passes packing their own give, bit for bit") {
+  if (!bf16_available()) return;
+  for (const std::size_t in : {1u, 17u, 40u}) {
+    for (const std::size_t batch : {1u, 17u, 300u}) {
+      CAPTURE(in);
+      CAPTURE(batch);
+      Mlp twin({in, {33, 16}, 3, Act::kRelu, Act::kTanh}, 2);
+      twin.init(9);
+      PackedWeights packed(twin, 0);
+      packed.pack(twin, false);
+      simd::Arena arena;
+      simd::MatView x = arena.alloc<float>(in, batch), d = arena.alloc<float>(6, batch);
+      test::fill_signed(x, 19, 1);
+      test::fill_signed(d, 19, 2);
+      auto run = [&](const PackedWeights* weights) {
+        MlpContext ctx(twin, batch, Pass::kTraining, Precision::kBf16, weights);
+        forward(twin, x, batch, ctx);
+        backward(twin, ctx, d, Gradients::kParamsAndInput);
+        std::vector<float> out(twin.grads().begin(), twin.grads().end());
+        out.insert(out.end(), ctx.output().data, ctx.output().data + 6 * ctx.output().ld);
+        out.insert(out.end(), ctx.input_grad().data,
+                   ctx.input_grad().data + in * ctx.input_grad().ld);
+        return out;
+      };
+      CHECK(run(&packed) == run(nullptr));
+    }
+  }
+}
+
+TEST_CASE("Adam and Polyak passes leave packed weights as a fresh packing of what they wrote") {
+  if (!bf16_available()) return;
+  // Below 64K floats a pass is one chunk; above, chunks of 8192 floats end inside rows (ldw
+  // 304 and 48), on both threads. Layer widths hit the register and tile tails.
+  for (const MlpSpec& spec : {MlpSpec{17, {33, 16}, 3}, MlpSpec{37, {300, 300}, 5}}) {
+    CAPTURE(spec.hidden[0]);
+    Mlp twin(spec, 2), source(spec, 2);
+    twin.init(3);
+    source.init(4);
+    for (std::size_t i = 0; i < twin.size(); ++i)
+      twin.grads()[i] = 0.01f * static_cast<float>(i % 17) - 0.08f;
+    PackedWeights packed(twin, 1), fresh(twin, 1);
+    packed.pack(twin, false);
+    Adam adam(twin);
+    test::with_threads(2, [&] { adam.step(twin, &packed); });
+    fresh.pack(twin, false);
+    CHECK(same_packs(twin, packed, fresh));
+    test::with_threads(2, [&] { polyak_update(0.3f, source, twin, &packed); });
+    fresh.pack(twin, false);
+    CHECK(same_packs(twin, packed, fresh));
   }
 }
