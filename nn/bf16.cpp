@@ -241,42 +241,47 @@ inline void delta_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
       acc[r][c] = _mm512_setzero_ps();
   dot_products<R, C>(k, a, lda, x, ldx, acc);
   const Batch iota = blocking::lane_index();
-  Batch dz[R][C];
-  for (int r = 0; r < R; ++r)
-    for (int c = 0; c < C; ++c) {
-      const std::size_t j = j0 + c * kLanes;
-      dz[r][c] = blocking::activation_delta<A>(simd::load(out.y + (i0 + r) * ld + j),
-                                               Batch(acc[r][c]), j, n, iota);
-    }
   const bool last_panel = j0 + C * kLanes >= simd::padded(n);
-  if (out.rows) {
-    for (int r = 0; r < R; ++r) {
-      bf16* row = out.rows + (i0 + r) * out.ldr;
-      for (int c = 0; c < C; ++c)
-        _mm256_storeu_si256(reinterpret_cast<__m256i*>(row + j0 + c * kLanes),
-                            to_bf16x16(dz[r][c]));
-      if (last_panel)
-        for (std::size_t j = simd::padded(n); j < packed_k(n); j += kLanes)
-          _mm256_storeu_si256(reinterpret_cast<__m256i*>(row + j), _mm256_setzero_si256());
-    }
-  }
-  if (out.pairs)
-    for (int r = 0; r < R; r += 2)
+  // Two rows at a time (one row of pairs), so that only their dZ is live beside the
+  // accumulators.
+  for (int r = 0; r < R; r += 2) {
+    constexpr int kRows = 2;
+    Batch dz[kRows][C];
+    for (int h = 0; h < kRows; ++h)
+      for (int c = 0; c < C; ++c) {
+        const std::size_t j = j0 + c * kLanes;
+        dz[h][c] = r + h < R
+                       ? blocking::activation_delta<A>(simd::load(out.y + (i0 + r + h) * ld + j),
+                                                       Batch(acc[r + h][c]), j, n, iota)
+                       : Batch(0.0f);
+      }
+    if (out.rows)
+      for (int h = 0; h < kRows && r + h < R; ++h) {
+        bf16* row = out.rows + (i0 + r + h) * out.ldr;
+        for (int c = 0; c < C; ++c)
+          _mm256_storeu_si256(reinterpret_cast<__m256i*>(row + j0 + c * kLanes),
+                              to_bf16x16(dz[h][c]));
+        if (last_panel)
+          for (std::size_t j = simd::padded(n); j < packed_k(n); j += kLanes)
+            _mm256_storeu_si256(reinterpret_cast<__m256i*>(row + j), _mm256_setzero_si256());
+      }
+    if (out.pairs)
       for (int c = 0; c < C; ++c)
         _mm512_storeu_si512(out.pairs + (i0 + r) / 2 * out.ldp + 2 * (j0 + c * kLanes),
-                            to_pairs(dz[r][c], r + 1 < R ? dz[r + 1][c] : Batch(0.0f)));
-  if (!out.db) return;
-  for (int r = 0; r < R; ++r) {
-    float* row_lanes = lanes + r * ld;
-    Batch sum = j0 == 0 ? Batch(0.0f) : simd::load(row_lanes);
-    for (int c = 0; c < C; ++c)
-      sum += dz[r][c];
-    if (!last_panel) {
-      simd::store(row_lanes, sum);
-    } else {
-      float& db = out.db[i0 + r];
-      db = out.db_store == Store::kAccumulate ? db + xsimd::hadd(sum) : xsimd::hadd(sum);
-    }
+                            to_pairs(dz[0][c], dz[1][c]));
+    if (out.db)
+      for (int h = 0; h < kRows && r + h < R; ++h) {
+        float* row_lanes = lanes + (r + h) * ld;
+        Batch sum = j0 == 0 ? Batch(0.0f) : simd::load(row_lanes);
+        for (int c = 0; c < C; ++c)
+          sum += dz[h][c];
+        if (!last_panel) {
+          simd::store(row_lanes, sum);
+        } else {
+          float& db = out.db[i0 + r + h];
+          db = out.db_store == Store::kAccumulate ? db + xsimd::hadd(sum) : xsimd::hadd(sum);
+        }
+      }
   }
 }
 
@@ -457,7 +462,12 @@ void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::si
 }
 
 void convert_to_bf16(std::size_t n, const float* x, bf16* out) {
-  for (std::size_t i = 0; i < n; i += 16) {
+  std::size_t i = 0;
+  for (; i + 32 <= n; i += 32) {
+    const __m512bh both = _mm512_cvtne2ps_pbh(_mm512_loadu_ps(x + i + 16), _mm512_loadu_ps(x + i));
+    _mm512_storeu_si512(out + i, reinterpret_cast<__m512i>(both));  // x[i .. i + 31] in order
+  }
+  for (; i < n; i += 16) {
     const __mmask16 lanes = first_lanes(n - i);
     _mm256_mask_storeu_epi16(out + i, lanes, to_bf16x16(_mm512_maskz_loadu_ps(lanes, x + i)));
   }
