@@ -213,11 +213,12 @@ double sqrt_div_seconds_per_float() {
 //            backward (A + 8Q multiply-adds a sample), against the products' peak;
 //   actor    its gradients: a~ ~ pi(.|s), the twins' forward and dX, the actor's backward
 //            (3A + 4Q), against the peak;
-//   adam     both networks' Adam steps, against a pass with Adam's traffic (4 buffers read,
-//            3 written, from L3) over the same floats (adam_frac), and against the divider's
-//            throughput for one square root and one division per parameter (adam_div_frac);
-//   polyak   the target's averaging, against a pass reading 2 buffers and writing 1 (from
-//            L3).
+//   adam     both networks' Adam steps (the learner's own: in bf16 with the repacking of
+//            their weights), against a pass with Adam's traffic (4 buffers read, 3 written,
+//            from L3) over the same floats (adam_frac), and against the divider's throughput
+//            for one square root and one division per parameter (adam_div_frac);
+//   polyak   the target's averaging (in bf16 with its weights' rows), against a pass reading
+//            2 buffers and writing 1 (from L3).
 // <stage>_us is its time per update and <stage>_frac the fraction of its limit; stages_us
 // their sum, against update_us, a whole update() timed after each staged one (the difference
 // is SACV1's alpha step, update()'s statistics, and noise).
@@ -228,7 +229,6 @@ void run_update_stages(benchmark::State& state, std::size_t obs, std::size_t act
   SacLearner& learner = setup.learner;
   const std::size_t batch = setup.config.batch;
   Minibatch minibatch(obs, act, batch);
-  nn::Adam critic_adam(learner.critic()), actor_adam(learner.actor());
   enum Stage { kSample, kCritic, kActor, kAdam, kPolyak, kUpdate, kStages };
   double seconds[kStages] = {};
   using Clock = std::chrono::steady_clock;
@@ -246,9 +246,9 @@ void run_update_stages(benchmark::State& state, std::size_t obs, std::size_t act
         learner.begin_minibatch(minibatch, u);
       });
       timed(kCritic, [&] { learner.critic_stage(StageStep::kGradientsOnly); });
-      timed(kAdam, [&] { critic_adam.step(learner.critic()); });
+      timed(kAdam, [&] { learner.critic_step(); });
       timed(kActor, [&] { learner.actor_stage(StageStep::kGradientsOnly); });
-      timed(kAdam, [&] { actor_adam.step(learner.actor()); });
+      timed(kAdam, [&] { learner.actor_step(); });
       learner.alpha_stage(StageStep::kApply);
       timed(kPolyak, [&] { learner.target_stage(); });
       timed(kUpdate, [&] { benchmark::DoNotOptimize(learner.update(setup.buffer, u)); });
@@ -267,7 +267,8 @@ void run_update_stages(benchmark::State& state, std::size_t obs, std::size_t act
     return double(sizeof(float)) * double(floats) * (reads + writes) /
            streaming_bytes_per_s(floats, reads, writes);
   };
-  const std::size_t critic = learner.critic().size(), actor = learner.actor().size();
+  const std::size_t critic = std::as_const(learner).critic().size(),
+                    actor = std::as_const(learner).actor().size();
   const double adam_limit = stream_seconds(critic, 4, 3) + stream_seconds(actor, 4, 3);
   const double polyak_limit = stream_seconds(critic, 2, 1);
   double stages = 0;

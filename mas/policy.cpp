@@ -58,6 +58,10 @@ void Policy::act(simd::ConstMatView obs, const float* alpha, std::size_t n, Acti
 }
 
 void Policy::append_records(std::vector<nn::Record>& records) {
+  if (owned_by_learner_)
+    throw std::logic_error(
+        "Policy::append_records: this policy is a learner's; load it through the learner's "
+        "records (SacLearner::append_records), which keep its bf16 copies current");
   nn::append_records(records, kActorRecords, actor_, shape_);
   records.push_back({kLogAlphaRecord, std::span<float>(log_alpha_.data, log_alpha_.ld)});
 }

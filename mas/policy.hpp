@@ -55,7 +55,9 @@ class Policy {
 
   // The records a checkpoint keeps of the policy and load_policy() reads: actor.shape (must
   // match), actor.params and log_alpha. A learner writes the same names, with the actor's
-  // optimiser beside them.
+  // optimiser beside them; its own policy loads through the learner's records (this one
+  // throws std::logic_error for a learner's policy, whose actor's bf16 copies the learner
+  // keeps).
   static constexpr const char* kActorRecords = "actor";  // the prefix of nn::append_records
   static constexpr const char* kLogAlphaRecord = "log_alpha";
   void append_records(std::vector<nn::Record>& records);
@@ -64,6 +66,7 @@ class Policy {
   // Written by its learner alone (which keeps the actor's bf16 copies current: SacLearner).
   friend class SacLearner;
   nn::Mlp& mutable_actor() { return actor_; }
+  bool owned_by_learner_ = false;
 
   SacConfig config_;
   nn::Mlp actor_;

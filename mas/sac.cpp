@@ -48,9 +48,9 @@ SacLearner::PolicyPass::PolicyPass(const SacConfig& c, const nn::Mlp& actor, nn:
 SacLearner::Packs::Packs(const SacConfig& config, const nn::Mlp& actor_net,
                          const nn::Mlp& critic_net, const nn::Mlp& target_net) {
   if (nn::effective_precision(config.precision) != nn::Precision::kBf16) return;
-  actor = std::make_unique<nn::PackedWeights>(actor_net, 1);
-  critic = std::make_unique<nn::PackedWeights>(critic_net, 0);
-  target = std::make_unique<nn::PackedWeights>(target_net, target_net.layers().size());
+  actor = std::make_unique<nn::PackedWeights>(actor_net, nn::TransposedLayers::kAboveFirst);
+  critic = std::make_unique<nn::PackedWeights>(critic_net, nn::TransposedLayers::kAll);
+  target = std::make_unique<nn::PackedWeights>(target_net, nn::TransposedLayers::kNone);
 }
 
 double SacLearner::network_bytes(const SacConfig& config) {
@@ -79,6 +79,7 @@ SacLearner::SacLearner(const SacConfig& config, uint64_t seed, std::size_t act_b
       critic_ctx_(critic_, config.batch, nn::Pass::kTraining, config.precision,
                   packs_.critic.get()) {
   const std::size_t b = config_.batch, a = config_.act_dim;
+  policy_.owned_by_learner_ = true;
   policy_.mutable_actor().init(RunSeeds{seed}.actor_init());
   critic_.init(RunSeeds{seed}.critic_init());
   std::copy(critic_.params().begin(), critic_.params().end(), target_.params().begin());
@@ -198,8 +199,19 @@ double SacLearner::critic_stage(StageStep step) {
     for (std::size_t k = 0; k < 2; ++k)
       d_q_(k, j) = (q(k, j) - targets_(0, j)) * inv_n;
   nn::backward(critic_, critic_ctx_, d_q_, nn::Gradients::kParams);
-  if (step == StageStep::kApply) critic_opt_.step(critic_, packs_.critic.get());
+  if (step == StageStep::kApply) critic_step();
   return loss / static_cast<double>(n);
+}
+
+// Adam rewrites every parameter, so it leaves the network's bf16 copies current.
+void SacLearner::critic_step() {
+  critic_opt_.step(critic_, packs_.critic.get());
+  packs_.critic_stale = false;
+}
+
+void SacLearner::actor_step() {
+  actor_opt_.step(policy_.mutable_actor(), packs_.actor.get());
+  packs_.actor_stale = false;
 }
 
 double SacLearner::actor_stage(StageStep step) {
@@ -233,7 +245,7 @@ double SacLearner::actor_stage(StageStep step) {
   const simd::ConstMatView d_action{dx.row(config_.obs_dim), a, dx.cols, dx.ld};
   pi_.head.backward(d_action, d_logp_, d_head_);
   nn::backward(policy_.mutable_actor(), pi_.actor_ctx, d_head_, nn::Gradients::kParams);
-  if (step == StageStep::kApply) actor_opt_.step(policy_.mutable_actor(), packs_.actor.get());
+  if (step == StageStep::kApply) actor_step();
   return loss / static_cast<double>(n);
 }
 

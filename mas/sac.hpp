@@ -79,13 +79,19 @@ class SacLearner {
   // Seconds update() spent sampling minibatches since the last call (a timing, not state).
   double take_sample_seconds() { return std::exchange(sample_seconds_, 0.0); }
 
-  // The stages of update() on a given minibatch, for tests: each computes its gradients
-  // and, with StageStep::kApply, takes its optimiser step. alpha(): this minibatch's alphas.
+  // The stages of update() on a given minibatch, for tests and benchmarks: each computes its
+  // gradients and, with StageStep::kApply, takes its optimiser step. alpha(): this minibatch's
+  // alphas.
   void begin_minibatch(const Minibatch& mb, uint32_t update_index);
   double critic_stage(StageStep step);
   double actor_stage(StageStep step);
   double alpha_stage(StageStep step);
   void target_stage();
+  // The optimiser steps critic_stage and actor_stage take with StageStep::kApply, on the
+  // gradients the networks hold (for benchmarks that time the stages apart): Adam, which in
+  // bf16 also repacks the network's weights.
+  void critic_step();
+  void actor_step();
   std::span<const float> alpha() const { return {alpha_.data, minibatch_->batch}; }
   simd::ConstMatView critic_targets() const { return targets_; }  // (1 x ld) y of the minibatch
 
@@ -98,8 +104,10 @@ class SacLearner {
   const AlphaDistribution& alpha_distribution() const { return alpha_dist_; }
   AlphaDistribution& alpha_distribution() { return alpha_dist_; }
 
-  // The networks. A write through the non-const ones, or through append_records' spans, is
-  // seen by the next stage: in bf16 it repacks the networks' weights first (PackedWeights).
+  // The networks. Taking a non-const one marks it written, and the next stage (in bf16)
+  // repacks its weights (PackedWeights) before reading them: write through it before the next
+  // stage, and do not keep it past one. append_records marks all three, for a load through its
+  // spans that ends before the next stage.
   nn::Mlp& actor() {
     packs_.actor_stale = true;
     return policy_.mutable_actor();
@@ -148,8 +156,9 @@ class SacLearner {
   // The bf16 copies of the networks' weights that every pass of an update reads (null in
   // fp32): rows of W^T from layer 1 for the actor (its backward pass wants no input gradient),
   // from layer 0 for the critic (the actor stage's does), none for the target. The learner's
-  // own writes (init, Adam, Polyak) repack them as they write; a stale flag marks a network
-  // that something else may have written since (the non-const accessors, append_records).
+  // own writes repack them as they write (Adam, Polyak; after init the flags below start
+  // set); a stale flag marks a network that something else may have written since (the
+  // non-const accessors, append_records).
   struct Packs {
     Packs(const SacConfig& config, const nn::Mlp& actor, const nn::Mlp& critic,
           const nn::Mlp& target);

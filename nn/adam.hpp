@@ -1,6 +1,7 @@
 #pragma once
-// Adam's state for one Mlp (all its members): first and second moments in flat buffers of
-// the network's shape, and the step count for bias correction.
+// The optimiser steps on whole networks: Adam's state for one Mlp (all its members), first and
+// second moments in flat buffers of the network's shape and the step count for bias
+// correction; Polyak averaging of one network toward another.
 
 #include "nn/kernels.hpp"
 #include "nn/mlp.hpp"

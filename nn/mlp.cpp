@@ -89,15 +89,43 @@ namespace {
 constexpr std::size_t kPairRowSkew = 32;
 }  // namespace
 
-PackedWeights::PackedWeights(const Mlp& mlp, std::size_t first_transposed)
-    : first_transposed_(first_transposed) {
+namespace {
+std::size_t first_transposed_layer(TransposedLayers transposed, std::size_t layers) {
+  switch (transposed) {
+    case TransposedLayers::kNone:
+      return layers;
+    case TransposedLayers::kAboveFirst:
+      return 1;
+    case TransposedLayers::kAll:
+      return 0;
+  }
+  return layers;
+}
+}  // namespace
+
+PackedWeights::PackedWeights(const Mlp& mlp, TransposedLayers transposed)
+    : transposed_layers_(transposed),
+      first_transposed_(first_transposed_layer(transposed, mlp.layers().size())) {
   const std::size_t k = mlp.members();
   for (std::size_t l = 0; l < mlp.layers().size(); ++l) {
     const DenseLayer& layer = mlp.layers()[l];
     rows_.push_back(arena_.alloc<bf16>(k * layer.out, packed_k(layer.in)));
     transposed_.push_back(
-        l < first_transposed ? Bf16View{} : arena_.alloc<bf16>(k * layer.in, packed_k(layer.out)));
+        l < first_transposed_ ? Bf16View{} : arena_.alloc<bf16>(k * layer.in, packed_k(layer.out)));
   }
+}
+
+bool PackedWeights::fits(const Mlp& mlp) const {
+  if (rows_.size() != mlp.layers().size()) return false;
+  for (std::size_t l = 0; l < rows_.size(); ++l) {
+    const DenseLayer& layer = mlp.layers()[l];
+    if (rows_[l].rows != mlp.members() * layer.out || rows_[l].cols != packed_k(layer.in))
+      return false;
+    if (l >= first_transposed_ && (transposed_[l].rows != mlp.members() * layer.in ||
+                                   transposed_[l].cols != packed_k(layer.out)))
+      return false;
+  }
+  return true;
 }
 
 void PackedWeights::pack(const Mlp& mlp, bool parallel) {
@@ -162,9 +190,9 @@ void PackedWeights::pack_rows_between(const Mlp& mlp, std::size_t i0, std::size_
       for (std::size_t i = first; i < last;) {
         const std::size_t r = (i - w0) / layer.ldw, c = (i - w0) % layer.ldw;
         const std::size_t end = std::min(last, w0 + (r + 1) * layer.ldw);
-        if (c < layer.in)
-          convert_to_bf16(std::min(end - w0 - r * layer.ldw, layer.in) - c, params + i,
-                          rows_[l].row(k * layer.out + r) + c);
+        assert(c < layer.in);  // a multiple of kLanes below ldw = padded(in)
+        convert_to_bf16(std::min(end - w0 - r * layer.ldw, layer.in) - c, params + i,
+                        rows_[l].row(k * layer.out + r) + c);
         i = end;
       }
     }
@@ -177,10 +205,13 @@ MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch, Pass pass, Precisi
       precision_(effective_precision(precision)) {
   if (max_batch == 0) throw std::invalid_argument("MlpContext: max_batch must be >= 1, got 0");
   if (precision_ == Precision::kBf16) {
+    if (packed && !packed->fits(mlp))
+      throw std::invalid_argument("MlpContext: the packed weights given are of another network");
     if (packed)
       shared_weights_ = packed;
     else
-      own_weights_ = std::make_unique<PackedWeights>(mlp, training_ ? 0 : mlp.layers().size());
+      own_weights_ = std::make_unique<PackedWeights>(
+          mlp, training_ ? TransposedLayers::kAll : TransposedLayers::kNone);
   }
   const std::size_t k = mlp.members();
   const std::size_t chunks = simd::chunk_count(max_batch, kBatchChunk);
@@ -430,9 +461,13 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
   const std::size_t members = mlp.members();
   const std::size_t chunks = simd::chunk_count(batch, kBatchChunk);
   const bool parallel = worth_parallel(mlp, batch);
-  if (ctx.own_weights_) ctx.own_weights_->pack_transposed(mlp, input_grad ? 0 : 1, parallel);
-  assert(ctx.precision_ == Precision::kFp32 ||
-         ctx.weights().first_transposed() <= (input_grad ? 0u : 1u));
+  const TransposedLayers needed =
+      input_grad ? TransposedLayers::kAll : TransposedLayers::kAboveFirst;
+  const std::size_t first_needed = first_transposed_layer(needed, layers);
+  if (ctx.own_weights_) ctx.own_weights_->pack_transposed(mlp, first_needed, parallel);
+  if (ctx.precision_ == Precision::kBf16 && ctx.weights().first_transposed() > first_needed)
+    throw std::invalid_argument(
+        "backward: the packed weights have no W^T of the layers this pass's dX needs");
   // Member k's pass over one chunk, its parameter gradients into grads (assigned, or added
   // to what the group's earlier chunks left there).
   auto chunk_pass = [&](std::size_t k, std::size_t slot, std::size_t chunk, float* grads,

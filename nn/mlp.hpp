@@ -118,36 +118,47 @@ class Mlp {
   std::size_t size_ = 0;
 };
 
+// Which layers' W^T a PackedWeights keeps: none (a network that only runs forward), all but
+// the first (backward() with Gradients::kParams, which wants no dX of layer 0), or all
+// (backward() with input gradients).
+enum class TransposedLayers { kNone, kAboveFirst, kAll };
+
 // The bf16 copies of an Mlp's weights that kBf16 passes multiply, every member's, per layer l
 // with in_l -> out_l (K = members, P = packed_k):
 //   rows of W    (K out_l x P(in_l)):  forward's A, every layer;
-//   rows of W^T  (K in_l x P(out_l)):  dX's A, layers [first_transposed, layers).
-// A context packs its own at every pass. Given one of these instead (MlpContext's `packed`),
-// its passes read it as it is: whoever writes the network's parameters repacks it before the
-// next pass (pack(); Adam::step and polyak_update take it and write its rows from their own
-// pass over the parameters).
+//   rows of W^T  (K in_l x P(out_l)):  dX's A, the layers `transposed` names.
+// A context without one packs its own at every pass. Given one (MlpContext's `packed`), its
+// passes read it as it is: whoever writes the network's parameters repacks it before the next
+// pass (pack(); Adam::step and polyak_update take it and write its rows from their own pass
+// over the parameters).
 class PackedWeights {
  public:
   using Bf16View = simd::View2D<bf16>;
-  PackedWeights(const Mlp& mlp, std::size_t first_transposed);
+  PackedWeights(const Mlp& mlp, TransposedLayers transposed);
 
+  TransposedLayers transposed_layers() const { return transposed_layers_; }
+  // The first layer with rows of W^T (the number of layers for kNone).
   std::size_t first_transposed() const { return first_transposed_; }
   const Bf16View& rows(std::size_t l) const { return rows_[l]; }
   const Bf16View& transposed(std::size_t l) const { return transposed_[l]; }
+  // Whether the copies have mlp's shape.
+  bool fits(const Mlp& mlp) const;
 
   // Every copy from mlp's parameters as they are now (parallel: on the arena's threads).
   void pack(const Mlp& mlp, bool parallel);
   void pack_rows(const Mlp& mlp, bool parallel);
   // The rows of W^T of layers [first_layer, layers), first_layer >= first_transposed().
   void pack_transposed(const Mlp& mlp, std::size_t first_layer, bool parallel);
-  // The rows of W for the parameters [i0, i1) of mlp.params() (multiples of simd::kLanes):
-  // what a pass over the buffer in chunks calls for each chunk it has just written.
+  // The rows of W for the parameters [i0, i1) of mlp.params() (multiples of simd::kLanes),
+  // writing only the bf16 copies of those elements: what a pass over the buffer in chunks calls
+  // for each chunk it has just written, chunks on other threads at the same time.
   void pack_rows_between(const Mlp& mlp, std::size_t i0, std::size_t i1);
 
  private:
   enum class Layout { kRows, kTransposedRows };
   void pack_layout(const Mlp& mlp, Layout layout, std::size_t first_layer, bool parallel);
 
+  TransposedLayers transposed_layers_;
   std::size_t first_transposed_;
   simd::Arena arena_;
   std::vector<Bf16View> rows_;        // per layer; column padding 0 from allocation
@@ -165,9 +176,10 @@ enum class Gradients { kParams, kInput, kParamsAndInput };
 class MlpContext {
  public:
   // Pass::kInference leaves out backward()'s buffers (for acting and evaluation). A kBf16
-  // context packs the weights at every pass, or, given `packed`, reads them from it (kept
-  // current by its owner, with transposed rows from layer 0 where backward() is asked for
-  // input gradients, else from layer 1).
+  // context packs the weights at every pass, or, given `packed` (of mlp's shape; throws
+  // std::invalid_argument otherwise), reads them from it, kept current by its owner: a
+  // backward() with input gradients needs its TransposedLayers::kAll, one without
+  // kAboveFirst.
   MlpContext(const Mlp& mlp, std::size_t max_batch, Pass pass = Pass::kTraining,
              Precision precision = Precision::kFp32, const PackedWeights* packed = nullptr);
 

@@ -3,6 +3,7 @@
 #include "mas/rng_purpose.hpp"
 #include "nn/reference.hpp"
 #include "simd/random.hpp"
+#include "tests/support/files.hpp"
 #include "tests/support/finite_difference.hpp"
 #include "tests/support/mlp_grads.hpp"
 
@@ -10,8 +11,10 @@
 
 #include <algorithm>
 #include <cmath>
+#include <memory>
 #include <stdexcept>
 #include <utility>
+#include <vector>
 
 using namespace mas;
 using Mat = nn::ref::Matrix<double>;
@@ -238,38 +241,68 @@ TEST_CASE("in bf16, a learner's stages see every write of its networks from outs
   c.precision = nn::Precision::kBf16;
   Minibatch mb(c.obs_dim, c.act_dim, c.batch);
   fill_minibatch(mb);
-  // `trained` steps every network (Adam, Polyak: packed copies rewritten as they go), then
-  // takes `fresh`'s parameters through its accessors: its next stages must compute what
-  // `fresh`'s first ones do, bit for bit.
-  SacLearner trained(c, kSeed, 32), fresh(c, kSeed, 32);
-  for (uint32_t u = 0; u < 3; ++u) {
-    trained.begin_minibatch(mb, u);
-    trained.critic_stage(StageStep::kApply);
-    trained.actor_stage(StageStep::kApply);
-    trained.target_stage();
-  }
-  const nn::Mlp& fresh_critic = std::as_const(fresh).critic();
-  REQUIRE(!std::equal(fresh_critic.params().begin(), fresh_critic.params().end(),
-                      std::as_const(trained).critic().params().begin()));
+  // Learners of one seed that step every network (Adam and Polyak rewrite the bf16 copies as
+  // they go), then take other parameters (another seed's initial ones) through the accessors
+  // or through their checkpoint records: their next stages must compute what a learner given
+  // the same parameters before its first stage computes, bit for bit.
+  auto trained = [&] {
+    auto l = std::make_unique<SacLearner>(c, kSeed, 32);
+    for (uint32_t u = 0; u < 3; ++u) {
+      l->begin_minibatch(mb, u);
+      l->critic_stage(StageStep::kApply);
+      l->actor_stage(StageStep::kApply);
+      l->target_stage();
+    }
+    return l;
+  };
+  SacLearner source(c, kSeed + 1, 32);
   auto take = [](const nn::Mlp& from, nn::Mlp& to) {
     std::copy(from.params().begin(), from.params().end(), to.params().begin());
   };
-  take(std::as_const(fresh).actor(), trained.actor());
-  take(fresh_critic, trained.critic());
-  take(std::as_const(fresh).target(), trained.target());
-  for (SacLearner* l : {&trained, &fresh}) {
+  auto take_all = [&](SacLearner& to) {
+    take(std::as_const(source).actor(), to.actor());
+    take(std::as_const(source).critic(), to.critic());
+    take(std::as_const(source).target(), to.target());
+  };
+  const auto by_accessors = trained(), by_records = trained();
+  auto differs = [](const nn::Mlp& a, const nn::Mlp& b) {
+    return !std::equal(a.params().begin(), a.params().end(), b.params().begin());
+  };
+  const SacLearner& before = *by_accessors;
+  REQUIRE(differs(before.actor(), std::as_const(source).actor()));
+  REQUIRE(differs(before.critic(), std::as_const(source).critic()));
+  REQUIRE(differs(before.target(), std::as_const(source).target()));
+  take_all(*by_accessors);
+  test::TempDir dir("mas_sac_packs");
+  std::vector<nn::Record> saved, loaded;
+  source.append_records(saved);
+  nn::save_records(dir.path / "source.bin", saved);
+  by_records->append_records(loaded);
+  nn::load_records(dir.path / "source.bin", loaded);
+  SacLearner fresh(c, kSeed, 32);
+  take_all(fresh);
+  for (SacLearner* l : {by_accessors.get(), by_records.get(), &fresh}) {
     l->begin_minibatch(mb, kUpdate);
     l->critic_stage(StageStep::kGradientsOnly);
     l->actor_stage(StageStep::kGradientsOnly);
   }
-  const std::size_t n = c.batch;
-  for (std::size_t j = 0; j < n; ++j)
-    CHECK(trained.critic_targets()(0, j) == fresh.critic_targets()(0, j));
   auto same_grads = [](const nn::Mlp& a, const nn::Mlp& b) {
     return std::equal(a.grads().begin(), a.grads().end(), b.grads().begin());
   };
-  CHECK(same_grads(std::as_const(trained).critic(), fresh_critic));
-  CHECK(same_grads(std::as_const(trained).actor(), std::as_const(fresh).actor()));
+  for (const SacLearner* l : {by_accessors.get(), by_records.get()}) {
+    CAPTURE(l == by_records.get());
+    for (std::size_t j = 0; j < c.batch; ++j)
+      CHECK(l->critic_targets()(0, j) == fresh.critic_targets()(0, j));
+    CHECK(same_grads(l->critic(), std::as_const(fresh).critic()));
+    CHECK(same_grads(l->actor(), std::as_const(fresh).actor()));
+  }
+}
+
+TEST_CASE("a learner's policy loads through the learner's records only") {
+  SacLearner learner(small_config(AlphaMode::kFixed), kSeed, 32);
+  std::vector<nn::Record> records;
+  CHECK_THROWS_WITH_AS(learner.policy().append_records(records),
+                       doctest::Contains("learner's records"), std::logic_error);
 }
 
 TEST_CASE("a learner rejects inconsistent settings, naming them") {

@@ -186,6 +186,8 @@ TEST_CASE("bf16 passes are bitwise the same on 1 and 2 threads") {
 
 namespace {
 
+constexpr bool kCallingThread = false;  // PackedWeights::pack's `parallel`
+
 // Every packed copy of `a`, whole rows with their padding, equals `b`'s.
 bool same_packs(const Mlp& mlp, const PackedWeights& a, const PackedWeights& b) {
   auto same = [](const PackedWeights::Bf16View& x, const PackedWeights::Bf16View& y) {
@@ -206,8 +208,8 @@ TEST_CASE("passes that read packed weights give what passes packing their own gi
       CAPTURE(batch);
       Mlp twin({in, {33, 16}, 3, Act::kRelu, Act::kTanh}, 2);
       twin.init(9);
-      PackedWeights packed(twin, 0);
-      packed.pack(twin, false);
+      PackedWeights packed(twin, TransposedLayers::kAll);
+      packed.pack(twin, kCallingThread);
       simd::Arena arena;
       simd::MatView x = arena.alloc<float>(in, batch), d = arena.alloc<float>(6, batch);
       test::fill_signed(x, 19, 1);
@@ -223,6 +225,10 @@ TEST_CASE("passes that read packed weights give what passes packing their own gi
         return out;
       };
       CHECK(run(&packed) == run(nullptr));
+      // The passes read the copies as they are: a change not repacked shows.
+      for (float& p : twin.params())
+        p *= 1.5f;
+      CHECK(run(&packed) != run(nullptr));
     }
   }
 }
@@ -238,14 +244,15 @@ TEST_CASE("Adam and Polyak passes leave packed weights as a fresh packing of wha
     source.init(4);
     for (std::size_t i = 0; i < twin.size(); ++i)
       twin.grads()[i] = 0.01f * static_cast<float>(i % 17) - 0.08f;
-    PackedWeights packed(twin, 1), fresh(twin, 1);
-    packed.pack(twin, false);
+    PackedWeights packed(twin, TransposedLayers::kAboveFirst),
+        fresh(twin, TransposedLayers::kAboveFirst);
+    packed.pack(twin, kCallingThread);
     Adam adam(twin);
     test::with_threads(2, [&] { adam.step(twin, &packed); });
-    fresh.pack(twin, false);
+    fresh.pack(twin, kCallingThread);
     CHECK(same_packs(twin, packed, fresh));
     test::with_threads(2, [&] { polyak_update(0.3f, source, twin, &packed); });
-    fresh.pack(twin, false);
+    fresh.pack(twin, kCallingThread);
     CHECK(same_packs(twin, packed, fresh));
   }
 }
