@@ -7,6 +7,7 @@
 #include <sys/syscall.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <atomic>
 #include <cassert>
 #include <cmath>
@@ -429,18 +430,26 @@ void amx_gemm(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::s
 
 }  // namespace
 
+void convert_to_bf16(std::size_t n, const float* x, bf16* out) {
+  std::size_t i = 0;
+  for (; i + 32 <= n; i += 32) {
+    const __m512bh both = _mm512_cvtne2ps_pbh(_mm512_loadu_ps(x + i + 16), _mm512_loadu_ps(x + i));
+    _mm512_storeu_si512(out + i, reinterpret_cast<__m512i>(both));  // x[i .. i + 31] in order
+  }
+  for (; i < n; i += 16) {
+    const __mmask16 lanes = first_lanes(n - i);
+    _mm256_mask_storeu_epi16(out + i, lanes, to_bf16x16(_mm512_maskz_loadu_ps(lanes, x + i)));
+  }
+}
+
 void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::size_t ldo) {
   assert(ldo >= packed_k(k));
   const std::size_t kp = packed_k(k);
   if (a.col_stride == 1) {
     for (std::size_t i = 0; i < m; ++i) {
-      const float* row = a.data + i * a.row_stride;
       bf16* o = out + i * ldo;
-      for (std::size_t p = 0; p < kp; p += 16) {
-        const __m512 v =
-            p < k ? _mm512_maskz_loadu_ps(first_lanes(k - p), row + p) : _mm512_setzero_ps();
-        _mm256_storeu_si256(reinterpret_cast<__m256i*>(o + p), to_bf16x16(v));
-      }
+      convert_to_bf16(k, a.data + i * a.row_stride, o);
+      std::fill(o + k, o + kp, bf16{0});
     }
   } else if (a.row_stride == 1) {
     // a(i, p) = data[i + p cs]: 16 x 16 blocks read along i, transposed in registers.
@@ -458,18 +467,6 @@ void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::si
     }
   } else {
     ref::pack_rows(m, k, a, out, ldo);
-  }
-}
-
-void convert_to_bf16(std::size_t n, const float* x, bf16* out) {
-  std::size_t i = 0;
-  for (; i + 32 <= n; i += 32) {
-    const __m512bh both = _mm512_cvtne2ps_pbh(_mm512_loadu_ps(x + i + 16), _mm512_loadu_ps(x + i));
-    _mm512_storeu_si512(out + i, reinterpret_cast<__m512i>(both));  // x[i .. i + 31] in order
-  }
-  for (; i < n; i += 16) {
-    const __mmask16 lanes = first_lanes(n - i);
-    _mm256_mask_storeu_epi16(out + i, lanes, to_bf16x16(_mm512_maskz_loadu_ps(lanes, x + i)));
   }
 }
 

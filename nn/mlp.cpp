@@ -104,8 +104,7 @@ std::size_t first_transposed_layer(TransposedLayers transposed, std::size_t laye
 }  // namespace
 
 PackedWeights::PackedWeights(const Mlp& mlp, TransposedLayers transposed)
-    : transposed_layers_(transposed),
-      first_transposed_(first_transposed_layer(transposed, mlp.layers().size())) {
+    : first_transposed_(first_transposed_layer(transposed, mlp.layers().size())) {
   const std::size_t k = mlp.members();
   for (std::size_t l = 0; l < mlp.layers().size(); ++l) {
     const DenseLayer& layer = mlp.layers()[l];

@@ -136,7 +136,6 @@ class PackedWeights {
   using Bf16View = simd::View2D<bf16>;
   PackedWeights(const Mlp& mlp, TransposedLayers transposed);
 
-  TransposedLayers transposed_layers() const { return transposed_layers_; }
   // The first layer with rows of W^T (the number of layers for kNone).
   std::size_t first_transposed() const { return first_transposed_; }
   const Bf16View& rows(std::size_t l) const { return rows_[l]; }
@@ -158,7 +157,6 @@ class PackedWeights {
   enum class Layout { kRows, kTransposedRows };
   void pack_layout(const Mlp& mlp, Layout layout, std::size_t first_layer, bool parallel);
 
-  TransposedLayers transposed_layers_;
   std::size_t first_transposed_;
   simd::Arena arena_;
   std::vector<Bf16View> rows_;        // per layer; column padding 0 from allocation
