@@ -522,24 +522,25 @@ void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_
 
 namespace {
 
-// activation_backward_packed for one activation and one choice of outputs. Rows 2q and 2q + 1
-// go together: each register of dZ is converted for rows while the pair it belongs to is
-// formed for pairs.
-template <Act A, bool Rows, bool Pairs>
-void packed_deltas(std::size_t m, std::size_t n, const float* y, const float* dy, std::size_t ld,
+// activation_backward_packed for one activation and one choice of outputs, with dY's
+// registers from dy_at(i, j) (row i < m, columns j .. j + 15): loaded, or computed in place by
+// a thin product. Rows 2q and 2q + 1 go together, for pair rows q < pair_rows: each register of
+// dZ is converted for rows while the pair it belongs to is formed for pairs.
+template <Act A, bool Rows, bool Pairs, class DyAt>
+void packed_deltas(std::size_t m, std::size_t n, const float* y, DyAt&& dy_at, std::size_t ld,
                    float* db, bf16* rows, std::size_t ldr, bf16* pairs, std::size_t ldp,
-                   bool accumulate) {
+                   bool accumulate, std::size_t pair_rows) {
   const Batch iota = blocking::lane_index();
   const std::size_t width = simd::padded(n), row_width = packed_k(n);
   auto delta = [&](std::size_t i, std::size_t j) {
-    return i < m ? blocking::activation_delta<A>(simd::load(y + i * ld + j),
-                                                 simd::load(dy + i * ld + j), j, n, iota)
-                 : Batch(0.0f);
+    return i < m
+               ? blocking::activation_delta<A>(simd::load(y + i * ld + j), dy_at(i, j), j, n, iota)
+               : Batch(0.0f);
   };
   auto store_row = [&](std::size_t i, std::size_t j, __m256i v) {
     if (i < m) _mm256_storeu_si256(reinterpret_cast<__m256i*>(rows + i * ldr + j), v);
   };
-  for (std::size_t q = 0; q < packed_k(m) / 2; ++q) {
+  for (std::size_t q = 0; q < pair_rows; ++q) {
     const std::size_t i0 = 2 * q, i1 = 2 * q + 1;
     Batch sum0(0.0f), sum1(0.0f);
     for (std::size_t j = 0; j < width; j += kLanes) {
@@ -562,6 +563,51 @@ void packed_deltas(std::size_t m, std::size_t n, const float* y, const float* dy
   }
 }
 
+// packed_deltas for each choice of outputs.
+template <Act A, class DyAt>
+void packed_deltas(std::size_t m, std::size_t n, const float* y, DyAt&& dy_at, std::size_t ld,
+                   float* db, bf16* rows, std::size_t ldr, bf16* pairs, std::size_t ldp,
+                   bool accumulate, std::size_t pair_rows) {
+  if (rows && pairs)
+    packed_deltas<A, true, true>(m, n, y, dy_at, ld, db, rows, ldr, pairs, ldp, accumulate,
+                                 pair_rows);
+  else if (rows)
+    packed_deltas<A, true, false>(m, n, y, dy_at, ld, db, rows, ldr, pairs, ldp, accumulate,
+                                  pair_rows);
+  else if (pairs)
+    packed_deltas<A, false, true>(m, n, y, dy_at, ld, db, rows, ldr, pairs, ldp, accumulate,
+                                  pair_rows);
+  else
+    packed_deltas<A, false, false>(m, n, y, dy_at, ld, db, rows, ldr, pairs, ldp, accumulate,
+                                   pair_rows);
+}
+
+// gemm_bf16_delta's rows where k is at most 2 kThinPairs: an output layer's few units (a
+// critic's Q, an actor's mean and log-std) above the last hidden layer. With a k loop of one or
+// two steps, the 6 x 4 blocks' epilogues are the whole cost, and they are dearer than
+// packed_deltas' row-pair sweep: dY is computed in that sweep instead, each register from zero
+// through the same vdpbf16ps steps as dot_products takes (the same bits).
+constexpr std::size_t kThinPairs = 2;
+
+template <Act A>
+void thin_deltas(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
+                 const bf16* x, std::size_t ldx, std::size_t ld, const DeltaOut& out) {
+  const std::size_t steps = (k + 1) / 2;
+  auto dy_at = [&](std::size_t i, std::size_t j) {
+    __m512 acc = _mm512_setzero_ps();
+    for (std::size_t q = 0; q < steps; ++q) {
+      uint32_t pair;
+      std::memcpy(&pair, a + i * lda + 2 * q, sizeof pair);
+      acc = _mm512_dpbf16_ps(acc,
+                             reinterpret_cast<__m512bh>(_mm512_set1_epi32(static_cast<int>(pair))),
+                             reinterpret_cast<__m512bh>(_mm512_load_si512(x + q * ldx + 2 * j)));
+    }
+    return Batch(acc);
+  };
+  packed_deltas<A>(m, n, out.y, dy_at, ld, out.db, out.rows, out.ldr, out.pairs, out.ldp,
+                   out.db_store == Store::kAccumulate, (m + 1) / 2);
+}
+
 }  // namespace
 
 void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
@@ -570,16 +616,10 @@ void activation_backward_packed(std::size_t m, std::size_t n, Act act, const flo
   assert(simd::padded(n) <= ld && (!rows || ldr >= packed_k(n)) &&
          (!pairs || ldp >= pair_row_elems(n)));
   const bool accumulate = db_store == Store::kAccumulate;
+  auto dy_at = [&](std::size_t i, std::size_t j) { return simd::load(dy + i * ld + j); };
   blocking::with_act(act, [&](auto a_) {
-    constexpr Act A = decltype(a_)::value;
-    if (rows && pairs)
-      packed_deltas<A, true, true>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp, accumulate);
-    else if (rows)
-      packed_deltas<A, true, false>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp, accumulate);
-    else if (pairs)
-      packed_deltas<A, false, true>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp, accumulate);
-    else
-      packed_deltas<A, false, false>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp, accumulate);
+    packed_deltas<decltype(a_)::value>(m, n, y, dy_at, ld, db, rows, ldr, pairs, ldp, accumulate,
+                                       packed_k(m) / 2);
   });
 }
 
@@ -669,8 +709,12 @@ void gemm_bf16_delta(std::size_t m, std::size_t n, std::size_t k, const bf16* a,
     if (out.rows) rest.rows = out.rows + done * out.ldr;
     if (out.pairs) rest.pairs = out.pairs + done / 2 * out.ldp;
     blocking::with_act(out.act, [&](auto a_) {
-      avx512_delta_blocks<decltype(a_)::value>(m - done, n, k, a + done * lda, lda, x, ldx,
-                                               dy + done * ld, ld, rest);
+      constexpr Act A = decltype(a_)::value;
+      if ((k + 1) / 2 <= kThinPairs)
+        thin_deltas<A>(m - done, n, k, a + done * lda, lda, x, ldx, ld, rest);
+      else
+        avx512_delta_blocks<A>(m - done, n, k, a + done * lda, lda, x, ldx, dy + done * ld, ld,
+                               rest);
     });
   }
 #else

@@ -345,66 +345,68 @@ TEST_CASE("the fused backward step writes the packings of activation_backward's 
 TEST_CASE("the product fused with the backward step writes what the two steps write, bit for bit") {
   // gemm_bf16_delta against gemm_bf16's dY followed by activation_backward_packed: the same
   // rows, pairs and db (both stores), for every subset of the three outputs, across row
-  // blocks, column panels and tails.
+  // blocks, column panels and tails, and k on both sides of the thin path (k <= 4: one or two
+  // vdpbf16ps steps, an output layer's few units) and in the blocks' k loop.
   if (!bf16_available()) return;
-  for_each_shape(
-      {1u, 2u, 5u, 6u, 7u, 16u, 17u, 33u, 64u}, {0u, 1u, 15u, 16u, 17u, 64u, 65u, 128u, 300u},
-      [&](std::size_t m, std::size_t n, Act act) {
-        const std::size_t k = 37;
-        simd::Arena arena;
-        const PackedOperands ops(arena, m, n, k, 79);
-        const std::size_t cols = std::max<std::size_t>(n, 1);
-        simd::MatView y = arena.alloc<float>(m, cols), dy = arena.alloc<float>(m, cols),
-                      scratch = arena.alloc<float>(m, cols), db = arena.alloc<float>(2, m);
-        test::fill_signed(y, 79, 4);
-        if (act == Act::kRelu)  // outputs of a relu are >= 0, with exact zeros
-          for (std::size_t i = 0; i < m * y.ld; ++i)
-            y.data[i] = std::max(y.data[i], 0.0f);
-        const std::size_t ldr = packed_k(n) + 32, ldp = pair_row_elems(n) + 16;
-        const std::size_t pair_rows = packed_k(m) / 2, written = (m + 1) / 2;
-        for (Bf16Unit unit : units()) {
-          for (int outputs = 0; outputs < 8; ++outputs) {
-            for (Store store : {Store::kAssign, Store::kAccumulate}) {
-              CAPTURE(unit_name(unit));
-              CAPTURE(outputs);
-              CAPTURE(static_cast<int>(store));
-              const bool want_db = outputs & 1, want_rows = outputs & 2, want_pairs = outputs & 4;
-              std::vector<bf16> rows(m * ldr, 7), pairs(pair_rows * ldp, 7);
-              std::vector<bf16> rows_two(m * ldr, 7), pairs_two(pair_rows * ldp, 7);
-              std::fill(db.row(0), db.row(0) + m, 1.5f);
-              std::fill(db.row(1), db.row(1) + m, 1.5f);
-              gemm_bf16(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, nullptr,
-                        Act::kIdentity, dy.data, dy.ld, Store::kAssign, unit);
-              activation_backward_packed(m, n, act, y.data, dy.data, y.ld,
-                                         want_db ? db.row(1) : nullptr,
-                                         want_rows ? rows_two.data() : nullptr, ldr,
-                                         want_pairs ? pairs_two.data() : nullptr, ldp, store);
-              const DeltaOut out{y.data,
-                                 act,
-                                 want_db ? db.row(0) : nullptr,
-                                 store,
-                                 want_rows ? rows.data() : nullptr,
-                                 ldr,
-                                 want_pairs ? pairs.data() : nullptr,
-                                 ldp};
-              gemm_bf16_delta(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, scratch.data,
-                              scratch.ld, out, unit);
-              CHECK(std::equal(db.row(0), db.row(0) + m, db.row(1)));
-              CHECK(rows == rows_two);
-              // Pair rows after the written ones: untouched, or 0 from the AMX unit's tiles.
-              std::size_t pairs_differ = 0, marks_lost = 0;
-              for (std::size_t q = 0; q < pair_rows; ++q)
-                for (std::size_t e = 0; e < ldp; ++e) {
-                  const bf16 got = pairs[q * ldp + e];
-                  if (q < written || !want_pairs)
-                    pairs_differ += got != pairs_two[q * ldp + e];
-                  else
-                    marks_lost += got != bf16{7} && !(unit == Bf16Unit::kAmx && got == 0);
-                }
-              CHECK(pairs_differ == 0);
-              CHECK(marks_lost == 0);
+  for (std::size_t k : {1u, 2u, 3u, 4u, 5u, 37u})
+    for_each_shape(
+        {1u, 2u, 5u, 6u, 7u, 16u, 17u, 33u, 64u}, {0u, 1u, 15u, 16u, 17u, 64u, 65u, 128u, 300u},
+        [&](std::size_t m, std::size_t n, Act act) {
+          CAPTURE(k);
+          simd::Arena arena;
+          const PackedOperands ops(arena, m, n, k, 79);
+          const std::size_t cols = std::max<std::size_t>(n, 1);
+          simd::MatView y = arena.alloc<float>(m, cols), dy = arena.alloc<float>(m, cols),
+                        scratch = arena.alloc<float>(m, cols), db = arena.alloc<float>(2, m);
+          test::fill_signed(y, 79, 4);
+          if (act == Act::kRelu)  // outputs of a relu are >= 0, with exact zeros
+            for (std::size_t i = 0; i < m * y.ld; ++i)
+              y.data[i] = std::max(y.data[i], 0.0f);
+          const std::size_t ldr = packed_k(n) + 32, ldp = pair_row_elems(n) + 16;
+          const std::size_t pair_rows = packed_k(m) / 2, written = (m + 1) / 2;
+          for (Bf16Unit unit : units()) {
+            for (int outputs = 0; outputs < 8; ++outputs) {
+              for (Store store : {Store::kAssign, Store::kAccumulate}) {
+                CAPTURE(unit_name(unit));
+                CAPTURE(outputs);
+                CAPTURE(static_cast<int>(store));
+                const bool want_db = outputs & 1, want_rows = outputs & 2, want_pairs = outputs & 4;
+                std::vector<bf16> rows(m * ldr, 7), pairs(pair_rows * ldp, 7);
+                std::vector<bf16> rows_two(m * ldr, 7), pairs_two(pair_rows * ldp, 7);
+                std::fill(db.row(0), db.row(0) + m, 1.5f);
+                std::fill(db.row(1), db.row(1) + m, 1.5f);
+                gemm_bf16(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, nullptr,
+                          Act::kIdentity, dy.data, dy.ld, Store::kAssign, unit);
+                activation_backward_packed(m, n, act, y.data, dy.data, y.ld,
+                                           want_db ? db.row(1) : nullptr,
+                                           want_rows ? rows_two.data() : nullptr, ldr,
+                                           want_pairs ? pairs_two.data() : nullptr, ldp, store);
+                const DeltaOut out{y.data,
+                                   act,
+                                   want_db ? db.row(0) : nullptr,
+                                   store,
+                                   want_rows ? rows.data() : nullptr,
+                                   ldr,
+                                   want_pairs ? pairs.data() : nullptr,
+                                   ldp};
+                gemm_bf16_delta(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld,
+                                scratch.data, scratch.ld, out, unit);
+                CHECK(std::equal(db.row(0), db.row(0) + m, db.row(1)));
+                CHECK(rows == rows_two);
+                // Pair rows after the written ones: untouched, or 0 from the AMX unit's tiles.
+                std::size_t pairs_differ = 0, marks_lost = 0;
+                for (std::size_t q = 0; q < pair_rows; ++q)
+                  for (std::size_t e = 0; e < ldp; ++e) {
+                    const bf16 got = pairs[q * ldp + e];
+                    if (q < written || !want_pairs)
+                      pairs_differ += got != pairs_two[q * ldp + e];
+                    else
+                      marks_lost += got != bf16{7} && !(unit == Bf16Unit::kAmx && got == 0);
+                  }
+                CHECK(pairs_differ == 0);
+                CHECK(marks_lost == 0);
+              }
             }
           }
-        }
-      });
+        });
 }
