@@ -94,6 +94,15 @@ void convert_to_bf16(std::size_t n, const float* x, bf16* out);
 void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_valid, bf16* out,
                 std::size_t ldo);
 
+// out[p * ldo + 2 i + s] = x(i, 2p + s) for p < packed_k(n) / 2, i < padded(m), 0 for samples
+// 2p + s >= n: a layer's X^T as its dW product takes it (what pack_pairs(n, m, X^T, m) writes),
+// from the pairs of X's rows its forward pass packed (x_pairs, ldx: pack_pairs(m, n, X)'s
+// layout, pair rows to padded(m) / 2 with 0 for rows >= m; only samples < n are read) without
+// going back to fp32 (the same bits). ldo >= pair_row_elems(m): each output pair row's first
+// pair_row_elems(m) bf16 are written, nothing after them.
+void pairs_transposed(std::size_t m, std::size_t n, const bf16* x_pairs, std::size_t ldx, bf16* out,
+                      std::size_t ldo);
+
 // A layer's backward step in bf16, fused: activation_backward's dZ = dY * act'(Y) and db
 // (bitwise the same), with dZ written only as the two packed operands its products take
 // (fp32 dZ is not stored):
@@ -163,6 +172,8 @@ void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::si
 void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_valid, bf16* out,
                 std::size_t ldo);
 void convert_to_bf16(std::size_t n, const float* x, bf16* out);
+void pairs_transposed(std::size_t m, std::size_t n, const bf16* x_pairs, std::size_t ldx, bf16* out,
+                      std::size_t ldo);
 }  // namespace ref
 
 }  // namespace mas::nn

@@ -298,6 +298,10 @@ ChunkRange group_chunks(std::size_t g, std::size_t groups, std::size_t chunks) {
 }
 }  // namespace
 
+// Whether a slot's pairs of each layer's input rows, which forward() packs chunk after chunk,
+// still hold the chunk a backward step is at: where every task of the pass ran one chunk.
+enum class ForwardPairs { kKept, kOverwritten };
+
 // The three products of a layer for one member k and one chunk of n samples, in either
 // precision, with the scratch of the task's slot. Y, dZ and dX are (rows x ld) fp32 blocks at
 // the chunk's first column.
@@ -353,9 +357,11 @@ struct LayerPasses {
 
   // dW = dZ X^T (or dW += with Store::kAccumulate), as dZ (out x n) times X^T (n x in);
   // lanes = input features
+  // In bf16, X^T comes from the pairs of X's rows that forward() packed in the slot when they
+  // are still there (forward_pairs: each task ran one chunk), else from X.
   static void weight_grad(Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t slot, std::size_t n,
                           const float* dz, std::size_t ldz, const float* x, std::size_t ldx,
-                          float* dw, Store store) {
+                          float* dw, Store store, ForwardPairs forward_pairs) {
     const DenseLayer& layer = mlp.layers()[l];
     if (ctx.precision_ == Precision::kFp32) {
       simd::MatView xt = ctx.inputs_t_[l];
@@ -368,7 +374,12 @@ struct LayerPasses {
     const auto& xtp = ctx.xt_pairs_[l];
     bf16* dz_chunk = dz_rows(mlp, ctx, l, slot);  // from delta()
     bf16* xt_chunk = xtp.row(slot * kBatchChunk / 2);
-    pack_pairs(n, layer.in, {x, 1, ldx}, layer.in, xt_chunk, xtp.ld);
+    if (forward_pairs == ForwardPairs::kKept) {
+      const auto& xp = ctx.x_pairs_[l];
+      pairs_transposed(layer.in, n, xp.row(slot * packed_k(layer.in) / 2), xp.ld, xt_chunk, xtp.ld);
+    } else {
+      pack_pairs(n, layer.in, {x, 1, ldx}, layer.in, xt_chunk, xtp.ld);
+    }
     gemm_bf16(layer.out, layer.in, n, dz_chunk, ctx.dz_rows_[l].ld, xt_chunk, xtp.ld, nullptr,
               Act::kIdentity, dw, layer.ldw, store);
   }
@@ -467,6 +478,8 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
   if (ctx.precision_ == Precision::kBf16 && ctx.weights().first_transposed() > first_needed)
     throw std::invalid_argument(
         "backward: the packed weights have no W^T of the layers this pass's dX needs");
+  const ForwardPairs forward_pairs =
+      gradient_groups(chunks) == chunks ? ForwardPairs::kKept : ForwardPairs::kOverwritten;
   // Member k's pass over one chunk, its parameter gradients into grads (assigned, or added
   // to what the group's earlier chunks left there).
   auto chunk_pass = [&](std::size_t k, std::size_t slot, std::size_t chunk, float* grads,
@@ -493,7 +506,7 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
                            dx_wanted);
       if (param_grads)
         LayerPasses::weight_grad(mlp, ctx, l, slot, n, dz.data, dz.ld, x, ld_in,
-                                 grads + mlp.w_offset(l, k), store);
+                                 grads + mlp.w_offset(l, k), store, forward_pairs);
       if (dx_wanted) {
         float* dx;
         std::size_t ldx;

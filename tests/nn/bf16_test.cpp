@@ -410,3 +410,35 @@ TEST_CASE("the product fused with the backward step writes what the two steps wr
           }
         });
 }
+
+TEST_CASE("X^T's pairs from the pairs of X's rows equal pack_pairs of X^T, bit for bit") {
+  // pairs_transposed (what a bf16 dW takes from the forward pass's packed input) against
+  // pack_pairs of the fp32 transpose and against ref::, across tails of both dimensions: samples
+  // past n hold garbage in X's pairs (computed lanes) and must come out 0; nothing past a pair
+  // row's 2 padded(m) columns is written.
+  for (std::size_t m : {1u, 6u, 15u, 16u, 17u, 24u, 128u, 256u})
+    for (std::size_t n : {1u, 15u, 16u, 17u, 33u, 128u}) {
+      CAPTURE(m);
+      CAPTURE(n);
+      simd::Arena arena;
+      const std::size_t cols = simd::padded(n);
+      simd::MatView x = arena.alloc<float>(m, cols);
+      test::fill_signed(x, 97, 1);  // every column, the padding ones too
+      const std::size_t ldo = pair_row_elems(m) + 32;
+      simd::View2D<bf16> x_pairs = arena.alloc<bf16>(packed_k(m) / 2, pair_row_elems(cols) + 32);
+      std::fill(x_pairs.data, x_pairs.data + x_pairs.rows * x_pairs.ld, bf16{7});
+      pack_pairs(m, n, {x.data, x.ld, 1}, cols, x_pairs.data, x_pairs.ld);
+      const std::size_t rows = packed_k(n) / 2;
+      std::vector<bf16> got(rows * ldo, 7), want(rows * ldo, 7), direct(rows * ldo, 7);
+      pairs_transposed(m, n, x_pairs.data, x_pairs.ld, got.data(), ldo);
+      ref::pairs_transposed(m, n, x_pairs.data, x_pairs.ld, want.data(), ldo);
+      pack_pairs(n, m, {x.data, 1, x.ld}, m, direct.data(), ldo);
+      CHECK(got == want);
+      CHECK(got == direct);
+      std::size_t past = 0;
+      for (std::size_t p = 0; p < rows; ++p)
+        for (std::size_t e = pair_row_elems(m); e < ldo; ++e)
+          past += got[p * ldo + e] != bf16{7};
+      CHECK(past == 0);
+    }
+}

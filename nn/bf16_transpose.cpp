@@ -1,0 +1,95 @@
+// pairs_transposed: a layer's X^T for its dW from the pairs of X's rows its forward pass packed.
+// In a translation unit of its own, so that it leaves the inlining of bf16.cpp's kernels as it
+// is (GCC's choices there move the products by several per cent).
+#include "nn/avx512_blocks.hpp"
+#include "nn/bf16.hpp"
+
+#include <algorithm>
+#include <array>
+#include <cassert>
+
+namespace mas::nn {
+
+namespace ref {
+void pairs_transposed(std::size_t m, std::size_t n, const bf16* x_pairs, std::size_t ldx, bf16* out,
+                      std::size_t ldo) {
+  assert(ldo >= pair_row_elems(m));
+  for (std::size_t p = 0; p < packed_k(n) / 2; ++p)
+    for (std::size_t i = 0; i < simd::padded(m); ++i)
+      for (std::size_t s = 0; s < 2; ++s) {
+        const std::size_t j = 2 * p + s;  // the sample
+        out[p * ldo + 2 * i + s] = j < n ? x_pairs[i / 2 * ldx + 2 * j + i % 2] : bf16{0};
+      }
+}
+}  // namespace ref
+
+#if defined(__AVX512BF16__)
+
+namespace {
+// Stage S of transposing an 8 x 8 block of 64-bit words in registers, as
+// avx512::transpose_stage does 16 x 16 blocks of 32-bit ones (d = 4 >> S).
+template <int S>
+[[gnu::always_inline]] inline void transpose_stage_64(__m512i rows[8]) {
+  constexpr int d = 4 >> S;
+  alignas(64) static constexpr auto indices = [] {
+    std::array<std::array<long long, 8>, 2> lo_hi{};
+    for (int j = 0; j < 8; ++j) {
+      lo_hi[0][j] = (j & d) ? 8 + j - d : j;
+      lo_hi[1][j] = (j & d) ? 8 + j : j + d;
+    }
+    return lo_hi;
+  }();
+  const __m512i lo = _mm512_load_si512(indices[0].data()),
+                hi = _mm512_load_si512(indices[1].data());
+#pragma GCC unroll 8
+  for (int i = 0; i < 8; ++i) {
+    if (i & d) continue;
+    const __m512i a = rows[i], b = rows[i + d];
+    rows[i] = _mm512_permutex2var_epi64(a, lo, b);
+    rows[i + d] = _mm512_permutex2var_epi64(a, hi, b);
+  }
+}
+}  // namespace
+
+void pairs_transposed(std::size_t m, std::size_t n, const bf16* x_pairs, std::size_t ldx, bf16* out,
+                      std::size_t ldo) {
+  assert(ldo >= pair_row_elems(m) && ldx % 32 == 0);
+  // Pair row q of X holds, per sample j, the 32-bit word (x(2q, j), x(2q + 1, j)); two samples
+  // make a 64-bit word (x(2q, 2p), x(2q + 1, 2p), x(2q, 2p + 1), x(2q + 1, 2p + 1)). X^T's pair
+  // row p holds, per feature pair q, (x(2q, 2p), x(2q, 2p + 1), x(2q + 1, 2p), x(2q + 1, 2p + 1)):
+  // the same 64-bit word, its middle two halves swapped. So X^T is the transpose of X's pairs
+  // as 64-bit words, in 8 x 8 blocks of them (8 feature pairs x 16 samples), each word's middle
+  // swapped; samples >= n are 0 (masked loads, 32-bit word = sample).
+  const __m512i swap_middle =
+      _mm512_set_epi8(15, 14, 11, 10, 13, 12, 9, 8, 7, 6, 3, 2, 5, 4, 1, 0, 15, 14, 11, 10, 13, 12,
+                      9, 8, 7, 6, 3, 2, 5, 4, 1, 0, 15, 14, 11, 10, 13, 12, 9, 8, 7, 6, 3, 2, 5, 4,
+                      1, 0, 15, 14, 11, 10, 13, 12, 9, 8, 7, 6, 3, 2, 5, 4, 1, 0);
+  const std::size_t feature_pairs = simd::padded(m) / 2, samples = packed_k(n);
+  for (std::size_t j0 = 0; j0 < samples; j0 += 16) {
+    const __mmask16 valid = j0 < n ? avx512::first_lanes(n - j0) : __mmask16(0);
+    for (std::size_t q0 = 0; q0 < feature_pairs; q0 += 8) {
+      __m512i rows[8];  // rows[r] = samples j0 .. j0 + 15 of pair row q0 + r
+#pragma GCC unroll 8
+      for (int r = 0; r < 8; ++r)
+        rows[r] = _mm512_maskz_loadu_epi32(valid, x_pairs + (q0 + r) * ldx + 2 * j0);
+      transpose_stage_64<0>(rows);
+      transpose_stage_64<1>(rows);
+      transpose_stage_64<2>(rows);
+#pragma GCC unroll 8
+      for (int w = 0; w < 8; ++w)  // sample pair j0 / 2 + w, feature pairs q0 .. q0 + 7
+        _mm512_storeu_si512(out + (j0 / 2 + w) * ldo + 4 * q0,
+                            _mm512_shuffle_epi8(rows[w], swap_middle));
+    }
+  }
+}
+
+#else
+
+void pairs_transposed(std::size_t m, std::size_t n, const bf16* x_pairs, std::size_t ldx, bf16* out,
+                      std::size_t ldo) {
+  ref::pairs_transposed(m, n, x_pairs, ldx, out, ldo);
+}
+
+#endif
+
+}  // namespace mas::nn
