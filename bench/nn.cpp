@@ -8,6 +8,7 @@
 #include "bench/support/measure.hpp"
 #include "bench/support/onednn_peer.hpp"
 #include "nn/adam.hpp"
+#include "nn/bf16.hpp"
 #include "nn/kernels.hpp"
 #include "nn/mlp.hpp"
 #include "nn/reference.hpp"
@@ -17,6 +18,7 @@
 
 #include <benchmark/benchmark.h>
 
+#include <algorithm>
 #include <string>
 #include <tuple>
 #include <vector>
@@ -120,6 +122,91 @@ void BM_dense_backward(benchmark::State& state, nn::Precision precision) {
       ->UseRealTime()
 MAS_DENSE_BENCH(BM_dense_forward);
 MAS_DENSE_BENCH(BM_dense_backward);
+
+// The bf16 backward step fused into the product that yields its dY (gemm_bf16_delta: dY = A X
+// for m rows of a chunk of n samples over k terms, then dZ = dY * relu'(Y) as the next
+// products' rows and pairs, and db), against the same step done in two (gemm_bf16 writing dY,
+// then activation_backward_packed reading it), on one thread. k <= 8 (an output layer's units:
+// 1 for a critic, 4-12 for an actor) takes the row-pair sweep, larger k the 6 x 4 blocks:
+// vs_two_steps = the two steps' time / the fused step's.
+void BM_bf16_delta_step(benchmark::State& state) {
+  if (skip_unavailable(state, nn::Precision::kBf16)) return;
+  const auto m = static_cast<std::size_t>(state.range(0));
+  const auto k = static_cast<std::size_t>(state.range(1));
+  constexpr std::size_t n = nn::kBatchChunk;
+  simd::Arena arena;
+  simd::MatView a = arena.alloc<float>(m, k), x = arena.alloc<float>(k, n),
+                y = arena.alloc<float>(m, n), dy = arena.alloc<float>(m, n),
+                db = arena.alloc<float>(1, m);
+  simd::fill_uniform(simd::Rng{1}, {1, 0}, a);
+  simd::fill_uniform(simd::Rng{1}, {2, 0}, x);
+  simd::fill_normal(simd::Rng{1}, {3, 0}, y);  // about half of a relu's outputs are 0
+  for (std::size_t i = 0; i < m * y.ld; ++i)
+    y.data[i] = std::max(y.data[i], 0.0f);
+  simd::View2D<nn::bf16> ap = arena.alloc<nn::bf16>(m, nn::packed_k(k)),
+                         xp = arena.alloc<nn::bf16>(nn::packed_k(k) / 2, nn::pair_row_elems(n)),
+                         rows = arena.alloc<nn::bf16>(m, nn::packed_k(n)),
+                         pairs = arena.alloc<nn::bf16>(nn::packed_k(m) / 2, nn::pair_row_elems(n));
+  nn::pack_rows(m, k, {a.data, a.ld, 1}, ap.data, ap.ld);
+  nn::pack_pairs(k, n, {x.data, x.ld, 1}, n, xp.data, xp.ld);
+  const nn::DeltaOut out{y.data,    nn::Act::kRelu, db.data,    nn::Store::kAssign,
+                         rows.data, rows.ld,        pairs.data, pairs.ld};
+  bench::Stopwatch watch;
+  for (auto _ : state) {
+    nn::gemm_bf16_delta(m, n, k, ap.data, ap.ld, xp.data, xp.ld, dy.data, dy.ld, out);
+    benchmark::ClobberMemory();
+  }
+  const double seconds = watch.seconds();
+  const double two_steps = bench::seconds_per_call(
+      [&] {
+        nn::gemm_bf16(m, n, k, ap.data, ap.ld, xp.data, xp.ld, nullptr, nn::Act::kIdentity, dy.data,
+                      dy.ld);
+        nn::activation_backward_packed(m, n, nn::Act::kRelu, y.data, dy.data, dy.ld, db.data,
+                                       rows.data, rows.ld, pairs.data, pairs.ld);
+        benchmark::ClobberMemory();
+      },
+      0.05, 3);
+  const double iters = static_cast<double>(state.iterations());
+  state.counters["ns_per_step"] = seconds / iters * 1e9;
+  state.counters["vs_two_steps"] = two_steps * iters / seconds;
+}
+BENCHMARK(BM_bf16_delta_step)
+    ->ArgsProduct({{128, 256}, {1, 4, 6, 8, 12, 128}})
+    ->ArgNames({"m", "k"})
+    ->UseRealTime();
+
+// A bf16 dW's X^T (pairs of samples) for m features of a chunk of samples: from the pairs of
+// X's rows the forward pass packed (pairs_transposed), against packing it from fp32 X as
+// before (pack_pairs of the transpose), on one thread: vs_fp32_pack = the latter's time /
+// the former's.
+void BM_bf16_x_transposed(benchmark::State& state) {
+  if (skip_unavailable(state, nn::Precision::kBf16)) return;
+  const auto m = static_cast<std::size_t>(state.range(0));
+  constexpr std::size_t n = nn::kBatchChunk;
+  simd::Arena arena;
+  simd::MatView x = arena.alloc<float>(m, n);
+  simd::fill_uniform(simd::Rng{1}, {1, 0}, x);
+  simd::View2D<nn::bf16> x_pairs =
+                             arena.alloc<nn::bf16>(nn::packed_k(m) / 2, nn::pair_row_elems(n)),
+                         xt = arena.alloc<nn::bf16>(n / 2, nn::pair_row_elems(m));
+  nn::pack_pairs(m, n, {x.data, x.ld, 1}, n, x_pairs.data, x_pairs.ld);
+  bench::Stopwatch watch;
+  for (auto _ : state) {
+    nn::pairs_transposed(m, n, x_pairs.data, x_pairs.ld, xt.data, xt.ld);
+    benchmark::ClobberMemory();
+  }
+  const double seconds = watch.seconds();
+  const double from_fp32 = bench::seconds_per_call(
+      [&] {
+        nn::pack_pairs(n, m, {x.data, 1, x.ld}, m, xt.data, xt.ld);
+        benchmark::ClobberMemory();
+      },
+      0.05, 3);
+  const double iters = static_cast<double>(state.iterations());
+  state.counters["ns_per_pack"] = seconds / iters * 1e9;
+  state.counters["vs_fp32_pack"] = from_fp32 * iters / seconds;
+}
+BENCHMARK(BM_bf16_x_transposed)->Arg(24)->Arg(128)->Arg(256)->ArgName("m")->UseRealTime();
 
 // The register-only peaks themselves, for the record.
 void BM_peak(benchmark::State& state, int unit) {

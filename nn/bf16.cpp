@@ -582,12 +582,12 @@ void packed_deltas(std::size_t m, std::size_t n, const float* y, DyAt&& dy_at, s
                                    pair_rows);
 }
 
-// gemm_bf16_delta's rows where k is at most 2 kThinPairs: an output layer's few units (a
-// critic's Q, an actor's mean and log-std) above the last hidden layer. With a k loop of a few
+// gemm_bf16_delta's rows where k, the width of the layer above, is at most 2 kThinPairs (an
+// output layer's units: a critic's Q, an actor's mean and log-std). With a k loop of a few
 // steps, the 6 x 4 blocks' epilogues are most of the cost, and they are dearer than
 // packed_deltas' row-pair sweep: dY is computed in that sweep instead, each register from zero
 // through the same vdpbf16ps steps as dot_products takes (the same bits). Measured on Zen 5
-// (256 rows x 128 columns): the sweep is faster up to k = 8, even at k = 12, slower at 16.
+// (256 rows x 128 columns): the sweep is faster up to k = 8, as fast at 12, slower at 16.
 constexpr std::size_t kThinPairs = 4;
 
 template <Act A>

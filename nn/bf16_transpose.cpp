@@ -4,7 +4,6 @@
 #include "nn/avx512_blocks.hpp"
 #include "nn/bf16.hpp"
 
-#include <algorithm>
 #include <array>
 #include <cassert>
 
@@ -53,7 +52,7 @@ template <int S>
 
 void pairs_transposed(std::size_t m, std::size_t n, const bf16* x_pairs, std::size_t ldx, bf16* out,
                       std::size_t ldo) {
-  assert(ldo >= pair_row_elems(m) && ldx % 32 == 0);
+  assert(ldo >= pair_row_elems(m) && ldx >= pair_row_elems(n));
   // Pair row q of X holds, per sample j, the 32-bit word (x(2q, j), x(2q + 1, j)); two samples
   // make a 64-bit word (x(2q, 2p), x(2q + 1, 2p), x(2q, 2p + 1), x(2q + 1, 2p + 1)). X^T's pair
   // row p holds, per feature pair q, (x(2q, 2p), x(2q, 2p + 1), x(2q + 1, 2p), x(2q + 1, 2p + 1)):

@@ -225,7 +225,9 @@ class MlpContext {
   // kPairRowSkew in mlp.cpp):
   std::vector<Bf16View> x_pairs_;   // (S P(in_l)/2 x 2 kBatchChunk) pairs of input rows:
                                     // forward's X (layer 0's packed from the input, a
-                                    // hidden layer's written by the product below it)
+                                    // hidden layer's written by the product below it), pair
+                                    // rows past in_l 0; where each task ran one chunk, kept
+                                    // for backward() (dW's X^T), which writes none of them
   std::vector<Bf16View> dz_pairs_;  // (S P(out_l)/2 x 2 kBatchChunk) pairs of dZ's rows: dX's X
   std::vector<Bf16View> dz_rows_;   // (S out_l x kBatchChunk) rows of dZ: dW's A
   std::vector<Bf16View>
