@@ -122,6 +122,16 @@ void BM_dense_backward(benchmark::State& state, nn::Precision precision) {
       ->UseRealTime()
 MAS_DENSE_BENCH(BM_dense_forward);
 MAS_DENSE_BENCH(BM_dense_backward);
+// The car's first layer (8 inputs, 128 units): a k loop of 4 steps against the epilogue, and a
+// dW one register wide.
+BENCHMARK_CAPTURE(BM_dense_forward, bf16_thin, nn::Precision::kBf16)
+    ->Args({128, 8, 256, 1})
+    ->ArgNames({"out", "in", "batch", "threads"})
+    ->UseRealTime();
+BENCHMARK_CAPTURE(BM_dense_backward, bf16_thin, nn::Precision::kBf16)
+    ->Args({128, 8, 256, 1})
+    ->ArgNames({"out", "in", "batch", "threads"})
+    ->UseRealTime();
 
 // The bf16 backward step fused into the product that yields its dY (gemm_bf16_delta: dY = A X
 // for m rows of a chunk of n samples over k terms, then dZ = dY * relu'(Y) as the next
