@@ -1,7 +1,7 @@
 #pragma once
-// 16 x 16 blocks of floats transposed in AVX-512 registers (internal to nn/): the bf16
-// packers and the fp32 transpose share them. Only in builds that target AVX-512F; callers
-// keep a plain loop for the others.
+// 16 x 16 blocks of floats transposed in AVX-512 registers, and floats to packed bf16 pairs
+// (internal to nn/): the bf16 packers and the fp32 transpose share them. Only in builds that target
+// AVX-512F; callers keep a plain loop for the others.
 
 #if defined(__AVX512F__)
 #include <immintrin.h>
@@ -58,6 +58,19 @@ template <int S>
   transpose_stage<2>(block);
   transpose_stage<3>(block);
 }
+
+#if defined(__AVX512BF16__)
+// Two registers of floats to 16 (lo[j], hi[j]) pairs of bf16 (vcvtne2ps2bf16: round to nearest
+// even, denormals flushed), each a 32-bit word.
+[[gnu::always_inline]] inline __m512i to_pairs(__m512 lo, __m512 hi) {
+  const __m512i both =
+      reinterpret_cast<__m512i>(_mm512_cvtne2ps_pbh(hi, lo));  // lo 0..15, hi 0..15
+  const __m512i interleave =
+      _mm512_set_epi16(31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24, 8, 23, 7, 22, 6,
+                       21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
+  return _mm512_permutexvar_epi16(interleave, both);
+}
+#endif
 
 }  // namespace mas::nn::avx512
 

@@ -1,6 +1,7 @@
 #include "nn/bf16.hpp"
 
 #include "nn/avx512_blocks.hpp"
+#include "nn/bf16_transpose.hpp"
 #include "nn/blocking.hpp"
 
 #include <cpuid.h>
@@ -161,6 +162,7 @@ namespace {
 
 using avx512::first_lanes;
 using avx512::load_transposed;
+using avx512::to_pairs;
 using simd::Batch;
 using simd::kLanes;
 static_assert(kLanes == 16, "AVX512_BF16 builds use 16-float registers");
@@ -168,16 +170,6 @@ static_assert(kLanes == 16, "AVX512_BF16 builds use 16-float registers");
 // 16 floats to 16 bf16 (vcvtneps2bf16: round to nearest even, denormals flushed).
 __m256i to_bf16x16(__m512 v) {
   return reinterpret_cast<__m256i>(_mm512_cvtneps_pbh(v));
-}
-
-// Two registers of floats to 16 (lo[j], hi[j]) pairs.
-__m512i to_pairs(__m512 lo, __m512 hi) {
-  const __m512i both =
-      reinterpret_cast<__m512i>(_mm512_cvtne2ps_pbh(hi, lo));  // lo 0..15, hi 0..15
-  const __m512i interleave =
-      _mm512_set_epi16(31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24, 8, 23, 7, 22, 6,
-                       21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
-  return _mm512_permutexvar_epi16(interleave, both);
 }
 
 // acc[r][c] += a[r, 0:k] x[0:k, 16 c .. 16 c + 15] for r < R, c < C. Per step q, each
@@ -452,19 +444,7 @@ void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::si
       std::fill(o + k, o + kp, bf16{0});
     }
   } else if (a.row_stride == 1) {
-    // a(i, p) = data[i + p cs]: 16 x 16 blocks read along i, transposed in registers.
-    for (std::size_t i0 = 0; i0 < m; i0 += 16) {
-      const std::size_t rows = std::min<std::size_t>(16, m - i0);
-      for (std::size_t p0 = 0; p0 < kp; p0 += 16) {
-        __m512 block[16];  // block[r] = a(i0 + r, p0 .. p0 + 15)
-        load_transposed(a.data + i0 + p0 * a.col_stride, a.col_stride,
-                        p0 < k ? std::min<std::size_t>(16, k - p0) : 0, rows, block);
-#pragma GCC unroll 16
-        for (std::size_t r = 0; r < rows; ++r)
-          _mm256_storeu_si256(reinterpret_cast<__m256i*>(out + (i0 + r) * ldo + p0),
-                              to_bf16x16(block[r]));
-      }
-    }
+    pack_rows_of_columns(m, k, a.data, a.col_stride, out, ldo);
   } else {
     ref::pack_rows(m, k, a, out, ldo);
   }

@@ -1,9 +1,13 @@
-// pairs_transposed: a layer's X^T for its dW from the pairs of X's rows its forward pass packed.
-// In a translation unit of its own, so that it leaves the inlining of bf16.cpp's kernels as it
-// is (GCC's choices there move the products by several per cent).
+// Packings that transpose: a layer's X^T for its dW from the pairs of X's rows its forward pass
+// packed (pairs_transposed), and rows of W^T from W (pack_rows_of_columns). In a translation
+// unit of their own, so that they leave the inlining of bf16.cpp's kernels as it is (GCC's
+// choices there move the products by several per cent).
+#include "nn/bf16_transpose.hpp"
+
 #include "nn/avx512_blocks.hpp"
 #include "nn/bf16.hpp"
 
+#include <algorithm>
 #include <array>
 #include <cassert>
 
@@ -49,6 +53,37 @@ template <int S>
   }
 }
 }  // namespace
+
+void pack_rows_of_columns(std::size_t m, std::size_t k, const float* data, std::size_t cs,
+                          bf16* out, std::size_t ldo) {
+  assert(ldo >= packed_k(k));
+  // Per 16 rows i0.. and 32 terms p0..: the terms (p, p + 1) of 16 rows, two registers read
+  // along i, become 16 words (a(i, p), a(i, p + 1)); 16 such registers are a 16 x 16 block of
+  // words, transposed, each row's 32 bf16 of terms p0 .. p0 + 31 (zeros past k).
+  const std::size_t kp = packed_k(k);
+  for (std::size_t i0 = 0; i0 < m; i0 += 16) {
+    const std::size_t rows = std::min<std::size_t>(16, m - i0);
+    const __mmask16 valid = avx512::first_lanes(rows);
+    for (std::size_t p0 = 0; p0 < kp; p0 += 32) {
+      __m512 words[16];  // words[q] = (a(i0 + c, p0 + 2q), a(i0 + c, p0 + 2q + 1)) for c < 16
+#pragma GCC unroll 16
+      for (std::size_t q = 0; q < 16; ++q) {
+        const std::size_t p = p0 + 2 * q;
+        const __m512 lo =
+            p < k ? _mm512_maskz_loadu_ps(valid, data + i0 + p * cs) : _mm512_setzero_ps();
+        const __m512 hi = p + 1 < k ? _mm512_maskz_loadu_ps(valid, data + i0 + (p + 1) * cs)
+                                    : _mm512_setzero_ps();
+        words[q] = _mm512_castsi512_ps(avx512::to_pairs(lo, hi));
+      }
+      avx512::transpose_stage<0>(words);
+      avx512::transpose_stage<1>(words);
+      avx512::transpose_stage<2>(words);
+      avx512::transpose_stage<3>(words);
+      for (std::size_t c = 0; c < rows; ++c)
+        _mm512_storeu_ps(reinterpret_cast<float*>(out + (i0 + c) * ldo + p0), words[c]);
+    }
+  }
+}
 
 void pairs_transposed(std::size_t m, std::size_t n, const bf16* x_pairs, std::size_t ldx, bf16* out,
                       std::size_t ldo) {
