@@ -1,13 +1,14 @@
 #pragma once
-// 16 x 16 blocks of floats transposed in AVX-512 registers, and floats to packed bf16 pairs
-// (internal to nn/): the bf16 packers and the fp32 transpose share them. Only in builds that target
-// AVX-512F; callers keep a plain loop for the others.
+// Blocks transposed in AVX-512 registers (16 x 16 floats, 8 x 8 64-bit words), and floats to
+// packed bf16 pairs (internal to nn/): the bf16 packers and the fp32 transpose share them. Only in
+// builds that target AVX-512F; callers keep a plain loop for the others.
 
 #if defined(__AVX512F__)
 #include <immintrin.h>
 
 #include <array>
 #include <cstddef>
+#include <type_traits>
 
 namespace mas::nn::avx512 {
 
@@ -16,31 +17,41 @@ inline __mmask16 first_lanes(std::size_t count) {
   return count >= 16 ? __mmask16(0xffff) : static_cast<__mmask16>((1u << count) - 1u);
 }
 
-// Stage S of transposing a 16 x 16 block in registers (rows[i][j] becomes rows[j][i] after
-// stages 0-3). At scale d = 8 >> S, rows i and i + d (bit d of i clear) swap their
-// off-diagonal d x d blocks:
+// Stage S of transposing an N x N block in registers, of N = 16 floats (__m512: 32-bit
+// elements, stages 0-3) or N = 8 64-bit words (__m512i, stages 0-2, transpose_stage<S, 8>):
+// rows[i][j] becomes rows[j][i] after the last stage. At scale d = (N / 2) >> S, rows i and i + d
+// (bit d of i clear) swap their off-diagonal d x d blocks:
 //   new_i[j]     = bit d of j ? old_{i+d}[j - d] : old_i[j]
 //   new_{i+d}[j] = bit d of j ? old_{i+d}[j]     : old_i[j + d]
-// as two two-source permutes per row pair (index >= 16 picks the second source).
-template <int S>
-[[gnu::always_inline]] inline void transpose_stage(__m512 rows[16]) {
-  constexpr int d = 8 >> S;
+// as two two-source permutes per row pair (index >= N picks the second source).
+template <int S, int N = 16, class Reg>
+[[gnu::always_inline]] inline void transpose_stage(Reg* rows) {
+  static_assert(N == 16 || N == 8, "16 floats or 8 64-bit words a register");
+  constexpr bool kWords64 = N == 8;
+  constexpr int n = N;
+  constexpr int d = (n / 2) >> S;
+  using Index = std::conditional_t<kWords64, long long, int>;
   alignas(64) static constexpr auto indices = [] {
-    std::array<std::array<int, 16>, 2> lo_hi{};
-    for (int j = 0; j < 16; ++j) {
-      lo_hi[0][j] = (j & d) ? 16 + j - d : j;
-      lo_hi[1][j] = (j & d) ? 16 + j : j + d;
+    std::array<std::array<Index, n>, 2> lo_hi{};
+    for (int j = 0; j < n; ++j) {
+      lo_hi[0][j] = (j & d) ? n + j - d : j;
+      lo_hi[1][j] = (j & d) ? n + j : j + d;
     }
     return lo_hi;
   }();
   const __m512i lo = _mm512_load_si512(indices[0].data()),
                 hi = _mm512_load_si512(indices[1].data());
 #pragma GCC unroll 16
-  for (int i = 0; i < 16; ++i) {
+  for (int i = 0; i < n; ++i) {
     if (i & d) continue;
-    const __m512 a = rows[i], b = rows[i + d];
-    rows[i] = _mm512_permutex2var_ps(a, lo, b);
-    rows[i + d] = _mm512_permutex2var_ps(a, hi, b);
+    const Reg a = rows[i], b = rows[i + d];
+    if constexpr (kWords64) {
+      rows[i] = _mm512_permutex2var_epi64(a, lo, b);
+      rows[i + d] = _mm512_permutex2var_epi64(a, hi, b);
+    } else {
+      rows[i] = _mm512_permutex2var_ps(a, lo, b);
+      rows[i + d] = _mm512_permutex2var_ps(a, hi, b);
+    }
   }
 }
 

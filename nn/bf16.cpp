@@ -161,7 +161,6 @@ void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
 namespace {
 
 using avx512::first_lanes;
-using avx512::load_transposed;
 using avx512::to_pairs;
 using simd::Batch;
 using simd::kLanes;
@@ -170,6 +169,13 @@ static_assert(kLanes == 16, "AVX512_BF16 builds use 16-float registers");
 // 16 floats to 16 bf16 (vcvtneps2bf16: round to nearest even, denormals flushed).
 __m256i to_bf16x16(__m512 v) {
   return reinterpret_cast<__m256i>(_mm512_cvtneps_pbh(v));
+}
+
+// The pair (a[0], a[1]) in every lane, as the 32-bit word vdpbf16ps multiplies.
+[[gnu::always_inline]] inline __m512bh broadcast_pair(const bf16* a) {
+  uint32_t pair;
+  std::memcpy(&pair, a, sizeof pair);
+  return reinterpret_cast<__m512bh>(_mm512_set1_epi32(static_cast<int>(pair)));
 }
 
 // acc[r][c] += a[r, 0:k] x[0:k, 16 c .. 16 c + 15] for r < R, c < C. Per step q, each
@@ -184,9 +190,7 @@ template <int R, int C>
     for (int c = 0; c < C; ++c)
       xv[c] = reinterpret_cast<__m512bh>(_mm512_load_si512(x + 2 * c * kLanes));
     for (int r = 0; r < R; ++r) {
-      uint32_t pair;
-      std::memcpy(&pair, a + r * lda + 2 * q, sizeof pair);
-      const __m512bh w = reinterpret_cast<__m512bh>(_mm512_set1_epi32(static_cast<int>(pair)));
+      const __m512bh w = broadcast_pair(a + r * lda + 2 * q);
       for (int c = 0; c < C; ++c)
         acc[r][c] = _mm512_dpbf16_ps(acc[r][c], w, xv[c]);
     }
@@ -576,13 +580,9 @@ void thin_deltas(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std
   const std::size_t steps = (k + 1) / 2;
   auto dy_at = [&](std::size_t i, std::size_t j) {
     __m512 acc = _mm512_setzero_ps();
-    for (std::size_t q = 0; q < steps; ++q) {
-      uint32_t pair;
-      std::memcpy(&pair, a + i * lda + 2 * q, sizeof pair);
-      acc = _mm512_dpbf16_ps(acc,
-                             reinterpret_cast<__m512bh>(_mm512_set1_epi32(static_cast<int>(pair))),
+    for (std::size_t q = 0; q < steps; ++q)
+      acc = _mm512_dpbf16_ps(acc, broadcast_pair(a + i * lda + 2 * q),
                              reinterpret_cast<__m512bh>(_mm512_load_si512(x + q * ldx + 2 * j)));
-    }
     return Batch(acc);
   };
   packed_deltas<A>(m, n, out.y, dy_at, ld, out.db, out.rows, out.ldr, out.pairs, out.ldp,

@@ -8,7 +8,6 @@
 #include "nn/bf16.hpp"
 
 #include <algorithm>
-#include <array>
 #include <cassert>
 
 namespace mas::nn {
@@ -27,32 +26,6 @@ void pairs_transposed(std::size_t m, std::size_t n, const bf16* x_pairs, std::si
 }  // namespace ref
 
 #if defined(__AVX512BF16__)
-
-namespace {
-// Stage S of transposing an 8 x 8 block of 64-bit words in registers, as
-// avx512::transpose_stage does 16 x 16 blocks of 32-bit ones (d = 4 >> S).
-template <int S>
-[[gnu::always_inline]] inline void transpose_stage_64(__m512i rows[8]) {
-  constexpr int d = 4 >> S;
-  alignas(64) static constexpr auto indices = [] {
-    std::array<std::array<long long, 8>, 2> lo_hi{};
-    for (int j = 0; j < 8; ++j) {
-      lo_hi[0][j] = (j & d) ? 8 + j - d : j;
-      lo_hi[1][j] = (j & d) ? 8 + j : j + d;
-    }
-    return lo_hi;
-  }();
-  const __m512i lo = _mm512_load_si512(indices[0].data()),
-                hi = _mm512_load_si512(indices[1].data());
-#pragma GCC unroll 8
-  for (int i = 0; i < 8; ++i) {
-    if (i & d) continue;
-    const __m512i a = rows[i], b = rows[i + d];
-    rows[i] = _mm512_permutex2var_epi64(a, lo, b);
-    rows[i + d] = _mm512_permutex2var_epi64(a, hi, b);
-  }
-}
-}  // namespace
 
 void pack_rows_of_columns(std::size_t m, std::size_t k, const float* data, std::size_t cs,
                           bf16* out, std::size_t ldo) {
@@ -106,9 +79,9 @@ void pairs_transposed(std::size_t m, std::size_t n, const bf16* x_pairs, std::si
 #pragma GCC unroll 8
       for (int r = 0; r < 8; ++r)
         rows[r] = _mm512_maskz_loadu_epi32(valid, x_pairs + (q0 + r) * ldx + 2 * j0);
-      transpose_stage_64<0>(rows);
-      transpose_stage_64<1>(rows);
-      transpose_stage_64<2>(rows);
+      avx512::transpose_stage<0, 8>(rows);
+      avx512::transpose_stage<1, 8>(rows);
+      avx512::transpose_stage<2, 8>(rows);
 #pragma GCC unroll 8
       for (int w = 0; w < 8; ++w)  // sample pair j0 / 2 + w, feature pairs q0 .. q0 + 7
         _mm512_storeu_si512(out + (j0 / 2 + w) * ldo + 4 * q0,
