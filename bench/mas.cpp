@@ -8,12 +8,14 @@
 // by (.../stages); the car's MAS update at the scaling study's larger batches (1024 to 8192,
 // docs/results/scaling.md: per-sample cost against batch); and one trainer step of each
 // environment's MAS config (transitions and updates per second). bench/torch_update.py runs
-// the same updates in eager PyTorch and reports vs_torch from this binary's JSON output.
+// the same updates in eager PyTorch and reports vs_torch from this binary's JSON output. And
+// the replay buffer's minibatch gather against the same gather from a feature-major store.
 
 #include "app/config.hpp"
 #include "bench/support/bf16_peaks.hpp"
 #include "bench/support/measure.hpp"
 #include "mas/replay.hpp"
+#include "mas/rng_purpose.hpp"
 #include "mas/sac.hpp"
 #include "mas/trainer.hpp"
 #include "simd/random.hpp"
@@ -334,8 +336,88 @@ void run_trainer(benchmark::State& state, const std::string& env, nn::Precision 
   state.counters["updates_per_s"] = double(trainer.updates() - updates0) / seconds;
 }
 
+// One minibatch of 256 gathered by ReplayBuffer::sample from a ring of `capacity` random
+// transitions of an environment's dimensions (replay/<env>/capacity:N, one thread), against
+// the same slots gathered with the same instruction from the same transitions stored
+// feature-major, one row of capacity floats per field, as the buffer stored them before
+// (the peer; vs_feature_major = its time / ours; prefetching its lines a block ahead, as the
+// buffer prefetches its records, made it slower: 14 to 42 lines a sample). Counters:
+// us_per_minibatch, and lines_per_sample, the 64-byte lines a sampled transition spans in the
+// buffer (the peer's: one per float). The rings are larger than L2, so each sample's lines come
+// from L3 or memory, as in a long run's.
+void run_replay_sample(benchmark::State& state, const Shape& shape) {
+  const auto capacity = static_cast<std::size_t>(state.range(0));
+  constexpr std::size_t kBatch = 256;
+  const std::size_t obs = shape.obs, act = shape.act;
+  const std::size_t floats = ReplayBuffer::floats_per_transition(obs, act);
+  // The peer's rows: obs | next_obs | action | reward | terminated, as the buffer's fields.
+  simd::Arena arena;
+  simd::MatView rows = arena.alloc<float>(floats, capacity);
+  simd::fill_normal(simd::Rng{1}, {1, 0}, rows);
+  ReplayBuffer buffer(obs, act, capacity);
+  auto field = [&](std::size_t first, std::size_t count, std::size_t c0, std::size_t n) {
+    return simd::ConstMatView{rows.row(first) + c0, count, n, rows.ld};
+  };
+  for (std::size_t c0 = 0; c0 < capacity; c0 += 4096) {
+    const std::size_t n = std::min<std::size_t>(4096, capacity - c0);
+    buffer.add(field(0, obs, c0, n), field(2 * obs, act, c0, n), field(2 * obs + act, 1, c0, n),
+               field(obs, obs, c0, n), field(2 * obs + act + 1, 1, c0, n), n);
+  }
+  Minibatch minibatch(obs, act, kBatch);
+  simd::MatView peer = arena.alloc<float>(floats, kBatch);
+  const simd::Rng rng{5};
+  constexpr std::size_t kBlocks = kBatch / simd::kLanes;
+  auto peer_sample = [&](uint32_t update) {
+    alignas(simd::kAlignBytes) int32_t slots[kBlocks][simd::kLanes];
+    auto draw = [&](std::size_t b) {
+      alignas(simd::kAlignBytes) uint32_t words[simd::kLanes];
+      simd::draw_block(rng, static_cast<uint32_t>(b * simd::kLanes),
+                       {purpose(Purpose::kReplaySlot), update}, 0)
+          .w[0]
+          .store_aligned(words);
+      for (std::size_t l = 0; l < simd::kLanes; ++l)
+        slots[b][l] = static_cast<int32_t>((uint64_t{words[l]} * capacity) >> 32);
+    };
+    for (std::size_t b = 0; b < kBlocks; ++b) {
+      draw(b);
+      const auto index = xsimd::batch<int32_t, simd::Arch>::load_aligned(slots[b]);
+      for (std::size_t r = 0; r < floats; ++r)
+        simd::gather(rows.row(r), index).store_aligned(peer.row(r) + b * simd::kLanes);
+    }
+  };
+  // Both gather the same transitions.
+  buffer.sample(rng, 0, minibatch);
+  peer_sample(0);
+  const std::pair<const simd::MatView*, std::size_t> fields[] = {
+      {&minibatch.obs, 0}, {&minibatch.next_obs, obs}, {&minibatch.action, 2 * obs}};
+  for (const auto& [view, first] : fields)
+    for (std::size_t r = 0; r < view->rows; ++r)
+      if (!std::equal(view->row(r), view->row(r) + kBatch, peer.row(first + r))) {
+        state.SkipWithError("the buffer and its peer gathered different transitions");
+        return;
+      }
+  uint32_t update = 1;
+  bench::Stopwatch watch;
+  for (auto _ : state) {
+    buffer.sample(rng, update++, minibatch);
+    benchmark::ClobberMemory();
+  }
+  const double seconds = watch.seconds();
+  const auto iterations = static_cast<uint32_t>(state.iterations());
+  bench::Stopwatch peer_watch;
+  for (uint32_t i = 0; i < iterations; ++i) {
+    peer_sample(update++);
+    benchmark::ClobberMemory();
+  }
+  const double peer_seconds = peer_watch.seconds();
+  state.counters["us_per_minibatch"] = seconds / double(iterations) * 1e6;
+  state.counters["lines_per_sample"] = double(ReplayBuffer::record_floats(obs, act)) / 16.0;
+  state.counters["vs_feature_major"] = peer_seconds / seconds;
+}
+
 // Registers update/<env>/<algo>/<precision>/threads:N and .../stages for every shape (batch
-// 256), update/car/mas/<precision>/batch:B/threads:N, and trainer/<env>/<precision>/threads:N.
+// 256), update/car/mas/<precision>/batch:B/threads:N, trainer/<env>/<precision>/threads:N and
+// replay/<env>/capacity:N.
 void register_benchmarks() {
   const std::pair<const char*, nn::Precision> precisions[] = {{"fp32", nn::Precision::kFp32},
                                                               {"bf16", nn::Precision::kBf16}};
@@ -386,6 +468,17 @@ void register_benchmarks() {
           ->ArgName("threads")
           ->UseRealTime()
           ->Unit(benchmark::kMillisecond);
+  // The car's ring after a Table II run (300k) and at its configured capacity, HalfCheetah's.
+  for (const auto& [env, capacities] :
+       {std::pair<const char*, std::vector<int64_t>>{"car", {300000, 1000000}},
+        {"halfcheetah", {1000000}}})
+    benchmark::RegisterBenchmark(
+        fmt::format("replay/{}", env).c_str(),
+        [&shape = shape_of(env)](benchmark::State& s) { run_replay_sample(s, shape); })
+        ->ArgsProduct({capacities})
+        ->ArgName("capacity")
+        ->UseRealTime()
+        ->Unit(benchmark::kMicrosecond);
 }
 
 }  // namespace

@@ -210,8 +210,8 @@ void Trainer::refuse_beyond_memory() const {
         "and the networks (sac.hidden = [{}]: {:.1f} GiB) need more than this machine's {:.1f} "
         "GiB of memory",
         config_.replay_capacity,
-        ReplayBuffer::floats_per_transition(config_.sac.obs_dim, config_.sac.act_dim),
-        replay / kGiB, fmt::join(config_.sac.hidden, ", "), networks / kGiB, memory / kGiB));
+        ReplayBuffer::record_floats(config_.sac.obs_dim, config_.sac.act_dim), replay / kGiB,
+        fmt::join(config_.sac.hidden, ", "), networks / kGiB, memory / kGiB));
 }
 
 // One batched step of every agent, and the gradient updates it pays for.

@@ -26,7 +26,10 @@
 
 namespace mas::nn {
 
-inline constexpr uint32_t kCheckpointVersion = 1;
+// Raised whenever the container or a record's meaning changes (2: the replay buffer's
+// transitions as one record of rows), so that an older file is refused by its version, not by
+// a missing record.
+inline constexpr uint32_t kCheckpointVersion = 2;
 
 // What load() does with a record: kLoad copies the file's values into it; kMustMatch copies
 // nothing and fails unless the file holds exactly the record's values (an identity, a shape).

@@ -151,7 +151,7 @@ TEST_CASE("a replay checkpoint holds the filled columns only and restores them w
   std::vector<nn::Record> records;
   buffer.append_records(records, "replay");
   nn::save_records(path, records);
-  // 17 columns x 7 rows of floats plus the names: far below the 100000-column capacity.
+  // 17 records of 16 floats plus the names: far below the 100000-record capacity.
   CHECK(std::filesystem::file_size(path) < 4096);
 
   ReplayBuffer restored(2, 1, 100000);
@@ -178,6 +178,13 @@ TEST_CASE("a replay checkpoint holds the filled columns only and restores them w
   CHECK_THROWS_WITH_AS(nn::load_records(path, small_records), doctest::Contains("room"),
                        std::runtime_error);
   CHECK(small.size() == 0);
+  // So does a buffer of other dimensions, though its records are as long.
+  ReplayBuffer other(3, 1, 100000);
+  std::vector<nn::Record> other_records;
+  other.append_records(other_records, "replay");
+  CHECK_THROWS_WITH_AS(nn::load_records(path, other_records), doctest::Contains("replay.shape"),
+                       std::runtime_error);
+  CHECK(other.size() == 0);
   std::filesystem::remove(path);
 }
 

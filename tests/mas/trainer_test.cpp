@@ -540,8 +540,12 @@ TEST_CASE("a run whose networks or replay buffer cannot fit in memory is refused
                        std::invalid_argument);
   CHECK_THROWS_WITH_AS(Trainer{config}, doctest::Contains("GiB of memory"), std::invalid_argument);
   CHECK(SacLearner::network_bytes(parse_config(kSmallRun, {}).sac) < 1e6);
-  // The estimate is what a buffer holds: 2 obs + action + reward + terminated rows.
-  CHECK(ReplayBuffer::bytes_for(2, 2, 1000) == 4.0 * 8 * simd::padded(1000));
+  // The estimate is what a buffer holds: 2 obs + 2 actions + reward + terminated floats a
+  // transition, in records of one 64-byte line (two for 9 obs and 3 actions).
+  CHECK(ReplayBuffer::bytes_for(2, 2, 1000) == double(ReplayBuffer(2, 2, 1000).bytes()));
+  CHECK(ReplayBuffer::bytes_for(2, 2, 1000) == 64.0 * 1000);
+  CHECK(ReplayBuffer::bytes_for(9, 3, 1000) == double(ReplayBuffer(9, 3, 1000).bytes()));
+  CHECK(ReplayBuffer::bytes_for(9, 3, 1000) == 128.0 * 1000);
 }
 
 TEST_CASE("the car's evaluation takes episodes in multiples of its test routes") {

@@ -8,6 +8,7 @@
 
 #include <doctest/doctest.h>
 
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <stdexcept>
@@ -92,7 +93,7 @@ TEST_CASE("a truncated or corrupted checkpoint is refused and loads nothing") {
 }
 
 TEST_CASE("a checkpoint with a valid checksum but hostile lengths or duplicate names is refused") {
-  // magic, version 1, one record whose name claims 4 GiB, then a correct checksum
+  // magic, this version, one record whose name claims 4 GiB, then a correct checksum
   std::string bytes("MASCKPT\0", 8);
   auto put32 = [&](uint32_t v) { bytes.append(reinterpret_cast<const char*>(&v), 4); };
   put32(kCheckpointVersion);
@@ -111,6 +112,24 @@ TEST_CASE("a checkpoint with a valid checksum but hostile lengths or duplicate n
   save_records(dir.path / "twice.bin", twice);
   CHECK_THROWS_WITH_AS(load_records(dir.path / "twice.bin", a.records()),
                        doctest::Contains("appears twice"), std::runtime_error);
+}
+
+TEST_CASE("a checkpoint of an older format version is refused by its version") {
+  test::TempDir dir("mas_serialize_version");
+  Trained a(kSpec, 1), b(kSpec, 2);
+  save_records(dir.path / "ckpt.bin", a.records());
+  // The same file as an older build wrote it: version field one lower, checksum made valid.
+  std::vector<char> bytes = read_file(dir.path / "ckpt.bin");
+  const uint32_t older = kCheckpointVersion - 1;
+  std::memcpy(bytes.data() + 8, &older, sizeof older);
+  const uint64_t sum = XXH64(bytes.data(), bytes.size() - 8, 0);
+  std::memcpy(bytes.data() + bytes.size() - 8, &sum, sizeof sum);
+  write_file(dir.path / "older.bin", bytes);
+  const std::string expected = "format version " + std::to_string(older) +
+                               ", this build reads version " + std::to_string(kCheckpointVersion);
+  CHECK_THROWS_WITH_AS(load_records(dir.path / "older.bin", b.records()),
+                       doctest::Contains(expected.c_str()), std::runtime_error);
+  CHECK(!std::equal(a.mlp.params().begin(), a.mlp.params().end(), b.mlp.params().begin()));
 }
 
 TEST_CASE("a checkpoint of another network shape is refused, naming the record") {
