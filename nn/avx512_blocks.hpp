@@ -8,6 +8,8 @@
 
 #include <array>
 #include <cstddef>
+#include <cstdint>
+#include <cstring>
 #include <type_traits>
 
 namespace mas::nn::avx512 {
@@ -71,6 +73,13 @@ template <int S, int N = 16, class Reg>
 }
 
 #if defined(__AVX512BF16__)
+// The pair (a[0], a[1]) in every lane, as the 32-bit word vdpbf16ps multiplies.
+[[gnu::always_inline]] inline __m512bh broadcast_pair(const uint16_t* a) {
+  uint32_t pair;
+  std::memcpy(&pair, a, sizeof pair);
+  return reinterpret_cast<__m512bh>(_mm512_set1_epi32(static_cast<int>(pair)));
+}
+
 // Two registers of floats to 16 (lo[j], hi[j]) pairs of bf16 (vcvtne2ps2bf16: round to nearest
 // even, denormals flushed), each a 32-bit word.
 [[gnu::always_inline]] inline __m512i to_pairs(__m512 lo, __m512 hi) {

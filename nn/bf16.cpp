@@ -1,6 +1,7 @@
 #include "nn/bf16.hpp"
 
 #include "nn/avx512_blocks.hpp"
+#include "nn/bf16_thin.hpp"
 #include "nn/bf16_transpose.hpp"
 #include "nn/blocking.hpp"
 
@@ -160,6 +161,7 @@ void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
 #if defined(__AVX512BF16__)
 namespace {
 
+using avx512::broadcast_pair;
 using avx512::first_lanes;
 using avx512::to_pairs;
 using simd::Batch;
@@ -169,13 +171,6 @@ static_assert(kLanes == 16, "AVX512_BF16 builds use 16-float registers");
 // 16 floats to 16 bf16 (vcvtneps2bf16: round to nearest even, denormals flushed).
 __m256i to_bf16x16(__m512 v) {
   return reinterpret_cast<__m256i>(_mm512_cvtneps_pbh(v));
-}
-
-// The pair (a[0], a[1]) in every lane, as the 32-bit word vdpbf16ps multiplies.
-[[gnu::always_inline]] inline __m512bh broadcast_pair(const bf16* a) {
-  uint32_t pair;
-  std::memcpy(&pair, a, sizeof pair);
-  return reinterpret_cast<__m512bh>(_mm512_set1_epi32(static_cast<int>(pair)));
 }
 
 // acc[r][c] += a[r, 0:k] x[0:k, 16 c .. 16 c + 15] for r < R, c < C. Per step q, each
@@ -648,8 +643,12 @@ void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
 #endif
   if (done < m) {
     const PairsOut rest{pairs.data ? pairs.data + done / 2 * pairs.ld : nullptr, pairs.ld};
-    avx512_gemm(m - done, n, k, a + done * lda, lda, x, ldx, bias ? bias + done : nullptr, act,
-                y + done * ldy, ldy, accumulate, rest);
+    if (k >= 1 && (k + 1) / 2 <= kThinForwardPairs)
+      thin_gemm_bf16(m - done, n, k, a + done * lda, lda, x, ldx, bias ? bias + done : nullptr, act,
+                     y + done * ldy, ldy, accumulate, rest);
+    else
+      avx512_gemm(m - done, n, k, a + done * lda, lda, x, ldx, bias ? bias + done : nullptr, act,
+                  y + done * ldy, ldy, accumulate, rest);
   }
 #else
   (void)k, (void)a, (void)lda, (void)x, (void)ldx, (void)bias, (void)act, (void)y, (void)ldy,

@@ -197,6 +197,63 @@ TEST_CASE("the bf16 product equals the plain loops on the same operands across t
   }
 }
 
+TEST_CASE(
+    "a product of up to 8 terms equals the blocks' product with a ninth term 0, bit for bit") {
+  // k <= 8 takes the kernel that holds X's pairs in registers (nn/bf16_thin.hpp), k = 9 the 6 x 4
+  // blocks; a ninth term of 0 x 0 adds +0 to each sum, so every Y and pair must be the same.
+  if (!bf16_available()) return;
+  constexpr std::size_t kBlocksK = 9;
+  for_each_shape(
+      {1u, 2u, 5u, 6u, 7u, 17u, 128u}, {1u, 15u, 16u, 17u, 64u, 65u, 300u},
+      [&](std::size_t m, std::size_t n, Act act) {
+        for (std::size_t k = 1; k < kBlocksK; ++k) {
+          CAPTURE(k);
+          simd::Arena arena;
+          const PackedOperands ops(arena, m, n, k, 80 + k);
+          simd::MatView a9 = arena.alloc<float>(m, kBlocksK), x9 = arena.alloc<float>(kBlocksK, n);
+          for (std::size_t i = 0; i < m; ++i)
+            std::copy(ops.a.row(i), ops.a.row(i) + k, a9.row(i));
+          for (std::size_t p = 0; p < k; ++p)
+            std::copy(ops.x.row(p), ops.x.row(p) + n, x9.row(p));
+          auto ap9 = arena.alloc<bf16>(m, packed_k(kBlocksK));
+          auto xv9 = arena.alloc<bf16>(packed_k(kBlocksK) / 2, pair_row_elems(n));
+          pack_rows(m, kBlocksK, {a9.data, a9.ld, 1}, ap9.data, ap9.ld);
+          pack_pairs(kBlocksK, n, {x9.data, x9.ld, 1}, n, xv9.data, xv9.ld);
+          const std::size_t pair_rows = (m + 1) / 2;
+          simd::MatView y = arena.alloc<float>(m, n), y9 = arena.alloc<float>(m, n);
+          auto pairs = arena.alloc<bf16>(pair_rows, pair_row_elems(n));
+          auto pairs9 = arena.alloc<bf16>(pair_rows, pair_row_elems(n));
+          for (Bf16Unit unit : units()) {
+            CAPTURE(unit_name(unit));
+            gemm_bf16(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, ops.b.data, act,
+                      y.data, y.ld, Store::kAssign, unit, {pairs.data, pairs.ld});
+            gemm_bf16(m, n, kBlocksK, ap9.data, ap9.ld, xv9.data, xv9.ld, ops.b.data, act, y9.data,
+                      y9.ld, Store::kAssign, unit, {pairs9.data, pairs9.ld});
+            std::size_t y_differs = 0, pairs_differ = 0;
+            for (std::size_t i = 0; i < m; ++i)
+              for (std::size_t j = 0; j < n; ++j)
+                y_differs += y(i, j) != y9(i, j);
+            for (std::size_t q = 0; q < pair_rows; ++q)
+              for (std::size_t e = 0; e < 2 * n; ++e)
+                pairs_differ += pairs(q, e) != pairs9(q, e);
+            CHECK(y_differs == 0);
+            CHECK(pairs_differ == 0);
+            // Y += A X from the same Y.
+            if (act != Act::kIdentity) continue;
+            gemm_bf16(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, nullptr, act, y.data,
+                      y.ld, Store::kAccumulate, unit);
+            gemm_bf16(m, n, kBlocksK, ap9.data, ap9.ld, xv9.data, xv9.ld, nullptr, act, y9.data,
+                      y9.ld, Store::kAccumulate, unit);
+            y_differs = 0;
+            for (std::size_t i = 0; i < m; ++i)
+              for (std::size_t j = 0; j < n; ++j)
+                y_differs += y(i, j) != y9(i, j);
+            CHECK(y_differs == 0);
+          }
+        }
+      });
+}
+
 TEST_CASE("the bf16 product reads A packed from A^T and accumulates into Y") {
   if (!bf16_available()) return;
   for (std::size_t m : {7u, 37u, 48u}) {
