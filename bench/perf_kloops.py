@@ -10,7 +10,9 @@ samples (the binary's peak loop and setup memsets left out, as docs/perf.md coun
 per product symbol the fraction of its samples inside innermost loops (conditional jumps
 back that hold no other) with at least --min-dots `vdpbf16ps` (24: a whole 6 x 4 block's k
 step). The rest of a product's samples
-are its epilogues, block setup and narrower blocks.
+are its epilogues, block setup and narrower blocks. The kernel for products of a few terms
+(`thin_panel`, nn/bf16_thin.cpp) has no k loop (its steps are unrolled inside its loop over
+rows, with the epilogue): it counts among the products, with none of it inside k loops.
 """
 
 import argparse
@@ -20,6 +22,7 @@ import sys
 
 PRODUCTS = ("mas::nn::gemm_bf16", "delta_kernel", "micro_kernel", "for_each_block",
             "avx512_blocks<", "avx512_delta_blocks<")
+NO_K_LOOP = ("thin_panel",)
 LEFT_OUT = ("work_balance", "register_loop_flops", "memset")
 
 
@@ -78,6 +81,10 @@ def main():
         sys.exit(f"{args.data}: no samples outside the peak loop and setup")
     products = inside = 0.0
     for percent, symbol in shares:
+        if any(k in symbol for k in NO_K_LOOP):
+            products += percent
+            print(f"{percent / update:7.1%}  no k loop            {symbol[:90]}")
+            continue
         if not any(k in symbol for k in PRODUCTS) or any(k in symbol for k in LEFT_OUT):
             continue
         fraction = inner_fraction(args.data, symbol, args.min_dots)
