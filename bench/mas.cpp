@@ -339,9 +339,9 @@ void run_trainer(benchmark::State& state, const std::string& env, nn::Precision 
 // One minibatch of 256 gathered by ReplayBuffer::sample from a ring of `capacity` random
 // transitions of an environment's dimensions (replay/<env>/capacity:N, one thread), against
 // the same slots gathered with the same instruction from the same transitions stored
-// feature-major, one row of capacity floats per field, as the buffer stored them before
-// (the peer; vs_feature_major = its time / ours; prefetching its lines a block ahead, as the
-// buffer prefetches its records, made it slower: 14 to 42 lines a sample). Counters:
+// feature-major, one row of capacity floats per float of a transition (the peer;
+// vs_feature_major = its time / ours), without prefetching: prefetching its 14 to 42 lines a
+// sample a register of slots ahead, as the buffer prefetches its records, is slower. Counters:
 // us_per_minibatch, and lines_per_sample, the 64-byte lines a sampled transition spans in the
 // buffer (the peer's: one per float). The rings are larger than L2, so each sample's lines come
 // from L3 or memory, as in a long run's.
@@ -389,7 +389,11 @@ void run_replay_sample(benchmark::State& state, const Shape& shape) {
   buffer.sample(rng, 0, minibatch);
   peer_sample(0);
   const std::pair<const simd::MatView*, std::size_t> fields[] = {
-      {&minibatch.obs, 0}, {&minibatch.next_obs, obs}, {&minibatch.action, 2 * obs}};
+      {&minibatch.obs, 0},
+      {&minibatch.next_obs, obs},
+      {&minibatch.action, 2 * obs},
+      {&minibatch.reward, 2 * obs + act},
+      {&minibatch.terminated, 2 * obs + act + 1}};
   for (const auto& [view, first] : fields)
     for (std::size_t r = 0; r < view->rows; ++r)
       if (!std::equal(view->row(r), view->row(r) + kBatch, peer.row(first + r))) {

@@ -11,7 +11,7 @@ per product symbol the fraction of its samples inside innermost loops (condition
 back that hold no other) with at least --min-dots `vdpbf16ps` (24: a whole 6 x 4 block's k
 step). The rest of a product's samples
 are its epilogues, block setup and narrower blocks. The kernel for products of a few terms
-(`thin_panel`, nn/bf16_thin.cpp) has no k loop (its steps are unrolled inside its loop over
+(`thin_panel` and `thin_gemm`, nn/bf16_thin.cpp) has no k loop (its steps are unrolled inside its loop over
 rows, with the epilogue): it counts among the products, with none of it inside k loops.
 """
 
@@ -22,7 +22,7 @@ import sys
 
 PRODUCTS = ("mas::nn::gemm_bf16", "delta_kernel", "micro_kernel", "for_each_block",
             "avx512_blocks<", "avx512_delta_blocks<")
-NO_K_LOOP = ("thin_panel",)
+NO_K_LOOP = ("thin_panel", "thin_gemm")
 LEFT_OUT = ("work_balance", "register_loop_flops", "memset")
 
 

@@ -6,7 +6,6 @@
 
 #include <algorithm>
 #include <cstdint>
-#include <cstring>
 #include <stdexcept>
 
 namespace mas {
@@ -72,14 +71,14 @@ void ReplayBuffer::sample(const simd::Rng& rng, uint32_t update, Minibatch& out)
   const std::size_t ld = records_.ld;
   const Fields f = fields();
   using Offsets = xsimd::batch<int32_t, simd::Arch>;
-  // A whole register of slots gathers each field's 16 values with one instruction from the
-  // 16 records (int32 offsets: a ring of up to 2^31 floats); a partial one, or a larger ring,
-  // copies value by value.
-  const bool gather = capacity_ * ld <= std::size_t{INT32_MAX};
+  // A whole register of slots gathers each float of its records with one instruction (int32
+  // offsets: a ring of up to 2^31 floats); a partial one, or a larger ring, copies value by
+  // value.
+  const bool offsets_fit = capacity_ * ld <= std::size_t{INT32_MAX};
   auto slot_of = [size](uint32_t word) { return (uint64_t{word} * size) >> 32; };
-  // Slots are drawn kAhead blocks of 16 ahead of the gathers and their records prefetched, so
-  // that the lines of several blocks are in flight at once, not one block's (Zen 5, the car's
-  // ring of 10^6: 3.2 us a minibatch against 5.7 without).
+  // Slots are drawn kAhead registers ahead of the gathers and their records prefetched, so
+  // that the lines of several registers of slots are in flight at once, not one register's
+  // (Zen 5, the car's ring of 10^6: 3.2 us a minibatch against 5.7 without).
   constexpr std::size_t kAhead = 2;
   std::size_t slots[kAhead + 1][simd::kLanes];
   auto draw = [&](std::size_t j0) {
@@ -109,7 +108,7 @@ void ReplayBuffer::sample(const simd::Rng& rng, uint32_t update, Minibatch& out)
   for (std::size_t j0 = 0; j0 < batch; j0 += simd::kLanes) {
     if (j0 + kAhead * simd::kLanes < batch) draw(j0 + kAhead * simd::kLanes);
     const std::size_t* block = slots[j0 / simd::kLanes % (kAhead + 1)];
-    if (gather && j0 + simd::kLanes <= batch) {
+    if (offsets_fit && j0 + simd::kLanes <= batch) {
       alignas(simd::kAlignBytes) int32_t offsets[simd::kLanes];
       for (std::size_t l = 0; l < simd::kLanes; ++l)
         offsets[l] = static_cast<int32_t>(block[l] * ld);

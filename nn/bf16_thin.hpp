@@ -15,9 +15,11 @@ namespace mas::nn {
 // blocks whose k loop is 4 steps long and whose epilogue is most of their cost.
 inline constexpr int kThinForwardPairs = 4;
 
-// gemm_bf16's product, activation, Y and pairs (its contract, bit for bit), for k <= 2
-// kThinForwardPairs on the AVX512_BF16 unit: column panels of 4 registers, rows two at a time.
-// Only where the build targets AVX512_BF16.
+// gemm_bf16's product, activation, Y and pairs (its contract, bit for bit; accumulate is its
+// Store::kAccumulate, a bool as the blocks' internal entry takes it: passing the Store instead
+// moved GCC's register allocation of gemm_bf16, and with it the blocks inlined there), for
+// 1 <= k <= 2 kThinForwardPairs on the AVX512_BF16 unit: column panels of 4 registers, rows two
+// at a time. Only where the build targets AVX512_BF16.
 void thin_gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                     const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
                     std::size_t ldy, bool accumulate, PairsOut pairs);

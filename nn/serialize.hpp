@@ -26,9 +26,9 @@
 
 namespace mas::nn {
 
-// Raised whenever the container or a record's meaning changes (2: the replay buffer's
-// transitions as one record of rows), so that an older file is refused by its version, not by
-// a missing record.
+// Raised whenever the container or a record's meaning changes, so that an older file is
+// refused by its version, not by a missing record. Version 2 holds the replay buffer's
+// transitions as one record of rows (ReplayBuffer::append_records).
 inline constexpr uint32_t kCheckpointVersion = 2;
 
 // What load() does with a record: kLoad copies the file's values into it; kMustMatch copies

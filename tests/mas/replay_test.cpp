@@ -141,7 +141,7 @@ TEST_CASE("a replay buffer refuses zero sizes and batches larger than itself") {
                        doctest::Contains("17"), std::invalid_argument);
 }
 
-TEST_CASE("a replay checkpoint holds the filled columns only and restores them whole") {
+TEST_CASE("a replay checkpoint holds the filled records only and restores them whole") {
   // One file per process: ctest runs this suite on 1 and 2 threads at the same time.
   const auto path = std::filesystem::temp_directory_path() /
                     ("mas_replay_checkpoint_test_" + std::to_string(::getpid()) + ".bin");
@@ -188,7 +188,7 @@ TEST_CASE("a replay checkpoint holds the filled columns only and restores them w
   std::filesystem::remove(path);
 }
 
-TEST_CASE("a replay checkpoint whose counters do not fit its rows or capacity is refused") {
+TEST_CASE("a replay checkpoint whose counters do not fit its records or capacity is refused") {
   test::TempDir dir("mas_replay_counters");
   const auto path = dir.path / "replay.bin";
   ReplayBuffer buffer(2, 1, 64);
@@ -215,4 +215,10 @@ TEST_CASE("a replay checkpoint whose counters do not fit its rows or capacity is
                          std::runtime_error);
   }
   CHECK_NOTHROW(reload({17, 17})->check_loaded());
+  // Transitions that are no whole number of records, with counters that fit them otherwise.
+  const std::size_t floats = ReplayBuffer::record_floats(2, 1);
+  std::vector<float> ragged(17 * floats - 3, 1.0f);
+  records[1] = {"replay.transitions", std::span<float>(ragged)};
+  CHECK_THROWS_WITH_AS(reload({17, 17})->check_loaded(), doctest::Contains("records hold 269"),
+                       std::runtime_error);
 }

@@ -1,4 +1,5 @@
 #include "nn/bf16.hpp"
+#include "nn/bf16_thin.hpp"
 
 #include "simd/random.hpp"
 
@@ -199,10 +200,14 @@ TEST_CASE("the bf16 product equals the plain loops on the same operands across t
 
 TEST_CASE(
     "a product of up to 8 terms equals the blocks' product with a ninth term 0, bit for bit") {
-  // k <= 8 takes the kernel that holds X's pairs in registers (nn/bf16_thin.hpp), k = 9 the 6 x 4
-  // blocks; a ninth term of 0 x 0 adds +0 to each sum, so every Y and pair must be the same.
+  // k <= 8 takes thin_gemm_bf16 (nn/bf16_thin.hpp), which holds X's pairs in registers, k = 9
+  // the 6 x 4 blocks; a ninth term of 0 x 0 adds +0 to each sum, so every Y and pair must be
+  // the same, padding lanes included. The thin kernel is checked called directly and through
+  // gemm_bf16, with and without bias and pairs, assigning and accumulating.
   if (!bf16_available()) return;
+  static_assert(kThinForwardPairs == 4, "k = 9 must be past the thin kernel's reach");
   constexpr std::size_t kBlocksK = 9;
+  enum class Entry { kGemm, kThin };
   for_each_shape(
       {1u, 2u, 5u, 6u, 7u, 17u, 128u}, {1u, 15u, 16u, 17u, 64u, 65u, 300u},
       [&](std::size_t m, std::size_t n, Act act) {
@@ -223,33 +228,47 @@ TEST_CASE(
           simd::MatView y = arena.alloc<float>(m, n), y9 = arena.alloc<float>(m, n);
           auto pairs = arena.alloc<bf16>(pair_rows, pair_row_elems(n));
           auto pairs9 = arena.alloc<bf16>(pair_rows, pair_row_elems(n));
-          for (Bf16Unit unit : units()) {
-            CAPTURE(unit_name(unit));
-            gemm_bf16(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, ops.b.data, act,
-                      y.data, y.ld, Store::kAssign, unit, {pairs.data, pairs.ld});
-            gemm_bf16(m, n, kBlocksK, ap9.data, ap9.ld, xv9.data, xv9.ld, ops.b.data, act, y9.data,
-                      y9.ld, Store::kAssign, unit, {pairs9.data, pairs9.ld});
-            std::size_t y_differs = 0, pairs_differ = 0;
+          // Y's padded(n) columns and the pairs' whole rows, bit for bit.
+          auto differ = [&] {
+            std::size_t d = 0;
             for (std::size_t i = 0; i < m; ++i)
-              for (std::size_t j = 0; j < n; ++j)
-                y_differs += y(i, j) != y9(i, j);
+              for (std::size_t j = 0; j < simd::padded(n); ++j)
+                d += y.data[i * y.ld + j] != y9.data[i * y9.ld + j];
             for (std::size_t q = 0; q < pair_rows; ++q)
-              for (std::size_t e = 0; e < 2 * n; ++e)
-                pairs_differ += pairs(q, e) != pairs9(q, e);
-            CHECK(y_differs == 0);
-            CHECK(pairs_differ == 0);
-            // Y += A X from the same Y.
-            if (act != Act::kIdentity) continue;
-            gemm_bf16(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, nullptr, act, y.data,
-                      y.ld, Store::kAccumulate, unit);
-            gemm_bf16(m, n, kBlocksK, ap9.data, ap9.ld, xv9.data, xv9.ld, nullptr, act, y9.data,
-                      y9.ld, Store::kAccumulate, unit);
-            y_differs = 0;
-            for (std::size_t i = 0; i < m; ++i)
-              for (std::size_t j = 0; j < n; ++j)
-                y_differs += y(i, j) != y9(i, j);
-            CHECK(y_differs == 0);
-          }
+              for (std::size_t e = 0; e < pair_row_elems(n); ++e)
+                d += pairs(q, e) != pairs9(q, e);
+            return d;
+          };
+          const float* const biases[] = {ops.b.data, nullptr};
+          for (Bf16Unit unit : units())
+            for (Entry entry : {Entry::kGemm, Entry::kThin})
+              for (const float* bias : biases) {
+                // The thin kernel runs on the AVX512_BF16 unit; AMX tiles sum otherwise.
+                if (entry == Entry::kThin && unit == Bf16Unit::kAmx) continue;
+                CAPTURE(unit_name(unit));
+                CAPTURE(entry == Entry::kThin);
+                CAPTURE(bias != nullptr);
+                // Without a bias, also without pairs: both stay as they are.
+                const PairsOut out{bias ? pairs.data : nullptr, pairs.ld};
+                const PairsOut out9{bias ? pairs9.data : nullptr, pairs9.ld};
+                auto product = [&](Store store, const float* b) {
+                  const bool assign = store == Store::kAssign, accumulate = !assign;
+                  if (entry == Entry::kThin)
+                    thin_gemm_bf16(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, b, act,
+                                   y.data, y.ld, accumulate, assign ? out : PairsOut{});
+                  else
+                    gemm_bf16(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, b, act,
+                              y.data, y.ld, store, unit, assign ? out : PairsOut{});
+                  gemm_bf16(m, n, kBlocksK, ap9.data, ap9.ld, xv9.data, xv9.ld, b, act, y9.data,
+                            y9.ld, store, unit, assign ? out9 : PairsOut{});
+                };
+                product(Store::kAssign, bias);
+                CHECK(differ() == 0);
+                // Y += A X from the same Y.
+                if (act != Act::kIdentity || bias) continue;
+                product(Store::kAccumulate, nullptr);
+                CHECK(differ() == 0);
+              }
         }
       });
 }
