@@ -91,6 +91,14 @@ void thin_gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, 
   });
 }
 
+#else
+
+// Builds without the instructions: bf16_available() is false, and nothing calls it.
+void thin_gemm_bf16(std::size_t, std::size_t, std::size_t, const bf16*, std::size_t, const bf16*,
+                    std::size_t, const float*, Act, float*, std::size_t, bool, PairsOut) {
+  assert(bf16_available());
+}
+
 #endif
 
 }  // namespace mas::nn

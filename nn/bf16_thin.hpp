@@ -19,7 +19,7 @@ inline constexpr int kThinForwardPairs = 4;
 // Store::kAccumulate, a bool as the blocks' internal entry takes it: passing the Store instead
 // moved GCC's register allocation of gemm_bf16, and with it the blocks inlined there), for
 // 1 <= k <= 2 kThinForwardPairs on the AVX512_BF16 unit: column panels of 4 registers, rows two
-// at a time. Only where the build targets AVX512_BF16.
+// at a time. Requires bf16_available(), as gemm_bf16 does.
 void thin_gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                     const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
                     std::size_t ldy, bool accumulate, PairsOut pairs);

@@ -171,20 +171,21 @@ TEST_CASE("a replay checkpoint holds the filled records only and restores them w
     REQUIRE(a.terminated(0, j) == b.terminated(0, j));
   }
 
-  // A buffer too small for the checkpoint refuses it and keeps what it had.
-  ReplayBuffer small(2, 1, 10);
-  std::vector<nn::Record> small_records;
-  small.append_records(small_records, "replay");
-  CHECK_THROWS_WITH_AS(nn::load_records(path, small_records), doctest::Contains("room"),
-                       std::runtime_error);
-  CHECK(small.size() == 0);
-  // So does a buffer of other dimensions, though its records are as long.
-  ReplayBuffer other(3, 1, 100000);
-  std::vector<nn::Record> other_records;
-  other.append_records(other_records, "replay");
-  CHECK_THROWS_WITH_AS(nn::load_records(path, other_records), doctest::Contains("replay.shape"),
-                       std::runtime_error);
-  CHECK(other.size() == 0);
+  // A buffer too small for the checkpoint refuses it and keeps what it had; so does one of
+  // other dimensions, though its records are as long.
+  struct Refusing {
+    std::size_t obs_dim, capacity;
+    const char* reason;
+  };
+  for (const Refusing& r : {Refusing{2, 10, "room"}, Refusing{3, 100000, "replay.shape"}}) {
+    CAPTURE(r.reason);
+    ReplayBuffer refusing(r.obs_dim, 1, r.capacity);
+    std::vector<nn::Record> refusing_records;
+    refusing.append_records(refusing_records, "replay");
+    CHECK_THROWS_WITH_AS(nn::load_records(path, refusing_records), doctest::Contains(r.reason),
+                         std::runtime_error);
+    CHECK(refusing.size() == 0);
+  }
   std::filesystem::remove(path);
 }
 
