@@ -238,9 +238,11 @@ double SacLearner::actor_stage(StageStep step) {
     d_q_(1, j) = first_is_min ? 0.0f : -inv_n;
     d_logp_(0, j) = alpha[j] * inv_n;
   }
-  // dJ_pi/da~ through the critic (its parameter gradients left alone), then through the
-  // squashed Gaussian (a~ and log pi both depend on the actor's output) and the actor.
-  nn::backward(critic_, pi_.critic_ctx, d_q_, nn::Gradients::kInput);
+  // dJ_pi/da~ through the critic (its parameter gradients left alone, and of its inputs only
+  // the action's rows), then through the squashed Gaussian (a~ and log pi both depend on the
+  // actor's output) and the actor.
+  nn::backward(critic_, pi_.critic_ctx, d_q_, nn::Gradients::kInput,
+               nn::InputRows{.first = config_.obs_dim, .count = a});
   const simd::ConstMatView dx = pi_.critic_ctx.input_grad();
   const simd::ConstMatView d_action{dx.row(config_.obs_dim), a, dx.cols, dx.ld};
   pi_.head.backward(d_action, d_logp_, d_head_);

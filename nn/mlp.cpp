@@ -400,24 +400,27 @@ struct LayerPasses {
     bool param_grads, input_grad;
   };
 
-  // dX = W^T dZ; lanes = samples. Where delta_fused_above(l - 1), dX is layer l - 1's dY and
-  // the product writes that layer's delta() instead (gemm_bf16_delta, bitwise the same; dx,
-  // with the ld of y, is then its scratch).
+  // dX = W^T dZ; lanes = samples. Of dX's rows, layer 0 writes only [rows.first, rows.first +
+  // rows.count) (dx still points at row 0); a hidden layer, all. Where delta_fused_above(l - 1),
+  // dX is layer l - 1's dY and the product writes that layer's delta() instead
+  // (gemm_bf16_delta, bitwise the same; dx, with the ld of y, is then its scratch).
   static void input_grad(Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k, std::size_t slot,
                          std::size_t n, const float* dz, std::size_t ldz, float* dx,
-                         std::size_t ldx, const StepBelow& below) {
+                         std::size_t ldx, const StepBelow& below, InputRows rows) {
     const DenseLayer& layer = mlp.layers()[l];
+    if (l > 0) rows = {0, layer.in};
+    float* dx_rows = dx + rows.first * ldx;
     if (ctx.precision_ == Precision::kFp32) {
-      gemm_bias_act(layer.in, n, layer.out, {mlp.weights(l, k), 1, layer.ldw}, dz, ldz, nullptr,
-                    Act::kIdentity, dx, ldx);
+      gemm_bias_act(rows.count, n, layer.out, {mlp.weights(l, k) + rows.first, 1, layer.ldw}, dz,
+                    ldz, nullptr, Act::kIdentity, dx_rows, ldx);
       return;
     }
     const auto& wt = ctx.weights().transposed(l);
     const auto& dzp = ctx.dz_pairs_[l];
     bf16* dz_chunk = dzp.row(slot * packed_k(layer.out) / 2);  // from delta()
     if (l == 0 || !delta_fused_above(mlp, ctx, l - 1)) {
-      gemm_bf16(layer.in, n, layer.out, wt.row(k * layer.in), wt.ld, dz_chunk, dzp.ld, nullptr,
-                Act::kIdentity, dx, ldx);
+      gemm_bf16(rows.count, n, layer.out, wt.row(k * layer.in + rows.first), wt.ld, dz_chunk,
+                dzp.ld, nullptr, Act::kIdentity, dx_rows, ldx);
       return;
     }
     const std::size_t lb = l - 1;
@@ -461,11 +464,21 @@ void forward(const Mlp& mlp, simd::ConstMatView x, std::size_t batch, MlpContext
       parallel);
 }
 
-void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients which) {
+void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients which,
+              InputRows rows) {
   const bool param_grads = which != Gradients::kInput;
   const bool input_grad = which != Gradients::kParams;
   assert(ctx.training_ && d_out.rows == mlp.members() * mlp.out_dim() &&
          d_out.ld == ctx.deltas_.back().ld);
+  const std::size_t in = mlp.in_dim();
+  if (input_grad && (rows.first >= in || rows.count == 0 ||
+                     (rows.count != SIZE_MAX && rows.count > in - rows.first)))
+    throw std::invalid_argument(
+        "backward: input rows [" + std::to_string(rows.first) + ", " +
+        (rows.count == SIZE_MAX ? std::string("the last")
+                                : std::to_string(rows.first) + " + " + std::to_string(rows.count)) +
+        ") are empty or pass the network's " + std::to_string(in) + " inputs");
+  if (rows.count == SIZE_MAX) rows.count = in - std::min(rows.first, in);
   const std::size_t batch = ctx.batch_;
   const std::size_t layers = mlp.layers().size();
   const std::size_t members = mlp.members();
@@ -525,7 +538,7 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
           dx = ctx.input_grad_.data + b;
           ldx = ctx.input_grad_.ld;
         }
-        LayerPasses::input_grad(mlp, ctx, l, k, slot, n, dz.data, dz.ld, dx, ldx, below);
+        LayerPasses::input_grad(mlp, ctx, l, k, slot, n, dz.data, dz.ld, dx, ldx, below, rows);
         dy = dx;
       }
     }
@@ -544,9 +557,8 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
       parallel);
   if (input_grad && members > 1) {
     // dL/dX = sum over members, in member order.
-    const std::size_t in = mlp.in_dim();
     simd::parallel_chunks(batch, kBatchChunk, [&](std::size_t, std::size_t b, std::size_t e) {
-      for (std::size_t r = 0; r < in; ++r) {
+      for (std::size_t r = rows.first; r < rows.first + rows.count; ++r) {
         float* out = ctx.input_grad_.row(r);
         for (std::size_t i = b; i < e; i += simd::kLanes) {
           simd::Batch sum = simd::load(ctx.member_input_grads_.row(r) + i);

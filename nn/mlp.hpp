@@ -169,6 +169,16 @@ enum class Pass { kInference, kTraining };
 // ctx.input_grad(), or both.
 enum class Gradients { kParams, kInput, kParamsAndInput };
 
+// The rows of dL/dX that a backward() with input gradients writes: input features [first,
+// first + count), every one by default. A caller that wants only some features' gradient
+// (SAC's actor stage: the critic's action rows) skips the first layer's products for the
+// others; each row written is bitwise what an all-rows pass writes, the rows outside are left
+// as they were.
+struct InputRows {
+  std::size_t first = 0;
+  std::size_t count = SIZE_MAX;  // SIZE_MAX: to the last input feature
+};
+
 // What forward() keeps for backward(), and backward()'s scratch, for batches of up to
 // max_batch samples.
 class MlpContext {
@@ -188,12 +198,12 @@ class MlpContext {
   // (members out x ld) the network's output after forward().
   simd::ConstMatView output() const { return outputs_.back(); }
   // (in x ld) d loss / d input after backward() with Gradients::kInput or kParamsAndInput,
-  // summed over members.
+  // summed over members; of its rows, those the pass's InputRows name.
   simd::ConstMatView input_grad() const { return input_grad_; }
 
  private:
   friend void forward(const Mlp&, simd::ConstMatView, std::size_t, MlpContext&);
-  friend void backward(Mlp&, MlpContext&, simd::ConstMatView, Gradients);
+  friend void backward(Mlp&, MlpContext&, simd::ConstMatView, Gradients, InputRows);
   friend struct LayerPasses;
   using Bf16View = simd::View2D<bf16>;
 
@@ -242,8 +252,10 @@ bool worth_parallel(const Mlp& mlp, std::size_t batch);
 void forward(const Mlp& mlp, simd::ConstMatView x, std::size_t batch, MlpContext& ctx);
 
 // Back-propagates d_out = dL/dY (members out x ld) through the last forward(), writing the
-// gradients `which` names. Columns >= batch of d_out are ignored.
+// gradients `which` names (of dL/dX, the rows `rows` names; throws std::invalid_argument,
+// naming them, where they are empty or pass the network's inputs). Columns >= batch of d_out
+// are ignored.
 void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out,
-              Gradients which = Gradients::kParams);
+              Gradients which = Gradients::kParams, InputRows rows = {});
 
 }  // namespace mas::nn

@@ -11,6 +11,7 @@
 
 #include <cmath>
 #include <stdexcept>
+#include <string>
 #include <vector>
 
 using namespace mas;
@@ -206,6 +207,75 @@ TEST_CASE("a twin network evaluates both members in one pass, each equal to its 
     }
     CHECK(scaled_error(ref::to_matrix<double>(ctx.input_grad(), batch), dx_sum) < 1e-5);
   }
+}
+
+TEST_CASE("backward with input rows writes those rows of dX as an all-rows pass does, no others") {
+  std::vector<Precision> precisions{Precision::kFp32};
+  if (bf16_available()) precisions.push_back(Precision::kBf16);
+  const std::size_t in = 23;
+  // The rows of v in [r0, r1), columns < batch, one after another.
+  auto rows_of = [](simd::ConstMatView v, std::size_t r0, std::size_t r1, std::size_t batch) {
+    std::vector<float> out;
+    for (std::size_t r = r0; r < r1; ++r)
+      out.insert(out.end(), v.row(r), v.row(r) + batch);
+    return out;
+  };
+  for (const Precision precision : precisions)
+    for (const std::size_t members : {1u, 2u})
+      for (const std::size_t batch : {1u, 15u, 16u, 17u, 300u})
+        for (const InputRows rows : {InputRows{0, 1}, InputRows{5, 3}, InputRows{11, 12},
+                                     InputRows{22, 1}, InputRows{7}}) {
+          CAPTURE(precision_name(precision));
+          CAPTURE(members);
+          CAPTURE(batch);
+          CAPTURE(rows.first);
+          CAPTURE(rows.count);
+          Mlp mlp({in, {37, 19}, 1, Act::kRelu, Act::kIdentity}, members);
+          mlp.init(5);
+          simd::Arena arena;
+          simd::MatView x = arena.alloc<float>(in, batch);
+          simd::MatView d_out = arena.alloc<float>(members, batch);
+          simd::MatView d_other = arena.alloc<float>(members, batch);
+          test::fill_signed(x, 77, 11);
+          test::fill_signed(d_out, 77, 12);
+          test::fill_signed(d_other, 77, 13);
+          MlpContext all(mlp, batch, Pass::kTraining, precision);
+          forward(mlp, x, batch, all);
+          backward(mlp, all, d_out, Gradients::kParamsAndInput);
+          const std::vector<float> grads(mlp.grads().begin(), mlp.grads().end());
+
+          // Every row first from another dL/dY, then only `rows` from d_out.
+          MlpContext part(mlp, batch, Pass::kTraining, precision);
+          forward(mlp, x, batch, part);
+          backward(mlp, part, d_other, Gradients::kInput);
+          const std::vector<float> other = rows_of(part.input_grad(), 0, in, batch);
+          backward(mlp, part, d_out, Gradients::kParamsAndInput, rows);
+          const std::size_t last = rows.count == SIZE_MAX ? in : rows.first + rows.count;
+          CHECK(rows_of(part.input_grad(), rows.first, last, batch) ==
+                rows_of(all.input_grad(), rows.first, last, batch));
+          CHECK(rows_of(part.input_grad(), 0, rows.first, batch) ==
+                std::vector<float>(other.begin(), other.begin() + rows.first * batch));
+          CHECK(rows_of(part.input_grad(), last, in, batch) ==
+                std::vector<float>(other.begin() + last * batch, other.end()));
+          CHECK(std::vector<float>(mlp.grads().begin(), mlp.grads().end()) == grads);
+        }
+}
+
+TEST_CASE("backward refuses input rows that are empty or pass the network's inputs") {
+  Mlp mlp({23, {37}, 1});
+  MlpContext ctx(mlp, 16);
+  simd::Arena arena;
+  simd::MatView x = arena.alloc<float>(23, 16), d_out = arena.alloc<float>(1, 16);
+  test::fill_signed(x, 77, 1);
+  test::fill_signed(d_out, 77, 2);
+  forward(mlp, x, 16, ctx);
+  for (const InputRows rows :
+       {InputRows{0, 0}, InputRows{23, 1}, InputRows{20, 4}, InputRows{23}, InputRows{30}})
+    CHECK_THROWS_WITH_AS(backward(mlp, ctx, d_out, Gradients::kInput, rows),
+                         doctest::Contains(("input rows [" + std::to_string(rows.first)).c_str()),
+                         std::invalid_argument);
+  // A pass without input gradients writes no rows, so it takes any.
+  CHECK_NOTHROW(backward(mlp, ctx, d_out, Gradients::kParams, InputRows{30, 0}));
 }
 
 TEST_CASE("a twin network's gradients are bitwise the same on 1 and 2 threads") {
