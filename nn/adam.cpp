@@ -17,12 +17,10 @@ Adam::Adam(const Mlp& mlp, AdamConfig config) : config_(config), size_(mlp.size(
 }
 
 namespace {
-// What a pass over mlp's parameters calls per chunk to write packed's rows of W, and the rows
-// of W^T after it.
-AfterChunk rows_of(const Mlp& mlp, PackedWeights* packed) {
-  if (!packed) return nullptr;
-  return [&mlp, packed](std::size_t i0, std::size_t i1) { packed->pack_rows_between(mlp, i0, i1); };
+std::span<const Bf16RowCopy> row_copies(const PackedWeights* packed) {
+  return packed ? packed->row_copies() : std::span<const Bf16RowCopy>{};
 }
+// The rows of W^T, after a pass has written the parameters (and the rows of W).
 void pack_transposed(const Mlp& mlp, PackedWeights* packed) {
   if (packed) packed->pack_transposed(mlp, packed->first_transposed(), parallel_pass(mlp.size()));
 }
@@ -31,14 +29,14 @@ void pack_transposed(const Mlp& mlp, PackedWeights* packed) {
 void Adam::step(Mlp& mlp, PackedWeights* packed) {
   assert(mlp.size() == size_);
   adam_step(config_, ++steps_, size_, mlp.params().data(), mlp.grads().data(), m_, v_,
-            rows_of(mlp, packed));
+            row_copies(packed));
   pack_transposed(mlp, packed);
 }
 
 void polyak_update(float tau, const Mlp& source, Mlp& target, PackedWeights* packed) {
   assert(source.size() == target.size());
   polyak_update(tau, target.size(), source.params().data(), target.params().data(),
-                rows_of(target, packed));
+                row_copies(packed));
   pack_transposed(target, packed);
 }
 

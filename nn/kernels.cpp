@@ -3,8 +3,6 @@
 #include "nn/avx512_blocks.hpp"
 #include "nn/blocking.hpp"
 
-#include "simd/parallel.hpp"
-
 #include <algorithm>
 #include <cmath>
 
@@ -20,9 +18,13 @@ using simd::store;
 using blocking::activate;
 
 // y[0:R, 0:C*kLanes] = act(a[0:R, :] x[:, 0:C*kLanes] + bias), or += when accumulating.
+// Always inlined into the block loop: left to itself, GCC's choice moved with what else this
+// file held (with Adam's passes moved out, it called the 8 x 3 ReLU kernel instead of inlining
+// it, and fp32 updates ran 1-3 % slower).
 template <int R, int C, Act A>
-inline void micro_kernel(std::size_t k, StridedMatrix a, const float* x, std::size_t ldx,
-                         const float* bias, float* y, std::size_t ldy, bool accumulate) {
+[[gnu::always_inline]] inline void micro_kernel(std::size_t k, StridedMatrix a, const float* x,
+                                                std::size_t ldx, const float* bias, float* y,
+                                                std::size_t ldy, bool accumulate) {
   Batch acc[R][C];
   for (int r = 0; r < R; ++r)
     for (int c = 0; c < C; ++c)
@@ -58,19 +60,7 @@ void gemm_blocks(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, c
       });
 }
 
-// Elementwise passes over a parameter buffer: 8192-float chunks, or one chunk on the calling
-// thread below 64k floats, where waking a second thread costs more than the pass (the
-// ToyHop-sized learner's update ran 25 % slower on 2 threads than on 1 before this).
-std::size_t chunk_for(std::size_t n) {
-  return parallel_pass(n) ? 8192
-                          : std::max<std::size_t>(kLanes, (n + kLanes - 1) / kLanes * kLanes);
-}
-
 }  // namespace
-
-bool parallel_pass(std::size_t n) {
-  return n >= std::size_t{1} << 16;
-}
 
 void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, const float* x,
                    std::size_t ldx, const float* bias, Act act, float* y, std::size_t ldy,
@@ -125,45 +115,6 @@ void transpose(std::size_t m, std::size_t n, const float* x, std::size_t ldx, fl
 #endif
 }
 
-void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, const float* g,
-               float* m, float* v, const AfterChunk& after_chunk) {
-  assert(t >= 1 && n % kLanes == 0);
-  const float step = cfg.lr / (1.0f - std::pow(cfg.beta1, static_cast<float>(t)));
-  const float inv_sqrt_bc2 = 1.0f / std::sqrt(1.0f - std::pow(cfg.beta2, static_cast<float>(t)));
-  simd::parallel_chunks(n, chunk_for(n), [&](std::size_t, std::size_t i0, std::size_t i1) {
-    // All the loop reads is local to the body: a closure's captures live in memory that SIMD
-    // stores may alias (docs/facts.md), so they would be reloaded after every store.
-    float* const pc = p;
-    const float* const gc = g;
-    float* const mc = m;
-    float* const vc = v;
-    const Batch b1(cfg.beta1), b2(cfg.beta2), one_b1(1.0f - cfg.beta1), one_b2(1.0f - cfg.beta2);
-    const Batch vstep(step), vinv(inv_sqrt_bc2), veps(cfg.eps);
-    for (std::size_t i = i0; i < i1; i += kLanes) {
-      const Batch gv = load(gc + i);
-      const Batch mv = b1 * load(mc + i) + one_b1 * gv;
-      const Batch vv = b2 * load(vc + i) + one_b2 * (gv * gv);
-      store(mc + i, mv);
-      store(vc + i, vv);
-      store(pc + i, load(pc + i) - vstep * mv / (xsimd::sqrt(vv) * vinv + veps));
-    }
-    if (after_chunk) after_chunk(i0, i1);
-  });
-}
-
-void polyak_update(float tau, std::size_t n, const float* source, float* target,
-                   const AfterChunk& after_chunk) {
-  assert(n % kLanes == 0);
-  simd::parallel_chunks(n, chunk_for(n), [&](std::size_t, std::size_t i0, std::size_t i1) {
-    const float* const from = source;  // locals, as in adam_step
-    float* const to = target;
-    const Batch a(tau), b(1.0f - tau);
-    for (std::size_t i = i0; i < i1; i += kLanes)
-      store(to + i, a * load(from + i) + b * load(to + i));
-    if (after_chunk) after_chunk(i0, i1);
-  });
-}
-
 namespace ref {
 
 void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, const float* x,
@@ -187,17 +138,6 @@ void transpose(std::size_t m, std::size_t n, const float* x, std::size_t ldx, fl
       xt[j * ldxt + i] = x[i * ldx + j];
     for (std::size_t i = m; i < ldxt; ++i)
       xt[j * ldxt + i] = 0.0f;
-  }
-}
-
-void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, const float* g,
-               float* m, float* v) {
-  const float step = cfg.lr / (1.0f - std::pow(cfg.beta1, static_cast<float>(t)));
-  const float inv_sqrt_bc2 = 1.0f / std::sqrt(1.0f - std::pow(cfg.beta2, static_cast<float>(t)));
-  for (std::size_t i = 0; i < n; ++i) {
-    m[i] = cfg.beta1 * m[i] + (1.0f - cfg.beta1) * g[i];
-    v[i] = cfg.beta2 * v[i] + (1.0f - cfg.beta2) * (g[i] * g[i]);
-    p[i] = p[i] - step * m[i] / (std::sqrt(v[i]) * inv_sqrt_bc2 + cfg.eps);
   }
 }
 

@@ -9,7 +9,8 @@
 #include "simd/layout.hpp"
 
 #include <cstddef>
-#include <functional>
+#include <cstdint>
+#include <span>
 
 namespace mas::nn {
 
@@ -54,9 +55,16 @@ struct AdamConfig {
   float eps = 1e-8f;
 };
 
-// What a pass over a flat buffer calls after writing each of its chunks [i0, i1) (multiples of
-// simd::kLanes), on the thread that wrote it: to copy the new values while they are in cache.
-using AfterChunk = std::function<void(std::size_t i0, std::size_t i1)>;
+// A matrix inside a flat fp32 buffer that an elementwise pass over the buffer also writes as
+// bf16 (nn/bf16.hpp's uint16_t, converted as convert_to_bf16 converts): floats [offset,
+// offset + rows * ld), whose row r's first cols go to out + r * ldo as each register of them is
+// computed. offset and ld are multiples of simd::kLanes, cols <= ld; out's columns >= cols are
+// left as they are. A pass takes its copies ordered by offset, their matrices disjoint.
+struct Bf16RowCopy {
+  std::size_t offset, rows, ld, cols;
+  uint16_t* out;
+  std::size_t ldo;
+};
 
 // Whether adam_step and polyak_update split a pass over n floats across threads: from 64K
 // floats on (below, waking a second thread costs more than it saves).
@@ -65,12 +73,14 @@ bool parallel_pass(std::size_t n);
 // One Adam step with bias correction at step t >= 1 (1-based), over n elements:
 //   m = b1 m + (1 - b1) g;  v = b2 v + (1 - b2) g^2
 //   p -= lr * (m / (1 - b1^t)) / (sqrt(v / (1 - b2^t)) + eps)
+// with p's new values also written to `copies` (n a multiple of simd::kLanes).
 void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, const float* g,
-               float* m, float* v, const AfterChunk& after_chunk = nullptr);
+               float* m, float* v, std::span<const Bf16RowCopy> copies = {});
 
-// Polyak averaging: target = tau * source + (1 - tau) * target, over n elements.
+// Polyak averaging: target = tau * source + (1 - tau) * target, over n elements, with target's
+// new values also written to `copies`.
 void polyak_update(float tau, std::size_t n, const float* source, float* target,
-                   const AfterChunk& after_chunk = nullptr);
+                   std::span<const Bf16RowCopy> copies = {});
 
 namespace ref {
 // The plain loops the kernels are held against.

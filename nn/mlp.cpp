@@ -112,6 +112,12 @@ PackedWeights::PackedWeights(const Mlp& mlp, TransposedLayers transposed)
     transposed_.push_back(
         l < first_transposed_ ? Bf16View{} : arena_.alloc<bf16>(k * layer.in, packed_k(layer.out)));
   }
+  for (std::size_t member = 0; member < k; ++member)
+    for (std::size_t l = 0; l < mlp.layers().size(); ++l) {
+      const DenseLayer& layer = mlp.layers()[l];
+      row_copies_.push_back({mlp.w_offset(l, member), layer.out, layer.ldw, layer.in,
+                             rows_[l].row(member * layer.out), rows_[l].ld});
+    }
 }
 
 bool PackedWeights::fits(const Mlp& mlp) const {
@@ -174,27 +180,6 @@ void PackedWeights::pack_layout(const Mlp& mlp, Layout layout, std::size_t first
         }
       },
       parallel);
-}
-
-void PackedWeights::pack_rows_between(const Mlp& mlp, std::size_t i0, std::size_t i1) {
-  assert(i0 % simd::kLanes == 0 && i1 % simd::kLanes == 0 && i1 <= mlp.size());
-  const float* params = mlp.params().data();
-  for (std::size_t k = 0; k < mlp.members(); ++k)
-    for (std::size_t l = 0; l < mlp.layers().size(); ++l) {
-      const DenseLayer& layer = mlp.layers()[l];
-      // W's rows start at multiples of kLanes floats, so [i0, i1) covers whole registers of
-      // them; of a row's ldw columns, the last ldw - in are padding.
-      const std::size_t w0 = mlp.w_offset(l, k), w1 = w0 + layer.out * layer.ldw;
-      const std::size_t first = std::max(i0, w0), last = std::min(i1, w1);
-      for (std::size_t i = first; i < last;) {
-        const std::size_t r = (i - w0) / layer.ldw, c = (i - w0) % layer.ldw;
-        const std::size_t end = std::min(last, w0 + (r + 1) * layer.ldw);
-        assert(c < layer.in);  // a multiple of kLanes below ldw = padded(in)
-        convert_to_bf16(std::min(end - w0 - r * layer.ldw, layer.in) - c, params + i,
-                        rows_[l].row(k * layer.out + r) + c);
-        i = end;
-      }
-    }
 }
 
 MlpContext::MlpContext(const Mlp& mlp, std::size_t max_batch, Pass pass, Precision precision,

@@ -148,10 +148,9 @@ class PackedWeights {
   void pack_rows(const Mlp& mlp, bool parallel);
   // The rows of W^T of layers [first_layer, layers), first_layer >= first_transposed().
   void pack_transposed(const Mlp& mlp, std::size_t first_layer, bool parallel);
-  // The rows of W for the parameters [i0, i1) of mlp.params() (multiples of simd::kLanes),
-  // writing only the bf16 copies of those elements: what a pass over the buffer in chunks calls
-  // for each chunk it has just written, chunks on other threads at the same time.
-  void pack_rows_between(const Mlp& mlp, std::size_t i0, std::size_t i1);
+  // The rows of W as copies of mlp.params() (for every Mlp that fits), in the order of the
+  // parameters: what Adam's and Polyak's passes write as they go.
+  std::span<const Bf16RowCopy> row_copies() const { return row_copies_; }
 
  private:
   enum class Layout { kRows, kTransposedRows };
@@ -159,8 +158,9 @@ class PackedWeights {
 
   std::size_t first_transposed_;
   simd::Arena arena_;
-  std::vector<Bf16View> rows_;        // per layer; column padding 0 from allocation
-  std::vector<Bf16View> transposed_;  // per layer; empty below first_transposed_
+  std::vector<Bf16View> rows_;           // per layer; column padding 0 from allocation
+  std::vector<Bf16View> transposed_;     // per layer; empty below first_transposed_
+  std::vector<Bf16RowCopy> row_copies_;  // per member, per layer: W's rows into rows_
 };
 
 enum class Pass { kInference, kTraining };

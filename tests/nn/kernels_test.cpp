@@ -1,8 +1,11 @@
 #include "nn/kernels.hpp"
 
+#include "nn/bf16.hpp"
+
 #include "simd/random.hpp"
 
 #include "tests/support/numerics.hpp"
+#include "tests/support/thread_counts.hpp"
 
 #include <doctest/doctest.h>
 
@@ -166,6 +169,72 @@ TEST_CASE("fused Adam equals the scalar reference bitwise over many steps") {
       REQUIRE(v.data[i] == v_ref[i]);
     }
   }
+}
+
+TEST_CASE("Adam and Polyak passes write their copies' rows as convert_to_bf16 does, nothing else") {
+  // A small buffer (one chunk) and one past 64K floats (8192-float chunks on both threads, the
+  // last copy's rows crossing a chunk's end), copies with gaps between them (biases), rows
+  // with padding columns (cols < ld) and a copy that ends the buffer.
+  struct Case {
+    std::size_t n;
+    std::vector<Bf16RowCopy> copies;  // out and ldo set below
+  };
+  const std::vector<Case> cases = {
+      {640,
+       {{32, 3, 48, 37, nullptr, 0}, {192, 5, 16, 16, nullptr, 0}, {512, 8, 16, 1, nullptr, 0}}},
+      {80000,
+       {{0, 2, 32, 20, nullptr, 0},
+        {7984, 20, 304, 300, nullptr, 0},
+        {80000 - 16 * 7, 7, 16, 15, nullptr, 0}}},
+  };
+  constexpr bf16 kUntouched = 0xabcd;
+  for (const Case& c : cases)
+    for (const int threads : {1, 2}) {
+      CAPTURE(c.n);
+      CAPTURE(threads);
+      simd::Arena arena;
+      simd::MatView p = arena.alloc<float>(1, c.n), g = arena.alloc<float>(1, c.n),
+                    m = arena.alloc<float>(1, c.n), v = arena.alloc<float>(1, c.n),
+                    source = arena.alloc<float>(1, c.n);
+      test::fill_signed(p, 31, 1);
+      test::fill_signed(g, 31, 2);
+      test::fill_signed(source, 31, 3);
+      std::vector<Bf16RowCopy> copies = c.copies;
+      std::vector<std::vector<bf16>> outs;
+      for (Bf16RowCopy& copy : copies) {
+        copy.ldo = copy.ld + 32;
+        outs.emplace_back(copy.rows * copy.ldo, kUntouched);
+        copy.out = outs.back().data();
+      }
+      auto check_copies = [&] {
+        for (std::size_t k = 0; k < copies.size(); ++k) {
+          CAPTURE(k);
+          const Bf16RowCopy& copy = copies[k];
+          std::vector<bf16> expected(copy.rows * copy.ldo, kUntouched);
+          for (std::size_t r = 0; r < copy.rows; ++r)
+            convert_to_bf16(copy.cols, p.data + copy.offset + r * copy.ld,
+                            expected.data() + r * copy.ldo);
+          CHECK(outs[k] == expected);
+        }
+      };
+      // The same passes without copies, on copies of the buffers (the arena zeroes m and v).
+      simd::MatView p_plain = arena.alloc<float>(1, c.n), m_plain = arena.alloc<float>(1, c.n),
+                    v_plain = arena.alloc<float>(1, c.n);
+      std::copy(p.data, p.data + c.n, p_plain.data);
+      AdamConfig cfg;
+      test::with_threads(threads, [&] {
+        adam_step(cfg, 1, c.n, p.data, g.data, m.data, v.data, copies);
+        adam_step(cfg, 1, c.n, p_plain.data, g.data, m_plain.data, v_plain.data);
+      });
+      CHECK(std::equal(p.data, p.data + c.n, p_plain.data));
+      check_copies();
+      test::with_threads(threads, [&] {
+        polyak_update(0.3f, c.n, source.data, p.data, copies);
+        polyak_update(0.3f, c.n, source.data, p_plain.data);
+      });
+      CHECK(std::equal(p.data, p.data + c.n, p_plain.data));
+      check_copies();
+    }
 }
 
 TEST_CASE("the first Adam step moves every parameter by lr against its gradient's sign") {
