@@ -1,6 +1,7 @@
 #include "nn/bf16.hpp"
 
 #include "nn/avx512_blocks.hpp"
+#include "nn/bf16_narrow.hpp"
 #include "nn/bf16_thin.hpp"
 #include "nn/bf16_transpose.hpp"
 #include "nn/blocking.hpp"
@@ -646,6 +647,9 @@ void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
     if (k >= 1 && (k + 1) / 2 <= kThinForwardPairs)
       thin_gemm_bf16(m - done, n, k, a + done * lda, lda, x, ldx, bias ? bias + done : nullptr, act,
                      y + done * ldy, ldy, accumulate, rest);
+    else if (n <= kLanes)
+      narrow_gemm_bf16(m - done, n, k, a + done * lda, lda, x, ldx, bias ? bias + done : nullptr,
+                       act, y + done * ldy, ldy, accumulate, rest);
     else
       avx512_gemm(m - done, n, k, a + done * lda, lda, x, ldx, bias ? bias + done : nullptr, act,
                   y + done * ldy, ldy, accumulate, rest);

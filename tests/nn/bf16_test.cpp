@@ -1,4 +1,5 @@
 #include "nn/bf16.hpp"
+#include "nn/bf16_narrow.hpp"
 #include "nn/bf16_thin.hpp"
 
 #include "simd/random.hpp"
@@ -261,6 +262,79 @@ TEST_CASE(
                               y.data, y.ld, store, unit, assign ? out : PairsOut{});
                   gemm_bf16(m, n, kBlocksK, ap9.data, ap9.ld, xv9.data, xv9.ld, b, act, y9.data,
                             y9.ld, store, unit, assign ? out9 : PairsOut{});
+                };
+                product(Store::kAssign, bias);
+                CHECK(differ() == 0);
+                // Y += A X from the same Y.
+                if (act != Act::kIdentity || bias) continue;
+                product(Store::kAccumulate, nullptr);
+                CHECK(differ() == 0);
+              }
+        }
+      });
+}
+
+TEST_CASE("a product of one register of columns equals the blocks' product, bit for bit") {
+  // n <= 16 takes narrow_gemm_bf16 (nn/bf16_narrow.hpp), 16 rows a block; the same product with
+  // a 17th column (n = 17) takes the 6 x 4 blocks. Each Y element and pair sums the same steps
+  // in the same order, so the first 16 columns (padding lanes included, zeros in X) and their
+  // pairs must be the same. The narrow kernel is checked called directly and through
+  // gemm_bf16, with and without bias and pairs, assigning and accumulating.
+  if (!bf16_available()) return;
+  constexpr std::size_t kWide = simd::kLanes + 1;
+  enum class Entry { kGemm, kNarrow };
+  for_each_shape(
+      {1u, 2u, 5u, 15u, 16u, 17u, 33u, 128u}, {1u, 12u, 14u, 15u, 16u},
+      [&](std::size_t m, std::size_t n, Act act) {
+        for (std::size_t k : {9u, 14u, 37u, 256u}) {
+          CAPTURE(k);
+          simd::Arena arena;
+          const PackedOperands ops(arena, m, n, k, 90 + k);
+          simd::MatView x_wide = arena.alloc<float>(k, kWide);
+          test::fill_signed(x_wide, 91 + k, 1);
+          for (std::size_t p = 0; p < k; ++p) {
+            std::copy(ops.x.row(p), ops.x.row(p) + n, x_wide.row(p));
+            std::fill(x_wide.row(p) + n, x_wide.row(p) + simd::kLanes, 0.0f);
+          }
+          auto xv_wide = arena.alloc<bf16>(packed_k(k) / 2, pair_row_elems(kWide));
+          pack_pairs(k, kWide, {x_wide.data, x_wide.ld, 1}, kWide, xv_wide.data, xv_wide.ld);
+          const std::size_t pair_rows = (m + 1) / 2;
+          simd::MatView y = arena.alloc<float>(m, n), y_wide = arena.alloc<float>(m, kWide);
+          auto pairs = arena.alloc<bf16>(pair_rows, pair_row_elems(n));
+          auto pairs_wide = arena.alloc<bf16>(pair_rows, pair_row_elems(kWide));
+          // Y's 16 columns and the pairs' first 32 bf16 a row, bit for bit.
+          auto differ = [&] {
+            std::size_t d = 0;
+            for (std::size_t i = 0; i < m; ++i)
+              for (std::size_t j = 0; j < simd::kLanes; ++j)
+                d += y(i, j) != y_wide(i, j);
+            for (std::size_t q = 0; q < pair_rows; ++q)
+              for (std::size_t e = 0; e < pair_row_elems(n); ++e)
+                d += pairs(q, e) != pairs_wide(q, e);
+            return d;
+          };
+          const float* const biases[] = {ops.b.data, nullptr};
+          for (Bf16Unit unit : units())
+            for (Entry entry : {Entry::kGemm, Entry::kNarrow})
+              for (const float* bias : biases) {
+                // The narrow kernel runs on the AVX512_BF16 unit; AMX tiles sum otherwise.
+                if (entry == Entry::kNarrow && unit == Bf16Unit::kAmx) continue;
+                CAPTURE(unit_name(unit));
+                CAPTURE(entry == Entry::kNarrow);
+                CAPTURE(bias != nullptr);
+                // Without a bias, also without pairs: both stay as they are.
+                const PairsOut out{bias ? pairs.data : nullptr, pairs.ld};
+                const PairsOut out_wide{bias ? pairs_wide.data : nullptr, pairs_wide.ld};
+                auto product = [&](Store store, const float* b) {
+                  const bool assign = store == Store::kAssign, accumulate = !assign;
+                  if (entry == Entry::kNarrow)
+                    narrow_gemm_bf16(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, b,
+                                     act, y.data, y.ld, accumulate, assign ? out : PairsOut{});
+                  else
+                    gemm_bf16(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, b, act,
+                              y.data, y.ld, store, unit, assign ? out : PairsOut{});
+                  gemm_bf16(m, kWide, k, ops.ap.data, ops.ap.ld, xv_wide.data, xv_wide.ld, b, act,
+                            y_wide.data, y_wide.ld, store, unit, assign ? out_wide : PairsOut{});
                 };
                 product(Store::kAssign, bias);
                 CHECK(differ() == 0);
