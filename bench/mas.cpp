@@ -366,23 +366,21 @@ void run_replay_sample(benchmark::State& state, const Shape& shape) {
   Minibatch minibatch(obs, act, kBatch);
   simd::MatView peer = arena.alloc<float>(floats, kBatch);
   const simd::Rng rng{5};
-  constexpr std::size_t kBlocks = kBatch / simd::kLanes;
+  // The buffer's slot rule (ReplayBuffer::sample): sample j takes transition (w_j size) >> 32,
+  // w_j the first Philox word of j's block and lane.
+  const uint64_t size = buffer.size();
   auto peer_sample = [&](uint32_t update) {
-    alignas(simd::kAlignBytes) int32_t slots[kBlocks][simd::kLanes];
-    auto draw = [&](std::size_t b) {
+    for (std::size_t j0 = 0; j0 < kBatch; j0 += simd::kLanes) {
       alignas(simd::kAlignBytes) uint32_t words[simd::kLanes];
-      simd::draw_block(rng, static_cast<uint32_t>(b * simd::kLanes),
-                       {purpose(Purpose::kReplaySlot), update}, 0)
+      alignas(simd::kAlignBytes) int32_t slots[simd::kLanes];
+      simd::draw_block(rng, static_cast<uint32_t>(j0), {purpose(Purpose::kReplaySlot), update}, 0)
           .w[0]
           .store_aligned(words);
       for (std::size_t l = 0; l < simd::kLanes; ++l)
-        slots[b][l] = static_cast<int32_t>((uint64_t{words[l]} * capacity) >> 32);
-    };
-    for (std::size_t b = 0; b < kBlocks; ++b) {
-      draw(b);
-      const auto index = xsimd::batch<int32_t, simd::Arch>::load_aligned(slots[b]);
+        slots[l] = static_cast<int32_t>((uint64_t{words[l]} * size) >> 32);
+      const auto index = xsimd::batch<int32_t, simd::Arch>::load_aligned(slots);
       for (std::size_t r = 0; r < floats; ++r)
-        simd::gather(rows.row(r), index).store_aligned(peer.row(r) + b * simd::kLanes);
+        simd::gather(rows.row(r), index).store_aligned(peer.row(r) + j0);
     }
   };
   // Both gather the same transitions.
