@@ -27,14 +27,14 @@ void pack_transposed(const Mlp& mlp, PackedWeights* packed) {
 }  // namespace
 
 void Adam::step(Mlp& mlp, PackedWeights* packed) {
-  assert(mlp.size() == size_);
+  assert(mlp.size() == size_ && (!packed || packed->fits(mlp)));
   adam_step(config_, ++steps_, size_, mlp.params().data(), mlp.grads().data(), m_, v_,
             row_copies(packed));
   pack_transposed(mlp, packed);
 }
 
 void polyak_update(float tau, const Mlp& source, Mlp& target, PackedWeights* packed) {
-  assert(source.size() == target.size());
+  assert(source.size() == target.size() && (!packed || packed->fits(target)));
   polyak_update(tau, target.size(), source.params().data(), target.params().data(),
                 row_copies(packed));
   pack_transposed(target, packed);

@@ -1,10 +1,12 @@
 #pragma once
 // The fused dense-layer kernels. Activations are feature-major, (features x ld) with the
-// batch contiguous: lanes = samples. Every kernel is written once against xsimd.
+// batch contiguous: lanes = samples. Every kernel is written once against xsimd (AVX-512
+// intrinsics only in the fp32 transpose's and the bf16 copies' register shuffles and converts).
 //
 // The layer kernels are serial: callers split work into fixed sample chunks (nn::Mlp does),
 // so every output has one fixed summation order and results are bitwise the same on any
-// number of threads. Adam and Polyak averaging split the parameter buffer themselves.
+// number of threads. Adam and Polyak averaging (nn/optimizer_passes.cpp, whose bf16 copies
+// convert with AVX512_BF16 where the build has it) split the parameter buffer themselves.
 
 #include "simd/layout.hpp"
 
@@ -58,8 +60,9 @@ struct AdamConfig {
 // A matrix inside a flat fp32 buffer that an elementwise pass over the buffer also writes as
 // bf16 (nn/bf16.hpp's uint16_t, converted as convert_to_bf16 converts): floats [offset,
 // offset + rows * ld), whose row r's first cols go to out + r * ldo as each register of them is
-// computed. offset and ld are multiples of simd::kLanes, cols <= ld; out's columns >= cols are
-// left as they are. A pass takes its copies ordered by offset, their matrices disjoint.
+// computed. offset and ld are multiples of simd::kLanes, cols <= min(ld, ldo), the matrix inside
+// the pass's buffer; out's columns >= cols are left as they are. A pass takes its copies ordered
+// by offset, their matrices disjoint.
 struct Bf16RowCopy {
   std::size_t offset, rows, ld, cols;
   uint16_t* out;

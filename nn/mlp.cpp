@@ -130,6 +130,14 @@ bool PackedWeights::fits(const Mlp& mlp) const {
                                    transposed_[l].cols != packed_k(layer.out)))
       return false;
   }
+  // The row copies hold the parameters' layout (offsets, row strides, widths) too.
+  for (std::size_t k = 0; k < mlp.members(); ++k)
+    for (std::size_t l = 0; l < rows_.size(); ++l) {
+      const Bf16RowCopy& copy = row_copies_[k * rows_.size() + l];
+      const DenseLayer& layer = mlp.layers()[l];
+      if (copy.offset != mlp.w_offset(l, k) || copy.ld != layer.ldw || copy.cols != layer.in)
+        return false;
+    }
   return true;
 }
 
@@ -385,15 +393,18 @@ struct LayerPasses {
     bool param_grads, input_grad;
   };
 
-  // dX = W^T dZ; lanes = samples. Of dX's rows, layer 0 writes only [rows.first, rows.first +
-  // rows.count) (dx still points at row 0); a hidden layer, all. Where delta_fused_above(l - 1),
+  // dX = W^T dZ; lanes = samples. Of dX's rows, layer 0 writes [rows.first, rows.first +
+  // rows.count) (dx still points at row 0), or all of them where AMX tiles take whole 16-row
+  // blocks (so that each row stays on the unit an all-rows pass puts it on); a hidden layer,
+  // all. Where delta_fused_above(l - 1),
   // dX is layer l - 1's dY and the product writes that layer's delta() instead
   // (gemm_bf16_delta, bitwise the same; dx, with the ld of y, is then its scratch).
   static void input_grad(Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k, std::size_t slot,
                          std::size_t n, const float* dz, std::size_t ldz, float* dx,
                          std::size_t ldx, const StepBelow& below, InputRows rows) {
     const DenseLayer& layer = mlp.layers()[l];
-    if (l > 0) rows = {0, layer.in};
+    if (l > 0 || (ctx.precision_ == Precision::kBf16 && best_bf16_unit() == Bf16Unit::kAmx))
+      rows = {0, layer.in};
     float* dx_rows = dx + rows.first * ldx;
     if (ctx.precision_ == Precision::kFp32) {
       gemm_bias_act(rows.count, n, layer.out, {mlp.weights(l, k) + rows.first, 1, layer.ldw}, dz,
@@ -457,12 +468,15 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
          d_out.ld == ctx.deltas_.back().ld);
   const std::size_t in = mlp.in_dim();
   if (input_grad && (rows.first >= in || rows.count == 0 ||
-                     (rows.count != SIZE_MAX && rows.count > in - rows.first)))
-    throw std::invalid_argument(
-        "backward: input rows [" + std::to_string(rows.first) + ", " +
-        (rows.count == SIZE_MAX ? std::string("the last")
-                                : std::to_string(rows.first) + " + " + std::to_string(rows.count)) +
-        ") are empty or pass the network's " + std::to_string(in) + " inputs");
+                     (rows.count != SIZE_MAX && rows.count > in - rows.first))) {
+    const std::string end = rows.count == SIZE_MAX ? std::string("end")
+                            : rows.count > SIZE_MAX - rows.first
+                                ? std::string("past 2^64")
+                                : std::to_string(rows.first + rows.count);
+    throw std::invalid_argument("backward: input rows [" + std::to_string(rows.first) + ", " + end +
+                                ") are empty or pass the network's " + std::to_string(in) +
+                                " inputs");
+  }
   if (rows.count == SIZE_MAX) rows.count = in - std::min(rows.first, in);
   const std::size_t batch = ctx.batch_;
   const std::size_t layers = mlp.layers().size();

@@ -169,11 +169,12 @@ enum class Pass { kInference, kTraining };
 // ctx.input_grad(), or both.
 enum class Gradients { kParams, kInput, kParamsAndInput };
 
-// The rows of dL/dX that a backward() with input gradients writes: input features [first,
+// The rows of dL/dX that a backward() with input gradients must write: input features [first,
 // first + count), every one by default. A caller that wants only some features' gradient
 // (SAC's actor stage: the critic's action rows) skips the first layer's products for the
-// others; each row written is bitwise what an all-rows pass writes, the rows outside are left
-// as they were.
+// others; each row wanted is bitwise what an all-rows pass writes, the rows outside hold
+// unspecified values (kBf16 on the AMX unit computes them all, its tiles' rows summing in
+// another order than the AVX512_BF16 unit's).
 struct InputRows {
   std::size_t first = 0;
   std::size_t count = SIZE_MAX;  // SIZE_MAX: to the last input feature
@@ -198,7 +199,7 @@ class MlpContext {
   // (members out x ld) the network's output after forward().
   simd::ConstMatView output() const { return outputs_.back(); }
   // (in x ld) d loss / d input after backward() with Gradients::kInput or kParamsAndInput,
-  // summed over members; of its rows, those the pass's InputRows name.
+  // summed over members: the rows the pass's InputRows name.
   simd::ConstMatView input_grad() const { return input_grad_; }
 
  private:

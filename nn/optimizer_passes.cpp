@@ -52,6 +52,7 @@ template <class Step>
     if (end <= i) continue;
     for (; i < std::min(copy.offset, i1); i += kLanes)
       step(i);
+    if (i >= i1) return;
     const std::size_t last = std::min(end, i1);
     std::size_t row = (i - copy.offset) / copy.ld, col = (i - copy.offset) % copy.ld;
     for (; i < last; i += kLanes) {
@@ -67,10 +68,13 @@ template <class Step>
     step(i);
 }
 
-[[maybe_unused]] bool ordered(std::span<const Bf16RowCopy> copies) {
+// Whether copies keep kernels.hpp's contract for a buffer of n floats.
+[[maybe_unused]] bool ordered(std::span<const Bf16RowCopy> copies, std::size_t n) {
   for (std::size_t c = 0; c < copies.size(); ++c) {
     const Bf16RowCopy& copy = copies[c];
-    if (copy.offset % kLanes != 0 || copy.ld % kLanes != 0 || copy.cols > copy.ld) return false;
+    if (copy.offset % kLanes != 0 || copy.ld % kLanes != 0 || copy.cols > copy.ld ||
+        copy.cols > copy.ldo || copy.offset + copy.rows * copy.ld > n)
+      return false;
     if (c > 0 && copies[c - 1].offset + copies[c - 1].rows * copies[c - 1].ld > copy.offset)
       return false;
   }
@@ -85,7 +89,7 @@ bool parallel_pass(std::size_t n) {
 
 void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, const float* g,
                float* m, float* v, std::span<const Bf16RowCopy> copies) {
-  assert(t >= 1 && n % kLanes == 0 && ordered(copies));
+  assert(t >= 1 && n % kLanes == 0 && ordered(copies, n));
   const float step = cfg.lr / (1.0f - std::pow(cfg.beta1, static_cast<float>(t)));
   const float inv_sqrt_bc2 = 1.0f / std::sqrt(1.0f - std::pow(cfg.beta2, static_cast<float>(t)));
   simd::parallel_chunks(n, chunk_for(n), [&](std::size_t, std::size_t i0, std::size_t i1) {
@@ -112,7 +116,7 @@ void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, co
 
 void polyak_update(float tau, std::size_t n, const float* source, float* target,
                    std::span<const Bf16RowCopy> copies) {
-  assert(n % kLanes == 0 && ordered(copies));
+  assert(n % kLanes == 0 && ordered(copies, n));
   simd::parallel_chunks(n, chunk_for(n), [&](std::size_t, std::size_t i0, std::size_t i1) {
     const float* const from = source;  // locals, as in adam_step
     float* const to = target;

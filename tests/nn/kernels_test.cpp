@@ -173,15 +173,19 @@ TEST_CASE("fused Adam equals the scalar reference bitwise over many steps") {
 
 TEST_CASE("Adam and Polyak passes write their copies' rows as convert_to_bf16 does, nothing else") {
   // A small buffer (one chunk) and one past 64K floats (8192-float chunks on both threads, the
-  // last copy's rows crossing a chunk's end), copies with gaps between them (biases), rows
-  // with padding columns (cols < ld) and a copy that ends the buffer.
+  // second copy's rows crossing a chunk's end), copies with gaps between them (biases), rows
+  // with padding columns (cols < ld; whole registers of them in the third of the first) and a
+  // copy that ends the buffer.
   struct Case {
     std::size_t n;
     std::vector<Bf16RowCopy> copies;  // out and ldo set below
   };
   const std::vector<Case> cases = {
       {640,
-       {{32, 3, 48, 37, nullptr, 0}, {192, 5, 16, 16, nullptr, 0}, {512, 8, 16, 1, nullptr, 0}}},
+       {{32, 3, 48, 37, nullptr, 0},
+        {192, 5, 16, 16, nullptr, 0},
+        {288, 2, 64, 20, nullptr, 0},
+        {512, 8, 16, 1, nullptr, 0}}},
       {80000,
        {{0, 2, 32, 20, nullptr, 0},
         {7984, 20, 304, 300, nullptr, 0},
