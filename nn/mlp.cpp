@@ -396,9 +396,9 @@ struct LayerPasses {
   // dX = W^T dZ; lanes = samples. Of dX's rows, layer 0 writes [rows.first, rows.first +
   // rows.count) (dx still points at row 0), or all of them where AMX tiles take whole 16-row
   // blocks (so that each row stays on the unit an all-rows pass puts it on); a hidden layer,
-  // all. Where delta_fused_above(l - 1),
-  // dX is layer l - 1's dY and the product writes that layer's delta() instead
-  // (gemm_bf16_delta, bitwise the same; dx, with the ld of y, is then its scratch).
+  // all. Where delta_fused_above(l - 1), dX is layer l - 1's dY and the product writes that
+  // layer's delta() instead (gemm_bf16_delta, bitwise the same; dx, with the ld of y, is then
+  // its scratch).
   static void input_grad(Mlp& mlp, MlpContext& ctx, std::size_t l, std::size_t k, std::size_t slot,
                          std::size_t n, const float* dz, std::size_t ldz, float* dx,
                          std::size_t ldx, const StepBelow& below, InputRows rows) {

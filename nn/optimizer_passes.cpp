@@ -69,7 +69,7 @@ template <class Step>
 }
 
 // Whether copies keep kernels.hpp's contract for a buffer of n floats.
-[[maybe_unused]] bool ordered(std::span<const Bf16RowCopy> copies, std::size_t n) {
+[[maybe_unused]] bool copies_fit(std::span<const Bf16RowCopy> copies, std::size_t n) {
   for (std::size_t c = 0; c < copies.size(); ++c) {
     const Bf16RowCopy& copy = copies[c];
     if (copy.offset % kLanes != 0 || copy.ld % kLanes != 0 || copy.cols > copy.ld ||
@@ -89,7 +89,7 @@ bool parallel_pass(std::size_t n) {
 
 void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, const float* g,
                float* m, float* v, std::span<const Bf16RowCopy> copies) {
-  assert(t >= 1 && n % kLanes == 0 && ordered(copies, n));
+  assert(t >= 1 && n % kLanes == 0 && copies_fit(copies, n));
   const float step = cfg.lr / (1.0f - std::pow(cfg.beta1, static_cast<float>(t)));
   const float inv_sqrt_bc2 = 1.0f / std::sqrt(1.0f - std::pow(cfg.beta2, static_cast<float>(t)));
   simd::parallel_chunks(n, chunk_for(n), [&](std::size_t, std::size_t i0, std::size_t i1) {
@@ -116,7 +116,7 @@ void adam_step(const AdamConfig& cfg, std::size_t t, std::size_t n, float* p, co
 
 void polyak_update(float tau, std::size_t n, const float* source, float* target,
                    std::span<const Bf16RowCopy> copies) {
-  assert(n % kLanes == 0 && ordered(copies, n));
+  assert(n % kLanes == 0 && copies_fit(copies, n));
   simd::parallel_chunks(n, chunk_for(n), [&](std::size_t, std::size_t i0, std::size_t i1) {
     const float* const from = source;  // locals, as in adam_step
     float* const to = target;
