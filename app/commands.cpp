@@ -99,6 +99,7 @@ TrainEnd train_run(const TrainArgs& a, Verbosity verbosity) {
     trainer = std::make_unique<Trainer>(config);
     run = std::make_unique<RunDirectory>(RunDirectory::create(a.out, config));
   }
+  trainer->lend_cores(a.core_loan);
   const SacConfig& sac = trainer->config().sac;
   if (!quiet)
     fmt::print("training {} -> {}\n",

@@ -19,6 +19,8 @@
 
 namespace mas {
 
+class CoreLoan;  // mas/core_loan.hpp
+
 enum class Verbosity { kNormal, kQuiet };  // kQuiet: no progress and no evaluation lines
 
 struct TrainArgs {
@@ -27,6 +29,7 @@ struct TrainArgs {
   std::filesystem::path out;
   std::filesystem::path resume;                  // or the run to continue
   DataChange data_change = DataChange::kRefuse;  // resume: a changed map or model file
+  CoreLoan* core_loan = nullptr;  // cores the updates may take when it opens (sweeps)
 };
 // 0 when the run is complete (also when it already was: then nothing is written), 128 + the
 // signal when stopped by one.

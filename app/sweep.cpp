@@ -6,6 +6,7 @@
 #include "app/stop_signal.hpp"
 #include "app/sweep_team.hpp"
 #include "io/files.hpp"
+#include "mas/core_loan.hpp"
 
 #include <fmt/core.h>
 #include <fmt/ranges.h>
@@ -18,6 +19,7 @@
 #include <csignal>
 #include <cstdio>
 #include <exception>
+#include <memory>
 #include <mutex>
 #include <optional>
 #include <stdexcept>
@@ -196,8 +198,9 @@ class SweepLog {
   std::chrono::steady_clock::time_point start_ = std::chrono::steady_clock::now();
 };
 
-TrainArgs train_args(const SweepRun& r) {
+TrainArgs train_args(const SweepRun& r, CoreLoan* loan) {
   TrainArgs args;
+  args.core_loan = loan;
   if (fs::exists(r.dir / RunDirectory::kConfigFile)) {
     args.resume = r.dir;
   } else {
@@ -281,21 +284,29 @@ class SweepMember {
   }
 
   // a_.jobs threads claim runs in plan order, each training in a TBB arena of its share of
-  // the cores (results do not depend on it).
+  // the cores. Once one thread is left, its run's updates may take every core (its CoreLoan
+  // opens; mas/core_loan.hpp): the last run of a sweep of two jobs on two cores would
+  // otherwise leave one idle. Results do not depend on either.
   void start_workers() {
     workers_left_ = a_.jobs;
     const std::size_t cores =
         a_.threads > 0 ? a_.threads : std::max(1u, std::thread::hardware_concurrency());
     const int per_job =
         static_cast<int>(std::max<std::size_t>(1, cores / static_cast<std::size_t>(a_.jobs)));
+    if (static_cast<std::size_t>(per_job) < cores)
+      for (int j = 0; j < a_.jobs; ++j)
+        loans_.push_back(std::make_unique<CoreLoan>(static_cast<int>(cores)));
     for (int j = 0; j < a_.jobs; ++j)
-      workers_.emplace_back([this, per_job] {
+      workers_.emplace_back([this, per_job, j] {
         tbb::task_arena arena(per_job);
+        CoreLoan* loan = loans_.empty() ? nullptr : loans_[static_cast<std::size_t>(j)].get();
         for (std::size_t k = next_++; k < runs_.size() && stop_requested() == 0; k = next_++)
-          train_claimed(k, arena);
+          train_claimed(k, arena, loan);
         {
           std::lock_guard guard(mutex_);
-          --workers_left_;
+          if (--workers_left_ == 1)
+            for (const std::unique_ptr<CoreLoan>& l : loans_)
+              l->open();
         }
         wake_.notify_one();
       });
@@ -308,7 +319,7 @@ class SweepMember {
   }
 
   // Trains run k unless another thread or member holds its claim; reports what happened.
-  void train_claimed(std::size_t k, tbb::task_arena& arena) {
+  void train_claimed(std::size_t k, tbb::task_arena& arena, CoreLoan* loan) {
     const SweepRun& r = runs_[k];
     const auto index = static_cast<uint32_t>(k);
     std::unique_ptr<io::FileLock> claim;
@@ -325,7 +336,7 @@ class SweepMember {
       const bool summary_missing = !fs::exists(r.dir / RunDirectory::kSummaryFile);
       if (summary_missing) post({RunReport::Kind::kStarted, index});
       const TrainEnd end =
-          arena.execute([&] { return train_run(train_args(r), Verbosity::kQuiet); });
+          arena.execute([&] { return train_run(train_args(r, loan), Verbosity::kQuiet); });
       if (end == TrainEnd::kTrained)
         post({RunReport::Kind::kTrained, index});
       else if (end == TrainEnd::kStopped)
@@ -443,6 +454,7 @@ class SweepMember {
   std::vector<RunReport> outbox_;
   int workers_left_ = 0;
   std::exception_ptr failure_;
+  std::vector<std::unique_ptr<CoreLoan>> loans_;  // one a worker, where a job has not every core
   std::vector<std::thread> workers_;
 };
 

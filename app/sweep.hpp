@@ -1,9 +1,10 @@
 #pragma once
 // `mas sweep`: variants x seeds, each a run directory under out/<variant>/seed<N>, trained
-// `jobs` at a time with the threads split between them, by one process or by every rank of
-// an MPI job (app/sweep_team.hpp). A sweep's folder has one owner (its .lock, held by rank
-// 0); rerunning the same sweep keeps the finished runs as they are, resumes the stopped ones
-// and starts the rest, so it continues wherever it was stopped.
+// `jobs` at a time with the threads split between them (the last run in flight takes them
+// all for its updates), by one process or by every rank of an MPI job (app/sweep_team.hpp).
+// A sweep's folder has one owner (its .lock, held by rank 0); rerunning the same sweep keeps
+// the finished runs as they are, resumes the stopped ones and starts the rest, so it
+// continues wherever it was stopped.
 //
 // Runs are claimed, not handed out: a thread that takes run k's claim, an flock on
 // out/.claims/<variant>.seed<N>.lock, trains it and lets go when done; a taken claim is

@@ -266,13 +266,19 @@ void Trainer::collect_step() {
   if (env_steps() < config_.warmup_steps || buffer_->size() < config_.sac.batch) return;
   progress_.credit() += config_.replay_ratio * static_cast<double>(n);
   start = Clock::now();
-  while (progress_.credit() >= 1.0) {
-    progress_.add(learner_->update(*buffer_, static_cast<uint32_t>(progress_.updates())));
-    progress_.credit() -= 1.0;
-    progress_.updates() += 1;
-    if (projection() && updates() % config_.proj_refresh_every == 0 && value_->size() > 0)
-      refresh_projection();
-  }
+  const auto updates_paid = [&] {
+    while (progress_.credit() >= 1.0) {
+      progress_.add(learner_->update(*buffer_, static_cast<uint32_t>(progress_.updates())));
+      progress_.credit() -= 1.0;
+      progress_.updates() += 1;
+      if (projection() && updates() % config_.proj_refresh_every == 0 && value_->size() > 0)
+        refresh_projection();
+    }
+  };
+  if (loan_ != nullptr && loan_->is_open())
+    loan_->arena().execute(updates_paid);
+  else
+    updates_paid();
   const double sampling = learner_->take_sample_seconds();
   stages_.replay += sampling;
   stages_.update += seconds_since(start) - sampling;

@@ -23,6 +23,7 @@
 #include "batch_env/batch_env.hpp"
 #include "batch_env/registry.hpp"
 #include "mas/alpha_value.hpp"
+#include "mas/core_loan.hpp"
 #include "mas/evaluation.hpp"
 #include "mas/replay.hpp"
 #include "mas/sac.hpp"
@@ -164,6 +165,10 @@ class Trainer {
   RunEnd run(const Callbacks& callbacks);
   // One batched environment step of every agent and the gradient updates it pays for.
   void step() { collect_step(); }
+  // From now on the gradient updates run in the loan's arena whenever it is open (a sweep's
+  // idle cores, mas/core_loan.hpp); nullptr: in the caller's. The loan outlives the Trainer's
+  // use of it.
+  void lend_cores(CoreLoan* loan) { loan_ = loan; }
 
   // Evaluates the current policy at the given alphas (none: the configured ones). SACV0 and
   // SACV1 give one row at their own alpha, whatever alphas asks for.
@@ -207,6 +212,7 @@ class Trainer {
   std::unique_ptr<env::StepOutput> out_;
   std::unique_ptr<Evaluator> evaluator_;  // its environment: eval_episodes agents
   std::unique_ptr<SacLearner> learner_;
+  CoreLoan* loan_ = nullptr;
   std::unique_ptr<ReplayBuffer> buffer_;
   simd::Arena arena_;
   simd::MatView obs_, actions_, agent_alpha_;

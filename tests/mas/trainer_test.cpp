@@ -162,6 +162,46 @@ TEST_CASE("bf16 training gives the same metrics on 1 and 2 threads, and not fp32
     CHECK(test::without_timing(a) == test::without_timing(c));
 }
 
+TEST_CASE("updates that take a core loan mid-run give the metrics the run's own thread gives") {
+  // 128 x 128 networks at batch 256, so that the learner's ThreadChoice exists and times the
+  // loan's two threads against one; the caller's arena has one thread, as a sweep job's does.
+  for (const char* precision : {"fp32", "bf16"}) {
+    CAPTURE(precision);
+    const TrainConfig config = parse_config(
+        kSmallRun, {"sac.hidden=[128, 128]", "sac.batch=256", "run.total_steps=600",
+                    "run.eval_every=200", std::string("sac.precision=\"") + precision + "\""});
+    struct Trained {
+      std::string metrics;
+      std::pair<uint64_t, uint64_t> one_thread_updates;
+    };
+    auto train = [&](const fs::path& dir, CoreLoan* loan) {
+      RunDirectory run = RunDirectory::create(dir, config);
+      Trainer trainer(run.config());
+      trainer.lend_cores(loan);
+      trainer.run({[&](const std::vector<EvalRow>& rows) {
+                     run.append_metrics(rows);
+                     run.save(trainer);
+                   },
+                   [&](uint64_t steps, uint64_t) {
+                     if (loan != nullptr && steps >= 480) loan->open();
+                   }});
+      return Trained{test::read_text(dir / "metrics.csv"), trainer.learner().one_thread_updates()};
+    };
+    test::TempDir own("mas_trainer_own"), lent("mas_trainer_lent");
+    CoreLoan loan(2);
+    const Trained a = test::with_threads(1, [&] { return train(own.path, nullptr); });
+    const Trained b = test::with_threads(1, [&] { return train(lent.path, &loan); });
+    CHECK(loan.is_open());
+    CHECK(test::without_timing(a.metrics) == test::without_timing(b.metrics));
+    // Without the loan every update ran on one thread; with it, at least the probe's first
+    // ThreadChoice::kProbe updates ran on both (the updates after step 480 are more than that).
+    CHECK(a.one_thread_updates.second > 0);
+    CHECK(a.one_thread_updates.first == a.one_thread_updates.second);
+    CHECK(b.one_thread_updates.second == a.one_thread_updates.second);
+    CHECK(b.one_thread_updates.first + ThreadChoice::kProbe <= b.one_thread_updates.second);
+  }
+}
+
 TEST_CASE("each evaluation row says where the training time since the last one went") {
   Trainer trainer(counter_config());
   std::vector<EvalRow> rows;
