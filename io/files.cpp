@@ -92,20 +92,31 @@ AtomicFile::~AtomicFile() {
 
 void AtomicFile::write(std::string_view bytes) {
   if (fd_ < 0) throw std::logic_error("AtomicFile::write after commit: " + path_.string());
+  constexpr std::size_t kBuffered = std::size_t{1} << 20;
+  if (bytes.size() >= kBuffered) {
+    // A large array goes to the file as it is, not through a copy in the buffer.
+    flush();
+    write_through(bytes);
+    return;
+  }
   buffer_.append(bytes);
-  if (buffer_.size() >= (std::size_t{1} << 20)) flush();
+  if (buffer_.size() >= kBuffered) flush();
 }
 
 void AtomicFile::flush() {
+  write_through(buffer_);
+  buffer_.clear();
+}
+
+void AtomicFile::write_through(std::string_view bytes) {
   try {
-    write_all(fd_, buffer_, tmp_.empty() ? path_ : tmp_);
+    write_all(fd_, bytes, tmp_.empty() ? path_ : tmp_);
   } catch (...) {
     ::close(fd_);
     fd_ = -1;
     if (!tmp_.empty()) ::unlink(tmp_.c_str());
     throw;
   }
-  buffer_.clear();
 }
 
 void AtomicFile::commit() {

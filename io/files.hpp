@@ -46,6 +46,7 @@ class AtomicFile {
 
  private:
   void flush();
+  void write_through(std::string_view bytes);  // on failure: closes and removes the temporary
   std::filesystem::path path_;  // what is replaced: the given path, or its link's target
   std::filesystem::path tmp_;   // empty when writing through to a device, FIFO or socket
   int fd_ = -1;

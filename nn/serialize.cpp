@@ -21,11 +21,41 @@ constexpr uint32_t kMaxNameLength = 4096;
   throw std::runtime_error("checkpoint " + source + ": " + what);
 }
 
-template <class T>
-void put(std::vector<char>& out, const T& value) {
-  const char* p = reinterpret_cast<const char*>(&value);
-  out.insert(out.end(), p, p + sizeof(T));
-}
+// A checkpoint's bytes on their way to its file, hashed as they go (the file's last 8 bytes
+// are the XXH64 of all before them). The record table's small fields gather in a buffer
+// between the arrays, which go to the hash and the file as they are.
+class HashedWriter {
+ public:
+  explicit HashedWriter(const std::filesystem::path& path) : file_(path) { XXH64_reset(&hash_, 0); }
+  template <class T>
+  void put(const T& value) {
+    fields_.append(reinterpret_cast<const char*>(&value), sizeof(T));
+  }
+  void put_name(const std::string& name) { fields_.append(name); }
+  void put_array(std::span<const char> bytes) {
+    pass_fields();
+    pass(bytes.data(), bytes.size());
+  }
+  void commit() {
+    pass_fields();
+    const uint64_t digest = XXH64_digest(&hash_);
+    file_.write(std::string_view(reinterpret_cast<const char*>(&digest), sizeof(digest)));
+    file_.commit();
+  }
+
+ private:
+  void pass_fields() {
+    pass(fields_.data(), fields_.size());
+    fields_.clear();
+  }
+  void pass(const char* data, std::size_t bytes) {
+    XXH64_update(&hash_, data, bytes);
+    file_.write(std::string_view(data, bytes));
+  }
+  io::AtomicFile file_;
+  XXH64_state_t hash_;
+  std::string fields_;
+};
 
 struct Payload {
   uint8_t kind;
@@ -58,20 +88,18 @@ uint64_t count_of(const Record& r) {
 }  // namespace
 
 void save_records(const std::filesystem::path& path, const std::vector<Record>& records) {
-  std::vector<char> out(kMagic, kMagic + sizeof(kMagic));
-  put(out, kCheckpointVersion);
-  put(out, static_cast<uint32_t>(records.size()));
+  HashedWriter out(path);
+  out.put(kMagic);
+  out.put(kCheckpointVersion);
+  out.put(static_cast<uint32_t>(records.size()));
   for (const Record& r : records) {
-    put(out, static_cast<uint32_t>(r.name.size()));
-    out.insert(out.end(), r.name.begin(), r.name.end());
-    const std::span<char> bytes = bytes_of(r);
-    put(out, kind_of(r));
-    put(out, count_of(r));
-    out.insert(out.end(), bytes.begin(), bytes.end());
+    out.put(static_cast<uint32_t>(r.name.size()));
+    out.put_name(r.name);
+    out.put(kind_of(r));
+    out.put(count_of(r));
+    out.put_array(bytes_of(r));
   }
-  put(out, static_cast<uint64_t>(XXH64(out.data(), out.size(), 0)));
-
-  io::write_file_atomic(path, std::string_view(out.data(), out.size()));
+  out.commit();
 }
 
 void load_records(const std::filesystem::path& path, const std::vector<Record>& records,

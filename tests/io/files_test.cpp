@@ -83,6 +83,38 @@ TEST_CASE(
   CHECK(names_in(dir.path) == std::vector<std::string>{"summary.json"});
 }
 
+TEST_CASE("an atomic file's small and large writes land in their order") {
+  // Writes of 1 MiB and more go to the file directly, the rest through the file's buffer.
+  test::TempDir dir("mas_io_mixed");
+  const fs::path file = dir.path / "checkpoint.bin";
+  std::string expected;
+  {
+    io::AtomicFile f(file);
+    for (const std::size_t bytes :
+         {std::size_t{3}, std::size_t{1} << 20, std::size_t{0}, std::size_t{5},
+          (std::size_t{1} << 20) - 1, (std::size_t{1} << 21) + 7, std::size_t{1}}) {
+      std::string piece(bytes, '\0');
+      for (std::size_t i = 0; i < bytes; ++i)
+        piece[i] = static_cast<char>('a' + (expected.size() + i) % 26);
+      f.write(piece);
+      expected += piece;
+    }
+    f.commit();
+  }
+  CHECK(test::read_text(file) == expected);
+  CHECK(names_in(dir.path) == std::vector<std::string>{"checkpoint.bin"});
+  // A large write that fails part-way throws, naming the reason, and keeps the old file.
+  {
+    FileSizeLimit limit(1 << 16);
+    io::AtomicFile f(file);
+    f.write("header");
+    CHECK_THROWS_WITH_AS(f.write(std::string(std::size_t{1} << 20, 'z')),
+                         doctest::Contains("File too large"), std::runtime_error);
+  }
+  CHECK(test::read_text(file) == expected);
+  CHECK(names_in(dir.path) == std::vector<std::string>{"checkpoint.bin"});
+}
+
 TEST_CASE("an atomic file that is never committed leaves the target untouched") {
   test::TempDir dir("mas_io_abandon");
   const fs::path file = dir.path / "metrics.csv";
