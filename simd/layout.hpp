@@ -18,6 +18,8 @@
 #include <xsimd/xsimd.hpp>
 #pragma GCC diagnostic pop
 
+#include "simd/memory.hpp"
+
 #include <cassert>
 #include <cstddef>
 #include <cstdint>
@@ -85,13 +87,22 @@ inline void copy_rows(ConstMatView src, MatView dst, std::size_t dst_row, std::s
     std::memcpy(dst.data + (dst_row + r) * dst.ld, src.data + r * src.ld, n * sizeof(float));
 }
 
-struct AlignedFree {
-  void operator()(void* p) const { ::operator delete (p, std::align_val_t{kAlignBytes}); }
+// An arena's block: from the aligned operator new, or (mapped_bytes > 0) from map_zeroed.
+struct BlockFree {
+  std::size_t mapped_bytes = 0;
+  void operator()(void* p) const {
+    if (mapped_bytes > 0)
+      unmap(p, mapped_bytes);
+    else
+      ::operator delete (p, std::align_val_t{kAlignBytes});
+  }
 };
 
 // Owns the memory of one object (an environment, a network, a buffer). Every allocation is
 // zeroed, 64-byte aligned, padded per row, and lives as long as the arena; nothing is freed
-// or allocated again while the owner runs, so hot loops never allocate.
+// or allocated again while the owner runs, so hot loops never allocate. Blocks of
+// kMappedBytes and more come zeroed from the kernel (map_zeroed), so that the pages an
+// owner never writes are never touched.
 class Arena {
  public:
   Arena() = default;
@@ -100,6 +111,8 @@ class Arena {
   Arena(const Arena&) = delete;
   Arena& operator=(const Arena&) = delete;
 
+  static constexpr std::size_t kMappedBytes = std::size_t{2} << 20;
+
   // A zeroed (rows x cols) array with ld = padded<T>(cols).
   template <class T>
   View2D<T> alloc(std::size_t rows, std::size_t cols) {
@@ -107,9 +120,15 @@ class Arena {
     const std::size_t ld = padded<T>(cols);
     const std::size_t bytes = rows * ld * sizeof(T);
     if (bytes == 0) return {nullptr, rows, cols, ld};
-    void* p = ::operator new (bytes, std::align_val_t{kAlignBytes});
-    std::memset(p, 0, bytes);
-    blocks_.emplace_back(p);
+    void* p = nullptr;
+    if (bytes >= kMappedBytes) {
+      p = map_zeroed(bytes);
+      blocks_.emplace_back(p, BlockFree{bytes});
+    } else {
+      p = ::operator new (bytes, std::align_val_t{kAlignBytes});
+      std::memset(p, 0, bytes);
+      blocks_.emplace_back(p, BlockFree{});
+    }
     bytes_ += bytes;
     return {static_cast<T*>(p), rows, cols, ld};
   }
@@ -117,7 +136,7 @@ class Arena {
   std::size_t bytes() const { return bytes_; }
 
  private:
-  std::vector<std::unique_ptr<void, AlignedFree>> blocks_;
+  std::vector<std::unique_ptr<void, BlockFree>> blocks_;
   std::size_t bytes_ = 0;
 };
 

@@ -3,6 +3,8 @@
 #include <doctest/doctest.h>
 
 #include <cstdint>
+#include <utility>
+#include <vector>
 
 using namespace mas::simd;
 
@@ -35,6 +37,40 @@ TEST_CASE("an arena hands out zeroed, aligned, padded arrays that live as long a
   }
   CHECK(arena.bytes() == 3 * sizeof(float) * (16 + 16 + 16 + 32 + padded(1000)));
   CHECK(arena.alloc<float>(0, 5).data == nullptr);
+}
+
+TEST_CASE("an arena's blocks on either side of kMappedBytes are zeroed, aligned and kept") {
+  // Blocks of kMappedBytes and more are mapped from the kernel, the rest come from new.
+  const std::size_t line = Arena::kMappedBytes / (16 * sizeof(float));  // rows of 16 floats
+  Arena arena;
+  std::vector<MatView> views;
+  for (const std::size_t rows : {line - 1, line, line + 1, 4 * line + 3})
+    views.push_back(arena.alloc<float>(rows, 16));
+  std::size_t bytes = 0;
+  for (std::size_t k = 0; k < views.size(); ++k) {
+    const MatView& v = views[k];
+    CAPTURE(v.rows);
+    CHECK(reinterpret_cast<std::uintptr_t>(v.data) % kAlignBytes == 0);
+    bool zero = true;
+    for (std::size_t i = 0; i < v.rows * v.ld; ++i)
+      zero = zero && v.data[i] == 0.0f;
+    CHECK(zero);
+    for (std::size_t i = 0; i < v.rows * v.ld; i += 1021)
+      v.data[i] = static_cast<float>(k + 1);
+    v.data[v.rows * v.ld - 1] = -1.0f;
+    bytes += v.rows * v.ld * sizeof(float);
+  }
+  // Each block keeps what was written to it, untouched by the others.
+  for (std::size_t k = 0; k < views.size(); ++k) {
+    const MatView& v = views[k];
+    CHECK(v.data[0] == static_cast<float>(k + 1));
+    CHECK(v.data[1] == 0.0f);
+    CHECK(v.data[v.rows * v.ld - 1] == -1.0f);
+  }
+  CHECK(arena.bytes() == bytes);
+  Arena moved = std::move(arena);
+  CHECK(views[3].data[0] == 4.0f);
+  CHECK(moved.bytes() == bytes);
 }
 
 TEST_CASE("a column range views a chunk of agents with the same leading dimension") {
