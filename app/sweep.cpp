@@ -10,6 +10,7 @@
 
 #include <fmt/core.h>
 #include <fmt/ranges.h>
+#include <tbb/info.h>
 #include <tbb/task_arena.h>
 
 #include <algorithm>
@@ -290,7 +291,8 @@ class SweepMember {
   void start_workers() {
     workers_left_ = a_.jobs;
     const std::size_t cores =
-        a_.threads > 0 ? a_.threads : std::max(1u, std::thread::hardware_concurrency());
+        a_.threads > 0 ? a_.threads
+                       : static_cast<std::size_t>(std::max(1, tbb::info::default_concurrency()));
     const int per_job =
         static_cast<int>(std::max<std::size_t>(1, cores / static_cast<std::size_t>(a_.jobs)));
     if (static_cast<std::size_t>(per_job) < cores)

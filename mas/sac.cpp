@@ -287,6 +287,11 @@ UpdateStats SacLearner::update(const ReplayBuffer& buffer, uint32_t update_index
     ++one_thread_updates_;
     return update_on_this_thread(buffer, update_index);
   }
+  if (thread_choice_ && threads != choice_threads_) {
+    // The last probe timed another number of threads (a CoreLoan opened): probe again now.
+    *thread_choice_ = ThreadChoice{};
+    choice_threads_ = threads;
+  }
   const Way way = thread_choice_ ? thread_choice_->next() : Way::kOneThread;
   const auto start = std::chrono::steady_clock::now();
   UpdateStats s;

@@ -200,6 +200,7 @@ class SacLearner {
   std::unique_ptr<tbb::task_arena> serial_;
   // Null where every update runs in serial_ (networks below nn::worth_parallel).
   std::unique_ptr<ThreadChoice> thread_choice_;
+  std::size_t choice_threads_ = 0;  // the threads thread_choice_'s probe timed
   uint64_t one_thread_updates_ = 0, updates_ = 0;
 };
 

@@ -194,8 +194,8 @@ class Trainer {
   std::vector<EvalRow> evaluate_at(const std::vector<float>& alphas, uint64_t evaluation,
                                    const EvalObserver& observe);
   // Throws std::invalid_argument, naming the keys and the bytes, where the replay buffer and
-  // the networks would not fit in the machine's memory (zeroing them would get the process
-  // killed instead of failing).
+  // the networks would not fit in the machine's memory (the kernel would kill the process
+  // when the run writes past what it has, possibly hours in, instead of failing now).
   void refuse_beyond_memory() const;
   void collect_step();
   void refresh_projection();

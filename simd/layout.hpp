@@ -102,7 +102,7 @@ struct BlockFree {
 // zeroed, 64-byte aligned, padded per row, and lives as long as the arena; nothing is freed
 // or allocated again while the owner runs, so hot loops never allocate. Blocks of
 // kMappedBytes and more come zeroed from the kernel (map_zeroed), so that the pages an
-// owner never writes are never touched.
+// owner never writes are never touched (not under AddressSanitizer: kSanitized).
 class Arena {
  public:
   Arena() = default;
@@ -112,6 +112,14 @@ class Arena {
   Arena& operator=(const Arena&) = delete;
 
   static constexpr std::size_t kMappedBytes = std::size_t{2} << 20;
+  // Under AddressSanitizer every block comes from new, inside its redzones and leak checks.
+#if defined(__SANITIZE_ADDRESS__)
+  static constexpr bool kSanitized = true;
+#elif defined(__has_feature)
+  static constexpr bool kSanitized = __has_feature(address_sanitizer);
+#else
+  static constexpr bool kSanitized = false;
+#endif
 
   // A zeroed (rows x cols) array with ld = padded<T>(cols).
   template <class T>
@@ -120,8 +128,9 @@ class Arena {
     const std::size_t ld = padded<T>(cols);
     const std::size_t bytes = rows * ld * sizeof(T);
     if (bytes == 0) return {nullptr, rows, cols, ld};
+    blocks_.reserve(blocks_.size() + 1);  // so that no block is lost to a throwing emplace
     void* p = nullptr;
-    if (bytes >= kMappedBytes) {
+    if (bytes >= kMappedBytes && !kSanitized) {
       p = map_zeroed(bytes);
       blocks_.emplace_back(p, BlockFree{bytes});
     } else {
@@ -133,7 +142,9 @@ class Arena {
     return {static_cast<T*>(p), rows, cols, ld};
   }
 
-  std::size_t bytes() const { return bytes_; }
+  std::size_t bytes() const {
+    return bytes_;
+  }
 
  private:
   std::vector<std::unique_ptr<void, BlockFree>> blocks_;

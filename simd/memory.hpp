@@ -1,8 +1,8 @@
 #pragma once
 // The machine's memory, for refusing before allocating what cannot fit: a block larger than
-// memory does not fail when allocated (the kernel overcommits, and an arena's large blocks
-// are mapped, not touched) but kills the process when written, so it must be refused by name
-// first.
+// memory may well not fail when allocated (the kernel overcommits, and an arena's large blocks
+// are mapped, not touched) but gets the process killed when written, so it must be refused by
+// name first.
 
 #include <cstddef>
 #include <cstdint>

@@ -7,6 +7,7 @@
 #include "tests/support/thread_counts.hpp"
 
 #include <doctest/doctest.h>
+#include <tbb/global_control.h>
 #include <unistd.h>
 
 #include <algorithm>
@@ -188,6 +189,8 @@ TEST_CASE("updates that take a core loan mid-run give the metrics the run's own 
       return Trained{test::read_text(dir / "metrics.csv"), trainer.learner().one_thread_updates()};
     };
     test::TempDir own("mas_trainer_own"), lent("mas_trainer_lent");
+    // Two threads however many CPUs the runner lends this process.
+    const tbb::global_control two(tbb::global_control::max_allowed_parallelism, 2);
     CoreLoan loan(2);
     const Trained a = test::with_threads(1, [&] { return train(own.path, nullptr); });
     const Trained b = test::with_threads(1, [&] { return train(lent.path, &loan); });

@@ -11,7 +11,9 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <span>
 #include <stdexcept>
+#include <string>
 #include <vector>
 
 using namespace mas;
@@ -112,6 +114,45 @@ TEST_CASE("a checkpoint with a valid checksum but hostile lengths or duplicate n
   save_records(dir.path / "twice.bin", twice);
   CHECK_THROWS_WITH_AS(load_records(dir.path / "twice.bin", a.records()),
                        doctest::Contains("appears twice"), std::runtime_error);
+}
+
+TEST_CASE("a checkpoint's bytes are the documented layout, arrays of a MiB and more included") {
+  // magic, version, record count; per record: name length, name, kind (1 float, 2 uint64,
+  // 3 double), element count, the elements; then the XXH64 of all the bytes before it.
+  std::vector<float> big((std::size_t{1} << 18) + 5);  // 1 MiB and 20 bytes
+  for (std::size_t i = 0; i < big.size(); ++i)
+    big[i] = 0.25f * static_cast<float>(i % 1000) - 3.0f;
+  std::vector<uint64_t> counters = {7, 1ull << 40};
+  std::vector<double> sums = {0.5, -2.0, 1e300};
+  std::vector<float> empty;
+  const std::vector<Record> records = {{"replay.records", std::span<float>(big)},
+                                       {"c", std::span<uint64_t>(counters)},
+                                       {"trainer.sums", std::span<double>(sums)},
+                                       {"none", std::span<float>(empty)}};
+  std::string expected("MASCKPT\0", 8);
+  auto put = [&](const auto& v) { expected.append(reinterpret_cast<const char*>(&v), sizeof v); };
+  auto put_array = [&](uint8_t kind, const auto& v) {
+    put(kind);
+    put(static_cast<uint64_t>(v.size()));
+    expected.append(reinterpret_cast<const char*>(v.data()), v.size() * sizeof(v[0]));
+  };
+  put(kCheckpointVersion);
+  put(static_cast<uint32_t>(records.size()));
+  for (const Record& r : records) {
+    put(static_cast<uint32_t>(r.name.size()));
+    expected += r.name;
+    if (r.name == "replay.records") put_array(uint8_t{1}, big);
+    if (r.name == "c") put_array(uint8_t{2}, counters);
+    if (r.name == "trainer.sums") put_array(uint8_t{3}, sums);
+    if (r.name == "none") put_array(uint8_t{1}, empty);
+  }
+  put(static_cast<uint64_t>(XXH64(expected.data(), expected.size(), 0)));
+
+  test::TempDir dir("mas_serialize_layout");
+  save_records(dir.path / "ckpt.bin", records);
+  const std::vector<char> bytes = read_file(dir.path / "ckpt.bin");
+  CHECK(bytes.size() == expected.size());
+  CHECK(std::string(bytes.begin(), bytes.end()) == expected);
 }
 
 TEST_CASE("a checkpoint of an older format version is refused by its version") {
