@@ -189,19 +189,21 @@ TEST_CASE("updates that take a core loan mid-run give the metrics the run's own 
       return Trained{test::read_text(dir / "metrics.csv"), trainer.learner().one_thread_updates()};
     };
     test::TempDir own("mas_trainer_own"), lent("mas_trainer_lent");
-    // Two threads however many CPUs the runner lends this process.
-    const tbb::global_control two(tbb::global_control::max_allowed_parallelism, 2);
     CoreLoan loan(2);
     const Trained a = test::with_threads(1, [&] { return train(own.path, nullptr); });
     const Trained b = test::with_threads(1, [&] { return train(lent.path, &loan); });
     CHECK(loan.is_open());
     CHECK(test::without_timing(a.metrics) == test::without_timing(b.metrics));
     // Without the loan every update ran on one thread; with it, at least the probe's first
-    // ThreadChoice::kProbe updates ran on both (the updates after step 480 are more than that).
+    // ThreadChoice::kProbe updates ran on both (the updates after step 480 are more than that),
+    // unless the process is held to one thread (the suites' 1-thread pass, a 1-CPU runner).
     CHECK(a.one_thread_updates.second > 0);
     CHECK(a.one_thread_updates.first == a.one_thread_updates.second);
     CHECK(b.one_thread_updates.second == a.one_thread_updates.second);
-    CHECK(b.one_thread_updates.first + ThreadChoice::kProbe <= b.one_thread_updates.second);
+    if (tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism) >= 2)
+      CHECK(b.one_thread_updates.first + ThreadChoice::kProbe <= b.one_thread_updates.second);
+    else
+      CHECK(b.one_thread_updates.first == b.one_thread_updates.second);
   }
 }
 
