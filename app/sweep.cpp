@@ -295,20 +295,17 @@ class SweepMember {
                        : static_cast<std::size_t>(std::max(1, tbb::info::default_concurrency()));
     const int per_job =
         static_cast<int>(std::max<std::size_t>(1, cores / static_cast<std::size_t>(a_.jobs)));
+    // One loan serves every worker: it opens when one is left, and only that one enters it.
     if (static_cast<std::size_t>(per_job) < cores)
-      for (int j = 0; j < a_.jobs; ++j)
-        loans_.push_back(std::make_unique<CoreLoan>(static_cast<int>(cores)));
+      loan_ = std::make_unique<CoreLoan>(static_cast<int>(cores));
     for (int j = 0; j < a_.jobs; ++j)
-      workers_.emplace_back([this, per_job, j] {
+      workers_.emplace_back([this, per_job] {
         tbb::task_arena arena(per_job);
-        CoreLoan* loan = loans_.empty() ? nullptr : loans_[static_cast<std::size_t>(j)].get();
         for (std::size_t k = next_++; k < runs_.size() && stop_requested() == 0; k = next_++)
-          train_claimed(k, arena, loan);
+          train_claimed(k, arena, loan_.get());
         {
           std::lock_guard guard(mutex_);
-          if (--workers_left_ == 1)
-            for (const std::unique_ptr<CoreLoan>& l : loans_)
-              l->open();
+          if (--workers_left_ == 1 && loan_) loan_->open();
         }
         wake_.notify_one();
       });
@@ -456,7 +453,7 @@ class SweepMember {
   std::vector<RunReport> outbox_;
   int workers_left_ = 0;
   std::exception_ptr failure_;
-  std::vector<std::unique_ptr<CoreLoan>> loans_;  // one a worker, where a job has not every core
+  std::unique_ptr<CoreLoan> loan_;  // where a job has not every core
   std::vector<std::thread> workers_;
 };
 

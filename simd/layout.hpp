@@ -87,6 +87,15 @@ inline void copy_rows(ConstMatView src, MatView dst, std::size_t dst_row, std::s
     std::memcpy(dst.data + (dst_row + r) * dst.ld, src.data + r * src.ld, n * sizeof(float));
 }
 
+// Whether this build runs under AddressSanitizer (GCC's macro, or clang's feature test).
+#if defined(__SANITIZE_ADDRESS__)
+inline constexpr bool kAddressSanitizer = true;
+#elif defined(__has_feature)
+inline constexpr bool kAddressSanitizer = __has_feature(address_sanitizer);
+#else
+inline constexpr bool kAddressSanitizer = false;
+#endif
+
 // An arena's block: from the aligned operator new, or (mapped_bytes > 0) from map_zeroed.
 struct BlockFree {
   std::size_t mapped_bytes = 0;
@@ -102,7 +111,8 @@ struct BlockFree {
 // zeroed, 64-byte aligned, padded per row, and lives as long as the arena; nothing is freed
 // or allocated again while the owner runs, so hot loops never allocate. Blocks of
 // kMappedBytes and more come zeroed from the kernel (map_zeroed), so that the pages an
-// owner never writes are never touched (not under AddressSanitizer: kSanitized).
+// owner never writes are never touched (not under AddressSanitizer, where every block comes
+// from new, inside its redzones and leak checks).
 class Arena {
  public:
   Arena() = default;
@@ -112,14 +122,6 @@ class Arena {
   Arena& operator=(const Arena&) = delete;
 
   static constexpr std::size_t kMappedBytes = std::size_t{2} << 20;
-  // Under AddressSanitizer every block comes from new, inside its redzones and leak checks.
-#if defined(__SANITIZE_ADDRESS__)
-  static constexpr bool kSanitized = true;
-#elif defined(__has_feature)
-  static constexpr bool kSanitized = __has_feature(address_sanitizer);
-#else
-  static constexpr bool kSanitized = false;
-#endif
 
   // A zeroed (rows x cols) array with ld = padded<T>(cols).
   template <class T>
@@ -130,7 +132,7 @@ class Arena {
     if (bytes == 0) return {nullptr, rows, cols, ld};
     blocks_.reserve(blocks_.size() + 1);  // so that no block is lost to a throwing emplace
     void* p = nullptr;
-    if (bytes >= kMappedBytes && !kSanitized) {
+    if (bytes >= kMappedBytes && !kAddressSanitizer) {
       p = map_zeroed(bytes);
       blocks_.emplace_back(p, BlockFree{bytes});
     } else {
@@ -142,9 +144,7 @@ class Arena {
     return {static_cast<T*>(p), rows, cols, ld};
   }
 
-  std::size_t bytes() const {
-    return bytes_;
-  }
+  std::size_t bytes() const { return bytes_; }
 
  private:
   std::vector<std::unique_ptr<void, BlockFree>> blocks_;
