@@ -20,27 +20,35 @@ using blocking::activate;
 // y[0:R, 0:C*kLanes] = act(a[0:R, :] x[:, 0:C*kLanes] + bias), or += when accumulating.
 // Always inlined into the block loop: left to itself, GCC's choice moved with what else this
 // file held (with Adam's passes moved out, it called the 8 x 3 ReLU kernel instead of inlining
-// it, and fp32 updates ran 1-3 % slower).
+// it, and fp32 updates ran 1-3 % slower). Its loops over rows and registers are unrolled
+// whole, for the reason dot_products in bf16.cpp gives.
 template <int R, int C, Act A>
 [[gnu::always_inline]] inline void micro_kernel(std::size_t k, StridedMatrix a, const float* x,
                                                 std::size_t ldx, const float* bias, float* y,
                                                 std::size_t ldy, bool accumulate) {
   Batch acc[R][C];
+#pragma GCC unroll 16
   for (int r = 0; r < R; ++r)
+#pragma GCC unroll 16
     for (int c = 0; c < C; ++c)
       acc[r][c] = accumulate ? load(y + r * ldy + c * kLanes) : Batch(bias ? bias[r] : 0.0f);
   const float* ap = a.data;
   for (std::size_t p = 0; p < k; ++p, ap += a.col_stride, x += ldx) {
     Batch xv[C];
+#pragma GCC unroll 16
     for (int c = 0; c < C; ++c)
       xv[c] = load(x + c * kLanes);
+#pragma GCC unroll 16
     for (int r = 0; r < R; ++r) {
       const Batch w(ap[r * a.row_stride]);
+#pragma GCC unroll 16
       for (int c = 0; c < C; ++c)
         acc[r][c] = simd::fma(w, xv[c], acc[r][c]);
     }
   }
+#pragma GCC unroll 16
   for (int r = 0; r < R; ++r)
+#pragma GCC unroll 16
     for (int c = 0; c < C; ++c)
       store(y + r * ldy + c * kLanes, activate<A>(acc[r][c]));
 }
