@@ -19,24 +19,29 @@ using simd::kLanes;
 // Rows [0, R) of the block, the 16 columns from x: each accumulator starts from the bias (or Y)
 // and takes the (k + 1) / 2 vdpbf16ps steps in order, as micro_kernel takes them, so the bits
 // are the same. With pairs, the rows also go out as R / 2 (rounded up) pair rows, the last
-// one's second row 0 for odd R.
+// one's second row 0 for odd R. Its loops over rows are unrolled whole, for the reason
+// dot_products in bf16.cpp gives.
 template <int R, Act A>
 void narrow_block(std::size_t k, const bf16* a, std::size_t lda, const bf16* x, std::size_t ldx,
                   const float* bias, float* y, std::size_t ldy, bool accumulate, bf16* pairs,
                   std::size_t ldp) {
   __m512 acc[R];
+#pragma GCC unroll 32
   for (int r = 0; r < R; ++r)
     acc[r] = accumulate ? _mm512_load_ps(y + r * ldy) : _mm512_set1_ps(bias ? bias[r] : 0.0f);
   for (std::size_t q = 0; q < (k + 1) / 2; ++q, x += ldx) {
     const __m512bh xv = reinterpret_cast<__m512bh>(_mm512_load_si512(x));
+#pragma GCC unroll 32
     for (int r = 0; r < R; ++r)
       acc[r] = _mm512_dpbf16_ps(acc[r], broadcast_pair(a + r * lda + 2 * q), xv);
   }
+#pragma GCC unroll 32
   for (int r = 0; r < R; ++r) {
     acc[r] = blocking::activate<A>(Batch(acc[r]));
     _mm512_store_ps(y + r * ldy, acc[r]);
   }
   if (!pairs) return;
+#pragma GCC unroll 32
   for (int r = 0; r < R; r += 2)
     _mm512_storeu_si512(pairs + r / 2 * ldp,
                         to_pairs(acc[r], r + 1 < R ? acc[r + 1] : _mm512_setzero_ps()));
