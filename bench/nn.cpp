@@ -124,16 +124,16 @@ MAS_DENSE_BENCH(BM_dense_forward);
 MAS_DENSE_BENCH(BM_dense_backward);
 // The hidden layers of ToyHop (64 wide) and the car (128 wide), one thread: k loops of 32 and
 // 64 steps against the blocks' prologues and epilogues.
-#define MAS_NARROW_BENCH(name)                            \
-  BENCHMARK_CAPTURE(name, fp32, nn::Precision::kFp32)     \
-      ->Args({64, 64, 256, 1})                            \
-      ->Args({128, 128, 256, 1})                          \
-      ->ArgNames({"out", "in", "batch", "threads"})       \
-      ->UseRealTime();                                    \
-  BENCHMARK_CAPTURE(name, bf16, nn::Precision::kBf16)     \
-      ->Args({64, 64, 256, 1})                            \
-      ->Args({128, 128, 256, 1})                          \
-      ->ArgNames({"out", "in", "batch", "threads"})       \
+#define MAS_NARROW_BENCH(name)                        \
+  BENCHMARK_CAPTURE(name, fp32, nn::Precision::kFp32) \
+      ->Args({64, 64, 256, 1})                        \
+      ->Args({128, 128, 256, 1})                      \
+      ->ArgNames({"out", "in", "batch", "threads"})   \
+      ->UseRealTime();                                \
+  BENCHMARK_CAPTURE(name, bf16, nn::Precision::kBf16) \
+      ->Args({64, 64, 256, 1})                        \
+      ->Args({128, 128, 256, 1})                      \
+      ->ArgNames({"out", "in", "batch", "threads"})   \
       ->UseRealTime()
 MAS_NARROW_BENCH(BM_dense_forward);
 MAS_NARROW_BENCH(BM_dense_backward);

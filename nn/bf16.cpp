@@ -240,7 +240,11 @@ inline void micro_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
 // order). The sums wait between column panels in lanes (row r's 16 at lanes + r * ld); the
 // last panel (its columns end at padded(n)) reduces them into db and writes rows' zero
 // columns up to packed_k(n).
-template <int R, int C, Act A>
+// Whether a block's columns reach n (Columns::kTail: some lanes of its last registers are
+// padding, their dZ set to 0) or all lie below it.
+enum class Columns { kBelowN, kTail };
+
+template <int R, int C, Act A, Columns Cols>
 inline void delta_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf16* x,
                          std::size_t ldx, std::size_t n, std::size_t i0, std::size_t j0,
                          const DeltaOut& out, std::size_t ld, float* lanes) {
@@ -266,20 +270,30 @@ inline void delta_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
 #pragma GCC unroll 16
       for (int c = 0; c < C; ++c) {
         const std::size_t j = j0 + c * kLanes;
-        dz[h][c] = r + h < R
-                       ? blocking::activation_delta<A>(simd::load(o.y + (i0 + r + h) * ld + j),
-                                                       Batch(acc[r + h][c]), j, n, iota)
-                       : Batch(0.0f);
+        if (r + h >= R) {
+          dz[h][c] = Batch(0.0f);
+          continue;
+        }
+        const Batch yv = simd::load(o.y + (i0 + r + h) * ld + j), dy(acc[r + h][c]);
+        if constexpr (Cols == Columns::kTail)
+          dz[h][c] = blocking::activation_delta<A>(yv, dy, j, n, iota);
+        else
+          dz[h][c] = blocking::activation_delta<A>(yv, dy);
       }
     if (o.rows)
 #pragma GCC unroll 16
       for (int h = 0; h < kRows; ++h) {
         if (r + h >= R) break;
         bf16* row = o.rows + (i0 + r + h) * o.ldr;
+        // Two registers a conversion: 32 bf16 of the row in order (the low half from the
+        // second operand).
 #pragma GCC unroll 16
-        for (int c = 0; c < C; ++c)
-          _mm256_storeu_si256(reinterpret_cast<__m256i*>(row + j0 + c * kLanes),
-                              to_bf16x16(dz[h][c]));
+        for (int c = 0; c + 1 < C; c += 2)
+          _mm512_storeu_si512(row + j0 + c * kLanes, reinterpret_cast<__m512i>(_mm512_cvtne2ps_pbh(
+                                                         dz[h][c + 1], dz[h][c])));
+        if constexpr (C % 2 == 1)
+          _mm256_storeu_si256(reinterpret_cast<__m256i*>(row + j0 + (C - 1) * kLanes),
+                              to_bf16x16(dz[h][C - 1]));
         if (last_panel)
           for (std::size_t j = simd::padded(n); j < packed_k(n); j += kLanes)
             _mm256_storeu_si256(reinterpret_cast<__m256i*>(row + j), _mm256_setzero_si256());
@@ -335,8 +349,13 @@ void avx512_delta_blocks(std::size_t m, std::size_t n, std::size_t k, const bf16
   blocking::for_each_block<kBf16Rows, kBf16Regs>(
       m, n, [&](int rows, int regs, std::size_t i0, std::size_t j0) {
         blocking::dispatch<kBf16Rows, kBf16Regs>(rows, regs, [&](auto r, auto c) {
-          delta_kernel<decltype(r)::value, decltype(c)::value, A>(
-              k, a + i0 * lda, lda, x + 2 * j0, ldx, n, i0, j0, out, ld, dy + i0 * ld);
+          constexpr int R = decltype(r)::value, C = decltype(c)::value;
+          if (j0 + C * kLanes <= n)
+            delta_kernel<R, C, A, Columns::kBelowN>(k, a + i0 * lda, lda, x + 2 * j0, ldx, n, i0,
+                                                    j0, out, ld, dy + i0 * ld);
+          else
+            delta_kernel<R, C, A, Columns::kTail>(k, a + i0 * lda, lda, x + 2 * j0, ldx, n, i0, j0,
+                                                  out, ld, dy + i0 * ld);
         });
       });
 }

@@ -45,18 +45,21 @@ inline Batch lane_index() {
 }
 
 // One register of a layer's dZ = dY * act'(Y), with act' taken from the output Y (relu:
-// Y > 0, tanh: 1 - Y^2), and 0 in the lanes whose column (first_column + lane) is >= n.
-// Every backward pass computes dZ through this one expression, so that the fp32 and the
-// packed bf16 paths see the same bits.
+// Y > 0, tanh: 1 - Y^2), and 0 in the lanes whose column (first_column + lane) is >= n; the
+// two-argument form is for registers whose columns are all < n. Every backward pass computes
+// dZ through this one expression, so that the fp32 and the packed bf16 paths see the same bits.
+template <Act A>
+inline Batch activation_delta(Batch y, Batch dy) {
+  if constexpr (A == Act::kRelu) return xsimd::select(y > Batch(0.0f), dy, Batch(0.0f));
+  if constexpr (A == Act::kTanh) return dy * (Batch(1.0f) - y * y);
+  return dy;
+}
 template <Act A>
 inline Batch activation_delta(Batch y, Batch dy, std::size_t first_column, std::size_t n,
                               Batch iota) {
-  Batch d = dy;
-  if constexpr (A == Act::kRelu) d = xsimd::select(y > Batch(0.0f), dy, Batch(0.0f));
-  if constexpr (A == Act::kTanh) d = dy * (Batch(1.0f) - y * y);
   return xsimd::select(
-      iota + Batch(static_cast<float>(first_column)) < Batch(static_cast<float>(n)), d,
-      Batch(0.0f));
+      iota + Batch(static_cast<float>(first_column)) < Batch(static_cast<float>(n)),
+      activation_delta<A>(y, dy), Batch(0.0f));
 }
 
 // f(std::integral_constant<Act, A>) for the run-time activation: one instance per Act.
