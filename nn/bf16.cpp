@@ -611,29 +611,6 @@ void packed_deltas(std::size_t m, std::size_t n, const float* y, DyAt&& dy_at, s
                                    pair_rows);
 }
 
-// gemm_bf16_delta's rows where k, the width of the layer above, is at most 2 kThinPairs (an
-// output layer's units: a critic's Q, an actor's mean and log-std). With a k loop of a few
-// steps, the 6 x 4 blocks' epilogues are most of the cost, and they are dearer than
-// packed_deltas' row-pair sweep: dY is computed in that sweep instead, each register from zero
-// through the same vdpbf16ps steps as dot_products takes (the same bits). Measured on Zen 5
-// (256 rows x 128 columns): the sweep is faster up to k = 8, as fast at 12, slower at 16.
-constexpr std::size_t kThinPairs = 4;
-
-template <Act A>
-void thin_deltas(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
-                 const bf16* x, std::size_t ldx, std::size_t ld, const DeltaOut& out) {
-  const std::size_t steps = (k + 1) / 2;
-  auto dy_at = [&](std::size_t i, std::size_t j) {
-    __m512 acc = _mm512_setzero_ps();
-    for (std::size_t q = 0; q < steps; ++q)
-      acc = _mm512_dpbf16_ps(acc, broadcast_pair(a + i * lda + 2 * q),
-                             reinterpret_cast<__m512bh>(_mm512_load_si512(x + q * ldx + 2 * j)));
-    return Batch(acc);
-  };
-  packed_deltas<A>(m, n, out.y, dy_at, ld, out.db, out.rows, out.ldr, out.pairs, out.ldp,
-                   out.db_store == Store::kAccumulate, (m + 1) / 2);
-}
-
 }  // namespace
 
 void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
@@ -741,14 +718,13 @@ void gemm_bf16_delta(std::size_t m, std::size_t n, std::size_t k, const bf16* a,
     if (out.db) rest.db = out.db + done;
     if (out.rows) rest.rows = out.rows + done * out.ldr;
     if (out.pairs) rest.pairs = out.pairs + done / 2 * out.ldp;
-    blocking::with_act(out.act, [&](auto a_) {
-      constexpr Act A = decltype(a_)::value;
-      if ((k + 1) / 2 <= kThinPairs)
-        thin_deltas<A>(m - done, n, k, a + done * lda, lda, x, ldx, ld, rest);
-      else
-        avx512_delta_blocks<A>(m - done, n, k, a + done * lda, lda, x, ldx, dy + done * ld, ld,
-                               rest);
-    });
+    if ((k + 1) / 2 <= kThinDeltaPairs)
+      thin_delta_bf16(m - done, n, k, a + done * lda, lda, x, ldx, ld, rest);
+    else
+      blocking::with_act(out.act, [&](auto a_) {
+        avx512_delta_blocks<decltype(a_)::value>(m - done, n, k, a + done * lda, lda, x, ldx,
+                                                 dy + done * ld, ld, rest);
+      });
   }
 #else
   (void)k, (void)a, (void)lda, (void)x, (void)ldx, (void)dy;

@@ -24,4 +24,18 @@ void thin_gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, 
                     const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
                     std::size_t ldy, bool accumulate, PairsOut pairs);
 
+// The most pair steps that thin_delta_bf16 takes: k, the width of the layer above, at most 8 (an
+// output layer's units: a critic's Q, an actor's mean and log-std). With a k loop of a few
+// steps, the 6 x 4 delta blocks' epilogues are most of their cost; this kernel's sweep over
+// rows two at a time is cheaper. Measured on Zen 5 (64-256 rows x 128 columns): faster up to
+// k = 6, as fast at 8, slower at 12.
+inline constexpr int kThinDeltaPairs = 4;
+
+// gemm_bf16_delta's work (its contract, bit for bit) for k <= 2 kThinDeltaPairs on the
+// AVX512_BF16 unit, without dy as scratch: dY = A X computed register by register in the
+// sweep that writes dZ's rows, pairs and db (in nn/bf16_thin_delta.cpp, a translation unit of
+// its own). Requires bf16_available().
+void thin_delta_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
+                     const bf16* x, std::size_t ldx, std::size_t ld, const DeltaOut& out);
+
 }  // namespace mas::nn

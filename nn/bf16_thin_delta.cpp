@@ -1,0 +1,150 @@
+#include "nn/bf16_thin.hpp"
+
+#include "nn/avx512_blocks.hpp"
+#include "nn/blocking.hpp"
+
+#include <cassert>
+
+namespace mas::nn {
+
+#if defined(__AVX512BF16__)
+namespace {
+
+using avx512::broadcast_pair;
+using avx512::to_pairs;
+using simd::Batch;
+using simd::kLanes;
+
+// One register of dY for rows i0 and i0 + 1 (w0, w1: their Steps pairs of A, broadcast) at the
+// 16 columns from x: each from zero through the Steps vdpbf16ps steps in order, as the 6 x 4
+// delta blocks take them, so the bits are the same. X's register of each step serves both rows.
+template <int Steps>
+[[gnu::always_inline]] inline void thin_dy(const __m512bh (&w0)[Steps], const __m512bh (&w1)[Steps],
+                                           const bf16* x, std::size_t ldx, __m512& dy0,
+                                           __m512& dy1) {
+  dy0 = _mm512_setzero_ps();
+  dy1 = _mm512_setzero_ps();
+#pragma GCC unroll 8
+  for (int q = 0; q < Steps; ++q) {
+    const __m512bh xv = reinterpret_cast<__m512bh>(_mm512_load_si512(x + q * ldx));
+    dy0 = _mm512_dpbf16_ps(dy0, w0[q], xv);
+    dy1 = _mm512_dpbf16_ps(dy1, w1[q], xv);
+  }
+}
+
+// Pair rows [0, pair_rows) of gemm_bf16_delta for a k loop of Steps pair steps, two rows at a
+// time: dY, dZ = dY * act'(Y) (0 in rows >= m and in columns >= n), dZ's bf16 rows (Rows) and
+// pairs (Pairs), and db, each as activation_backward_packed writes them (db summed register
+// after register in column order, from 0). A's pairs are broadcast once per pair of rows; only
+// the registers that reach column n take the column mask, and only the last pair row, where
+// m is odd, a test of its second row.
+template <Act A, int Steps, bool Rows, bool Pairs>
+void thin_delta_rows(std::size_t m, std::size_t n, const bf16* a, std::size_t lda, const bf16* x,
+                     std::size_t ldx, std::size_t ld, const DeltaOut& out) {
+  const Batch iota = blocking::lane_index();
+  const std::size_t width = simd::padded(n), row_width = packed_k(n);
+  const std::size_t full_width = n / kLanes * kLanes;  // registers whose columns are all < n
+  const float* const y = out.y;
+  float* const db = out.db;
+  const bool accumulate = out.db_store == Store::kAccumulate;
+  bf16* const rows = out.rows;
+  bf16* const pairs = out.pairs;
+  const std::size_t ldr = out.ldr, ldp = out.ldp;
+  for (std::size_t i0 = 0; i0 < m; i0 += 2) {
+    const std::size_t i1 = i0 + 1;
+    const bool second = i1 < m;
+    __m512bh w0[Steps > 0 ? Steps : 1], w1[Steps > 0 ? Steps : 1];
+#pragma GCC unroll 8
+    for (int q = 0; q < Steps; ++q) {
+      w0[q] = broadcast_pair(a + i0 * lda + 2 * q);
+      w1[q] = second ? broadcast_pair(a + i1 * lda + 2 * q) : w0[q];
+    }
+    Batch sum0(0.0f), sum1(0.0f);
+    auto column = [&](std::size_t j, auto masked) {
+      __m512 dy0, dy1;
+      if constexpr (Steps > 0) {
+        thin_dy<Steps>(w0, w1, x + 2 * j, ldx, dy0, dy1);
+      } else {
+        dy0 = dy1 = _mm512_setzero_ps();
+      }
+      Batch d0, d1;
+      if constexpr (decltype(masked)::value) {
+        d0 = blocking::activation_delta<A>(simd::load(y + i0 * ld + j), Batch(dy0), j, n, iota);
+        d1 = second ? blocking::activation_delta<A>(simd::load(y + i1 * ld + j), Batch(dy1), j, n,
+                                                    iota)
+                    : Batch(0.0f);
+      } else {
+        d0 = blocking::activation_delta<A>(simd::load(y + i0 * ld + j), Batch(dy0));
+        d1 = second ? blocking::activation_delta<A>(simd::load(y + i1 * ld + j), Batch(dy1))
+                    : Batch(0.0f);
+      }
+      sum0 += d0;
+      sum1 += d1;
+      if constexpr (Rows) {
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(rows + i0 * ldr + j),
+                            reinterpret_cast<__m256i>(_mm512_cvtneps_pbh(d0)));
+        if (second)
+          _mm256_storeu_si256(reinterpret_cast<__m256i*>(rows + i1 * ldr + j),
+                              reinterpret_cast<__m256i>(_mm512_cvtneps_pbh(d1)));
+      }
+      if constexpr (Pairs) _mm512_storeu_si512(pairs + i0 / 2 * ldp + 2 * j, to_pairs(d0, d1));
+    };
+    std::size_t j = 0;
+    for (; j < full_width; j += kLanes)
+      column(j, std::false_type{});
+    for (; j < width; j += kLanes)
+      column(j, std::true_type{});
+    if constexpr (Rows)
+      for (j = width; j < row_width; j += kLanes) {
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(rows + i0 * ldr + j),
+                            _mm256_setzero_si256());
+        if (second)
+          _mm256_storeu_si256(reinterpret_cast<__m256i*>(rows + i1 * ldr + j),
+                              _mm256_setzero_si256());
+      }
+    if (db) {
+      db[i0] = accumulate ? db[i0] + xsimd::hadd(sum0) : xsimd::hadd(sum0);
+      if (second) db[i1] = accumulate ? db[i1] + xsimd::hadd(sum1) : xsimd::hadd(sum1);
+    }
+  }
+}
+
+template <Act A, int Steps>
+void thin_delta_outputs(std::size_t m, std::size_t n, const bf16* a, std::size_t lda, const bf16* x,
+                        std::size_t ldx, std::size_t ld, const DeltaOut& out) {
+  if (out.rows && out.pairs)
+    thin_delta_rows<A, Steps, true, true>(m, n, a, lda, x, ldx, ld, out);
+  else if (out.rows)
+    thin_delta_rows<A, Steps, true, false>(m, n, a, lda, x, ldx, ld, out);
+  else if (out.pairs)
+    thin_delta_rows<A, Steps, false, true>(m, n, a, lda, x, ldx, ld, out);
+  else
+    thin_delta_rows<A, Steps, false, false>(m, n, a, lda, x, ldx, ld, out);
+}
+
+}  // namespace
+
+void thin_delta_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
+                     const bf16* x, std::size_t ldx, std::size_t ld, const DeltaOut& out) {
+  const std::size_t steps = (k + 1) / 2;
+  assert(steps <= kThinDeltaPairs);
+  blocking::with_act(out.act, [&](auto a_) {
+    constexpr Act A = decltype(a_)::value;
+    if (steps == 0) return thin_delta_outputs<A, 0>(m, n, a, lda, x, ldx, ld, out);
+    blocking::dispatch<kThinDeltaPairs, 1>(static_cast<int>(steps), 1, [&](auto s, auto) {
+      thin_delta_outputs<A, decltype(s)::value>(m, n, a, lda, x, ldx, ld, out);
+    });
+  });
+}
+
+#else
+
+// Builds without the instructions: bf16_available() is false, and nothing calls it.
+void thin_delta_bf16(std::size_t, std::size_t, std::size_t, const bf16*, std::size_t, const bf16*,
+                     std::size_t, std::size_t, const DeltaOut&) {
+  assert(bf16_available());
+}
+
+#endif
+
+}  // namespace mas::nn
