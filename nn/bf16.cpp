@@ -203,20 +203,22 @@ template <int R, int C>
   }
 }
 
-// y[0:R, 0:16 C] = act(a[0:R, :] x[:, 0:16 C] + bias), or += when accumulating. With pairs,
-// the block's rows of y also go out as R/2 (rounded up) packed rows of pairs (r, r + 1), the
-// last one's second row 0 for odd R, as pack_pairs would write them.
-template <int R, int C, Act A>
+// y[0:R, 0:16 C] = act(a[0:R, :] x[:, 0:16 C] + bias), or += with Store::kAccumulate. With
+// pairs, the block's rows of y also go out as R/2 (rounded up) packed rows of pairs (r, r + 1),
+// the last one's second row 0 for odd R, as pack_pairs would write them. The store is a
+// template argument: as a run-time choice, GCC 12 computes the block's 24 row addresses before
+// the k loop for the loads, and keeps them for the stores (64-wide forward blocks 6 % slower).
+template <int R, int C, Act A, Store S>
 inline void micro_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf16* x,
-                         std::size_t ldx, const float* bias, float* y, std::size_t ldy,
-                         bool accumulate, bf16* pairs, std::size_t ldp) {
+                         std::size_t ldx, const float* bias, float* y, std::size_t ldy, bf16* pairs,
+                         std::size_t ldp) {
   __m512 acc[R][C];
 #pragma GCC unroll 16
   for (int r = 0; r < R; ++r)
 #pragma GCC unroll 16
     for (int c = 0; c < C; ++c)
-      acc[r][c] = accumulate ? _mm512_load_ps(y + r * ldy + c * kLanes)
-                             : _mm512_set1_ps(bias ? bias[r] : 0.0f);
+      acc[r][c] = S == Store::kAccumulate ? _mm512_load_ps(y + r * ldy + c * kLanes)
+                                          : _mm512_set1_ps(bias ? bias[r] : 0.0f);
   dot_products<R, C>(k, a, lda, x, ldx, acc);
 #pragma GCC unroll 16
   for (int r = 0; r < R; ++r)
@@ -325,18 +327,18 @@ inline void delta_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
 using blocking::kBf16Regs, blocking::kBf16Rows;
 static_assert(kBf16Rows % 2 == 0, "row blocks start on even rows: whole pairs");
 
-template <Act A>
+template <Act A, Store S>
 void avx512_blocks(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                    const bf16* x, std::size_t ldx, const float* bias, float* y, std::size_t ldy,
-                   bool accumulate, PairsOut pairs) {
+                   PairsOut pairs) {
   blocking::for_each_block<kBf16Rows, kBf16Regs>(
       m, n, [&](int rows, int regs, std::size_t i0, std::size_t j0) {
         const float* b_block = bias ? bias + i0 : nullptr;
         bf16* p_block = pairs.data ? pairs.data + i0 / 2 * pairs.ld + 2 * j0 : nullptr;
         blocking::dispatch<kBf16Rows, kBf16Regs>(rows, regs, [&](auto r, auto c) {
-          micro_kernel<decltype(r)::value, decltype(c)::value, A>(
-              k, a + i0 * lda, lda, x + 2 * j0, ldx, b_block, y + i0 * ldy + j0, ldy, accumulate,
-              p_block, pairs.ld);
+          micro_kernel<decltype(r)::value, decltype(c)::value, A, S>(
+              k, a + i0 * lda, lda, x + 2 * j0, ldx, b_block, y + i0 * ldy + j0, ldy, p_block,
+              pairs.ld);
         });
       });
 }
@@ -363,8 +365,13 @@ void avx512_delta_blocks(std::size_t m, std::size_t n, std::size_t k, const bf16
 void avx512_gemm(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                  const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
                  std::size_t ldy, bool accumulate, PairsOut pairs) {
+  if (accumulate) {  // no bias, activation or pairs (gemm_bf16's contract)
+    avx512_blocks<Act::kIdentity, Store::kAccumulate>(m, n, k, a, lda, x, ldx, nullptr, y, ldy, {});
+    return;
+  }
   blocking::with_act(act, [&](auto a_) {
-    avx512_blocks<decltype(a_)::value>(m, n, k, a, lda, x, ldx, bias, y, ldy, accumulate, pairs);
+    avx512_blocks<decltype(a_)::value, Store::kAssign>(m, n, k, a, lda, x, ldx, bias, y, ldy,
+                                                       pairs);
   });
 }
 
