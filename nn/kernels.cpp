@@ -22,16 +22,17 @@ using blocking::activate;
 // file held (with Adam's passes moved out, it called the 8 x 3 ReLU kernel instead of inlining
 // it, and fp32 updates ran 1-3 % slower). Its loops over rows and registers are unrolled
 // whole, for the reason dot_products in bf16.cpp gives.
-template <int R, int C, Act A>
+template <int R, int C, Act A, Store S>
 [[gnu::always_inline]] inline void micro_kernel(std::size_t k, StridedMatrix a, const float* x,
                                                 std::size_t ldx, const float* bias, float* y,
-                                                std::size_t ldy, bool accumulate) {
+                                                std::size_t ldy) {
   Batch acc[R][C];
 #pragma GCC unroll 16
   for (int r = 0; r < R; ++r)
 #pragma GCC unroll 16
     for (int c = 0; c < C; ++c)
-      acc[r][c] = accumulate ? load(y + r * ldy + c * kLanes) : Batch(bias ? bias[r] : 0.0f);
+      acc[r][c] =
+          S == Store::kAccumulate ? load(y + r * ldy + c * kLanes) : Batch(bias ? bias[r] : 0.0f);
   const float* ap = a.data;
   for (std::size_t p = 0; p < k; ++p, ap += a.col_stride, x += ldx) {
     Batch xv[C];
@@ -53,17 +54,17 @@ template <int R, int C, Act A>
       store(y + r * ldy + c * kLanes, activate<A>(acc[r][c]));
 }
 
-template <Act A>
+template <Act A, Store S>
 void gemm_blocks(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a, const float* x,
-                 std::size_t ldx, const float* bias, float* y, std::size_t ldy, bool accumulate) {
+                 std::size_t ldx, const float* bias, float* y, std::size_t ldy) {
   using blocking::kFp32Regs, blocking::kFp32Rows;
   blocking::for_each_block<kFp32Rows, kFp32Regs>(
       m, n, [&](int rows, int regs, std::size_t i0, std::size_t j0) {
         const StridedMatrix a_block{a.data + i0 * a.row_stride, a.row_stride, a.col_stride};
         const float* b_block = bias ? bias + i0 : nullptr;
         blocking::dispatch<kFp32Rows, kFp32Regs>(rows, regs, [&](auto r, auto c) {
-          micro_kernel<decltype(r)::value, decltype(c)::value, A>(
-              k, a_block, x + j0, ldx, b_block, y + i0 * ldy + j0, ldy, accumulate);
+          micro_kernel<decltype(r)::value, decltype(c)::value, A, S>(
+              k, a_block, x + j0, ldx, b_block, y + i0 * ldy + j0, ldy);
         });
       });
 }
@@ -76,8 +77,12 @@ void gemm_bias_act(std::size_t m, std::size_t n, std::size_t k, StridedMatrix a,
   const bool accumulate = store == Store::kAccumulate;
   assert(!accumulate || (bias == nullptr && act == Act::kIdentity));
   if (m == 0 || n == 0) return;
+  if (accumulate) {  // no bias, no activation (the contract)
+    gemm_blocks<Act::kIdentity, Store::kAccumulate>(m, n, k, a, x, ldx, nullptr, y, ldy);
+    return;
+  }
   blocking::with_act(act, [&](auto a_) {
-    gemm_blocks<decltype(a_)::value>(m, n, k, a, x, ldx, bias, y, ldy, accumulate);
+    gemm_blocks<decltype(a_)::value, Store::kAssign>(m, n, k, a, x, ldx, bias, y, ldy);
   });
 }
 
