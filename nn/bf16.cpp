@@ -236,16 +236,16 @@ inline void micro_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
                           to_pairs(acc[r][c], r + 1 < R ? acc[r + 1][c] : _mm512_setzero_ps()));
 }
 
+// Whether a block's columns reach n (Columns::kTail: some lanes of its last registers are
+// padding, their dZ set to 0) or all lie below it.
+enum class Columns { kBelowN, kTail };
+
 // Rows [i0, i0 + R) and columns [j0, j0 + 16 C) of gemm_bf16_delta: the product is dY, held
 // in registers; dZ = dY * act'(Y) goes out as the delta's rows and pairs, and each row's dZ
 // is summed toward db as packed_deltas sums it (from 0, register after register in column
 // order). The sums wait between column panels in lanes (row r's 16 at lanes + r * ld); the
 // last panel (its columns end at padded(n)) reduces them into db and writes rows' zero
 // columns up to packed_k(n).
-// Whether a block's columns reach n (Columns::kTail: some lanes of its last registers are
-// padding, their dZ set to 0) or all lie below it.
-enum class Columns { kBelowN, kTail };
-
 template <int R, int C, Act A, Columns Cols>
 inline void delta_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf16* x,
                          std::size_t ldx, std::size_t n, std::size_t i0, std::size_t j0,
@@ -558,25 +558,24 @@ void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_
 
 namespace {
 
-// activation_backward_packed for one activation and one choice of outputs, with dY's
-// registers from dy_at(i, j) (row i < m, columns j .. j + 15): loaded, or computed in place by
-// a thin product. Rows 2q and 2q + 1 go together, for pair rows q < pair_rows: each register of
-// dZ is converted for rows while the pair it belongs to is formed for pairs.
-template <Act A, bool Rows, bool Pairs, class DyAt>
-void packed_deltas(std::size_t m, std::size_t n, const float* y, DyAt&& dy_at, std::size_t ld,
+// activation_backward_packed for one activation and one choice of outputs. Rows 2q and 2q + 1
+// go together, for every pair row q < packed_k(m) / 2: each register of dZ is converted for
+// rows while the pair it belongs to is formed for pairs.
+template <Act A, bool Rows, bool Pairs>
+void packed_deltas(std::size_t m, std::size_t n, const float* y, const float* dy, std::size_t ld,
                    float* db, bf16* rows, std::size_t ldr, bf16* pairs, std::size_t ldp,
-                   bool accumulate, std::size_t pair_rows) {
+                   bool accumulate) {
   const Batch iota = blocking::lane_index();
   const std::size_t width = simd::padded(n), row_width = packed_k(n);
   auto delta = [&](std::size_t i, std::size_t j) {
-    return i < m
-               ? blocking::activation_delta<A>(simd::load(y + i * ld + j), dy_at(i, j), j, n, iota)
-               : Batch(0.0f);
+    return i < m ? blocking::activation_delta<A>(simd::load(y + i * ld + j),
+                                                 simd::load(dy + i * ld + j), j, n, iota)
+                 : Batch(0.0f);
   };
   auto store_row = [&](std::size_t i, std::size_t j, __m256i v) {
     if (i < m) _mm256_storeu_si256(reinterpret_cast<__m256i*>(rows + i * ldr + j), v);
   };
-  for (std::size_t q = 0; q < pair_rows; ++q) {
+  for (std::size_t q = 0; q < packed_k(m) / 2; ++q) {
     const std::size_t i0 = 2 * q, i1 = 2 * q + 1;
     Batch sum0(0.0f), sum1(0.0f);
     for (std::size_t j = 0; j < width; j += kLanes) {
@@ -599,25 +598,6 @@ void packed_deltas(std::size_t m, std::size_t n, const float* y, DyAt&& dy_at, s
   }
 }
 
-// packed_deltas for each choice of outputs.
-template <Act A, class DyAt>
-void packed_deltas(std::size_t m, std::size_t n, const float* y, DyAt&& dy_at, std::size_t ld,
-                   float* db, bf16* rows, std::size_t ldr, bf16* pairs, std::size_t ldp,
-                   bool accumulate, std::size_t pair_rows) {
-  if (rows && pairs)
-    packed_deltas<A, true, true>(m, n, y, dy_at, ld, db, rows, ldr, pairs, ldp, accumulate,
-                                 pair_rows);
-  else if (rows)
-    packed_deltas<A, true, false>(m, n, y, dy_at, ld, db, rows, ldr, pairs, ldp, accumulate,
-                                  pair_rows);
-  else if (pairs)
-    packed_deltas<A, false, true>(m, n, y, dy_at, ld, db, rows, ldr, pairs, ldp, accumulate,
-                                  pair_rows);
-  else
-    packed_deltas<A, false, false>(m, n, y, dy_at, ld, db, rows, ldr, pairs, ldp, accumulate,
-                                   pair_rows);
-}
-
 }  // namespace
 
 void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
@@ -626,10 +606,16 @@ void activation_backward_packed(std::size_t m, std::size_t n, Act act, const flo
   assert(simd::padded(n) <= ld && (!rows || ldr >= packed_k(n)) &&
          (!pairs || ldp >= pair_row_elems(n)));
   const bool accumulate = db_store == Store::kAccumulate;
-  auto dy_at = [&](std::size_t i, std::size_t j) { return simd::load(dy + i * ld + j); };
   blocking::with_act(act, [&](auto a_) {
-    packed_deltas<decltype(a_)::value>(m, n, y, dy_at, ld, db, rows, ldr, pairs, ldp, accumulate,
-                                       packed_k(m) / 2);
+    constexpr Act A = decltype(a_)::value;
+    if (rows && pairs)
+      packed_deltas<A, true, true>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp, accumulate);
+    else if (rows)
+      packed_deltas<A, true, false>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp, accumulate);
+    else if (pairs)
+      packed_deltas<A, false, true>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp, accumulate);
+    else
+      packed_deltas<A, false, false>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp, accumulate);
   });
 }
 
