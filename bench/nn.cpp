@@ -122,9 +122,9 @@ void BM_dense_backward(benchmark::State& state, nn::Precision precision) {
       ->UseRealTime()
 MAS_DENSE_BENCH(BM_dense_forward);
 MAS_DENSE_BENCH(BM_dense_backward);
-// The hidden layers of ToyHop (64 wide) and the car (128 wide), one thread: k loops of 32 and
-// 64 steps against the blocks' prologues and epilogues.
-#define MAS_NARROW_BENCH(name)                        \
+// The hidden layers of ToyHop (64 wide) and the car (128 wide), one thread: short k loops
+// (bf16's forward 32 and 64 pair steps) against the blocks' prologues and epilogues.
+#define MAS_HIDDEN_BENCH(name)                        \
   BENCHMARK_CAPTURE(name, fp32, nn::Precision::kFp32) \
       ->Args({64, 64, 256, 1})                        \
       ->Args({128, 128, 256, 1})                      \
@@ -135,8 +135,8 @@ MAS_DENSE_BENCH(BM_dense_backward);
       ->Args({128, 128, 256, 1})                      \
       ->ArgNames({"out", "in", "batch", "threads"})   \
       ->UseRealTime()
-MAS_NARROW_BENCH(BM_dense_forward);
-MAS_NARROW_BENCH(BM_dense_backward);
+MAS_HIDDEN_BENCH(BM_dense_forward);
+MAS_HIDDEN_BENCH(BM_dense_backward);
 // The car's first layer (8 inputs, 128 units): a k loop of 4 steps against the epilogue, and a
 // dW one register wide.
 BENCHMARK_CAPTURE(BM_dense_forward, bf16_thin, nn::Precision::kBf16)
@@ -199,6 +199,64 @@ BENCHMARK(BM_bf16_delta_step)
     ->ArgsProduct({{128, 256}, {1, 4, 6, 8, 12, 128}})
     ->ArgNames({"m", "k"})
     ->UseRealTime();
+
+// The three bf16 products of a hidden layer of `width` units over one chunk of kBatchChunk
+// samples, as the learner's passes call them on one thread: the forward block (ReLU, writing the
+// next layer's pairs too), dW's accumulating block (dW += dZ X^T over the chunk: the chunk's
+// samples are its k) and the fused backward step (dX = W^T dZ, then the layer below's dZ as
+// rows and pairs, and db). peak_frac: against the matching unit's peak in this run.
+enum class BlockProduct { kForward, kWeightGrad, kDelta };
+
+void BM_bf16_block_product(benchmark::State& state, BlockProduct which) {
+  if (skip_unavailable(state, nn::Precision::kBf16)) return;
+  const auto width = static_cast<std::size_t>(state.range(0));
+  constexpr std::size_t chunk = nn::kBatchChunk;
+  const std::size_t m = width, n = which == BlockProduct::kWeightGrad ? width : chunk;
+  const std::size_t k = which == BlockProduct::kWeightGrad ? chunk : width;
+  simd::Arena arena;
+  simd::MatView a = arena.alloc<float>(m, k), x = arena.alloc<float>(k, n),
+                y = arena.alloc<float>(m, n), dy = arena.alloc<float>(m, n),
+                bias = arena.alloc<float>(1, m), db = arena.alloc<float>(1, m);
+  simd::fill_uniform(simd::Rng{1}, {1, 0}, a);
+  simd::fill_uniform(simd::Rng{1}, {2, 0}, x);
+  simd::fill_normal(simd::Rng{1}, {3, 0}, y);  // about half of a relu's outputs are 0
+  for (std::size_t i = 0; i < m * y.ld; ++i)
+    y.data[i] = std::max(y.data[i], 0.0f);
+  simd::View2D<nn::bf16> ap = arena.alloc<nn::bf16>(m, nn::packed_k(k)),
+                         xp = arena.alloc<nn::bf16>(nn::packed_k(k) / 2, nn::pair_row_elems(n)),
+                         rows = arena.alloc<nn::bf16>(m, nn::packed_k(n)),
+                         pairs = arena.alloc<nn::bf16>(nn::packed_k(m) / 2, nn::pair_row_elems(n));
+  nn::pack_rows(m, k, {a.data, a.ld, 1}, ap.data, ap.ld);
+  nn::pack_pairs(k, n, {x.data, x.ld, 1}, n, xp.data, xp.ld);
+  const nn::DeltaOut out{y.data,    nn::Act::kRelu, db.data,    nn::Store::kAssign,
+                         rows.data, rows.ld,        pairs.data, pairs.ld};
+  bench::Stopwatch watch;
+  for (auto _ : state) {
+    switch (which) {
+      case BlockProduct::kForward:
+        nn::gemm_bf16(m, n, k, ap.data, ap.ld, xp.data, xp.ld, bias.data, nn::Act::kRelu, dy.data,
+                      dy.ld, nn::Store::kAssign, nn::best_bf16_unit(), {pairs.data, pairs.ld});
+        break;
+      case BlockProduct::kWeightGrad:
+        nn::gemm_bf16(m, n, k, ap.data, ap.ld, xp.data, xp.ld, nullptr, nn::Act::kIdentity,
+                      dy.data, dy.ld, nn::Store::kAccumulate);
+        break;
+      case BlockProduct::kDelta:
+        nn::gemm_bf16_delta(m, n, k, ap.data, ap.ld, xp.data, xp.ld, dy.data, dy.ld, out);
+        break;
+    }
+    benchmark::ClobberMemory();
+  }
+  const double seconds = watch.seconds();
+  const double flops = 2.0 * m * n * k * static_cast<double>(state.iterations());
+  state.counters["peak_frac"] = flops / seconds / matching_peak(nn::Precision::kBf16, 1);
+}
+BENCHMARK_CAPTURE(BM_bf16_block_product, forward, BlockProduct::kForward)
+    ->Arg(64)->Arg(128)->Arg(256)->ArgName("width")->UseRealTime();
+BENCHMARK_CAPTURE(BM_bf16_block_product, weight_grad, BlockProduct::kWeightGrad)
+    ->Arg(64)->Arg(128)->Arg(256)->ArgName("width")->UseRealTime();
+BENCHMARK_CAPTURE(BM_bf16_block_product, delta, BlockProduct::kDelta)
+    ->Arg(64)->Arg(128)->Arg(256)->ArgName("width")->UseRealTime();
 
 // A bf16 dW's X^T (pairs of samples) for m features of a chunk of samples: from the pairs of
 // X's rows the forward pass packed (pairs_transposed), against packing it from fp32 X as

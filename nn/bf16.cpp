@@ -236,7 +236,7 @@ inline void micro_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
                           to_pairs(acc[r][c], r + 1 < R ? acc[r + 1][c] : _mm512_setzero_ps()));
 }
 
-// Whether a block's columns reach n (Columns::kTail: some lanes of its last registers are
+// Whether a block's columns reach n (Columns::kTail: the lanes of its last register from n on are
 // padding, their dZ set to 0) or all lie below it.
 enum class Columns { kBelowN, kTail };
 

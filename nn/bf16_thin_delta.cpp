@@ -15,6 +15,10 @@ using avx512::to_pairs;
 using simd::Batch;
 using simd::kLanes;
 
+// Whether a register's columns reach n (Columns::kTail: its lanes from n on are padding, their dZ
+// set to 0) or all lie below it.
+enum class Columns { kBelowN, kTail };
+
 // One register of dY for rows i0 and i0 + 1 (w0, w1: their Steps pairs of A, broadcast) at the
 // 16 columns from x: each from zero through the Steps vdpbf16ps steps in order, as the 6 x 4
 // delta blocks take them, so the bits are the same. X's register of each step serves both rows.
@@ -32,12 +36,12 @@ template <int Steps>
   }
 }
 
-// Pair rows [0, pair_rows) of gemm_bf16_delta for a k loop of Steps pair steps, two rows at a
+// Pair rows [0, ceil(m / 2)) of gemm_bf16_delta for a k loop of Steps pair steps, two rows at a
 // time: dY, dZ = dY * act'(Y) (0 in rows >= m and in columns >= n), dZ's bf16 rows (Rows) and
 // pairs (Pairs), and db, each as activation_backward_packed writes them (db summed register
-// after register in column order, from 0). A's pairs are broadcast once per pair of rows; only
-// the registers that reach column n take the column mask, and only the last pair row, where
-// m is odd, a test of its second row.
+// after register in column order, from 0). A's pairs are broadcast once per pair of rows, and
+// only the registers that reach column n take the column mask. `second` (the pair's second row
+// is < m) is false only in the last pair row of an odd m.
 template <Act A, int Steps, bool Rows, bool Pairs>
 void thin_delta_rows(std::size_t m, std::size_t n, const bf16* a, std::size_t lda, const bf16* x,
                      std::size_t ldx, std::size_t ld, const DeltaOut& out) {
@@ -60,7 +64,7 @@ void thin_delta_rows(std::size_t m, std::size_t n, const bf16* a, std::size_t ld
       w1[q] = second ? broadcast_pair(a + i1 * lda + 2 * q) : w0[q];
     }
     Batch sum0(0.0f), sum1(0.0f);
-    auto column = [&](std::size_t j, auto masked) {
+    auto column = [&](std::size_t j, auto cols) {
       __m512 dy0, dy1;
       if constexpr (Steps > 0) {
         thin_dy<Steps>(w0, w1, x + 2 * j, ldx, dy0, dy1);
@@ -68,7 +72,7 @@ void thin_delta_rows(std::size_t m, std::size_t n, const bf16* a, std::size_t ld
         dy0 = dy1 = _mm512_setzero_ps();
       }
       Batch d0, d1;
-      if constexpr (decltype(masked)::value) {
+      if constexpr (decltype(cols)::value == Columns::kTail) {
         d0 = blocking::activation_delta<A>(simd::load(y + i0 * ld + j), Batch(dy0), j, n, iota);
         d1 = second ? blocking::activation_delta<A>(simd::load(y + i1 * ld + j), Batch(dy1), j, n,
                                                     iota)
@@ -91,9 +95,9 @@ void thin_delta_rows(std::size_t m, std::size_t n, const bf16* a, std::size_t ld
     };
     std::size_t j = 0;
     for (; j < full_width; j += kLanes)
-      column(j, std::false_type{});
+      column(j, std::integral_constant<Columns, Columns::kBelowN>{});
     for (; j < width; j += kLanes)
-      column(j, std::true_type{});
+      column(j, std::integral_constant<Columns, Columns::kTail>{});
     if constexpr (Rows)
       for (j = width; j < row_width; j += kLanes) {
         _mm256_storeu_si256(reinterpret_cast<__m256i*>(rows + i0 * ldr + j),

@@ -17,7 +17,7 @@ using simd::store;
 
 using blocking::activate;
 
-// y[0:R, 0:C*kLanes] = act(a[0:R, :] x[:, 0:C*kLanes] + bias), or += when accumulating.
+// y[0:R, 0:C*kLanes] = act(a[0:R, :] x[:, 0:C*kLanes] + bias), or += with Store::kAccumulate.
 // Always inlined into the block loop: left to itself, GCC's choice moved with what else this
 // file held (with Adam's passes moved out, it called the 8 x 3 ReLU kernel instead of inlining
 // it, and fp32 updates ran 1-3 % slower). Its loops over rows and registers are unrolled

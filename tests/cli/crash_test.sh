@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# The mas command under signals and crashes, on a ToyHop run of ~2 s with a checkpoint every
-# 400 transitions:
+# The mas command under signals and crashes, on a ToyHop run of 8000 transitions (0.6 s on Zen 5)
+# with a checkpoint every 400:
 #   1. Ctrl-C (SIGINT) mid-run: exit 130, a checkpoint and the resume hint; resumed, the
 #      run's metrics.csv equals an uninterrupted run's (timing columns aside);
 #   2. SIGKILL at random moments, and at moments a checkpoint is being written: each run,
@@ -38,6 +38,15 @@ fail() { echo "FAIL: $*" >&2; exit 1; }
 # the stage seconds act_s, env_s, replay_s, update_s (15-20)
 untimed() { cut -d, -f1,3-14,21- "$1"; }
 same_as_reference() { diff <(untimed "$1/metrics.csv") <(untimed reference/metrics.csv) > /dev/null || fail "$1 differs from the uninterrupted run"; }
+# Waits until FILE (a run's metrics.csv) holds N lines, its header and N - 1 evaluation rows (two
+# every 400 of the run's 8000 transitions, one per eval_alphas), or until process PID has ended:
+# a signal sent then lands mid-run however fast the build and the machine (fixed sleeps did
+# not: a whole 2-job sweep took 1.1 s, less than the 1.5 s its kill waited).
+until_rows() {
+  until { [ -f "$1" ] && [ "$(wc -l < "$1")" -ge "$2" ]; } || ! kill -0 "$3" 2>/dev/null; do
+    sleep 0.005
+  done
+}
 
 "$mas" --threads 1 train --config run.toml --out reference > /dev/null 2>&1
 [ -s reference/summary.json ] || fail "the reference run did not finish"
@@ -49,8 +58,8 @@ set -m
 "$mas" --threads 1 train --config run.toml --out interrupted > /dev/null 2> interrupted.err &
 pid=$!
 set +m
-sleep 0.5
-kill -INT $pid
+until_rows interrupted/metrics.csv 2 $pid
+kill -INT $pid || fail "the run ended before SIGINT"
 set +e; wait $pid; rc=$?; set -e
 [ $rc -eq 130 ] || fail "SIGINT gave exit status $rc, expected 130"
 grep -q "stopped by SIGINT" interrupted.err || fail "no stop message: $(cat interrupted.err)"
@@ -65,8 +74,9 @@ for k in $(seq 1 $((trials + 2))); do
   dir=killed$k
   "$mas" --threads 1 train --config run.toml --out $dir > /dev/null 2>&1 &
   pid=$!
-  if [ $k -le $trials ]; then
-    sleep "0.$((RANDOM % 9 + 1))"
+  if [ $k -le $trials ]; then  # after one of the first 38 rows of 40, and up to 20 ms more
+    until_rows $dir/metrics.csv $((RANDOM % 38 + 2)) $pid
+    sleep "0.0$((RANDOM % 3))"
   else  # as soon as a checkpoint's temporary file appears
     until compgen -G "$dir/checkpoint.bin.tmp.*" > /dev/null || ! kill -0 $pid 2>/dev/null; do :; done
   fi
@@ -91,8 +101,8 @@ echo "3. a 2-job sweep, killed and rerun"
 "$mas" --threads 2 sweep --config variants --seeds 3 --jobs 2 --out sweep_reference > /dev/null 2>&1
 "$mas" --threads 2 sweep --config variants --seeds 3 --jobs 2 --out sweep > /dev/null 2>&1 &
 pid=$!
-sleep 1.5
-kill -9 $pid
+until_rows sweep/tiny/seed1/metrics.csv 2 $pid
+kill -9 $pid || fail "the sweep ended before SIGKILL"
 wait $pid 2>/dev/null || true
 "$mas" --threads 2 sweep --config variants --seeds 3 --jobs 2 --out sweep > /dev/null 2>&1
 for seed in 1 2 3; do
