@@ -238,8 +238,8 @@ void BM_bf16_block_product(benchmark::State& state, BlockProduct which) {
                       dy.ld, nn::Store::kAssign, nn::best_bf16_unit(), {pairs.data, pairs.ld});
         break;
       case BlockProduct::kWeightGrad:
-        nn::gemm_bf16(m, n, k, ap.data, ap.ld, xp.data, xp.ld, nullptr, nn::Act::kIdentity,
-                      dy.data, dy.ld, nn::Store::kAccumulate);
+        nn::gemm_bf16(m, n, k, ap.data, ap.ld, xp.data, xp.ld, nullptr, nn::Act::kIdentity, dy.data,
+                      dy.ld, nn::Store::kAccumulate);
         break;
       case BlockProduct::kDelta:
         nn::gemm_bf16_delta(m, n, k, ap.data, ap.ld, xp.data, xp.ld, dy.data, dy.ld, out);
@@ -252,11 +252,23 @@ void BM_bf16_block_product(benchmark::State& state, BlockProduct which) {
   state.counters["peak_frac"] = flops / seconds / matching_peak(nn::Precision::kBf16, 1);
 }
 BENCHMARK_CAPTURE(BM_bf16_block_product, forward, BlockProduct::kForward)
-    ->Arg(64)->Arg(128)->Arg(256)->ArgName("width")->UseRealTime();
+    ->Arg(64)
+    ->Arg(128)
+    ->Arg(256)
+    ->ArgName("width")
+    ->UseRealTime();
 BENCHMARK_CAPTURE(BM_bf16_block_product, weight_grad, BlockProduct::kWeightGrad)
-    ->Arg(64)->Arg(128)->Arg(256)->ArgName("width")->UseRealTime();
+    ->Arg(64)
+    ->Arg(128)
+    ->Arg(256)
+    ->ArgName("width")
+    ->UseRealTime();
 BENCHMARK_CAPTURE(BM_bf16_block_product, delta, BlockProduct::kDelta)
-    ->Arg(64)->Arg(128)->Arg(256)->ArgName("width")->UseRealTime();
+    ->Arg(64)
+    ->Arg(128)
+    ->Arg(256)
+    ->ArgName("width")
+    ->UseRealTime();
 
 // A bf16 dW's X^T (pairs of samples) for m features of a chunk of samples: from the pairs of
 // X's rows the forward pass packed (pairs_transposed), against packing it from fp32 X as

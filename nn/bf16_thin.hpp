@@ -1,7 +1,8 @@
 #pragma once
 // gemm_bf16's and gemm_bf16_delta's kernels for products of a few terms (internal to nn/;
-// nn/bf16.hpp has the public entries), each in a translation unit of its own, apart from nn/bf16.cpp's blocks (design.md: GCC's
-// register allocation of those moves with what else that file holds).
+// nn/bf16.hpp has the public entries), each in a translation unit of its own, apart from
+// nn/bf16.cpp's blocks (design.md: GCC's register allocation of those moves with what else that
+// file holds).
 
 #include "nn/bf16.hpp"
 
