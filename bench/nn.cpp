@@ -148,6 +148,38 @@ BENCHMARK_CAPTURE(BM_dense_backward, bf16_thin, nn::Precision::kBf16)
     ->ArgNames({"out", "in", "batch", "threads"})
     ->UseRealTime();
 
+// The operands of one bf16 product of m rows, n columns and k terms, packed as the kernels take
+// them (A's rows, X's pairs), with a ReLU layer's output Y (about half of it 0), scratch dY, a
+// bias and db of m, and the backward step's outputs: dZ's rows and pairs, into out.
+struct BlockOperands {
+  simd::Arena arena;
+  simd::View2D<nn::bf16> ap, xp;
+  simd::MatView y, dy, bias, db;
+  simd::View2D<nn::bf16> rows, pairs;
+  nn::DeltaOut out;
+
+  BlockOperands(std::size_t m, std::size_t n, std::size_t k)
+      : ap(arena.alloc<nn::bf16>(m, nn::packed_k(k))),
+        xp(arena.alloc<nn::bf16>(nn::packed_k(k) / 2, nn::pair_row_elems(n))),
+        y(arena.alloc<float>(m, n)),
+        dy(arena.alloc<float>(m, n)),
+        bias(arena.alloc<float>(1, m)),
+        db(arena.alloc<float>(1, m)),
+        rows(arena.alloc<nn::bf16>(m, nn::packed_k(n))),
+        pairs(arena.alloc<nn::bf16>(nn::packed_k(m) / 2, nn::pair_row_elems(n))),
+        out{y.data,    nn::Act::kRelu, db.data,    nn::Store::kAssign,
+            rows.data, rows.ld,        pairs.data, pairs.ld} {
+    simd::MatView a = arena.alloc<float>(m, k), x = arena.alloc<float>(k, n);
+    simd::fill_uniform(simd::Rng{1}, {1, 0}, a);
+    simd::fill_uniform(simd::Rng{1}, {2, 0}, x);
+    simd::fill_normal(simd::Rng{1}, {3, 0}, y);
+    for (std::size_t i = 0; i < m * y.ld; ++i)
+      y.data[i] = std::max(y.data[i], 0.0f);
+    nn::pack_rows(m, k, {a.data, a.ld, 1}, ap.data, ap.ld);
+    nn::pack_pairs(k, n, {x.data, x.ld, 1}, n, xp.data, xp.ld);
+  }
+};
+
 // The bf16 backward step fused into the product that yields its dY (gemm_bf16_delta: dY = A X
 // for m rows of a chunk of n samples over k terms, then dZ = dY * relu'(Y) as the next
 // products' rows and pairs, and db), against the same step done in two (gemm_bf16 writing dY,
@@ -159,35 +191,21 @@ void BM_bf16_delta_step(benchmark::State& state) {
   const auto m = static_cast<std::size_t>(state.range(0));
   const auto k = static_cast<std::size_t>(state.range(1));
   constexpr std::size_t n = nn::kBatchChunk;
-  simd::Arena arena;
-  simd::MatView a = arena.alloc<float>(m, k), x = arena.alloc<float>(k, n),
-                y = arena.alloc<float>(m, n), dy = arena.alloc<float>(m, n),
-                db = arena.alloc<float>(1, m);
-  simd::fill_uniform(simd::Rng{1}, {1, 0}, a);
-  simd::fill_uniform(simd::Rng{1}, {2, 0}, x);
-  simd::fill_normal(simd::Rng{1}, {3, 0}, y);  // about half of a relu's outputs are 0
-  for (std::size_t i = 0; i < m * y.ld; ++i)
-    y.data[i] = std::max(y.data[i], 0.0f);
-  simd::View2D<nn::bf16> ap = arena.alloc<nn::bf16>(m, nn::packed_k(k)),
-                         xp = arena.alloc<nn::bf16>(nn::packed_k(k) / 2, nn::pair_row_elems(n)),
-                         rows = arena.alloc<nn::bf16>(m, nn::packed_k(n)),
-                         pairs = arena.alloc<nn::bf16>(nn::packed_k(m) / 2, nn::pair_row_elems(n));
-  nn::pack_rows(m, k, {a.data, a.ld, 1}, ap.data, ap.ld);
-  nn::pack_pairs(k, n, {x.data, x.ld, 1}, n, xp.data, xp.ld);
-  const nn::DeltaOut out{y.data,    nn::Act::kRelu, db.data,    nn::Store::kAssign,
-                         rows.data, rows.ld,        pairs.data, pairs.ld};
+  BlockOperands ops(m, n, k);
   bench::Stopwatch watch;
   for (auto _ : state) {
-    nn::gemm_bf16_delta(m, n, k, ap.data, ap.ld, xp.data, xp.ld, dy.data, dy.ld, out);
+    nn::gemm_bf16_delta(m, n, k, ops.ap.data, ops.ap.ld, ops.xp.data, ops.xp.ld, ops.dy.data,
+                        ops.dy.ld, ops.out);
     benchmark::ClobberMemory();
   }
   const double seconds = watch.seconds();
   const double two_steps = bench::seconds_per_call(
       [&] {
-        nn::gemm_bf16(m, n, k, ap.data, ap.ld, xp.data, xp.ld, nullptr, nn::Act::kIdentity, dy.data,
-                      dy.ld);
-        nn::activation_backward_packed(m, n, nn::Act::kRelu, y.data, dy.data, dy.ld, db.data,
-                                       rows.data, rows.ld, pairs.data, pairs.ld);
+        nn::gemm_bf16(m, n, k, ops.ap.data, ops.ap.ld, ops.xp.data, ops.xp.ld, nullptr,
+                      nn::Act::kIdentity, ops.dy.data, ops.dy.ld);
+        nn::activation_backward_packed(m, n, nn::Act::kRelu, ops.y.data, ops.dy.data, ops.dy.ld,
+                                       ops.db.data, ops.rows.data, ops.rows.ld, ops.pairs.data,
+                                       ops.pairs.ld);
         benchmark::ClobberMemory();
       },
       0.05, 3);
@@ -213,36 +231,22 @@ void BM_bf16_block_product(benchmark::State& state, BlockProduct which) {
   constexpr std::size_t chunk = nn::kBatchChunk;
   const std::size_t m = width, n = which == BlockProduct::kWeightGrad ? width : chunk;
   const std::size_t k = which == BlockProduct::kWeightGrad ? chunk : width;
-  simd::Arena arena;
-  simd::MatView a = arena.alloc<float>(m, k), x = arena.alloc<float>(k, n),
-                y = arena.alloc<float>(m, n), dy = arena.alloc<float>(m, n),
-                bias = arena.alloc<float>(1, m), db = arena.alloc<float>(1, m);
-  simd::fill_uniform(simd::Rng{1}, {1, 0}, a);
-  simd::fill_uniform(simd::Rng{1}, {2, 0}, x);
-  simd::fill_normal(simd::Rng{1}, {3, 0}, y);  // about half of a relu's outputs are 0
-  for (std::size_t i = 0; i < m * y.ld; ++i)
-    y.data[i] = std::max(y.data[i], 0.0f);
-  simd::View2D<nn::bf16> ap = arena.alloc<nn::bf16>(m, nn::packed_k(k)),
-                         xp = arena.alloc<nn::bf16>(nn::packed_k(k) / 2, nn::pair_row_elems(n)),
-                         rows = arena.alloc<nn::bf16>(m, nn::packed_k(n)),
-                         pairs = arena.alloc<nn::bf16>(nn::packed_k(m) / 2, nn::pair_row_elems(n));
-  nn::pack_rows(m, k, {a.data, a.ld, 1}, ap.data, ap.ld);
-  nn::pack_pairs(k, n, {x.data, x.ld, 1}, n, xp.data, xp.ld);
-  const nn::DeltaOut out{y.data,    nn::Act::kRelu, db.data,    nn::Store::kAssign,
-                         rows.data, rows.ld,        pairs.data, pairs.ld};
+  BlockOperands ops(m, n, k);
   bench::Stopwatch watch;
   for (auto _ : state) {
     switch (which) {
       case BlockProduct::kForward:
-        nn::gemm_bf16(m, n, k, ap.data, ap.ld, xp.data, xp.ld, bias.data, nn::Act::kRelu, dy.data,
-                      dy.ld, nn::Store::kAssign, nn::best_bf16_unit(), {pairs.data, pairs.ld});
+        nn::gemm_bf16(m, n, k, ops.ap.data, ops.ap.ld, ops.xp.data, ops.xp.ld, ops.bias.data,
+                      nn::Act::kRelu, ops.dy.data, ops.dy.ld, nn::Store::kAssign,
+                      nn::best_bf16_unit(), {ops.pairs.data, ops.pairs.ld});
         break;
       case BlockProduct::kWeightGrad:
-        nn::gemm_bf16(m, n, k, ap.data, ap.ld, xp.data, xp.ld, nullptr, nn::Act::kIdentity, dy.data,
-                      dy.ld, nn::Store::kAccumulate);
+        nn::gemm_bf16(m, n, k, ops.ap.data, ops.ap.ld, ops.xp.data, ops.xp.ld, nullptr,
+                      nn::Act::kIdentity, ops.dy.data, ops.dy.ld, nn::Store::kAccumulate);
         break;
       case BlockProduct::kDelta:
-        nn::gemm_bf16_delta(m, n, k, ap.data, ap.ld, xp.data, xp.ld, dy.data, dy.ld, out);
+        nn::gemm_bf16_delta(m, n, k, ops.ap.data, ops.ap.ld, ops.xp.data, ops.xp.ld, ops.dy.data,
+                            ops.dy.ld, ops.out);
         break;
     }
     benchmark::ClobberMemory();

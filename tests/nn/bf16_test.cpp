@@ -495,10 +495,10 @@ TEST_CASE("the fused backward step writes the packings of activation_backward's 
 TEST_CASE("the product fused with the backward step writes what the two steps write, bit for bit") {
   // gemm_bf16_delta against gemm_bf16's dY followed by activation_backward_packed: the same
   // rows, pairs and db (both stores), for every subset of the three outputs, across row
-  // blocks, column panels and tails, and k on both sides of the thin path (k <= 8: one to four
+  // blocks, column panels and tails, and k on both sides of the thin path (k <= 8: zero to four
   // vdpbf16ps steps, an output layer's few units) and in the blocks' k loop.
   if (!bf16_available()) return;
-  for (std::size_t k : {1u, 2u, 3u, 5u, 6u, 8u, 9u, 37u})
+  for (std::size_t k : {0u, 1u, 2u, 3u, 5u, 6u, 8u, 9u, 37u})
     for_each_shape(
         {1u, 2u, 5u, 6u, 7u, 16u, 17u, 33u, 64u}, {0u, 1u, 15u, 16u, 17u, 64u, 65u, 128u, 300u},
         [&](std::size_t m, std::size_t n, Act act) {
