@@ -179,24 +179,23 @@ __m256i to_bf16x16(__m512 v) {
 // broadcast to every lane as a 32-bit word, 16 pairs of x from one packed row.
 //
 // Every loop over a block's rows or registers, here and in the kernels that hold acc, carries
-// "#pragma GCC unroll": GCC 12 keeps an accumulator array in registers only if each loop that
-// indexes it is unrolled whole early on, and it leaves some of these rolled unless told (the
-// epilogues' loops of three row pairs, the prologues of blocks it does not inline). A rolled
-// one puts the whole array on the stack around the k loop: measured on Zen 5, 64-wide delta
-// steps took 13-15 % longer and dW products 7-10 %.
+// MAS_NN_UNROLL_BLOCK (nn/blocking.hpp): GCC 12 leaves some of them rolled unless told (the
+// epilogues' loops of three row pairs, the prologues of blocks it does not inline), and a
+// rolled one put the whole array on the stack: measured on Zen 5, 64-wide delta steps took
+// 13-15 % longer and dW products 7-10 %.
 template <int R, int C>
 [[gnu::always_inline]] inline void dot_products(std::size_t k, const bf16* a, std::size_t lda,
                                                 const bf16* x, std::size_t ldx,
                                                 __m512 (&acc)[R][C]) {
   for (std::size_t q = 0; q < (k + 1) / 2; ++q, x += ldx) {
     __m512bh xv[C];
-#pragma GCC unroll 16
+    MAS_NN_UNROLL_BLOCK
     for (int c = 0; c < C; ++c)
       xv[c] = reinterpret_cast<__m512bh>(_mm512_load_si512(x + 2 * c * kLanes));
-#pragma GCC unroll 16
+    MAS_NN_UNROLL_BLOCK
     for (int r = 0; r < R; ++r) {
       const __m512bh w = broadcast_pair(a + r * lda + 2 * q);
-#pragma GCC unroll 16
+      MAS_NN_UNROLL_BLOCK
       for (int c = 0; c < C; ++c)
         acc[r][c] = _mm512_dpbf16_ps(acc[r][c], w, xv[c]);
     }
@@ -213,27 +212,27 @@ inline void micro_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
                          std::size_t ldx, const float* bias, float* y, std::size_t ldy, bf16* pairs,
                          std::size_t ldp) {
   __m512 acc[R][C];
-#pragma GCC unroll 16
+  MAS_NN_UNROLL_BLOCK
   for (int r = 0; r < R; ++r)
-#pragma GCC unroll 16
-    for (int c = 0; c < C; ++c)
-      acc[r][c] = S == Store::kAccumulate ? _mm512_load_ps(y + r * ldy + c * kLanes)
-                                          : _mm512_set1_ps(bias ? bias[r] : 0.0f);
+    MAS_NN_UNROLL_BLOCK
+  for (int c = 0; c < C; ++c)
+    acc[r][c] = S == Store::kAccumulate ? _mm512_load_ps(y + r * ldy + c * kLanes)
+                                        : _mm512_set1_ps(bias ? bias[r] : 0.0f);
   dot_products<R, C>(k, a, lda, x, ldx, acc);
-#pragma GCC unroll 16
+  MAS_NN_UNROLL_BLOCK
   for (int r = 0; r < R; ++r)
-#pragma GCC unroll 16
-    for (int c = 0; c < C; ++c) {
-      acc[r][c] = blocking::activate<A>(Batch(acc[r][c]));
-      _mm512_store_ps(y + r * ldy + c * kLanes, acc[r][c]);
-    }
+    MAS_NN_UNROLL_BLOCK
+  for (int c = 0; c < C; ++c) {
+    acc[r][c] = blocking::activate<A>(Batch(acc[r][c]));
+    _mm512_store_ps(y + r * ldy + c * kLanes, acc[r][c]);
+  }
   if (!pairs) return;
-#pragma GCC unroll 16
+  MAS_NN_UNROLL_BLOCK
   for (int r = 0; r < R; r += 2)
-#pragma GCC unroll 16
-    for (int c = 0; c < C; ++c)
-      _mm512_storeu_si512(pairs + r / 2 * ldp + 2 * c * kLanes,
-                          to_pairs(acc[r][c], r + 1 < R ? acc[r + 1][c] : _mm512_setzero_ps()));
+    MAS_NN_UNROLL_BLOCK
+  for (int c = 0; c < C; ++c)
+    _mm512_storeu_si512(pairs + r / 2 * ldp + 2 * c * kLanes,
+                        to_pairs(acc[r][c], r + 1 < R ? acc[r + 1][c] : _mm512_setzero_ps()));
 }
 
 // Whether a block's columns reach n (Columns::kTail: the lanes of its last register from n on are
@@ -251,11 +250,11 @@ inline void delta_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
                          std::size_t ldx, std::size_t n, std::size_t i0, std::size_t j0,
                          const DeltaOut& out, std::size_t ld, float* lanes) {
   __m512 acc[R][C];
-#pragma GCC unroll 16
+  MAS_NN_UNROLL_BLOCK
   for (int r = 0; r < R; ++r)
-#pragma GCC unroll 16
-    for (int c = 0; c < C; ++c)
-      acc[r][c] = _mm512_setzero_ps();
+    MAS_NN_UNROLL_BLOCK
+  for (int c = 0; c < C; ++c)
+    acc[r][c] = _mm512_setzero_ps();
   dot_products<R, C>(k, a, lda, x, ldx, acc);
   const Batch iota = blocking::lane_index();
   const bool last_panel = j0 + C * kLanes >= simd::padded(n);
@@ -263,64 +262,61 @@ inline void delta_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
   // accumulators. out's fields are read once: the packed stores may alias anything, which
   // would reload them after each one.
   const DeltaOut o = out;
-#pragma GCC unroll 16
+  MAS_NN_UNROLL_BLOCK
   for (int r = 0; r < R; r += 2) {
     constexpr int kRows = 2;
     Batch dz[kRows][C];
-#pragma GCC unroll 16
+    MAS_NN_UNROLL_BLOCK
     for (int h = 0; h < kRows; ++h)
-#pragma GCC unroll 16
-      for (int c = 0; c < C; ++c) {
-        const std::size_t j = j0 + c * kLanes;
-        if (r + h >= R) {
-          dz[h][c] = Batch(0.0f);
-          continue;
-        }
-        const Batch yv = simd::load(o.y + (i0 + r + h) * ld + j), dy(acc[r + h][c]);
-        if constexpr (Cols == Columns::kTail)
-          dz[h][c] = blocking::activation_delta<A>(yv, dy, j, n, iota);
-        else
-          dz[h][c] = blocking::activation_delta<A>(yv, dy);
+      MAS_NN_UNROLL_BLOCK
+    for (int c = 0; c < C; ++c) {
+      const std::size_t j = j0 + c * kLanes;
+      if (r + h >= R) {
+        dz[h][c] = Batch(0.0f);
+        continue;
       }
-    if (o.rows)
-#pragma GCC unroll 16
-      for (int h = 0; h < kRows; ++h) {
-        if (r + h >= R) break;
-        bf16* row = o.rows + (i0 + r + h) * o.ldr;
-        // Two registers a conversion: 32 bf16 of the row in order (the low half from the
-        // second operand).
-#pragma GCC unroll 16
-        for (int c = 0; c + 1 < C; c += 2)
-          _mm512_storeu_si512(row + j0 + c * kLanes, reinterpret_cast<__m512i>(_mm512_cvtne2ps_pbh(
-                                                         dz[h][c + 1], dz[h][c])));
-        if constexpr (C % 2 == 1)
-          _mm256_storeu_si256(reinterpret_cast<__m256i*>(row + j0 + (C - 1) * kLanes),
-                              to_bf16x16(dz[h][C - 1]));
-        if (last_panel)
-          for (std::size_t j = simd::padded(n); j < packed_k(n); j += kLanes)
-            _mm256_storeu_si256(reinterpret_cast<__m256i*>(row + j), _mm256_setzero_si256());
-      }
-    if (o.pairs)
-#pragma GCC unroll 16
+      const Batch yv = simd::load(o.y + (i0 + r + h) * ld + j), dy(acc[r + h][c]);
+      if constexpr (Cols == Columns::kTail)
+        dz[h][c] = blocking::activation_delta<A>(yv, dy, j, n, iota);
+      else
+        dz[h][c] = blocking::activation_delta<A>(yv, dy);
+    }
+    if (o.rows) MAS_NN_UNROLL_BLOCK
+    for (int h = 0; h < kRows; ++h) {
+      if (r + h >= R) break;
+      bf16* row = o.rows + (i0 + r + h) * o.ldr;
+      // Two registers a conversion: 32 bf16 of the row in order (the low half from the
+      // second operand).
+      MAS_NN_UNROLL_BLOCK
+      for (int c = 0; c + 1 < C; c += 2)
+        _mm512_storeu_si512(row + j0 + c * kLanes,
+                            reinterpret_cast<__m512i>(_mm512_cvtne2ps_pbh(dz[h][c + 1], dz[h][c])));
+      if constexpr (C % 2 == 1)
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(row + j0 + (C - 1) * kLanes),
+                            to_bf16x16(dz[h][C - 1]));
+      if (last_panel)
+        for (std::size_t j = simd::padded(n); j < packed_k(n); j += kLanes)
+          _mm256_storeu_si256(reinterpret_cast<__m256i*>(row + j), _mm256_setzero_si256());
+    }
+    if (o.pairs) MAS_NN_UNROLL_BLOCK
+    for (int c = 0; c < C; ++c)
+      _mm512_storeu_si512(o.pairs + (i0 + r) / 2 * o.ldp + 2 * (j0 + c * kLanes),
+                          to_pairs(dz[0][c], dz[1][c]));
+    if (o.db) MAS_NN_UNROLL_BLOCK
+    for (int h = 0; h < kRows; ++h) {
+      if (r + h >= R) break;
+      float* row_lanes = lanes + (r + h) * ld;
+      Batch sum = j0 == 0 ? Batch(0.0f) : simd::load(row_lanes);
+      MAS_NN_UNROLL_BLOCK
       for (int c = 0; c < C; ++c)
-        _mm512_storeu_si512(o.pairs + (i0 + r) / 2 * o.ldp + 2 * (j0 + c * kLanes),
-                            to_pairs(dz[0][c], dz[1][c]));
-    if (o.db)
-#pragma GCC unroll 16
-      for (int h = 0; h < kRows; ++h) {
-        if (r + h >= R) break;
-        float* row_lanes = lanes + (r + h) * ld;
-        Batch sum = j0 == 0 ? Batch(0.0f) : simd::load(row_lanes);
-#pragma GCC unroll 16
-        for (int c = 0; c < C; ++c)
-          sum += dz[h][c];
-        if (!last_panel) {
-          simd::store(row_lanes, sum);
-        } else {
-          float& db = o.db[i0 + r + h];
-          db = o.db_store == Store::kAccumulate ? db + xsimd::hadd(sum) : xsimd::hadd(sum);
-        }
+        sum += dz[h][c];
+      if (!last_panel) {
+        simd::store(row_lanes, sum);
+      } else {
+        float& db = o.db[i0 + r + h];
+        db = o.db_store == Store::kAccumulate ? db + xsimd::hadd(sum) : xsimd::hadd(sum);
       }
+    }
   }
 }
 

@@ -26,22 +26,22 @@ void narrow_block(std::size_t k, const bf16* a, std::size_t lda, const bf16* x, 
                   const float* bias, float* y, std::size_t ldy, bool accumulate, bf16* pairs,
                   std::size_t ldp) {
   __m512 acc[R];
-#pragma GCC unroll 32
+  MAS_NN_UNROLL_BLOCK
   for (int r = 0; r < R; ++r)
     acc[r] = accumulate ? _mm512_load_ps(y + r * ldy) : _mm512_set1_ps(bias ? bias[r] : 0.0f);
   for (std::size_t q = 0; q < (k + 1) / 2; ++q, x += ldx) {
     const __m512bh xv = reinterpret_cast<__m512bh>(_mm512_load_si512(x));
-#pragma GCC unroll 32
+    MAS_NN_UNROLL_BLOCK
     for (int r = 0; r < R; ++r)
       acc[r] = _mm512_dpbf16_ps(acc[r], broadcast_pair(a + r * lda + 2 * q), xv);
   }
-#pragma GCC unroll 32
+  MAS_NN_UNROLL_BLOCK
   for (int r = 0; r < R; ++r) {
     acc[r] = blocking::activate<A>(Batch(acc[r]));
     _mm512_store_ps(y + r * ldy, acc[r]);
   }
   if (!pairs) return;
-#pragma GCC unroll 32
+  MAS_NN_UNROLL_BLOCK
   for (int r = 0; r < R; r += 2)
     _mm512_storeu_si512(pairs + r / 2 * ldp,
                         to_pairs(acc[r], r + 1 < R ? acc[r + 1] : _mm512_setzero_ps()));

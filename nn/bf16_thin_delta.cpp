@@ -28,7 +28,7 @@ template <int Steps>
                                            __m512& dy1) {
   dy0 = _mm512_setzero_ps();
   dy1 = _mm512_setzero_ps();
-#pragma GCC unroll 8
+  MAS_NN_UNROLL_BLOCK
   for (int q = 0; q < Steps; ++q) {
     const __m512bh xv = reinterpret_cast<__m512bh>(_mm512_load_si512(x + q * ldx));
     dy0 = _mm512_dpbf16_ps(dy0, w0[q], xv);
@@ -58,7 +58,7 @@ void thin_delta_rows(std::size_t m, std::size_t n, const bf16* a, std::size_t ld
     const std::size_t i1 = i0 + 1;
     const bool second = i1 < m;
     __m512bh w0[Steps > 0 ? Steps : 1], w1[Steps > 0 ? Steps : 1];
-#pragma GCC unroll 8
+    MAS_NN_UNROLL_BLOCK
     for (int q = 0; q < Steps; ++q) {
       w0[q] = broadcast_pair(a + i0 * lda + 2 * q);
       w1[q] = second ? broadcast_pair(a + i1 * lda + 2 * q) : w0[q];

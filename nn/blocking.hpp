@@ -19,6 +19,22 @@
 #include <cstddef>
 #include <type_traits>
 
+// Before a loop over a block's rows or registers: unroll it whole. GCC 12 keeps a block's
+// accumulator array in registers only if every loop that indexes it is unrolled early; one it
+// leaves rolled puts the array on the stack around the k loop. Empty under AddressSanitizer,
+// whose builds check results, not speed: there, unrolled and instrumented, nn's kernels took
+// five times as long to compile (bf16.cpp 205 s against 43).
+#if defined(__SANITIZE_ADDRESS__)
+#define MAS_NN_UNROLL_BLOCK
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define MAS_NN_UNROLL_BLOCK
+#endif
+#endif
+#if !defined(MAS_NN_UNROLL_BLOCK)
+#define MAS_NN_UNROLL_BLOCK _Pragma("GCC unroll 16")
+#endif
+
 namespace mas::nn::blocking {
 
 using simd::Batch;

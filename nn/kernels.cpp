@@ -27,31 +27,31 @@ template <int R, int C, Act A, Store S>
                                                 std::size_t ldx, const float* bias, float* y,
                                                 std::size_t ldy) {
   Batch acc[R][C];
-#pragma GCC unroll 16
+  MAS_NN_UNROLL_BLOCK
   for (int r = 0; r < R; ++r)
-#pragma GCC unroll 16
-    for (int c = 0; c < C; ++c)
-      acc[r][c] =
-          S == Store::kAccumulate ? load(y + r * ldy + c * kLanes) : Batch(bias ? bias[r] : 0.0f);
+    MAS_NN_UNROLL_BLOCK
+  for (int c = 0; c < C; ++c)
+    acc[r][c] =
+        S == Store::kAccumulate ? load(y + r * ldy + c * kLanes) : Batch(bias ? bias[r] : 0.0f);
   const float* ap = a.data;
   for (std::size_t p = 0; p < k; ++p, ap += a.col_stride, x += ldx) {
     Batch xv[C];
-#pragma GCC unroll 16
+    MAS_NN_UNROLL_BLOCK
     for (int c = 0; c < C; ++c)
       xv[c] = load(x + c * kLanes);
-#pragma GCC unroll 16
+    MAS_NN_UNROLL_BLOCK
     for (int r = 0; r < R; ++r) {
       const Batch w(ap[r * a.row_stride]);
-#pragma GCC unroll 16
+      MAS_NN_UNROLL_BLOCK
       for (int c = 0; c < C; ++c)
         acc[r][c] = simd::fma(w, xv[c], acc[r][c]);
     }
   }
-#pragma GCC unroll 16
+  MAS_NN_UNROLL_BLOCK
   for (int r = 0; r < R; ++r)
-#pragma GCC unroll 16
-    for (int c = 0; c < C; ++c)
-      store(y + r * ldy + c * kLanes, activate<A>(acc[r][c]));
+    MAS_NN_UNROLL_BLOCK
+  for (int c = 0; c < C; ++c)
+    store(y + r * ldy + c * kLanes, activate<A>(acc[r][c]));
 }
 
 template <Act A, Store S>

@@ -2,6 +2,7 @@
 
 #include "app/config.hpp"
 #include "app/run_dir.hpp"
+#include "simd/layout.hpp"
 #include "tests/support/files.hpp"
 #include "tests/support/stopped_run.hpp"
 #include "tests/support/thread_counts.hpp"
@@ -166,7 +167,11 @@ TEST_CASE("bf16 training gives the same metrics on 1 and 2 threads, and not fp32
 TEST_CASE("updates that take a core loan mid-run give the metrics the run's own thread gives") {
   // 128 x 128 networks at batch 256, so that the learner's ThreadChoice exists and times the
   // loan's two threads against one; the caller's arena has one thread, as a sweep job's does.
-  for (const char* precision : {"fp32", "bf16"}) {
+  // The loan does not depend on precision: under AddressSanitizer (27 s a precision) bf16 only.
+  const std::vector<const char*> precisions = simd::kAddressSanitizer
+                                                  ? std::vector<const char*>{"bf16"}
+                                                  : std::vector<const char*>{"fp32", "bf16"};
+  for (const char* precision : precisions) {
     CAPTURE(precision);
     const TrainConfig config = parse_config(
         kSmallRun, {"sac.hidden=[128, 128]", "sac.batch=256", "run.total_steps=600",
