@@ -80,6 +80,11 @@ template <int S, int N = 16, class Reg>
   return reinterpret_cast<__m512bh>(_mm512_set1_epi32(static_cast<int>(pair)));
 }
 
+// 16 floats to 16 bf16 (vcvtneps2bf16: round to nearest even, denormals flushed).
+[[gnu::always_inline]] inline __m256i to_bf16x16(__m512 v) {
+  return reinterpret_cast<__m256i>(_mm512_cvtneps_pbh(v));
+}
+
 // Two registers of floats to 16 (lo[j], hi[j]) pairs of bf16 (vcvtne2ps2bf16: round to nearest
 // even, denormals flushed), each a 32-bit word.
 [[gnu::always_inline]] inline __m512i to_pairs(__m512 lo, __m512 hi) {

@@ -164,15 +164,12 @@ namespace {
 
 using avx512::broadcast_pair;
 using avx512::first_lanes;
+using avx512::to_bf16x16;
 using avx512::to_pairs;
+using blocking::Columns;
 using simd::Batch;
 using simd::kLanes;
 static_assert(kLanes == 16, "AVX512_BF16 builds use 16-float registers");
-
-// 16 floats to 16 bf16 (vcvtneps2bf16: round to nearest even, denormals flushed).
-__m256i to_bf16x16(__m512 v) {
-  return reinterpret_cast<__m256i>(_mm512_cvtneps_pbh(v));
-}
 
 // acc[r][c] += a[r, 0:k] x[0:k, 16 c .. 16 c + 15] for r < R, c < C. Per step q, each
 // accumulator lane j gains a(r, 2q) x(2q, j) + a(r, 2q + 1) x(2q + 1, j): one pair of a
@@ -213,31 +210,30 @@ inline void micro_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
                          std::size_t ldp) {
   __m512 acc[R][C];
   MAS_NN_UNROLL_BLOCK
-  for (int r = 0; r < R; ++r)
+  for (int r = 0; r < R; ++r) {
     MAS_NN_UNROLL_BLOCK
-  for (int c = 0; c < C; ++c)
-    acc[r][c] = S == Store::kAccumulate ? _mm512_load_ps(y + r * ldy + c * kLanes)
-                                        : _mm512_set1_ps(bias ? bias[r] : 0.0f);
+    for (int c = 0; c < C; ++c)
+      acc[r][c] = S == Store::kAccumulate ? _mm512_load_ps(y + r * ldy + c * kLanes)
+                                          : _mm512_set1_ps(bias ? bias[r] : 0.0f);
+  }
   dot_products<R, C>(k, a, lda, x, ldx, acc);
   MAS_NN_UNROLL_BLOCK
-  for (int r = 0; r < R; ++r)
+  for (int r = 0; r < R; ++r) {
     MAS_NN_UNROLL_BLOCK
-  for (int c = 0; c < C; ++c) {
-    acc[r][c] = blocking::activate<A>(Batch(acc[r][c]));
-    _mm512_store_ps(y + r * ldy + c * kLanes, acc[r][c]);
+    for (int c = 0; c < C; ++c) {
+      acc[r][c] = blocking::activate<A>(Batch(acc[r][c]));
+      _mm512_store_ps(y + r * ldy + c * kLanes, acc[r][c]);
+    }
   }
   if (!pairs) return;
   MAS_NN_UNROLL_BLOCK
-  for (int r = 0; r < R; r += 2)
+  for (int r = 0; r < R; r += 2) {
     MAS_NN_UNROLL_BLOCK
-  for (int c = 0; c < C; ++c)
-    _mm512_storeu_si512(pairs + r / 2 * ldp + 2 * c * kLanes,
-                        to_pairs(acc[r][c], r + 1 < R ? acc[r + 1][c] : _mm512_setzero_ps()));
+    for (int c = 0; c < C; ++c)
+      _mm512_storeu_si512(pairs + r / 2 * ldp + 2 * c * kLanes,
+                          to_pairs(acc[r][c], r + 1 < R ? acc[r + 1][c] : _mm512_setzero_ps()));
+  }
 }
-
-// Whether a block's columns reach n (Columns::kTail: the lanes of its last register from n on are
-// padding, their dZ set to 0) or all lie below it.
-enum class Columns { kBelowN, kTail };
 
 // Rows [i0, i0 + R) and columns [j0, j0 + 16 C) of gemm_bf16_delta: the product is dY, held
 // in registers; dZ = dY * act'(Y) goes out as the delta's rows and pairs, and each row's dZ
@@ -251,10 +247,11 @@ inline void delta_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
                          const DeltaOut& out, std::size_t ld, float* lanes) {
   __m512 acc[R][C];
   MAS_NN_UNROLL_BLOCK
-  for (int r = 0; r < R; ++r)
+  for (int r = 0; r < R; ++r) {
     MAS_NN_UNROLL_BLOCK
-  for (int c = 0; c < C; ++c)
-    acc[r][c] = _mm512_setzero_ps();
+    for (int c = 0; c < C; ++c)
+      acc[r][c] = _mm512_setzero_ps();
+  }
   dot_products<R, C>(k, a, lda, x, ldx, acc);
   const Batch iota = blocking::lane_index();
   const bool last_panel = j0 + C * kLanes >= simd::padded(n);
@@ -267,54 +264,61 @@ inline void delta_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
     constexpr int kRows = 2;
     Batch dz[kRows][C];
     MAS_NN_UNROLL_BLOCK
-    for (int h = 0; h < kRows; ++h)
+    for (int h = 0; h < kRows; ++h) {
       MAS_NN_UNROLL_BLOCK
-    for (int c = 0; c < C; ++c) {
-      const std::size_t j = j0 + c * kLanes;
-      if (r + h >= R) {
-        dz[h][c] = Batch(0.0f);
-        continue;
+      for (int c = 0; c < C; ++c) {
+        const std::size_t j = j0 + c * kLanes;
+        if (r + h >= R) {
+          dz[h][c] = Batch(0.0f);
+          continue;
+        }
+        const Batch yv = simd::load(o.y + (i0 + r + h) * ld + j), dy(acc[r + h][c]);
+        if constexpr (Cols == Columns::kTail)
+          dz[h][c] = blocking::activation_delta<A>(yv, dy, j, n, iota);
+        else
+          dz[h][c] = blocking::activation_delta<A>(yv, dy);
       }
-      const Batch yv = simd::load(o.y + (i0 + r + h) * ld + j), dy(acc[r + h][c]);
-      if constexpr (Cols == Columns::kTail)
-        dz[h][c] = blocking::activation_delta<A>(yv, dy, j, n, iota);
-      else
-        dz[h][c] = blocking::activation_delta<A>(yv, dy);
     }
-    if (o.rows) MAS_NN_UNROLL_BLOCK
-    for (int h = 0; h < kRows; ++h) {
-      if (r + h >= R) break;
-      bf16* row = o.rows + (i0 + r + h) * o.ldr;
-      // Two registers a conversion: 32 bf16 of the row in order (the low half from the
-      // second operand).
+    if (o.rows) {
       MAS_NN_UNROLL_BLOCK
-      for (int c = 0; c + 1 < C; c += 2)
-        _mm512_storeu_si512(row + j0 + c * kLanes,
-                            reinterpret_cast<__m512i>(_mm512_cvtne2ps_pbh(dz[h][c + 1], dz[h][c])));
-      if constexpr (C % 2 == 1)
-        _mm256_storeu_si256(reinterpret_cast<__m256i*>(row + j0 + (C - 1) * kLanes),
-                            to_bf16x16(dz[h][C - 1]));
-      if (last_panel)
-        for (std::size_t j = simd::padded(n); j < packed_k(n); j += kLanes)
-          _mm256_storeu_si256(reinterpret_cast<__m256i*>(row + j), _mm256_setzero_si256());
+      for (int h = 0; h < kRows; ++h) {
+        if (r + h >= R) break;
+        bf16* row = o.rows + (i0 + r + h) * o.ldr;
+        // Two registers a conversion: 32 bf16 of the row in order (the low half from the
+        // second operand).
+        MAS_NN_UNROLL_BLOCK
+        for (int c = 0; c + 1 < C; c += 2)
+          _mm512_storeu_si512(row + j0 + c * kLanes, reinterpret_cast<__m512i>(_mm512_cvtne2ps_pbh(
+                                                         dz[h][c + 1], dz[h][c])));
+        if constexpr (C % 2 == 1)
+          _mm256_storeu_si256(reinterpret_cast<__m256i*>(row + j0 + (C - 1) * kLanes),
+                              to_bf16x16(dz[h][C - 1]));
+        if (last_panel)
+          for (std::size_t j = simd::padded(n); j < packed_k(n); j += kLanes)
+            _mm256_storeu_si256(reinterpret_cast<__m256i*>(row + j), _mm256_setzero_si256());
+      }
     }
-    if (o.pairs) MAS_NN_UNROLL_BLOCK
-    for (int c = 0; c < C; ++c)
-      _mm512_storeu_si512(o.pairs + (i0 + r) / 2 * o.ldp + 2 * (j0 + c * kLanes),
-                          to_pairs(dz[0][c], dz[1][c]));
-    if (o.db) MAS_NN_UNROLL_BLOCK
-    for (int h = 0; h < kRows; ++h) {
-      if (r + h >= R) break;
-      float* row_lanes = lanes + (r + h) * ld;
-      Batch sum = j0 == 0 ? Batch(0.0f) : simd::load(row_lanes);
+    if (o.pairs) {
       MAS_NN_UNROLL_BLOCK
       for (int c = 0; c < C; ++c)
-        sum += dz[h][c];
-      if (!last_panel) {
-        simd::store(row_lanes, sum);
-      } else {
-        float& db = o.db[i0 + r + h];
-        db = o.db_store == Store::kAccumulate ? db + xsimd::hadd(sum) : xsimd::hadd(sum);
+        _mm512_storeu_si512(o.pairs + (i0 + r) / 2 * o.ldp + 2 * (j0 + c * kLanes),
+                            to_pairs(dz[0][c], dz[1][c]));
+    }
+    if (o.db) {
+      MAS_NN_UNROLL_BLOCK
+      for (int h = 0; h < kRows; ++h) {
+        if (r + h >= R) break;
+        float* row_lanes = lanes + (r + h) * ld;
+        Batch sum = j0 == 0 ? Batch(0.0f) : simd::load(row_lanes);
+        MAS_NN_UNROLL_BLOCK
+        for (int c = 0; c < C; ++c)
+          sum += dz[h][c];
+        if (!last_panel) {
+          simd::store(row_lanes, sum);
+        } else {
+          float& db = o.db[i0 + r + h];
+          db = o.db_store == Store::kAccumulate ? db + xsimd::hadd(sum) : xsimd::hadd(sum);
+        }
       }
     }
   }

@@ -11,13 +11,11 @@ namespace mas::nn {
 namespace {
 
 using avx512::broadcast_pair;
+using avx512::to_bf16x16;
 using avx512::to_pairs;
+using blocking::Columns;
 using simd::Batch;
 using simd::kLanes;
-
-// Whether a register's columns reach n (Columns::kTail: its lanes from n on are padding, their dZ
-// set to 0) or all lie below it.
-enum class Columns { kBelowN, kTail };
 
 // One register of dY for rows i0 and i0 + 1 (w0, w1: their Steps pairs of A, broadcast) at the
 // 16 columns from x: each from zero through the Steps vdpbf16ps steps in order, as the 6 x 4
@@ -85,11 +83,9 @@ void thin_delta_rows(std::size_t m, std::size_t n, const bf16* a, std::size_t ld
       sum0 += d0;
       sum1 += d1;
       if constexpr (Rows) {
-        _mm256_storeu_si256(reinterpret_cast<__m256i*>(rows + i0 * ldr + j),
-                            reinterpret_cast<__m256i>(_mm512_cvtneps_pbh(d0)));
+        _mm256_storeu_si256(reinterpret_cast<__m256i*>(rows + i0 * ldr + j), to_bf16x16(d0));
         if (second)
-          _mm256_storeu_si256(reinterpret_cast<__m256i*>(rows + i1 * ldr + j),
-                              reinterpret_cast<__m256i>(_mm512_cvtneps_pbh(d1)));
+          _mm256_storeu_si256(reinterpret_cast<__m256i*>(rows + i1 * ldr + j), to_bf16x16(d1));
       }
       if constexpr (Pairs) _mm512_storeu_si512(pairs + i0 / 2 * ldp + 2 * j, to_pairs(d0, d1));
     };

@@ -60,6 +60,10 @@ inline Batch lane_index() {
   return xsimd::load_aligned(lanes);
 }
 
+// Whether a block's (or a register's) columns reach n (Columns::kTail: the lanes of its last
+// register from n on are padding, their dZ set to 0) or all lie below it.
+enum class Columns { kBelowN, kTail };
+
 // One register of a layer's dZ = dY * act'(Y), with act' taken from the output Y (relu:
 // Y > 0, tanh: 1 - Y^2), and 0 in the lanes whose column (first_column + lane) is >= n; the
 // two-argument form is for registers whose columns are all < n. Every backward pass computes

@@ -28,11 +28,12 @@ template <int R, int C, Act A, Store S>
                                                 std::size_t ldy) {
   Batch acc[R][C];
   MAS_NN_UNROLL_BLOCK
-  for (int r = 0; r < R; ++r)
+  for (int r = 0; r < R; ++r) {
     MAS_NN_UNROLL_BLOCK
-  for (int c = 0; c < C; ++c)
-    acc[r][c] =
-        S == Store::kAccumulate ? load(y + r * ldy + c * kLanes) : Batch(bias ? bias[r] : 0.0f);
+    for (int c = 0; c < C; ++c)
+      acc[r][c] =
+          S == Store::kAccumulate ? load(y + r * ldy + c * kLanes) : Batch(bias ? bias[r] : 0.0f);
+  }
   const float* ap = a.data;
   for (std::size_t p = 0; p < k; ++p, ap += a.col_stride, x += ldx) {
     Batch xv[C];
@@ -48,10 +49,11 @@ template <int R, int C, Act A, Store S>
     }
   }
   MAS_NN_UNROLL_BLOCK
-  for (int r = 0; r < R; ++r)
+  for (int r = 0; r < R; ++r) {
     MAS_NN_UNROLL_BLOCK
-  for (int c = 0; c < C; ++c)
-    store(y + r * ldy + c * kLanes, activate<A>(acc[r][c]));
+    for (int c = 0; c < C; ++c)
+      store(y + r * ldy + c * kLanes, activate<A>(acc[r][c]));
+  }
 }
 
 template <Act A, Store S>

@@ -30,8 +30,7 @@ std::size_t chunk_for(std::size_t n) {
 // The first `count` (<= kLanes) floats of v as bf16 to out, as convert_to_bf16 converts them.
 void store_bf16(bf16* out, Batch v, std::size_t count) {
 #if defined(__AVX512BF16__)
-  _mm256_mask_storeu_epi16(out, avx512::first_lanes(count),
-                           reinterpret_cast<__m256i>(_mm512_cvtneps_pbh(v)));
+  _mm256_mask_storeu_epi16(out, avx512::first_lanes(count), avx512::to_bf16x16(v));
 #else
   alignas(simd::kAlignBytes) float lanes[kLanes];
   v.store_aligned(lanes);
