@@ -81,3 +81,23 @@ if(CMAKE_BUILD_TYPE STREQUAL "Release" AND NOT MAS_PORTABLE AND NOT CMAKE_CXX_FL
   add_test(NAME scripts_pytest
            COMMAND /usr/bin/python3 -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/scripts)
 endif()
+
+# ctest -j starts the tests of highest COST first. Without these, a clean build's ctest (which
+# has no timings of its own yet) started the results pages' 75 s last, and ran it alone on one
+# core at the end. The costs are the seconds each took in a clean clone's scripts/test
+# (AMD Zen 5, 2 vCPU), the sanitizer build's where that is longer.
+function(mas_test_cost test seconds)
+  if(TEST ${test})
+    set_tests_properties(${test} PROPERTIES COST ${seconds})
+  endif()
+endfunction()
+mas_test_cost(results_pages 75)
+mas_test_cost(python_masbatch 34)
+mas_test_cost(mas_mpi_sweep 16)
+mas_test_cost(mas_crash_consistency 15)
+foreach(threads IN LISTS MAS_TEST_THREADS)
+  mas_test_cost(batch_env_${threads}t 90)
+  mas_test_cost(mas_core_${threads}t 90)
+  mas_test_cost(mas_app_${threads}t 60)
+  mas_test_cost(nn_${threads}t 19)
+endforeach()

@@ -1,5 +1,6 @@
 #include "batch_env/car.hpp"
 #include "batch_env/registry.hpp"
+#include "simd/layout.hpp"
 
 #include "tests/support/thread_counts.hpp"
 
@@ -11,8 +12,10 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <iomanip>
 #include <numbers>
 #include <random>
+#include <sstream>
 #include <stdexcept>
 
 using namespace mas;
@@ -65,33 +68,56 @@ void to_view(const std::vector<std::array<float, 2>>& a, simd::MatView v) {
   }
 }
 
-// Compares agent i of a batched output with the reference's, bitwise in everything but the
-// rays (rows 5..), which Embree's packet and single-ray paths may round differently.
+// The first field in which agent i of a batched output differs from the reference's step r
+// (bitwise in everything but the rays, rows 5.., which Embree's packet and single-ray paths may
+// round differently), or "" where none does. Plain comparisons: one doctest assertion per field
+// made the 4097-car comparison a minute long under AddressSanitizer.
+std::string first_difference(const StepOutput& out, const CarReference::Step& r, std::size_t i,
+                             std::size_t obs_dim, float ray_tolerance) {
+  std::ostringstream what;
+  what << std::setprecision(9);
+  auto differs = [&](const char* field, auto got, auto want, bool same) {
+    if (!same) what << field << ": batched " << got << ", reference " << want;
+    return !same;
+  };
+  for (std::size_t f = 0; f < obs_dim; ++f) {
+    const float obs = out.obs(f, i), final_obs = out.final_obs(f, i);
+    const bool exact = f < 5;
+    auto close = [&](float a, float b) {
+      return exact ? a == b : std::abs(a - b) <= ray_tolerance;
+    };
+    if (differs("obs", obs, r.obs[f], close(obs, r.obs[f])) ||
+        differs("final_obs", final_obs, r.final_obs[f], close(final_obs, r.final_obs[f]))) {
+      what << " (row " << f << ")";
+      return what.str();
+    }
+  }
+  const bool terminated = out.terminated(0, i) != 0.0f, truncated = out.truncated(0, i) != 0.0f,
+             success = out.success(0, i) != 0.0f;
+  if (differs("reward", out.reward(0, i), r.reward, out.reward(0, i) == r.reward) ||
+      differs("terminated", terminated, r.terminated, terminated == r.terminated) ||
+      differs("truncated", truncated, r.truncated, truncated == r.truncated) ||
+      differs("success", success, r.success, success == r.success) ||
+      differs("episode_return", out.episode_return(0, i), r.episode_return,
+              out.episode_return(0, i) == r.episode_return) ||
+      differs("episode_length", out.episode_length(0, i), r.episode_length,
+              out.episode_length(0, i) == r.episode_length))
+    return what.str();
+  if (r.terminated || r.truncated)
+    for (std::size_t m = 0; m < r.metrics.size(); ++m)
+      if (differs("metric", out.metrics(m, i), r.metrics[m], out.metrics(m, i) == r.metrics[m])) {
+        what << " (row " << m << ")";
+        return what.str();
+      }
+  return "";
+}
+
+// Every agent of a batched output against the reference's step t (first_difference).
 void check_same(const StepOutput& out, const std::vector<CarReference::Step>& ref,
                 std::size_t obs_dim, std::size_t t, float ray_tolerance = 1e-5f) {
   for (std::size_t i = 0; i < ref.size(); ++i) {
-    CAPTURE(t);
-    CAPTURE(i);
-    const CarReference::Step& r = ref[i];
-    for (std::size_t f = 0; f < obs_dim; ++f) {
-      CAPTURE(f);
-      if (f < 5) {
-        REQUIRE(out.obs(f, i) == r.obs[f]);
-        REQUIRE(out.final_obs(f, i) == r.final_obs[f]);
-      } else {
-        REQUIRE(std::abs(out.obs(f, i) - r.obs[f]) <= ray_tolerance);
-        REQUIRE(std::abs(out.final_obs(f, i) - r.final_obs[f]) <= ray_tolerance);
-      }
-    }
-    REQUIRE(out.reward(0, i) == r.reward);
-    REQUIRE((out.terminated(0, i) != 0.0f) == r.terminated);
-    REQUIRE((out.truncated(0, i) != 0.0f) == r.truncated);
-    REQUIRE((out.success(0, i) != 0.0f) == r.success);
-    REQUIRE(out.episode_return(0, i) == r.episode_return);
-    REQUIRE(out.episode_length(0, i) == r.episode_length);
-    if (r.terminated || r.truncated)
-      for (std::size_t m = 0; m < r.metrics.size(); ++m)
-        REQUIRE(out.metrics(m, i) == r.metrics[m]);
+    const std::string difference = first_difference(out, ref[i], i, obs_dim, ray_tolerance);
+    if (!difference.empty()) FAIL("step " << t << ", agent " << i << ": " << difference);
   }
 }
 
@@ -189,8 +215,14 @@ TEST_CASE("the car's spec declares its observation, actions, goal and per-episod
         static_cast<std::size_t>(std::ceil(longest / M::kDt - 1e-9)));
 }
 
-TEST_CASE("the batched car equals the scalar reference bitwise, at 1, 15, 16, 17 and 4097 cars") {
-  for (std::size_t n : {1, 15, 16, 17, 4097}) {
+TEST_CASE(
+    "the batched car equals the scalar reference bitwise, at 1, 15, 16, 17 and 4097 cars (1025 "
+    "under AddressSanitizer)") {
+  // The large count spans several 512-car chunks and a tail of one. Under AddressSanitizer the
+  // reference's one-lane trigonometry took 50 of the suite's 130 s at 4097; 1025 keeps two
+  // chunks and the tail.
+  const std::size_t many = simd::kAddressSanitizer ? 1025 : 4097;
+  for (std::size_t n : {std::size_t{1}, std::size_t{15}, std::size_t{16}, std::size_t{17}, many}) {
     for (RouteOrder order : {RouteOrder::kRandom, RouteOrder::kCyclic}) {
       for (int threads : {1, 2}) {
         CAPTURE(n);
