@@ -5,7 +5,8 @@
 // peak_frac; on 2 threads also cores_available and core_round_trip_ns, what the machine lent
 // them, and one_thread_share, the share of updates the learner chose to run on one thread),
 // and the same updates stage by stage on one thread, each stage against the limit it is bound
-// by (.../stages); the car's MAS update at the scaling study's larger batches (1024 to 8192,
+// by (.../stages), and at 1, 2 and 3 hidden layers, for one layer's cost apart from the rest
+// (.../depth); the car's MAS update at the scaling study's larger batches (1024 to 8192,
 // docs/results/scaling.md: per-sample cost against batch); and one trainer step of each
 // environment's MAS config (transitions and updates per second). bench/torch_update.py runs
 // the same updates in eager PyTorch and reports vs_torch from this binary's JSON output. And
@@ -26,6 +27,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <memory>
 #include <string>
 #include <string_view>
 #include <utility>
@@ -289,6 +291,58 @@ void run_update_stages(benchmark::State& state, std::size_t obs, std::size_t act
   state.counters["stages_us"] = stages / updates * 1e6;
 }
 
+// What one hidden layer costs in a whole update, and what the rest does
+// (update/<env>/mas/<precision>/depth, one thread): the same MAS update with the shape's hidden
+// width repeated once, twice (the configs' networks) and three times, one update of each in
+// turn per iteration. us_1, us_2, us_3 are their times per update; layer_us = (us_3 - us_1) / 2
+// is an added w x w layer's cost (its products in every pass, 16 w^2 multiply-adds a sample as
+// run_update counts them, and its bias, activation, packing and Adam share), layer_frac its
+// products' fraction of the peak; rest_us = us_1 is the update without any w x w product (the
+// first and output layers and the passes that do not grow with depth), rest_share = us_1 /
+// us_2. linearity = (us_1 + us_3) / (2 us_2), 1 where each layer costs the same. Each depth
+// takes kTimed updates in a row after one untimed one, since one learner's update evicts
+// another's parameters from L2 (at 256 wide, one update of each in turn made bf16's 18 % slower).
+void run_update_depth(benchmark::State& state, std::size_t obs, std::size_t act, std::size_t width,
+                      nn::Precision precision) {
+  if (skip_without_bf16(state, precision)) return;
+  constexpr int kDepths = 3, kTimed = 8;
+  std::vector<std::unique_ptr<UpdateSetup>> setups;
+  for (int d = 1; d <= kDepths; ++d)
+    setups.push_back(std::make_unique<UpdateSetup>(
+        obs, act, std::vector<std::size_t>(static_cast<std::size_t>(d), width), AlphaMode::kSampled,
+        precision, 256));
+  double seconds[kDepths] = {};
+  using Clock = std::chrono::steady_clock;
+  uint32_t u = 0;
+  bench::in_arena(1, [&] {
+    for (auto _ : state) {
+      for (int d = 0; d < kDepths; ++d) {
+        SacLearner& learner = setups[d]->learner;
+        benchmark::DoNotOptimize(learner.update(setups[d]->buffer, u));
+        const auto start = Clock::now();
+        for (int t = 1; t <= kTimed; ++t)
+          benchmark::DoNotOptimize(learner.update(setups[d]->buffer, u + t));
+        seconds[d] += std::chrono::duration<double>(Clock::now() - start).count();
+      }
+      u += kTimed + 1;
+    }
+    return 0;
+  });
+  const double updates = double(state.iterations()) * kTimed;
+  double us[kDepths];
+  for (int d = 0; d < kDepths; ++d) {
+    us[d] = seconds[d] / updates * 1e6;
+    state.counters[fmt::format("us_{}", d + 1)] = us[d];
+  }
+  const double layer_us = (us[2] - us[0]) / 2.0;
+  const double layer_flops = 2.0 * 16.0 * double(width) * double(width) * 256.0;
+  state.counters["layer_us"] = layer_us;
+  state.counters["layer_frac"] = layer_flops / (layer_us * 1e-6) / setups[0]->peak(1);
+  state.counters["rest_us"] = us[0];
+  state.counters["rest_share"] = us[0] / us[1];
+  state.counters["linearity"] = (us[0] + us[2]) / (2.0 * us[1]);
+}
+
 // The networks of every environment's configs (configs/<env>/*.toml): observation and action
 // sizes, hidden widths; batch 256 everywhere.
 struct Shape {
@@ -418,8 +472,8 @@ void run_replay_sample(benchmark::State& state, const Shape& shape) {
 }
 
 // Registers update/<env>/<algo>/<precision>/threads:N and .../stages for every shape (batch
-// 256), update/car/mas/<precision>/batch:B/threads:N, trainer/<env>/<precision>/threads:N and
-// replay/<env>/capacity:N.
+// 256), update/<env>/mas/<precision>/depth, update/car/mas/<precision>/batch:B/threads:N,
+// trainer/<env>/<precision>/threads:N and replay/<env>/capacity:N.
 void register_benchmarks() {
   const std::pair<const char*, nn::Precision> precisions[] = {{"fp32", nn::Precision::kFp32},
                                                               {"bf16", nn::Precision::kBf16}};
@@ -447,6 +501,15 @@ void register_benchmarks() {
             ->UseRealTime()
             ->Unit(benchmark::kMillisecond);
       }
+  for (const Shape& shape : shapes())
+    for (const auto& [pname, precision] : precisions)
+      benchmark::RegisterBenchmark(fmt::format("update/{}/mas/{}/depth", shape.env, pname).c_str(),
+                                   [shape, precision = precision](benchmark::State& s) {
+                                     run_update_depth(s, shape.obs, shape.act, shape.hidden[0],
+                                                      precision);
+                                   })
+          ->UseRealTime()
+          ->Unit(benchmark::kMillisecond);
   const Shape& car = shape_of("car");
   for (const auto& [pname, precision] : precisions)
     for (const std::size_t batch : {1024, 4096, 8192})

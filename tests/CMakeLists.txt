@@ -84,17 +84,19 @@ endif()
 
 # ctest -j starts the tests of highest COST first. Without these, a clean build's ctest (which
 # has no timings of its own yet) started the results pages' 75 s last, and ran it alone on one
-# core at the end. The costs are the seconds each took in a clean clone's scripts/test
-# (AMD Zen 5, 2 vCPU), the sanitizer build's where that is longer.
-function(mas_test_cost test seconds)
+# core at the end. The costs rank each build's tests by the seconds they took in a clean clone's
+# scripts/test (AMD Zen 5, 2 vCPU): the sanitizer build's suites by theirs there (batch_env 90,
+# mas_core 90, mas_app 60), and the Release-only tests above every suite, since Release runs
+# the suites in 3-12 s.
+function(mas_test_cost test cost)
   if(TEST ${test})
-    set_tests_properties(${test} PROPERTIES COST ${seconds})
+    set_tests_properties(${test} PROPERTIES COST ${cost})
   endif()
 endfunction()
-mas_test_cost(results_pages 75)
-mas_test_cost(python_masbatch 34)
-mas_test_cost(mas_mpi_sweep 16)
-mas_test_cost(mas_crash_consistency 15)
+mas_test_cost(results_pages 200)
+mas_test_cost(python_masbatch 150)
+mas_test_cost(mas_mpi_sweep 120)
+mas_test_cost(mas_crash_consistency 110)
 foreach(threads IN LISTS MAS_TEST_THREADS)
   mas_test_cost(batch_env_${threads}t 90)
   mas_test_cost(mas_core_${threads}t 90)
