@@ -472,8 +472,9 @@ void run_replay_sample(benchmark::State& state, const Shape& shape) {
 }
 
 // Registers update/<env>/<algo>/<precision>/threads:N and .../stages for every shape (batch
-// 256), update/<env>/mas/<precision>/depth, update/car/mas/<precision>/batch:B/threads:N,
-// trainer/<env>/<precision>/threads:N and replay/<env>/capacity:N.
+// 256), update/<env>/mas/<precision>/depth and .../hidden_layers:L/threads:1,
+// update/car/mas/<precision>/batch:B/threads:N, trainer/<env>/<precision>/threads:N and
+// replay/<env>/capacity:N.
 void register_benchmarks() {
   const std::pair<const char*, nn::Precision> precisions[] = {{"fp32", nn::Precision::kFp32},
                                                               {"bf16", nn::Precision::kBf16}};
@@ -502,7 +503,20 @@ void register_benchmarks() {
             ->Unit(benchmark::kMillisecond);
       }
   for (const Shape& shape : shapes())
-    for (const auto& [pname, precision] : precisions)
+    for (const auto& [pname, precision] : precisions) {
+      // One depth alone, to profile (perf record) the part of the update that .../depth
+      // counts as the rest.
+      for (const std::size_t layers : {1, 3})
+        benchmark::RegisterBenchmark(
+            fmt::format("update/{}/mas/{}/hidden_layers:{}", shape.env, pname, layers).c_str(),
+            [shape, precision = precision, layers](benchmark::State& s) {
+              run_update(s, shape.obs, shape.act, std::vector<std::size_t>(layers, shape.hidden[0]),
+                         AlphaMode::kSampled, precision, 256);
+            })
+            ->Arg(1)
+            ->ArgName("threads")
+            ->UseRealTime()
+            ->Unit(benchmark::kMillisecond);
       benchmark::RegisterBenchmark(fmt::format("update/{}/mas/{}/depth", shape.env, pname).c_str(),
                                    [shape, precision = precision](benchmark::State& s) {
                                      run_update_depth(s, shape.obs, shape.act, shape.hidden[0],
@@ -510,6 +524,7 @@ void register_benchmarks() {
                                    })
           ->UseRealTime()
           ->Unit(benchmark::kMillisecond);
+    }
   const Shape& car = shape_of("car");
   for (const auto& [pname, precision] : precisions)
     for (const std::size_t batch : {1024, 4096, 8192})

@@ -2,6 +2,13 @@
 # MAS_TEST_THREADS (1 and 2; the sanitizer preset runs 2 only, since the suites themselves
 # compare 1 against 2 threads where results must agree, and release runs both).
 set(MAS_TEST_THREADS "1;2" CACHE STRING "TBB thread counts ctest runs each doctest suite on")
+# Under the sanitizers the suites' own code (their assertions, the Eigen references they hold) is
+# compiled at -O1, the libraries they test at the preset's -O2. Measured on the AMD Zen 5 kind:
+# the test files compiled in 216 CPU seconds against 295 (40 s off the build on 2 cores), and the
+# suites ran in the same 147 s.
+if(CMAKE_CXX_FLAGS MATCHES "sanitize")
+  add_compile_options(-O1)
+endif()
 add_library(test_main OBJECT support/test_main.cpp)
 target_link_libraries(test_main PUBLIC doctest::doctest TBB::tbb)
 mas_target_defaults(test_main)
