@@ -293,15 +293,16 @@ void run_update_stages(benchmark::State& state, std::size_t obs, std::size_t act
 
 // What one hidden layer costs in a whole update, and what the rest does
 // (update/<env>/mas/<precision>/depth, one thread): the same MAS update with the shape's hidden
-// width repeated once, twice (the configs' networks) and three times, one update of each in
-// turn per iteration. us_1, us_2, us_3 are their times per update; layer_us = (us_3 - us_1) / 2
-// is an added w x w layer's cost (its products in every pass, 16 w^2 multiply-adds a sample as
-// run_update counts them, and its bias, activation, packing and Adam share), layer_frac its
-// products' fraction of the peak; rest_us = us_1 is the update without any w x w product (the
-// first and output layers and the passes that do not grow with depth), rest_share = us_1 /
-// us_2. linearity = (us_1 + us_3) / (2 us_2), 1 where each layer costs the same. Each depth
-// takes kTimed updates in a row after one untimed one, since one learner's update evicts
-// another's parameters from L2 (at 256 wide, one update of each in turn made bf16's 18 % slower).
+// width repeated once, twice (the configs' networks) and three times; each iteration takes one
+// untimed and then kTimed timed updates of each depth in turn. us_1, us_2, us_3 are their times
+// per update; layer_us = (us_3 - us_1) / 2 is an added w x w layer's cost (its products in every
+// pass, 16 w^2 multiply-adds a sample as run_update counts them, and its bias, activation,
+// packing and Adam share), layer_frac its products' FLOPs over that whole cost, against the
+// peak; rest_us = us_1 is the update without any w x w product (the first and output layers and
+// the passes that do not grow with depth), rest_share = us_1 / us_2. linearity = (us_1 + us_3) /
+// (2 us_2), 1 where each layer costs the same. The timed updates of a depth run in a row since
+// one learner's update evicts another's parameters from L2: with one update of each depth in
+// turn, 256-wide bf16 updates ran 18 % slower.
 void run_update_depth(benchmark::State& state, std::size_t obs, std::size_t act, std::size_t width,
                       nn::Precision precision) {
   if (skip_without_bf16(state, precision)) return;

@@ -19,10 +19,11 @@ import sys
 
 from perf_kloops import LEFT_OUT, symbol_shares
 
-# (kind of work, substrings of the symbols that do it); the first match counts, and symbols
-# matching none are the learner's own code and what it inlined.
+# (kind of work, substrings of the names of the functions that do it); the first match counts,
+# and functions matching none are the learner's own code and what it inlined.
 CLASSES = (
-    ("products", ("gemm_blocks", "micro_kernel", "delta_kernel", "thin_panel", "thin_gemm",
+    ("products", ("gemm_blocks", "micro_kernel", "delta_kernel", "for_each_block", "thin_panel",
+                  "thin_gemm",
                   "thin_delta", "narrow_gemm", "narrow_block", "avx512_gemm", "avx512_blocks",
                   "avx512_delta", "amx_", "gemm_bias_act", "gemm_bf16")),
     ("transposes, packing, activation passes", ("transpose", "pack_", "activation_backward")),
@@ -34,9 +35,13 @@ OTHER = "learner and the rest"
 
 
 def classify(symbol):
-    for name, keys in CLASSES:
-        if any(k in symbol for k in keys):
-            return name
+    """The class of a symbol, matched on its name before its argument list: a function that
+    takes a ReplayBuffer is not the replay gather. What comes before the list counts, a
+    template's arguments included (parallel_chunks<mas::nn::SquashedGaussian::sample...)."""
+    name = symbol.replace("(anonymous namespace)", "{anonymous}").split("(", 1)[0]
+    for cls, keys in CLASSES:
+        if any(k in name for k in keys):
+            return cls
     return OTHER
 
 

@@ -2,8 +2,9 @@
 # MAS_TEST_THREADS (1 and 2; the sanitizer preset runs 2 only, since the suites themselves
 # compare 1 against 2 threads where results must agree, and release runs both).
 set(MAS_TEST_THREADS "1;2" CACHE STRING "TBB thread counts ctest runs each doctest suite on")
-# Under the sanitizers the suites' own code (their assertions, the Eigen references they hold) is
-# compiled at -O1, the libraries they test at the preset's -O2. Measured on the AMD Zen 5 kind:
+# Under the sanitizers the test files (their assertions, the Eigen references they hold, the
+# header code they instantiate, and app/sweep_team_solo.cpp, which mas_app_tests compiles in) are
+# compiled at -O1, the libraries' own files at the preset's -O2. Measured on the AMD Zen 5 kind:
 # the test files compiled in 216 CPU seconds against 295 (40 s off the build on 2 cores), and the
 # suites ran in the same 147 s.
 if(CMAKE_CXX_FLAGS MATCHES "sanitize")
@@ -91,10 +92,10 @@ endif()
 
 # ctest -j starts the tests of highest COST first. Without these, a clean build's ctest (which
 # has no timings of its own yet) started the results pages' 75 s last, and ran it alone on one
-# core at the end. The costs rank each build's tests by the seconds they took in a clean clone's
-# scripts/test (AMD Zen 5, 2 vCPU): the sanitizer build's suites by theirs there (batch_env 90,
-# mas_core 90, mas_app 60), and the Release-only tests above every suite, since Release runs
-# the suites in 3-12 s.
+# core at the end. The costs are ranks from the seconds each test took in a clean clone's
+# scripts/test (AMD Zen 5, 2 vCPU): the suites by their times in the sanitizer build (batch_env
+# 90, mas_core 90, mas_app 60), and the tests that the sanitizer build does not run above every
+# suite, longest first, since the other builds run the suites in 3-12 s.
 function(mas_test_cost test cost)
   if(TEST ${test})
     set_tests_properties(${test} PROPERTIES COST ${cost})

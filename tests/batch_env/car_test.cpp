@@ -71,41 +71,37 @@ void to_view(const std::vector<std::array<float, 2>>& a, simd::MatView v) {
 // The first field in which agent i of a batched output differs from the reference's step r
 // (bitwise in everything but the rays, rows 5.., which Embree's packet and single-ray paths may
 // round differently), or "" where none does. Plain comparisons: one doctest assertion per field
-// made the 4097-car comparison a minute long under AddressSanitizer.
+// made the 4097-car comparison take twice as long in Release (2.3 s against 1.3).
 std::string first_difference(const StepOutput& out, const CarReference::Step& r, std::size_t i,
                              std::size_t obs_dim, float ray_tolerance) {
   std::ostringstream what;
   what << std::setprecision(9);
-  auto differs = [&](const char* field, auto got, auto want, bool same) {
-    if (!same) what << field << ": batched " << got << ", reference " << want;
-    return !same;
+  const auto equal = [](auto a, auto b) { return a == b; };
+  const auto within_tolerance = [&](float a, float b) { return std::abs(a - b) <= ray_tolerance; };
+  auto differs = [&](const char* field, auto got, auto want, auto same) {
+    if (same(got, want)) return false;
+    what << field << ": batched " << got << ", reference " << want;
+    return true;
   };
-  for (std::size_t f = 0; f < obs_dim; ++f) {
-    const float obs = out.obs(f, i), final_obs = out.final_obs(f, i);
-    const bool exact = f < 5;
-    auto close = [&](float a, float b) {
-      return exact ? a == b : std::abs(a - b) <= ray_tolerance;
-    };
-    if (differs("obs", obs, r.obs[f], close(obs, r.obs[f])) ||
-        differs("final_obs", final_obs, r.final_obs[f], close(final_obs, r.final_obs[f]))) {
-      what << " (row " << f << ")";
-      return what.str();
-    }
-  }
-  const bool terminated = out.terminated(0, i) != 0.0f, truncated = out.truncated(0, i) != 0.0f,
-             success = out.success(0, i) != 0.0f;
-  if (differs("reward", out.reward(0, i), r.reward, out.reward(0, i) == r.reward) ||
-      differs("terminated", terminated, r.terminated, terminated == r.terminated) ||
-      differs("truncated", truncated, r.truncated, truncated == r.truncated) ||
-      differs("success", success, r.success, success == r.success) ||
-      differs("episode_return", out.episode_return(0, i), r.episode_return,
-              out.episode_return(0, i) == r.episode_return) ||
-      differs("episode_length", out.episode_length(0, i), r.episode_length,
-              out.episode_length(0, i) == r.episode_length))
+  auto differs_in_row = [&](std::size_t f, auto same) {
+    if (!differs("obs", out.obs(f, i), r.obs[f], same) &&
+        !differs("final_obs", out.final_obs(f, i), r.final_obs[f], same))
+      return false;
+    what << " (row " << f << ")";
+    return true;
+  };
+  for (std::size_t f = 0; f < obs_dim; ++f)
+    if (f < 5 ? differs_in_row(f, equal) : differs_in_row(f, within_tolerance)) return what.str();
+  if (differs("reward", out.reward(0, i), r.reward, equal) ||
+      differs("terminated", out.terminated(0, i) != 0.0f, r.terminated, equal) ||
+      differs("truncated", out.truncated(0, i) != 0.0f, r.truncated, equal) ||
+      differs("success", out.success(0, i) != 0.0f, r.success, equal) ||
+      differs("episode_return", out.episode_return(0, i), r.episode_return, equal) ||
+      differs("episode_length", out.episode_length(0, i), r.episode_length, equal))
     return what.str();
   if (r.terminated || r.truncated)
     for (std::size_t m = 0; m < r.metrics.size(); ++m)
-      if (differs("metric", out.metrics(m, i), r.metrics[m], out.metrics(m, i) == r.metrics[m])) {
+      if (differs("metric", out.metrics(m, i), r.metrics[m], equal)) {
         what << " (row " << m << ")";
         return what.str();
       }
@@ -218,9 +214,9 @@ TEST_CASE("the car's spec declares its observation, actions, goal and per-episod
 TEST_CASE(
     "the batched car equals the scalar reference bitwise, at 1, 15, 16, 17 and 4097 cars (1025 "
     "under AddressSanitizer)") {
-  // The large count spans several 512-car chunks and a tail of one. Under AddressSanitizer the
-  // reference's one-lane trigonometry took 50 of the suite's 130 s at 4097; 1025 keeps two
-  // chunks and the tail.
+  // The large count spans several 512-car chunks and a tail of one. Under AddressSanitizer this
+  // case took 61 of the suite's 130 s at 4097, 80 % of it in the reference's one-lane
+  // trigonometry; 1025 (19 s) keeps two chunks and the tail.
   const std::size_t many = simd::kAddressSanitizer ? 1025 : 4097;
   for (std::size_t n : {std::size_t{1}, std::size_t{15}, std::size_t{16}, std::size_t{17}, many}) {
     for (RouteOrder order : {RouteOrder::kRandom, RouteOrder::kCyclic}) {

@@ -16,11 +16,16 @@ SHARES = {
         (10.0, "mas::nn::transpose"),
         (20.0, "tbb::detail::d1::dynamic_grainsize_mode<...>::work_balance<...>"),  # the peak loop
         (15.0, "mas::nn::adam_step(mas::nn::AdamConfig const&, ...)::{lambda}"),
-        (15.0, "mas::SacLearner::actor_stage"),
+        (10.0, "mas::SacLearner::actor_stage"),
+        (5.0, "mas::SacLearner::update(mas::ReplayBuffer const&, unsigned int)"),
     ],
     "bf16.data": [
-        (50.0, "mas::nn::(anonymous namespace)::thin_delta_rows<(mas::nn::Act)1, 1, true, false>"),
-        (25.0, "mas::simd::fill_normal"),
+        (40.0, "mas::nn::(anonymous namespace)::thin_delta_rows<(mas::nn::Act)1, 1, true, false>"),
+        (10.0, "mas::nn::blocking::for_each_block<6, 4, mas::nn::(anonymous namespace)::avx512_blocks"
+               "<(mas::nn::Act)1, (mas::nn::Store)0>(unsigned long, unsigned long)::{lambda(int)#1}>"),
+        (15.0, "mas::simd::parallel_chunks<mas::nn::SquashedGaussian::sample(mas::simd::View2D<float"
+               " const>, unsigned long)::{lambda(unsigned long)#1}>(unsigned long)"),
+        (10.0, "mas::simd::fill_normal"),
         (25.0, "mas::ReplayBuffer::sample"),
     ],
 }
@@ -32,7 +37,8 @@ def test_each_class_is_its_share_of_the_update_times_its_time(monkeypatch, capsy
     perf_classes.main()
     rows = {line.split(" | ")[0].lstrip("| "): line.rstrip(" |").split(" | ")[1:]
             for line in capsys.readouterr().out.splitlines()[2:]}
-    # fp32: 80 samples outside the peak loop, 80 us: 1 us a sample.
+    # fp32: 80 samples outside the peak loop, 80 us: 1 us a sample. A function that takes a
+    # ReplayBuffer is the learner's, not the gather.
     assert rows["products"] == ["40.0", "5.0"]
     assert rows["transposes, packing, activation passes"] == ["10.0", "0.0"]
     assert rows["Adam and Polyak"] == ["15.0", "0.0"]
