@@ -2,12 +2,13 @@
 # MAS_TEST_THREADS (1 and 2; the sanitizer preset runs 2 only, since the suites themselves
 # compare 1 against 2 threads where results must agree, and release runs both).
 set(MAS_TEST_THREADS "1;2" CACHE STRING "TBB thread counts ctest runs each doctest suite on")
-# Under the sanitizers the test files (their assertions, the Eigen references they hold, the
-# header code they instantiate, and app/sweep_team_solo.cpp, which mas_app_tests compiles in) are
-# compiled at -O1, the libraries' own files at the preset's -O2. Measured on the AMD Zen 5 kind:
-# the test files compiled in 216 CPU seconds against 295 (40 s off the build on 2 cores), and the
-# suites ran in the same 147 s.
-if(CMAKE_CXX_FLAGS MATCHES "sanitize")
+# In the sanitizer and portable builds the test files (their assertions, the Eigen references
+# they hold, the header code they instantiate, and app/sweep_team_solo.cpp, which mas_app_tests
+# compiles in) are compiled at -O1, the libraries' own files at the preset's level; Release, the
+# build that ships, compiles everything alike. Measured on the AMD Zen 5 kind, the test files'
+# CPU seconds: sanitizer 216 against 295 at -O2, portable 102 against 130 at -O3, the suites as
+# fast (147 s and 31 s on 2 cores).
+if(CMAKE_CXX_FLAGS MATCHES "sanitize" OR MAS_PORTABLE)
   add_compile_options(-O1)
 endif()
 add_library(test_main OBJECT support/test_main.cpp)
