@@ -88,6 +88,13 @@ struct UpdateSetup {
   double critic_macs() const {
     return macs(config.obs_dim + config.act_dim + cond(), config.hidden, 1);
   }
+  // Multiply-adds per sample of one update, A = one actor pass, Q = one critic pass (x2 for
+  // the twins):
+  //   target   actor forward on s' (A), twin target forward (2Q)
+  //   critic   twin forward (2Q), dW (2Q), dX (2Q)
+  //   actor    actor forward (A), twin forward (2Q), twin dX to the action (2Q), dW (A), dX (A)
+  // = 4A + 12Q, counting the first layers' dX too (a slight overcount).
+  double update_macs() const { return 4 * actor_macs() + 12 * critic_macs(); }
   std::size_t cond() const { return config.mode == AlphaMode::kSampled ? 1 : 0; }
   // The dense products' FLOP/s peak of the learner's precision on `threads` threads.
   double peak(int threads) const {
@@ -130,13 +137,7 @@ void run_update(benchmark::State& state, std::size_t obs, std::size_t act,
     const auto [one, all] = setup.learner.one_thread_updates();
     state.counters["one_thread_share"] = double(one) / double(std::max<uint64_t>(all, 1));
   }
-  // Multiply-adds per sample, A = one actor pass, Q = one critic pass (x2 for the twins):
-  //   target   actor forward on s' (A), twin target forward (2Q)
-  //   critic   twin forward (2Q), dW (2Q), dX (2Q)
-  //   actor    actor forward (A), twin forward (2Q), twin dX to the action (2Q), dW (A), dX (A)
-  // = 4A + 12Q, counting the first layers' dX too (a slight overcount).
-  const double per_sample = 4 * setup.actor_macs() + 12 * setup.critic_macs();
-  const double flops = 2.0 * per_sample * double(batch) * double(state.iterations());
+  const double flops = 2.0 * setup.update_macs() * double(batch) * double(state.iterations());
   state.counters["ms_per_update"] = seconds / double(state.iterations()) * 1e3;
   state.counters["us_per_sample"] = seconds / double(state.iterations()) / double(batch) * 1e6;
   state.counters["GFLOPs"] = flops / seconds / 1e9;
@@ -296,12 +297,12 @@ void run_update_stages(benchmark::State& state, std::size_t obs, std::size_t act
 // width repeated once, twice (the configs' networks) and three times; each iteration takes one
 // untimed and then kTimed timed updates of each depth in turn. us_1, us_2, us_3 are their times
 // per update; layer_us = (us_3 - us_1) / 2 is an added w x w layer's cost (its products in every
-// pass, 16 w^2 multiply-adds a sample as run_update counts them, and its bias, activation,
-// packing and Adam share), layer_frac its products' FLOPs over that whole cost, against the
-// peak; rest_us = us_1 is the update without any w x w product (the first and output layers and
-// the passes that do not grow with depth), rest_share = us_1 / us_2. linearity = (us_1 + us_3) /
-// (2 us_2), 1 where each layer costs the same. The timed updates of a depth run in a row since
-// one learner's update evicts another's parameters from L2: with one update of each depth in
+// pass, 16 w^2 multiply-adds a sample as UpdateSetup::update_macs counts them, and its bias,
+// activation, packing and Adam share), layer_frac its products' FLOPs over that whole cost,
+// against the peak; rest_us = us_1 is the update without any w x w product (the first and output
+// layers and the passes that do not grow with depth), rest_share = us_1 / us_2. linearity = (us_1 +
+// us_3) / (2 us_2), 1 where each layer costs the same. The timed updates of a depth run in a row
+// since one learner's update evicts another's parameters from L2: with one update of each depth in
 // turn, 256-wide bf16 updates ran 18 % slower.
 void run_update_depth(benchmark::State& state, std::size_t obs, std::size_t act, std::size_t width,
                       nn::Precision precision) {
@@ -336,7 +337,8 @@ void run_update_depth(benchmark::State& state, std::size_t obs, std::size_t act,
     state.counters[fmt::format("us_{}", d + 1)] = us[d];
   }
   const double layer_us = (us[2] - us[0]) / 2.0;
-  const double layer_flops = 2.0 * 16.0 * double(width) * double(width) * 256.0;
+  const double layer_flops = 2.0 * (setups[2]->update_macs() - setups[0]->update_macs()) / 2.0 *
+                             double(setups[0]->config.batch);
   state.counters["layer_us"] = layer_us;
   state.counters["layer_frac"] = layer_flops / (layer_us * 1e-6) / setups[0]->peak(1);
   state.counters["rest_us"] = us[0];
