@@ -203,9 +203,7 @@ void BM_bf16_delta_step(benchmark::State& state) {
       [&] {
         nn::gemm_bf16(m, n, k, ops.ap.data, ops.ap.ld, ops.xp.data, ops.xp.ld, nullptr,
                       nn::Act::kIdentity, ops.dy.data, ops.dy.ld);
-        nn::activation_backward_packed(m, n, nn::Act::kRelu, ops.y.data, ops.dy.data, ops.dy.ld,
-                                       ops.db.data, ops.rows.data, ops.rows.ld, ops.pairs.data,
-                                       ops.pairs.ld);
+        nn::activation_backward_packed(m, n, ops.dy.data, ops.dy.ld, ops.out);
         benchmark::ClobberMemory();
       },
       0.05, 3);

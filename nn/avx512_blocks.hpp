@@ -1,9 +1,12 @@
 #pragma once
-// Blocks transposed in AVX-512 registers (16 x 16 floats, 8 x 8 64-bit words), and floats to
-// packed bf16 pairs (internal to nn/): the bf16 packers and the fp32 transpose share them. Only in
-// builds that target AVX-512F; callers keep a plain loop for the others.
+// Blocks transposed in AVX-512 registers (16 x 16 floats, 8 x 8 64-bit words), floats to packed
+// bf16 pairs and back, and a backward step's read of its layer's output (internal to nn/): the
+// bf16 kernels and packers and the fp32 transpose share them. Only in builds that target
+// AVX-512F; callers keep a plain loop for the others.
 
 #if defined(__AVX512F__)
+#include "nn/bf16.hpp"
+
 #include <immintrin.h>
 
 #include <array>
@@ -94,6 +97,30 @@ template <int S, int N = 16, class Reg>
       _mm512_set_epi16(31, 15, 30, 14, 29, 13, 28, 12, 27, 11, 26, 10, 25, 9, 24, 8, 23, 7, 22, 6,
                        21, 5, 20, 4, 19, 3, 18, 2, 17, 1, 16, 0);
   return _mm512_permutexvar_epi16(interleave, both);
+}
+
+// Half h (0: the low bf16 of each 32-bit word, 1: the high one) of 16 words of bf16 pairs, as
+// the floats they are (a bf16 is the top half of its float's bits): the inverse of to_pairs,
+// exactly. Shifts only: a mask constant would be one more register live through the k loops of
+// the kernels that call this.
+[[gnu::always_inline]] inline __m512 from_pairs(__m512i pairs, int h) {
+  return _mm512_castsi512_ps(_mm512_slli_epi32(h == 0 ? pairs : _mm512_srli_epi32(pairs, 16), 16));
+}
+
+// Where a backward step reads its layer's output Y (DeltaOut): y's fp32 rows, or y_pairs.
+enum class YFrom { kFloats, kPairs };
+
+// Row i + h (i even, h = 0 or 1) of Y at the 16 columns from j, as a backward step reads it for
+// act'(Y): from out.y's rows, ld apart, or from pair row i / 2 of out.y_pairs (bf16(Y) exactly;
+// for an odd m, the row after the last is 0 there). One load a row, as the fp32 rows take, so
+// that the kernels' loops over rows stay as they are for both sources.
+template <YFrom Y>
+[[gnu::always_inline]] inline __m512 output_row(const DeltaOut& out, std::size_t ld, std::size_t i,
+                                                int h, std::size_t j) {
+  if constexpr (Y == YFrom::kPairs)
+    return from_pairs(_mm512_loadu_si512(out.y_pairs + i / 2 * out.ldyp + 2 * j), h);
+  else
+    return _mm512_load_ps(out.y + (i + h) * ld + j);
 }
 #endif
 

@@ -115,14 +115,25 @@ void convert_to_bf16(std::size_t n, const float* x, bf16* out) {
     out[i] = to_bf16(x[i]);
 }
 
-void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
-                                const float* dy, std::size_t ld, float* db, bf16* rows,
-                                std::size_t ldr, bf16* pairs, std::size_t ldp, Store db_store) {
+void activation_backward_packed(std::size_t m, std::size_t n, const float* dy, std::size_t ld,
+                                const DeltaOut& out) {
+  const Act act = out.act;
+  float* const db = out.db;
+  bf16* const rows = out.rows;
+  bf16* const pairs = out.pairs;
+  const std::size_t ldr = out.ldr, ldp = out.ldp;
+  auto output = [&](std::size_t i, std::size_t j) {
+    return out.y_pairs ? from_bf16(out.y_pairs[i / 2 * out.ldyp + 2 * j + i % 2])
+                       : out.y[i * ld + j];
+  };
   auto dz = [&](std::size_t i, std::size_t j) -> float {
     if (i >= m || j >= n) return 0.0f;
-    const float yv = y[i * ld + j], dyv = dy[i * ld + j];
-    if (act == Act::kRelu) return yv > 0.0f ? dyv : 0.0f;
-    if (act == Act::kTanh) return dyv * (1.0f - yv * yv);
+    const float dyv = dy[i * ld + j];
+    if (act == Act::kRelu) return output(i, j) > 0.0f ? dyv : 0.0f;
+    if (act == Act::kTanh) {
+      const float yv = output(i, j);
+      return dyv * (1.0f - yv * yv);
+    }
     return dyv;
   };
   for (std::size_t i = 0; i < m; ++i) {
@@ -130,8 +141,8 @@ void activation_backward_packed(std::size_t m, std::size_t n, Act act, const flo
     for (std::size_t j = 0; j < n; ++j)
       sum += dz(i, j);
     if (db)
-      db[i] = db_store == Store::kAccumulate ? db[i] + static_cast<float>(sum)
-                                             : static_cast<float>(sum);
+      db[i] = out.db_store == Store::kAccumulate ? db[i] + static_cast<float>(sum)
+                                                 : static_cast<float>(sum);
     if (rows)
       for (std::size_t p = 0; p < packed_k(n); ++p)
         rows[i * ldr + p] = to_bf16(dz(i, p));
@@ -166,6 +177,7 @@ using avx512::broadcast_pair;
 using avx512::first_lanes;
 using avx512::to_bf16x16;
 using avx512::to_pairs;
+using avx512::YFrom;
 using blocking::Columns;
 using simd::Batch;
 using simd::kLanes;
@@ -236,12 +248,12 @@ inline void micro_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
 }
 
 // Rows [i0, i0 + R) and columns [j0, j0 + 16 C) of gemm_bf16_delta: the product is dY, held
-// in registers; dZ = dY * act'(Y) goes out as the delta's rows and pairs, and each row's dZ
-// is summed toward db as packed_deltas sums it (from 0, register after register in column
-// order). The sums wait between column panels in lanes (row r's 16 at lanes + r * ld); the
-// last panel (its columns end at padded(n)) reduces them into db and writes rows' zero
-// columns up to packed_k(n).
-template <int R, int C, Act A, Columns Cols>
+// in registers; dZ = dY * act'(Y) (Y read as Y names) goes out as the delta's rows and pairs,
+// and each row's dZ is summed toward db as packed_deltas sums it (from 0, register after
+// register in column order). The sums wait between column panels in lanes (row r's 16 at
+// lanes + r * ld); the last panel (its columns end at padded(n)) reduces them into db and
+// writes rows' zero columns up to packed_k(n).
+template <int R, int C, Act A, Columns Cols, YFrom Y>
 inline void delta_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf16* x,
                          std::size_t ldx, std::size_t n, std::size_t i0, std::size_t j0,
                          const DeltaOut& out, std::size_t ld, float* lanes) {
@@ -257,8 +269,11 @@ inline void delta_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
   const bool last_panel = j0 + C * kLanes >= simd::padded(n);
   // Two rows at a time (one row of pairs), so that only their dZ is live beside the
   // accumulators. out's fields are read once: the packed stores may alias anything, which
-  // would reload them after each one.
-  const DeltaOut o = out;
+  // would reload them after each one. With Y from pairs they are read from out where used:
+  // a copy, two fields longer, made GCC 12 spill an accumulator in the k loop above (Reach's
+  // bf16 delta blocks 30 % slower); the reloads cost less.
+  const DeltaOut copy = out;
+  const DeltaOut& o = Y == YFrom::kPairs ? out : copy;
   MAS_NN_UNROLL_BLOCK
   for (int r = 0; r < R; r += 2) {
     constexpr int kRows = 2;
@@ -272,7 +287,7 @@ inline void delta_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
           dz[h][c] = Batch(0.0f);
           continue;
         }
-        const Batch yv = simd::load(o.y + (i0 + r + h) * ld + j), dy(acc[r + h][c]);
+        const Batch yv(avx512::output_row<Y>(o, ld, i0 + r, h, j)), dy(acc[r + h][c]);
         if constexpr (Cols == Columns::kTail)
           dz[h][c] = blocking::activation_delta<A>(yv, dy, j, n, iota);
         else
@@ -344,7 +359,7 @@ void avx512_blocks(std::size_t m, std::size_t n, std::size_t k, const bf16* a, s
 }
 
 // gemm_bf16_delta's rows on the AVX512_BF16 unit: lane sums in dy's first 16 columns.
-template <Act A>
+template <Act A, YFrom Y>
 void avx512_delta_blocks(std::size_t m, std::size_t n, std::size_t k, const bf16* a,
                          std::size_t lda, const bf16* x, std::size_t ldx, float* dy, std::size_t ld,
                          const DeltaOut& out) {
@@ -353,11 +368,11 @@ void avx512_delta_blocks(std::size_t m, std::size_t n, std::size_t k, const bf16
         blocking::dispatch<kBf16Rows, kBf16Regs>(rows, regs, [&](auto r, auto c) {
           constexpr int R = decltype(r)::value, C = decltype(c)::value;
           if (j0 + C * kLanes <= n)
-            delta_kernel<R, C, A, Columns::kBelowN>(k, a + i0 * lda, lda, x + 2 * j0, ldx, n, i0,
-                                                    j0, out, ld, dy + i0 * ld);
+            delta_kernel<R, C, A, Columns::kBelowN, Y>(k, a + i0 * lda, lda, x + 2 * j0, ldx, n, i0,
+                                                       j0, out, ld, dy + i0 * ld);
           else
-            delta_kernel<R, C, A, Columns::kTail>(k, a + i0 * lda, lda, x + 2 * j0, ldx, n, i0, j0,
-                                                  out, ld, dy + i0 * ld);
+            delta_kernel<R, C, A, Columns::kTail, Y>(k, a + i0 * lda, lda, x + 2 * j0, ldx, n, i0,
+                                                     j0, out, ld, dy + i0 * ld);
         });
       });
 }
@@ -558,20 +573,19 @@ void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_
 
 namespace {
 
-// activation_backward_packed for one activation and one choice of outputs. Rows 2q and 2q + 1
-// go together, for every pair row q < packed_k(m) / 2: each register of dZ is converted for
-// rows while the pair it belongs to is formed for pairs.
-template <Act A, bool Rows, bool Pairs>
-void packed_deltas(std::size_t m, std::size_t n, const float* y, const float* dy, std::size_t ld,
-                   float* db, bf16* rows, std::size_t ldr, bf16* pairs, std::size_t ldp,
-                   bool accumulate) {
+// activation_backward_packed for one activation, one source of Y and one choice of outputs.
+// Rows 2q and 2q + 1 go together, for every pair row q < packed_k(m) / 2: each register of dZ is
+// converted for rows while the pair it belongs to is formed for pairs.
+template <Act A, YFrom Y, bool Rows, bool Pairs>
+void packed_deltas(std::size_t m, std::size_t n, const float* dy, std::size_t ld,
+                   const DeltaOut& out) {
   const Batch iota = blocking::lane_index();
   const std::size_t width = simd::padded(n), row_width = packed_k(n);
-  auto delta = [&](std::size_t i, std::size_t j) {
-    return i < m ? blocking::activation_delta<A>(simd::load(y + i * ld + j),
-                                                 simd::load(dy + i * ld + j), j, n, iota)
-                 : Batch(0.0f);
-  };
+  float* const db = out.db;
+  bf16* const rows = out.rows;
+  bf16* const pairs = out.pairs;
+  const std::size_t ldr = out.ldr, ldp = out.ldp;
+  const bool accumulate = out.db_store == Store::kAccumulate;
   auto store_row = [&](std::size_t i, std::size_t j, __m256i v) {
     if (i < m) _mm256_storeu_si256(reinterpret_cast<__m256i*>(rows + i * ldr + j), v);
   };
@@ -579,7 +593,13 @@ void packed_deltas(std::size_t m, std::size_t n, const float* y, const float* dy
     const std::size_t i0 = 2 * q, i1 = 2 * q + 1;
     Batch sum0(0.0f), sum1(0.0f);
     for (std::size_t j = 0; j < width; j += kLanes) {
-      const Batch d0 = delta(i0, j), d1 = delta(i1, j);
+      Batch d0(0.0f), d1(0.0f);
+      if (i0 < m)
+        d0 = blocking::activation_delta<A>(Batch(avx512::output_row<Y>(out, ld, i0, 0, j)),
+                                           simd::load(dy + i0 * ld + j), j, n, iota);
+      if (i1 < m)
+        d1 = blocking::activation_delta<A>(Batch(avx512::output_row<Y>(out, ld, i0, 1, j)),
+                                           simd::load(dy + i1 * ld + j), j, n, iota);
       sum0 += d0;
       sum1 += d1;
       if constexpr (Rows) {
@@ -598,24 +618,32 @@ void packed_deltas(std::size_t m, std::size_t n, const float* y, const float* dy
   }
 }
 
+template <Act A, YFrom Y>
+void packed_deltas_to(std::size_t m, std::size_t n, const float* dy, std::size_t ld,
+                      const DeltaOut& out) {
+  if (out.rows && out.pairs)
+    packed_deltas<A, Y, true, true>(m, n, dy, ld, out);
+  else if (out.rows)
+    packed_deltas<A, Y, true, false>(m, n, dy, ld, out);
+  else if (out.pairs)
+    packed_deltas<A, Y, false, true>(m, n, dy, ld, out);
+  else
+    packed_deltas<A, Y, false, false>(m, n, dy, ld, out);
+}
+
 }  // namespace
 
-void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
-                                const float* dy, std::size_t ld, float* db, bf16* rows,
-                                std::size_t ldr, bf16* pairs, std::size_t ldp, Store db_store) {
-  assert(simd::padded(n) <= ld && (!rows || ldr >= packed_k(n)) &&
-         (!pairs || ldp >= pair_row_elems(n)));
-  const bool accumulate = db_store == Store::kAccumulate;
-  blocking::with_act(act, [&](auto a_) {
+void activation_backward_packed(std::size_t m, std::size_t n, const float* dy, std::size_t ld,
+                                const DeltaOut& out) {
+  assert(simd::padded(n) <= ld && (!out.rows || out.ldr >= packed_k(n)) &&
+         (!out.pairs || out.ldp >= pair_row_elems(n)));
+  assert(!out.y_pairs || out.act == Act::kRelu);
+  blocking::with_act(out.act, [&](auto a_) {
     constexpr Act A = decltype(a_)::value;
-    if (rows && pairs)
-      packed_deltas<A, true, true>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp, accumulate);
-    else if (rows)
-      packed_deltas<A, true, false>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp, accumulate);
-    else if (pairs)
-      packed_deltas<A, false, true>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp, accumulate);
-    else
-      packed_deltas<A, false, false>(m, n, y, dy, ld, db, rows, ldr, pairs, ldp, accumulate);
+    if constexpr (A == Act::kRelu) {
+      if (out.y_pairs) return packed_deltas_to<A, YFrom::kPairs>(m, n, dy, ld, out);
+    }
+    packed_deltas_to<A, YFrom::kFloats>(m, n, dy, ld, out);
   });
 }
 
@@ -634,10 +662,9 @@ void convert_to_bf16(std::size_t n, const float* x, bf16* out) {
   ref::convert_to_bf16(n, x, out);
 }
 
-void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
-                                const float* dy, std::size_t ld, float* db, bf16* rows,
-                                std::size_t ldr, bf16* pairs, std::size_t ldp, Store db_store) {
-  ref::activation_backward_packed(m, n, act, y, dy, ld, db, rows, ldr, pairs, ldp, db_store);
+void activation_backward_packed(std::size_t m, std::size_t n, const float* dy, std::size_t ld,
+                                const DeltaOut& out) {
+  ref::activation_backward_packed(m, n, dy, ld, out);
 }
 
 #endif
@@ -649,6 +676,7 @@ void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
   const bool accumulate = store == Store::kAccumulate;
   assert(!accumulate || (bias == nullptr && act == Act::kIdentity));
   assert(!pairs.data || (!accumulate && pairs.ld >= pair_row_elems(n)));
+  assert(pairs.y == FloatY::kKept || (pairs.data && act == Act::kRelu));
   if (m == 0 || n == 0) return;
 #if defined(__AVX512BF16__)
   std::size_t done = 0;
@@ -662,7 +690,8 @@ void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
   }
 #endif
   if (done < m) {
-    const PairsOut rest{pairs.data ? pairs.data + done / 2 * pairs.ld : nullptr, pairs.ld};
+    PairsOut rest = pairs;
+    if (pairs.data) rest.data = pairs.data + done / 2 * pairs.ld;
     if (k >= 1 && (k + 1) / 2 <= kThinForwardPairs)
       thin_gemm_bf16(m - done, n, k, a + done * lda, lda, x, ldx, bias ? bias + done : nullptr, act,
                      y + done * ldy, ldy, accumulate, rest);
@@ -686,9 +715,9 @@ void gemm_bf16_delta(std::size_t m, std::size_t n, std::size_t k, const bf16* a,
   assert(simd::padded(n) <= ld && (!out.rows || out.ldr >= packed_k(n)) &&
          (!out.pairs || out.ldp >= pair_row_elems(n)));
   if (m == 0) return;
+  assert(!out.y_pairs || out.act == Act::kRelu);
   if (n == 0) {  // no columns: db is 0, the packings have nothing to hold
-    activation_backward_packed(m, 0, out.act, out.y, dy, ld, out.db, out.rows, out.ldr, out.pairs,
-                               out.ldp, out.db_store);
+    activation_backward_packed(m, 0, dy, ld, out);
     return;
   }
 #if defined(__AVX512BF16__)
@@ -700,14 +729,14 @@ void gemm_bf16_delta(std::size_t m, std::size_t n, std::size_t k, const bf16* a,
     done = m / 16 * 16;
     if (done > 0) {
       amx_gemm(done, n, k, a, lda, x, ldx, nullptr, Act::kIdentity, dy, ld, false);
-      activation_backward_packed(done, n, out.act, out.y, dy, ld, out.db, out.rows, out.ldr,
-                                 out.pairs, out.ldp, out.db_store);
+      activation_backward_packed(done, n, dy, ld, out);
     }
   }
 #endif
   if (done < m) {
     DeltaOut rest = out;
-    rest.y = out.y + done * ld;
+    if (out.y) rest.y = out.y + done * ld;
+    if (out.y_pairs) rest.y_pairs = out.y_pairs + done / 2 * out.ldyp;
     if (out.db) rest.db = out.db + done;
     if (out.rows) rest.rows = out.rows + done * out.ldr;
     if (out.pairs) rest.pairs = out.pairs + done / 2 * out.ldp;
@@ -715,8 +744,14 @@ void gemm_bf16_delta(std::size_t m, std::size_t n, std::size_t k, const bf16* a,
       thin_delta_bf16(m - done, n, k, a + done * lda, lda, x, ldx, ld, rest);
     else
       blocking::with_act(out.act, [&](auto a_) {
-        avx512_delta_blocks<decltype(a_)::value>(m - done, n, k, a + done * lda, lda, x, ldx,
-                                                 dy + done * ld, ld, rest);
+        constexpr Act A = decltype(a_)::value;
+        if constexpr (A == Act::kRelu) {
+          if (rest.y_pairs)
+            return avx512_delta_blocks<A, YFrom::kPairs>(m - done, n, k, a + done * lda, lda, x,
+                                                         ldx, dy + done * ld, ld, rest);
+        }
+        avx512_delta_blocks<A, YFrom::kFloats>(m - done, n, k, a + done * lda, lda, x, ldx,
+                                               dy + done * ld, ld, rest);
       });
   }
 #else

@@ -103,17 +103,43 @@ void pack_pairs(std::size_t k, std::size_t n, StridedMatrix x, std::size_t cols_
 void pairs_transposed(std::size_t m, std::size_t n, const bf16* x_pairs, std::size_t ldx, bf16* out,
                       std::size_t ldo);
 
-// A layer's backward step in bf16, fused: activation_backward's dZ = dY * act'(Y) and db
-// (bitwise the same), with dZ written only as the two packed operands its products take
+// What a layer's backward step in bf16 writes, and what it reads of the layer: its output Y,
+// for act'(Y), as fp32 rows or, where the forward product kept only Y's pairs (FloatY::kPairsOnly),
+// as those pairs; dZ = dY * act'(Y) goes out only as the two packed operands its products take
 // (fp32 dZ is not stored):
 //   rows   (m x packed_k(n), ldr): pack_rows(m, n, dZ): dW = dZ X^T's A;
-//   pairs  (packed_k(m)/2 x 2 padded(n), ldp): pack_pairs(m, n, dZ, padded(n)): dX = W^T dZ's X.
-// y and dy are (m x ld), ld >= padded(n); db, rows or pairs may be null (not wanted); db +=
-// rowsum(dZ) with Store::kAccumulate.
-void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
-                                const float* dy, std::size_t ld, float* db, bf16* rows,
-                                std::size_t ldr, bf16* pairs, std::size_t ldp,
-                                Store db_store = Store::kAssign);
+//   pairs  (packed_k(m)/2 x 2 padded(n), ldp): pack_pairs(m, n, dZ, padded(n)): dX = W^T dZ's X;
+// and db = rowsum(dZ) (db += with Store::kAccumulate).
+struct DeltaOut {
+  const float* y = nullptr;  // (m x ld) the layer's output; null where y_pairs holds it
+  Act act = Act::kIdentity;  // its activation
+  float* db = nullptr;       // null: not wanted
+  Store db_store = Store::kAssign;
+  bf16* rows = nullptr;  // null: not wanted
+  std::size_t ldr = 0;
+  bf16* pairs = nullptr;  // null: not wanted
+  std::size_t ldp = 0;
+  // (ceil(m / 2) x 2 padded(n), ldyp) Y as its product packed it (PairsOut), for act kRelu
+  // only: relu'(Y) = bf16(Y) > 0. That is Y > 0 for every Y the AVX512_BF16 unit's products
+  // write: vdpbf16ps flushes denormal results to 0, so a positive Y is a normal number and
+  // rounds to a positive bf16. (Not so for the AMX unit's, whose bias is an fp32 add after
+  // the tiles.) Null: Y from y.
+  const bf16* y_pairs = nullptr;
+  std::size_t ldyp = 0;
+};
+
+// A layer's backward step in bf16, as a pass of its own: activation_backward's dZ = dY * act'(Y)
+// and db (bitwise the same), written as `out` names. dy is (m x ld), and so is out.y; ld >=
+// padded(n); out's db, rows or pairs may be null (not wanted).
+void activation_backward_packed(std::size_t m, std::size_t n, const float* dy, std::size_t ld,
+                                const DeltaOut& out);
+
+// Whether a product that packs its Y as pairs (PairsOut) must also leave Y in fp32 (kKept), or
+// only the pairs are read after it (kPairsOnly, with Act::kRelu only; a backward step then reads
+// the pairs, DeltaOut::y_pairs): y then holds unspecified values on return. The thin first
+// layers' products, whose epilogue the fp32 stores bounded, skip them; the others store them
+// all the same (measured on Zen 5: the 6 x 4 blocks were no faster without, at 64-256 terms).
+enum class FloatY { kKept, kPairsOnly };
 
 // Where gemm_bf16 also writes its result Y as the next product's X: the rows of Y packed as
 // pack_pairs(m, n, Y, padded(n)) packs them, pair rows [0, ceil(m / 2)) of data (ld >=
@@ -123,6 +149,7 @@ void activation_backward_packed(std::size_t m, std::size_t n, Act act, const flo
 struct PairsOut {
   bf16* data = nullptr;
   std::size_t ld = 0;
+  FloatY y = FloatY::kKept;
 };
 
 // Y = act(A X + b), or Y += A X, as gemm_bias_act but from packed bf16 operands: A from
@@ -135,23 +162,12 @@ void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
                PairsOut pairs = {});
 
 // A hidden layer's backward step fused into the product that yields its dL/dY: dY = A X (A
-// from pack_rows, X from pack_pairs, as gemm_bf16 takes them), then dZ = dY * act'(Y) and db
-// written exactly as activation_backward_packed(m, n, act, y, dY, ld, db, rows, ldr, pairs,
-// ldp, db_store) writes them, bit for bit, without dY going through memory. dy (m x ld, ld
-// >= padded(n), Y's ld) is scratch: on return it holds nothing of use (the AVX512_BF16 unit
-// keeps db's lane sums there between column panels, the AMX unit its tiles' dY). Pair rows
-// after ceil(m / 2) are left as they are, or set to 0 (the AMX unit's whole tiles): the
-// backward pass keeps them 0. Only where bf16_available().
-struct DeltaOut {
-  const float* y = nullptr;  // (m x ld) the layer's output
-  Act act = Act::kIdentity;  // its activation
-  float* db = nullptr;       // null: not wanted
-  Store db_store = Store::kAssign;
-  bf16* rows = nullptr;  // null: not wanted
-  std::size_t ldr = 0;
-  bf16* pairs = nullptr;  // null: not wanted
-  std::size_t ldp = 0;
-};
+// from pack_rows, X from pack_pairs, as gemm_bf16 takes them), then dZ and db written exactly
+// as activation_backward_packed(m, n, dY, ld, out) writes them, bit for bit, without dY going
+// through memory. dy (m x ld, ld >= padded(n), Y's ld) is scratch: on return it holds nothing of
+// use (the AVX512_BF16 unit keeps db's lane sums there between column panels, the AMX unit its
+// tiles' dY). Pair rows after ceil(m / 2) are left as they are, or set to 0 (the AMX unit's whole
+// tiles): the backward pass keeps them 0. Only where bf16_available().
 void gemm_bf16_delta(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                      const bf16* x, std::size_t ldx, float* dy, std::size_t ld, const DeltaOut& out,
                      Bf16Unit unit = best_bf16_unit());
@@ -162,10 +178,8 @@ void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
                const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
                std::size_t ldy, Store store = Store::kAssign);
 // activation_backward_packed element by element (db summed in double).
-void activation_backward_packed(std::size_t m, std::size_t n, Act act, const float* y,
-                                const float* dy, std::size_t ld, float* db, bf16* rows,
-                                std::size_t ldr, bf16* pairs, std::size_t ldp,
-                                Store db_store = Store::kAssign);
+void activation_backward_packed(std::size_t m, std::size_t n, const float* dy, std::size_t ld,
+                                const DeltaOut& out);
 // pack_rows, pack_pairs and convert_to_bf16 element by element with to_bf16 (the vector versions
 // agree except that they flush denormal inputs to zero, as both units do when multiplying).
 void pack_rows(std::size_t m, std::size_t k, StridedMatrix a, bf16* out, std::size_t ldo);

@@ -13,6 +13,7 @@ namespace {
 using avx512::broadcast_pair;
 using avx512::to_bf16x16;
 using avx512::to_pairs;
+using avx512::YFrom;
 using blocking::Columns;
 using simd::Batch;
 using simd::kLanes;
@@ -35,18 +36,18 @@ template <int Steps>
 }
 
 // Pair rows [0, ceil(m / 2)) of gemm_bf16_delta for a k loop of Steps pair steps, two rows at a
-// time: dY, dZ = dY * act'(Y) (0 in rows >= m and in columns >= n), dZ's bf16 rows (Rows) and
+// time: dY, dZ = dY * act'(Y) (Y read as Y names; 0 in rows >= m and in columns >= n), dZ's bf16
+// rows (Rows) and
 // pairs (Pairs), and db, each as activation_backward_packed writes them (db summed register
 // after register in column order, from 0). A's pairs are broadcast once per pair of rows, and
 // only the registers that reach column n take the column mask. `second` (the pair's second row
 // is < m) is false only in the last pair row of an odd m.
-template <Act A, int Steps, bool Rows, bool Pairs>
+template <Act A, YFrom Y, int Steps, bool Rows, bool Pairs>
 void thin_delta_rows(std::size_t m, std::size_t n, const bf16* a, std::size_t lda, const bf16* x,
                      std::size_t ldx, std::size_t ld, const DeltaOut& out) {
   const Batch iota = blocking::lane_index();
   const std::size_t width = simd::padded(n), row_width = packed_k(n);
   const std::size_t full_width = n / kLanes * kLanes;  // registers whose columns are all < n
-  const float* const y = out.y;
   float* const db = out.db;
   const bool accumulate = out.db_store == Store::kAccumulate;
   bf16* const rows = out.rows;
@@ -69,16 +70,14 @@ void thin_delta_rows(std::size_t m, std::size_t n, const bf16* a, std::size_t ld
       } else {
         dy0 = dy1 = _mm512_setzero_ps();
       }
+      auto y_row = [&](int h) { return Batch(avx512::output_row<Y>(out, ld, i0, h, j)); };
       Batch d0, d1;
       if constexpr (decltype(cols)::value == Columns::kTail) {
-        d0 = blocking::activation_delta<A>(simd::load(y + i0 * ld + j), Batch(dy0), j, n, iota);
-        d1 = second ? blocking::activation_delta<A>(simd::load(y + i1 * ld + j), Batch(dy1), j, n,
-                                                    iota)
-                    : Batch(0.0f);
+        d0 = blocking::activation_delta<A>(y_row(0), Batch(dy0), j, n, iota);
+        d1 = second ? blocking::activation_delta<A>(y_row(1), Batch(dy1), j, n, iota) : Batch(0.0f);
       } else {
-        d0 = blocking::activation_delta<A>(simd::load(y + i0 * ld + j), Batch(dy0));
-        d1 = second ? blocking::activation_delta<A>(simd::load(y + i1 * ld + j), Batch(dy1))
-                    : Batch(0.0f);
+        d0 = blocking::activation_delta<A>(y_row(0), Batch(dy0));
+        d1 = second ? blocking::activation_delta<A>(y_row(1), Batch(dy1)) : Batch(0.0f);
       }
       sum0 += d0;
       sum1 += d1;
@@ -109,17 +108,27 @@ void thin_delta_rows(std::size_t m, std::size_t n, const bf16* a, std::size_t ld
   }
 }
 
-template <Act A, int Steps>
+template <Act A, YFrom Y, int Steps>
 void thin_delta_outputs(std::size_t m, std::size_t n, const bf16* a, std::size_t lda, const bf16* x,
                         std::size_t ldx, std::size_t ld, const DeltaOut& out) {
   if (out.rows && out.pairs)
-    thin_delta_rows<A, Steps, true, true>(m, n, a, lda, x, ldx, ld, out);
+    thin_delta_rows<A, Y, Steps, true, true>(m, n, a, lda, x, ldx, ld, out);
   else if (out.rows)
-    thin_delta_rows<A, Steps, true, false>(m, n, a, lda, x, ldx, ld, out);
+    thin_delta_rows<A, Y, Steps, true, false>(m, n, a, lda, x, ldx, ld, out);
   else if (out.pairs)
-    thin_delta_rows<A, Steps, false, true>(m, n, a, lda, x, ldx, ld, out);
+    thin_delta_rows<A, Y, Steps, false, true>(m, n, a, lda, x, ldx, ld, out);
   else
-    thin_delta_rows<A, Steps, false, false>(m, n, a, lda, x, ldx, ld, out);
+    thin_delta_rows<A, Y, Steps, false, false>(m, n, a, lda, x, ldx, ld, out);
+}
+
+template <Act A, YFrom Y>
+void thin_delta_steps(std::size_t m, std::size_t n, std::size_t steps, const bf16* a,
+                      std::size_t lda, const bf16* x, std::size_t ldx, std::size_t ld,
+                      const DeltaOut& out) {
+  if (steps == 0) return thin_delta_outputs<A, Y, 0>(m, n, a, lda, x, ldx, ld, out);
+  blocking::dispatch<kThinDeltaPairs, 1>(static_cast<int>(steps), 1, [&](auto s, auto) {
+    thin_delta_outputs<A, Y, decltype(s)::value>(m, n, a, lda, x, ldx, ld, out);
+  });
 }
 
 }  // namespace
@@ -130,10 +139,11 @@ void thin_delta_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a,
   assert(steps <= kThinDeltaPairs);
   blocking::with_act(out.act, [&](auto a_) {
     constexpr Act A = decltype(a_)::value;
-    if (steps == 0) return thin_delta_outputs<A, 0>(m, n, a, lda, x, ldx, ld, out);
-    blocking::dispatch<kThinDeltaPairs, 1>(static_cast<int>(steps), 1, [&](auto s, auto) {
-      thin_delta_outputs<A, decltype(s)::value>(m, n, a, lda, x, ldx, ld, out);
-    });
+    if constexpr (A == Act::kRelu) {
+      if (out.y_pairs)
+        return thin_delta_steps<A, YFrom::kPairs>(m, n, steps, a, lda, x, ldx, ld, out);
+    }
+    thin_delta_steps<A, YFrom::kFloats>(m, n, steps, a, lda, x, ldx, ld, out);
   });
 }
 

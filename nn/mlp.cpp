@@ -294,6 +294,10 @@ ChunkRange group_chunks(std::size_t g, std::size_t groups, std::size_t chunks) {
 // Whether a slot's pairs of each layer's input rows, which forward() packs chunk after chunk,
 // still hold the chunk a backward step is at: where every task of the pass ran one chunk.
 enum class ForwardPairs { kKept, kOverwritten };
+ForwardPairs forward_pairs_of(std::size_t batch) {
+  const std::size_t chunks = simd::chunk_count(batch, kBatchChunk);
+  return gradient_groups(chunks) == chunks ? ForwardPairs::kKept : ForwardPairs::kOverwritten;
+}
 
 // The three products of a layer for one member k and one chunk of n samples, in either
 // precision, with the scratch of the task's slot. Y, dZ and dX are (rows x ld) fp32 blocks at
@@ -318,10 +322,25 @@ struct LayerPasses {
     PairsOut next;
     if (l + 1 < mlp.layers().size()) {
       const auto& np = ctx.x_pairs_[l + 1];
-      next = {np.row(slot * packed_k(layer.out) / 2), np.ld};
+      next = {np.row(slot * packed_k(layer.out) / 2), np.ld, float_output(mlp, ctx, l)};
     }
     gemm_bf16(layer.out, n, layer.in, w.row(k * layer.out), w.ld, x_chunk, xp.ld, mlp.bias(l, k),
               layer.act, y, ldy, Store::kAssign, best_bf16_unit(), next);
+  }
+
+  // Whether hidden layer l's bf16 forward product leaves its fp32 Y (FloatY::kKept) or only the
+  // pairs the layer above reads (kPairsOnly): the latter for a ReLU layer on the AVX512_BF16
+  // unit whose pairs stay in the slot until backward() takes relu'(Y) from them
+  // (ForwardPairs::kKept), or that no backward() follows (an inference context). Both give the
+  // same bits (DeltaOut::y_pairs). The AMX unit keeps Y: its tiles' bias and ReLU are a pass of
+  // fp32 adds after the product, whose sums are not flushed as the dot products' are.
+  static FloatY float_output(const Mlp& mlp, const MlpContext& ctx, std::size_t l) {
+    const bool pairs_read = !ctx.training_ || forward_pairs_of(ctx.batch_) == ForwardPairs::kKept;
+    return ctx.precision_ == Precision::kBf16 && l + 1 < mlp.layers().size() &&
+                   mlp.layers()[l].act == Act::kRelu && best_bf16_unit() == Bf16Unit::kAvx512 &&
+                   pairs_read
+               ? FloatY::kPairsOnly
+               : FloatY::kKept;
   }
 
   // dZ = dY * act'(Y) and db = rowsum(dZ). fp32 stores dZ at dz; bf16 stores it only as the
@@ -337,10 +356,10 @@ struct LayerPasses {
     }
     const auto& dzr = ctx.dz_rows_[l];
     const auto& dzp = ctx.dz_pairs_[l];
-    bf16* rows = param_grads ? dz_rows(mlp, ctx, l, slot) : nullptr;
-    bf16* pairs = input_grad ? dzp.row(slot * packed_k(layer.out) / 2) : nullptr;
-    activation_backward_packed(layer.out, n, layer.act, y, dy, ld, db, rows, dzr.ld, pairs, dzp.ld,
-                               store);
+    DeltaOut out{y, layer.act, db, store};
+    if (param_grads) out.rows = dz_rows(mlp, ctx, l, slot), out.ldr = dzr.ld;
+    if (input_grad) out.pairs = dzp.row(slot * packed_k(layer.out) / 2), out.ldp = dzp.ld;
+    activation_backward_packed(layer.out, n, dy, ld, out);
   }
 
   // The slot's block of bf16 rows of dZ: dW's A.
@@ -422,6 +441,11 @@ struct LayerPasses {
     const std::size_t lb = l - 1;
     const auto& below_pairs = ctx.dz_pairs_[lb];
     DeltaOut out{below.y, mlp.layers()[lb].act, below.db, below.store};
+    if (float_output(mlp, ctx, lb) == FloatY::kPairsOnly) {
+      const auto& yp = ctx.x_pairs_[l];  // layer lb's Y as layer l's X
+      out.y = nullptr;
+      out.y_pairs = yp.row(slot * packed_k(layer.in) / 2), out.ldyp = yp.ld;
+    }
     if (below.param_grads) out.rows = dz_rows(mlp, ctx, lb, slot), out.ldr = ctx.dz_rows_[lb].ld;
     if (below.input_grad)
       out.pairs = below_pairs.row(slot * packed_k(layer.in) / 2), out.ldp = below_pairs.ld;
@@ -490,8 +514,7 @@ void backward(Mlp& mlp, MlpContext& ctx, simd::ConstMatView d_out, Gradients whi
   if (ctx.precision_ == Precision::kBf16 && ctx.weights().first_transposed() > first_needed)
     throw std::invalid_argument(
         "backward: the packed weights have no W^T of the layers this pass's dX needs");
-  const ForwardPairs forward_pairs =
-      gradient_groups(chunks) == chunks ? ForwardPairs::kKept : ForwardPairs::kOverwritten;
+  const ForwardPairs forward_pairs = forward_pairs_of(batch);
   // Member k's pass over one chunk, its parameter gradients into grads (assigned, or added
   // to what the group's earlier chunks left there).
   auto chunk_pass = [&](std::size_t k, std::size_t slot, std::size_t chunk, float* grads,

@@ -457,8 +457,9 @@ TEST_CASE("the fused backward step writes the packings of activation_backward's 
         activation_backward(m, n, act, y.data, dy.data, dz.data, dz.ld, db.row(1));
         pack_rows(m, n, {dz.data, dz.ld, 1}, rows_unfused.data(), ldr);
         pack_pairs(m, n, {dz.data, dz.ld, 1}, simd::padded(n), pairs_unfused.data(), ldp);
-        ref::activation_backward_packed(m, n, act, y.data, dy.data, y.ld, db.row(2),
-                                        rows_ref.data(), ldr, pairs_ref.data(), ldp);
+        ref::activation_backward_packed(
+            m, n, dy.data, y.ld,
+            {y.data, act, db.row(2), Store::kAssign, rows_ref.data(), ldr, pairs_ref.data(), ldp});
         // tanh's 1 - y^2 may be contracted differently by the scalar loop: one bf16 step.
         const float step = act == Act::kTanh ? 0x1p-7f : 0.0f;
         for (std::size_t i = 0; i < row_elems; ++i)
@@ -472,23 +473,23 @@ TEST_CASE("the fused backward step writes the packings of activation_backward's 
         // Store::kAccumulate adds db to what row 3 (reference) and row 4 held: 1.5.
         std::fill(db.row(3), db.row(3) + m, 1.5f);
         std::fill(db.row(4), db.row(4) + m, 1.5f);
-        ref::activation_backward_packed(m, n, act, y.data, dy.data, y.ld, db.row(3), nullptr, 0,
-                                        nullptr, 0, Store::kAccumulate);
+        ref::activation_backward_packed(m, n, dy.data, y.ld,
+                                        {y.data, act, db.row(3), Store::kAccumulate});
         for (std::size_t i = 0; i < m; ++i)
           CHECK(db(3, i) == 1.5f + db(2, i));
         if (!fused) return;
-        activation_backward_packed(m, n, act, y.data, dy.data, y.ld, db.row(4), nullptr, 0, nullptr,
-                                   0, Store::kAccumulate);
+        activation_backward_packed(m, n, dy.data, y.ld,
+                                   {y.data, act, db.row(4), Store::kAccumulate});
         for (std::size_t i = 0; i < m; ++i)
           CHECK(db(4, i) == 1.5f + db(1, i));
-        activation_backward_packed(m, n, act, y.data, dy.data, y.ld, db.row(0), rows.data(), ldr,
-                                   pairs.data(), ldp);
+        activation_backward_packed(
+            m, n, dy.data, y.ld,
+            {y.data, act, db.row(0), Store::kAssign, rows.data(), ldr, pairs.data(), ldp});
         CHECK(rows == rows_unfused);
         CHECK(pairs == pairs_unfused);
         CHECK(std::equal(db.row(0), db.row(0) + m, db.row(1)));
         // Nothing wanted: nothing written, nothing read past y and dy.
-        activation_backward_packed(m, n, act, y.data, dy.data, y.ld, nullptr, nullptr, 0, nullptr,
-                                   0);
+        activation_backward_packed(m, n, dy.data, y.ld, {y.data, act});
       });
 }
 
@@ -527,10 +528,10 @@ TEST_CASE("the product fused with the backward step writes what the two steps wr
                 std::fill(db.row(1), db.row(1) + m, 1.5f);
                 gemm_bf16(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, nullptr,
                           Act::kIdentity, dy.data, dy.ld, Store::kAssign, unit);
-                activation_backward_packed(m, n, act, y.data, dy.data, y.ld,
-                                           want_db ? db.row(1) : nullptr,
-                                           want_rows ? rows_two.data() : nullptr, ldr,
-                                           want_pairs ? pairs_two.data() : nullptr, ldp, store);
+                activation_backward_packed(m, n, dy.data, y.ld,
+                                           {y.data, act, want_db ? db.row(1) : nullptr, store,
+                                            want_rows ? rows_two.data() : nullptr, ldr,
+                                            want_pairs ? pairs_two.data() : nullptr, ldp});
                 const DeltaOut out{y.data,
                                    act,
                                    want_db ? db.row(0) : nullptr,
@@ -590,5 +591,149 @@ TEST_CASE("X^T's pairs from the pairs of X's rows equal pack_pairs of X^T, bit f
         for (std::size_t e = pair_row_elems(m); e < ldo; ++e)
           past += got[p * ldo + e] != bf16{7};
       CHECK(past == 0);
+    }
+}
+
+TEST_CASE("a product whose Y is read only as pairs writes the same pairs, bit for bit") {
+  // FloatY::kPairsOnly against kKept on every kernel a ReLU layer's forward takes: the thin
+  // one (k <= 8), the narrow one (n <= 16) and the 6 x 4 blocks, and the AMX tiles where
+  // present. The thin kernel, whose stores bound it, leaves Y as it was.
+  if (!bf16_available()) return;
+  for (std::size_t k : {1u, 3u, 8u, 9u, 37u, 128u})
+    for (std::size_t m : {1u, 2u, 5u, 16u, 17u, 33u, 128u})
+      for (std::size_t n : {1u, 15u, 16u, 17u, 128u}) {
+        CAPTURE(k);
+        CAPTURE(m);
+        CAPTURE(n);
+        simd::Arena arena;
+        const PackedOperands ops(arena, m, n, k, 60 + k);
+        const std::size_t pair_rows = (m + 1) / 2;
+        simd::MatView y = arena.alloc<float>(m, n), y_kept = arena.alloc<float>(m, n);
+        auto pairs = arena.alloc<bf16>(pair_rows, pair_row_elems(n));
+        auto pairs_kept = arena.alloc<bf16>(pair_rows, pair_row_elems(n));
+        for (Bf16Unit unit : units()) {
+          CAPTURE(unit_name(unit));
+          constexpr float kUnwritten = -3.0f;  // no ReLU writes it
+          std::fill(y.data, y.data + m * y.ld, kUnwritten);
+          gemm_bf16(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, ops.b.data, Act::kRelu,
+                    y.data, y.ld, Store::kAssign, unit, {pairs.data, pairs.ld, FloatY::kPairsOnly});
+          gemm_bf16(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, ops.b.data, Act::kRelu,
+                    y_kept.data, y_kept.ld, Store::kAssign, unit, {pairs_kept.data, pairs_kept.ld});
+          std::size_t differ = 0;
+          for (std::size_t q = 0; q < pair_rows; ++q)
+            for (std::size_t e = 0; e < pair_row_elems(n); ++e)
+              differ += pairs(q, e) != pairs_kept(q, e);
+          CHECK(differ == 0);
+          if (unit == Bf16Unit::kAvx512 && k <= 2 * kThinForwardPairs) {
+            std::size_t written = 0;
+            for (std::size_t i = 0; i < m * y.ld; ++i)
+              written += y.data[i] != kUnwritten;
+            CHECK(written == 0);
+          }
+        }
+      }
+}
+
+TEST_CASE("a backward step reads relu'(Y) from Y's pairs as from Y, bit for bit") {
+  // DeltaOut::y_pairs against DeltaOut::y for a ReLU layer's Y (>= 0 with exact zeros, no
+  // denormal numbers: what the products write), packed as its forward product packs it: the
+  // same rows, pairs and db from gemm_bf16_delta (the thin sweep for k <= 8, the 6 x 4 blocks
+  // beyond, the AMX tiles where present), from activation_backward_packed and from its
+  // reference (in every build), across row pairs, odd m, column tails and n = 0.
+  for (std::size_t k : {0u, 1u, 3u, 8u, 9u, 37u})
+    for (std::size_t m : {1u, 2u, 5u, 6u, 7u, 16u, 17u, 33u, 64u})
+      for (std::size_t n : {0u, 1u, 15u, 16u, 17u, 64u, 128u, 300u}) {
+        CAPTURE(k);
+        CAPTURE(m);
+        CAPTURE(n);
+        simd::Arena arena;
+        const PackedOperands ops(arena, m, n, k, 70 + k);
+        const std::size_t cols = std::max<std::size_t>(n, 1);
+        simd::MatView y = arena.alloc<float>(m, cols), dy = arena.alloc<float>(m, cols),
+                      scratch = arena.alloc<float>(m, cols), db = arena.alloc<float>(2, m);
+        test::fill_signed(y, 71 + k, 4);
+        test::fill_signed(dy, 71 + k, 5);
+        for (std::size_t i = 0; i < m * y.ld; ++i)
+          y.data[i] = std::max(y.data[i], 0.0f);
+        auto y_pairs = arena.alloc<bf16>(packed_k(m) / 2, pair_row_elems(cols));
+        ref::pack_pairs(m, n, {y.data, y.ld, 1}, simd::padded(n), y_pairs.data, y_pairs.ld);
+        const std::size_t ldr = packed_k(n) + 32, ldp = pair_row_elems(n) + 16;
+        const std::size_t row_elems = m * ldr, pair_elems = packed_k(m) / 2 * ldp;
+        struct Written {
+          std::vector<bf16> rows, pairs;
+        };
+        Written from_y{std::vector<bf16>(row_elems, 7), std::vector<bf16>(pair_elems, 7)};
+        Written from_pairs = from_y;
+        auto outs = [&](Written& w, float* db_row, bool pairs_source) {
+          DeltaOut out{pairs_source ? nullptr : y.data,
+                       Act::kRelu,
+                       db_row,
+                       Store::kAssign,
+                       w.rows.data(),
+                       ldr,
+                       w.pairs.data(),
+                       ldp};
+          if (pairs_source) out.y_pairs = y_pairs.data, out.ldyp = y_pairs.ld;
+          return out;
+        };
+        auto same = [&] {
+          CHECK(from_pairs.rows == from_y.rows);
+          CHECK(from_pairs.pairs == from_y.pairs);
+          CHECK(std::equal(db.row(0), db.row(0) + m, db.row(1)));
+        };
+        ref::activation_backward_packed(m, n, dy.data, dy.ld, outs(from_y, db.row(0), false));
+        ref::activation_backward_packed(m, n, dy.data, dy.ld, outs(from_pairs, db.row(1), true));
+        same();
+        if (!bf16_available()) continue;
+        activation_backward_packed(m, n, dy.data, dy.ld, outs(from_y, db.row(0), false));
+        activation_backward_packed(m, n, dy.data, dy.ld, outs(from_pairs, db.row(1), true));
+        same();
+        for (Bf16Unit unit : units()) {
+          CAPTURE(unit_name(unit));
+          gemm_bf16_delta(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, scratch.data,
+                          scratch.ld, outs(from_y, db.row(0), false), unit);
+          gemm_bf16_delta(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, scratch.data,
+                          scratch.ld, outs(from_pairs, db.row(1), true), unit);
+          same();
+        }
+      }
+}
+
+TEST_CASE("the AVX512_BF16 unit's products write no denormal Y: a positive Y has a positive bf16") {
+  // What lets a backward step take relu'(Y) from Y's pairs (DeltaOut::y_pairs): vdpbf16ps flushes
+  // denormal results to 0, so no Y in (0, 2^-126), which bf16 packing would flush to 0, exists.
+  // Y = 2e-38 + 1 (-1.5e-38) is about 5e-39 exactly: 0 from the thin kernel (k = 1), the narrow
+  // one (n = 1, k = 9) and the 6 x 4 blocks (n = 17, k = 9), with the other terms 0. The AMX
+  // unit's bias is an fp32 add after its tiles, which the learner does not take pairs from.
+  if (!bf16_available()) return;
+  for (std::size_t k : {1u, 9u})
+    for (std::size_t n : {1u, 17u}) {
+      CAPTURE(k);
+      CAPTURE(n);
+      simd::Arena arena;
+      constexpr std::size_t m = 2;
+      simd::MatView a = arena.alloc<float>(m, k), x = arena.alloc<float>(k, n),
+                    b = arena.alloc<float>(1, m), y = arena.alloc<float>(m, n);
+      auto ap = arena.alloc<bf16>(m, packed_k(k));
+      auto xv = arena.alloc<bf16>(packed_k(k) / 2, pair_row_elems(n));
+      for (std::size_t i = 0; i < m; ++i) {
+        a(i, 0) = 1.0f;
+        b(0, i) = 2e-38f;
+      }
+      for (std::size_t j = 0; j < n; ++j)
+        x(0, j) = -1.5e-38f;
+      const double exact = double{2e-38f} + double{from_bf16(to_bf16(-1.5e-38f))};
+      REQUIRE(exact > 0.0);
+      REQUIRE(exact < double{std::numeric_limits<float>::min()});
+      pack_rows(m, k, {a.data, a.ld, 1}, ap.data, ap.ld);
+      pack_pairs(k, n, {x.data, x.ld, 1}, n, xv.data, xv.ld);
+      for (Act act : {Act::kIdentity, Act::kRelu}) {
+        CAPTURE(static_cast<int>(act));
+        gemm_bf16(m, n, k, ap.data, ap.ld, xv.data, xv.ld, b.data, act, y.data, y.ld,
+                  Store::kAssign, Bf16Unit::kAvx512);
+        for (std::size_t i = 0; i < m; ++i)
+          for (std::size_t j = 0; j < n; ++j)
+            CHECK(y(i, j) == 0.0f);
+      }
     }
 }

@@ -173,9 +173,10 @@ TEST_CASE("fused Adam equals the scalar reference bitwise over many steps") {
 
 TEST_CASE("Adam and Polyak passes write their copies' rows as convert_to_bf16 does, nothing else") {
   // A small buffer (one chunk) and one past 64K floats (8192-float chunks on both threads, the
-  // second copy's rows crossing a chunk's end), copies with gaps between them (biases), rows
-  // with padding columns (cols < ld; whole registers of them in the third of the first) and a
-  // copy that ends the buffer.
+  // second copy's rows crossing a chunk's end in a row's whole registers, the third's crossing
+  // two: at 16384 in a row's padding registers, at 24576 in its masked one), copies with gaps
+  // between them (biases), rows with padding columns (cols < ld; whole registers of them in the
+  // third of the first) and a copy that ends the buffer.
   struct Case {
     std::size_t n;
     std::vector<Bf16RowCopy> copies;  // out and ldo set below
@@ -189,6 +190,7 @@ TEST_CASE("Adam and Polyak passes write their copies' rows as convert_to_bf16 do
       {80000,
        {{0, 2, 32, 20, nullptr, 0},
         {7984, 20, 304, 300, nullptr, 0},
+        {15872, 200, 48, 20, nullptr, 0},
         {80000 - 16 * 7, 7, 16, 15, nullptr, 0}}},
   };
   constexpr bf16 kUntouched = 0xabcd;
