@@ -110,6 +110,16 @@ template <int S, int N = 16, class Reg>
 // Where a backward step reads its layer's output Y (DeltaOut): y's fp32 rows, or y_pairs.
 enum class YFrom { kFloats, kPairs };
 
+// f(std::integral_constant<YFrom, Y>) for out's source of Y under activation A: kPairs only for
+// ReLU (the one activation whose y_pairs DeltaOut allows), so that no other instance exists.
+template <Act A, class F>
+[[gnu::always_inline]] inline void with_y_source(const DeltaOut& out, F&& f) {
+  if constexpr (A == Act::kRelu) {
+    if (out.y_pairs) return f(std::integral_constant<YFrom, YFrom::kPairs>{});
+  }
+  f(std::integral_constant<YFrom, YFrom::kFloats>{});
+}
+
 // Row i + h (i even, h = 0 or 1) of Y at the 16 columns from j, as a backward step reads it for
 // act'(Y): from out.y's rows, ld apart, or from pair row i / 2 of out.y_pairs (bf16(Y) exactly;
 // for an odd m, the row after the last is 0 there). One load a row, as the fp32 rows take, so

@@ -117,6 +117,7 @@ void convert_to_bf16(std::size_t n, const float* x, bf16* out) {
 
 void activation_backward_packed(std::size_t m, std::size_t n, const float* dy, std::size_t ld,
                                 const DeltaOut& out) {
+  assert(!out.y_pairs || out.act == Act::kRelu);
   const Act act = out.act;
   float* const db = out.db;
   bf16* const rows = out.rows;
@@ -270,8 +271,8 @@ inline void delta_kernel(std::size_t k, const bf16* a, std::size_t lda, const bf
   // Two rows at a time (one row of pairs), so that only their dZ is live beside the
   // accumulators. out's fields are read once: the packed stores may alias anything, which
   // would reload them after each one. With Y from pairs they are read from out where used:
-  // a copy, two fields longer, made GCC 12 spill an accumulator in the k loop above (Reach's
-  // bf16 delta blocks 30 % slower); the reloads cost less.
+  // with a copy, two fields longer, GCC 12 spilled an accumulator in the k loop above (a
+  // spill that had made these blocks 30 % slower in Reach's update); the reloads cost less.
   const DeltaOut copy = out;
   const DeltaOut& o = Y == YFrom::kPairs ? out : copy;
   MAS_NN_UNROLL_BLOCK
@@ -640,10 +641,8 @@ void activation_backward_packed(std::size_t m, std::size_t n, const float* dy, s
   assert(!out.y_pairs || out.act == Act::kRelu);
   blocking::with_act(out.act, [&](auto a_) {
     constexpr Act A = decltype(a_)::value;
-    if constexpr (A == Act::kRelu) {
-      if (out.y_pairs) return packed_deltas_to<A, YFrom::kPairs>(m, n, dy, ld, out);
-    }
-    packed_deltas_to<A, YFrom::kFloats>(m, n, dy, ld, out);
+    avx512::with_y_source<A>(
+        out, [&](auto y) { packed_deltas_to<A, decltype(y)::value>(m, n, dy, ld, out); });
   });
 }
 
@@ -676,7 +675,7 @@ void gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
   const bool accumulate = store == Store::kAccumulate;
   assert(!accumulate || (bias == nullptr && act == Act::kIdentity));
   assert(!pairs.data || (!accumulate && pairs.ld >= pair_row_elems(n)));
-  assert(pairs.y == FloatY::kKept || (pairs.data && act == Act::kRelu));
+  assert(pairs.float_y == FloatY::kKept || (pairs.data && act == Act::kRelu && k >= 1));
   if (m == 0 || n == 0) return;
 #if defined(__AVX512BF16__)
   std::size_t done = 0;
@@ -745,13 +744,10 @@ void gemm_bf16_delta(std::size_t m, std::size_t n, std::size_t k, const bf16* a,
     else
       blocking::with_act(out.act, [&](auto a_) {
         constexpr Act A = decltype(a_)::value;
-        if constexpr (A == Act::kRelu) {
-          if (rest.y_pairs)
-            return avx512_delta_blocks<A, YFrom::kPairs>(m - done, n, k, a + done * lda, lda, x,
-                                                         ldx, dy + done * ld, ld, rest);
-        }
-        avx512_delta_blocks<A, YFrom::kFloats>(m - done, n, k, a + done * lda, lda, x, ldx,
-                                               dy + done * ld, ld, rest);
+        avx512::with_y_source<A>(rest, [&](auto y) {
+          avx512_delta_blocks<A, decltype(y)::value>(m - done, n, k, a + done * lda, lda, x, ldx,
+                                                     dy + done * ld, ld, rest);
+        });
       });
   }
 #else

@@ -135,10 +135,12 @@ void activation_backward_packed(std::size_t m, std::size_t n, const float* dy, s
                                 const DeltaOut& out);
 
 // Whether a product that packs its Y as pairs (PairsOut) must also leave Y in fp32 (kKept), or
-// only the pairs are read after it (kPairsOnly, with Act::kRelu only; a backward step then reads
-// the pairs, DeltaOut::y_pairs): y then holds unspecified values on return. The thin first
-// layers' products, whose epilogue the fp32 stores bounded, skip them; the others store them
-// all the same (measured on Zen 5: the 6 x 4 blocks were no faster without, at 64-256 terms).
+// only the pairs are read after it (kPairsOnly, with Act::kRelu and k >= 1 only; a backward step
+// then reads the pairs, DeltaOut::y_pairs): y then holds unspecified values on return. The thin
+// first layers' products, whose epilogue the fp32 stores bounded, skip them; the others store
+// them all the same (measured on Zen 5: the 6 x 4 blocks were no faster without, at 64-256
+// terms). The pairs give relu'(Y) bit for bit only from the AVX512_BF16 unit (DeltaOut::y_pairs
+// says why), which is where the learner asks for kPairsOnly.
 enum class FloatY { kKept, kPairsOnly };
 
 // Where gemm_bf16 also writes its result Y as the next product's X: the rows of Y packed as
@@ -149,7 +151,7 @@ enum class FloatY { kKept, kPairsOnly };
 struct PairsOut {
   bf16* data = nullptr;
   std::size_t ld = 0;
-  FloatY y = FloatY::kKept;
+  FloatY float_y = FloatY::kKept;
 };
 
 // Y = act(A X + b), or Y += A X, as gemm_bias_act but from packed bf16 operands: A from

@@ -19,9 +19,9 @@ using simd::kLanes;
 // Rows [i, i + Rows) of a panel of C registers, Rows = 2 (one row of pairs) or 1 (an odd m's
 // last row, paired with zeros): each accumulator starts from the bias (or Y) and takes the
 // Steps vdpbf16ps steps in order, as micro_kernel takes them, so the bits are the same. Y goes
-// out in fp32 unless Y is FloatY::kPairsOnly: with a few steps a register, the stores of both
+// out in fp32 unless F is FloatY::kPairsOnly: with a few steps a register, the stores of both
 // forms bounded the kernel (measured on Zen 5, the car's first layers: 8 terms, 128 rows).
-template <int Rows, int Steps, int C, Act A, FloatY Y>
+template <int Rows, int Steps, int C, Act A, FloatY F>
 [[gnu::always_inline]] inline void thin_rows(std::size_t i, const bf16* a, std::size_t lda,
                                              const __m512bh (&xv)[Steps][C], const float* bias,
                                              float* y, std::size_t ldy, bool accumulate,
@@ -40,7 +40,7 @@ template <int Rows, int Steps, int C, Act A, FloatY Y>
   for (int h = 0; h < Rows; ++h)
     for (int c = 0; c < C; ++c) {
       acc[h][c] = blocking::activate<A>(Batch(acc[h][c]));
-      if constexpr (Y == FloatY::kKept) _mm512_store_ps(y + (i + h) * ldy + c * kLanes, acc[h][c]);
+      if constexpr (F == FloatY::kKept) _mm512_store_ps(y + (i + h) * ldy + c * kLanes, acc[h][c]);
     }
   if (pairs)
     for (int c = 0; c < C; ++c)
@@ -50,7 +50,7 @@ template <int Rows, int Steps, int C, Act A, FloatY Y>
 
 // Columns [j0, j0 + 16 C) of every row, for a k loop of Steps pair steps: X's Steps x C
 // registers are loaded once, then rows go two at a time.
-template <int Steps, int C, Act A, FloatY Y>
+template <int Steps, int C, Act A, FloatY F>
 void thin_panel(std::size_t m, const bf16* a, std::size_t lda, const bf16* x, std::size_t ldx,
                 const float* bias, float* y, std::size_t ldy, bool accumulate, bf16* pairs,
                 std::size_t ldp) {
@@ -60,11 +60,11 @@ void thin_panel(std::size_t m, const bf16* a, std::size_t lda, const bf16* x, st
       xv[q][c] = reinterpret_cast<__m512bh>(_mm512_load_si512(x + q * ldx + 2 * c * kLanes));
   std::size_t i = 0;
   for (; i + 1 < m; i += 2)
-    thin_rows<2, Steps, C, A, Y>(i, a, lda, xv, bias, y, ldy, accumulate, pairs, ldp);
-  if (i < m) thin_rows<1, Steps, C, A, Y>(i, a, lda, xv, bias, y, ldy, accumulate, pairs, ldp);
+    thin_rows<2, Steps, C, A, F>(i, a, lda, xv, bias, y, ldy, accumulate, pairs, ldp);
+  if (i < m) thin_rows<1, Steps, C, A, F>(i, a, lda, xv, bias, y, ldy, accumulate, pairs, ldp);
 }
 
-template <Act A, FloatY Y>
+template <Act A, FloatY F>
 void thin_gemm(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::size_t lda,
                const bf16* x, std::size_t ldx, const float* bias, float* y, std::size_t ldy,
                bool accumulate, PairsOut pairs) {
@@ -76,7 +76,7 @@ void thin_gemm(std::size_t m, std::size_t n, std::size_t k, const bf16* a, std::
     const std::size_t j0 = r0 * kLanes;
     bf16* p = pairs.data ? pairs.data + 2 * j0 : nullptr;
     blocking::dispatch<kThinForwardPairs, kRegs>(steps, panel, [&](auto s, auto c) {
-      thin_panel<decltype(s)::value, decltype(c)::value, A, Y>(
+      thin_panel<decltype(s)::value, decltype(c)::value, A, F>(
           m, a, lda, x + 2 * j0, ldx, bias, y + j0, ldy, accumulate, p, pairs.ld);
     });
   }
@@ -88,11 +88,11 @@ void thin_gemm_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a, 
                     const bf16* x, std::size_t ldx, const float* bias, Act act, float* y,
                     std::size_t ldy, bool accumulate, PairsOut pairs) {
   assert(k >= 1 && (k + 1) / 2 <= kThinForwardPairs);
-  assert(pairs.y == FloatY::kKept || (pairs.data && act == Act::kRelu && !accumulate));
+  assert(pairs.float_y == FloatY::kKept || (pairs.data && act == Act::kRelu && !accumulate));
   blocking::with_act(act, [&](auto a_) {
     constexpr Act A = decltype(a_)::value;
     if constexpr (A == Act::kRelu) {
-      if (pairs.y == FloatY::kPairsOnly)
+      if (pairs.float_y == FloatY::kPairsOnly)
         return thin_gemm<A, FloatY::kPairsOnly>(m, n, k, a, lda, x, ldx, bias, y, ldy, accumulate,
                                                 pairs);
     }

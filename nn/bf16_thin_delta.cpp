@@ -37,11 +37,10 @@ template <int Steps>
 
 // Pair rows [0, ceil(m / 2)) of gemm_bf16_delta for a k loop of Steps pair steps, two rows at a
 // time: dY, dZ = dY * act'(Y) (Y read as Y names; 0 in rows >= m and in columns >= n), dZ's bf16
-// rows (Rows) and
-// pairs (Pairs), and db, each as activation_backward_packed writes them (db summed register
-// after register in column order, from 0). A's pairs are broadcast once per pair of rows, and
-// only the registers that reach column n take the column mask. `second` (the pair's second row
-// is < m) is false only in the last pair row of an odd m.
+// rows (Rows) and pairs (Pairs), and db, each as activation_backward_packed writes them (db
+// summed register after register in column order, from 0). A's pairs are broadcast once per pair of
+// rows, and only the registers that reach column n take the column mask. `second` (the pair's
+// second row is < m) is false only in the last pair row of an odd m.
 template <Act A, YFrom Y, int Steps, bool Rows, bool Pairs>
 void thin_delta_rows(std::size_t m, std::size_t n, const bf16* a, std::size_t lda, const bf16* x,
                      std::size_t ldx, std::size_t ld, const DeltaOut& out) {
@@ -139,11 +138,9 @@ void thin_delta_bf16(std::size_t m, std::size_t n, std::size_t k, const bf16* a,
   assert(steps <= kThinDeltaPairs);
   blocking::with_act(out.act, [&](auto a_) {
     constexpr Act A = decltype(a_)::value;
-    if constexpr (A == Act::kRelu) {
-      if (out.y_pairs)
-        return thin_delta_steps<A, YFrom::kPairs>(m, n, steps, a, lda, x, ldx, ld, out);
-    }
-    thin_delta_steps<A, YFrom::kFloats>(m, n, steps, a, lda, x, ldx, ld, out);
+    avx512::with_y_source<A>(out, [&](auto y) {
+      thin_delta_steps<A, decltype(y)::value>(m, n, steps, a, lda, x, ldx, ld, out);
+    });
   });
 }
 

@@ -294,10 +294,12 @@ ChunkRange group_chunks(std::size_t g, std::size_t groups, std::size_t chunks) {
 // Whether a slot's pairs of each layer's input rows, which forward() packs chunk after chunk,
 // still hold the chunk a backward step is at: where every task of the pass ran one chunk.
 enum class ForwardPairs { kKept, kOverwritten };
+namespace {
 ForwardPairs forward_pairs_of(std::size_t batch) {
   const std::size_t chunks = simd::chunk_count(batch, kBatchChunk);
   return gradient_groups(chunks) == chunks ? ForwardPairs::kKept : ForwardPairs::kOverwritten;
 }
+}  // namespace
 
 // The three products of a layer for one member k and one chunk of n samples, in either
 // precision, with the scratch of the task's slot. Y, dZ and dX are (rows x ld) fp32 blocks at
@@ -403,7 +405,8 @@ struct LayerPasses {
   }
 
   // What of the backward step of layer l - 1 (l > 0) the pass wants, where input_grad of layer
-  // l yields it: that layer's output y, its db (null: not wanted) with its store, and whether
+  // l yields it: that layer's output y (in fp32; where float_output is FloatY::kPairsOnly,
+  // input_grad reads its pairs instead), its db (null: not wanted) with its store, and whether
   // its dW (param_grads) and its dX (input_grad) follow.
   struct StepBelow {
     const float* y;

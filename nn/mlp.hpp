@@ -213,7 +213,9 @@ class MlpContext {
   simd::ConstMatView input_;  // (in x ld) as given to forward()
   simd::Arena arena_;
   // Per layer: (members out_l x ld) for the last layer; for a hidden layer, chunk tiles of
-  // (members out_l x kBatchChunk), chunk after chunk ((C members out_l) x kBatchChunk).
+  // (members out_l x kBatchChunk), chunk after chunk ((C members out_l) x kBatchChunk). In bf16
+  // a hidden layer's tiles may hold unspecified values after forward() (FloatY::kPairsOnly in
+  // mlp.cpp: the pairs of x_pairs_[l + 1] stand for them).
   std::vector<simd::MatView> outputs_;
   std::vector<simd::MatView> deltas_;  // as outputs_: dL/dY, then dZ (fp32)
   // Per layer, a task's scratch (S = the slots, members x gradient groups): (S kBatchChunk x
@@ -238,7 +240,8 @@ class MlpContext {
                                     // forward's X (layer 0's packed from the input, a
                                     // hidden layer's written by the product below it), pair
                                     // rows past in_l 0; where each task ran one chunk, kept
-                                    // for backward() (dW's X^T), which writes none of them
+                                    // for backward() (dW's X^T, and relu'(X) for the layer
+                                    // below's step), which writes none of them
   std::vector<Bf16View> dz_pairs_;  // (S P(out_l)/2 x 2 kBatchChunk) pairs of dZ's rows: dX's X
   std::vector<Bf16View> dz_rows_;   // (S out_l x kBatchChunk) rows of dZ: dW's A
   std::vector<Bf16View>

@@ -636,11 +636,13 @@ TEST_CASE("a product whose Y is read only as pairs writes the same pairs, bit fo
 
 TEST_CASE("a backward step reads relu'(Y) from Y's pairs as from Y, bit for bit") {
   // DeltaOut::y_pairs against DeltaOut::y for a ReLU layer's Y (>= 0 with exact zeros, no
-  // denormal numbers: what the products write), packed as its forward product packs it: the
-  // same rows, pairs and db from gemm_bf16_delta (the thin sweep for k <= 8, the 6 x 4 blocks
-  // beyond, the AMX tiles where present), from activation_backward_packed and from its
+  // denormal numbers: what the products write), packed as its forward product packs it into a
+  // buffer of exactly ceil(m / 2) pair rows: the same rows, pairs and db, for every subset of
+  // the three and both stores of db, from gemm_bf16_delta (the thin sweep for k <= 8, the 6 x 4
+  // blocks beyond, the AMX tiles where present), from activation_backward_packed and from its
   // reference (in every build), across row pairs, odd m, column tails and n = 0.
-  for (std::size_t k : {0u, 1u, 3u, 8u, 9u, 37u})
+  enum class YSource { kFloats, kPairs };
+  for (std::size_t k : {1u, 3u, 8u, 9u, 37u})
     for (std::size_t m : {1u, 2u, 5u, 6u, 7u, 16u, 17u, 33u, 64u})
       for (std::size_t n : {0u, 1u, 15u, 16u, 17u, 64u, 128u, 300u}) {
         CAPTURE(k);
@@ -655,56 +657,71 @@ TEST_CASE("a backward step reads relu'(Y) from Y's pairs as from Y, bit for bit"
         test::fill_signed(dy, 71 + k, 5);
         for (std::size_t i = 0; i < m * y.ld; ++i)
           y.data[i] = std::max(y.data[i], 0.0f);
-        auto y_pairs = arena.alloc<bf16>(packed_k(m) / 2, pair_row_elems(cols));
-        ref::pack_pairs(m, n, {y.data, y.ld, 1}, simd::padded(n), y_pairs.data, y_pairs.ld);
+        const std::size_t ldyp = pair_row_elems(cols);
+        std::vector<bf16> packed(packed_k(m) / 2 * ldyp);
+        ref::pack_pairs(m, n, {y.data, y.ld, 1}, simd::padded(n), packed.data(), ldyp);
+        const std::vector<bf16> y_pairs(packed.begin(),
+                                        packed.begin() + static_cast<long>((m + 1) / 2 * ldyp));
         const std::size_t ldr = packed_k(n) + 32, ldp = pair_row_elems(n) + 16;
         const std::size_t row_elems = m * ldr, pair_elems = packed_k(m) / 2 * ldp;
         struct Written {
           std::vector<bf16> rows, pairs;
         };
-        Written from_y{std::vector<bf16>(row_elems, 7), std::vector<bf16>(pair_elems, 7)};
-        Written from_pairs = from_y;
-        auto outs = [&](Written& w, float* db_row, bool pairs_source) {
-          DeltaOut out{pairs_source ? nullptr : y.data,
-                       Act::kRelu,
-                       db_row,
-                       Store::kAssign,
-                       w.rows.data(),
-                       ldr,
-                       w.pairs.data(),
-                       ldp};
-          if (pairs_source) out.y_pairs = y_pairs.data, out.ldyp = y_pairs.ld;
-          return out;
-        };
-        auto same = [&] {
-          CHECK(from_pairs.rows == from_y.rows);
-          CHECK(from_pairs.pairs == from_y.pairs);
-          CHECK(std::equal(db.row(0), db.row(0) + m, db.row(1)));
-        };
-        ref::activation_backward_packed(m, n, dy.data, dy.ld, outs(from_y, db.row(0), false));
-        ref::activation_backward_packed(m, n, dy.data, dy.ld, outs(from_pairs, db.row(1), true));
-        same();
-        if (!bf16_available()) continue;
-        activation_backward_packed(m, n, dy.data, dy.ld, outs(from_y, db.row(0), false));
-        activation_backward_packed(m, n, dy.data, dy.ld, outs(from_pairs, db.row(1), true));
-        same();
-        for (Bf16Unit unit : units()) {
-          CAPTURE(unit_name(unit));
-          gemm_bf16_delta(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, scratch.data,
-                          scratch.ld, outs(from_y, db.row(0), false), unit);
-          gemm_bf16_delta(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, scratch.data,
-                          scratch.ld, outs(from_pairs, db.row(1), true), unit);
-          same();
-        }
+        for (int outputs = 0; outputs < 8; ++outputs)
+          for (Store store : {Store::kAssign, Store::kAccumulate}) {
+            CAPTURE(outputs);
+            CAPTURE(static_cast<int>(store));
+            const bool want_db = outputs & 1, want_rows = outputs & 2, want_pairs = outputs & 4;
+            Written from_y{std::vector<bf16>(row_elems, 7), std::vector<bf16>(pair_elems, 7)};
+            Written from_pairs = from_y;
+            auto out_for = [&](Written& w, float* db_row, YSource source) {
+              DeltaOut out{source == YSource::kFloats ? y.data : nullptr,
+                           Act::kRelu,
+                           want_db ? db_row : nullptr,
+                           store,
+                           want_rows ? w.rows.data() : nullptr,
+                           ldr,
+                           want_pairs ? w.pairs.data() : nullptr,
+                           ldp};
+              if (source == YSource::kPairs) out.y_pairs = y_pairs.data(), out.ldyp = ldyp;
+              return out;
+            };
+            auto same = [&] {
+              CHECK(from_pairs.rows == from_y.rows);
+              CHECK(from_pairs.pairs == from_y.pairs);
+              CHECK(std::equal(db.row(0), db.row(0) + m, db.row(1)));
+            };
+            std::fill(db.data, db.data + 2 * db.ld, 1.5f);
+            ref::activation_backward_packed(m, n, dy.data, dy.ld,
+                                            out_for(from_y, db.row(0), YSource::kFloats));
+            ref::activation_backward_packed(m, n, dy.data, dy.ld,
+                                            out_for(from_pairs, db.row(1), YSource::kPairs));
+            same();
+            if (!bf16_available()) continue;
+            activation_backward_packed(m, n, dy.data, dy.ld,
+                                       out_for(from_y, db.row(0), YSource::kFloats));
+            activation_backward_packed(m, n, dy.data, dy.ld,
+                                       out_for(from_pairs, db.row(1), YSource::kPairs));
+            same();
+            for (Bf16Unit unit : units()) {
+              CAPTURE(unit_name(unit));
+              gemm_bf16_delta(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, scratch.data,
+                              scratch.ld, out_for(from_y, db.row(0), YSource::kFloats), unit);
+              gemm_bf16_delta(m, n, k, ops.ap.data, ops.ap.ld, ops.xv.data, ops.xv.ld, scratch.data,
+                              scratch.ld, out_for(from_pairs, db.row(1), YSource::kPairs), unit);
+              same();
+            }
+          }
       }
 }
 
 TEST_CASE("the AVX512_BF16 unit's products write no denormal Y: a positive Y has a positive bf16") {
   // What lets a backward step take relu'(Y) from Y's pairs (DeltaOut::y_pairs): vdpbf16ps flushes
   // denormal results to 0, so no Y in (0, 2^-126), which bf16 packing would flush to 0, exists.
-  // Y = 2e-38 + 1 (-1.5e-38) is about 5e-39 exactly: 0 from the thin kernel (k = 1), the narrow
-  // one (n = 1, k = 9) and the 6 x 4 blocks (n = 17, k = 9), with the other terms 0. The AMX
-  // unit's bias is an fp32 add after its tiles, which the learner does not take pairs from.
+  // Y = 2e-38 + 1 (-1.5e-38) is about 5e-39 exactly, its last term the one that is not 0: 0
+  // from the thin kernel (k = 1), the narrow one (n = 1, k = 9) and the 6 x 4 blocks (n = 17,
+  // k = 9). The AMX unit's bias is an fp32 add after its tiles, which the learner does not take
+  // pairs from.
   if (!bf16_available()) return;
   for (std::size_t k : {1u, 9u})
     for (std::size_t n : {1u, 17u}) {
@@ -717,11 +734,11 @@ TEST_CASE("the AVX512_BF16 unit's products write no denormal Y: a positive Y has
       auto ap = arena.alloc<bf16>(m, packed_k(k));
       auto xv = arena.alloc<bf16>(packed_k(k) / 2, pair_row_elems(n));
       for (std::size_t i = 0; i < m; ++i) {
-        a(i, 0) = 1.0f;
+        a(i, k - 1) = 1.0f;
         b(0, i) = 2e-38f;
       }
       for (std::size_t j = 0; j < n; ++j)
-        x(0, j) = -1.5e-38f;
+        x(k - 1, j) = -1.5e-38f;
       const double exact = double{2e-38f} + double{from_bf16(to_bf16(-1.5e-38f))};
       REQUIRE(exact > 0.0);
       REQUIRE(exact < double{std::numeric_limits<float>::min()});

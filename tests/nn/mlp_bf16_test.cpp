@@ -114,6 +114,10 @@ TEST_CASE("bf16 forward stays within the bf16 rounding bound of the double refer
 // by the bound above; a smooth (tanh) network keeps that first order, so gradients are off by
 // a few times 2L 2u relative to their scale: 2 x 3 x 2 x 2^-8 = 0.047 for 3 layers.
 constexpr double kBackwardScaledBound = 0.047;
+// A ReLU network's kinks: a pre-activation within bf16's error of 0 may fall on the other side,
+// and its sample's whole gradient through that unit with it. Measured below (2 x 64 x 48,
+// batches 300 and 2200): 0.05-0.16; with the masks taken from the wrong layer's pairs, 0.6-1.5.
+constexpr double kReluBackwardScaledBound = 0.3;
 
 TEST_CASE("bf16 gradients equal the double reference and its finite differences to bf16 accuracy") {
   if (!bf16_available()) return;
@@ -154,6 +158,44 @@ TEST_CASE("bf16 gradients equal the double reference and its finite differences 
         REQUIRE(std::fabs(dw(i) - fd) / scale < kBackwardScaledBound);
       }
     }
+  }
+}
+
+TEST_CASE("a bf16 ReLU network's gradients follow the double reference") {
+  // A ReLU layer's backward step takes relu'(Y) from the pairs of Y its forward product packed
+  // where they last until backward() (batch 300: every task one chunk; the learner's own
+  // layers), and from fp32 Y where they do not (2200: 18 chunks in 8 groups), for both
+  // members of a twin.
+  if (!bf16_available()) return;
+  for (const std::size_t batch : {300u, 2200u}) {
+    CAPTURE(batch);
+    Mlp twin({23, {64, 48}, 3, Act::kRelu, Act::kIdentity}, 2);
+    twin.init(10);
+    MlpContext ctx(twin, batch, Pass::kTraining, Precision::kBf16);
+    simd::Arena arena;
+    simd::MatView x = arena.alloc<float>(23, batch), c = arena.alloc<float>(2 * 3, batch);
+    test::fill_signed(x, 95, 3);
+    test::fill_signed(c, 95, 4);
+    forward(twin, x, batch, ctx);
+    backward(twin, ctx, c, nn::Gradients::kParamsAndInput);
+    const ref::Matrix<double> xd = ref::to_matrix<double>(x, batch);
+    const ref::Matrix<double> cd = ref::to_matrix<double>(c, batch);
+    ref::Matrix<double> dx_ref = ref::Matrix<double>::Zero(23, static_cast<Eigen::Index>(batch));
+    for (std::size_t k = 0; k < 2; ++k) {
+      CAPTURE(k);
+      ref::EigenMlp<double> eig(twin, k);
+      eig.forward(xd);
+      dx_ref += eig.backward(cd.middleRows(static_cast<Eigen::Index>(3 * k), 3));
+      for (std::size_t l = 0; l < eig.w.size(); ++l) {
+        CAPTURE(l);
+        const double dw_err = scaled_error(test::weight_grad(twin, l, k), eig.dw[l]);
+        const double db_err = scaled_error(test::bias_grad(twin, l, k), eig.db[l]);
+        CHECK(dw_err < kReluBackwardScaledBound);
+        CHECK(db_err < kReluBackwardScaledBound);
+      }
+    }
+    const double dx_err = scaled_error(ref::to_matrix<double>(ctx.input_grad(), batch), dx_ref);
+    CHECK(dx_err < kReluBackwardScaledBound);
   }
 }
 
