@@ -216,6 +216,65 @@ BENCHMARK(BM_bf16_delta_step)
     ->ArgNames({"m", "k"})
     ->UseRealTime();
 
+// A hidden ReLU layer's Y kept only as the pairs the layer above reads (nn::FloatY::kPairsOnly,
+// nn::DeltaOut::y_pairs) against fp32 Y kept as well, on the AVX512_BF16 unit and one thread,
+// for one chunk of kBatchChunk samples: the layer's forward product (m units over k inputs; k <=
+// 8 takes the thin kernel, which then skips its fp32 stores) and its backward step fused into
+// the product of the layer above (m units under k; k <= 8 takes the row-pair sweep under an
+// output layer). vs_kept = the kept version's time (its best of three rounds, so the ratio leans
+// against the pairs) / this one's, both timed in this run.
+enum class PairsStep { kForward, kDelta };
+
+void BM_bf16_y_as_pairs(benchmark::State& state, PairsStep step) {
+  if (skip_unavailable(state, nn::Precision::kBf16)) return;
+  const auto m = static_cast<std::size_t>(state.range(0));
+  const auto k = static_cast<std::size_t>(state.range(1));
+  constexpr std::size_t n = nn::kBatchChunk;
+  BlockOperands ops(m, n, k);
+  simd::View2D<nn::bf16> y_pairs =
+      ops.arena.alloc<nn::bf16>(nn::packed_k(m) / 2, nn::pair_row_elems(n));
+  nn::pack_pairs(m, n, {ops.y.data, ops.y.ld, 1}, n, y_pairs.data, y_pairs.ld);
+  nn::DeltaOut from_pairs = ops.out;
+  from_pairs.y = nullptr;
+  from_pairs.y_pairs = y_pairs.data;
+  from_pairs.ldyp = y_pairs.ld;
+  auto run = [&](nn::FloatY float_y) {
+    if (step == PairsStep::kForward)
+      nn::gemm_bf16(m, n, k, ops.ap.data, ops.ap.ld, ops.xp.data, ops.xp.ld, ops.bias.data,
+                    nn::Act::kRelu, ops.dy.data, ops.dy.ld, nn::Store::kAssign,
+                    nn::Bf16Unit::kAvx512, {y_pairs.data, y_pairs.ld, float_y});
+    else
+      nn::gemm_bf16_delta(m, n, k, ops.ap.data, ops.ap.ld, ops.xp.data, ops.xp.ld, ops.dy.data,
+                          ops.dy.ld, float_y == nn::FloatY::kPairsOnly ? from_pairs : ops.out,
+                          nn::Bf16Unit::kAvx512);
+    benchmark::ClobberMemory();
+  };
+  bench::Stopwatch watch;
+  for (auto _ : state)
+    run(nn::FloatY::kPairsOnly);
+  const double seconds = watch.seconds();
+  const double kept = bench::seconds_per_call([&] { run(nn::FloatY::kKept); }, 0.05, 3);
+  const double iters = static_cast<double>(state.iterations());
+  state.counters["ns_per_call"] = seconds / iters * 1e9;
+  state.counters["vs_kept"] = kept * iters / seconds;
+}
+// The first layers of ToyHop's critic (5 inputs, 64 units) and the car's (8, 128), and hidden
+// layers of 128 and 256; the steps under them: a critic's output (k = 1), hidden layers.
+BENCHMARK_CAPTURE(BM_bf16_y_as_pairs, forward, PairsStep::kForward)
+    ->Args({64, 5})
+    ->Args({128, 8})
+    ->Args({128, 128})
+    ->Args({256, 256})
+    ->ArgNames({"m", "k"})
+    ->UseRealTime();
+BENCHMARK_CAPTURE(BM_bf16_y_as_pairs, delta, PairsStep::kDelta)
+    ->Args({128, 1})
+    ->Args({64, 64})
+    ->Args({128, 128})
+    ->Args({256, 256})
+    ->ArgNames({"m", "k"})
+    ->UseRealTime();
+
 // The three bf16 products of a hidden layer of `width` units over one chunk of kBatchChunk
 // samples, as the learner's passes call them on one thread: the forward block (ReLU, writing the
 // next layer's pairs too), dW's accumulating block (dW += dZ X^T over the chunk: the chunk's
