@@ -161,76 +161,58 @@ TEST_CASE("bf16 gradients equal the double reference and its finite differences 
   }
 }
 
-TEST_CASE("a bf16 ReLU network's gradients follow the double reference") {
-  // A ReLU layer's backward step takes relu'(Y) from the pairs of Y its forward product packed
-  // where they last until backward() (batch 300: every task one chunk; the learner's own
-  // layers), and from fp32 Y where they do not (2200: 18 chunks in 8 groups), for both
-  // members of a twin.
-  if (!bf16_available()) return;
-  for (const std::size_t batch : {300u, 2200u}) {
-    CAPTURE(batch);
-    Mlp twin({23, {64, 48}, 3, Act::kRelu, Act::kIdentity}, 2);
-    twin.init(10);
-    MlpContext ctx(twin, batch, Pass::kTraining, Precision::kBf16);
-    simd::Arena arena;
-    simd::MatView x = arena.alloc<float>(23, batch), c = arena.alloc<float>(2 * 3, batch);
-    test::fill_signed(x, 95, 3);
-    test::fill_signed(c, 95, 4);
-    forward(twin, x, batch, ctx);
-    backward(twin, ctx, c, nn::Gradients::kParamsAndInput);
-    const ref::Matrix<double> xd = ref::to_matrix<double>(x, batch);
-    const ref::Matrix<double> cd = ref::to_matrix<double>(c, batch);
-    ref::Matrix<double> dx_ref = ref::Matrix<double>::Zero(23, static_cast<Eigen::Index>(batch));
-    for (std::size_t k = 0; k < 2; ++k) {
-      CAPTURE(k);
-      ref::EigenMlp<double> eig(twin, k);
-      eig.forward(xd);
-      dx_ref += eig.backward(cd.middleRows(static_cast<Eigen::Index>(3 * k), 3));
-      for (std::size_t l = 0; l < eig.w.size(); ++l) {
-        CAPTURE(l);
-        const double dw_err = scaled_error(test::weight_grad(twin, l, k), eig.dw[l]);
-        const double db_err = scaled_error(test::bias_grad(twin, l, k), eig.db[l]);
-        CHECK(dw_err < kReluBackwardScaledBound);
-        CHECK(db_err < kReluBackwardScaledBound);
-      }
+namespace {
+// A bf16 twin's forward and backward passes over batch samples of 23 inputs (dL/dY = C, every
+// gradient) against each member's double reference: each member's dW and db, and dX summed over
+// the members, within `bound` (scaled_error).
+void check_twin_gradients(Mlp& twin, std::size_t batch, uint64_t seed, double bound) {
+  MlpContext ctx(twin, batch, Pass::kTraining, Precision::kBf16);
+  simd::Arena arena;
+  simd::MatView x = arena.alloc<float>(23, batch), c = arena.alloc<float>(2 * 3, batch);
+  test::fill_signed(x, seed, 3);
+  test::fill_signed(c, seed, 4);
+  forward(twin, x, batch, ctx);
+  backward(twin, ctx, c, nn::Gradients::kParamsAndInput);
+  const ref::Matrix<double> xd = ref::to_matrix<double>(x, batch);
+  const ref::Matrix<double> cd = ref::to_matrix<double>(c, batch);
+  ref::Matrix<double> dx_ref = ref::Matrix<double>::Zero(23, static_cast<Eigen::Index>(batch));
+  for (std::size_t k = 0; k < 2; ++k) {
+    CAPTURE(k);
+    ref::EigenMlp<double> eig(twin, k);
+    eig.forward(xd);
+    dx_ref += eig.backward(cd.middleRows(static_cast<Eigen::Index>(3 * k), 3));
+    for (std::size_t l = 0; l < eig.w.size(); ++l) {
+      CAPTURE(l);
+      CHECK(scaled_error(test::weight_grad(twin, l, k), eig.dw[l]) < bound);
+      CHECK(scaled_error(test::bias_grad(twin, l, k), eig.db[l]) < bound);
     }
-    const double dx_err = scaled_error(ref::to_matrix<double>(ctx.input_grad(), batch), dx_ref);
-    CHECK(dx_err < kReluBackwardScaledBound);
   }
+  CHECK(scaled_error(ref::to_matrix<double>(ctx.input_grad(), batch), dx_ref) < bound);
 }
+}  // namespace
 
 TEST_CASE("a bf16 twin's gradients equal each member's double reference to bf16 accuracy") {
-  // Each member's dW and db, and dX summed over the members, against the reference: the
-  // members' and chunks' packed operands (the forward pass's pairs that dW's X^T is taken from
-  // at these batches) must not be crossed. Odd hidden widths leave half-filled pair rows.
+  // The members' and chunks' packed operands (the forward pass's pairs that dW's X^T is taken
+  // from at these batches) must not be crossed. Odd hidden widths leave half-filled pair rows.
   if (!bf16_available()) return;
   for (const std::size_t batch : {17u, 300u}) {
     CAPTURE(batch);
     Mlp twin({23, {33, 41}, 3, Act::kTanh, Act::kIdentity}, 2);
     twin.init(12);
-    MlpContext ctx(twin, batch, Pass::kTraining, Precision::kBf16);
-    simd::Arena arena;
-    simd::MatView x = arena.alloc<float>(23, batch), c = arena.alloc<float>(2 * 3, batch);
-    test::fill_signed(x, 93, 3);
-    test::fill_signed(c, 93, 4);
-    forward(twin, x, batch, ctx);
-    backward(twin, ctx, c, nn::Gradients::kParamsAndInput);
-    const ref::Matrix<double> xd = ref::to_matrix<double>(x, batch);
-    const ref::Matrix<double> cd = ref::to_matrix<double>(c, batch);
-    ref::Matrix<double> dx_ref = ref::Matrix<double>::Zero(23, static_cast<Eigen::Index>(batch));
-    for (std::size_t k = 0; k < 2; ++k) {
-      CAPTURE(k);
-      ref::EigenMlp<double> eig(twin, k);
-      eig.forward(xd);
-      dx_ref += eig.backward(cd.middleRows(static_cast<Eigen::Index>(3 * k), 3));
-      for (std::size_t l = 0; l < eig.w.size(); ++l) {
-        CAPTURE(l);
-        CHECK(scaled_error(test::weight_grad(twin, l, k), eig.dw[l]) < kBackwardScaledBound);
-        CHECK(scaled_error(test::bias_grad(twin, l, k), eig.db[l]) < kBackwardScaledBound);
-      }
-    }
-    CHECK(scaled_error(ref::to_matrix<double>(ctx.input_grad(), batch), dx_ref) <
-          kBackwardScaledBound);
+    check_twin_gradients(twin, batch, 93, kBackwardScaledBound);
+  }
+}
+
+TEST_CASE("a bf16 ReLU twin's gradients follow the double reference") {
+  // A ReLU layer's backward step takes relu'(Y) from the pairs of Y its forward product packed
+  // where they last until backward() (batch 300: every task one chunk; the learner's own
+  // layers), and from fp32 Y where they do not (2200: 18 chunks in 8 groups).
+  if (!bf16_available()) return;
+  for (const std::size_t batch : {300u, 2200u}) {
+    CAPTURE(batch);
+    Mlp twin({23, {64, 48}, 3, Act::kRelu, Act::kIdentity}, 2);
+    twin.init(10);
+    check_twin_gradients(twin, batch, 95, kReluBackwardScaledBound);
   }
 }
 
