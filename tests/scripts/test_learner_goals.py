@@ -1,7 +1,10 @@
 """bench/learner_goals.py: issue 23's goals computed from the benchmarks' medians, each against
-its own target, and its arguments refused by name when they cannot run."""
+its own target; lines the run lacks named, never dropped; Google Benchmark's JSON and
+torch_update.py's lines read as they are printed; arguments that cannot run refused by name."""
 
+import json
 import pathlib
+import subprocess
 import sys
 
 import pytest
@@ -11,36 +14,41 @@ sys.path.insert(0, str(ROOT / "bench"))
 import learner_goals  # noqa: E402
 
 
-def update(ms, peak_frac=0.5, round_trip=None):
+def update(ms, peak_frac=0.5, round_trip=None, cores=2.0):
     line = {"ms_per_update": ms, "peak_frac": peak_frac, "GFLOPs": 100.0}
     if round_trip is not None:
-        line["core_round_trip_ns"] = round_trip
+        line.update(core_round_trip_ns=round_trip, cores_available=cores)
     return line
+
+
+def name(env, precision, threads):
+    return f"update/{env}/mas/{precision}/threads:{threads}/real_time"
 
 
 def medians():
     """Figures on each side of every target: ToyHop misses its fp32 and bf16 goals, the car
     meets them; Reach's 2 threads miss, HalfCheetah's meet; the car is 1 % slower on 2 threads
-    (within the tolerance), ToyHop 3 % (not)."""
-    m = {}
-
-    def put(env, precision, threads, line):
-        m[f"update/{env}/mas/{precision}/threads:{threads}/real_time"] = line
-
-    put("toyhop", "fp32", 1, update(0.220, peak_frac=0.59))
-    put("toyhop", "bf16", 1, update(0.125))  # 1.76x
-    put("toyhop", "fp32", 2, update(0.227, round_trip=300))  # 0.97x
-    put("car", "fp32", 1, update(0.740, peak_frac=0.70))
-    put("car", "bf16", 1, update(0.400))  # 1.85x
-    put("car", "bf16", 2, update(0.404, round_trip=300))  # 0.99x
-    put("reach", "fp32", 1, update(2.700, peak_frac=0.81))
-    put("reach", "fp32", 2, update(1.510, round_trip=300))  # 1.79x
-    put("halfcheetah", "fp32", 1, update(2.800, peak_frac=0.88))
-    put("halfcheetah", "bf16", 1, update(1.500))
-    # 2 threads at 1/4 of their peak: 0.8 ms at 400 GFLOP/s of a 1600 peak.
-    put("halfcheetah", "bf16", 2, {"ms_per_update": 0.800, "peak_frac": 0.25, "GFLOPs": 400.0,
-                                   "core_round_trip_ns": 90})
-    m[learner_goals.TRAINER] = {"ms_per_step": 0.9}
+    in bf16 (within the tolerance), ToyHop 3 % (not). Reach has no bf16 lines."""
+    m = {
+        name("toyhop", "fp32", 1): update(0.220, peak_frac=0.59),
+        name("toyhop", "bf16", 1): update(0.125),  # 1.76x
+        name("toyhop", "fp32", 2): update(0.227, round_trip=300),  # 0.97x
+        name("car", "fp32", 1): update(0.740, peak_frac=0.70),
+        name("car", "bf16", 1): update(0.400),  # 1.85x
+        name("car", "fp32", 2): update(0.380, round_trip=300),  # faster than bf16's below
+        name("car", "bf16", 2): update(0.404, round_trip=300),  # 0.99x
+        name("reach", "fp32", 1): update(2.700, peak_frac=0.81),
+        name("reach", "fp32", 2): update(1.510, round_trip=300),  # 1.79x
+        name("halfcheetah", "fp32", 1): update(2.800, peak_frac=0.88),
+        name("halfcheetah", "bf16", 1): update(1.500),
+        # 2 threads at 1/4 of their peak: 0.8 ms at 400 GFLOP/s of a 1600 peak.
+        name("halfcheetah", "bf16", 2): {"ms_per_update": 0.800, "peak_frac": 0.25,
+                                         "GFLOPs": 400.0, "core_round_trip_ns": 90,
+                                         "cores_available": 1.99},
+    }
+    # 1111.1 transitions and updates a second: 15 minutes for 1M.
+    m[learner_goals.TRAINER] = {"ms_per_step": 0.9, "env_steps_per_s": 1e6 / 900,
+                                "updates_per_s": 1e6 / 900}
     return m
 
 
@@ -63,30 +71,43 @@ def test_each_goal_is_held_against_its_own_target():
     assert "round trip 90 ns" in rows["2 threads / 1, bf16, halfcheetah (256 wide)"][0]
     assert rows["2 threads / 1, bf16, car (128 wide)"][1:] == (">= 0.98x", "met")
     assert rows["2 threads / 1, fp32, toyhop (64 wide)"][2] == "not met"
-    # 0.9 ms a step x 1M = 15 min; the update alone, 0.32 GFLOP at 1600 GFLOP/s, 3.3 min.
+    # 1M / 1111.1 a second = 15 min; the updates alone, 0.32 GFLOP each at 1600 GFLOP/s, 3.3 min.
     figure, target, verdict = rows["HalfCheetah 1M transitions, bf16, 2 threads"]
     assert figure.startswith("15.0 min") and "3.3 min" in figure
     assert (target, verdict) == ("<= 10 min", "not met")
-    # vs_torch against the fastest precision's 2-thread update: the car's is bf16's.
-    assert rows["vs_torch, fastest precision on 2 threads, car (128 wide)"][0].startswith("9.9 ")
-    assert rows["vs_torch, fastest precision on 2 threads, car (128 wide)"][2] == "not met"
-    assert rows["vs_torch, fastest precision on 2 threads, halfcheetah (256 wide)"][2] == "met"
-    # Shapes without a line (Reach has no bf16 here) have no row; the sweep is named, unmeasured.
-    assert "bf16 / fp32 (avx512_bf16), 1 thread, reach (256 wide)" not in rows
+    # vs_torch against the faster precision's 2-thread update: the car's is fp32's (0.380 ms).
+    car = rows["vs_torch, faster precision on 2 threads, car (128 wide)"]
+    assert car == ("10.5 (4.000 / 0.380 ms)", ">= 10", "met")
+    assert rows["vs_torch, faster precision on 2 threads, halfcheetah (256 wide)"][2] == "met"
+    # A goal whose lines the run lacks is named, not dropped; the sweep is named, unmeasured.
+    assert rows["bf16 / fp32 (avx512_bf16), 1 thread, reach (256 wide)"] == (
+        "-", ">= 1.8x", "not measured: update/reach/mas/bf16/threads:1")
+    assert rows["vs_torch, faster precision on 2 threads, toyhop (64 wide)"][2] == (
+        "not measured: torch update/toyhop/mas")
     assert rows["the car's Table II sweep in half its wall time"][2] == "see docs/perf.md"
+
+
+def test_updates_per_transition_scale_the_halfcheetah_bound():
+    m = medians()
+    m[learner_goals.TRAINER]["updates_per_s"] = 2e6 / 900  # two updates a transition
+    figure = rows_by_goal(learner_goals.goals(m, "avx512_bf16"))[
+        "HalfCheetah 1M transitions, bf16, 2 threads"][0]
+    assert figure.startswith("15.0 min") and "6.7 min" in figure
 
 
 def test_two_threads_on_one_core_are_not_judged():
     m = medians()
-    m["update/halfcheetah/mas/bf16/threads:2/real_time"]["cores_available"] = 1.0
-    m["update/car/mas/bf16/threads:2/real_time"]["cores_available"] = 1.97
+    m[name("halfcheetah", "bf16", 2)]["cores_available"] = 1.0
+    m[name("car", "bf16", 2)]["cores_available"] = 1.97
+    del m[name("toyhop", "fp32", 2)]["cores_available"]
     rows = rows_by_goal(learner_goals.goals(m, "avx512_bf16", torch_ms={"halfcheetah": 8.8}))
     for goal in ("2 threads / 1, bf16, halfcheetah (256 wide)",
                  "HalfCheetah 1M transitions, bf16, 2 threads",
-                 "vs_torch, fastest precision on 2 threads, halfcheetah (256 wide)"):
+                 "vs_torch, faster precision on 2 threads, halfcheetah (256 wide)"):
         assert rows[goal][2] == "not judged: cores_available 1.00", goal
     assert "cores_available 1.97" in rows["2 threads / 1, bf16, car (128 wide)"][0]
     assert rows["2 threads / 1, bf16, car (128 wide)"][2] == "met"
+    assert rows["2 threads / 1, fp32, toyhop (64 wide)"][2] == "not judged: no cores_available"
 
 
 def test_amx_holds_bf16_to_three_times_fp32():
@@ -95,9 +116,47 @@ def test_amx_holds_bf16_to_three_times_fp32():
     assert not any(goal.startswith("vs_torch") for goal in rows)
 
 
-def test_medians_take_each_counter_over_the_rounds():
-    rounds = [{"a": {"ms_per_update": x, "run_name": "a", "threads": 1}} for x in (3.0, 1.0, 2.0)]
-    assert learner_goals.medians(rounds) == {"a": {"ms_per_update": 2.0, "threads": 1}}
+def test_a_run_without_the_trainer_line_names_it():
+    m = medians()
+    del m[learner_goals.TRAINER]
+    rows = rows_by_goal(learner_goals.goals(m, "avx512_bf16"))
+    assert rows["HalfCheetah 1M transitions, bf16, 2 threads"][2] == (
+        "not measured: trainer/halfcheetah/bf16/threads:2")
+
+
+def test_medians_take_each_counter_over_the_rounds_that_have_it():
+    rounds = [{"a": {"ms_per_update": x, "run_name": "a", "threads": 1, "ok": True}}
+              for x in (3.0, 1.0, 2.0)]
+    rounds[0]["b"] = {"ms_per_update": 5.0}  # skipped in the later rounds
+    assert learner_goals.medians(rounds) == {"a": {"ms_per_update": 2.0, "threads": 1},
+                                             "b": {"ms_per_update": 5.0}}
+
+
+def test_benchmark_json_is_read_without_the_skipped_lines(monkeypatch):
+    printed = json.dumps({"context": {}, "benchmarks": [
+        {"name": "update/car/mas/bf16/threads:1/real_time", "ms_per_update": 0.4},
+        {"name": "update/car/mas/bf16/threads:2/real_time", "error_occurred": True,
+         "error_message": "bf16 is not available on this build or CPU"}]})
+    monkeypatch.setattr(learner_goals.subprocess, "run",
+                        lambda *a, **k: subprocess.CompletedProcess(a, 0, printed, ""))
+    assert list(learner_goals.run_bench("bench", "^update/", 1.0)) == [
+        "update/car/mas/bf16/threads:1/real_time"]
+
+
+@pytest.mark.parametrize("stdout", ["", "{}"])
+def test_a_run_that_prints_no_benchmarks_is_refused_with_its_filter(stdout, monkeypatch):
+    monkeypatch.setattr(learner_goals.subprocess, "run",
+                        lambda *a, **k: subprocess.CompletedProcess(a, 0, stdout, ""))
+    with pytest.raises(SystemExit) as exit_:
+        learner_goals.run_bench("bench", "^nothing$", 1.0)
+    assert "^nothing$" in str(exit_.value)
+
+
+def test_torch_updates_are_read_from_the_mas_lines():
+    text = ("torch 1.13.0a0, 1 thread(s), BLAS: libopenblas.so\n"
+            "torch update/toyhop/mas: 2.104 ms\ntorch update/toyhop/sacv1: 2.269 ms\n"
+            "torch update/halfcheetah/mas: 9.299 ms\n")
+    assert learner_goals.parse_torch_updates(text) == {"toyhop": 2.104, "halfcheetah": 9.299}
 
 
 @pytest.mark.parametrize("argv, named", [
