@@ -201,8 +201,8 @@ def goals(m, unit, torch_ms=None):
             twos = [update_line(m, env, p, 2) for p in ("fp32", "bf16")]
             measured = [u for u in twos if not isinstance(u, str)]
             if env not in torch_ms or not measured:
-                names = ([f"torch update/{env}/mas"] if env not in torch_ms else []) + \
-                        ([] if measured else twos)
+                names = [f"torch update/{env}/mas"] if env not in torch_ms else []
+                names += [] if measured else twos
                 rows.append((goal, "-", f">= {VS_TORCH:.0f}", "not measured: " + ", ".join(names)))
                 continue
             fastest = min(u["ms_per_update"] for u in measured)
@@ -253,7 +253,7 @@ def main():
     model, flags = cpu()
     unit = "amx" if "amx_bf16" in flags else "avx512_bf16"
     print(f"{model}; bf16 unit {unit}; medians of {args.rounds} rounds", flush=True)
-    if unit not in flags and "amx_bf16" not in flags:
+    if not flags & {"avx512_bf16", "amx_bf16"}:
         print("learner_goals: this CPU has no AVX512_BF16: its bf16 lines are skipped", flush=True)
     rounds = []
     for r in range(args.rounds):
